@@ -1,0 +1,20 @@
+"""Reference implementations of the thesis's equation families.
+
+Giacomazzo, *Indoor and outdoor localization for AGVs in the primary aluminum
+industry*, Padova 2020. One module per family:
+
+- :mod:`reference.camera` -- pinhole camera, intrinsics, distortion (ch. 3)
+- :mod:`reference.frames` -- rotations, quaternions, rigid transforms, the
+  marker-to-vehicle frame chain (4.1.3, Listing B.1)
+- :mod:`reference.markers` -- ALVAR marker codec, image equations, detector and
+  pose (4.1)
+- :mod:`reference.rssi` -- Friis / log-distance RSSI model (5.1)
+- :mod:`reference.trilateration` -- linearized least squares and
+  maximum-likelihood trilateration, Cramer-Rao bound (5.2)
+- :mod:`reference.ekf` -- the 15-state extended Kalman filter (ch. 6)
+- :mod:`reference.imu` -- the IMU measurement model (7.3.2)
+
+Errors raised on bad input are in :mod:`reference.errors`.
+"""
+
+__version__ = "0.1.0"

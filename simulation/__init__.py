@@ -1,0 +1,1 @@
+"""Tools that make data: the marker renderer, golden sets, the thesis world."""
