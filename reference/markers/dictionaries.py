@@ -1,0 +1,320 @@
+"""Marker dictionaries the reference detector reads: ALVAR and OpenCV's predefined ones.
+
+A :class:`MarkerDictionary` is a set of square binary codes, each stored in its
+four rotations as a packed integer over the ``n x n`` content cells (1 = black,
+cell (0, 0) = most significant bit, raster order), with a black border
+``border_cells`` wide around the content. The outer side of the black square is
+the marker size ``e`` of the marker frame (x right, y up towards content row 0,
+z out of the marker; corners TL, TR, BR, BL = (-e/2, e/2), (e/2, e/2),
+(e/2, -e/2), (-e/2, -e/2)).
+
+- ``"alvar"``: ALVAR resolution 5, margin 2 (:mod:`reference.markers.codec`),
+  the format the thesis's ``ar_track_alvar`` read (section 4.1).
+- ``"aruco_original"``, ``"apriltag_36h11"`` and the other
+  ``cv2.aruco.DICT_*`` names (lower case, without ``DICT_``): bits taken from
+  ``cv2.aruco.getPredefinedDictionary(...).bytesList`` through
+  ``Dictionary.getBitsFromByteList``, whose bit 1 is a *white* cell (inverted
+  here), one-cell black border, rotation 0 = the image OpenCV's
+  ``generateImageMarker`` draws. (OpenCV's 36h11 images are rotated 180
+  degrees relative to the AprilTag library's; ids agree.)
+
+Decoding is bounded-distance: the nearest code over all ids and rotations,
+accepted within ``max_errors`` cells, by default ``(d_min - 1) // 2`` where
+``d_min`` is the dictionary's minimum distance over distinct (id, rotation)
+pairs, the largest radius at which no read is ambiguous.
+"""
+
+from __future__ import annotations
+
+import struct
+import zlib
+from dataclasses import dataclass, field
+from functools import cache
+from pathlib import Path
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from reference.errors import InvalidArgumentError, ShapeError
+from reference.markers import codec
+from reference.validation import as_positive
+
+__all__ = [
+    "DICTIONARY_NAMES",
+    "DictionaryMatch",
+    "MarkerDictionary",
+    "get_dictionary",
+    "marker_cells",
+    "marker_image_for",
+    "popcount",
+    "write_marker_png",
+]
+
+
+def popcount(values: NDArray[np.int64]) -> NDArray[np.int64]:
+    """Number of one bits of each non-negative int64 (up to 63 bits)."""
+    v = np.asarray(values, dtype=np.int64)
+    if hasattr(np, "bitwise_count"):
+        return np.bitwise_count(v).astype(np.int64)
+    total = np.zeros(v.shape, dtype=np.int64)  # pragma: no cover - numpy < 2
+    for shift in range(0, 64, 8):  # pragma: no cover
+        total += _POP8[(v >> shift) & 0xFF]
+    return total  # pragma: no cover
+
+
+_POP8 = np.array([bin(v).count("1") for v in range(256)], dtype=np.int64)
+
+
+def _pack_rows(grid: NDArray[np.uint8]) -> int:
+    value = 0
+    for b in grid.reshape(-1):
+        value = (value << 1) | int(b)
+    return value
+
+
+@dataclass(frozen=True)
+class DictionaryMatch:
+    """Nearest code word of a read: id, rotation ``o`` (physical = rot90(canonical, o)),
+    and Hamming distance in cells; ``marker_id`` is None when rejected."""
+
+    marker_id: int | None
+    orientation: int
+    distance: int
+
+
+@dataclass(frozen=True, eq=False)
+class MarkerDictionary:
+    """A square binary marker dictionary (see the module docstring).
+
+    Attributes
+    ----------
+    name:
+        Public name (``"alvar"``, ``"aruco_original"``, ``"apriltag_36h11"``...).
+    content_size:
+        Content cells per side (5 for ALVAR and ARUCO_ORIGINAL, 6 for 36h11).
+    border_cells:
+        Black border width in cells (2 for ALVAR, 1 for OpenCV's).
+    contents:
+        ``(N, n, n)`` uint8 canonical content grids, 1 = black.
+    min_distance:
+        Minimum Hamming distance between the code words of two distinct ids,
+        over all their rotations (4 for ALVAR, 11 for 36h11, only 1 for
+        ARUCO_ORIGINAL, whose ids 255 and 1022 differ in one cell after a
+        rotation).
+    max_errors:
+        Default acceptance radius of :meth:`match`: ``(min_distance - 1) // 2``.
+    orientation_ambiguous_ids:
+        Ids whose own rotations lie within ``2 max_errors`` cells of each other,
+        so that the read cannot fix which corner is the first: ARUCO_ORIGINAL's
+        id 1023 is the same in every rotation. :meth:`match` rejects them,
+        since a detection with an undefined corner order gives a wrong pose.
+    """
+
+    name: str
+    content_size: int
+    border_cells: int
+    contents: NDArray[np.uint8] = field(repr=False)
+    min_distance: int
+    max_errors: int
+    templates: NDArray[np.int64] = field(repr=False)
+    orientation_ambiguous_ids: frozenset[int] = frozenset()
+
+    @property
+    def size(self) -> int:
+        """Number of ids (the thesis's "marker library size", ch. 4 intro item 5)."""
+        return int(self.contents.shape[0])
+
+    @property
+    def grid_size(self) -> int:
+        """Side of the black square in cells (content + 2 borders)."""
+        return self.content_size + 2 * self.border_cells
+
+    def check_id(self, marker_id: object, name: str = "marker_id") -> int:
+        """Return ``marker_id`` as an int in ``0..size-1`` or raise InvalidArgumentError."""
+        if isinstance(marker_id, bool) or not isinstance(marker_id, (int, np.integer)):
+            raise InvalidArgumentError(name, f"must be an integer, got {type(marker_id).__name__}")
+        v = int(marker_id)
+        if not 0 <= v < self.size:
+            raise InvalidArgumentError(
+                name, f"dictionary {self.name!r} has ids 0..{self.size - 1}, got {v}"
+            )
+        return v
+
+    def cells(self, marker_id: int) -> NDArray[np.uint8]:
+        """The whole black square of ``marker_id`` as cells, 1 = black, row 0 on top."""
+        mid = self.check_id(marker_id)
+        g = self.grid_size
+        grid = np.ones((g, g), dtype=np.uint8)
+        b = self.border_cells
+        grid[b : b + self.content_size, b : b + self.content_size] = self.contents[mid]
+        return grid
+
+    def match(self, content: ArrayLike, max_errors: int | None = None) -> DictionaryMatch:
+        """Nearest code word of a physical ``(n, n)`` content read (1 = black).
+
+        Uniform reads (all black or all white) are always rejected: they are
+        what a blank or occluded square gives (ALVAR's phantom ids 0 and 255).
+        """
+        arr = np.asarray(content)
+        n = self.content_size
+        if arr.shape != (n, n):
+            raise ShapeError("content", f"expected shape ({n}, {n}), got {arr.shape}")
+        radius = self.max_errors if max_errors is None else int(max_errors)
+        if radius < 0 or 2 * radius >= self.min_distance:
+            raise InvalidArgumentError(
+                "max_errors",
+                f"must be 0..{(self.min_distance - 1) // 2} for {self.name!r} "
+                f"(minimum distance {self.min_distance}), got {radius}",
+            )
+        black = int(np.count_nonzero(arr))
+        if black in (0, n * n):
+            return DictionaryMatch(None, -1, 0)
+        word = _pack_rows(arr.astype(np.uint8))
+        dist = popcount(self.templates ^ word)
+        flat = int(np.argmin(dist))
+        mid, o = divmod(flat, 4)
+        d = int(dist[mid, o])
+        if d > radius or (mid in self.orientation_ambiguous_ids):
+            return DictionaryMatch(None, o, d)
+        return DictionaryMatch(mid, o, d)
+
+
+def _build(name: str, contents: NDArray[np.uint8], border: int,
+           max_errors: int | None = None) -> MarkerDictionary:
+    n = contents.shape[1]
+    templates = np.zeros((contents.shape[0], 4), dtype=np.int64)
+    for mid, c in enumerate(contents):
+        for o in range(4):
+            templates[mid, o] = _pack_rows(np.rot90(c, o))
+    n_ids = templates.shape[0]
+    flat = templates.reshape(-1)
+    # Minimum distance between distinct ids over all rotations, blockwise to
+    # keep memory small for 2000-id dictionaries.
+    dmin = n * n
+    for start in range(0, n_ids, 256):
+        stop = min(start + 256, n_ids)
+        block = popcount(templates[start:stop, 0, None] ^ flat[None, :]).reshape(
+            stop - start, n_ids, 4
+        ).min(axis=2)
+        block[np.arange(stop - start), np.arange(start, stop)] = n * n + 1
+        dmin = min(dmin, int(block.min()))
+    radius = (dmin - 1) // 2 if max_errors is None else max_errors
+    self_dist = popcount(templates[:, 1:] ^ templates[:, :1]).min(axis=1)
+    ambiguous = frozenset(int(i) for i in np.nonzero(self_dist <= 2 * radius)[0])
+    return MarkerDictionary(name, n, border, contents, dmin, radius, templates, ambiguous)
+
+
+_CV_PREFIX = "DICT_"
+
+
+def _cv_names() -> tuple[str, ...]:
+    return tuple(
+        sorted(a[len(_CV_PREFIX) :].lower() for a in dir(cv2.aruco) if a.startswith(_CV_PREFIX))
+    )
+
+
+#: Every dictionary name :func:`get_dictionary` accepts.
+DICTIONARY_NAMES: tuple[str, ...] = ("alvar", *_cv_names())
+
+
+@cache
+def get_dictionary(name: str = "alvar") -> MarkerDictionary:
+    """The dictionary called ``name`` (see :data:`DICTIONARY_NAMES`), built once.
+
+    Raises
+    ------
+    InvalidArgumentError
+        If ``name`` is not a known dictionary.
+    """
+    if not isinstance(name, str) or name.lower() not in DICTIONARY_NAMES:
+        raise InvalidArgumentError(
+            "dictionary", f"unknown dictionary {name!r}; known: alvar, aruco_original, "
+            "apriltag_36h11 and the other cv2.aruco DICT_* names in lower case"
+        )
+    key = name.lower()
+    if key == "alvar":
+        contents = np.stack([codec.alvar_content(i) for i in range(codec.ALVAR_NUM_IDS)])
+        # ALVAR: d_min 4 under rotation, radius 1 (see codec).
+        return _build("alvar", contents, codec.ALVAR_MARGIN)
+    cv_dict = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, _CV_PREFIX + key.upper()))
+    n = int(cv_dict.markerSize)
+    bytes_list = cv_dict.bytesList
+    contents = np.stack(
+        [
+            1 - cv2.aruco.Dictionary.getBitsFromByteList(bytes_list[i : i + 1], n)
+            for i in range(bytes_list.shape[0])
+        ]
+    ).astype(np.uint8)
+    return _build(key, contents, 1)
+
+
+def marker_cells(marker_id: int, dictionary: str = "alvar") -> NDArray[np.uint8]:
+    """The black square of ``marker_id`` in ``dictionary`` as cells (1 = black)."""
+    return get_dictionary(dictionary).cells(marker_id)
+
+
+def marker_image_for(
+    marker_id: int,
+    dictionary: str = "alvar",
+    pixels_per_cell: int = 10,
+    quiet_zone_cells: int = 1,
+) -> NDArray[np.uint8]:
+    """Marker image of any dictionary: 0 black, 255 white, white quiet zone around.
+
+    For ``"alvar"`` this equals :func:`reference.markers.codec.marker_image`;
+    for OpenCV dictionaries the black square equals
+    ``cv2.aruco.generateImageMarker(id, side, borderBits=1)`` (tested).
+    """
+    return codec.cells_to_image(marker_cells(marker_id, dictionary), pixels_per_cell,
+                                quiet_zone_cells)
+
+
+def _png_chunk(tag: bytes, data: bytes) -> bytes:
+    return (struct.pack(">I", len(data)) + tag + data
+            + struct.pack(">I", zlib.crc32(tag + data) & 0xFFFFFFFF))
+
+
+def write_marker_png(
+    path: str | Path,
+    marker_id: int,
+    marker_size_m: float,
+    *,
+    dictionary: str = "alvar",
+    pixels_per_cell: int = 10,
+    quiet_zone_cells: int = 1,
+) -> Path:
+    """Write a printable 8-bit grey PNG whose black square prints ``marker_size_m`` wide.
+
+    The physical scale is recorded in the PNG ``pHYs`` chunk (pixels per metre,
+    which printers and image viewers honour) and, with the id and dictionary, in
+    ``tEXt`` chunks (``agvloc:marker_size_m``, ``agvloc:dictionary``,
+    ``agvloc:marker_id``). Returns the path written.
+
+    Raises
+    ------
+    InvalidArgumentError
+        For a non-positive size, an unknown dictionary or id, or bad cell counts.
+    """
+    size = as_positive(marker_size_m, "marker_size_m")
+    dct = get_dictionary(dictionary)
+    img = marker_image_for(marker_id, dictionary, pixels_per_cell, quiet_zone_cells)
+    px_per_m = round(dct.grid_size * pixels_per_cell / size)
+    h, w = img.shape
+    raw = b"".join(b"\x00" + img[r].tobytes() for r in range(h))
+    text = {
+        "agvloc:dictionary": dct.name,
+        "agvloc:marker_id": str(int(marker_id)),
+        "agvloc:marker_size_m": repr(size),
+        "agvloc:quiet_zone_cells": str(int(quiet_zone_cells)),
+    }
+    png = b"\x89PNG\r\n\x1a\n"
+    png += _png_chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 0, 0, 0, 0))
+    png += _png_chunk(b"pHYs", struct.pack(">IIB", px_per_m, px_per_m, 1))
+    for key, value in text.items():
+        png += _png_chunk(b"tEXt", key.encode("latin-1") + b"\x00" + value.encode("latin-1"))
+    png += _png_chunk(b"IDAT", zlib.compress(raw, 9))
+    png += _png_chunk(b"IEND", b"")
+    out = Path(path)
+    out.write_bytes(png)
+    return out
