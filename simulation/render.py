@@ -30,11 +30,12 @@ Principal point: two conventions
 formula of Gazebo's camera plugin). Gazebo publishes ``cx = (width + 1) / 2 =
 400.5`` in its ``camera_info``; the geometric image centre in the pixel-centre
 convention is ``(width - 1) / 2 = 399.5`` (project errata, "Camera" section).
-:func:`thesis_camera` offers both (``principal_point="pixel_centre"`` or
-``"gazebo"``); the renderer renders *exactly* the K it is given, so the corners
+:func:`thesis_camera` offers both (``principal_point="pixel_center"`` or
+``"gazebo"``, the names of :func:`reference.camera.intrinsics_from_fov`); the
+renderer renders *exactly* the K it is given, so the corners
 land where the pinhole model with that K puts them. (Gazebo itself rendered a
-symmetric frustum, i.e. the ``pixel_centre`` image, while reporting 400.5: to
-reproduce the thesis's 1 px bias, render with ``pixel_centre`` and give the
+symmetric frustum, i.e. the ``pixel_center`` image, while reporting 400.5: to
+reproduce the thesis's 1 px bias, render with ``pixel_center`` and give the
 detector the ``gazebo`` K.)
 
 The recipe (project marker notes, "Rendering golden images with pyrender")
@@ -90,6 +91,7 @@ __all__ = [
     "add_pixel_noise",
     "apply_illumination",
     "black_square_cells",
+    "dictionary_name",
     "look_at",
     "marker_cells",
     "marker_corners_3d",
@@ -106,17 +108,17 @@ THESIS_HFOV: float = 1.3962634
 THESIS_NOISE_STDDEV: float = 0.007
 
 #: Name of the ALVAR dictionary (resolution 5, margin 2; ids 0..255).
-ALVAR = "ALVAR"
-#: Dictionaries the renderer can draw, with their number of ids.
+ALVAR = "alvar"
+#: The dictionaries of the golden sets, with their number of ids. Names follow
+#: :mod:`reference.markers.dictionaries`: ``"alvar"`` and OpenCV's ``DICT_*``
+#: names in lower case without the prefix; any other OpenCV dictionary works too.
 DICTIONARIES: dict[str, int] = {
     ALVAR: 256,
-    "DICT_ARUCO_ORIGINAL": 1024,
-    "DICT_APRILTAG_36h11": 587,
-    "DICT_4X4_50": 50,
-    "DICT_6X6_250": 250,
+    "aruco_original": 1024,
+    "apriltag_36h11": 587,
 }
 
-_PRINCIPAL_POINTS = ("pixel_centre", "gazebo")
+_PRINCIPAL_POINTS = ("pixel_center", "gazebo")
 
 
 # --------------------------------------------------------------------------- camera
@@ -134,7 +136,7 @@ class CameraModel:
     width: int
     height: int
     K: NDArray[np.float64]
-    principal_point: str = "pixel_centre"
+    principal_point: str = "pixel_center"
 
     def __post_init__(self) -> None:
         if not isinstance(self.width, int | np.integer) or self.width < 1:
@@ -178,27 +180,28 @@ class CameraModel:
             "height": int(self.height),
             "K": self.K.tolist(),
             "principal_point": self.principal_point,
-            "pixel_convention": "pixel_centre (top-left pixel centre = (0, 0))",
+            "pixel_convention": "pixel centre (top-left pixel centre = (0, 0))",
         }
 
 
-def thesis_camera(principal_point: str = "pixel_centre") -> CameraModel:
+def thesis_camera(principal_point: str = "pixel_center") -> CameraModel:
     """The camera of thesis Table 7.3 (800 x 800, hfov 1.3962634 rad).
 
     ``f = width / (2 tan(hfov/2)) = 476.7014 px`` (Gazebo's camera plugin
-    formula). ``principal_point="pixel_centre"`` gives ``cx = cy = 399.5`` (the
+    formula). ``principal_point="pixel_center"`` gives ``cx = cy = 399.5`` (the
     image centre with integer pixel centres); ``"gazebo"`` gives ``cx = cy =
-    400.5``, what Gazebo's ``camera_info`` reports (errata, "Camera").
+    400.5``, what Gazebo's ``camera_info`` reports (errata, "Camera"). The
+    intrinsics come from :func:`reference.camera.intrinsics_from_fov`.
     """
     if principal_point not in _PRINCIPAL_POINTS:
         raise InvalidArgumentError(
             "principal_point", f"must be one of {_PRINCIPAL_POINTS}, got {principal_point!r}"
         )
+    from reference.camera import intrinsics_from_fov
+
     w, h = THESIS_RESOLUTION
-    f = w / (2.0 * np.tan(THESIS_HFOV / 2.0))
-    shift = 1.0 if principal_point == "gazebo" else 0.0
-    k = np.array([[f, 0.0, (w - 1) / 2 + shift], [0.0, f, (h - 1) / 2 + shift], [0.0, 0.0, 1.0]])
-    return CameraModel(w, h, k, principal_point)
+    intr = intrinsics_from_fov(w, h, THESIS_HFOV, principal_point)  # type: ignore[arg-type]
+    return CameraModel(w, h, np.asarray(intr.matrix, dtype=np.float64), principal_point)
 
 
 def project(
@@ -248,23 +251,33 @@ def look_at(
 # --------------------------------------------------------------------------- marker cells
 
 
+def dictionary_name(dictionary: str) -> str:
+    """Project name of a dictionary: ``"alvar"``, or an OpenCV name lower-cased without ``DICT_``.
+
+    ``"DICT_ARUCO_ORIGINAL"`` and ``"aruco_original"`` both give ``"aruco_original"``.
+    """
+    if not isinstance(dictionary, str):
+        raise InvalidArgumentError("dictionary", f"must be a string, got {dictionary!r}")
+    name = dictionary.lower().removeprefix("dict_")
+    if name != ALVAR and getattr(cv2.aruco, "DICT_" + name.upper(), None) is None:
+        raise InvalidArgumentError("dictionary", f"unknown dictionary {dictionary!r}")
+    return name
+
+
 @lru_cache(maxsize=4096)
 def _opencv_cells(dictionary: str, marker_id: int) -> NDArray[np.uint8]:
-    dict_id = getattr(cv2.aruco, dictionary, None)
-    if dict_id is None or not dictionary.startswith("DICT_"):
-        raise InvalidArgumentError("dictionary", f"unknown dictionary {dictionary!r}")
+    dict_id = getattr(cv2.aruco, "DICT_" + dictionary.upper())
     d = cv2.aruco.getPredefinedDictionary(dict_id)
     n_ids = int(d.bytesList.shape[0])
     if not 0 <= marker_id < n_ids:
         raise InvalidArgumentError("marker_id", f"must be in 0..{n_ids - 1} for {dictionary}")
     n = int(d.markerSize) + 2
     img = cv2.aruco.generateImageMarker(d, int(marker_id), n, borderBits=1)
+    # AprilTag families are drawn as OpenCV draws them, which is rotation 0 of
+    # reference.markers.dictionaries; OpenCV 5.1's images are the AprilTag
+    # library's tags turned 180 degrees (project marker notes), which the
+    # pupil-apriltags peer converts (simulation.peers).
     cells = (img < 128).astype(np.uint8)
-    if dictionary.startswith("DICT_APRILTAG"):
-        # OpenCV 5.1 draws its AprilTag dictionaries rotated 180 degrees relative
-        # to the AprilTag library's own tags (project marker notes). The golden
-        # sets use the AprilTag library's orientation, the one printed tags have.
-        cells = np.ascontiguousarray(cells[::-1, ::-1])
     cells.setflags(write=False)
     return cells
 
@@ -272,22 +285,22 @@ def _opencv_cells(dictionary: str, marker_id: int) -> NDArray[np.uint8]:
 def marker_cells(dictionary: str, marker_id: int, *, mirrored: bool = False) -> NDArray[np.uint8]:
     """Cell grid of a marker, ``1`` = black, row 0 = top (marker +y), including its black border.
 
-    ``ALVAR`` comes from :func:`reference.markers.codec.alvar_cells` (9 x 9);
-    ``DICT_*`` names are OpenCV's predefined dictionaries (drawn by
-    ``cv2.aruco.generateImageMarker`` with a one-cell border; AprilTag families
-    turned to the AprilTag library's orientation). ``mirrored`` flips left and
-    right (a marker seen through the back of its sheet).
+    ``"alvar"`` comes from :func:`reference.markers.codec.alvar_cells` (9 x 9);
+    other names are OpenCV's predefined dictionaries (see
+    :func:`dictionary_name`), drawn by ``cv2.aruco.generateImageMarker`` with a
+    one-cell border (AprilTag families in OpenCV's orientation, the AprilTag
+    library's turned 180 degrees). ``mirrored`` flips left and right (a marker
+    seen through the back of its sheet).
     """
     if isinstance(marker_id, bool) or not isinstance(marker_id, int | np.integer):
         raise InvalidArgumentError("marker_id", f"must be an integer, got {marker_id!r}")
-    if dictionary == ALVAR:
+    name = dictionary_name(dictionary)
+    if name == ALVAR:
         from reference.markers.codec import alvar_cells
 
         cells = alvar_cells(int(marker_id))
-    elif isinstance(dictionary, str):
-        cells = _opencv_cells(dictionary, int(marker_id))
     else:
-        raise InvalidArgumentError("dictionary", f"must be a string, got {dictionary!r}")
+        cells = _opencv_cells(name, int(marker_id))
     cells = np.array(cells, dtype=np.uint8)
     return np.ascontiguousarray(cells[:, ::-1]) if mirrored else cells
 

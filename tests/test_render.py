@@ -95,7 +95,7 @@ def renderer():
         yield r
 
 
-def _random_marker(rng: np.random.Generator, dictionary: str = "DICT_ARUCO_ORIGINAL") -> MarkerQuad:
+def _random_marker(rng: np.random.Generator, dictionary: str = "aruco_original") -> MarkerQuad:
     yaw = rng.uniform(-0.9, 0.9)
     pitch = rng.uniform(-0.5, 0.5)
     roll = (
@@ -122,14 +122,14 @@ def test_gazebo_principal_point_shifts_the_image_by_one_pixel():
     rng = np.random.default_rng(42)
     marker = _random_marker(rng)
     measured = {}
-    for convention in ("pixel_centre", "gazebo"):
+    for convention in ("pixel_center", "gazebo"):
         cam = thesis_camera(convention)
         with MarkerRenderer(cam) as r:
             img = r.render(Scene([marker]), np.eye(3), np.zeros(3))
         measured[convention] = _measure_corners(cv2.cvtColor(img, cv2.COLOR_RGB2GRAY))
         truth = project(cam, marker.corners_world(), np.eye(3), np.zeros(3))
         assert _match(measured[convention], truth).max() < CORNER_TOLERANCE_PX
-    shift = measured["gazebo"] - measured["pixel_centre"]
+    shift = measured["gazebo"] - measured["pixel_center"]
     np.testing.assert_allclose(shift, np.ones((4, 2)), atol=2 * CORNER_TOLERANCE_PX)
 
 
@@ -144,14 +144,17 @@ def test_thesis_camera_intrinsics_hand_worked():
     assert exc.value.argument == "principal_point"
 
 
-@pytest.mark.parametrize("dictionary", ["DICT_ARUCO_ORIGINAL", "DICT_4X4_50"])
+@pytest.mark.parametrize("dictionary", ["aruco_original", "DICT_4X4_50"])
 def test_opencv_reads_the_rendered_id_in_the_project_corner_order(renderer, dictionary):
     """Texture orientation (v = 1 on top, no mirror) checked by an independent decoder."""
     rng = np.random.default_rng(7)
     params = cv2.aruco.DetectorParameters()
     params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
     det = cv2.aruco.ArucoDetector(
-        cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, dictionary)), params
+        cv2.aruco.getPredefinedDictionary(
+            getattr(cv2.aruco, "DICT_" + dictionary.upper().removeprefix("DICT_"))
+        ),
+        params,
     )
     for marker_id in (0, 3, 17, 42):
         m = _random_marker(rng, dictionary)
@@ -174,7 +177,7 @@ def test_mirrored_marker_is_read_as_a_different_id(renderer):
         cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_ARUCO_ORIGINAL), params
     )
     m = MarkerQuad(
-        marker_cells("DICT_ARUCO_ORIGINAL", 3, mirrored=True),
+        marker_cells("aruco_original", 3, mirrored=True),
         1.0,
         R_FACING @ _rot((0, 0, 1), 0.2),
         np.array([0.0, 0.0, 3.0]),
@@ -191,7 +194,7 @@ def test_alvar_texture_decodes_with_the_codec(renderer):
 
     for marker_id in (1, 5, 200):
         m = MarkerQuad(
-            marker_cells("ALVAR", marker_id),
+            marker_cells("alvar", marker_id),
             1.0,
             R_FACING @ _rot((0, 1, 0), 0.4) @ _rot((0, 0, 1), 0.25),
             np.array([0.2, -0.1, 3.5]),
@@ -225,7 +228,7 @@ def test_panels_render_their_flat_colour_and_occlude(renderer):
 
 def test_motion_blur_of_a_still_camera_is_the_still_frame(renderer):
     m = MarkerQuad(
-        marker_cells("ALVAR", 9), 1.0, R_FACING @ _rot((0, 0, 1), 0.3), np.array([0, 0, 3.0])
+        marker_cells("alvar", 9), 1.0, R_FACING @ _rot((0, 0, 1), 0.3), np.array([0, 0, 3.0])
     )
     scene = Scene([m], background=1.0)
     still = renderer.render(scene, np.eye(3), np.zeros(3))
@@ -233,10 +236,12 @@ def test_motion_blur_of_a_still_camera_is_the_still_frame(renderer):
     np.testing.assert_array_equal(still, same)
     pan = [(_rot((0, 1, 0), a), np.zeros(3)) for a in np.linspace(-0.01, 0.01, 7)]
     blurred = renderer.render_motion_blur(scene, pan)
+
     # a +-4.8 px pan smears every edge over ~10 px: many more intermediate grey
     # levels than the still frame has (those come only from mipmapped edges)
     def levels(im: np.ndarray) -> int:
         return int(np.count_nonzero((im > 20) & (im < 235)))
+
     assert levels(blurred) > 3 * max(levels(still), 1)
 
 
@@ -297,7 +302,7 @@ def test_illumination_hand_worked():
 
 
 def test_bad_poses_and_shapes_are_named():
-    cells = marker_cells("ALVAR", 0)
+    cells = marker_cells("alvar", 0)
     with pytest.raises(NotARotationError) as rot_exc:
         MarkerQuad(cells, 1.0, np.diag([1.0, 1.0, -1.0]), np.zeros(3))
     assert rot_exc.value.argument == "R_marker_world"
@@ -311,10 +316,10 @@ def test_bad_poses_and_shapes_are_named():
         MarkerQuad(np.ones((3, 4), np.uint8), 1.0, np.eye(3), np.zeros(3))
     assert exc.value.argument == "cells"
     with pytest.raises(InvalidArgumentError) as exc:
-        marker_cells("DICT_ARUCO_ORIGINAL", 1024)
+        marker_cells("aruco_original", 1024)
     assert exc.value.argument == "marker_id"
     with pytest.raises(InvalidArgumentError) as exc:
-        marker_cells("DICT_NOPE", 1)
+        marker_cells("nope", 1)
     assert exc.value.argument == "dictionary"
     with pytest.raises(InvalidArgumentError) as exc:
         project(thesis_camera(), [[0.0, 0.0, -1.0]], np.eye(3), np.zeros(3))
@@ -329,7 +334,7 @@ def test_marker_pose_in_camera_against_projection():
     rng = np.random.default_rng(11)
     r_cam, t_cam = look_at([1.0, 2.0, 1.5], [4.0, 6.0, 2.0])
     m = MarkerQuad(
-        marker_cells("ALVAR", 3), 0.7, _rot((0.3, 0.5, 0.8), 1.1), np.array([4.0, 6.0, 2.0])
+        marker_cells("alvar", 3), 0.7, _rot((0.3, 0.5, 0.8), 1.1), np.array([4.0, 6.0, 2.0])
     )
     r_mc, t_mc = marker_pose_in_camera(m, r_cam, t_cam)
     p_marker = rng.uniform(-0.3, 0.3, (5, 3))
