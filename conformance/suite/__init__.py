@@ -1,0 +1,5 @@
+"""The conformance suite: vector cases and property tests, run by the plugin.
+
+Run it with ``python -m conformance`` (which prints the report) or
+``pytest --pyargs conformance.suite [--impl module:object | --impl-cmd CMD]``.
+"""

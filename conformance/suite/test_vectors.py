@@ -1,0 +1,39 @@
+"""Every case of every vector file under ``fixtures/vectors/``.
+
+A case sends its arguments to the implementation and expects either a result
+within the group's tolerance or a rejection of the stated kind naming the
+stated argument. The harness never sends the expected answer.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from conformance.invoke import check_outcome, invoke
+from conformance.vectors import Case, load_cases
+
+CASES = list(load_cases())
+
+
+def _explain(case: Case, problems: list[str]) -> str:
+    flags = f" [flags: {', '.join(case.flags)}]" if case.flags else ""
+    return (f"eq {case.equation} ({case.op}): {case.description} -- case {case.id}: "
+            f"{case.comment}{flags}: " + "; ".join(problems))
+
+
+@pytest.mark.parametrize(
+    "case",
+    [
+        pytest.param(
+            c, id=c.id,
+            marks=pytest.mark.conformance(capability=c.capability, equation=c.equation, id=c.id),
+        )
+        for c in CASES
+    ],
+)
+def test_vector(impl, case: Case) -> None:
+    outcome = invoke(impl, case.op, case.args)
+    problems = check_outcome(
+        outcome, expected_result=case.result, expected_error=case.error, tolerance=case.tolerance
+    )
+    assert not problems, _explain(case, problems)

@@ -1,0 +1,173 @@
+"""Conformance test vectors: the files under ``fixtures/vectors/`` and their makers.
+
+A vector file (format: ``schemas/vector-file.json``) holds groups of cases for
+one family. Each module of this package whose name is a family (``camera``,
+``frames``, ...) has a ``generate() -> VectorFile`` that computes the cases
+with the reference, checks them against an independent oracle (OpenCV, scipy,
+hand-worked numbers) and fails loudly if they disagree.
+``python -m conformance.vectors`` regenerates every file and the fixtures
+manifest.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import jsonschema
+
+from conformance import codec
+from conformance.compare import Tolerance
+from conformance.operations import SCHEMA_DIR, operation, schema_registry
+
+__all__ = ["VECTOR_DIR", "Case", "Group", "VectorFile", "load_cases", "vector_files"]
+
+VECTOR_DIR = Path(__file__).resolve().parents[2] / "fixtures" / "vectors"
+SCHEMA_NAME = "agvloc-conformance-vectors"
+SCHEMA_VERSION = "1.0"
+
+
+@dataclass(frozen=True)
+class Case:
+    """One vector case, with its group's shared fields folded in."""
+
+    id: str
+    family: str
+    capability: str
+    op: str
+    equation: str
+    description: str
+    comment: str
+    flags: tuple[str, ...]
+    args: dict[str, Any]
+    tolerance: Tolerance
+    result: Any = None
+    error: dict[str, Any] | None = None
+    source: str = ""
+
+
+@dataclass
+class Group:
+    op: str
+    equation: str
+    description: str
+    oracle: str
+    tolerance: dict[str, float]
+    shared: dict[str, Any] = field(default_factory=dict)
+    cases: list[dict[str, Any]] = field(default_factory=list)
+
+    def add(
+        self,
+        comment: str,
+        args: dict[str, Any],
+        *,
+        flags: list[str] | tuple[str, ...] = (),
+        result: Any = None,
+        error: dict[str, Any] | None = None,
+    ) -> None:
+        if (result is None) == (error is None):
+            raise ValueError("a case has exactly one of result and error")
+        case: dict[str, Any] = {"comment": comment, "flags": list(flags), "args": args}
+        if result is not None:
+            case["result"] = result
+        else:
+            case["error"] = error
+        self.cases.append(case)
+
+
+@dataclass
+class VectorFile:
+    family: str
+    capability: str
+    flags: dict[str, str]
+    header: list[str] = field(default_factory=list)
+    groups: list[Group] = field(default_factory=list)
+
+    def group(self, op: str, description: str, oracle: str, *, atol: float, rtol: float = 0.0,
+              equation: str | None = None, shared: dict[str, Any] | None = None) -> Group:
+        g = Group(op=op, equation=equation or operation(op).equation, description=description,
+                  oracle=oracle, tolerance={"atol": atol, "rtol": rtol}, shared=shared or {})
+        self.groups.append(g)
+        return g
+
+    def to_json(self) -> dict[str, Any]:
+        """The file's content, with stable case ids ``family/op/NNNN`` in order."""
+        groups = []
+        counters: dict[str, int] = {}
+        for g in self.groups:
+            cases = []
+            for c in g.cases:
+                counters[g.op] = counters.get(g.op, 0) + 1
+                cases.append({"id": f"{self.family}/{g.op}/{counters[g.op]:04d}", **c})
+            group: dict[str, Any] = {
+                "op": g.op, "equation": g.equation, "description": g.description,
+                "tolerance": g.tolerance, "oracle": g.oracle,
+            }
+            if g.shared:
+                group["shared"] = g.shared
+            group["cases"] = cases
+            groups.append(group)
+        used = sorted({f for g in self.groups for c in g.cases for f in c["flags"]})
+        unknown = [f for f in used if f not in self.flags]
+        if unknown:
+            raise ValueError(f"flags used but not described: {unknown}")
+        return codec.to_json({
+            "schema": SCHEMA_NAME,
+            "schemaVersion": SCHEMA_VERSION,
+            "family": self.family,
+            "capability": self.capability,
+            "generator": "python -m conformance.vectors " + self.family,
+            "numberOfCases": sum(len(g.cases) for g in self.groups),
+            "header": self.header,
+            "flags": {k: v for k, v in sorted(self.flags.items()) if k in used},
+            "testGroups": groups,
+        })
+
+    def write(self, directory: Path = VECTOR_DIR) -> Path:
+        directory.mkdir(parents=True, exist_ok=True)
+        path = directory / f"{self.family}.json"
+        content = self.to_json()
+        problems = file_errors(content)
+        if problems:  # never write an invalid file
+            raise ValueError(f"{path}: " + "; ".join(problems[:5]))
+        path.write_text(json.dumps(content, indent=1, allow_nan=False) + "\n")
+        return path
+
+
+def file_errors(content: dict[str, Any]) -> list[str]:
+    """Everything wrong with a vector file's content; raises nothing."""
+    schema = json.loads((SCHEMA_DIR / "vector-file.json").read_text())
+    validator = jsonschema.Draft202012Validator(schema, registry=schema_registry())
+    return [f"{'/'.join(map(str, e.absolute_path))}: {e.message[:200]}"
+            for e in validator.iter_errors(content)]
+
+
+def vector_files(directory: Path = VECTOR_DIR) -> list[Path]:
+    return sorted(directory.glob("*.json"))
+
+
+def load_cases(directory: Path = VECTOR_DIR) -> Iterator[Case]:
+    """Every case of every vector file, in file order."""
+    for path in vector_files(directory):
+        content = json.loads(path.read_text())
+        for group in content["testGroups"]:
+            shared = group.get("shared", {})
+            for case in group["cases"]:
+                yield Case(
+                    id=case["id"],
+                    family=content["family"],
+                    capability=content["capability"],
+                    op=group["op"],
+                    equation=group["equation"],
+                    description=group["description"],
+                    comment=case["comment"],
+                    flags=tuple(case["flags"]),
+                    args={**shared, **case["args"]},
+                    tolerance=Tolerance.from_json(group["tolerance"]),
+                    result=case.get("result"),
+                    error=case.get("error"),
+                    source=path.name,
+                )
