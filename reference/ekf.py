@@ -1,0 +1,1084 @@
+"""The 15-state extended Kalman filter of thesis chapter 6, as robot_localization runs it.
+
+The thesis (Giacomazzo 2020, ch. 6) fuses marker poses (indoor), Wi-Fi positions (outdoor)
+and IMU rates and accelerations in an EKF; the node it actually ran is ROS
+``robot_localization``'s ``ekf_localization_node``, whose maths this module follows
+(``src/ekf.cpp``, ``src/filter_base.cpp``, summarised in the project's estimation notes).
+
+State (eq 6.10), with the named slices of this module::
+
+    index  0  1  2 | 3    4     5   | 6  7  8  | 9      10      11    | 12 13 14
+           x  y  z | roll pitch yaw | vx vy vz | vroll  vpitch  vyaw  | ax ay az
+           POSITION| ORIENTATION    | LINEAR_VELOCITY | ANGULAR_VELOCITY | LINEAR_ACCELERATION
+
+Position and orientation are in the world frame (REP-103: x forward/east, y left/north,
+z up; SI units: m, rad); velocities, angular rates and accelerations are in the body frame
+(m/s, rad/s, m/s^2). Orientation is roll, pitch, yaw with ``R = Rz(yaw) Ry(pitch) Rx(roll)``
+(scipy ``Rotation.from_euler("xyz", [roll, pitch, yaw])``), every angle wrapped to
+(-pi, pi].
+
+Departures from the printed thesis (errata, chapter 6):
+
+- Eq 6.1: ``f`` is an n x 1 vector function, not n x n.
+- Eq 6.11 is printed as a derivative; it is the discrete map ``x_k = f(x_{k-1}, dt)``
+  (``omega_dot = omega_dot`` means ``omega_k = omega_{k-1}``), and ``R_{v,a}^w`` is not a
+  rotation matrix: body rates map to Euler-angle rates through the Euler-rate matrix
+  :func:`euler_rate_matrix`, singular at pitch = +-pi/2.
+- Eq 6.6 adds ``Q`` once per step; robot_localization adds ``dt * Q`` (Q is a rate). Both
+  exist in the field, so :func:`predict` takes the convention as a required argument.
+- Eq 6.7: the innovation is ``z - h(x(k|k-1))`` with ``H`` evaluated at ``x(k|k-1)``, not
+  at ``x(k-1|k-1)``; its angle entries are wrapped to (-pi, pi] (the text never says so).
+- Eq 6.9: the gain ``L`` is n x m, not n x n, and both covariances are the a-priori
+  ``P(k|k-1)``.
+
+Every public function takes a single filter (``x`` of shape (15,), ``P`` of (15, 15)) or a
+batch of independent filters along leading axes (``x`` of (..., 15), ``P`` of
+(..., 15, 15)), the natural form of a Monte Carlo run.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from typing import Literal, NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from reference.errors import (
+    DegenerateGeometryError,
+    InvalidArgumentError,
+    NonFiniteError,
+    ShapeError,
+)
+from reference.validation import as_array, as_positive
+
+__all__ = [
+    "ANGLE_INDICES",
+    "ANGULAR_VELOCITY",
+    "DEFAULT_INITIAL_COVARIANCE",
+    "LINEAR_ACCELERATION",
+    "LINEAR_VELOCITY",
+    "MEASUREMENT_INDICES",
+    "MINIMUM_MEASUREMENT_VARIANCE",
+    "ORIENTATION",
+    "PITCH_SINGULARITY_TOLERANCE",
+    "POSITION",
+    "ROBOT_LOCALIZATION_PROCESS_NOISE",
+    "STATE_NAMES",
+    "STATE_SIZE",
+    "TWO_D_INDICES",
+    "TWO_D_VARIANCE",
+    "EstimateRecord",
+    "Filter",
+    "Measurement",
+    "QConvention",
+    "UpdateResult",
+    "body_to_world_rotation",
+    "euler_rate_matrix",
+    "initialize_from_measurement",
+    "predict",
+    "transition",
+    "transition_jacobian",
+    "two_d_pseudo_measurement",
+    "update",
+    "wrap_angle",
+]
+
+FloatArray = NDArray[np.float64]
+
+#: Length of the state vector of eq 6.10.
+STATE_SIZE = 15
+#: Position ``x, y, z`` in the world frame [m] (eq 6.10, items 1).
+POSITION = slice(0, 3)
+#: Orientation ``roll, pitch, yaw`` w.r.t. the world frame [rad] (eq 6.10, items 2).
+ORIENTATION = slice(3, 6)
+#: Linear velocity ``vx, vy, vz`` in the body frame [m/s] (eq 6.10, items 3).
+LINEAR_VELOCITY = slice(6, 9)
+#: Angular velocity ``vroll, vpitch, vyaw`` in the body frame [rad/s] (eq 6.10, items 4).
+ANGULAR_VELOCITY = slice(9, 12)
+#: Linear acceleration ``ax, ay, az`` in the body frame [m/s^2] (eq 6.10, items 5).
+LINEAR_ACCELERATION = slice(12, 15)
+#: Indices of the angle entries, wrapped to (-pi, pi] in the state and the innovation.
+ANGLE_INDICES: tuple[int, ...] = (3, 4, 5)
+#: Names of the state entries in order (robot_localization spells them the same way).
+STATE_NAMES: tuple[str, ...] = (
+    "x", "y", "z", "roll", "pitch", "yaw", "vx", "vy", "vz",
+    "vroll", "vpitch", "vyaw", "ax", "ay", "az",
+)  # fmt: skip
+
+#: The entries each sensor of the thesis measures (ch. 6.4.2 and ch. 8): marker poses give
+#: position and orientation, Wi-Fi trilateration position only, the IMU angular velocity
+#: and (gravity removed) linear acceleration. ``h`` is a selection, so ``H`` is constant.
+MEASUREMENT_INDICES: dict[str, tuple[int, ...]] = {
+    "marker_pose": (0, 1, 2, 3, 4, 5),
+    "wifi_position": (0, 1, 2),
+    "imu": (9, 10, 11, 12, 13, 14),
+}
+
+#: robot_localization's default process noise (a rate: multiply by dt), the diagonal of
+#: ``process_noise_covariance`` in its ``ekf_template.yaml``.
+ROBOT_LOCALIZATION_PROCESS_NOISE: FloatArray = np.diag(
+    [0.05, 0.05, 0.06, 0.03, 0.03, 0.06, 0.025, 0.025, 0.04, 0.01, 0.01, 0.02, 0.01, 0.01, 0.015]
+)
+#: robot_localization's default initial estimate covariance, ``1e-9 I``.
+DEFAULT_INITIAL_COVARIANCE: FloatArray = 1e-9 * np.eye(STATE_SIZE)
+#: robot_localization raises measurement variances below this to it (``filter_base.cpp``).
+MINIMUM_MEASUREMENT_VARIANCE = 1e-9
+#: Entries robot_localization's ``two_d_mode`` fuses as zero: z, roll, pitch, vz, vroll,
+#: vpitch, az (the thesis's chapter 8 evaluates only x, y and yaw).
+TWO_D_INDICES: tuple[int, ...] = (2, 3, 4, 8, 9, 10, 14)
+#: Variance of the ``two_d_mode`` pseudo-measurement, as robot_localization uses.
+TWO_D_VARIANCE = 1e-6
+#: |cos(pitch)| below which the Euler-rate matrix is treated as singular (gimbal lock).
+PITCH_SINGULARITY_TOLERANCE = 1e-9
+
+QConvention = Literal["per_step", "rate"]
+
+# Relative tolerances for "symmetric positive semi-definite": loose enough for covariances
+# printed to a few digits or propagated a million steps, tight enough to reject a
+# non-symmetric matrix or a clearly negative eigenvalue.
+_SYMMETRY_RTOL = 1e-9
+_PSD_RTOL = 1e-9
+
+
+# --------------------------------------------------------------------------- rotations
+
+
+def wrap_angle(angle: ArrayLike) -> FloatArray:
+    """Wrap angles to the interval (-pi, pi] (robot_localization's ``angles::normalize``).
+
+    ``pi`` stays ``pi`` and ``-pi`` maps to ``pi``. Works elementwise on any shape.
+    """
+    a = np.asarray(angle, dtype=np.float64)
+    wrapped = np.pi - np.mod(np.pi - a, 2.0 * np.pi)
+    # np.mod can round to exactly 2 pi for an argument just below a multiple of 2 pi.
+    return np.where(wrapped <= -np.pi, wrapped + 2.0 * np.pi, wrapped)
+
+
+def body_to_world_rotation(rpy: ArrayLike) -> FloatArray:
+    """``R_v^w = Rz(yaw) Ry(pitch) Rx(roll)`` (REP-103), shape (..., 3, 3).
+
+    Maps body-frame vectors to the world frame: ``p_w = R p_v``. This is the matrix
+    ``R_{v,l}^w`` of eq 6.11 and ``R(alpha, beta, gamma)`` of eq 7.2. Equal to scipy's
+    ``Rotation.from_euler("xyz", [roll, pitch, yaw]).as_matrix()``.
+    """
+    rpy = np.asarray(rpy, dtype=np.float64)
+    cr, cp, cy = np.cos(rpy[..., 0]), np.cos(rpy[..., 1]), np.cos(rpy[..., 2])
+    sr, sp, sy = np.sin(rpy[..., 0]), np.sin(rpy[..., 1]), np.sin(rpy[..., 2])
+    out = np.empty((*rpy.shape[:-1], 3, 3))
+    out[..., 0, 0] = cy * cp
+    out[..., 0, 1] = cy * sp * sr - sy * cr
+    out[..., 0, 2] = cy * sp * cr + sy * sr
+    out[..., 1, 0] = sy * cp
+    out[..., 1, 1] = sy * sp * sr + cy * cr
+    out[..., 1, 2] = sy * sp * cr - cy * sr
+    out[..., 2, 0] = -sp
+    out[..., 2, 1] = cp * sr
+    out[..., 2, 2] = cp * cr
+    return out
+
+
+def _check_pitch(cos_pitch: FloatArray, name: str) -> None:
+    if np.any(np.abs(cos_pitch) < PITCH_SINGULARITY_TOLERANCE):
+        raise DegenerateGeometryError(
+            name,
+            "pitch is at +-pi/2 (|cos(pitch)| < "
+            f"{PITCH_SINGULARITY_TOLERANCE:g}): the Euler-rate matrix is singular (gimbal lock)",
+        )
+
+
+def euler_rate_matrix(rpy: ArrayLike) -> FloatArray:
+    """The Euler-rate matrix ``E`` with ``d(rpy)/dt = E(roll, pitch) omega_body``, (..., 3, 3).
+
+    This is what eq 6.11 prints as the "rotation matrix" ``R_{v,a}^w``; it is not a
+    rotation (errata)::
+
+        E = [[1, sin(r) tan(p), cos(r) tan(p)],
+             [0, cos(r),        -sin(r)      ],
+             [0, sin(r)/cos(p), cos(r)/cos(p)]]
+
+    Raises
+    ------
+    DegenerateGeometryError
+        At pitch = +-pi/2 (``|cos(pitch)| < PITCH_SINGULARITY_TOLERANCE``).
+    """
+    rpy = np.asarray(rpy, dtype=np.float64)
+    cr, sr = np.cos(rpy[..., 0]), np.sin(rpy[..., 0])
+    cp, sp = np.cos(rpy[..., 1]), np.sin(rpy[..., 1])
+    _check_pitch(cp, "rpy")
+    out = np.zeros((*rpy.shape[:-1], 3, 3))
+    out[..., 0, 0] = 1.0
+    out[..., 0, 1] = sr * sp / cp
+    out[..., 0, 2] = cr * sp / cp
+    out[..., 1, 1] = cr
+    out[..., 1, 2] = -sr
+    out[..., 2, 1] = sr / cp
+    out[..., 2, 2] = cr / cp
+    return out
+
+
+# ------------------------------------------------------------------------- validation
+
+
+def _as_state(x: ArrayLike, name: str = "x") -> FloatArray:
+    return as_array(x, name, (..., STATE_SIZE))
+
+
+def _check_psd(P: FloatArray, name: str) -> None:
+    """Raise unless every matrix of ``P`` (..., n, n) is symmetric positive semi-definite.
+
+    Symmetric within a relative ``1e-9`` of its largest entry; positive semi-definite when
+    its smallest eigenvalue is >= ``-1e-9`` times its largest magnitude. A Cholesky
+    factorization that succeeds proves definiteness cheaply; only when it fails are the
+    eigenvalues computed, to accept semi-definite matrices (zero variances).
+    """
+    if P.size == 0:
+        return
+    scale = np.max(np.abs(P), axis=(-2, -1))
+    asym = np.max(np.abs(P - np.swapaxes(P, -1, -2)), axis=(-2, -1))
+    if np.any(asym > _SYMMETRY_RTOL * scale):
+        raise InvalidArgumentError(name, "not symmetric")
+    try:
+        np.linalg.cholesky(P)
+        return
+    except np.linalg.LinAlgError:
+        pass
+    eig = np.linalg.eigvalsh(0.5 * (P + np.swapaxes(P, -1, -2)))
+    if np.any(eig[..., 0] < -_PSD_RTOL * np.max(np.abs(eig), axis=-1)):
+        raise InvalidArgumentError(
+            name, f"not positive semi-definite (smallest eigenvalue {float(np.min(eig)):.3g})"
+        )
+
+
+def _as_covariance(
+    P: ArrayLike, name: str, n: int, batch_shape: tuple[int, ...] | None = None
+) -> FloatArray:
+    arr = as_array(P, name, (..., n, n))
+    if batch_shape is not None:
+        try:
+            np.broadcast_shapes(arr.shape[:-2], batch_shape)
+        except ValueError:
+            raise ShapeError(
+                name, f"batch shape {arr.shape[:-2]} does not match the state's {batch_shape}"
+            ) from None
+    _check_psd(arr, name)
+    return arr
+
+
+def _as_dt(dt: ArrayLike) -> float:
+    return as_positive(dt, "dt", allow_zero=True)
+
+
+def _as_indices(indices: Sequence[int] | ArrayLike) -> tuple[int, ...]:
+    try:
+        arr = np.asarray(indices)
+    except (TypeError, ValueError):
+        raise InvalidArgumentError("indices", "not a sequence of integers") from None
+    if arr.ndim != 1 or arr.size == 0:
+        raise ShapeError("indices", f"expected a non-empty 1-D sequence, got shape {arr.shape}")
+    if arr.dtype == np.bool_ or not np.issubdtype(arr.dtype, np.integer):
+        if np.issubdtype(arr.dtype, np.floating) and np.all(arr == np.round(arr)):
+            arr = arr.astype(np.int64)
+        else:
+            raise InvalidArgumentError("indices", f"not integers (dtype {arr.dtype})")
+    out = tuple(int(i) for i in arr)
+    bad = [i for i in out if not 0 <= i < STATE_SIZE]
+    if bad:
+        raise InvalidArgumentError(
+            "indices", f"{bad} outside the state (valid: 0..{STATE_SIZE - 1})"
+        )
+    if len(set(out)) != len(out):
+        raise InvalidArgumentError("indices", f"repeated entries in {list(out)}")
+    return out
+
+
+# ------------------------------------------------------------------- transition (6.11)
+
+
+_TWO_PI = 2.0 * math.pi
+_IDENTITY_FLAT_ARRAY: FloatArray = np.eye(STATE_SIZE).ravel()
+
+
+def _flat_positions(entries: Sequence[tuple[int, int]]) -> NDArray[np.intp]:
+    return np.array([r * STATE_SIZE + c for r, c in entries], dtype=np.intp)
+
+
+# Flat indices into F of the entries _single_model computes, block by block.
+_SINGLE_JACOBIAN_POSITIONS = _flat_positions(
+    [(r, c) for r in range(3) for c in range(3, 6) if (r, c) != (2, 5)]
+    + [(r, c) for r in range(3) for c in range(6, 9)]
+    + [(r, c) for r in range(3) for c in range(12, 15)]
+    + [(3, 3), (3, 4), (4, 3), (5, 3), (5, 4)]
+    + [(3, 9), (3, 10), (3, 11), (4, 10), (4, 11), (5, 10), (5, 11)]
+    + [(6, 12), (7, 13), (8, 14)]
+)
+
+
+def _wrap_scalar(a: float) -> float:
+    w = math.pi - (math.pi - a) % _TWO_PI
+    return w + _TWO_PI if w <= -math.pi else w
+
+
+def _single_model(
+    x: FloatArray, dt: float, *, jacobian: bool
+) -> tuple[FloatArray, FloatArray | None]:
+    """:func:`transition` and :func:`transition_jacobian` of one filter, in scalar arithmetic.
+
+    The same equations as the batched code below, written with Python floats: for a single
+    15-state filter numpy's per-call overhead, not arithmetic, dominates, and this path is
+    several times faster. The tests check it against the batched path.
+    """
+    px, py, pz, r, p, y, vx, vy, vz, wr, wp, wy, ax, ay, az = x.tolist()
+    cr, sr, cp, sp = math.cos(r), math.sin(r), math.cos(p), math.sin(p)
+    cy, sy = math.cos(y), math.sin(y)
+    if abs(cp) < PITCH_SINGULARITY_TOLERANCE:
+        _check_pitch(np.asarray(cp), "x")
+    tp = sp / cp
+    # R = Rz(yaw) Ry(pitch) Rx(roll), row by row.
+    r00, r01, r02 = cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr
+    r10, r11, r12 = sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr
+    r20, r21, r22 = -sp, cp * sr, cp * cr
+    h = 0.5 * dt * dt
+    ux, uy, uz = vx * dt + h * ax, vy * dt + h * ay, vz * dt + h * az
+    a = sr * wp + cr * wy
+    b = cr * wp - sr * wy
+    out = np.array(
+        [
+            px + r00 * ux + r01 * uy + r02 * uz,
+            py + r10 * ux + r11 * uy + r12 * uz,
+            pz + r20 * ux + r21 * uy + r22 * uz,
+            _wrap_scalar(r + dt * (wr + tp * a)),
+            _wrap_scalar(p + dt * b),
+            _wrap_scalar(y + dt * a / cp),
+            vx + dt * ax, vy + dt * ay, vz + dt * az,
+            wr, wp, wy, ax, ay, az,
+        ]
+    )  # fmt: skip
+    if not jacobian:
+        return out, None
+    rot = (r00, r01, r02, r10, r11, r12, r20, r21, r22)
+    sec2 = 1.0 / (cp * cp)
+    # The entries of the blocks, in the order of _SINGLE_JACOBIAN_POSITIONS.
+    values = [
+        # d position / d (roll, pitch, yaw) = d(R u)/d rpy, row by row
+        (cy * sp * cr + sy * sr) * uy + (-cy * sp * sr + sy * cr) * uz,
+        -cy * sp * ux + cy * cp * sr * uy + cy * cp * cr * uz,
+        -sy * cp * ux + (-sy * sp * sr - cy * cr) * uy + (-sy * sp * cr + cy * sr) * uz,
+        (sy * sp * cr - cy * sr) * uy + (-sy * sp * sr - cy * cr) * uz,
+        -sy * sp * ux + sy * cp * sr * uy + sy * cp * cr * uz,
+        cy * cp * ux + (cy * sp * sr - sy * cr) * uy + (cy * sp * cr + sy * sr) * uz,
+        cp * cr * uy - cp * sr * uz,
+        -cp * ux - sp * sr * uy - sp * cr * uz,
+        *(dt * e for e in rot),  # d position / d v = R dt
+        *(h * e for e in rot),  # d position / d a = R dt^2 / 2
+        # d rpy / d (roll, pitch): I + dt d(E omega)/d(roll, pitch)
+        1.0 + dt * b * tp, dt * a * sec2,
+        -dt * a,
+        dt * b / cp, dt * a * sp * sec2,
+        # d rpy / d omega = E dt
+        dt, dt * sr * tp, dt * cr * tp,
+        dt * cr, -dt * sr,
+        dt * sr / cp, dt * cr / cp,
+        # d v / d a = I dt
+        dt, dt, dt,
+    ]  # fmt: skip
+    F = _IDENTITY_FLAT_ARRAY.copy()
+    F[_SINGLE_JACOBIAN_POSITIONS] = values
+    return out, F.reshape(STATE_SIZE, STATE_SIZE)
+
+
+def transition(x: ArrayLike, dt: float, *, validate: bool = True) -> FloatArray:
+    """The discrete motion model ``x_k = f(x_{k-1}, dt)`` of eq 6.11 (robot_localization).
+
+    With ``R = R_v^w(rpy)`` (:func:`body_to_world_rotation`) and ``E`` the Euler-rate matrix
+    (:func:`euler_rate_matrix`), both taken at the start of the step::
+
+        p     <- p + R (v dt + a dt^2 / 2)
+        rpy   <- wrap(rpy + E(roll, pitch) omega dt)
+        v     <- v + a dt
+        omega <- omega,  a <- a
+
+    Departure from the print: eq 6.11 writes this map as a derivative and ``R_{v,a}^w`` as a
+    rotation matrix; it is a discrete map and ``E`` is the Euler-rate matrix (errata).
+
+    Parameters
+    ----------
+    x:
+        State(s), shape (15,) or (..., 15); see the module docstring for the layout.
+    dt:
+        Step [s], finite and >= 0 (``dt = 0`` returns ``x`` with angles wrapped).
+    validate:
+        Check the arguments (shape, finite, ``dt >= 0``). Turn off only in a hot loop whose
+        inputs are already known to be valid.
+
+    Raises
+    ------
+    ShapeError, NonFiniteError, InvalidArgumentError
+        Bad ``x`` or ``dt`` (named in the error).
+    DegenerateGeometryError
+        Pitch at +-pi/2, where the Euler-rate matrix is singular.
+    """
+    if validate:
+        x = _as_state(x)
+        dt = _as_dt(dt)
+    else:
+        x = np.asarray(x, dtype=np.float64)
+    if x.ndim == 1:
+        return _single_model(x, dt, jacobian=False)[0]
+    rpy = x[..., ORIENTATION]
+    R = body_to_world_rotation(rpy)
+    E = euler_rate_matrix(rpy)
+    v, w, a = x[..., LINEAR_VELOCITY], x[..., ANGULAR_VELOCITY], x[..., LINEAR_ACCELERATION]
+    out = x.copy()
+    displacement = v * dt + 0.5 * dt * dt * a
+    out[..., POSITION] += np.einsum("...ij,...j->...i", R, displacement)
+    out[..., ORIENTATION] = wrap_angle(rpy + dt * np.einsum("...ij,...j->...i", E, w))
+    out[..., LINEAR_VELOCITY] += dt * a
+    return out
+
+
+class _JacobianBlocks(NamedTuple):
+    """The non-identity blocks of the transition Jacobian (see :func:`transition_jacobian`)."""
+
+    d_position_d_rpy: FloatArray  # (..., 3, 3)
+    rotation_dt: FloatArray  # R dt (..., 3, 3): d position / d v; half of it times dt is d/da
+    d_rpy_d_rpy: FloatArray  # I + dt d(E omega)/d(rpy) (..., 3, 3)
+    euler_rate_dt: FloatArray  # E dt (..., 3, 3): d rpy / d omega
+
+
+def _jacobian_blocks(x: FloatArray, dt: float) -> _JacobianBlocks:
+    r, p, y = x[..., 3], x[..., 4], x[..., 5]
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    _check_pitch(cp, "x")
+    u = x[..., LINEAR_VELOCITY] * dt + 0.5 * dt * dt * x[..., LINEAR_ACCELERATION]
+    ux, uy, uz = u[..., 0], u[..., 1], u[..., 2]
+    batch = x.shape[:-1]
+
+    # d(R u)/d(roll, pitch, yaw), differentiating the entries of body_to_world_rotation.
+    dp = np.empty((*batch, 3, 3))
+    dp[..., 0, 0] = (cy * sp * cr + sy * sr) * uy + (-cy * sp * sr + sy * cr) * uz
+    dp[..., 1, 0] = (sy * sp * cr - cy * sr) * uy + (-sy * sp * sr - cy * cr) * uz
+    dp[..., 2, 0] = cp * cr * uy - cp * sr * uz
+    dp[..., 0, 1] = -cy * sp * ux + cy * cp * sr * uy + cy * cp * cr * uz
+    dp[..., 1, 1] = -sy * sp * ux + sy * cp * sr * uy + sy * cp * cr * uz
+    dp[..., 2, 1] = -cp * ux - sp * sr * uy - sp * cr * uz
+    dp[..., 0, 2] = -sy * cp * ux + (-sy * sp * sr - cy * cr) * uy + (-sy * sp * cr + cy * sr) * uz
+    dp[..., 1, 2] = cy * cp * ux + (cy * sp * sr - sy * cr) * uy + (cy * sp * cr + sy * sr) * uz
+    dp[..., 2, 2] = 0.0
+
+    R = body_to_world_rotation(x[..., ORIENTATION])
+    E = euler_rate_matrix(x[..., ORIENTATION])
+
+    # d(rpy + E(r, p) omega dt)/d(roll, pitch, yaw); E does not depend on yaw.
+    wp, wy = x[..., 10], x[..., 11]
+    a = sr * wp + cr * wy  # appears in every pitch derivative
+    b = cr * wp - sr * wy  # d a / d roll
+    sec2 = 1.0 / (cp * cp)
+    da = np.zeros((*batch, 3, 3))
+    da[..., 0, 0] = 1.0 + dt * b * sp / cp
+    da[..., 0, 1] = dt * a * sec2
+    da[..., 1, 0] = -dt * a
+    da[..., 1, 1] = 1.0
+    da[..., 2, 0] = dt * b / cp
+    da[..., 2, 1] = dt * a * sp * sec2
+    da[..., 2, 2] = 1.0
+    return _JacobianBlocks(dp, R * dt, da, E * dt)
+
+
+def transition_jacobian(x: ArrayLike, dt: float, *, validate: bool = True) -> FloatArray:
+    """The exact Jacobian ``F = df/dx`` of :func:`transition` at ``x``, shape (..., 15, 15).
+
+    This is ``F(k-1|k-1)`` of eqs 6.3 and 6.6 (robot_localization's analytic
+    ``transferFunctionJacobian``). Its non-identity blocks::
+
+        dp/drpy   = d(R u)/drpy,  u = v dt + a dt^2 / 2     dp/dv = R dt    dp/da = R dt^2 / 2
+        drpy/drpy = I + dt d(E omega)/d(roll, pitch)         drpy/domega = E dt
+        dv/da     = I dt
+
+    The angle wrap has derivative 1 wherever it is differentiable and is ignored.
+
+    Raises
+    ------
+    Same as :func:`transition`.
+    """
+    if validate:
+        x = _as_state(x)
+        dt = _as_dt(dt)
+    else:
+        x = np.asarray(x, dtype=np.float64)
+    if x.ndim == 1:
+        F1 = _single_model(x, dt, jacobian=True)[1]
+        assert F1 is not None
+        return F1
+    blocks = _jacobian_blocks(x, dt)
+    F = np.zeros((*x.shape[:-1], STATE_SIZE, STATE_SIZE))
+    F[..., range(STATE_SIZE), range(STATE_SIZE)] = 1.0
+    F[..., POSITION, ORIENTATION] = blocks.d_position_d_rpy
+    F[..., POSITION, LINEAR_VELOCITY] = blocks.rotation_dt
+    F[..., POSITION, LINEAR_ACCELERATION] = 0.5 * dt * blocks.rotation_dt
+    F[..., ORIENTATION, ORIENTATION] = blocks.d_rpy_d_rpy
+    F[..., ORIENTATION, ANGULAR_VELOCITY] = blocks.euler_rate_dt
+    F[..., LINEAR_VELOCITY, LINEAR_ACCELERATION] = dt * np.eye(3)
+    return F
+
+
+# ----------------------------------------------------------------------- predict (6.5-6.6)
+
+
+def _symmetrize(P: FloatArray) -> FloatArray:
+    return 0.5 * (P + np.swapaxes(P, -1, -2))
+
+
+def predict(
+    x: ArrayLike,
+    P: ArrayLike,
+    dt: float,
+    Q: ArrayLike,
+    *,
+    q_convention: QConvention,
+    validate: bool = True,
+) -> tuple[FloatArray, FloatArray]:
+    """The EKF prediction of eqs 6.5-6.6: ``x <- f(x, dt)``, ``P <- F P F^T + Q_k``.
+
+    ``F`` is :func:`transition_jacobian` at the *a-posteriori* state ``x(k-1|k-1)``.
+
+    Parameters
+    ----------
+    x, P:
+        State(s) (..., 15) and covariance(s) (..., 15, 15), symmetric positive
+        semi-definite.
+    dt:
+        Step [s], finite and >= 0.
+    Q:
+        Process noise, (15, 15) or (..., 15, 15), symmetric positive semi-definite.
+    q_convention:
+        ``"per_step"``: ``Q_k = Q`` whatever ``dt`` (thesis eq 6.6);
+        ``"rate"``: ``Q_k = dt * Q`` (robot_localization's ``predict``, Q is a rate in
+        [unit^2 / s]). No default: the two differ by a factor ``dt``, so the caller must
+        say which one its ``Q`` means.
+    validate:
+        Check every argument (shapes, finiteness, symmetry and positive
+        semi-definiteness). Turn off only in a hot loop whose inputs are known valid.
+
+    Returns
+    -------
+    x, P:
+        The a-priori state ``x(k|k-1)`` (angles wrapped) and covariance ``P(k|k-1)``,
+        symmetrized (``(P + P^T)/2``) so that round-off never makes it asymmetric.
+    """
+    if q_convention not in ("per_step", "rate"):
+        raise InvalidArgumentError(
+            "q_convention", f"must be 'per_step' or 'rate', got {q_convention!r}"
+        )
+    if validate:
+        x = _as_state(x)
+        dt = _as_dt(dt)
+        P = _as_covariance(P, "P", STATE_SIZE, x.shape[:-1])
+        Q = _as_covariance(Q, "Q", STATE_SIZE, x.shape[:-1])
+    else:
+        x, P, Q = (np.asarray(a, dtype=np.float64) for a in (x, P, Q))
+    if x.ndim == 1:
+        x_pred, F = _single_model(x, dt, jacobian=True)
+        assert F is not None
+    else:
+        F = transition_jacobian(x, dt, validate=False)
+        x_pred = transition(x, dt, validate=False)
+    Q_k = Q if q_convention == "per_step" else dt * Q
+    FP = F @ P
+    FPFt = FP @ np.swapaxes(F, -1, -2)
+    # (FPF^T + (FPF^T)^T) / 2 + Q_k, reusing FP's memory (large batches are memory-bound).
+    P_pred = np.add(FPFt, np.swapaxes(FPFt, -1, -2), out=FP if FP.shape == FPFt.shape else None)
+    P_pred *= 0.5
+    P_pred += Q_k
+    return x_pred, P_pred
+
+
+# ------------------------------------------------------------------------ update (6.7-6.9)
+
+
+class UpdateResult(NamedTuple):
+    """What :func:`update` returns; batched fields have the batch shape of the state.
+
+    Attributes
+    ----------
+    x, P:
+        A-posteriori state ``x(k|k)`` (..., 15) and covariance ``P(k|k)`` (..., 15, 15);
+        equal to the inputs where the measurement was rejected by the gate.
+    innovation:
+        ``nu = z - h(x(k|k-1))`` (..., m), angle entries wrapped to (-pi, pi].
+    S:
+        Innovation covariance ``H P H^T + R`` (..., m, m).
+    nis:
+        Normalized innovation squared ``nu^T S^-1 nu`` (...,): chi-square with m degrees of
+        freedom when the filter is consistent; its square root is the Mahalanobis distance.
+    accepted:
+        Whether the measurement passed the gate (...,) (always true without a gate).
+    """
+
+    x: FloatArray
+    P: FloatArray
+    innovation: FloatArray
+    S: FloatArray
+    nis: FloatArray
+    accepted: NDArray[np.bool_]
+
+
+def _cholesky(S: FloatArray) -> FloatArray:
+    try:
+        return np.asarray(np.linalg.cholesky(S), dtype=np.float64)
+    except np.linalg.LinAlgError:
+        raise DegenerateGeometryError(
+            "R",
+            "the innovation covariance H P H^T + R is not positive definite: "
+            "the measurement cannot be weighed",
+        ) from None
+
+
+def _spd_inverse(S: FloatArray) -> FloatArray:
+    """``S^-1`` for symmetric positive-definite ``S`` (..., m, m), by Cholesky ``S = C C^T``.
+
+    ``S^-1 = C^-T C^-1``, with ``C^-1`` by forward substitution vectorized over the batch:
+    for the small m of a measurement and thousands of filters this is several times faster
+    than one LAPACK call per filter (``numpy.linalg.inv``/``solve`` loop over the batch).
+
+    Raises
+    ------
+    DegenerateGeometryError
+        ``S`` is not positive definite (``R`` named: it is what the caller controls).
+    """
+    chol = _cholesky(S)
+    m = S.shape[-1]
+    c = np.moveaxis(chol, (-2, -1), (0, 1))  # c[i][j] is the batch of C_ij
+    inv_diag = [1.0 / c[i, i] for i in range(m)]
+    ci = np.zeros_like(c)  # C^-1, lower triangular
+    for j in range(m):
+        ci[j, j] = inv_diag[j]
+        for i in range(j + 1, m):
+            acc = c[i, j] * ci[j, j]
+            for k in range(j + 1, i):
+                acc = acc + c[i, k] * ci[k, j]
+            ci[i, j] = -acc * inv_diag[i]
+    inv_c = np.moveaxis(ci, (0, 1), (-2, -1))
+    return np.asarray(np.swapaxes(inv_c, -1, -2) @ inv_c, dtype=np.float64)
+
+
+def update(
+    x: ArrayLike,
+    P: ArrayLike,
+    z: ArrayLike,
+    R: ArrayLike,
+    indices: Sequence[int],
+    *,
+    gate: float | None = None,
+    validate: bool = True,
+) -> UpdateResult:
+    """The EKF correction of eqs 6.7-6.9 in Joseph form, for a measurement of a state subset.
+
+    ``h(x) = x[indices]`` (every sensor of the thesis measures state entries directly:
+    marker poses, Wi-Fi positions, IMU rates and accelerations; see
+    :data:`MEASUREMENT_INDICES`), so ``H`` is the selection matrix and the same at every
+    state. With ``x, P`` the a-priori ``x(k|k-1), P(k|k-1)``::
+
+        nu = z - H x                   (6.7, angle entries wrapped to (-pi, pi])
+        S  = H P H^T + R
+        L  = P H^T S^-1                (6.9, n x m)
+        x  <- x + L nu                 (6.7, angles wrapped)
+        P  <- (I - L H) P (I - L H)^T + L R L^T     (6.8, Joseph form)
+
+    Departures from the print (errata): 6.7 evaluates ``H`` at ``x(k-1|k-1)``; it is
+    ``x(k|k-1)``. 6.9's ``L`` is n x m, not n x n. Angles in the innovation are wrapped.
+
+    Parameters
+    ----------
+    x, P:
+        A-priori state(s) (..., 15) and covariance(s) (..., 15, 15).
+    z:
+        Measurement (..., m) of the entries ``indices``, finite. NaN is rejected here;
+        :class:`Filter` drops NaN entries first, as robot_localization does.
+    R:
+        Measurement covariance (m, m) or (..., m, m), symmetric positive semi-definite
+        with ``H P H^T + R`` positive definite.
+    indices:
+        The m distinct state indices measured, in the order of ``z``.
+    gate:
+        Mahalanobis-distance threshold: a measurement with ``nu^T S^-1 nu >= gate^2`` is
+        rejected and leaves ``x, P`` unchanged (robot_localization's
+        ``*_rejection_threshold``). ``None`` accepts everything.
+    validate:
+        Check every argument. Turn off only in a hot loop whose inputs are known valid.
+
+    Raises
+    ------
+    ShapeError, NonFiniteError, InvalidArgumentError
+        Bad argument (named in the error), including indices outside the state.
+    DegenerateGeometryError
+        ``H P H^T + R`` is singular (``R`` named).
+    """
+    if validate:
+        idx = _as_indices(indices)
+        m = len(idx)
+        x = _as_state(x)
+        P = _as_covariance(P, "P", STATE_SIZE, x.shape[:-1])
+        z = as_array(z, "z", (..., m))
+        try:
+            np.broadcast_shapes(z.shape[:-1], x.shape[:-1])
+        except ValueError:
+            raise ShapeError(
+                "z", f"batch shape {z.shape[:-1]} does not match the state's {x.shape[:-1]}"
+            ) from None
+        R = _as_covariance(R, "R", m, x.shape[:-1])
+        if gate is not None:
+            gate = as_positive(gate, "gate")
+    else:
+        idx = tuple(indices)
+        m = len(idx)
+        x, P, z, R = (np.asarray(a, dtype=np.float64) for a in (x, P, z, R))
+    batch = np.broadcast_shapes(x.shape[:-1], P.shape[:-2], z.shape[:-1], R.shape[:-2])
+    if x.shape[:-1] != batch:
+        x = np.broadcast_to(x, (*batch, STATE_SIZE))
+    if P.shape[:-2] != batch:
+        P = np.broadcast_to(P, (*batch, STATE_SIZE, STATE_SIZE))
+    ix = np.asarray(idx)
+
+    innovation = z - x[..., ix]
+    angle_cols = [j for j, i in enumerate(idx) if i in ANGLE_INDICES]
+    if angle_cols:
+        innovation[..., angle_cols] = wrap_angle(innovation[..., angle_cols])
+    HP = P[..., ix, :]  # H P: rows ix of P, (..., m, 15)
+    S = HP[..., ix] + R  # H P H^T + R (a selection of symmetric P is exactly symmetric)
+    if x.ndim == 1:
+        # One LAPACK solve gives S^-1 H P (the transposed gain) and S^-1 nu. With P and R
+        # positive semi-definite, S is too, so a successful solve means S is definite.
+        try:
+            sol = np.linalg.solve(S, np.concatenate([HP, innovation[:, None]], axis=1))
+        except np.linalg.LinAlgError:
+            _cholesky(S)  # raises the typed error
+            raise
+        Lt, S_inv_nu = sol[:, :STATE_SIZE], sol[:, STATE_SIZE]
+    else:
+        S_inv = _spd_inverse(S)
+        Lt = S_inv @ HP  # L^T = S^-1 H P, since S and P are symmetric
+        S_inv_nu = (S_inv @ innovation[..., None])[..., 0]
+    L = np.ascontiguousarray(np.swapaxes(Lt, -1, -2))  # L = P H^T S^-1, (..., 15, m)
+    nis = np.sum(innovation * S_inv_nu, axis=-1)
+
+    x_new = x + (L @ innovation[..., None])[..., 0]
+    x_new[..., ORIENTATION] = wrap_angle(x_new[..., ORIENTATION])
+    # Joseph form with A = I - L H: A P A^T = (P - L H P) - (P - L H P) H^T L^T, where
+    # H P is rows ix of P and (.) H^T is columns ix: selections instead of dense products.
+    # In-place steps keep a large batch to three full-size temporaries.
+    AP = L @ HP
+    np.subtract(P, AP, out=AP)
+    APAt = AP[..., :, ix] @ Lt
+    np.subtract(AP, APAt, out=AP)
+    AP += (L @ R) @ Lt  # + L R L^T
+    P_new = np.add(AP, np.swapaxes(AP, -1, -2), out=APAt)
+    P_new *= 0.5
+
+    accepted = np.ones(batch, dtype=bool) if gate is None else nis < gate * gate
+    if gate is not None and not accepted.all():
+        x_new = np.where(accepted[..., None], x_new, x)
+        P_new = np.where(accepted[..., None, None], P_new, P)
+    return UpdateResult(x_new, P_new, innovation, S, nis, accepted)
+
+
+# ------------------------------------------------------------- initialization, 2D mode
+
+
+def initialize_from_measurement(
+    x: ArrayLike, P: ArrayLike, z: ArrayLike, R: ArrayLike, indices: Sequence[int]
+) -> tuple[FloatArray, FloatArray]:
+    """Copy a measurement into the state and covariance, as robot_localization does first.
+
+    ``x[indices] = z`` (angles wrapped), ``P[indices, indices] = R`` and the
+    cross-covariances between measured and unmeasured entries are set to zero (so ``P``
+    stays positive semi-definite); unmeasured entries keep their values. Single filter or
+    batch, like :func:`update`.
+    """
+    idx = _as_indices(indices)
+    x = _as_state(x)
+    P = _as_covariance(P, "P", STATE_SIZE, x.shape[:-1])
+    z = as_array(z, "z", (..., len(idx)))
+    R = _as_covariance(R, "R", len(idx), x.shape[:-1])
+    batch = np.broadcast_shapes(x.shape[:-1], P.shape[:-2], z.shape[:-1], R.shape[:-2])
+    x_new = np.broadcast_to(x, (*batch, STATE_SIZE)).copy()
+    P_new = np.broadcast_to(P, (*batch, STATE_SIZE, STATE_SIZE)).copy()
+    ix = np.asarray(idx)
+    x_new[..., ix] = z
+    x_new[..., ORIENTATION] = wrap_angle(x_new[..., ORIENTATION])
+    P_new[..., ix, :] = 0.0
+    P_new[..., :, ix] = 0.0
+    P_new[..., ix[:, None], ix[None, :]] = R
+    return x_new, P_new
+
+
+def two_d_pseudo_measurement() -> tuple[FloatArray, FloatArray, tuple[int, ...]]:
+    """robot_localization's ``two_d_mode`` measurement: ``(z, R, indices)``.
+
+    Zeros for z, roll, pitch, vz, vroll, vpitch, az (:data:`TWO_D_INDICES`) with variance
+    :data:`TWO_D_VARIANCE` each, fused with every measurement so the filter stays planar
+    (thesis ch. 8 evaluates x, y, yaw only).
+    """
+    m = len(TWO_D_INDICES)
+    return np.zeros(m), TWO_D_VARIANCE * np.eye(m), TWO_D_INDICES
+
+
+# --------------------------------------------------------------------- filter over time
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """One timestamped measurement of state entries, for :class:`Filter`.
+
+    Attributes
+    ----------
+    time:
+        Time stamp [s].
+    z:
+        Values (m,) of the state entries ``indices``, in SI units; NaN entries are dropped.
+    R:
+        Covariance (m, m), symmetric positive semi-definite.
+    indices:
+        The measured state indices (:data:`MEASUREMENT_INDICES` has the thesis's sensors).
+    kind:
+        A label kept in the estimate history (``"marker_pose"``, ``"wifi_position"``,
+        ``"imu"`` or anything else).
+    """
+
+    time: float
+    z: tuple[float, ...]
+    R: tuple[tuple[float, ...], ...]
+    indices: tuple[int, ...]
+    kind: str = "custom"
+
+    @classmethod
+    def of_kind(cls, kind: str, time: float, z: ArrayLike, R: ArrayLike) -> Measurement:
+        """A measurement of one of the thesis's sensors (:data:`MEASUREMENT_INDICES`).
+
+        ``"marker_pose"``: z = (x, y, z, roll, pitch, yaw) from the markers (ch. 4);
+        ``"wifi_position"``: z = (x, y, z) from trilateration (ch. 5);
+        ``"imu"``: z = (vroll, vpitch, vyaw, ax, ay, az), body frame, gravity removed
+        (:func:`reference.imu.remove_gravity`).
+        """
+        if kind not in MEASUREMENT_INDICES:
+            raise InvalidArgumentError(
+                "kind", f"unknown measurement kind {kind!r}; known: {sorted(MEASUREMENT_INDICES)}"
+            )
+        return cls.create(time, z, R, MEASUREMENT_INDICES[kind], kind=kind)
+
+    @classmethod
+    def create(
+        cls,
+        time: float,
+        z: ArrayLike,
+        R: ArrayLike,
+        indices: Sequence[int],
+        *,
+        kind: str = "custom",
+    ) -> Measurement:
+        """Validate and build a measurement (NaN allowed in ``z``; it is dropped later)."""
+        t = float(as_array(time, "time", ()))
+        idx = _as_indices(indices)
+        zz = as_array(z, "z", (len(idx),), finite=False)
+        if np.any(np.isinf(zz)):
+            raise NonFiniteError("z", "contains infinity (NaN entries are dropped, inf is not)")
+        RR = as_array(R, "R", (len(idx), len(idx)), finite=False)
+        finite = np.isfinite(zz)
+        # Only the rows/columns of finite entries are fused, so only they must be valid.
+        _check_finite_psd(RR[np.ix_(finite, finite)], "R")
+        return cls(
+            t, tuple(float(v) for v in zz), tuple(tuple(map(float, r)) for r in RR), idx, kind
+        )
+
+
+def _check_finite_psd(R: FloatArray, name: str) -> None:
+    if not np.all(np.isfinite(R)):
+        raise NonFiniteError(name, "contains NaN or infinity for a finite measurement entry")
+    _check_psd(R, name)
+
+
+@dataclass(frozen=True)
+class EstimateRecord:
+    """One entry of :attr:`Filter.history`: the estimate after a measurement.
+
+    ``settled`` is false during the settling time after the first measurement (the thesis
+    starts its statistics after the EKF's 2-3 s initialization, ch. 8.1.1).
+    """
+
+    time: float
+    x: FloatArray
+    P: FloatArray
+    kind: str
+    accepted: bool
+    nis: float
+    settled: bool
+
+
+@dataclass
+class Filter:
+    """The 15-state EKF over time: feed timestamped measurements, read the estimate history.
+
+    Each :meth:`process` predicts from the filter time to the measurement's time
+    (:func:`predict`) and fuses it (:func:`update`), like robot_localization's
+    ``ekf_localization_node`` without its history smoothing. Measurements may be of several
+    kinds (:class:`Measurement`).
+
+    Choices, all documented departures or thesis choices:
+
+    - **Time order.** A measurement older than the filter time by more than
+      ``time_tolerance`` raises :class:`~reference.errors.InvalidArgumentError` naming
+      ``measurement.time``; one older by at most the tolerance is fused at the filter time
+      (``dt = 0``).
+    - **NaN entries** of ``z`` are dropped per entry (robot_localization); a measurement
+      with no finite entry is recorded as not accepted.
+    - **Variance floor.** Measurement variances below
+      :data:`MINIMUM_MEASUREMENT_VARIANCE` are raised to it (robot_localization).
+    - **Initialization.** With ``initialize_from_first_measurement`` the first measurement
+      is copied into the state and covariance (:func:`initialize_from_measurement`) as
+      robot_localization does, instead of being fused into ``x0, P0``. The thesis's
+      "initialization time of about 2-3 s" (ch. 8.1.1) is ``settling_time``: estimates
+      within it are flagged ``settled=False`` in the history and left out of
+      :meth:`settled_history`.
+    - **2D mode** (``two_d_mode``): every measurement is fused together with
+      :func:`two_d_pseudo_measurement` (z, roll, pitch, vz, vroll, vpitch, az = 0 with
+      variance 1e-6), replacing any of those entries the measurement itself carries.
+    """
+
+    x0: ArrayLike
+    P0: ArrayLike
+    Q: ArrayLike
+    q_convention: QConvention
+    t0: float | None = None
+    two_d_mode: bool = False
+    initialize_from_first_measurement: bool = False
+    gate: float | None = None
+    settling_time: float = 0.0
+    time_tolerance: float = 0.0
+    x: FloatArray = field(init=False)
+    P: FloatArray = field(init=False)
+    time: float | None = field(init=False)
+    history: list[EstimateRecord] = field(init=False, default_factory=list)
+    _first_time: float | None = field(init=False, default=None)
+    _initialized: bool = field(init=False, default=True)
+
+    def __post_init__(self) -> None:
+        self.x = _as_state(self.x0, "x0")
+        if self.x.shape != (STATE_SIZE,):
+            raise ShapeError("x0", f"expected shape (15,), got {self.x.shape}")
+        self.x = self.x.copy()
+        self.x[ORIENTATION] = wrap_angle(self.x[ORIENTATION])
+        self.P = _as_covariance(self.P0, "P0", STATE_SIZE)
+        if self.P.shape != (STATE_SIZE, STATE_SIZE):
+            raise ShapeError("P0", f"expected shape (15, 15), got {self.P.shape}")
+        self.Q = _as_covariance(self.Q, "Q", STATE_SIZE)
+        if np.shape(self.Q) != (STATE_SIZE, STATE_SIZE):
+            raise ShapeError("Q", f"expected shape (15, 15), got {np.shape(self.Q)}")
+        if self.q_convention not in ("per_step", "rate"):
+            raise InvalidArgumentError(
+                "q_convention", f"must be 'per_step' or 'rate', got {self.q_convention!r}"
+            )
+        if self.gate is not None:
+            self.gate = as_positive(self.gate, "gate")
+        self.settling_time = as_positive(self.settling_time, "settling_time", allow_zero=True)
+        self.time_tolerance = as_positive(self.time_tolerance, "time_tolerance", allow_zero=True)
+        self.time = None if self.t0 is None else float(as_array(self.t0, "t0", ()))
+        self._initialized = not self.initialize_from_first_measurement
+
+    def _prepare(self, m: Measurement) -> tuple[FloatArray, FloatArray, tuple[int, ...]]:
+        z = np.asarray(m.z, dtype=np.float64)
+        R = np.asarray(m.R, dtype=np.float64)
+        keep = np.isfinite(z)
+        z, R = z[keep], R[np.ix_(keep, keep)]
+        idx = tuple(i for i, k in zip(m.indices, keep, strict=True) if k)
+        if idx:
+            d = np.arange(len(idx))
+            R = R.copy()
+            R[d, d] = np.maximum(R[d, d], MINIMUM_MEASUREMENT_VARIANCE)
+        if self.two_d_mode:
+            z2, R2, idx2 = two_d_pseudo_measurement()
+            own = [j for j, i in enumerate(idx) if i not in idx2]
+            z = np.concatenate([z[own], z2])
+            R = np.block(
+                [
+                    [R[np.ix_(own, own)], np.zeros((len(own), len(idx2)))],
+                    [np.zeros((len(idx2), len(own))), R2],
+                ]
+            )
+            idx = tuple(idx[j] for j in own) + idx2
+        return z, R, idx
+
+    def process(self, measurement: Measurement) -> EstimateRecord:
+        """Predict to ``measurement.time``, fuse the measurement, append and return the record.
+
+        Raises
+        ------
+        InvalidArgumentError
+            ``measurement.time`` is older than the filter time by more than
+            ``time_tolerance`` (out of order), or ``measurement`` is not a
+            :class:`Measurement`.
+        """
+        if not isinstance(measurement, Measurement):
+            raise InvalidArgumentError(
+                "measurement", f"expected a Measurement, got {type(measurement).__name__}"
+            )
+        t = measurement.time
+        if self.time is None:
+            self.time = t
+        dt = t - self.time
+        if dt < 0:
+            if -dt > self.time_tolerance:
+                raise InvalidArgumentError(
+                    "measurement.time",
+                    f"out of order: {t!r} s is {-dt:.6g} s older than the filter time "
+                    f"{self.time!r} s (tolerance {self.time_tolerance:g} s)",
+                )
+            dt = 0.0  # within tolerance: fused at the filter time
+        if self._first_time is None:
+            self._first_time = t
+        z, R, idx = self._prepare(measurement)
+        accepted, nis = False, float("nan")
+        if idx and not self._initialized:
+            self.x, self.P = initialize_from_measurement(self.x, self.P, z, R, idx)
+            self._initialized = True
+            self.time = max(self.time, t)
+            accepted, nis = True, 0.0
+        else:
+            if dt > 0:
+                self.x, self.P = predict(
+                    self.x, self.P, dt, self.Q, q_convention=self.q_convention, validate=False
+                )
+                self.time = t
+            if idx:
+                res = update(self.x, self.P, z, R, idx, gate=self.gate, validate=False)
+                self.x, self.P = res.x, res.P
+                accepted, nis = bool(res.accepted), float(res.nis)
+        record = EstimateRecord(
+            time=self.time,
+            x=self.x.copy(),
+            P=self.P.copy(),
+            kind=measurement.kind,
+            accepted=accepted,
+            nis=nis,
+            settled=self.time - self._first_time >= self.settling_time,
+        )
+        self.history.append(record)
+        return record
+
+    def run(self, measurements: Iterable[Measurement]) -> list[EstimateRecord]:
+        """Process a stream of measurements in order; return the records it added."""
+        return [self.process(m) for m in measurements]
+
+    def settled_history(self) -> list[EstimateRecord]:
+        """The records after the settling time (what the thesis's statistics use)."""
+        return [r for r in self.history if r.settled]
+
+    def predict_to(self, time: float) -> tuple[FloatArray, FloatArray]:
+        """The prediction at ``time`` (>= filter time) without changing the filter."""
+        if self.time is None:
+            return self.x.copy(), self.P.copy()
+        dt = float(as_array(time, "time", ())) - self.time
+        if dt < 0:
+            raise InvalidArgumentError("time", f"{time!r} s is before the filter time")
+        return predict(self.x, self.P, dt, self.Q, q_convention=self.q_convention)
