@@ -1,0 +1,153 @@
+"""Filter consistency over Monte Carlo runs: NEES, NIS and their chi-square bounds.
+
+A Kalman filter is consistent when its errors match its covariance (Bar-Shalom, Li and
+Kirubarajan, *Estimation with Applications to Tracking and Navigation*, 2001, sec. 5.4):
+
+- NEES ``eps = e^T P^-1 e`` with ``e = x_true - x_hat`` is chi-square with n degrees of
+  freedom (n = state size);
+- NIS ``nu^T S^-1 nu`` (:attr:`reference.ekf.UpdateResult.nis`) is chi-square with m
+  (measurement size).
+
+Averaged over N independent runs at one time step, ``N * mean`` is chi-square with ``N n``
+degrees of freedom, so the two-sided ``1 - alpha`` interval of the mean is
+``chi2.ppf([alpha/2, 1 - alpha/2], N n) / N`` (:func:`chi_square_bounds`). These are the
+checks the thesis never made (ch. 8 reports only error statistics) and that any
+implementation of its EKF can be held to on data where its model is true.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy import stats
+
+from reference.ekf import ANGLE_INDICES, STATE_SIZE, wrap_angle
+from reference.errors import DegenerateGeometryError, InvalidArgumentError, ShapeError
+from reference.validation import as_array, as_positive
+
+__all__ = [
+    "average_nees",
+    "chi_square_bounds",
+    "fraction_inside",
+    "nees",
+    "nis",
+]
+
+FloatArray = NDArray[np.float64]
+
+
+def _cholesky(P: FloatArray, name: str) -> FloatArray:
+    try:
+        return np.asarray(np.linalg.cholesky(P), dtype=np.float64)
+    except np.linalg.LinAlgError:
+        raise DegenerateGeometryError(
+            name, "not positive definite: the normalized error is undefined"
+        ) from None
+
+
+def _normalized_square(e: FloatArray, P: FloatArray, name: str) -> FloatArray:
+    chol = _cholesky(P, name)
+    # e^T P^-1 e = |C^-1 e|^2 with P = C C^T.
+    y = np.linalg.solve(chol, e[..., None])[..., 0]
+    return np.asarray(np.sum(y * y, axis=-1), dtype=np.float64)
+
+
+def nees(
+    x_true: ArrayLike,
+    x_estimate: ArrayLike,
+    P: ArrayLike,
+    *,
+    angle_indices: Sequence[int] | None = None,
+) -> FloatArray:
+    """Normalized estimation error squared ``e^T P^-1 e`` per filter, shape (...).
+
+    ``x_true`` and ``x_estimate`` are (..., n), ``P`` (..., n, n) positive definite. The
+    error's angle entries are wrapped to (-pi, pi]; by default these are
+    :data:`reference.ekf.ANGLE_INDICES` when n = 15, none otherwise.
+
+    Raises
+    ------
+    ShapeError
+        Inconsistent shapes.
+    DegenerateGeometryError
+        ``P`` not positive definite.
+    """
+    xt = as_array(x_true, "x_true", (..., None))
+    n = xt.shape[-1]
+    xe = as_array(x_estimate, "x_estimate", (..., n))
+    cov = as_array(P, "P", (..., n, n))
+    if angle_indices is None:
+        angle_indices = ANGLE_INDICES if n == STATE_SIZE else ()
+    bad = [i for i in angle_indices if not 0 <= i < n]
+    if bad:
+        raise InvalidArgumentError("angle_indices", f"{bad} outside 0..{n - 1}")
+    try:
+        e = np.broadcast_to(xt - xe, np.broadcast_shapes(xt.shape, xe.shape)).copy()
+    except ValueError:
+        raise ShapeError(
+            "x_estimate", f"shape {xe.shape} does not match x_true {xt.shape}"
+        ) from None
+    if angle_indices:
+        cols = list(angle_indices)
+        e[..., cols] = wrap_angle(e[..., cols])
+    return _normalized_square(e, cov, "P")
+
+
+def nis(innovation: ArrayLike, S: ArrayLike) -> FloatArray:
+    """Normalized innovation squared ``nu^T S^-1 nu``, shape (...).
+
+    ``innovation`` (..., m) already wrapped (as :func:`reference.ekf.update` returns it),
+    ``S`` (..., m, m) positive definite.
+    """
+    nu = as_array(innovation, "innovation", (..., None))
+    m = nu.shape[-1]
+    cov = as_array(S, "S", (..., m, m))
+    return _normalized_square(nu, cov, "S")
+
+
+def chi_square_bounds(dof: int, runs: int = 1, confidence: float = 0.95) -> tuple[float, float]:
+    """Two-sided bounds of the mean of ``runs`` independent chi-square(``dof``) values.
+
+    ``chi2.ppf([alpha/2, 1 - alpha/2], runs * dof) / runs`` with ``alpha = 1 - confidence``
+    (Bar-Shalom et al. 2001, eq 5.4.2-8). For one run it is the interval of a single
+    NEES or NIS value.
+    """
+    if int(dof) != dof or dof < 1:
+        raise InvalidArgumentError("dof", f"must be a positive integer, got {dof!r}")
+    if int(runs) != runs or runs < 1:
+        raise InvalidArgumentError("runs", f"must be a positive integer, got {runs!r}")
+    c = as_positive(confidence, "confidence")
+    if c >= 1.0:
+        raise InvalidArgumentError("confidence", f"must be in (0, 1), got {confidence!r}")
+    alpha = 1.0 - c
+    k = int(runs) * int(dof)
+    lo, hi = stats.chi2.ppf([alpha / 2.0, 1.0 - alpha / 2.0], k) / int(runs)
+    return float(lo), float(hi)
+
+
+def average_nees(
+    x_true: ArrayLike,
+    x_estimate: ArrayLike,
+    P: ArrayLike,
+    *,
+    angle_indices: Sequence[int] | None = None,
+) -> FloatArray:
+    """NEES averaged over Monte Carlo runs: inputs (runs, steps, n), result (steps,)."""
+    eps = nees(x_true, x_estimate, P, angle_indices=angle_indices)
+    if eps.ndim != 2:
+        raise ShapeError("x_true", f"expected (runs, steps, n), got {np.shape(x_true)}")
+    return np.asarray(eps.mean(axis=0), dtype=np.float64)
+
+
+def fraction_inside(values: ArrayLike, bounds: tuple[float, float]) -> float:
+    """Fraction of ``values`` inside the closed interval ``bounds`` (a consistent filter's
+    per-step average NEES falls inside its 95% bounds about 95% of the time)."""
+    v = as_array(values, "values")
+    lo, hi = bounds
+    if not lo <= hi:
+        raise InvalidArgumentError("bounds", f"lower {lo!r} above upper {hi!r}")
+    if v.size == 0:
+        raise ShapeError("values", "empty")
+    return float(np.mean((v >= lo) & (v <= hi)))

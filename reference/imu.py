@@ -1,0 +1,270 @@
+"""The IMU measurement model of thesis section 7.3.2 (eqs 7.2-7.3), in a z-up world.
+
+Accelerometer (eq 7.2, sign corrected) and gyroscope (eq 7.3)::
+
+    a_IMU = R^T (p_ddot + g e3) + b_a + eta_a
+    w_IMU = omega + b_w + eta_w
+
+with ``R = R_v^w = Rz(yaw) Ry(pitch) Rx(roll)`` the body-to-world rotation (REP-103: world
+x east / y north / z up, body x forward / y left / z up), ``p_ddot`` the world-frame
+acceleration of the IMU [m/s^2], ``omega`` the body-frame angular velocity [rad/s], ``g``
+the magnitude of gravity, ``e3 = (0, 0, 1)``, ``b`` biases and ``eta`` white Gaussian noise.
+
+Departure from the print (errata): eq 7.2 writes ``p_ddot - g e3``, right only when e3
+points down (NED). In the REP-103 z-up world the accelerometer measures the specific force,
+so at rest it reads ``+g`` on the upward axis (REP-145): ``R^T (p_ddot + g e3)``.
+
+The IMU sits at the vehicle origin with its axes along the vehicle's (section 7.3.2,
+``fixtures/thesis/sensors.json``), so no lever arm or mounting rotation appears here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from reference.ekf import body_to_world_rotation, wrap_angle
+from reference.errors import InvalidArgumentError, ShapeError
+from reference.validation import as_array, as_positive
+
+__all__ = [
+    "STANDARD_GRAVITY",
+    "ImuModel",
+    "ImuReadings",
+    "body_rates_from_euler_rates",
+    "imu_from_trajectory",
+    "imu_measurement",
+    "remove_gravity",
+    "simulate_imu",
+    "specific_force",
+]
+
+FloatArray = NDArray[np.float64]
+
+#: Standard gravity [m/s^2] (CGPM 1901). Gazebo's default world uses 9.8; pass ``gravity``
+#: to match a simulator.
+STANDARD_GRAVITY = 9.80665
+
+
+class ImuReadings(NamedTuple):
+    """IMU output: ``accelerometer`` (..., 3) [m/s^2] and ``gyroscope`` (..., 3) [rad/s]."""
+
+    accelerometer: FloatArray
+    gyroscope: FloatArray
+
+
+def _vec3(value: ArrayLike, name: str) -> FloatArray:
+    return as_array(value, name, (..., 3))
+
+
+def specific_force(
+    rpy: ArrayLike, acceleration_world: ArrayLike, *, gravity: float = STANDARD_GRAVITY
+) -> FloatArray:
+    """Noise-free accelerometer reading ``R^T (p_ddot + g e3)`` (eq 7.2, z-up sign), (..., 3).
+
+    Parameters
+    ----------
+    rpy:
+        Roll, pitch, yaw [rad] (..., 3) of the body in the world (REP-103).
+    acceleration_world:
+        World-frame acceleration ``p_ddot`` [m/s^2] (..., 3).
+    gravity:
+        Magnitude of gravity [m/s^2], > 0.
+
+    Returns
+    -------
+    The specific force in the body frame: at rest and level, ``(0, 0, +g)``.
+    """
+    rpy = _vec3(rpy, "rpy")
+    acc = _vec3(acceleration_world, "acceleration_world")
+    g = as_positive(gravity, "gravity")
+    R = body_to_world_rotation(rpy)
+    f_world = acc + np.array([0.0, 0.0, g])
+    return np.einsum("...ji,...j->...i", R, f_world)  # R^T f
+
+
+def imu_measurement(
+    rpy: ArrayLike,
+    acceleration_world: ArrayLike,
+    angular_velocity: ArrayLike,
+    *,
+    accelerometer_bias: ArrayLike = (0.0, 0.0, 0.0),
+    gyroscope_bias: ArrayLike = (0.0, 0.0, 0.0),
+    gravity: float = STANDARD_GRAVITY,
+) -> ImuReadings:
+    """Noise-free IMU reading with biases: eqs 7.2 (z-up sign) and 7.3 without ``eta``.
+
+    ``angular_velocity`` is the body-frame rate ``omega`` (..., 3) [rad/s]; the biases
+    broadcast against the readings.
+    """
+    accel = specific_force(rpy, acceleration_world, gravity=gravity)
+    omega = _vec3(angular_velocity, "angular_velocity")
+    b_a = _vec3(accelerometer_bias, "accelerometer_bias")
+    b_w = _vec3(gyroscope_bias, "gyroscope_bias")
+    try:
+        return ImuReadings(accel + b_a, omega + b_w)
+    except ValueError:
+        raise ShapeError(
+            "angular_velocity",
+            f"shapes do not broadcast: rpy/acceleration {accel.shape}, angular_velocity "
+            f"{omega.shape}, biases {b_a.shape} and {b_w.shape}",
+        ) from None
+
+
+def remove_gravity(
+    accelerometer: ArrayLike, rpy: ArrayLike, *, gravity: float = STANDARD_GRAVITY
+) -> FloatArray:
+    """Body-frame acceleration without gravity: ``a_IMU - R^T g e3``, (..., 3).
+
+    What robot_localization fuses as linear acceleration when
+    ``imu0_remove_gravitational_acceleration`` is set, and what the EKF's state entries
+    ``ax, ay, az`` hold (:data:`reference.ekf.MEASUREMENT_INDICES` ``"imu"``).
+    """
+    acc = _vec3(accelerometer, "accelerometer")
+    rpy = _vec3(rpy, "rpy")
+    g = as_positive(gravity, "gravity")
+    R = body_to_world_rotation(rpy)
+    return acc - g * R[..., 2, :]  # R^T e3 is the last row of R
+
+
+def body_rates_from_euler_rates(rpy: ArrayLike, rpy_rates: ArrayLike) -> FloatArray:
+    """Body angular velocity ``omega = E^-1 d(rpy)/dt`` for ``R = Rz Ry Rx``, (..., 3).
+
+    The inverse of :func:`reference.ekf.euler_rate_matrix`, defined at every attitude::
+
+        E^-1 = [[1, 0,       -sin(p)       ],
+                [0, cos(r),  sin(r) cos(p) ],
+                [0, -sin(r), cos(r) cos(p) ]]
+    """
+    rpy = _vec3(rpy, "rpy")
+    rates = _vec3(rpy_rates, "rpy_rates")
+    r, p = rpy[..., 0], rpy[..., 1]
+    cr, sr, cp, sp = np.cos(r), np.sin(r), np.cos(p), np.sin(p)
+    dr, dp, dy = rates[..., 0], rates[..., 1], rates[..., 2]
+    return np.stack([dr - sp * dy, cr * dp + sr * cp * dy, -sr * dp + cr * cp * dy], axis=-1)
+
+
+@dataclass(frozen=True)
+class ImuModel:
+    """Noise and bias of an IMU (eqs 7.2-7.3): standard deviations per axis and biases.
+
+    Attributes
+    ----------
+    accelerometer_noise_std, gyroscope_noise_std:
+        Standard deviation of the white noise ``eta`` per axis and sample [m/s^2], [rad/s].
+    accelerometer_bias, gyroscope_bias:
+        Constant biases ``b`` (3,) in the body frame.
+    gravity:
+        Magnitude of gravity [m/s^2].
+    rate_hz:
+        Sample rate [Hz].
+    """
+
+    accelerometer_noise_std: float = 0.0
+    gyroscope_noise_std: float = 0.0
+    accelerometer_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    gyroscope_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    gravity: float = STANDARD_GRAVITY
+    rate_hz: float = 15.0
+
+    def __post_init__(self) -> None:
+        as_positive(self.accelerometer_noise_std, "accelerometer_noise_std", allow_zero=True)
+        as_positive(self.gyroscope_noise_std, "gyroscope_noise_std", allow_zero=True)
+        as_array(self.accelerometer_bias, "accelerometer_bias", (3,))
+        as_array(self.gyroscope_bias, "gyroscope_bias", (3,))
+        as_positive(self.gravity, "gravity")
+        as_positive(self.rate_hz, "rate_hz")
+
+    @classmethod
+    def thesis(cls, *, gravity: float = 9.8) -> ImuModel:
+        """The IMU of section 7.3.2, from ``fixtures/thesis/sensors.json``.
+
+        15 Hz, no accelerometer bias ("ideal, pre-initialized IMU", 6.4.1), additive white
+        noise ``N(0.0, 0.1)`` on the measurements. The thesis does not say whether 0.1 is a
+        standard deviation or a variance; it is read here as the standard deviation, which
+        is what Gazebo's ``<noise><stddev>`` (the simulator it ran) takes, and applied to
+        both the accelerometer and the gyroscope. Gravity defaults to Gazebo's 9.8 m/s^2.
+        """
+        from fixtures.thesis import imu_spec  # the fixtures ship with the package
+
+        spec = imu_spec()
+        bias = tuple(float(b) for b in spec.accelerometer_bias)
+        return cls(
+            accelerometer_noise_std=float(spec.noise_parameter),
+            gyroscope_noise_std=float(spec.noise_parameter),
+            accelerometer_bias=(bias[0], bias[1], bias[2]),
+            gravity=gravity,
+            rate_hz=float(spec.rate_hz),
+        )
+
+
+def simulate_imu(
+    rpy: ArrayLike,
+    acceleration_world: ArrayLike,
+    angular_velocity: ArrayLike,
+    model: ImuModel,
+    rng: np.random.Generator | int | None = None,
+) -> ImuReadings:
+    """Noisy IMU readings (eqs 7.2-7.3) for samples of a trajectory, seeded.
+
+    ``rpy``, ``acceleration_world`` (world frame) and ``angular_velocity`` (body frame) are
+    (N, 3) samples (or any (..., 3)); each sample gets an independent noise draw of
+    ``model``'s standard deviations plus its constant biases. ``rng`` is a
+    ``numpy.random.Generator`` or a seed.
+    """
+    if not isinstance(model, ImuModel):
+        raise InvalidArgumentError("model", f"expected an ImuModel, got {type(model).__name__}")
+    gen = np.random.default_rng(rng)
+    clean = imu_measurement(
+        rpy,
+        acceleration_world,
+        angular_velocity,
+        accelerometer_bias=model.accelerometer_bias,
+        gyroscope_bias=model.gyroscope_bias,
+        gravity=model.gravity,
+    )
+    accel = clean.accelerometer + model.accelerometer_noise_std * gen.standard_normal(
+        clean.accelerometer.shape
+    )
+    gyro = clean.gyroscope + model.gyroscope_noise_std * gen.standard_normal(
+        clean.gyroscope.shape
+    )
+    return ImuReadings(accel, gyro)
+
+
+def imu_from_trajectory(
+    times: ArrayLike,
+    positions: ArrayLike,
+    rpy: ArrayLike,
+    model: ImuModel,
+    rng: np.random.Generator | int | None = None,
+) -> ImuReadings:
+    """IMU readings along a sampled trajectory (world positions and attitudes), seeded.
+
+    World acceleration and Euler-angle rates are second-order finite differences
+    (``numpy.gradient``) of the samples (angles unwrapped first), the body rates come from
+    :func:`body_rates_from_euler_rates`; then :func:`simulate_imu`. The differences are
+    exact for quadratic motion; sample densely for curved paths.
+
+    Parameters
+    ----------
+    times:
+        (N,) strictly increasing sample times [s], N >= 3.
+    positions, rpy:
+        (N, 3) world positions [m] and roll, pitch, yaw [rad].
+    """
+    t = as_array(times, "times", (None,))
+    if t.size < 3:
+        raise ShapeError("times", f"need at least 3 samples, got {t.size}")
+    if np.any(np.diff(t) <= 0):
+        raise InvalidArgumentError("times", "must be strictly increasing")
+    p = as_array(positions, "positions", (t.size, 3))
+    angles = as_array(rpy, "rpy", (t.size, 3))
+    unwrapped = np.unwrap(angles, axis=0)
+    acc = np.gradient(np.gradient(p, t, axis=0, edge_order=2), t, axis=0, edge_order=2)
+    rates = np.gradient(unwrapped, t, axis=0, edge_order=2)
+    omega = body_rates_from_euler_rates(wrap_angle(unwrapped), rates)
+    return simulate_imu(angles, acc, omega, model, rng)
