@@ -61,14 +61,25 @@ Mirror images
 The content layout is symmetric under a left-right flip except for the code
 cells, and the flip maps each SECDED word to another valid SECDED word, so the
 mirror image of marker ``a`` *is* the marker ``mirror_id(a)`` cell for cell
-(for example 1 <-> 10, 5 <-> 14; some ids are their own mirror). No decoder
-can tell them apart from the cells alone. The reference therefore (a) publishes
-the pairing (:func:`mirror_id`, :data:`MIRROR_SAFE_IDS`), and (b) given the set
-of ids actually installed (``expected_ids``), reports a read whose id is not
-installed but whose mirror partner is as ``status="mirrored"`` instead of
-returning the partner's id; the detector additionally rejects quads whose
-winding says they are seen from behind. ALVAR's only guard is dropping poses
-whose z axis faces away from the camera.
+(1 <-> 10, 5 <-> 14, ...; 16 ids are their own mirror image, so the notes'
+"every mirror image reads as another id" holds for 240 of the 256). No decoder
+can tell them apart from the cells, nor from the quad's winding: a mirror seen
+from the front winds like a marker. The reference therefore
+
+- publishes the pairing (:func:`mirror_id`) and a mirror-safe id set
+  (:data:`MIRROR_SAFE_IDS`, 136 ids: one of each pair plus the self-mirror
+  ones) for new installations;
+- given the installed ids (``expected_ids``), reports a read whose id is not
+  installed but whose mirror partner is as ``status="mirrored"`` (no id)
+  instead of returning a wrong marker, and the detector drops reads outside
+  the installed set.
+
+The thesis's own map (Tables A.5-A.6, ids 0-29) installs 12 ids whose mirror
+partners are installed too (1/10, 2/13, 3/7, 5/14, 6/9, 8/12): there a mirror
+image is indistinguishable from a real marker, which only a map-consistency
+check on the resulting pose can catch. ALVAR's only guard is dropping poses
+whose z axis faces away from the camera, which a mirror seen from the front
+does not trigger.
 """
 
 from __future__ import annotations

@@ -54,12 +54,14 @@ __all__ = [
     "binarize",
     "classify_cells",
     "decode_candidate",
+    "decode_quads",
     "detect_markers",
     "find_quads",
     "order_corners",
     "refine_corners",
     "refine_corners_edges",
     "sample_cells",
+    "square_to_quad",
     "to_gray",
 ]
 
@@ -146,6 +148,11 @@ class DetectorParams:
         Half-window of ``"subpix"`` as a fraction of a cell (0.6: the window
         must hold the corner's two edges but not the quiet zone's outer edge,
         one cell out, nor the next cell corner inside).
+    samples_per_axis:
+        Bilinear samples per cell and axis (3 x 3 over the central 40 %).
+    expected_ids:
+        Installed ids; reads of other ids are dropped (see
+        :func:`detect_markers`).
     """
 
     threshold: Literal["adaptive", "otsu", "both"] = "adaptive"
@@ -158,7 +165,7 @@ class DetectorParams:
     max_errors: int | None = None
     refine: Literal["edges", "subpix", "none"] = "edges"
     refine_window_cells: float = 0.6
-    samples_per_cell: int = 5
+    samples_per_axis: int = 3
     expected_ids: frozenset[int] | None = field(default=None)
 
 
@@ -239,9 +246,14 @@ def binarize(
 # --------------------------------------------------------------------------- stage 3
 
 
-def _signed_area(quad: NDArray[np.float64]) -> float:
-    x, y = quad[:, 0], quad[:, 1]
-    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+def _signed_area(quad: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Shoelace area of (..., 4, 2) quads; positive = clockwise on screen (y down)."""
+    x, y = quad[..., 0], quad[..., 1]
+    xn, yn = x[..., _NEXT], y[..., _NEXT]
+    return 0.5 * np.sum(x * yn - xn * y, axis=-1)
+
+
+_NEXT = np.array([1, 2, 3, 0])
 
 
 def find_quads(
@@ -258,68 +270,111 @@ def find_quads(
     is arbitrary (fixed later by decoding). Quads are rejected early when the
     contour has fewer than ``4 min_side_px`` pixels (4.1.1, "calculate the
     number of pixels which belong to the perimeter"), when a side is shorter
-    than ``min_side_px``, when the polygon is not convex, or when a corner
-    touches the image border (its refinement window would leave the image).
+    than ``min_side_px``, when the polygon is not convex, or when a corner lies
+    on the outermost pixel row or column (the marker is cut by the frame).
     """
     h, w = binary.shape
     contours, _ = cv2.findContours(binary, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
     min_len = 4.0 * min_side_px
-    quads: list[NDArray[np.float64]] = []
+    found: list[NDArray[np.generic]] = []
     for cnt in contours:
-        if len(cnt) < min_len:
+        n_pts = len(cnt)
+        if n_pts < min_len:
             continue
-        approx = cv2.approxPolyDP(cnt, approx_rate * len(cnt), True)
-        if len(approx) != 4 or not cv2.isContourConvex(approx):
-            continue
-        q = approx.reshape(4, 2).astype(np.float64)
-        sides = np.linalg.norm(q - np.roll(q, -1, axis=0), axis=1)
-        if sides.min() < min_side_px:
-            continue
-        if (q[:, 0].min() < 1 or q[:, 1].min() < 1 or q[:, 0].max() > w - 2
-                or q[:, 1].max() > h - 2):
-            continue
-        if _signed_area(q) < 0:
-            q = q[::-1].copy()
-        quads.append(q)
-    if not quads:
+        approx = cv2.approxPolyDP(cnt, approx_rate * n_pts, True)
+        if len(approx) == 4 and cv2.isContourConvex(approx):
+            found.append(approx)
+    if not found:
         return np.zeros((0, 4, 2), dtype=np.float64)
-    return np.stack(quads)
+    q = np.stack(found).reshape(-1, 4, 2).astype(np.float64)
+    sides = np.linalg.norm(q - q[:, _NEXT], axis=2)
+    keep = sides.min(axis=1) >= min_side_px
+    keep &= (q[..., 0].min(axis=1) >= 1) & (q[..., 1].min(axis=1) >= 1)
+    keep &= (q[..., 0].max(axis=1) <= w - 2) & (q[..., 1].max(axis=1) <= h - 2)
+    q = q[keep]
+    ccw = _signed_area(q) < 0
+    q[ccw] = q[ccw][:, ::-1]
+    return q
 
 
-# --------------------------------------------------------------------------- stage 4
+def square_to_quad(quads: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Homographies (K, 3, 3) mapping the unit square (0,0), (1,0), (1,1), (0,1) to quads.
+
+    Closed form of the projective square-to-quadrilateral map (Heckbert 1989,
+    "Fundamentals of texture mapping", 2.2.3), vectorized over quads; equal to
+    ``cv2.getPerspectiveTransform`` (tested).
+    """
+    x0, x1, x2, x3 = (quads[:, i, 0] for i in range(4))
+    y0, y1, y2, y3 = (quads[:, i, 1] for i in range(4))
+    dx1, dx2, dx3 = x1 - x2, x3 - x2, x0 - x1 + x2 - x3
+    dy1, dy2, dy3 = y1 - y2, y3 - y2, y0 - y1 + y2 - y3
+    den = dx1 * dy2 - dx2 * dy1
+    den = np.where(np.abs(den) > 1e-12, den, 1e-12)
+    g = (dx3 * dy2 - dx2 * dy3) / den
+    hh = (dx1 * dy3 - dx3 * dy1) / den
+    out = np.empty((quads.shape[0], 3, 3))
+    out[:, 0, 0] = x1 - x0 + g * x1
+    out[:, 0, 1] = x3 - x0 + hh * x3
+    out[:, 0, 2] = x0
+    out[:, 1, 0] = y1 - y0 + g * y1
+    out[:, 1, 1] = y3 - y0 + hh * y3
+    out[:, 1, 2] = y0
+    out[:, 2, 0] = g
+    out[:, 2, 1] = hh
+    out[:, 2, 2] = 1.0
+    return out
+
+
+@lru_cache(maxsize=16)
+def _sample_grid(grid_size: int, samples_per_axis: int) -> NDArray[np.float64]:
+    """Unit-square coordinates (P, 2) of the samples, cell by cell, ring included."""
+    g = grid_size + 2
+    frac = np.linspace(0.3, 0.7, samples_per_axis)  # central part of each cell
+    cells = np.arange(-1, grid_size + 1, dtype=np.float64)
+    v_cell, u_cell = np.meshgrid(cells, cells, indexing="ij")
+    fv, fu = np.meshgrid(frac, frac, indexing="ij")
+    u = (u_cell[:, :, None, None] + fu[None, None]) / grid_size
+    v = (v_cell[:, :, None, None] + fv[None, None]) / grid_size
+    return np.stack([u.reshape(g * g, -1), v.reshape(g * g, -1)], axis=-1).reshape(-1, 2)
 
 
 def sample_cells(
     gray: NDArray[np.uint8],
-    quad: NDArray[np.float64],
+    quads: ArrayLike,
     grid_size: int,
     *,
-    samples_per_cell: int = 5,
+    samples_per_axis: int = 3,
 ) -> NDArray[np.float64]:
-    """Mean grey level of each cell of the quad's grid plus a one-cell ring around it.
+    """Mean grey level of each cell of the quads' grids plus a one-cell ring around it.
 
-    The quad's corners ``q0..q3`` are the cell-grid points (0, 0), (G, 0),
-    (G, G), (0, G) (x along row 0, G = ``grid_size``). The patch is unwarped
-    with a homography at ``samples_per_cell`` pixels per cell and each cell's
-    mean is taken over its central ``samples_per_cell - 2`` square (the
-    outermost samples would straddle cell edges after perspective and blur).
-    Returns a ``(G + 2, G + 2)`` array; index ``[r + 1, c + 1]`` is cell
-    ``(r, c)`` of the square, the outer ring is the quiet zone.
+    A quad's corners ``q0..q3`` are the cell-grid points (0, 0), (G, 0),
+    (G, G), (0, G) (x along row 0, G = ``grid_size``). Each cell is read at
+    ``samples_per_axis``^2 points spread over its central 40 % (bilinear,
+    ``cv2.remap``) through the quad's homography (:func:`square_to_quad`):
+    the outer parts of a cell straddle its neighbours after blur and corner
+    error. One quad ``(4, 2)`` gives a ``(G + 2, G + 2)`` array, a batch
+    ``(K, 4, 2)`` a ``(K, G + 2, G + 2)`` one; index ``[r + 1, c + 1]`` is
+    cell ``(r, c)`` of the square, the outer ring is the quiet zone.
     """
-    s = samples_per_cell
+    q = np.asarray(quads, dtype=np.float64)
+    single = q.ndim == 2
+    q = q[None] if single else q
     g = grid_size + 2
-    side = g * s
-    # Destination pixel centres are integers, so cell-grid point u maps to
-    # pixel (u + 1) * s - 0.5.
-    lo = s - 0.5
-    hi = (grid_size + 1) * s - 0.5
-    dst = np.array([[lo, lo], [hi, lo], [hi, hi], [lo, hi]], dtype=np.float32)
-    m = cv2.getPerspectiveTransform(quad.astype(np.float32), dst)
-    patch = cv2.warpPerspective(gray, m, (side, side), flags=cv2.INTER_LINEAR,
-                                borderMode=cv2.BORDER_REPLICATE)
-    cells = patch.reshape(g, s, g, s).astype(np.float64)
-    inner = cells[:, 1 : s - 1, :, 1 : s - 1] if s > 2 else cells
-    return inner.mean(axis=(1, 3))
+    k = q.shape[0]
+    if k == 0:
+        return np.zeros((0, g, g))
+    uv = _sample_grid(grid_size, samples_per_axis)  # (P, 2)
+    hom = square_to_quad(q)  # (K, 3, 3)
+    num_x = hom[:, 0, 0, None] * uv[None, :, 0] + hom[:, 0, 1, None] * uv[None, :, 1] + hom[
+        :, 0, 2, None]
+    num_y = hom[:, 1, 0, None] * uv[None, :, 0] + hom[:, 1, 1, None] * uv[None, :, 1] + hom[
+        :, 1, 2, None]
+    den = hom[:, 2, 0, None] * uv[None, :, 0] + hom[:, 2, 1, None] * uv[None, :, 1] + 1.0
+    map_x = (num_x / den).astype(np.float32)
+    map_y = (num_y / den).astype(np.float32)
+    vals = cv2.remap(gray, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    means = vals.reshape(k, g, g, -1).astype(np.float64).mean(axis=3)
+    return means[0] if single else means
 
 
 # --------------------------------------------------------------------------- stage 5
@@ -350,47 +405,55 @@ def _level_design(grid_size: int, border_cells: int) -> tuple[
 
 
 def classify_cells(
-    means: NDArray[np.float64],
+    means: ArrayLike,
     border_cells: int,
     *,
     min_contrast: float = 20.0,
     max_border_error_rate: float = 0.2,
-) -> tuple[NDArray[np.uint8] | None, str]:
-    """Black/white content cells from sampled means, or ``(None, reason)``.
+) -> tuple[NDArray[np.uint8], NDArray[np.str_]]:
+    """Black/white content cells from sampled means, with a verdict per quad.
 
+    ``means`` is ``(G+2, G+2)`` or ``(K, G+2, G+2)`` from :func:`sample_cells`.
     The white level is a plane fitted to the quiet-zone ring, the black level a
-    plane fitted to the border cells, and each cell is black when darker than
-    the midpoint of the two planes at its position. This is ALVAR's threshold
+    plane fitted to the border cells, and each cell is black (1) when darker
+    than the midpoint of the two planes at its position: ALVAR's threshold
     (halfway between the ring and border means) made to follow an illumination
-    gradient across the marker. Rejections (thesis 4.1.1 fast rejection):
+    gradient across the marker. Verdicts (thesis 4.1.1 fast rejection):
     ``"contrast"`` when white minus black is under ``min_contrast`` somewhere
     on the marker (blank, grey and all-dark quads); ``"border"`` when more than
     ``max_border_error_rate`` of the border cells read white; ``"changes"``
     when the black square has no black/white change along its rows or along
-    its columns (an all-black square).
+    its columns (an all-black square); else ``"ok"``.
+
+    Returns ``(content, verdict)``: ``(n, n)`` uint8 and a 0-d string array for
+    one quad, ``(K, n, n)`` and ``(K,)`` for a batch.
     """
-    g = means.shape[0]
+    m = np.asarray(means, dtype=np.float64)
+    single = m.ndim == 2
+    m = m[None] if single else m
+    k, g = m.shape[0], m.shape[1]
     design, ring, border, ring_pinv, border_pinv = _level_design(g - 2, border_cells)
-    flat = means.reshape(-1)
-    white = design @ (ring_pinv @ flat[ring])
-    black = design @ (border_pinv @ flat[border])
-    contrast = white - black
-    if float(contrast.min()) < min_contrast:
-        return None, "contrast"
-    dark = (flat < 0.5 * (white + black)).reshape(g, g)
+    flat = m.reshape(k, -1)
+    white = (flat[:, ring] @ ring_pinv.T) @ design.T  # (K, g*g)
+    black = (flat[:, border] @ border_pinv.T) @ design.T
+    contrast_ok = (white - black).min(axis=1) >= min_contrast
+    dark = (flat < 0.5 * (white + black)).reshape(k, g, g)
     n_border = int(np.count_nonzero(border))
-    border_white = n_border - int(np.count_nonzero(dark.reshape(-1)[border]))
-    if border_white > max_border_error_rate * n_border:
-        return None, "border"
-    b = border_cells
-    square = dark[1:-1, 1:-1].astype(np.int8)
+    border_white = n_border - np.count_nonzero(dark.reshape(k, -1)[:, border], axis=1)
+    border_ok = border_white <= max_border_error_rate * n_border
+    square = dark[:, 1:-1, 1:-1].astype(np.int8)
     # Changes counted over the black square (border included), so that codes
     # constant along one direction (ARUCO_ORIGINAL id 0) still pass while an
     # all-dark square does not.
-    if not (np.any(np.diff(square, axis=0)) and np.any(np.diff(square, axis=1))):
-        return None, "changes"
-    content = dark[1 + b : g - 1 - b, 1 + b : g - 1 - b].astype(np.uint8)
-    return content, "ok"
+    changes_ok = (np.any(np.diff(square, axis=1) != 0, axis=(1, 2))
+                  & np.any(np.diff(square, axis=2) != 0, axis=(1, 2)))
+    verdict = np.where(~contrast_ok, "contrast",
+                       np.where(~border_ok, "border", np.where(~changes_ok, "changes", "ok")))
+    b = border_cells
+    content = dark[:, 1 + b : g - 1 - b, 1 + b : g - 1 - b].astype(np.uint8)
+    if single:
+        return content[0], np.asarray(verdict[0])
+    return content, np.asarray(verdict)
 
 
 # --------------------------------------------------------------------------- stage 6-8
@@ -406,6 +469,40 @@ class Candidate:
     errors: int
 
 
+def decode_quads(
+    gray: NDArray[np.uint8],
+    quads: NDArray[np.float64],
+    dictionary: MarkerDictionary,
+    params: DetectorParams,
+) -> list[Candidate]:
+    """Sample, classify and decode a batch of quads; the markers among them.
+
+    Decoding is :meth:`MarkerDictionary.match_batch` (bounded distance within
+    the dictionary's unique-decoding radius, orientation-ambiguous ids
+    rejected); with ``params.expected_ids`` other ids are dropped.
+    """
+    if quads.shape[0] == 0:
+        return []
+    means = sample_cells(gray, quads, dictionary.grid_size,
+                         samples_per_axis=params.samples_per_axis)
+    content, verdict = classify_cells(
+        means, dictionary.border_cells, min_contrast=params.min_contrast,
+        max_border_error_rate=params.max_border_error_rate,
+    )
+    ok = np.nonzero(verdict == "ok")[0]
+    if ok.size == 0:
+        return []
+    ids, orient, dist = dictionary.match_batch(content[ok], params.max_errors)
+    out = []
+    for i, mid, o, d in zip(ok, ids, orient, dist, strict=True):
+        if mid < 0:
+            continue
+        if params.expected_ids is not None and int(mid) not in params.expected_ids:
+            continue
+        out.append(Candidate(quads[i], int(mid), int(o), int(d)))
+    return out
+
+
 def decode_candidate(
     gray: NDArray[np.uint8],
     quad: NDArray[np.float64],
@@ -413,21 +510,8 @@ def decode_candidate(
     params: DetectorParams,
 ) -> Candidate | None:
     """Sample, classify and decode one quad; ``None`` when it is not a marker."""
-    means = sample_cells(gray, quad, dictionary.grid_size,
-                         samples_per_cell=params.samples_per_cell)
-    content, _ = classify_cells(
-        means, dictionary.border_cells, min_contrast=params.min_contrast,
-        max_border_error_rate=params.max_border_error_rate,
-    )
-    if content is None:
-        return None
-    match = dictionary.match(content, params.max_errors)
-    if match.marker_id is None:
-        return None
-    mid = match.marker_id
-    if params.expected_ids is not None and mid not in params.expected_ids:
-        return None
-    return Candidate(quad, mid, match.orientation, match.distance)
+    found = decode_quads(gray, np.asarray(quad, dtype=np.float64)[None], dictionary, params)
+    return found[0] if found else None
 
 
 def order_corners(quad: NDArray[np.float64], orientation: int) -> NDArray[np.float64]:
@@ -467,93 +551,114 @@ def refine_corners(
 
 
 def _line_intersections(normals: NDArray[np.float64], offsets: NDArray[np.float64]
-                        ) -> NDArray[np.float64] | None:
-    """Corner k = intersection of side k-1 and side k (lines n . x = c)."""
-    out = np.empty((4, 2))
-    for k in range(4):
-        a = np.stack([normals[k - 1], normals[k]])
-        det = float(np.linalg.det(a))
-        if abs(det) < 1e-6:
-            return None
-        out[k] = np.linalg.solve(a, np.array([offsets[k - 1], offsets[k]]))
-    return out
+                        ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """Corner k of each quad = intersection of its sides k-1 and k (lines n . x = c).
+
+    ``normals`` (K, 4, 2), ``offsets`` (K, 4) -> corners (K, 4, 2) and a (K,)
+    mask of quads whose adjacent sides are not parallel.
+    """
+    n_prev = np.roll(normals, 1, axis=1)
+    c_prev = np.roll(offsets, 1, axis=1)
+    a11, a12 = n_prev[..., 0], n_prev[..., 1]
+    a21, a22 = normals[..., 0], normals[..., 1]
+    det = a11 * a22 - a12 * a21
+    ok = np.all(np.abs(det) > 1e-6, axis=1)
+    safe = np.where(np.abs(det) > 1e-6, det, 1.0)
+    x = (c_prev * a22 - a12 * offsets) / safe
+    y = (a11 * offsets - a21 * c_prev) / safe
+    return np.stack([x, y], axis=-1), ok
 
 
 def refine_corners_edges(
     gray: NDArray[np.uint8],
-    corners: NDArray[np.float64],
-    cell_px: float,
+    corners: ArrayLike,
+    cell_px: ArrayLike,
     *,
-    iterations: int = 2,
+    iterations: int = 1,
 ) -> NDArray[np.float64]:
     """Corners as intersections of lines fitted to sub-pixel edge points of the four sides.
 
+    ``corners`` is one quad ``(4, 2)`` or a batch ``(K, 4, 2)`` (all quads of a
+    frame are refined together, in one ``cv2.remap`` call per iteration);
+    ``cell_px`` the cell side in pixels, scalar or ``(K,)``.
+
     Along each side (between 15 % and 85 % of its length, away from the
     corners) grey profiles are sampled across the edge (``cv2.remap``,
-    bilinear, quarter-pixel steps, up to half a cell each way so that they
-    stay inside the black border and the quiet zone); the edge point is where
-    the profile crosses halfway between its dark and bright ends, the 50 %
-    level of a blurred step, unbiased for a symmetric blur. A total-least-
-    squares line is fitted to each side's points, refitted once without the
-    points more than 3 robust deviations off it (occlusion, clutter), and
-    adjacent lines are intersected. Under a pinhole camera without distortion
-    the sides of the square are straight lines, so this uses every edge pixel
-    rather than the corner's neighbourhood only; on noisy images it beats
-    ``cornerSubPix`` several times over (see the tests). Falls back to the
-    input corners when a side has too few edge points or a corner moves by
-    more than a cell.
+    bilinear, up to half a cell each way so that they stay inside the black
+    border and the quiet zone, at most 3 px); the edge point is where the
+    profile crosses halfway between its dark and bright ends, the 50 % level
+    of a blurred step, unbiased for a symmetric blur. A total-least-squares
+    line is fitted to each side's points, refitted once without the points far
+    off it (occlusion, clutter), and adjacent lines are intersected. Under a
+    pinhole camera without distortion the sides of the square are straight
+    lines, so this uses every edge pixel rather than the corner's
+    neighbourhood only; on noisy images it beats ``cornerSubPix`` several
+    times over (see the tests). A quad keeps its input corners when a side
+    has fewer than 4 edge points or a corner would move by more than a cell.
     """
     start = np.asarray(corners, dtype=np.float64)
-    c = start.copy()
-    reach = float(np.clip(0.5 * cell_px, 1.0, 4.0))
-    steps = np.arange(-reach, reach + 1e-9, 0.25)
-    n_steps = steps.size
-    k_end = max(1, n_steps // 5)
+    single = start.ndim == 2
+    quads = start[None] if single else start
+    k_quads = quads.shape[0]
+    if k_quads == 0:
+        return quads.copy()
+    cell = np.broadcast_to(np.asarray(cell_px, dtype=np.float64), (k_quads,))
+    c = quads.copy()
+    valid = np.ones(k_quads, dtype=bool)
+    n_steps = 13
+    unit = np.linspace(-1.0, 1.0, n_steps)
+    k_end = 3
     for _ in range(iterations):
         p0 = c
-        p1 = np.roll(c, -1, axis=0)
-        vec = p1 - p0
-        length = np.linalg.norm(vec, axis=1)
-        if np.any(length < 1e-9):
-            return start
-        d = vec / length[:, None]
-        n = np.stack([d[:, 1], -d[:, 0]], axis=1)
-        outward = np.einsum("ij,ij->i", n, 0.5 * (p0 + p1) - c.mean(axis=0))
-        n[outward < 0] *= -1.0
-        m = int(np.clip(float(length.mean()) / 2.0, 6, 80))
+        p1 = np.roll(c, -1, axis=1)
+        vec = p1 - p0  # (K, 4, 2)
+        length = np.linalg.norm(vec, axis=2)
+        length = np.where(length > 1e-9, length, 1.0)
+        d = vec / length[..., None]
+        n = np.stack([d[..., 1], -d[..., 0]], axis=-1)
+        outward = np.einsum("kij,kij->ki", n, 0.5 * (p0 + p1) - c.mean(axis=1, keepdims=True))
+        n = np.where((outward < 0)[..., None], -n, n)
+        m = int(np.clip(float(length.max()) / 3.0, 6, 40))
         t = np.linspace(0.15, 0.85, m)
-        base = p0[:, None, :] + t[None, :, None] * vec[:, None, :]  # (4, m, 2)
-        pts = base[:, :, None, :] + steps[None, None, :, None] * n[:, None, None, :]
-        map_x = np.ascontiguousarray(pts[..., 0].reshape(4 * m, n_steps), dtype=np.float32)
-        map_y = np.ascontiguousarray(pts[..., 1].reshape(4 * m, n_steps), dtype=np.float32)
+        reach = np.clip(0.5 * cell, 1.0, 3.0)  # (K,)
+        steps = reach[:, None] * unit[None, :]  # (K, S)
+        base = p0[:, :, None, :] + t[None, None, :, None] * vec[:, :, None, :]  # (K,4,m,2)
+        pts = (base[:, :, :, None, :]
+               + steps[:, None, None, :, None] * n[:, :, None, None, :])  # (K,4,m,S,2)
+        rows_total = k_quads * 4 * m
+        map_x = np.ascontiguousarray(pts[..., 0].reshape(rows_total, n_steps), dtype=np.float32)
+        map_y = np.ascontiguousarray(pts[..., 1].reshape(rows_total, n_steps), dtype=np.float32)
         prof = cv2.remap(gray, map_x, map_y, cv2.INTER_LINEAR,
                          borderMode=cv2.BORDER_REPLICATE).astype(np.float64)
         lo = prof[:, :k_end].mean(axis=1)
         hi = prof[:, -k_end:].mean(axis=1)
         mid = 0.5 * (lo + hi)
-        above = prof > mid[:, None]
-        idx = np.argmax(above, axis=1)  # first dark-to-bright crossing
+        idx = np.argmax(prof > mid[:, None], axis=1)  # first dark-to-bright crossing
         good = ((hi - lo) > 10.0) & (idx > 0)
         j = np.clip(idx, 1, n_steps - 1)
-        rows = np.arange(4 * m)
+        rows = np.arange(rows_total)
         y0 = prof[rows, j - 1]
         y1 = prof[rows, j]
-        rise = np.where(y1 > y0, y1 - y0, 1.0)
-        frac = np.clip((mid - y0) / rise, 0.0, 1.0)
-        s_cross = (steps[j - 1] + 0.25 * frac).reshape(4, m)
-        edge = base + s_cross[..., None] * n[:, None, :]  # (4, m, 2)
-        w = good.reshape(4, m).astype(np.float64)
-        if np.any(w.sum(axis=1) < 4):
-            return start
-        normals, offsets = _fit_lines(edge, w)
-        flip = np.einsum("ij,ij->i", normals, n) < 0
-        normals[flip] *= -1.0
-        offsets[flip] *= -1.0
-        new = _line_intersections(normals, offsets)
-        if new is None or np.max(np.linalg.norm(new - start, axis=1)) > max(cell_px, 2.0):
-            return start
-        c = new
-    return c
+        frac = np.clip((mid - y0) / np.where(y1 > y0, y1 - y0, 1.0), 0.0, 1.0)
+        step_len = np.repeat(reach * (unit[1] - unit[0]), 4 * m)
+        s_cross = unit[j - 1] * np.repeat(reach, 4 * m) + step_len * frac
+        edge = base + s_cross.reshape(k_quads, 4, m)[..., None] * n[:, :, None, :]
+        w = good.reshape(k_quads * 4, m).astype(np.float64)
+        enough = (w.sum(axis=1) >= 4).reshape(k_quads, 4).all(axis=1)
+        w[np.repeat(~enough, 4)] = 1.0  # keep the fit defined; the quad is reset below
+        normals, offsets = _fit_lines(edge.reshape(k_quads * 4, m, 2), w)
+        normals = normals.reshape(k_quads, 4, 2)
+        offsets = offsets.reshape(k_quads, 4)
+        flip = np.einsum("kij,kij->ki", normals, n) < 0
+        normals = np.where(flip[..., None], -normals, normals)
+        offsets = np.where(flip, -offsets, offsets)
+        new, ok = _line_intersections(normals, offsets)
+        moved = np.linalg.norm(new - quads, axis=2).max(axis=1)
+        ok &= enough & (moved <= np.maximum(cell, 2.0))
+        valid &= ok
+        c = np.where(valid[:, None, None], new, quads)
+    c = np.where(valid[:, None, None], c, quads)
+    return c[0] if single else c
 
 
 def _fit_lines(points: NDArray[np.float64], weights: NDArray[np.float64]
@@ -566,17 +671,21 @@ def _fit_lines(points: NDArray[np.float64], weights: NDArray[np.float64]
     w = weights.copy()
     normals = np.zeros((points.shape[0], 2))
     offsets = np.zeros(points.shape[0])
-    for _ in range(2):
+    for it in range(2):
         wsum = w.sum(axis=1)
         mean = np.einsum("km,kmi->ki", w, points) / wsum[:, None]
         dev = points - mean[:, None, :]
-        cov = np.einsum("km,kmi,kmj->kij", w, dev, dev)
-        _, vecs = np.linalg.eigh(cov)
-        normals = vecs[:, :, 0]  # eigenvector of the smallest eigenvalue
+        sxx = np.einsum("km,km->k", w, dev[..., 0] ** 2)
+        syy = np.einsum("km,km->k", w, dev[..., 1] ** 2)
+        sxy = np.einsum("km,km->k", w, dev[..., 0] * dev[..., 1])
+        # Direction of the largest spread of a 2x2 covariance, in closed form;
+        # the normal is perpendicular to it.
+        theta = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)
+        normals = np.stack([-np.sin(theta), np.cos(theta)], axis=1)
         offsets = np.einsum("ki,ki->k", normals, mean)
+        if it == 1:
+            break
         resid = np.einsum("kmi,ki->km", points, normals) - offsets[:, None]
-        # Median absolute residual per side over the points still in use
-        # (sorted with the unused ones pushed to the end).
         absr = np.where(w > 0, np.abs(resid), np.inf)
         srt = np.sort(absr, axis=1)
         count = (w > 0).sum(axis=1)
@@ -591,9 +700,9 @@ def _fit_lines(points: NDArray[np.float64], weights: NDArray[np.float64]
 def _dedupe(cands: Sequence[Candidate]) -> list[Candidate]:
     """Keep one candidate per physical marker: the same id at nearly the same place."""
     kept: list[Candidate] = []
-    for c in sorted(cands, key=lambda c: (c.errors, -abs(_signed_area(c.quad)))):
+    for c in sorted(cands, key=lambda c: (c.errors, -abs(float(_signed_area(c.quad))))):
         centre = c.quad.mean(axis=0)
-        size = float(np.sqrt(abs(_signed_area(c.quad))))
+        size = float(np.sqrt(abs(float(_signed_area(c.quad)))))
         if any(k.marker_id == c.marker_id
                and float(np.linalg.norm(k.quad.mean(axis=0) - centre)) < 0.5 * size
                for k in kept):
@@ -647,21 +756,24 @@ def detect_markers(
     cands: list[Candidate] = []
     for method in methods:
         binary = binarize(gray, method, block=p.adaptive_block, offset=p.adaptive_offset)
-        for quad in find_quads(binary, min_side_px=p.min_side_px, approx_rate=p.approx_rate):
-            cand = decode_candidate(gray, quad, dct, p)
-            if cand is not None:
-                cands.append(cand)
+        quads = find_quads(binary, min_side_px=p.min_side_px, approx_rate=p.approx_rate)
+        cands.extend(decode_quads(gray, quads, dct, p))
     n_content = dct.content_size**2
-    out: list[Detection] = []
-    for c in _dedupe(cands):
-        corners = order_corners(c.quad, c.orientation)
-        side = float(np.mean(np.linalg.norm(corners - np.roll(corners, -1, axis=0), axis=1)))
-        cell_px = side / dct.grid_size
-        if p.refine == "edges":
-            corners = refine_corners_edges(gray, corners, cell_px)
-        elif p.refine == "subpix":
-            corners = refine_corners(gray, corners, cell_px, window_cells=p.refine_window_cells)
-        out.append(Detection(c.marker_id, corners, dct.name, c.errors / n_content))
+    kept = _dedupe(cands)
+    if not kept:
+        return []
+    corners = np.stack([order_corners(c.quad, c.orientation) for c in kept])
+    side = np.linalg.norm(corners - np.roll(corners, -1, axis=1), axis=2).mean(axis=1)
+    cell_px = side / dct.grid_size
+    if p.refine == "edges":
+        corners = refine_corners_edges(gray, corners, cell_px)
+    elif p.refine == "subpix":
+        corners = np.stack([
+            refine_corners(gray, q, float(cp), window_cells=p.refine_window_cells)
+            for q, cp in zip(corners, cell_px, strict=True)
+        ])
+    out = [Detection(c.marker_id, q, dct.name, c.errors / n_content)
+           for c, q in zip(kept, corners, strict=True)]
     out.sort(key=lambda d: (d.marker_id, float(d.corners[0, 0]), float(d.corners[0, 1])))
     return out
 

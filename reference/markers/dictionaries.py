@@ -160,13 +160,7 @@ class MarkerDictionary:
         n = self.content_size
         if arr.shape != (n, n):
             raise ShapeError("content", f"expected shape ({n}, {n}), got {arr.shape}")
-        radius = self.max_errors if max_errors is None else int(max_errors)
-        if radius < 0 or 2 * radius >= self.min_distance:
-            raise InvalidArgumentError(
-                "max_errors",
-                f"must be 0..{(self.min_distance - 1) // 2} for {self.name!r} "
-                f"(minimum distance {self.min_distance}), got {radius}",
-            )
+        radius = self._radius(max_errors)
         black = int(np.count_nonzero(arr))
         if black in (0, n * n):
             return DictionaryMatch(None, -1, 0)
@@ -178,6 +172,45 @@ class MarkerDictionary:
         if d > radius or (mid in self.orientation_ambiguous_ids):
             return DictionaryMatch(None, o, d)
         return DictionaryMatch(mid, o, d)
+
+
+    def match_batch(self, contents: ArrayLike, max_errors: int | None = None
+                    ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
+        """:meth:`match` over ``(K, n, n)`` reads: ``(ids, orientations, distances)``,
+        id -1 where rejected."""
+        arr = np.asarray(contents)
+        n = self.content_size
+        if arr.ndim != 3 or arr.shape[1:] != (n, n):
+            raise ShapeError("contents", f"expected shape (K, {n}, {n}), got {arr.shape}")
+        radius = self._radius(max_errors)
+        k = arr.shape[0]
+        flat = arr.reshape(k, n * n).astype(np.int64)
+        words = flat @ self._weights
+        dist = popcount(words[:, None, None] ^ self.templates[None]).reshape(k, -1)
+        best = np.argmin(dist, axis=1)
+        d = dist[np.arange(k), best]
+        ids, orient = np.divmod(best, 4)
+        black = flat.sum(axis=1)
+        reject = (d > radius) | (black == 0) | (black == n * n)
+        if self.orientation_ambiguous_ids:
+            reject |= np.isin(ids, list(self.orientation_ambiguous_ids))
+        ids = np.where(reject, -1, ids)
+        return ids.astype(np.int64), orient.astype(np.int64), d.astype(np.int64)
+
+    @property
+    def _weights(self) -> NDArray[np.int64]:
+        n2 = self.content_size**2
+        return (np.int64(1) << np.arange(n2 - 1, -1, -1, dtype=np.int64)).astype(np.int64)
+
+    def _radius(self, max_errors: int | None) -> int:
+        radius = self.max_errors if max_errors is None else int(max_errors)
+        if radius < 0 or 2 * radius >= self.min_distance:
+            raise InvalidArgumentError(
+                "max_errors",
+                f"must be 0..{(self.min_distance - 1) // 2} for {self.name!r} "
+                f"(minimum distance {self.min_distance}), got {radius}",
+            )
+        return radius
 
 
 def _build(name: str, contents: NDArray[np.uint8], border: int,
