@@ -46,7 +46,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from reference.errors import InvalidArgumentError
+from reference.errors import InvalidArgumentError, ShapeError
 from reference.validation import as_array, as_positive, as_scalar
 
 __all__ = [
@@ -263,7 +263,7 @@ def received_power_dbm(
     try:
         np.broadcast_shapes(d.shape, x.shape)
     except ValueError:
-        raise InvalidArgumentError(
+        raise ShapeError(
             "shadowing_db", f"shape {x.shape} does not broadcast against distance {d.shape}"
         ) from None
     return _out(radio.reference_power_dbm - x - 10.0 * a * np.log10(d))
