@@ -229,6 +229,21 @@ def test_duplicate_position_is_exactly_a4_0_and_7() -> None:
         "T_transmitter_world"] == [-42, -90, 5]
 
 
+def test_layouts_are_coplanar_so_z_is_unobservable() -> None:
+    # docs/errata.md T2/T4: with every beacon at z = 5 the linearized matrix A of
+    # eq 5.15 (rows B_i - B_0) has rank 2, and A.4's duplicate gives a zero row.
+    pos: dict[str, list[list[float]]] = {}
+    for r in raw("transmitters")["records"]:
+        pos.setdefault(r["layout"], []).append(r["T_transmitter_world"])
+    for layout, points in pos.items():
+        b = np.asarray(points, float)
+        a = b[1:] - b[0]
+        assert np.linalg.matrix_rank(a) == 2, layout
+        assert np.all(a[:, 2] == 0), layout
+    a_moving = np.asarray(pos["moving"], float)[1:] - np.asarray(pos["moving"][0], float)
+    assert [i + 1 for i in np.flatnonzero(~a_moving.any(axis=1))] == [7]
+
+
 def test_stationary_layouts_are_nested() -> None:
     pos: dict[str, list[list[float]]] = {}
     for r in raw("transmitters")["records"]:
@@ -472,6 +487,9 @@ def test_loaders_return_the_file_contents_read_only() -> None:
     np.testing.assert_array_equal(layouts["stationary_14"].ids, np.arange(14))
     with pytest.raises(AttributeError):
         markers[0].id = 5  # type: ignore[misc]
+    r, t = markers[29].pose
+    assert r is markers[29].R_t_w and t is markers[29].t_t_w
+    assert rig["front"].pose[0] is rig["front"].R_c_v
 
 
 def test_result_tables_loader() -> None:
