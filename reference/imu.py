@@ -105,13 +105,14 @@ def imu_measurement(
     b_a = _vec3(accelerometer_bias, "accelerometer_bias")
     b_w = _vec3(gyroscope_bias, "gyroscope_bias")
     try:
-        return ImuReadings(accel + b_a, omega + b_w)
+        np.broadcast_shapes(accel.shape, omega.shape, b_a.shape, b_w.shape)
     except ValueError:
         raise ShapeError(
             "angular_velocity",
             f"shapes do not broadcast: rpy/acceleration {accel.shape}, angular_velocity "
             f"{omega.shape}, biases {b_a.shape} and {b_w.shape}",
         ) from None
+    return ImuReadings(accel + b_a, omega + b_w)
 
 
 def remove_gravity(
