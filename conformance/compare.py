@@ -57,7 +57,7 @@ def _numeric(path: str, expected: Any, actual: Any, tol: Tolerance) -> list[str]
                              e.shape)
     at = f"[{', '.join(map(str, worst))}]" if e.ndim else ""
     return [
-        f"{path}{at}: expected {e[worst]!r}, got {a[worst]!r} "
+        f"{path}{at}: expected {float(e[worst])!r}, got {float(a[worst])!r} "
         f"({int(np.sum(bad))} of {e.size} entries outside atol={tol.atol:g}, rtol={tol.rtol:g})"
     ]
 

@@ -59,6 +59,8 @@ def pytest_addoption(parser: pytest.Parser) -> None:
     group.addoption("--impl-timeout", type=float, default=10.0, help="per-request timeout (s)")
     group.addoption("--known-failures", default=None, help="file of ids expected to fail")
     group.addoption("--conformance-report", default=None, help="write the JSON report here")
+    group.addoption("--capability", action="append", default=None,
+                    help="run only the cases of this capability (repeatable)")
 
 
 class KnownFailures:
@@ -142,6 +144,11 @@ def _marker(item: pytest.Item) -> pytest.Mark | None:
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     state = config.stash[_STATE]
+    only = config.getoption("capability")
+    if only:
+        keep = [i for i in items if (m := _marker(i)) is None or m.kwargs["capability"] in only]
+        config.hook.pytest_deselected(items=[i for i in items if i not in keep])
+        items[:] = keep
     for item in items:
         mark = _marker(item)
         if mark is None:

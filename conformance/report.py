@@ -81,18 +81,18 @@ class Report:
             f"claims: {', '.join(impl.get('capabilities', [])) or '-'}",
             f"hypothesis profile: {self.environment.get('hypothesis_profile')}",
             "-" * 78,
-            f"{'capability':<16}{'equation':<24}" + "".join(f"{c:>8}" for c in _COLUMNS),
+            f"{'capability':<22}{'equation':<22}" + "".join(f"{c:>7}" for c in _COLUMNS),
         ]
         claimed = set(impl.get("capabilities", []))
         for cap, eqs in self.table.items():
-            note = "" if cap in claimed else "  (not claimed)"
+            note = "" if cap in claimed else " (unclaimed)"
             for i, (eq, counts) in enumerate(sorted(eqs.items())):
                 label = (cap + note) if i == 0 else ""
-                lines.append(f"{label:<16}{eq:<24}"
-                             + "".join(f"{counts.get(c, 0):>8}" for c in _COLUMNS))
+                lines.append(f"{label:<22}{eq[:21]:<22}"
+                             + "".join(f"{counts.get(c, 0):>7}" for c in _COLUMNS))
         totals = self.totals
         lines.append("-" * 78)
-        lines.append(f"{'total':<40}" + "".join(f"{totals[c]:>8}" for c in _COLUMNS))
+        lines.append(f"{'total':<44}" + "".join(f"{totals[c]:>7}" for c in _COLUMNS))
         failures = self.failures
         if failures:
             lines.append("failures:")

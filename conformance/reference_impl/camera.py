@@ -7,6 +7,7 @@ from typing import Any
 import numpy as np
 
 from reference import camera
+from reference.errors import LocalizationError
 from reference.validation import as_array
 
 CAPABILITY = "camera"
@@ -61,9 +62,22 @@ def back_project_to_depth(pixels: Any, depth: Any, K: Any, distortion: Any = Non
     return {"points": camera.back_project_to_depth(_batch(pixels, "pixels", 2), depth, K, distortion)}
 
 
+def _protocol_names(exc: LocalizationError) -> LocalizationError:
+    """reference.camera calls the coefficients ``coeffs``; the protocol, ``distortion``."""
+    if exc.argument == "coeffs":
+        return type(exc)("distortion", exc.problem)
+    return exc
+
+
 def distort_pixels(pixels: Any, K: Any, distortion: Any) -> dict:
-    return {"pixels": camera.distort_pixels(_batch(pixels, "pixels", 2), K, distortion)}
+    try:
+        return {"pixels": camera.distort_pixels(_batch(pixels, "pixels", 2), K, distortion)}
+    except LocalizationError as exc:
+        raise _protocol_names(exc) from exc
 
 
 def undistort_pixels(pixels: Any, K: Any, distortion: Any) -> dict:
-    return {"pixels": camera.undistort_pixels(_batch(pixels, "pixels", 2), K, distortion)}
+    try:
+        return {"pixels": camera.undistort_pixels(_batch(pixels, "pixels", 2), K, distortion)}
+    except LocalizationError as exc:
+        raise _protocol_names(exc) from exc

@@ -74,7 +74,7 @@ def test_back_projection_round_trip(impl, K, cam_points, dist):
            "back_project must return rays (x/z, y/z, 1)")
 
 
-@property_case(CAP, "plumb_bob", "undistort_matches_opencv")
+@property_case(CAP, "OpenCV/ROS plumb_bob", "undistort_matches_opencv")
 @given(K=sl.intrinsics(), dist=sl.distortions(),
        xy=st.lists(st.tuples(st.floats(-0.5, 0.5), st.floats(-0.5, 0.5)), min_size=1,
                    max_size=6))
@@ -84,16 +84,16 @@ def test_undistort_matches_opencv(impl, K, dist, xy):
                                                             "distortion": dist})["pixels"])
     cv_distorted = _cv_project(np.c_[np.array(xy), np.ones(len(xy))], K, np.eye(3),
                                np.zeros(3), dist)
-    expect(np.allclose(distorted, cv_distorted, atol=1e-6), "plumb_bob",
+    expect(np.allclose(distorted, cv_distorted, atol=1e-6), "OpenCV/ROS plumb_bob",
            f"distortion differs from OpenCV's: {distorted} vs {cv_distorted}")
     back = np.asarray(call_ok(impl, "undistort_pixels", {"pixels": distorted, "K": K,
                                                           "distortion": dist})["pixels"])
     crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-14)
     cv_back = cv2.undistortPoints(distorted.reshape(-1, 1, 2), K, dist, None, np.eye(3), K,
                                   crit).reshape(-1, 2)
-    expect(np.allclose(back, ideal, atol=1e-6), "plumb_bob",
+    expect(np.allclose(back, ideal, atol=1e-6), "OpenCV/ROS plumb_bob",
            f"undistort(distort(p)) = {back} is not p = {ideal}")
-    expect(np.allclose(back, cv_back, atol=1e-5), "plumb_bob",
+    expect(np.allclose(back, cv_back, atol=1e-5), "OpenCV/ROS plumb_bob",
            f"undistortion differs from cv2.undistortPoints: {back} vs {cv_back}")
 
 
