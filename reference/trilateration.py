@@ -615,6 +615,12 @@ def _rowsum(a: FloatArray) -> FloatArray:
     return np.asarray(np.einsum("ij->i", a))
 
 
+def _wsum(*factors: FloatArray) -> FloatArray:
+    """Row sums of the elementwise product of (E, N) arrays, without temporaries."""
+    spec = ",".join(["ij"] * len(factors)) + "->i"
+    return np.asarray(np.einsum(spec, *factors))
+
+
 def _sym_eig_extremes(H: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Largest, middle and smallest eigenvalues of stacked symmetric PSD 2x2 / 3x3.
 
@@ -865,26 +871,34 @@ def _ml_terms(
     ``sum w gg_coef g g^T - (sum w iso) I``.
     """
     k = x.shape[1]
+    # in-place arithmetic: these (E, N) temporaries dominate the run time
     diffs = [x[:, c : c + 1] - p[None, :, c] for c in range(k)]
     d2 = diffs[0] * diffs[0]
     for c in range(1, k):
-        d2 = d2 + diffs[c] * diffs[c]
+        d2 += diffs[c] * diffs[c]
     if dz2 is not None:
-        d2 = d2 + dz2
-    d2 = np.maximum(d2, 1e-300)
+        d2 += dz2
+    np.maximum(d2, 1e-300, out=d2)
     if noise == "log_normal":
-        res = y - 0.5 * np.log(d2)
-        scale = 1.0 / d2
-        gg_coef = 1.0 + 2.0 * res
+        res = np.log(d2)
+        res *= -0.5
+        res += y
+        scale = np.divide(1.0, d2, out=d2)
+        gg_coef = 2.0 * res
+        gg_coef += 1.0
         iso = res * scale
     else:
-        inv_d = 1.0 / np.sqrt(d2)
-        res = y - d2 * inv_d
-        scale = inv_d
-        iso = res * inv_d
-        gg_coef = 1.0 + iso
-    jac = [dc * scale for dc in diffs]
-    cost = _rowsum(wf * res * res)
+        scale = np.sqrt(d2, out=d2)
+        np.divide(1.0, scale, out=scale)
+        res = np.divide(-1.0, scale)
+        res += y
+        iso = res * scale
+        gg_coef = iso + 1.0
+    jac = []
+    for dc in diffs:
+        dc *= scale
+        jac.append(dc)
+    cost = _wsum(wf, res, res)
     return _MLTerms(res, jac, gg_coef, iso, cost)
 
 
@@ -893,13 +907,23 @@ def _ml_cost(
     dz2: FloatArray | None, noise: NoiseModel,
 ) -> FloatArray:
     k = x.shape[1]
-    d2 = (x[:, 0:1] - p[None, :, 0]) ** 2
+    d2 = x[:, 0:1] - p[None, :, 0]
+    d2 *= d2
     for c in range(1, k):
-        d2 = d2 + (x[:, c : c + 1] - p[None, :, c]) ** 2
+        dc = x[:, c : c + 1] - p[None, :, c]
+        dc *= dc
+        d2 += dc
     if dz2 is not None:
-        d2 = d2 + dz2
-    d2 = np.maximum(d2, 1e-300)
-    res = y - 0.5 * np.log(d2) if noise == "log_normal" else y - np.sqrt(d2)
+        d2 += dz2
+    np.maximum(d2, 1e-300, out=d2)
+    if noise == "log_normal":
+        res = np.log(d2, out=d2)
+        res *= -0.5
+    else:
+        res = np.sqrt(d2, out=d2)
+        res *= -1.0
+    res += y
+    return _wsum(wf, res, res)
     return _rowsum(wf * res * res)
 
 
@@ -907,9 +931,8 @@ def _gauss_newton_matrix(t: _MLTerms, wf: FloatArray) -> FloatArray:
     k = len(t.jac)
     H = np.empty((wf.shape[0], k, k))
     for a in range(k):
-        wj = wf * t.jac[a]
         for b in range(a, k):
-            H[:, a, b] = H[:, b, a] = _rowsum(wj * t.jac[b])
+            H[:, a, b] = H[:, b, a] = _wsum(wf, t.jac[a], t.jac[b])
     return H
 
 
@@ -996,17 +1019,15 @@ def trilaterate_ml_batch(
         if active.size == 0:
             break
         t = _ml_terms(x, p, y, wf, dz2, noise)
-        wr = wf * t.res
-        g = np.stack([_rowsum(wr * jc) for jc in t.jac], axis=1)
+        g = np.stack([_wsum(wf, t.res, jc) for jc in t.jac], axis=1)
         # Newton's Hessian converges quadratically where it is positive
         # definite; elsewhere fall back to Gauss-Newton's J^T J.
         H = np.empty((active.size, dims, dims))
         wc = wf * t.gg_coef
         for a_ in range(dims):
-            wj = wc * t.jac[a_]
             for b_ in range(a_, dims):
-                H[:, a_, b_] = H[:, b_, a_] = _rowsum(wj * t.jac[b_])
-        H[:, diag, diag] -= _rowsum(wf * t.iso)[:, None]
+                H[:, a_, b_] = H[:, b_, a_] = _wsum(wc, t.jac[a_], t.jac[b_])
+        H[:, diag, diag] -= _wsum(wf, t.iso)[:, None]
         npd = ~_positive_definite(H)
         if np.any(npd):
             sub = _MLTerms(t.res[npd], [jc[npd] for jc in t.jac], t.gg_coef[npd],
