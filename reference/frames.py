@@ -107,7 +107,9 @@ def validate_rotation(R: ArrayLike, name: str = "rotation") -> FloatArray:
             np.max(np.abs(_det3(r) - 1.0)) <= ROTATION_TOLERANCE
         ):
             return r
-    return as_rotation(R, name)
+    # as_rotation raises the typed error; huge entries must not also warn from det.
+    with np.errstate(over="ignore", invalid="ignore"):
+        return as_rotation(R, name)
 
 
 def _orthonormality_error(r: FloatArray) -> float:
@@ -304,9 +306,13 @@ def wrap_angle(a: ArrayLike) -> FloatArray:
     ``-pi`` maps to ``pi``. Raises NonFiniteError naming ``a`` for NaN/inf.
     """
     ang = as_array(a, "a")
+    # Angles already in range are returned untouched (bit for bit): the shift
+    # below would round small angles away.
+    inside = (ang > -math.pi) & (ang <= math.pi)
     wrapped = math.pi - np.mod(math.pi - ang, 2.0 * math.pi)
     # mod can round up to exactly 2 pi for tiny negative arguments.
-    return np.where(wrapped <= -math.pi, wrapped + 2.0 * math.pi, wrapped)
+    wrapped = np.where(wrapped <= -math.pi, wrapped + 2.0 * math.pi, wrapped)
+    return np.where(inside, ang, wrapped)
 
 
 def rpy_to_matrix(rpy: ArrayLike) -> FloatArray:
