@@ -145,9 +145,10 @@ class DetectorParams:
         what ``cv2.aruco`` does with ``CORNER_REFINE_SUBPIX``) or ``"none"``
         (contour vertices, about half a pixel inside the true square).
     refine_window_cells:
-        Half-window of ``"subpix"`` as a fraction of a cell (0.6: the window
-        must hold the corner's two edges but not the quiet zone's outer edge,
-        one cell out, nor the next cell corner inside).
+        Half-window of ``"subpix"`` as a fraction of a cell, clipped to 2..5
+        px (0.3 and 5 px: ``cv2.aruco``'s ``relativeCornerRefinmentWinSize``
+        and ``cornerRefinementWinSize``, so that ``"subpix"`` reproduces
+        ``CORNER_REFINE_SUBPIX``).
     samples_per_axis:
         Bilinear samples per cell and axis (3 x 3 over the central 40 %).
     expected_ids:
@@ -164,7 +165,7 @@ class DetectorParams:
     max_border_error_rate: float = 0.2
     max_errors: int | None = None
     refine: Literal["edges", "subpix", "none"] = "edges"
-    refine_window_cells: float = 0.6
+    refine_window_cells: float = 0.3
     samples_per_axis: int = 3
     expected_ids: frozenset[int] | None = field(default=None)
 
@@ -530,15 +531,15 @@ def refine_corners(
     corners: NDArray[np.float64],
     cell_px: float,
     *,
-    window_cells: float = 0.6,
+    window_cells: float = 0.3,
 ) -> NDArray[np.float64]:
     """Sub-pixel corners by ``cv2.cornerSubPix`` (gradient orthogonality).
 
-    The half-window is ``window_cells`` of a cell, clipped to 2..8 px; contour
+    The half-window is ``window_cells`` of a cell, clipped to 2..5 px; contour
     vertices sit on the dark boundary pixels, about half a pixel inside the
     true edge, which refinement removes.
     """
-    half = int(np.clip(round(window_cells * cell_px), 2, 8))
+    half = int(np.clip(round(window_cells * cell_px), 2, 5))
     pts = np.ascontiguousarray(corners, dtype=np.float32).reshape(-1, 1, 2)
     criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 30, 0.01)
     cv2.cornerSubPix(gray, pts, (half, half), (-1, -1), criteria)
@@ -585,9 +586,10 @@ def refine_corners_edges(
     Along each side (between 15 % and 85 % of its length, away from the
     corners) grey profiles are sampled across the edge (``cv2.remap``,
     bilinear, up to half a cell each way so that they stay inside the black
-    border and the quiet zone, at most 3 px); the edge point is where the
-    profile crosses halfway between its dark and bright ends, the 50 % level
-    of a blurred step, unbiased for a symmetric blur. A total-least-squares
+    border and the quiet zone, at most 3 px); the edge point comes from the
+    integral of the profile normalized between its dark and bright ends,
+    which is exact for a step blurred by any unit-area kernel, pixel
+    integration included. A total-least-squares
     line is fitted to each side's points, refitted once without the points far
     off it (occlusion, clutter), and adjacent lines are intersected. Under a
     pinhole camera without distortion the sides of the square are straight
@@ -632,16 +634,18 @@ def refine_corners_edges(
                          borderMode=cv2.BORDER_REPLICATE).astype(np.float64)
         lo = prof[:, :k_end].mean(axis=1)
         hi = prof[:, -k_end:].mean(axis=1)
-        mid = 0.5 * (lo + hi)
-        idx = np.argmax(prof > mid[:, None], axis=1)  # first dark-to-bright crossing
-        good = ((hi - lo) > 10.0) & (idx > 0)
-        j = np.clip(idx, 1, n_steps - 1)
-        rows = np.arange(rows_total)
-        y0 = prof[rows, j - 1]
-        y1 = prof[rows, j]
-        frac = np.clip((mid - y0) / np.where(y1 > y0, y1 - y0, 1.0), 0.0, 1.0)
-        step_len = np.repeat(reach * (unit[1] - unit[0]), 4 * m)
-        s_cross = unit[j - 1] * np.repeat(reach, 4 * m) + step_len * frac
+        contrast = hi - lo
+        good = contrast > 10.0
+        # Edge position by the integral of the normalized profile: for a step
+        # at s0 blurred by any unit-area kernel, the integral of (1 - b(s))
+        # over [-r, r] is s0 + r, exactly, also for the box filter of pixel
+        # integration (a 50 %-crossing with linear interpolation is biased by
+        # up to 0.1 px there, depending on the sub-pixel phase).
+        dark = 1.0 - np.clip((prof - lo[:, None]) / np.where(good, contrast, 1.0)[:, None],
+                             0.0, 1.0)
+        delta = np.repeat(reach * (unit[1] - unit[0]), 4 * m)
+        integral = delta * (dark.sum(axis=1) - 0.5 * (dark[:, 0] + dark[:, -1]))
+        s_cross = integral - np.repeat(reach, 4 * m)
         edge = base + s_cross.reshape(k_quads, 4, m)[..., None] * n[:, :, None, :]
         w = good.reshape(k_quads * 4, m).astype(np.float64)
         enough = (w.sum(axis=1) >= 4).reshape(k_quads, 4).all(axis=1)
