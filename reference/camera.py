@@ -337,7 +337,7 @@ def camera_matrix(K: Intrinsics | ArrayLike, R: ArrayLike, T: ArrayLike) -> Floa
     (the print drops lambda, errata), so pixels are ``P X / (P X)[2]``.
     """
     k = _as_intrinsics(K, "K").matrix
-    r = as_rotation(R, "R")
+    r = _rotation(R)
     t = as_array(T, "T", (3,))
     g = np.eye(4)
     g[:3, :3] = r
@@ -345,13 +345,18 @@ def camera_matrix(K: Intrinsics | ArrayLike, R: ArrayLike, T: ArrayLike) -> Floa
     return _check_output(k @ standard_projection_matrix() @ g, "T")
 
 
+def _rotation(R: ArrayLike) -> FloatArray:
+    """One 3x3 rotation named ``R`` (huge entries must not warn from det)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        r = as_rotation(R, "R")
+    return as_array(r, "R", (3, 3))
+
+
 def _extrinsics(
     R: ArrayLike | None, T: ArrayLike | None
 ) -> tuple[FloatArray | None, FloatArray | None]:
-    r = None if R is None else as_rotation(R, "R")
+    r = None if R is None else _rotation(R)
     t = None if T is None else as_array(T, "T", (3,))
-    if r is not None and r.shape != (3, 3):
-        r = as_array(r, "R", (3, 3))
     return r, t
 
 
@@ -370,7 +375,7 @@ def world_to_camera(points: ArrayLike, R: ArrayLike, T: ArrayLike) -> FloatArray
     Returns the same shape as ``points``.
     """
     pts, single = _as_points(points, "points", 3)
-    r = as_array(as_rotation(R, "R"), "R", (3, 3))
+    r = _rotation(R)
     t = as_array(T, "T", (3,))
     with np.errstate(over="ignore", invalid="ignore"):
         cam = _check_output(_to_camera(pts, r, t), "points")
@@ -384,7 +389,7 @@ def point_depth(points: ArrayLike, R: ArrayLike, T: ArrayLike) -> FloatArray:
     Positive in front of the camera.
     """
     pts, single = _as_points(points, "points", 3)
-    r = as_array(as_rotation(R, "R"), "R", (3, 3))
+    r = _rotation(R)
     t = as_array(T, "T", (3,))
     with np.errstate(over="ignore", invalid="ignore"):
         depth = _check_output(pts @ r[2] + t[2], "points")
