@@ -294,6 +294,10 @@ def intrinsics_from_fov(
     if not 0.0 < fov < math.pi:
         raise InvalidArgumentError("hfov", f"must be in (0, pi) radians, got {fov!r}")
     f = w / (2.0 * math.tan(fov / 2.0))
+    if not isinstance(principal_point, str):
+        raise InvalidArgumentError(
+            "principal_point", f"must be 'pixel_center' or 'gazebo', got {principal_point!r}"
+        )
     if principal_point == "pixel_center":
         cx, cy = (w - 1) / 2.0, (h - 1) / 2.0
     elif principal_point == "gazebo":

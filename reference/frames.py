@@ -224,6 +224,8 @@ def listing_b1_quaternion_matrix(q: ArrayLike) -> FloatArray:
     use it for anything but showing that its output is not a rotation.
     """
     quat = as_array(q, "q", (4,))
+    if np.any(np.abs(quat) > 1e100):
+        raise InvalidArgumentError("q", "values so large that the products overflow float64")
     x, y, z, w = (float(v) for v in quat)
     return np.array(
         [

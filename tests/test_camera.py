@@ -576,6 +576,12 @@ PUBLIC_ARRAY_FUNCTIONS: list[tuple[str, Callable[..., Any], int]] = [
     ("intrinsic_matrix", lambda a, b, c: camera.intrinsic_matrix(a, b, c, 0.0, a, b), 3),
     ("Intrinsics.from_matrix", lambda a, b, c: camera.Intrinsics.from_matrix(a, b, c), 3),
     ("intrinsics_from_fov", lambda a, b, c: camera.intrinsics_from_fov(a, b, c, "gazebo"), 3),
+    ("intrinsics_from_fov principal_point",
+     lambda a, b, c: camera.intrinsics_from_fov(640, 480, 1.0, a).matrix, 1),
+    ("thesis_camera", lambda a, b, c: camera.thesis_camera(a).matrix, 1),
+    ("Intrinsics", lambda a, b, c: camera.Intrinsics(a, b, c, c, a, None, None).matrix, 3),
+    ("Intrinsics size", lambda a, b, c: camera.Intrinsics(1.0, 1.0, 0.0, 0.0, 0.0, a, b).matrix,
+     2),
 ]
 
 

@@ -632,7 +632,21 @@ FUNCTIONS: list[tuple[str, Callable[..., Any]]] = [
     ("estimate_vehicle_pose", lambda a, b, c: frames.estimate_vehicle_pose(
         frames.MarkerObservation(0, "c", a, b), {"c": (a, c)}, {0: (a, b)})),
     ("FrameGraph", lambda a, b, c: _graph_get(a, b, c)),
+    ("FrameGraph names", lambda a, b, c: _graph_names(a, b)),
+    ("rig_frame_graph", lambda a, b, c: frames.rig_frame_graph(
+        {"c": (a, b)}, {1: (a, c)}, (a, b)).get("camera/c", "marker/1")),
+    ("listing_b1_quaternion_matrix", lambda a, b, c: frames.listing_b1_quaternion_matrix(a)),
+    ("Transform.from_quaternion", lambda a, b, c: frames.Transform.from_quaternion(a, b).apply(c)),
+    ("Transform.from_rpy", lambda a, b, c: frames.Transform.from_rpy(a, b).as_quaternion()),
+    ("Transform.from_matrix", lambda a, b, c: frames.Transform.from_matrix(a).as_rpy()),
+    ("MarkerObservation", lambda a, b, c: frames.MarkerObservation(a, b, a, c).t_t_c),
 ]
+
+
+def _graph_names(a: Any, b: Any) -> Any:
+    g = frames.FrameGraph()
+    g.add(a, b, np.eye(3), np.zeros(3))
+    return g.get(b, a)
 
 
 def _graph_get(a: Any, b: Any, c: Any) -> Any:
