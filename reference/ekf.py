@@ -45,6 +45,7 @@ from typing import Literal, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.linalg import lapack as _lapack
 
 from reference.errors import (
     DegenerateGeometryError,
@@ -664,6 +665,54 @@ def _spd_inverse(S: FloatArray) -> FloatArray:
     return np.asarray(np.swapaxes(inv_c, -1, -2) @ inv_c, dtype=np.float64)
 
 
+def _update_single(
+    x: FloatArray,
+    P: FloatArray,
+    z: FloatArray,
+    R: FloatArray,
+    idx: tuple[int, ...],
+    gate: float | None,
+) -> UpdateResult:
+    """:func:`update` for one filter: the same equations with the fewest numpy calls.
+
+    For a single 15-state filter numpy's per-call overhead dominates, so angles are wrapped
+    in scalar arithmetic and one LAPACK solve gives both ``S^-1 H P`` and ``S^-1 nu``.
+    The tests check it against the batched path and against filterpy.
+    """
+    ix = np.asarray(idx)
+    innovation = z - x.take(ix)
+    for j, i in enumerate(idx):
+        if 3 <= i <= 5:  # ANGLE_INDICES
+            innovation[j] = _wrap_scalar(float(innovation[j]))
+    HP = P.take(ix, axis=0)  # H P, (m, 15)
+    S = HP.take(ix, axis=1) + R  # a selection of symmetric P is exactly symmetric
+    rhs = np.empty((len(idx), STATE_SIZE + 1))
+    rhs[:, :STATE_SIZE] = HP
+    rhs[:, STATE_SIZE] = innovation
+    # LAPACK dposv: Cholesky factorization and solve in one call; info > 0 means S is not
+    # positive definite. One solve gives S^-1 H P and S^-1 nu.
+    _, sol, info = _lapack.dposv(S, rhs)
+    if info != 0:
+        _cholesky(S)  # raises the typed error when S is not positive definite
+        raise DegenerateGeometryError("R", f"LAPACK dposv failed (info {info})")
+    Lt = sol[:, :STATE_SIZE]  # L^T = S^-1 H P
+    nis = float(innovation @ sol[:, STATE_SIZE])
+    accepted = gate is None or nis < gate * gate
+    if not accepted:
+        return UpdateResult(x.copy(), P.copy(), innovation, S, np.asarray(nis), np.asarray(False))
+    L = Lt.T
+    x_new = x + L @ innovation
+    for i in (3, 4, 5):
+        x_new[i] = _wrap_scalar(float(x_new[i]))
+    # Joseph form (6.8) with A = I - L H, as in the batched code.
+    AP = P - L @ HP
+    AP -= AP.take(ix, axis=1) @ Lt
+    AP += L @ R @ Lt
+    P_new = AP + AP.T
+    P_new *= 0.5
+    return UpdateResult(x_new, P_new, innovation, S, np.asarray(nis), np.asarray(True))
+
+
 def update(
     x: ArrayLike,
     P: ArrayLike,
@@ -735,6 +784,8 @@ def update(
         idx = tuple(indices)
         m = len(idx)
         x, P, z, R = (np.asarray(a, dtype=np.float64) for a in (x, P, z, R))
+    if x.ndim == 1 and P.ndim == 2 and z.ndim == 1 and R.ndim == 2:
+        return _update_single(x, P, z, R, idx, gate)
     batch = np.broadcast_shapes(x.shape[:-1], P.shape[:-2], z.shape[:-1], R.shape[:-2])
     if x.shape[:-1] != batch:
         x = np.broadcast_to(x, (*batch, STATE_SIZE))
@@ -748,19 +799,9 @@ def update(
         innovation[..., angle_cols] = wrap_angle(innovation[..., angle_cols])
     HP = P[..., ix, :]  # H P: rows ix of P, (..., m, 15)
     S = HP[..., ix] + R  # H P H^T + R (a selection of symmetric P is exactly symmetric)
-    if x.ndim == 1:
-        # One LAPACK solve gives S^-1 H P (the transposed gain) and S^-1 nu. With P and R
-        # positive semi-definite, S is too, so a successful solve means S is definite.
-        try:
-            sol = np.linalg.solve(S, np.concatenate([HP, innovation[:, None]], axis=1))
-        except np.linalg.LinAlgError:
-            _cholesky(S)  # raises the typed error
-            raise
-        Lt, S_inv_nu = sol[:, :STATE_SIZE], sol[:, STATE_SIZE]
-    else:
-        S_inv = _spd_inverse(S)
-        Lt = S_inv @ HP  # L^T = S^-1 H P, since S and P are symmetric
-        S_inv_nu = (S_inv @ innovation[..., None])[..., 0]
+    S_inv = _spd_inverse(S)
+    Lt = S_inv @ HP  # L^T = S^-1 H P, since S and P are symmetric
+    S_inv_nu = (S_inv @ innovation[..., None])[..., 0]
     L = np.ascontiguousarray(np.swapaxes(Lt, -1, -2))  # L = P H^T S^-1, (..., 15, m)
     nis = np.sum(innovation * S_inv_nu, axis=-1)
 

@@ -1,0 +1,161 @@
+"""Speed of reference.ekf, side by side with filterpy on the same nonlinear model.
+
+Run (one command, both groups, ratios in the table)::
+
+    .venv/bin/pytest benchmarks/test_bench_ekf.py --benchmark-only \
+        --benchmark-group-by=group --benchmark-columns=mean,median,ops,rounds
+
+Groups:
+
+- ``ekf-single-step``: one predict + marker-pose update of one 15-state filter. The peer is
+  filterpy's ``ExtendedKalmanFilter`` with ``predict_x`` overridden by
+  :func:`reference.ekf.transition` and ``F`` set from :func:`reference.ekf.transition_jacobian`
+  every step (the same model, so the difference is the filter's own linear algebra).
+- ``ekf-batch``: 10,000 independent filters stepped once (a Monte Carlo step). The peer is
+  the same filterpy filter stepped once per Monte Carlo run, in a Python loop (what one
+  does without a batched filter). ``extra_info["filter_steps_per_second"]`` is reported.
+
+No timing is asserted (CONTRIBUTING: speed is reported as ratios, never asserted).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+from filterpy.kalman import ExtendedKalmanFilter
+
+from reference import ekf
+
+DT = 1.0 / 15.0
+POSE = ekf.MEASUREMENT_INDICES["marker_pose"]
+R_POSE = np.diag([0.02, 0.02, 0.01, 1e-3, 1e-3, 2e-3])
+Q = ekf.ROBOT_LOCALIZATION_PROCESS_NOISE
+BATCH = 10_000
+H = np.zeros((6, 15))
+H[np.arange(6), list(POSE)] = 1.0
+
+
+def initial_state(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    x = np.zeros(15)
+    x[0:2] = [65.0, 13.0]
+    x[5] = 0.3
+    x[6] = 2.0
+    x[11] = 0.1
+    x += 0.01 * rng.standard_normal(15)
+    return x, 0.05 * np.eye(15)
+
+
+class ModelEKF(ExtendedKalmanFilter):  # type: ignore[misc]
+    """filterpy's EKF given the reference's nonlinear model (transition and Jacobian)."""
+
+    def __init__(self, x: np.ndarray, P: np.ndarray) -> None:
+        super().__init__(dim_x=15, dim_z=6)
+        self.x = x.copy()[:, None]
+        self.P = P.copy()
+        self.Q = Q * DT  # robot_localization's rate convention, as the reference case below
+
+    def predict_x(self, u: Any = 0) -> None:
+        self.F = ekf.transition_jacobian(self.x[:, 0], DT, validate=False)
+        self.x = ekf.transition(self.x[:, 0], DT, validate=False)[:, None]
+
+    def step(self, z: np.ndarray) -> None:
+        self.predict()
+        self.update(z, lambda s: H, lambda s: H @ s, R=R_POSE)
+
+
+@pytest.fixture
+def measurement() -> np.ndarray:
+    x, _ = initial_state(np.random.default_rng(1))
+    return x[list(POSE)] + 0.01
+
+
+@pytest.mark.benchmark(group="ekf-single-step")
+def test_single_step_filterpy(benchmark: Any, measurement: np.ndarray) -> None:
+    x, P = initial_state(np.random.default_rng(0))
+    kf = ModelEKF(x, P)
+    z = measurement[:, None]
+    benchmark(kf.step, z)
+    assert np.all(np.isfinite(kf.P))
+
+
+@pytest.mark.benchmark(group="ekf-single-step")
+def test_single_step_reference(benchmark: Any, measurement: np.ndarray) -> None:
+    x, P = initial_state(np.random.default_rng(0))
+    state = {"x": x, "P": P}
+
+    def step() -> None:
+        xp, Pp = ekf.predict(state["x"], state["P"], DT, Q, q_convention="rate", validate=False)
+        res = ekf.update(xp, Pp, measurement, R_POSE, POSE, validate=False)
+        state["x"], state["P"] = res.x, res.P
+
+    benchmark(step)
+    assert np.all(np.isfinite(state["P"]))
+
+
+@pytest.mark.benchmark(group="ekf-single-step")
+def test_single_step_reference_validated(benchmark: Any, measurement: np.ndarray) -> None:
+    """The same step with every input checked (shapes, finiteness, symmetric PSD)."""
+    x, P = initial_state(np.random.default_rng(0))
+    state = {"x": x, "P": P}
+
+    def step() -> None:
+        xp, Pp = ekf.predict(state["x"], state["P"], DT, Q, q_convention="rate")
+        res = ekf.update(xp, Pp, measurement, R_POSE, POSE)
+        state["x"], state["P"] = res.x, res.P
+
+    benchmark(step)
+    assert np.all(np.isfinite(state["P"]))
+
+
+def test_single_step_reference_equals_filterpy(measurement: np.ndarray) -> None:
+    """The two sides of the single-step group compute the same numbers."""
+    x, P = initial_state(np.random.default_rng(0))
+    kf = ModelEKF(x, P)
+    for _ in range(5):
+        kf.step(measurement[:, None])
+        xp, P = ekf.predict(x, P, DT, Q, q_convention="rate")
+        res = ekf.update(xp, P, measurement, R_POSE, POSE)
+        x, P = res.x, res.P
+    np.testing.assert_allclose(kf.x[:, 0], x, atol=1e-12)
+    np.testing.assert_allclose(kf.P, P, atol=1e-12)
+
+
+def batch_inputs() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(2)
+    x0, P0 = initial_state(rng)
+    xs = x0 + 0.01 * rng.standard_normal((BATCH, 15))
+    Ps = np.broadcast_to(P0, (BATCH, 15, 15)).copy()
+    zs = xs[:, list(POSE)] + 0.01 * rng.standard_normal((BATCH, 6))
+    return xs, Ps, zs
+
+
+@pytest.mark.benchmark(group="ekf-batch")
+def test_batch_step_reference(benchmark: Any) -> None:
+    xs, Ps, zs = batch_inputs()
+
+    def step() -> ekf.UpdateResult:
+        xp, Pp = ekf.predict(xs, Ps, DT, Q, q_convention="rate", validate=False)
+        return ekf.update(xp, Pp, zs, R_POSE, POSE, validate=False)
+
+    res = benchmark(step)
+    benchmark.extra_info["filters"] = BATCH
+    benchmark.extra_info["filter_steps_per_second"] = BATCH / benchmark.stats.stats.mean
+    assert res.P.shape == (BATCH, 15, 15)
+
+
+@pytest.mark.benchmark(group="ekf-batch")
+def test_batch_step_filterpy_loop(benchmark: Any) -> None:
+    xs, Ps, zs = batch_inputs()
+    filters = [ModelEKF(xs[i], Ps[i]) for i in range(BATCH)]
+    z_cols = [zs[i][:, None] for i in range(BATCH)]
+
+    def step() -> None:
+        for kf, z in zip(filters, z_cols, strict=True):
+            kf.step(z)
+
+    benchmark.pedantic(step, rounds=3, iterations=1)
+    benchmark.extra_info["filters"] = BATCH
+    benchmark.extra_info["filter_steps_per_second"] = BATCH / benchmark.stats.stats.mean
+    assert np.all(np.isfinite(filters[-1].P))
