@@ -47,7 +47,7 @@ def initial_state(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     return x, 0.05 * np.eye(15)
 
 
-class ModelEKF(ExtendedKalmanFilter):  # type: ignore[misc]
+class ModelEKF(ExtendedKalmanFilter):
     """filterpy's EKF given the reference's nonlinear model (transition and Jacobian)."""
 
     def __init__(self, x: np.ndarray, P: np.ndarray) -> None:
