@@ -615,6 +615,11 @@ def _rowsum(a: FloatArray) -> FloatArray:
     return np.asarray(np.einsum("ij->i", a))
 
 
+def _wdot(a: FloatArray, v: FloatArray) -> FloatArray:
+    """``a @ v`` for (E, N) by (N,), without BLAS threads."""
+    return np.asarray(np.einsum("ij,j->i", a, v))
+
+
 def _wsum(*factors: FloatArray) -> FloatArray:
     """Row sums of the elementwise product of (E, N) arrays, without temporaries."""
     spec = ",".join(["ij"] * len(factors)) + "->i"
@@ -782,40 +787,54 @@ def trilaterate_lls_batch(
     status, m = _count_status(p, w, dims)
     ref = _reference_index(reference, r, w, status)
     wf = w.astype(np.float64)
-    d2 = np.where(w, r, 0.0) ** 2
-    n2 = np.sum(p**2, axis=1)
+    d2 = np.where(w, r, 0.0)
+    d2 *= d2
+
+    # Work on per-axis (E,) and (E, N) arrays: numpy is slow on stacks with a
+    # trailing axis of length 2 or 3, and a threaded BLAS on (E, N) @ (N, 3)
+    # products is slow on a loaded machine.
+    pc = [np.ascontiguousarray(p[:, c]) for c in range(3)]
 
     # origin o of each epoch's linearization and the constant kappa of
     # b_i = (|B_i - o|^2 - r_i^2 + kappa) / 2
-    rows = np.arange(n_epochs)
     if isinstance(reference, str) and reference == "mean":
         with np.errstate(divide="ignore", invalid="ignore"):
-            o = (wf @ p) / m[:, None]
-            q2 = n2[None, :] - 2.0 * (o @ p.T) + np.sum(o**2, axis=1)[:, None]
-            kappa = _rowsum(wf * (d2 - q2)) / m
+            oc = [_wdot(wf, pc[c]) / m for c in range(3)]
+        q2 = np.zeros_like(d2)  # |B_i - o|^2, summed axis by axis
+        for c in range(3):
+            dc = pc[c][None, :] - oc[c][:, None]
+            dc *= dc
+            q2 += dc
+        with np.errstate(divide="ignore", invalid="ignore"):
+            kappa = (_rowsum(wf * d2) - _wsum(wf, q2)) / m
     else:
-        o = p[ref]
-        q2 = n2[None, :] - 2.0 * (o @ p.T) + np.sum(o**2, axis=1)[:, None]
-        kappa = d2[rows, ref]
-    beta = 0.5 * (q2 - d2 + kappa[:, None])
+        oc = [pc[c][ref] for c in range(3)]
+        # |B_i - B_ref|^2 from the layout's own distance table (eq 5.12 squared)
+        q2 = np.sum((p[:, None, :] - p[None, :, :]) ** 2, axis=-1)[ref]
+        kappa = d2[np.arange(n_epochs), ref]
+    beta = q2 - d2
+    beta += kappa[:, None]
+    beta *= 0.5
     if h_world is not None:
+        # the known height moves the z term to the right-hand side
         h = h_world - centre[2]
-        beta = beta - (p[:, 2][None, :] - o[:, 2:3]) * (h - o[:, 2])[:, None]
-    pk = p[:, :dims]
-    ok = o[:, :dims]
+        dz = pc[2][None, :] - oc[2][:, None]
+        dz *= (h - oc[2])[:, None]
+        beta -= dz
 
+    # A^T b = sum_i w_i (B_i - o) b_i and A^T A = sum_i w_i (B_i - o)(B_i - o)^T
     wb = wf * beta
-    atb = wb @ pk - ok * _rowsum(wb)[:, None]
-    s1 = wf @ pk
-    s2 = (wf @ (pk[:, :, None] * pk[:, None, :]).reshape(-1, dims * dims)).reshape(
-        n_epochs, dims, dims
-    )
-    ata = (
-        s2
-        - ok[:, :, None] * s1[:, None, :]
-        - s1[:, :, None] * ok[:, None, :]
-        + m[:, None, None] * ok[:, :, None] * ok[:, None, :]
-    )
+    sum_wb = _rowsum(wb)
+    atb = np.empty((n_epochs, dims))
+    ata = np.empty((n_epochs, dims, dims))
+    s1 = [_wdot(wf, pc[c]) for c in range(dims)]
+    for a_ in range(dims):
+        atb[:, a_] = _wdot(wb, pc[a_]) - oc[a_] * sum_wb
+        for b_ in range(a_, dims):
+            s2 = _wdot(wf, pc[a_] * pc[b_])
+            ata[:, a_, b_] = ata[:, b_, a_] = (
+                s2 - oc[a_] * s1[b_] - s1[a_] * oc[b_] + m * oc[a_] * oc[b_]
+            )
     rank, cond = _rank_cond_from_normal(ata)
     deficient = (status == Status.OK) & (rank < dims)
     if dims == 3:
@@ -826,7 +845,8 @@ def trilaterate_lls_batch(
     rho = _sym_solve(ata, atb)
     positions = np.full((n_epochs, 3), np.nan)
     good = status == Status.OK
-    positions[good, :dims] = (ok + rho)[good] + centre[:dims]
+    origin = np.stack(oc[:dims], axis=1)
+    positions[good, :dims] = (origin + rho)[good] + centre[:dims]
     if h_world is not None:
         positions[good, 2] = h_world[good]
     return BatchResult(
