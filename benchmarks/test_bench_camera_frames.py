@@ -4,6 +4,10 @@ Groups (compare within a group; ratios, never absolute times):
 
 - ``camera-project-1e6``: ``reference.camera.project_points`` vs
   ``cv2.projectPoints``, 1e6 world points with a pose and plumb_bob distortion.
+- ``camera-undistort-1e5``: ``reference.camera.undistort_pixels`` (Newton to
+  convergence) vs ``cv2.undistortPoints`` with tight criteria (COUNT + EPS, 50
+  iterations, 1e-12) -- OpenCV's default of 5 fixed iterations is not a peer:
+  it stops about 1e-2 px short with this distortion.
 - ``frames-compose-1e5``: ``reference.frames.compose`` vs scipy ``Rotation``
   multiplication plus ``apply`` + add for the translation, 1e5 pairs.
 - ``frames-quaternion-roundtrip-1e5``: ``quaternion_to_matrix`` then
@@ -69,6 +73,37 @@ def test_bench_project_points(benchmark: Any, projection_case: dict[str, Any], i
     )
     result = benchmark(fn, projection_case)
     np.testing.assert_allclose(result[:1000], _project_cv2(projection_case)[:1000], atol=1e-6)
+
+
+CV_TIGHT = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12)
+
+
+@pytest.fixture(scope="module")
+def undistort_case(projection_case: dict[str, Any]) -> dict[str, Any]:
+    rng = np.random.default_rng(SEED)
+    intr = projection_case["K"]
+    ideal = rng.uniform(-0.8, 0.8, (100_000, 2)) * intr.fx + [intr.cx, intr.cy]
+    observed = camera.distort_pixels(ideal, intr, projection_case["dist"])
+    return {"ideal": ideal, "observed": observed, "K": intr, "Kmat": intr.matrix,
+            "dist": projection_case["dist"]}
+
+
+def _undistort_reference(c: dict[str, Any]) -> np.ndarray:
+    return camera.undistort_pixels(c["observed"], c["K"], c["dist"])
+
+
+def _undistort_cv2(c: dict[str, Any]) -> np.ndarray:
+    out = cv2.undistortPoints(c["observed"].reshape(-1, 1, 2), c["Kmat"], c["dist"],
+                              P=c["Kmat"], criteria=CV_TIGHT)
+    return out.reshape(-1, 2)
+
+
+@pytest.mark.benchmark(group="camera-undistort-1e5")
+@pytest.mark.parametrize("impl", ["reference", "opencv"])
+def test_bench_undistort(benchmark: Any, undistort_case: dict[str, Any], impl: str) -> None:
+    fn = _undistort_reference if impl == "reference" else _undistort_cv2
+    result = benchmark(fn, undistort_case)
+    np.testing.assert_allclose(result, undistort_case["ideal"], atol=1e-8)
 
 
 @pytest.fixture(scope="module")

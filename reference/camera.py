@@ -480,7 +480,13 @@ def distort_normalized(xy: ArrayLike, coeffs: ArrayLike) -> FloatArray:
 def _undistort(
     pts: FloatArray, c: FloatArray, name: str, max_iterations: int, tolerance: float
 ) -> FloatArray:
-    """Invert plumb_bob by Newton's method, each point to its own convergence."""
+    """Invert plumb_bob by Newton's method, batched, until every point converges.
+
+    Each iteration evaluates the residual and the Jacobian at the current
+    iterate and takes the Newton step for every point still usable; the loop
+    stops once every point's residual is within tolerance, after applying that
+    last (tiny) step, which takes a converged point to near machine precision.
+    """
     k1, k2, p1, p2, k3 = (float(v) for v in c)
     target_x = pts[:, 0]
     target_y = pts[:, 1]
@@ -489,35 +495,32 @@ def _undistort(
     limit = tolerance * np.maximum(1.0, np.hypot(target_x, target_y))
     x = target_x.copy()  # start from the distorted point, as OpenCV does
     y = target_y.copy()
-    active = np.arange(pts.shape[0])
     failed = np.zeros(pts.shape[0], dtype=bool)
+    converged = np.zeros(pts.shape[0], dtype=bool)
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         for _ in range(max_iterations + 1):
-            if active.size == 0:
-                break
-            xa, ya = x[active], y[active]
-            xd, yd = _distort(xa, ya, c)
-            ex = xd - target_x[active]
-            ey = yd - target_y[active]
-            done = np.maximum(np.abs(ex), np.abs(ey)) <= limit[active]
-            # Jacobian of the distortion map (symmetric off-diagonal).
-            r2 = xa * xa + ya * ya
+            xd, yd = _distort(x, y, c)
+            ex = xd - target_x
+            ey = yd - target_y
+            converged = np.maximum(np.abs(ex), np.abs(ey)) <= limit
+            # Jacobian of the distortion map (its off-diagonal terms are equal).
+            xx, yy, xy = x * x, y * y, x * y
+            r2 = xx + yy
             radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
             dradial = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)
-            j00 = radial + 2.0 * xa * xa * dradial + 2.0 * p1 * ya + 6.0 * p2 * xa
-            j01 = 2.0 * xa * ya * dradial + 2.0 * p1 * xa + 2.0 * p2 * ya
-            j11 = radial + 2.0 * ya * ya * dradial + 6.0 * p1 * ya + 2.0 * p2 * xa
+            j00 = radial + 2.0 * xx * dradial + 2.0 * p1 * y + 6.0 * p2 * x
+            j01 = 2.0 * xy * dradial + 2.0 * p1 * x + 2.0 * p2 * y
+            j11 = radial + 2.0 * yy * dradial + 6.0 * p1 * y + 2.0 * p2 * x
             det = j00 * j11 - j01 * j01
-            # det <= 0: past the fold of the model, where it is not invertible.
-            bad = ~np.isfinite(det) | (det <= 0.0) | ~np.isfinite(ex) | ~np.isfinite(ey)
-            failed[active[bad]] = True
-            step = ~done & ~bad
-            idx = active[step]
-            inv = 1.0 / det[step]
-            x[idx] = xa[step] - inv * (j11[step] * ex[step] - j01[step] * ey[step])
-            y[idx] = ya[step] - inv * (j00[step] * ey[step] - j01[step] * ex[step])
-            active = idx
-    failed[active] = True
+            # det <= 0: past the fold of the model, where it has no unique inverse.
+            failed |= ~(np.isfinite(det) & (det > 0.0) & np.isfinite(ex) & np.isfinite(ey))
+            usable = ~failed
+            inv = np.where(usable, 1.0 / det, 0.0)
+            x = np.where(usable, x - inv * (j11 * ex - j01 * ey), x)
+            y = np.where(usable, y - inv * (j00 * ey - j01 * ex), y)
+            if np.all(converged | failed):
+                break
+    failed |= ~converged
     if np.any(failed):
         first = int(np.flatnonzero(failed)[0])
         raise DegenerateGeometryError(
@@ -557,7 +560,9 @@ def undistort_normalized(
     """Invert :func:`distort_normalized`: the undistorted normalized coordinates.
 
     Newton's method on the 2x2 distortion map, started at the distorted point
-    and run per point until ``max |distort(x) - xy| <= tolerance * max(1, |xy|)``.
+    and run until every point has ``max |distort(x) - xy| <= tolerance * max(1,
+    |xy|)``, plus the one Newton step computed there (quadratic convergence
+    makes the result accurate to a few ulps).
     OpenCV's ``undistortPoints`` by default runs a fixed 5 fixed-point
     iterations without checking convergence; this iterates to the tolerance.
 

@@ -390,7 +390,7 @@ def test_undistort_matches_opencv_tight_criteria(seed: int) -> None:
     ours = camera.undistort_pixels(observed, intr, dist)
     theirs = cv2.undistortPoints(observed.reshape(-1, 1, 2), intr.matrix, dist, P=intr.matrix,
                                  criteria=CV_TIGHT).reshape(-1, 2)
-    np.testing.assert_allclose(ours, theirs, atol=1e-6)
+    np.testing.assert_allclose(ours, theirs, atol=1e-9)
     # And ours inverts OpenCV's own forward model (projectPoints with identity pose).
     rays = camera.back_project(observed, intr, dist)
     np.testing.assert_allclose(
@@ -409,8 +409,8 @@ def test_undistort_beats_opencv_default_five_iterations() -> None:
     default = cv2.undistortPoints(observed.reshape(-1, 1, 2), K, dist, P=K).reshape(-1, 2)
     our_err = np.max(np.abs(ours - truth))
     cv_err = np.max(np.abs(default - truth))
-    assert our_err < 1e-8
-    assert cv_err > 1e-3 > our_err
+    assert our_err < 1e-10
+    assert cv_err > 1e-3
 
 
 def test_undistort_non_convergence_is_a_typed_error() -> None:
