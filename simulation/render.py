@@ -465,6 +465,7 @@ def apply_illumination(
     offset: float = 0.0,
     gradient: tuple[float, float] = (0.0, 0.0),
     vignette: float = 0.0,
+    shadow: tuple[float, float, float, float] | None = None,
 ) -> NDArray[np.uint8]:
     """Image-space lighting model for the lighting sweeps (deterministic, before noise).
 
@@ -474,6 +475,9 @@ def apply_illumination(
     distance from the centre normalised so the corners are at 1. ``gain`` < 1
     dims the scene (low light, lower contrast), ``offset`` adds veiling light
     (lower contrast), ``gradient`` and ``vignette`` make it uneven.
+    ``shadow = (nx, ny, c, k)`` multiplies ``g`` by ``k`` where ``nx u + ny v <
+    c`` (pixel coordinates ``u, v``): a hard shadow edge, the classic failure
+    of a global threshold.
     """
     img = np.asarray(image)
     if img.dtype != np.uint8 or img.ndim not in (2, 3):
@@ -490,6 +494,13 @@ def apply_illumination(
     field_ = g * (1.0 + gx * xs + gy * ys) * (1.0 - vig * (xs**2 + ys**2) / 2.0)
     if np.any(field_ < 0):
         raise InvalidArgumentError("gradient", "makes the illumination negative somewhere")
+    if shadow is not None:
+        nx, ny, c, k = (float(v) for v in as_array(shadow, "shadow", (4,)))
+        if k < 0:
+            raise InvalidArgumentError("shadow", "the shadow gain must be >= 0")
+        u = np.arange(w, dtype=np.float32)[None, :]
+        v = np.arange(h, dtype=np.float32)[:, None]
+        field_ = field_ * np.where(nx * u + ny * v < c, np.float32(k), np.float32(1.0))
     if img.ndim == 3:
         field_ = field_[:, :, None]
     out = float(off) + img.astype(np.float32) / 255.0 * field_
@@ -530,6 +541,43 @@ def _marker_texture(marker: MarkerQuad) -> NDArray[np.uint8]:
     white = round(marker.white * 255)
     black = round(marker.black * 255)
     return np.where(big == 1, black, white).astype(np.uint8)
+
+
+def _stabilise_program_cache(offscreen: Any) -> None:
+    """Make pyrender's shader-program cache hit under OSMesa.
+
+    pyrender keys its cache on ``OpenGL.contextdata.getContext()``, which under
+    OSMesa returns a new ``OSMesaContext_pointer`` object on every call; the
+    objects compare unequal, so every primitive of every frame recompiled its
+    shaders (and the cache grew without bound): ~30 ms per marker-filled frame.
+    One renderer owns one context, so a key without the context is exact.
+    """
+    inner = getattr(offscreen, "_renderer", None)
+    cache = getattr(inner, "_program_cache", None)
+    if cache is None:  # pragma: no cover - another pyrender layout
+        return
+    original = cache.get_program
+    memo: dict[Any, Any] = {}
+
+    def get_program(
+        vertex_shader: str,
+        fragment_shader: str,
+        geometry_shader: str | None = None,
+        defines: dict[str, Any] | None = None,
+    ) -> Any:
+        key = (
+            vertex_shader,
+            fragment_shader,
+            geometry_shader,
+            tuple(sorted((defines or {}).items())),
+        )
+        program = memo.get(key)
+        if program is None:
+            program = original(vertex_shader, fragment_shader, geometry_shader, defines)
+            memo[key] = program
+        return program
+
+    cache.get_program = get_program
 
 
 class MarkerRenderer:
@@ -582,6 +630,7 @@ class MarkerRenderer:
             zfar=self.zfar,
         )
         self._mesh_cache: dict[Any, Any] = {}
+        _stabilise_program_cache(self._renderer)
 
     # -- lifecycle
     def close(self) -> None:
@@ -687,17 +736,50 @@ class MarkerRenderer:
 
     # -- rendering
     def _build_scene(
-        self, scene: Scene, R_cam_world: NDArray[np.float64], t_cam_world: NDArray[np.float64]
+        self,
+        scene: Scene,
+        R_cam_world: NDArray[np.float64],
+        t_cam_world: NDArray[np.float64],
+        seg: dict[Any, Any] | None = None,
     ) -> Any:
         pr = self._pyrender
-        bg = float(scene.background)
+        bg = 0.0 if seg is not None else float(scene.background)
         s = pr.Scene(bg_color=[bg, bg, bg, 1.0], ambient_light=[1.0, 1.0, 1.0])
-        for m in scene.markers:
-            s.add(self._marker_mesh(m), pose=_homogeneous(m.R_marker_world, m.t_marker_world))
+        for i, m in enumerate(scene.markers):
+            node = s.add(
+                self._marker_mesh(m), pose=_homogeneous(m.R_marker_world, m.t_marker_world)
+            )
+            if seg is not None:
+                label = i + 1
+                seg[node] = [label % 256, label // 256, 0]
         for p in scene.panels:
-            s.add(self._panel_mesh(p), pose=_homogeneous(p.R_panel_world, p.t_panel_world))
+            node = s.add(self._panel_mesh(p), pose=_homogeneous(p.R_panel_world, p.t_panel_world))
+            if seg is not None:
+                seg[node] = [0, 0, 0]  # drawn (it occludes) with label 0
         s.add(self._gl_camera, pose=_homogeneous(R_cam_world, t_cam_world) @ _GL_FLIP)
         return s
+
+    def render_labels(
+        self, scene: Scene, R_cam_world: ArrayLike, t_cam_world: ArrayLike
+    ) -> NDArray[np.int32]:
+        """Which marker each pixel shows: ``i`` for ``scene.markers[i]`` (its whole
+        textured quad, quiet zone included), ``-1`` for panels and background.
+
+        A segmentation render with the same geometry as :meth:`render`, used
+        for visibility (occlusion by walls) in the ground truth. At the render
+        resolution (supersampled renderers return the sub-pixel labels).
+        """
+        if self._renderer is None:
+            raise InvalidArgumentError("self", "renderer is closed")
+        r = as_rotation(R_cam_world, "R_cam_world")
+        t = as_array(t_cam_world, "t_cam_world", (3,))
+        seg: dict[Any, Any] = {}
+        pr_scene = self._build_scene(scene, r, t, seg)
+        color, _ = self._renderer.render(
+            pr_scene, flags=self._pyrender.RenderFlags.SEG, seg_node_map=seg
+        )
+        c = color.astype(np.int32)
+        return c[:, :, 0] + 256 * c[:, :, 1] - 1
 
     def render(
         self, scene: Scene, R_cam_world: ArrayLike, t_cam_world: ArrayLike
