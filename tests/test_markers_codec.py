@@ -222,7 +222,7 @@ def test_mirror_image_reads_as_partner_with_zero_error() -> None:
     for mid in ALL_IDS:
         mirrored = alvar_cells(mid)[:, ::-1]
         for method in ("strict", "alvar"):
-            res = decode_cells(mirrored, method=method)  # type: ignore[arg-type]
+            res = decode_cells(mirrored, method=method)
             assert res.marker_id == mirror_id(mid) and res.decode_error == 0.0
 
 

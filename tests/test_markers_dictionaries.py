@@ -119,7 +119,7 @@ def _png_chunks(data: bytes) -> dict[bytes, list[bytes]]:
 def test_png_records_physical_size(tmp_path: Path) -> None:
     path = write_marker_png(tmp_path / "m.png", 12, 0.5, pixels_per_cell=20, quiet_zone_cells=1)
     img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    assert np.array_equal(img, marker_image(12, 20, 1))
+    assert img is not None and np.array_equal(np.asarray(img), marker_image(12, 20, 1))
     chunks = _png_chunks(path.read_bytes())
     ppm_x, ppm_y, unit = struct.unpack(">IIB", chunks[b"pHYs"][0])
     assert unit == 1 and ppm_x == ppm_y == round(9 * 20 / 0.5)

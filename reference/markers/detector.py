@@ -575,7 +575,7 @@ def refine_corners_edges(
     corners: ArrayLike,
     cell_px: ArrayLike,
     *,
-    iterations: int = 1,
+    iterations: int = 2,
 ) -> NDArray[np.float64]:
     """Corners as intersections of lines fitted to sub-pixel edge points of the four sides.
 
