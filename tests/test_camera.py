@@ -111,6 +111,19 @@ def test_thesis_camera_pixel_center_convention() -> None:
     assert cam.fx == pytest.approx(476.7014, abs=5e-5)
 
 
+def test_thesis_camera_constants_match_the_table_7_3_fixture() -> None:
+    # Two independent transcriptions of Table 7.3: this module's constants and the fixture.
+    from fixtures import thesis
+
+    spec = thesis.camera_spec()
+    assert camera.THESIS_IMAGE_SIZE == (spec.width_px, spec.height_px)
+    assert camera.THESIS_HFOV == spec.horizontal_fov_rad
+    np.testing.assert_allclose(camera.thesis_camera("gazebo").matrix,
+                               spec.camera_matrix("gazebo"), rtol=1e-15)
+    np.testing.assert_allclose(camera.thesis_camera("pixel_center").matrix,
+                               spec.camera_matrix("geometric"), rtol=1e-15)
+
+
 def test_fov_of_intrinsics_is_the_hfov() -> None:
     # The image edge (u = 0 and u = width, pixel edges) subtends hfov/2 each side.
     cam = camera.intrinsics_from_fov(640, 480, 1.2, "pixel_center")
