@@ -986,7 +986,8 @@ def trilaterate_ml_batch(
     form for every epoch still running, with Newton's Hessian in place of
     ``J^T J`` wherever it is positive definite (quadratic convergence near the
     minimum even with large residuals); a step is kept if it does not raise
-    the cost (then lambda /= 3, else lambda *= 4). An epoch has converged when its
+    the cost (then lambda /= 3, down to 1e-9; else lambda = max(10 lambda, 0.01), so a
+    few rejections reach a useful damping). An epoch has converged when its
     proposed step is below ``xtol * (1 + |x|)``; epochs that have not after
     ``max_iterations`` keep their last accepted point with status
     NOT_CONVERGED.
@@ -1060,7 +1061,7 @@ def trilaterate_ml_batch(
         cost_new = _ml_cost(x_new, p, y, wf, dz2, noise)
         accept = cost_new <= t.cost
         x = np.where(accept[:, None], x_new, x)
-        lam = np.where(accept, lam / 3.0, lam * 4.0)
+        lam = np.where(accept, np.maximum(lam / 3.0, 1e-9), np.maximum(lam * 10.0, 1e-2))
         iterations[active] = it
         done = np.linalg.norm(step, axis=1) <= tol * (1.0 + np.linalg.norm(x, axis=1))
         if np.any(done):
