@@ -389,7 +389,7 @@ def world_to_camera(points: ArrayLike, R: ArrayLike, T: ArrayLike) -> FloatArray
 def point_depth(points: ArrayLike, R: ArrayLike, T: ArrayLike) -> FloatArray:
     """Depth ``x3`` of world points in the camera frame (the ``lambda`` of eq 3.7).
 
-    Returns (N,) for (N, 3) input, a 0-d array for a single (3,) point.
+    Returns (N,) for (N, 3) input, a numpy float for a single (3,) point.
     Positive in front of the camera.
     """
     pts, single = _as_points(points, "points", 3)
