@@ -70,9 +70,9 @@ class MarkerPose:
     alternative:
         The other IPPE solution ``(R, t, reprojection_error)``, or None.
     ambiguous:
-        True when the alternative's error is below
-        ``max(ambiguity_ratio * reprojection_error, ambiguity_px)``: both
-        poses explain the corners to within the corner noise, so the
+        True when the alternative is a different rotation and its error is
+        below ``max(ambiguity_ratio * reprojection_error, ambiguity_px)``:
+        both poses explain the corners to within the corner noise, so the
         orientation (not the position) is unreliable.
     """
 
@@ -181,7 +181,9 @@ def estimate_marker_pose(
     if t_best[2] <= 0:
         raise DegenerateGeometryError("corners", "the best pose puts the marker behind the camera")
     alt = sols[1] if len(sols) > 1 else None
-    ambiguous = alt is not None and alt[2] < max(ratio * e_best, floor)
+    # Two solutions that coincide (an exactly square-on view) are one pose.
+    distinct = alt is not None and float(np.linalg.norm(alt[0] - r_best)) > 1e-6
+    ambiguous = distinct and alt is not None and alt[2] < max(ratio * e_best, floor)
     return MarkerPose(r_best, t_best, e_best, alt, bool(ambiguous))
 
 
