@@ -68,6 +68,7 @@ def test_exact_corners_give_the_exact_pose(yaw: float, pitch: float,
     ok, rvec, tvec = cv2.solvePnP(marker_object_points(1.0), corners, K, None,
                                   flags=cv2.SOLVEPNP_ITERATIVE)
     assert ok and np.allclose(tvec.reshape(3), tt, atol=1e-6)
+    assert np.allclose(cv2.Rodrigues(rvec)[0], r, atol=1e-6)
     assert p.distance == pytest.approx(float(np.linalg.norm(tt)))
     q = p.quaternion
     assert np.allclose(frames.quaternion_to_matrix(q), r, atol=1e-8)
