@@ -366,9 +366,11 @@ def _extrinsics(
 
 def _to_camera(points: FloatArray, r: FloatArray | None, t: FloatArray | None) -> FloatArray:
     # x = R X + T (eq 3.8). ``X @ R^T`` is a single BLAS call for the batch.
-    cam = points if r is None else points @ r.T
+    if r is None:
+        return points if t is None else points + t
+    cam = points @ r.T
     if t is not None:
-        cam = cam + t
+        cam += t  # in place: cam is a fresh array
     return cam
 
 
@@ -654,35 +656,63 @@ def _raise_behind(name: str, depth: FloatArray, bad: NDArray[np.bool_], min_dept
     )
 
 
-def _project_camera(
-    cam: FloatArray, k: Intrinsics, coeffs: FloatArray | None, valid: slice | NDArray[np.bool_]
-) -> FloatArray:
+#: Points per block in the projection loop: each block's temporaries stay in
+#: the CPU cache, which makes 1e6-point projections several times faster than
+#: whole-array numpy expressions (memory bandwidth, not arithmetic, is the limit).
+_BLOCK = 1 << 14
+
+
+def _project_camera(cam: FloatArray, k: Intrinsics, coeffs: FloatArray | None) -> FloatArray:
     """Pixels of camera-frame points: divide by depth (lambda), distort, apply K."""
-    c = cam[valid]
-    inv_depth = 1.0 / c[:, 2]
-    xn = c[:, 0] * inv_depth
-    yn = c[:, 1] * inv_depth
+    inv_depth = 1.0 / cam[:, 2]
+    xn = cam[:, 0] * inv_depth
+    yn = cam[:, 1] * inv_depth
     if coeffs is not None:
         xn, yn = _distort(xn, yn, coeffs)
     return _normalized_to_pixels(xn, yn, k)
 
 
-def _prepare_projection(
+def _project_blocks(
     points: ArrayLike,
     K: Intrinsics | ArrayLike,
     R: ArrayLike | None,
     T: ArrayLike | None,
     distortion: ArrayLike | None,
     min_depth: float,
-) -> tuple[FloatArray, bool, Intrinsics, FloatArray | None, float]:
+) -> tuple[FloatArray, FloatArray, NDArray[np.bool_], bool]:
+    """Validate, then project block by block: ``(pixels, depth, in_front, single)``.
+
+    Pixels of points with ``depth <= min_depth`` are NaN. Raises the overflow
+    error naming ``points`` if an in-front pixel is not finite.
+    """
     pts, single = _as_points(points, "points", 3)
     k = _as_intrinsics(K, "K")
     r, t = _extrinsics(R, T)
     coeffs = _as_coefficients(distortion, "distortion")
     md = as_positive(min_depth, "min_depth", allow_zero=True)
-    with np.errstate(over="ignore", invalid="ignore"):
-        cam = _check_output(_to_camera(pts, r, t), "points")
-    return cam, single, k, coeffs, md
+    n = pts.shape[0]
+    pix = np.empty((n, 2))
+    depth = np.empty(n)
+    in_front = np.empty(n, dtype=bool)
+    finite = True
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        for start in range(0, n, _BLOCK):
+            stop = min(start + _BLOCK, n)
+            cam = _to_camera(pts[start:stop], r, t)
+            d = cam[:, 2]
+            depth[start:stop] = d
+            front = d > md
+            in_front[start:stop] = front
+            if front.all():
+                block = _project_camera(cam, k, coeffs)
+            else:
+                block = np.full((stop - start, 2), np.nan)
+                block[front] = _project_camera(cam[front], k, coeffs)
+            pix[start:stop] = block
+            finite = finite and bool(np.isfinite(block[front]).all())
+    if not finite or not np.isfinite(depth).all():
+        raise InvalidArgumentError("points", "values so large that the result overflows float64")
+    return pix, depth, in_front, single
 
 
 def project_points(
@@ -727,14 +757,10 @@ def project_points(
         message gives how many and the first index. Use
         :func:`project_points_masked` to project the others anyway.
     """
-    cam, single, k, coeffs, md = _prepare_projection(points, K, R, T, distortion, min_depth)
-    depth = cam[:, 2]
-    bad = depth <= md
-    if np.any(bad):
-        _raise_behind("points", depth, bad, md)
-    with np.errstate(over="ignore", invalid="ignore"):
-        pix = _project_camera(cam, k, coeffs, slice(None))
-    return _restore(_check_output(pix, "points"), single)
+    pix, depth, in_front, single = _project_blocks(points, K, R, T, distortion, min_depth)
+    if not in_front.all():
+        _raise_behind("points", depth, ~in_front, float(min_depth))
+    return _restore(pix, single)
 
 
 def project_points_masked(
@@ -754,13 +780,7 @@ def project_points_masked(
     explicitly, and flagged False in ``in_front``; every other pixel is finite.
     A single (3,) point gives shapes (2,), (), ().
     """
-    cam, single, k, coeffs, md = _prepare_projection(points, K, R, T, distortion, min_depth)
-    depth = cam[:, 2].copy()
-    in_front = depth > md
-    pix = np.full((cam.shape[0], 2), np.nan)
-    with np.errstate(over="ignore", invalid="ignore"):
-        pix[in_front] = _project_camera(cam, k, coeffs, in_front)
-    _check_output(pix[in_front], "points")
+    pix, depth, in_front, single = _project_blocks(points, K, R, T, distortion, min_depth)
     if single:
         return pix[0], depth[0], in_front[0]
     return pix, depth, in_front

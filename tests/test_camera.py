@@ -358,6 +358,27 @@ def test_min_depth_is_strict() -> None:
     assert info.value.argument == "min_depth"
 
 
+def test_projection_across_blocks() -> None:
+    # More points than one processing block, with points behind in a later block.
+    rng = np.random.default_rng(21)
+    intr = random_intrinsics(rng)
+    R, T = random_pose(rng)
+    dist = random_distortion(rng)
+    n = 2 * camera._BLOCK + 5
+    pts = points_in_view(rng, R, T, n)
+    np.testing.assert_allclose(camera.project_points(pts, intr, R, T, dist),
+                               cv2_project(pts, intr.matrix, R, T, dist), atol=1e-7)
+    behind = pts.copy()
+    idx = [camera._BLOCK + 3, n - 1]
+    behind[idx] = (np.array([[0.0, 0.0, -1.0]]) - T) @ R
+    with pytest.raises(DegenerateGeometryError) as info:
+        camera.project_points(behind, intr, R, T, dist)
+    assert f"2 of {n}" in info.value.problem and f"first index {idx[0]}" in info.value.problem
+    pix, _, ok = camera.project_points_masked(behind, intr, R, T, dist)
+    assert np.flatnonzero(~ok).tolist() == idx
+    assert np.isnan(pix[idx]).all() and np.isfinite(pix[ok]).all()
+
+
 def test_project_points_masked_flags_and_nans_behind() -> None:
     rng = np.random.default_rng(11)
     K = random_intrinsics(rng)
