@@ -53,8 +53,8 @@ NS3_LOGDIST_REFERENCE_LOSS_DB = 40.045997
 NS3_LOGDIST_EXPONENT = 3.0
 NS3_LOGDIST = [(10.0, 4.98265e-9), (20.0, 6.22831e-10), (40.0, 7.78539e-11),
                (80.0, 9.73173e-12)]
-# 6 significant digits: half a unit in the last place is at most 1e-6 relative
-NS3_RTOL = 1.5e-6
+# 6 significant digits: half a unit in the last place is at most 5e-6 relative
+NS3_RTOL = 5e-6
 
 
 def ns3_radio() -> RadioSpec:
@@ -73,7 +73,7 @@ def ns3_radio() -> RadioSpec:
 @pytest.mark.parametrize(("distance", "expected_w"), NS3_FRIIS)
 def test_friis_matches_ns3(distance: float, expected_w: float) -> None:
     ratio = friis_received_power_ratio(distance, SPEED_OF_LIGHT / NS3_LAMBDA)
-    assert ratio * NS3_PT_W == pytest.approx(expected_w, rel=NS3_RTOL)
+    assert ratio * NS3_PT_W == pytest.approx(expected_w, rel=NS3_RTOL, abs=0.0)
 
 
 @pytest.mark.parametrize(("distance", "expected_w"), NS3_LOGDIST)
@@ -81,9 +81,9 @@ def test_log_distance_matches_ns3(distance: float, expected_w: float) -> None:
     ratio = log_distance_received_power_ratio(
         distance, SPEED_OF_LIGHT / NS3_LAMBDA, NS3_LOGDIST_EXPONENT
     )
-    assert ratio * NS3_PT_W == pytest.approx(expected_w, rel=NS3_RTOL)
+    assert ratio * NS3_PT_W == pytest.approx(expected_w, rel=NS3_RTOL, abs=0.0)
     rssi = received_power_dbm(distance, ns3_radio(), NS3_LOGDIST_EXPONENT)
-    assert dbm_to_watts(rssi) == pytest.approx(expected_w, rel=NS3_RTOL)
+    assert dbm_to_watts(rssi) == pytest.approx(expected_w, rel=NS3_RTOL, abs=0.0)
 
 
 def test_ns3_reference_loss_is_friis_at_one_metre() -> None:
