@@ -86,6 +86,12 @@ THESIS_HFOV = 1.3962634
 #: Absolute tolerance for the structural zeros and the 1 of an intrinsic matrix.
 _K_TOLERANCE = 1e-9
 
+#: Points per block in the projection and undistortion loops: each block's
+#: temporaries stay in the CPU cache, which makes 1e6-point batches several
+#: times faster than whole-array numpy expressions (memory bandwidth, not
+#: arithmetic, is the limit, the more so on a shared machine).
+_BLOCK = 1 << 14
+
 
 # ---------------------------------------------------------------------------
 # Input helpers
@@ -482,6 +488,28 @@ def distort_normalized(xy: ArrayLike, coeffs: ArrayLike) -> FloatArray:
 def _undistort(
     pts: FloatArray, c: FloatArray, name: str, max_iterations: int, tolerance: float
 ) -> FloatArray:
+    """Invert plumb_bob block by block (cache-sized blocks, see ``_BLOCK``)."""
+    out = np.empty_like(pts)
+    failed = np.zeros(pts.shape[0], dtype=bool)
+    for start in range(0, pts.shape[0], _BLOCK):
+        stop = min(start + _BLOCK, pts.shape[0])
+        out[start:stop], failed[start:stop] = _undistort_block(
+            pts[start:stop], c, max_iterations, tolerance
+        )
+    if np.any(failed):
+        first = int(np.flatnonzero(failed)[0])
+        raise DegenerateGeometryError(
+            name,
+            f"undistortion did not converge for {int(failed.sum())} of {pts.shape[0]} points "
+            f"(first index {first}) within {max_iterations} iterations: the distortion model "
+            "is not invertible there",
+        )
+    return out
+
+
+def _undistort_block(
+    pts: FloatArray, c: FloatArray, max_iterations: int, tolerance: float
+) -> tuple[FloatArray, NDArray[np.bool_]]:
     """Invert plumb_bob by Newton's method, batched, until every point converges.
 
     Each iteration evaluates the residual and the Jacobian at the current
@@ -523,18 +551,10 @@ def _undistort(
             if np.all(converged | failed):
                 break
     failed |= ~converged
-    if np.any(failed):
-        first = int(np.flatnonzero(failed)[0])
-        raise DegenerateGeometryError(
-            name,
-            f"undistortion did not converge for {int(failed.sum())} of {pts.shape[0]} points "
-            f"(first index {first}) within {max_iterations} iterations: the distortion model "
-            "is not invertible there",
-        )
     out = np.empty_like(pts)
     out[:, 0] = x
     out[:, 1] = y
-    return out
+    return out, failed
 
 
 def _iteration_args(max_iterations: Any, tolerance: Any) -> tuple[int, float]:
@@ -654,12 +674,6 @@ def _raise_behind(name: str, depth: FloatArray, bad: NDArray[np.bool_], min_dept
         f"{int(bad.sum())} of {depth.shape[0]} points at depth <= {min_depth:g} m "
         f"(on or behind the camera plane; first index {first}, depth {depth[first]:.6g})",
     )
-
-
-#: Points per block in the projection loop: each block's temporaries stay in
-#: the CPU cache, which makes 1e6-point projections several times faster than
-#: whole-array numpy expressions (memory bandwidth, not arithmetic, is the limit).
-_BLOCK = 1 << 14
 
 
 def _project_camera(cam: FloatArray, k: Intrinsics, coeffs: FloatArray | None) -> FloatArray:

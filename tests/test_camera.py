@@ -460,6 +460,13 @@ def test_undistort_non_convergence_is_a_typed_error() -> None:
     with pytest.raises(DegenerateGeometryError) as info:
         camera.back_project([0.5, 0.0], K, coeffs)
     assert info.value.argument == "pixels"
+    # Across processing blocks the reported index is the global one.
+    many = np.full((camera._BLOCK + 10, 2), 0.1)
+    many[camera._BLOCK + 4] = [0.5, 0.0]
+    with pytest.raises(DegenerateGeometryError) as info:
+        camera.undistort_normalized(many, coeffs)
+    assert f"1 of {many.shape[0]}" in info.value.problem
+    assert f"first index {camera._BLOCK + 4}" in info.value.problem
     # Below the fold it converges to the true inverse (hand: x = 0.2 -> x_d = 0.192).
     np.testing.assert_allclose(camera.undistort_normalized([0.192, 0.0], coeffs), [0.2, 0.0],
                                atol=1e-12)
