@@ -727,7 +727,10 @@ def camera_planar_angle(R_t_c: ArrayLike) -> FloatArray:
     whose y axis is vertical (ALVAR: x right, y up, z out of the marker) seen
     by an upright camera, it is the horizontal angle between the marker normal
     and the camera's optical axis (line of sight); 0 when the camera faces the
-    marker squarely. In [0, pi/2]. Batched over (..., 3, 3).
+    marker squarely. It depends only on the marker normal (the third column of
+    ``R_t_c``), not on how the marker is turned within its plane (tags 12 and 14
+    of Table A.6 share a wall with different in-plane rotations and give the
+    same angle). In [0, pi/2]. Batched over (..., 3, 3).
     """
     r = validate_rotation(R_t_c, "R_t_c")
     # R_c_t[2, 0] = R_t_c[0, 2]; clip guards rounding just above 1.

@@ -452,6 +452,16 @@ def test_planar_angle_is_the_horizontal_angle_to_the_marker_normal() -> None:
             assert isinstance(out, frames.GateRejection) and out.gate == "planar_angle"
 
 
+def test_planar_angle_ignores_in_plane_marker_rotation() -> None:
+    # Tags 12 and 14 (Table A.6) hang on the y = 24 wall facing -y, tag 12 turned by 90
+    # degrees in its plane (its y axis horizontal); seen by the left camera (optical axis +y)
+    # of a vehicle turned by 0.3 rad they give the same planar angle, 0.3.
+    for tag in (12, 14):
+        R_t_c, _ = observe("left", tag, rot_z(0.3), T_V_W)
+        assert float(frames.camera_planar_angle(R_t_c)) == pytest.approx(0.3, abs=1e-12)
+    assert not np.allclose(MARKER_POSES[12][0], MARKER_POSES[14][0])
+
+
 def test_gate_limits_are_strict_and_both_reported() -> None:
     R_t_c, t_t_c = observe("right", 5, rot_z(0.5), T_V_W)
     obs = frames.MarkerObservation(5, "right", R_t_c, t_t_c)
