@@ -53,8 +53,9 @@ def _numeric(path: str, expected: Any, actual: Any, tol: Tolerance) -> list[str]
     bad = ~(diff <= bound)  # NaN in only one of them counts as bad
     if not np.any(bad):
         return []
-    worst = np.unravel_index(int(np.argmax(np.where(bad, np.nan_to_num(diff, nan=np.inf), -1))),
-                             e.shape)
+    worst = np.unravel_index(
+        int(np.argmax(np.where(bad, np.nan_to_num(diff, nan=np.inf), -1))), e.shape
+    )
     at = f"[{', '.join(map(str, worst))}]" if e.ndim else ""
     return [
         f"{path}{at}: expected {float(e[worst])!r}, got {float(a[worst])!r} "

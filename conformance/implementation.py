@@ -42,7 +42,7 @@ ERROR_KINDS = ("invalid_argument", "degenerate_geometry", "unsupported")
 DEFAULT_IMPLEMENTATION = "conformance.reference_impl:ReferenceImplementation"
 
 
-class Rejected(Exception):  # noqa: N818  (an answer, not a bug)
+class Rejected(Exception):
     """The implementation refused the input, as the protocol's ``error`` answer.
 
     ``kind`` is one of :data:`ERROR_KINDS`; ``argument`` names the offending argument.
@@ -58,7 +58,7 @@ class Rejected(Exception):  # noqa: N818  (an answer, not a bug)
         return {"kind": self.kind, "argument": self.argument, "message": self.message}
 
 
-class ImplementationFailure(Exception):  # noqa: N818
+class ImplementationFailure(Exception):
     """The implementation did not answer properly: it crashed, timed out or sent garbage."""
 
 

@@ -36,8 +36,10 @@ class Outcome:
         if self.failure is not None:
             return f"implementation failure: {self.failure}"
         if self.error is not None:
-            return (f"rejected with {self.error.kind} (argument {self.error.argument!r}): "
-                    f"{self.error.message}")
+            return (
+                f"rejected with {self.error.kind} (argument {self.error.argument!r}): "
+                f"{self.error.message}"
+            )
         return f"result {str(self.result)[:300]}"
 
 
@@ -61,8 +63,9 @@ def invoke(impl: Implementation, op: str, args: dict[str, Any]) -> Outcome:
         return Outcome(op, failure=f"result cannot be encoded as JSON: {exc}")
     problems = spec.result_errors(wire)
     if problems:
-        return Outcome(op, failure="result violates the schema of " + op + ": " + "; ".join(
-            problems[:3]))
+        return Outcome(
+            op, failure="result violates the schema of " + op + ": " + "; ".join(problems[:3])
+        )
     return Outcome(op, result=codec.decode(wire))
 
 
@@ -78,16 +81,20 @@ def check_outcome(
         return [outcome.describe()]
     if expected_error is not None:
         if outcome.error is None:
-            return [f"expected rejection {expected_error.get('kind')} naming "
-                    f"{expected_error.get('argument')!r}, got {outcome.describe()}"]
+            return [
+                f"expected rejection {expected_error.get('kind')} naming "
+                f"{expected_error.get('argument')!r}, got {outcome.describe()}"
+            ]
         problems = []
         if outcome.error.kind != expected_error["kind"]:
-            problems.append(f"expected error kind {expected_error['kind']!r}, "
-                            f"got {outcome.describe()}")
+            problems.append(
+                f"expected error kind {expected_error['kind']!r}, got {outcome.describe()}"
+            )
         want_arg = expected_error.get("argument")
         if want_arg is not None and outcome.error.argument != want_arg:
-            problems.append(f"error must name argument {want_arg!r}, "
-                            f"named {outcome.error.argument!r}")
+            problems.append(
+                f"error must name argument {want_arg!r}, named {outcome.error.argument!r}"
+            )
         return problems
     if outcome.error is not None:
         return [f"valid input {outcome.describe()}"]

@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from hypothesis import HealthCheck, settings
+from hypothesis import HealthCheck, Phase, settings
 
 from conformance import __version__
 from conformance.implementation import Implementation, load_implementation
@@ -38,16 +38,26 @@ from conformance.report import Report, write_report
 
 __all__ = ["KnownFailures"]
 
+# ci: deterministic and quick; no shrinking, so a failing run stays fast (use dev to shrink).
 settings.register_profile(
-    "ci", max_examples=25, derandomize=True, deadline=None, database=None,
+    "ci",
+    max_examples=25,
+    derandomize=True,
+    phases=(Phase.explicit, Phase.reuse, Phase.generate),
+    deadline=None,
+    database=None,
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
 )
 settings.register_profile(
-    "dev", max_examples=100, deadline=None,
+    "dev",
+    max_examples=100,
+    deadline=None,
     suppress_health_check=[HealthCheck.too_slow],
 )
 settings.register_profile(
-    "fuzz", max_examples=5000, deadline=None,
+    "fuzz",
+    max_examples=5000,
+    deadline=None,
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
 )
 
@@ -59,8 +69,12 @@ def pytest_addoption(parser: pytest.Parser) -> None:
     group.addoption("--impl-timeout", type=float, default=10.0, help="per-request timeout (s)")
     group.addoption("--known-failures", default=None, help="file of ids expected to fail")
     group.addoption("--conformance-report", default=None, help="write the JSON report here")
-    group.addoption("--capability", action="append", default=None,
-                    help="run only the cases of this capability (repeatable)")
+    group.addoption(
+        "--capability",
+        action="append",
+        default=None,
+        help="run only the cases of this capability (repeatable)",
+    )
 
 
 class KnownFailures:
@@ -118,8 +132,9 @@ class _State:
             except Exception as exc:
                 self.load_error = f"{type(exc).__name__}: {exc}"
         if self.impl is None:
-            raise RuntimeError(f"the implementation under test could not be loaded: "
-                               f"{self.load_error}")
+            raise RuntimeError(
+                f"the implementation under test could not be loaded: {self.load_error}"
+            )
         return self.impl
 
 
@@ -159,8 +174,9 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         item.user_properties.append(("equation", mark.kwargs["equation"]))
         if cid in state.known.ids:
             state.known.matched.add(cid)
-            item.add_marker(pytest.mark.xfail(reason=f"known failure: {state.known.ids[cid]}",
-                                              strict=True))
+            item.add_marker(
+                pytest.mark.xfail(reason=f"known failure: {state.known.ids[cid]}", strict=True)
+            )
 
 
 @pytest.fixture(scope="session")
@@ -189,7 +205,7 @@ def _environment(config: pytest.Config) -> dict[str, Any]:
         "platform": platform.platform(),
         "numpy": numpy.__version__,
         "hypothesis": hypothesis.__version__,
-        "hypothesis_profile": settings._current_profile,  # noqa: SLF001
+        "hypothesis_profile": settings._current_profile,
         "pytest": pytest.__version__,
     }
 
@@ -200,8 +216,11 @@ def pytest_terminal_summary(terminalreporter: Any, exitstatus: int, config: pyte
         return
     impl = state.impl
     report = state.report
-    report.harness = {"name": "agvloc-conformance", "version": __version__,
-                      "protocol_version": PROTOCOL_VERSION}
+    report.harness = {
+        "name": "agvloc-conformance",
+        "version": __version__,
+        "protocol_version": PROTOCOL_VERSION,
+    }
     report.environment = _environment(config)
     if impl is not None:
         argv = getattr(impl, "argv", None)
@@ -210,20 +229,25 @@ def pytest_terminal_summary(terminalreporter: Any, exitstatus: int, config: pyte
             "version": impl.version,
             "capabilities": sorted(impl.capabilities),
             "kind": "program" if argv is not None else "python",
-            "spec": " ".join(argv) if argv is not None else (
-                config.getoption("impl") or os.environ.get("AGVLOC_IMPL") or "reference"),
+            "spec": " ".join(argv)
+            if argv is not None
+            else (config.getoption("impl") or os.environ.get("AGVLOC_IMPL") or "reference"),
         }
         restarts = getattr(impl, "restarts", None)
         if restarts is not None:
             report.implementation["restarts"] = restarts
     else:
         report.implementation = {"name": "?", "load_error": state.load_error}
-    by_cap: dict[str, dict[str, dict[str, int]]] = defaultdict(lambda: defaultdict(
-        lambda: {"passed": 0, "failed": 0, "skipped": 0, "xfailed": 0, "xpassed": 0}))
+    by_cap: dict[str, dict[str, dict[str, int]]] = defaultdict(
+        lambda: defaultdict(
+            lambda: {"passed": 0, "failed": 0, "skipped": 0, "xfailed": 0, "xpassed": 0}
+        )
+    )
     for props, outcome, message in state.results:
         by_cap[props["capability"]][props["equation"]][outcome] += 1
-        report.add(props["conformance_id"], props["capability"], props["equation"], outcome,
-                   message)
+        report.add(
+            props["conformance_id"], props["capability"], props["equation"], outcome, message
+        )
     report.table = {cap: dict(eqs) for cap, eqs in sorted(by_cap.items())}
     report.known_failures_unmatched = sorted(set(state.known.ids) - state.known.matched)
     for line in report.render_text():

@@ -134,7 +134,9 @@ class ProgramImplementation:
         except ValueError as exc:
             raise ImplementationFailure(f"answer is not JSON ({exc}): {line[:200]!r}") from None
         if not isinstance(answer, dict) or answer.get("id") != request_id:
-            raise ImplementationFailure(f"answer does not match request {request_id}: {line[:200]!r}")
+            raise ImplementationFailure(
+                f"answer does not match request {request_id}: {line[:200]!r}"
+            )
         if "error" in answer:
             error = answer["error"]
             if not isinstance(error, dict) or error.get("kind") not in ERROR_KINDS:

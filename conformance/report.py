@@ -27,8 +27,15 @@ class Report:
     known_failures_unmatched: list[str] = field(default_factory=list)
 
     def add(self, cid: str, capability: str, equation: str, outcome: str, message: str) -> None:
-        self.cases.append({"id": cid, "capability": capability, "equation": equation,
-                           "outcome": outcome, "message": message})
+        self.cases.append(
+            {
+                "id": cid,
+                "capability": capability,
+                "equation": equation,
+                "outcome": outcome,
+                "message": message,
+            }
+        )
 
     @property
     def totals(self) -> dict[str, int]:
@@ -73,26 +80,28 @@ class Report:
         impl = self.implementation
         lines = [
             "",
-            "=" * 78,
+            "=" * 80,
             f"agvloc conformance report  (harness {self.harness.get('version')}, "
             f"protocol {self.harness.get('protocol_version')})",
             f"implementation: {impl.get('name')} {impl.get('version', '')} "
             f"[{impl.get('kind', '?')}: {impl.get('spec', '')}]",
             f"claims: {', '.join(impl.get('capabilities', [])) or '-'}",
             f"hypothesis profile: {self.environment.get('hypothesis_profile')}",
-            "-" * 78,
-            f"{'capability':<22}{'equation':<22}" + "".join(f"{c:>7}" for c in _COLUMNS),
+            "-" * 80,
+            f"{'capability':<20}{'equation':<20}" + "".join(f"{c:>8}" for c in _COLUMNS),
         ]
         claimed = set(impl.get("capabilities", []))
         for cap, eqs in self.table.items():
             note = "" if cap in claimed else " (unclaimed)"
             for i, (eq, counts) in enumerate(sorted(eqs.items())):
                 label = (cap + note) if i == 0 else ""
-                lines.append(f"{label:<22}{eq[:21]:<22}"
-                             + "".join(f"{counts.get(c, 0):>7}" for c in _COLUMNS))
+                lines.append(
+                    f"{label[:19]:<20}{eq[:19]:<20}"
+                    + "".join(f"{counts.get(c, 0):>8}" for c in _COLUMNS)
+                )
         totals = self.totals
-        lines.append("-" * 78)
-        lines.append(f"{'total':<44}" + "".join(f"{totals[c]:>7}" for c in _COLUMNS))
+        lines.append("-" * 80)
+        lines.append(f"{'total':<40}" + "".join(f"{totals[c]:>8}" for c in _COLUMNS))
         failures = self.failures
         if failures:
             lines.append("failures:")
@@ -101,10 +110,12 @@ class Report:
             if len(failures) > 40:
                 lines.append(f"  ... and {len(failures) - 40} more (see the JSON report)")
         if self.known_failures_unmatched:
-            lines.append("known-failures entries matching no test: "
-                         + ", ".join(self.known_failures_unmatched))
+            lines.append(
+                "known-failures entries matching no test: "
+                + ", ".join(self.known_failures_unmatched)
+            )
         lines.append(f"verdict: {self.verdict}")
-        lines.append("=" * 78)
+        lines.append("=" * 80)
         return lines
 
 

@@ -44,8 +44,10 @@ def _answer(impl: Implementation, request: dict[str, Any]) -> dict[str, Any]:
     except Rejected as exc:
         return {"id": request_id, "error": exc.to_json()}
     except MissingOperation as exc:
-        return {"id": request_id, "error": {"kind": "unsupported", "argument": None,
-                                            "message": str(exc)}}
+        return {
+            "id": request_id,
+            "error": {"kind": "unsupported", "argument": None, "message": str(exc)},
+        }
 
 
 def serve(impl: Implementation, stdin: IO[str], stdout: IO[str]) -> int:
@@ -63,8 +65,12 @@ def serve(impl: Implementation, stdin: IO[str], stdout: IO[str]) -> int:
             text = codec.dumps(answer)
         except Exception:  # a crash of the implementation: say so and go on
             traceback.print_exc(file=sys.stderr)
-            text = codec.dumps({"id": request.get("id"), "error": {
-                "kind": "unsupported", "argument": None, "message": "internal error"}})
+            text = codec.dumps(
+                {
+                    "id": request.get("id"),
+                    "error": {"kind": "unsupported", "argument": None, "message": "internal error"},
+                }
+            )
         stdout.write(text + "\n")
         stdout.flush()
     return 0

@@ -153,15 +153,21 @@ def marker_sightings(draw: st.DrawFn) -> dict[str, np.ndarray]:
     yaw = draw(st.floats(-np.pi, np.pi, **_finite))
     small = st.floats(-0.1, 0.1, **_finite)
     R_v_w = Rotation.from_euler("xyz", [draw(small), draw(small), yaw]).as_matrix()
-    t_v_w = np.array([draw(st.floats(-100, 100, **_finite)), draw(st.floats(-100, 100, **_finite)),
-                      draw(st.floats(0.0, 1.0, **_finite))])
+    t_v_w = np.array(
+        [
+            draw(st.floats(-100, 100, **_finite)),
+            draw(st.floats(-100, 100, **_finite)),
+            draw(st.floats(0.0, 1.0, **_finite)),
+        ]
+    )
     R_c_v = draw(rotations(include_half_turns=False))
     t_c_v = draw(translations(3.0))
     # The marker: in front of the camera, facing it (its z towards the camera) within 60 deg.
     t_t_c = draw(points_in_view(n=1, min_depth=1.0, max_depth=20.0, half_angle=0.5))[0]
     facing = Rotation.from_euler("x", np.pi)  # marker z points back at the camera
-    tilt = Rotation.from_euler("xy", [draw(st.floats(-1.0, 1.0, **_finite)),
-                                      draw(st.floats(-1.0, 1.0, **_finite))])
+    tilt = Rotation.from_euler(
+        "xy", [draw(st.floats(-1.0, 1.0, **_finite)), draw(st.floats(-1.0, 1.0, **_finite))]
+    )
     spin = Rotation.from_euler("z", draw(st.floats(-np.pi, np.pi, **_finite)))
     R_t_c = (tilt * facing * spin).as_matrix()
 
@@ -173,6 +179,12 @@ def marker_sightings(draw: st.DrawFn) -> dict[str, np.ndarray]:
     # world <- vehicle <- camera <- marker
     m_t_w = h(R_v_w, t_v_w) @ h(R_c_v, t_c_v) @ h(R_t_c, t_t_c)
     return {
-        "R_v_w": R_v_w, "t_v_w": t_v_w, "R_c_v": R_c_v, "t_c_v": t_c_v,
-        "R_t_c": R_t_c, "t_t_c": t_t_c, "R_t_w": m_t_w[:3, :3], "t_t_w": m_t_w[:3, 3],
+        "R_v_w": R_v_w,
+        "t_v_w": t_v_w,
+        "R_c_v": R_c_v,
+        "t_c_v": t_c_v,
+        "R_t_c": R_t_c,
+        "t_t_c": t_t_c,
+        "R_t_w": m_t_w[:3, :3],
+        "t_t_w": m_t_w[:3, 3],
     }

@@ -15,8 +15,9 @@ class PrintedEq37WithoutDepthDivision(BrokenReference):
 
     claims = ("camera",)
 
-    def project_points(self, points: Any, K: Any, R: Any = None, T: Any = None,
-                       distortion: Any = None) -> dict:
+    def project_points(
+        self, points: Any, K: Any, R: Any = None, T: Any = None, distortion: Any = None
+    ) -> dict:
         x = np.asarray(points, float)
         if R is not None:
             x = x @ np.asarray(R, float).T + np.asarray(T, float)
@@ -29,8 +30,9 @@ class PrintedEq34SkewAsSy(BrokenReference):
 
     claims = ("camera",)
 
-    def intrinsic_matrix(self, f: Any, s_x: Any, s_y: Any, s_theta: Any, o_x: Any,
-                         o_y: Any) -> dict:
+    def intrinsic_matrix(
+        self, f: Any, s_x: Any, s_y: Any, s_theta: Any, o_x: Any, o_y: Any
+    ) -> dict:
         return {"K": camera.intrinsic_matrix(f, s_x, s_y, s_y, o_x, o_y)}
 
 
@@ -39,8 +41,9 @@ class ProjectsPointsBehindTheCamera(BrokenReference):
 
     claims = ("camera",)
 
-    def project_points(self, points: Any, K: Any, R: Any = None, T: Any = None,
-                       distortion: Any = None) -> dict:
+    def project_points(
+        self, points: Any, K: Any, R: Any = None, T: Any = None, distortion: Any = None
+    ) -> dict:
         x = np.asarray(points, float)
         if R is not None:
             x = x @ np.asarray(R, float).T + np.asarray(T, float)
@@ -58,12 +61,14 @@ class SwappedTangentialCoefficients(BrokenReference):
         return None if d is None else [d[0], d[1], d[3], d[2], d[4]]
 
     def distort_pixels(self, pixels: Any, K: Any, distortion: Any) -> dict:
-        return self.reference("distort_pixels", pixels=pixels, K=K,
-                              distortion=self._swap(distortion))
+        return self.reference(
+            "distort_pixels", pixels=pixels, K=K, distortion=self._swap(distortion)
+        )
 
     def undistort_pixels(self, pixels: Any, K: Any, distortion: Any) -> dict:
-        return self.reference("undistort_pixels", pixels=pixels, K=K,
-                              distortion=self._swap(distortion))
+        return self.reference(
+            "undistort_pixels", pixels=pixels, K=K, distortion=self._swap(distortion)
+        )
 
 
 class PrincipalPointAlwaysImageCentre(BrokenReference):
@@ -71,23 +76,49 @@ class PrincipalPointAlwaysImageCentre(BrokenReference):
 
     claims = ("camera",)
 
-    def intrinsics_from_fov(self, width: Any, height: Any, hfov: Any,
-                            principal_point: Any) -> dict:
-        K = np.array(self.reference("intrinsics_from_fov", width=width, height=height,
-                                    hfov=hfov, principal_point=principal_point)["K"])
+    def intrinsics_from_fov(self, width: Any, height: Any, hfov: Any, principal_point: Any) -> dict:
+        K = np.array(
+            self.reference(
+                "intrinsics_from_fov",
+                width=width,
+                height=height,
+                hfov=hfov,
+                principal_point=principal_point,
+            )["K"]
+        )
         K[0, 2], K[1, 2] = width / 2, height / 2
         return {"K": K}
 
 
 BROKEN = [
-    Broken("conformance.broken.camera:PrintedEq37WithoutDepthDivision", "camera",
-           ("3.6-3.8", "3.6-3.7"), "eq 3.7 without the division by depth"),
-    Broken("conformance.broken.camera:PrintedEq34SkewAsSy", "camera", ("3.4",),
-           "eq 3.4 with S_y where the skew S_theta belongs"),
-    Broken("conformance.broken.camera:ProjectsPointsBehindTheCamera", "camera", ("3.6-3.8",),
-           "pixels returned for points behind the camera"),
-    Broken("conformance.broken.camera:SwappedTangentialCoefficients", "camera",
-           ("OpenCV/ROS plumb_bob",), "p1 and p2 swapped"),
-    Broken("conformance.broken.camera:PrincipalPointAlwaysImageCentre", "camera", ("3.4",),
-           "principal point at w/2 whatever the convention"),
+    Broken(
+        "conformance.broken.camera:PrintedEq37WithoutDepthDivision",
+        "camera",
+        ("3.6-3.8", "3.6-3.7"),
+        "eq 3.7 without the division by depth",
+    ),
+    Broken(
+        "conformance.broken.camera:PrintedEq34SkewAsSy",
+        "camera",
+        ("3.4",),
+        "eq 3.4 with S_y where the skew S_theta belongs",
+    ),
+    Broken(
+        "conformance.broken.camera:ProjectsPointsBehindTheCamera",
+        "camera",
+        ("3.6-3.8",),
+        "pixels returned for points behind the camera",
+    ),
+    Broken(
+        "conformance.broken.camera:SwappedTangentialCoefficients",
+        "camera",
+        ("plumb_bob",),
+        "p1 and p2 swapped",
+    ),
+    Broken(
+        "conformance.broken.camera:PrincipalPointAlwaysImageCentre",
+        "camera",
+        ("3.4",),
+        "principal point at w/2 whatever the convention",
+    ),
 ]

@@ -20,8 +20,9 @@ class _Chain(BrokenReference):
 
     claims = ("frames",)
 
-    def vehicle_pose_from_marker(self, R_t_c: Any, t_t_c: Any, R_c_v: Any, t_c_v: Any,
-                                 R_t_w: Any, t_t_w: Any) -> dict:
+    def vehicle_pose_from_marker(
+        self, R_t_c: Any, t_t_c: Any, R_c_v: Any, t_c_v: Any, R_t_w: Any, t_t_w: Any
+    ) -> dict:
         vc = self.vehicle_in_camera(R_c_v, t_c_v)
         vt = self.vehicle_in_marker(R_t_c, t_t_c, vc["R_v_c"], vc["t_v_c"])
         return self.vehicle_in_world(R_t_w, t_t_w, vt["R_v_t"], vt["t_v_t"])
@@ -30,12 +31,14 @@ class _Chain(BrokenReference):
         return self.reference("vehicle_in_camera", R_c_v=R_c_v, t_c_v=t_c_v)
 
     def vehicle_in_marker(self, R_t_c: Any, t_t_c: Any, R_v_c: Any, t_v_c: Any) -> dict:
-        return self.reference("vehicle_in_marker", R_t_c=R_t_c, t_t_c=t_t_c, R_v_c=R_v_c,
-                              t_v_c=t_v_c)
+        return self.reference(
+            "vehicle_in_marker", R_t_c=R_t_c, t_t_c=t_t_c, R_v_c=R_v_c, t_v_c=t_v_c
+        )
 
     def vehicle_in_world(self, R_t_w: Any, t_t_w: Any, R_v_t: Any, t_v_t: Any) -> dict:
-        return self.reference("vehicle_in_world", R_t_w=R_t_w, t_t_w=t_t_w, R_v_t=R_v_t,
-                              t_v_t=t_v_t)
+        return self.reference(
+            "vehicle_in_world", R_t_w=R_t_w, t_t_w=t_t_w, R_v_t=R_v_t, t_v_t=t_v_t
+        )
 
 
 class PrintedEq44WithoutMinus(_Chain):
@@ -57,8 +60,9 @@ class PrintedEq48Order(_Chain):
     """Eq 4.8 as printed: R_v^t = (R_c^v)^T (R_t^c)^T, the product in the wrong order."""
 
     def vehicle_in_marker(self, R_t_c: Any, t_t_c: Any, R_v_c: Any, t_v_c: Any) -> dict:
-        good = self.reference("vehicle_in_marker", R_t_c=R_t_c, t_t_c=t_t_c, R_v_c=R_v_c,
-                              t_v_c=t_v_c)
+        good = self.reference(
+            "vehicle_in_marker", R_t_c=R_t_c, t_t_c=t_t_c, R_v_c=R_v_c, t_v_c=t_v_c
+        )
         return {"R_v_t": _m(R_v_c) @ _m(R_t_c).T, "t_v_t": good["t_v_t"]}
 
 
@@ -112,20 +116,53 @@ class WxyzQuaternions(BrokenReference):
 
 
 BROKEN = [
-    Broken("conformance.broken.frames:PrintedEq44WithoutMinus", "frames",
-           ("4.4-4.5", "4.4-4.10"), "eq 4.4 without the minus sign"),
-    Broken("conformance.broken.frames:PrintedEq47Sum", "frames", ("4.6-4.8", "4.6-4.7"),
-           "eqs 4.6-4.7 adding the translations"),
-    Broken("conformance.broken.frames:PrintedEq48Order", "frames", ("4.6-4.8", "4.8"),
-           "eq 4.8 multiplying in the wrong order"),
-    Broken("conformance.broken.frames:ListingB1QuaternionMatrix", "frames", ("Listing B.1",),
-           "Listing B.1's quaternion matrix sign bug"),
-    Broken("conformance.broken.frames:ListingB1QuaternionFromMatrix", "frames",
-           ("Listing B.1",), "Listing B.1's quaternion from matrix, failing near 180 deg"),
-    Broken("conformance.broken.frames:TransposedRotationInCompose", "frames", ("4.1.3",),
-           "transposed rotation in composition"),
-    Broken("conformance.broken.frames:WxyzQuaternions", "frames", ("Listing B.1",),
-           "(w, x, y, z) quaternions"),
-    Broken("listing_b1_program.py", "frames", ("Listing B.1",),
-           "a separate program with Listing B.1's quaternion functions", program=True),
+    Broken(
+        "conformance.broken.frames:PrintedEq44WithoutMinus",
+        "frames",
+        ("4.4-4.5", "4.4-4.10"),
+        "eq 4.4 without the minus sign",
+    ),
+    Broken(
+        "conformance.broken.frames:PrintedEq47Sum",
+        "frames",
+        ("4.6-4.8", "4.6-4.7"),
+        "eqs 4.6-4.7 adding the translations",
+    ),
+    Broken(
+        "conformance.broken.frames:PrintedEq48Order",
+        "frames",
+        ("4.6-4.8", "4.8"),
+        "eq 4.8 multiplying in the wrong order",
+    ),
+    Broken(
+        "conformance.broken.frames:ListingB1QuaternionMatrix",
+        "frames",
+        ("Listing B.1",),
+        "Listing B.1's quaternion matrix sign bug",
+    ),
+    Broken(
+        "conformance.broken.frames:ListingB1QuaternionFromMatrix",
+        "frames",
+        ("Listing B.1",),
+        "Listing B.1's quaternion from matrix, failing near 180 deg",
+    ),
+    Broken(
+        "conformance.broken.frames:TransposedRotationInCompose",
+        "frames",
+        ("4.1.3",),
+        "transposed rotation in composition",
+    ),
+    Broken(
+        "conformance.broken.frames:WxyzQuaternions",
+        "frames",
+        ("Listing B.1",),
+        "(w, x, y, z) quaternions",
+    ),
+    Broken(
+        "listing_b1_program.py",
+        "frames",
+        ("Listing B.1",),
+        "a separate program with Listing B.1's quaternion functions",
+        program=True,
+    ),
 ]

@@ -30,8 +30,9 @@ def camera_matrix(K: Any, R: Any, T: Any) -> dict:
     return {"P": camera.camera_matrix(K, R, T)}
 
 
-def project_points(points: Any, K: Any, R: Any = None, T: Any = None,
-                   distortion: Any = None) -> dict:
+def project_points(
+    points: Any, K: Any, R: Any = None, T: Any = None, distortion: Any = None
+) -> dict:
     points = _batch(points, "points", 3)
     pixels = camera.project_points(points, K, R, T, distortion)
     depth = camera.point_depth(points, _rotation(R), _translation(T))
@@ -59,7 +60,9 @@ def back_project(pixels: Any, K: Any, distortion: Any = None) -> dict:
 
 
 def back_project_to_depth(pixels: Any, depth: Any, K: Any, distortion: Any = None) -> dict:
-    return {"points": camera.back_project_to_depth(_batch(pixels, "pixels", 2), depth, K, distortion)}
+    return {
+        "points": camera.back_project_to_depth(_batch(pixels, "pixels", 2), depth, K, distortion)
+    }
 
 
 def _protocol_names(exc: LocalizationError) -> LocalizationError:

@@ -39,8 +39,9 @@ def matrix_to_rpy(R: Any) -> dict:
 
 
 def compose(R_b_c: Any, t_b_c: Any, R_a_b: Any, t_a_b: Any) -> dict:
-    r, t = frames.compose(_mat3(R_b_c, "R_b_c"), _vec(t_b_c, "t_b_c"),
-                          _mat3(R_a_b, "R_a_b"), _vec(t_a_b, "t_a_b"))
+    r, t = frames.compose(
+        _mat3(R_b_c, "R_b_c"), _vec(t_b_c, "t_b_c"), _mat3(R_a_b, "R_a_b"), _vec(t_a_b, "t_a_b")
+    )
     return {"R_a_c": r, "t_a_c": t}
 
 
@@ -60,29 +61,46 @@ def vehicle_in_camera(R_c_v: Any, t_c_v: Any) -> dict:
 
 
 def vehicle_in_marker(R_t_c: Any, t_t_c: Any, R_v_c: Any, t_v_c: Any) -> dict:
-    r, t = frames.vehicle_in_marker(_mat3(R_t_c, "R_t_c"), _vec(t_t_c, "t_t_c"),
-                                    _mat3(R_v_c, "R_v_c"), _vec(t_v_c, "t_v_c"))
+    r, t = frames.vehicle_in_marker(
+        _mat3(R_t_c, "R_t_c"), _vec(t_t_c, "t_t_c"), _mat3(R_v_c, "R_v_c"), _vec(t_v_c, "t_v_c")
+    )
     return {"R_v_t": r, "t_v_t": t}
 
 
 def vehicle_in_world(R_t_w: Any, t_t_w: Any, R_v_t: Any, t_v_t: Any) -> dict:
-    r, t = frames.vehicle_in_world(_mat3(R_t_w, "R_t_w"), _vec(t_t_w, "t_t_w"),
-                                   _mat3(R_v_t, "R_v_t"), _vec(t_v_t, "t_v_t"))
+    r, t = frames.vehicle_in_world(
+        _mat3(R_t_w, "R_t_w"), _vec(t_t_w, "t_t_w"), _mat3(R_v_t, "R_v_t"), _vec(t_v_t, "t_v_t")
+    )
     return {"R_v_w": r, "t_v_w": t}
 
 
-def vehicle_pose_from_marker(R_t_c: Any, t_t_c: Any, R_c_v: Any, t_c_v: Any,
-                             R_t_w: Any, t_t_w: Any) -> dict:
+def vehicle_pose_from_marker(
+    R_t_c: Any, t_t_c: Any, R_c_v: Any, t_c_v: Any, R_t_w: Any, t_t_w: Any
+) -> dict:
     r, t = frames.vehicle_pose_from_marker(
-        _mat3(R_t_c, "R_t_c"), _vec(t_t_c, "t_t_c"), _mat3(R_c_v, "R_c_v"),
-        _vec(t_c_v, "t_c_v"), _mat3(R_t_w, "R_t_w"), _vec(t_t_w, "t_t_w"))
+        _mat3(R_t_c, "R_t_c"),
+        _vec(t_t_c, "t_t_c"),
+        _mat3(R_c_v, "R_c_v"),
+        _vec(t_c_v, "t_c_v"),
+        _mat3(R_t_w, "R_t_w"),
+        _vec(t_t_w, "t_t_w"),
+    )
     return {"R_v_w": r, "t_v_w": t}
 
 
-def gated_vehicle_pose(R_t_c: Any, t_t_c: Any, R_c_v: Any, t_c_v: Any, R_t_w: Any,
-                       t_t_w: Any, max_planar_angle: Any, max_distance: Any) -> dict:
+def gated_vehicle_pose(
+    R_t_c: Any,
+    t_t_c: Any,
+    R_c_v: Any,
+    t_c_v: Any,
+    R_t_w: Any,
+    t_t_w: Any,
+    max_planar_angle: Any,
+    max_distance: Any,
+) -> dict:
     observation = frames.MarkerObservation(
-        marker_id=0, camera="camera", R_t_c=_mat3(R_t_c, "R_t_c"), t_t_c=_vec(t_t_c, "t_t_c"))
+        marker_id=0, camera="camera", R_t_c=_mat3(R_t_c, "R_t_c"), t_t_c=_vec(t_t_c, "t_t_c")
+    )
     estimate = frames.estimate_vehicle_pose(
         observation,
         {"camera": (_mat3(R_c_v, "R_c_v"), _vec(t_c_v, "t_c_v"))},
@@ -91,7 +109,19 @@ def gated_vehicle_pose(R_t_c: Any, t_t_c: Any, R_c_v: Any, t_c_v: Any, R_t_w: An
         max_distance=max_distance,
     )
     if isinstance(estimate, frames.VehiclePoseEstimate):
-        return {"accepted": True, "gate": None, "planar_angle": estimate.planar_angle,
-                "distance": estimate.distance, "R_v_w": estimate.R_v_w, "t_v_w": estimate.t_v_w}
-    return {"accepted": False, "gate": estimate.gate, "planar_angle": estimate.planar_angle,
-            "distance": estimate.distance, "R_v_w": None, "t_v_w": None}
+        return {
+            "accepted": True,
+            "gate": None,
+            "planar_angle": estimate.planar_angle,
+            "distance": estimate.distance,
+            "R_v_w": estimate.R_v_w,
+            "t_v_w": estimate.t_v_w,
+        }
+    return {
+        "accepted": False,
+        "gate": estimate.gate,
+        "planar_angle": estimate.planar_angle,
+        "distance": estimate.distance,
+        "R_v_w": None,
+        "t_v_w": None,
+    }

@@ -23,7 +23,9 @@ def _list(value: Any, name: str) -> np.ndarray:
 
 def _radio(frequency: Any, tx_power_dbm: Any, tx_gain_dbi: Any, rx_gain_dbi: Any) -> Any:
     return rssi.RadioSpec(
-        frequency=frequency, tx_power_dbm=tx_power_dbm, tx_gain_dbi=tx_gain_dbi,
+        frequency=frequency,
+        tx_power_dbm=tx_power_dbm,
+        tx_gain_dbi=tx_gain_dbi,
         rx_gain_dbi=rx_gain_dbi,
     )
 

@@ -17,15 +17,18 @@ CASES = list(load_cases())
 
 def _explain(case: Case, problems: list[str]) -> str:
     flags = f" [flags: {', '.join(case.flags)}]" if case.flags else ""
-    return (f"eq {case.equation} ({case.op}): {case.description} -- case {case.id}: "
-            f"{case.comment}{flags}: " + "; ".join(problems))
+    return (
+        f"eq {case.equation} ({case.op}): {case.description} -- case {case.id}: "
+        f"{case.comment}{flags}: " + "; ".join(problems)
+    )
 
 
 @pytest.mark.parametrize(
     "case",
     [
         pytest.param(
-            c, id=c.id,
+            c,
+            id=c.id,
             marks=pytest.mark.conformance(capability=c.capability, equation=c.equation, id=c.id),
         )
         for c in CASES

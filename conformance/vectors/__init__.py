@@ -86,10 +86,25 @@ class VectorFile:
     header: list[str] = field(default_factory=list)
     groups: list[Group] = field(default_factory=list)
 
-    def group(self, op: str, description: str, oracle: str, *, atol: float, rtol: float = 0.0,
-              equation: str | None = None, shared: dict[str, Any] | None = None) -> Group:
-        g = Group(op=op, equation=equation or operation(op).equation, description=description,
-                  oracle=oracle, tolerance={"atol": atol, "rtol": rtol}, shared=shared or {})
+    def group(
+        self,
+        op: str,
+        description: str,
+        oracle: str,
+        *,
+        atol: float,
+        rtol: float = 0.0,
+        equation: str | None = None,
+        shared: dict[str, Any] | None = None,
+    ) -> Group:
+        g = Group(
+            op=op,
+            equation=equation or operation(op).equation,
+            description=description,
+            oracle=oracle,
+            tolerance={"atol": atol, "rtol": rtol},
+            shared=shared or {},
+        )
         self.groups.append(g)
         return g
 
@@ -103,8 +118,11 @@ class VectorFile:
                 counters[g.op] = counters.get(g.op, 0) + 1
                 cases.append({"id": f"{self.family}/{g.op}/{counters[g.op]:04d}", **c})
             group: dict[str, Any] = {
-                "op": g.op, "equation": g.equation, "description": g.description,
-                "tolerance": g.tolerance, "oracle": g.oracle,
+                "op": g.op,
+                "equation": g.equation,
+                "description": g.description,
+                "tolerance": g.tolerance,
+                "oracle": g.oracle,
             }
             if g.shared:
                 group["shared"] = g.shared
@@ -114,17 +132,19 @@ class VectorFile:
         unknown = [f for f in used if f not in self.flags]
         if unknown:
             raise ValueError(f"flags used but not described: {unknown}")
-        return codec.to_json({
-            "schema": SCHEMA_NAME,
-            "schemaVersion": SCHEMA_VERSION,
-            "family": self.family,
-            "capability": self.capability,
-            "generator": "python -m conformance.vectors " + self.family,
-            "numberOfCases": sum(len(g.cases) for g in self.groups),
-            "header": self.header,
-            "flags": {k: v for k, v in sorted(self.flags.items()) if k in used},
-            "testGroups": groups,
-        })
+        return codec.to_json(
+            {
+                "schema": SCHEMA_NAME,
+                "schemaVersion": SCHEMA_VERSION,
+                "family": self.family,
+                "capability": self.capability,
+                "generator": "python -m conformance.vectors " + self.family,
+                "numberOfCases": sum(len(g.cases) for g in self.groups),
+                "header": self.header,
+                "flags": {k: v for k, v in sorted(self.flags.items()) if k in used},
+                "testGroups": groups,
+            }
+        )
 
     def write(self, directory: Path = VECTOR_DIR) -> Path:
         directory.mkdir(parents=True, exist_ok=True)
@@ -141,8 +161,10 @@ def file_errors(content: dict[str, Any]) -> list[str]:
     """Everything wrong with a vector file's content; raises nothing."""
     schema = json.loads((SCHEMA_DIR / "vector-file.json").read_text())
     validator = jsonschema.Draft202012Validator(schema, registry=schema_registry())
-    return [f"{'/'.join(map(str, e.absolute_path))}: {e.message[:200]}"
-            for e in validator.iter_errors(content)]
+    return [
+        f"{'/'.join(map(str, e.absolute_path))}: {e.message[:200]}"
+        for e in validator.iter_errors(content)
+    ]
 
 
 def vector_files(directory: Path = VECTOR_DIR) -> list[Path]:

@@ -16,8 +16,9 @@ import conformance.vectors as package
 
 
 def families() -> list[str]:
-    return sorted(m.name for m in pkgutil.iter_modules(package.__path__)
-                  if not m.name.startswith("_"))
+    return sorted(
+        m.name for m in pkgutil.iter_modules(package.__path__) if not m.name.startswith("_")
+    )
 
 
 def main(argv: list[str]) -> int:

@@ -39,40 +39,59 @@ FLAGS = {
 RNG_SEED = 20201  # the thesis year and chapter 1: any fixed seed would do
 
 
-def _cv_project(points: np.ndarray, K: np.ndarray, R: np.ndarray, T: np.ndarray,
-                dist: np.ndarray | None) -> np.ndarray:
+def _cv_project(
+    points: np.ndarray, K: np.ndarray, R: np.ndarray, T: np.ndarray, dist: np.ndarray | None
+) -> np.ndarray:
     rvec = Rotation.from_matrix(R).as_rotvec()  # exact, unlike cv2.Rodrigues near 180 deg
-    pix, _ = cv2.projectPoints(points.reshape(-1, 1, 3), rvec, T.reshape(3, 1), K,
-                               np.zeros(5) if dist is None else dist)
+    pix, _ = cv2.projectPoints(
+        points.reshape(-1, 1, 3), rvec, T.reshape(3, 1), K, np.zeros(5) if dist is None else dist
+    )
     return pix.reshape(-1, 2)
 
 
 def _check(got: np.ndarray, want: np.ndarray, atol: float, what: str) -> None:
     if not np.allclose(got, want, atol=atol, rtol=0):
-        raise AssertionError(f"reference disagrees with the oracle on {what}: "
-                             f"{np.max(np.abs(got - want))}")
+        raise AssertionError(
+            f"reference disagrees with the oracle on {what}: {np.max(np.abs(got - want))}"
+        )
 
 
 def _random_K(rng: np.random.Generator) -> np.ndarray:
     f = rng.uniform(200, 1500)
-    return np.array([[f, 0, rng.uniform(200, 800)], [0, f * rng.uniform(0.9, 1.1),
-                     rng.uniform(200, 800)], [0, 0, 1.0]])
+    return np.array(
+        [
+            [f, 0, rng.uniform(200, 800)],
+            [0, f * rng.uniform(0.9, 1.1), rng.uniform(200, 800)],
+            [0, 0, 1.0],
+        ]
+    )
 
 
 def _random_pose(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     return Rotation.random(random_state=rng).as_matrix(), rng.uniform(-5, 5, 3)
 
 
-def _points_in_front(rng: np.random.Generator, R: np.ndarray, T: np.ndarray, n: int,
-                     zmin: float = 1.0, zmax: float = 30.0, spread: float = 0.5) -> np.ndarray:
+def _points_in_front(
+    rng: np.random.Generator,
+    R: np.ndarray,
+    T: np.ndarray,
+    n: int,
+    zmin: float = 1.0,
+    zmax: float = 30.0,
+    spread: float = 0.5,
+) -> np.ndarray:
     z = rng.uniform(zmin, zmax, n)
     cam = np.c_[rng.uniform(-spread, spread, n) * z, rng.uniform(-spread, spread, n) * z, z]
     return (cam - T) @ R  # world points with R X + T = cam
 
 
 def _intrinsics(v: VectorFile) -> None:
-    g = v.group("intrinsic_matrix", "K from f, S_x, S_y, S_theta, O_x, O_y with the skew where "
-                "eq 3.4 prints S_y", "hand-worked products f*S_x, f*S_theta, f*S_y", atol=1e-9)
+    g = v.group(
+        "intrinsic_matrix",
+        "K from f, S_x, S_y, S_theta, O_x, O_y with the skew where eq 3.4 prints S_y",
+        "hand-worked products f*S_x, f*S_theta, f*S_y",
+        atol=1e-9,
+    )
     for f, sx, sy, st, ox, oy, flags in [
         (0.004, 125000.0, 125000.0, 0.0, 399.5, 399.5, ["hand_worked"]),
         (0.0035, 140000.0, 150000.0, 2000.0, 320.0, 240.0, ["hand_worked", "skew"]),
@@ -81,21 +100,42 @@ def _intrinsics(v: VectorFile) -> None:
         want = np.array([[f * sx, f * st, ox], [0, f * sy, oy], [0, 0, 1]])
         got = camera.intrinsic_matrix(f, sx, sy, st, ox, oy)
         _check(got, want, 1e-9, "eq 3.4")
-        g.add(f"f={f}, S=({sx}, {sy}), S_theta={st}", {"f": f, "s_x": sx, "s_y": sy,
-              "s_theta": st, "o_x": ox, "o_y": oy}, flags=flags, result={"K": got})
+        g.add(
+            f"f={f}, S=({sx}, {sy}), S_theta={st}",
+            {"f": f, "s_x": sx, "s_y": sy, "s_theta": st, "o_x": ox, "o_y": oy},
+            flags=flags,
+            result={"K": got},
+        )
     base = {"f": 0.004, "s_x": 125000.0, "s_y": 125000.0, "s_theta": 0.0, "o_x": 1.0, "o_y": 1.0}
-    for arg, value, flag in [("f", 0.0, "non_positive"), ("f", -0.004, "non_positive"),
-                             ("s_x", 0.0, "non_positive"), ("s_y", -1.0, "non_positive"),
-                             ("o_x", math.nan, "non_finite"), ("s_theta", math.inf, "non_finite")]:
-        g.add(f"{arg} = {value}", {**base, arg: value}, flags=[flag],
-              error={"kind": "invalid_argument", "argument": arg})
+    for arg, value, flag in [
+        ("f", 0.0, "non_positive"),
+        ("f", -0.004, "non_positive"),
+        ("s_x", 0.0, "non_positive"),
+        ("s_y", -1.0, "non_positive"),
+        ("o_x", math.nan, "non_finite"),
+        ("s_theta", math.inf, "non_finite"),
+    ]:
+        g.add(
+            f"{arg} = {value}",
+            {**base, arg: value},
+            flags=[flag],
+            error={"kind": "invalid_argument", "argument": arg},
+        )
 
-    g = v.group("intrinsics_from_fov", "K of a square-pixel camera from size and horizontal "
-                "field of view, in both principal-point conventions",
-                "hand-worked f = w / (2 tan(hfov/2)) and principal points", atol=1e-9)
-    for w, h, hfov, conv in [(800, 800, 1.3962634, "gazebo"), (800, 800, 1.3962634,
-                             "pixel_center"), (640, 480, 1.0, "pixel_center"),
-                             (1920, 1080, 2.0, "gazebo"), (1, 1, 0.5, "pixel_center")]:
+    g = v.group(
+        "intrinsics_from_fov",
+        "K of a square-pixel camera from size and horizontal "
+        "field of view, in both principal-point conventions",
+        "hand-worked f = w / (2 tan(hfov/2)) and principal points",
+        atol=1e-9,
+    )
+    for w, h, hfov, conv in [
+        (800, 800, 1.3962634, "gazebo"),
+        (800, 800, 1.3962634, "pixel_center"),
+        (640, 480, 1.0, "pixel_center"),
+        (1920, 1080, 2.0, "gazebo"),
+        (1, 1, 0.5, "pixel_center"),
+    ]:
         f = w / (2 * math.tan(hfov / 2))
         c = -0.5 if conv == "pixel_center" else 0.5
         want = np.array([[f, 0, w / 2 + c], [0, f, h / 2 + c], [0, 0, 1]])
@@ -106,16 +146,29 @@ def _intrinsics(v: VectorFile) -> None:
             flags.append("thesis_camera")
             if abs(f - 476.7014) > 1e-4:  # the errata's printed value
                 raise AssertionError(f"thesis focal length {f}")
-        g.add(f"{w}x{h}, hfov {hfov} rad, {conv}", {"width": w, "height": h, "hfov": hfov,
-              "principal_point": conv}, flags=flags, result={"K": got})
+        g.add(
+            f"{w}x{h}, hfov {hfov} rad, {conv}",
+            {"width": w, "height": h, "hfov": hfov, "principal_point": conv},
+            flags=flags,
+            result={"K": got},
+        )
     good = {"width": 800, "height": 800, "hfov": 1.3962634, "principal_point": "gazebo"}
-    for arg, value, flag in [("hfov", 0.0, "out_of_range"), ("hfov", math.pi, "out_of_range"),
-                             ("hfov", -1.0, "out_of_range"), ("hfov", math.nan, "non_finite"),
-                             ("width", 0, "non_positive"), ("height", -800, "non_positive"),
-                             ("width", 800.5, "out_of_range"),
-                             ("principal_point", "centre", "out_of_range")]:
-        g.add(f"{arg} = {value}", {**good, arg: value}, flags=[flag],
-              error={"kind": "invalid_argument", "argument": arg})
+    for arg, value, flag in [
+        ("hfov", 0.0, "out_of_range"),
+        ("hfov", math.pi, "out_of_range"),
+        ("hfov", -1.0, "out_of_range"),
+        ("hfov", math.nan, "non_finite"),
+        ("width", 0, "non_positive"),
+        ("height", -800, "non_positive"),
+        ("width", 800.5, "out_of_range"),
+        ("principal_point", "centre", "out_of_range"),
+    ]:
+        g.add(
+            f"{arg} = {value}",
+            {**good, arg: value},
+            flags=[flag],
+            error={"kind": "invalid_argument", "argument": arg},
+        )
 
 
 def _projection(v: VectorFile, rng: np.random.Generator) -> None:
@@ -125,86 +178,172 @@ def _projection(v: VectorFile, rng: np.random.Generator) -> None:
         R, T = _random_pose(rng)
         got = camera.camera_matrix(K, R, T)
         _check(got, K @ np.c_[R, T], 1e-9, "camera matrix")
-        g.add(f"random K and pose #{i}", {"K": K, "R": R, "T": T}, flags=["random"],
-              result={"P": got})
-    g.add("R not orthonormal", {"K": _random_K(rng), "R": np.eye(3) * 1.1, "T": np.zeros(3)},
-          flags=["not_a_rotation"], error={"kind": "invalid_argument", "argument": "R"})
+        g.add(
+            f"random K and pose #{i}", {"K": K, "R": R, "T": T}, flags=["random"], result={"P": got}
+        )
+    g.add(
+        "R not orthonormal",
+        {"K": _random_K(rng), "R": np.eye(3) * 1.1, "T": np.zeros(3)},
+        flags=["not_a_rotation"],
+        error={"kind": "invalid_argument", "argument": "R"},
+    )
 
-    g = v.group("project_points", "pixels of world points, x = R X + T, divided by depth, "
-                "then distortion", "cv2.projectPoints", atol=1e-6, rtol=1e-12)
+    g = v.group(
+        "project_points",
+        "pixels of world points, x = R X + T, divided by depth, then distortion",
+        "cv2.projectPoints",
+        atol=1e-6,
+        rtol=1e-12,
+    )
     thesis = camera.thesis_camera("pixel_center").matrix
     # Hand-worked: thesis camera, a point on the axis and a 1 m x 1 m marker corner at 5 m.
-    for pts, comment in [(np.array([[0.0, 0.0, 5.0]]), "point on the optical axis -> (cx, cy)"),
-                         (np.array([[0.5, -0.5, 5.0]]), "marker corner at 5 m: u = cx + f/10")]:
+    for pts, comment in [
+        (np.array([[0.0, 0.0, 5.0]]), "point on the optical axis -> (cx, cy)"),
+        (np.array([[0.5, -0.5, 5.0]]), "marker corner at 5 m: u = cx + f/10"),
+    ]:
         got = camera.project_points(pts, thesis)
         f = 800 / (2 * math.tan(1.3962634 / 2))
         want = np.array([[399.5 + f * pts[0, 0] / 5, 399.5 + f * pts[0, 1] / 5]])
         _check(got, want, 1e-9, comment)
-        g.add(comment, {"points": pts, "K": thesis}, flags=["hand_worked", "thesis_camera",
-              "pixel_center_convention", "depth_division"],
-              result={"pixels": got, "depth": pts[:, 2]})
-    cases = [("random pose, 6 points", {}, ["random", "depth_division"]),
-             ("random pose, distortion", {"dist": True}, ["random", "distortion"]),
-             ("far points (1 km)", {"zmin": 900.0, "zmax": 1000.0}, ["random", "far"]),
-             ("near the camera plane (1 mm to 5 cm)", {"zmin": 1e-3, "zmax": 0.05},
-              ["random", "near_camera_plane"]),
-             ("near the image border", {"spread": 0.83}, ["random", "image_border"])]
+        g.add(
+            comment,
+            {"points": pts, "K": thesis},
+            flags=["hand_worked", "thesis_camera", "pixel_center_convention", "depth_division"],
+            result={"pixels": got, "depth": pts[:, 2]},
+        )
+    cases = [
+        ("random pose, 6 points", {}, ["random", "depth_division"]),
+        ("random pose, distortion", {"dist": True}, ["random", "distortion"]),
+        ("far points (1 km)", {"zmin": 900.0, "zmax": 1000.0}, ["random", "far"]),
+        (
+            "near the camera plane (1 mm to 5 cm)",
+            {"zmin": 1e-3, "zmax": 0.05},
+            ["random", "near_camera_plane"],
+        ),
+        ("near the image border", {"spread": 0.83}, ["random", "image_border"]),
+    ]
     for comment, opts, flags in cases:
         K = _random_K(rng) if "far" not in flags else thesis
         R, T = _random_pose(rng)
-        pts = _points_in_front(rng, R, T, 6, opts.get("zmin", 1.0), opts.get("zmax", 30.0),
-                               opts.get("spread", 0.5))
+        pts = _points_in_front(
+            rng, R, T, 6, opts.get("zmin", 1.0), opts.get("zmax", 30.0), opts.get("spread", 0.5)
+        )
         dist = np.array([-0.2, 0.05, 0.001, -0.002, 0.01]) if opts.get("dist") else None
         got = camera.project_points(pts, K, R, T, dist)
         _check(got, _cv_project(pts, K, R, T, dist), 1e-6 * max(1.0, np.abs(got).max()), comment)
-        g.add(comment, {"points": pts, "K": K, "R": R, "T": T, "distortion": dist}, flags=flags,
-              result={"pixels": got, "depth": camera.point_depth(pts, R, T)})
+        g.add(
+            comment,
+            {"points": pts, "K": K, "R": R, "T": T, "distortion": dist},
+            flags=flags,
+            result={"pixels": got, "depth": camera.point_depth(pts, R, T)},
+        )
     K = thesis
     bad_points = [
-        (np.array([[0.0, 0.0, 5.0], [1.0, 1.0, -2.0]]), "one point behind the camera",
-         "behind_camera", "degenerate_geometry", "points"),
-        (np.array([[1.0, 1.0, 0.0]]), "a point on the camera plane (depth 0)", "behind_camera",
-         "degenerate_geometry", "points"),
-        (np.array([[0.0, math.nan, 5.0]]), "NaN coordinate", "non_finite", "invalid_argument",
-         "points"),
-        (np.array([[0.0, 5.0]]), "points of shape (1, 2)", "invalid_shape", "invalid_argument",
-         "points"),
+        (
+            np.array([[0.0, 0.0, 5.0], [1.0, 1.0, -2.0]]),
+            "one point behind the camera",
+            "behind_camera",
+            "degenerate_geometry",
+            "points",
+        ),
+        (
+            np.array([[1.0, 1.0, 0.0]]),
+            "a point on the camera plane (depth 0)",
+            "behind_camera",
+            "degenerate_geometry",
+            "points",
+        ),
+        (
+            np.array([[0.0, math.nan, 5.0]]),
+            "NaN coordinate",
+            "non_finite",
+            "invalid_argument",
+            "points",
+        ),
+        (
+            np.array([[0.0, 5.0]]),
+            "points of shape (1, 2)",
+            "invalid_shape",
+            "invalid_argument",
+            "points",
+        ),
     ]
     for pts, comment, flag, kind, arg in bad_points:
-        g.add(comment, {"points": pts, "K": K}, flags=[flag], error={"kind": kind,
-              "argument": arg})
-    g.add("K of shape (2, 3)", {"points": [[0.0, 0.0, 5.0]], "K": K[:2]}, flags=["invalid_shape"],
-          error={"kind": "invalid_argument", "argument": "K"})
-    g.add("K with a negative focal length", {"points": [[0.0, 0.0, 5.0]],
-          "K": np.diag([-500.0, 500.0, 1.0])}, flags=["non_positive"],
-          error={"kind": "invalid_argument", "argument": "K"})
-    g.add("R a reflection", {"points": [[0.0, 0.0, 5.0]], "K": K, "R": np.diag([1.0, 1.0, -1.0]),
-          "T": [0.0, 0.0, 10.0]}, flags=["not_a_rotation"],
-          error={"kind": "invalid_argument", "argument": "R"})
-    g.add("distortion of length 4", {"points": [[0.0, 0.0, 5.0]], "K": K,
-          "distortion": [0.1, 0.0, 0.0, 0.0]}, flags=["invalid_shape"],
-          error={"kind": "invalid_argument", "argument": "distortion"})
+        g.add(comment, {"points": pts, "K": K}, flags=[flag], error={"kind": kind, "argument": arg})
+    g.add(
+        "K of shape (2, 3)",
+        {"points": [[0.0, 0.0, 5.0]], "K": K[:2]},
+        flags=["invalid_shape"],
+        error={"kind": "invalid_argument", "argument": "K"},
+    )
+    g.add(
+        "K with a negative focal length",
+        {"points": [[0.0, 0.0, 5.0]], "K": np.diag([-500.0, 500.0, 1.0])},
+        flags=["non_positive"],
+        error={"kind": "invalid_argument", "argument": "K"},
+    )
+    g.add(
+        "R a reflection",
+        {
+            "points": [[0.0, 0.0, 5.0]],
+            "K": K,
+            "R": np.diag([1.0, 1.0, -1.0]),
+            "T": [0.0, 0.0, 10.0],
+        },
+        flags=["not_a_rotation"],
+        error={"kind": "invalid_argument", "argument": "R"},
+    )
+    g.add(
+        "distortion of length 4",
+        {"points": [[0.0, 0.0, 5.0]], "K": K, "distortion": [0.1, 0.0, 0.0, 0.0]},
+        flags=["invalid_shape"],
+        error={"kind": "invalid_argument", "argument": "distortion"},
+    )
 
     for op, sign, eq in [("pinhole_project", -1.0, "3.1"), ("frontal_project", 1.0, "3.2")]:
-        g = v.group(op, f"image-plane coordinates {'-' if sign < 0 else ''}f x / x3 (eq {eq})",
-                    "hand-worked", atol=1e-12, rtol=1e-12)
+        g = v.group(
+            op,
+            f"image-plane coordinates {'-' if sign < 0 else ''}f x / x3 (eq {eq})",
+            "hand-worked",
+            atol=1e-12,
+            rtol=1e-12,
+        )
         pts = np.array([[0.2, -0.1, 2.0], [0.0, 0.0, 1.0], [-3.0, 4.0, 10.0]])
         got = (camera.pinhole_project if sign < 0 else camera.frontal_project)(pts, 0.05)
         _check(got, sign * 0.05 * pts[:, :2] / pts[:, 2:], 1e-12, op)
-        g.add("three points, f = 5 cm", {"points_camera": pts, "f": 0.05},
-              flags=["hand_worked", "depth_division"], result={"image_points": got})
-        g.add("point on the camera plane", {"points_camera": [[1.0, 1.0, 0.0]], "f": 0.05},
-              flags=["behind_camera"], error={"kind": "degenerate_geometry",
-                                              "argument": "points_camera"})
-        g.add("f = 0", {"points_camera": pts, "f": 0.0}, flags=["non_positive"],
-              error={"kind": "invalid_argument", "argument": "f"})
+        g.add(
+            "three points, f = 5 cm",
+            {"points_camera": pts, "f": 0.05},
+            flags=["hand_worked", "depth_division"],
+            result={"image_points": got},
+        )
+        g.add(
+            "point on the camera plane",
+            {"points_camera": [[1.0, 1.0, 0.0]], "f": 0.05},
+            flags=["behind_camera"],
+            error={"kind": "degenerate_geometry", "argument": "points_camera"},
+        )
+        g.add(
+            "f = 0",
+            {"points_camera": pts, "f": 0.0},
+            flags=["non_positive"],
+            error={"kind": "invalid_argument", "argument": "f"},
+        )
 
 
 def _back_projection(v: VectorFile, rng: np.random.Generator) -> None:
-    g = v.group("back_project", "rays (x/z, y/z, 1) through pixels", "the 3D points the pixels "
-                "were projected from (cv2.projectPoints)", atol=1e-8)
-    g2 = v.group("back_project_to_depth", "points at a given depth through pixels",
-                 "the 3D points the pixels were projected from (cv2.projectPoints)", atol=1e-7)
+    g = v.group(
+        "back_project",
+        "rays (x/z, y/z, 1) through pixels",
+        "the 3D points the pixels were projected from (cv2.projectPoints)",
+        atol=1e-8,
+    )
+    g2 = v.group(
+        "back_project_to_depth",
+        "points at a given depth through pixels",
+        "the 3D points the pixels were projected from (cv2.projectPoints)",
+        atol=1e-7,
+    )
     for i, dist in enumerate([None, np.array([-0.25, 0.08, -0.001, 0.0015, -0.01])]):
         K = _random_K(rng)
         cam = _points_in_front(rng, np.eye(3), np.zeros(3), 5, 1.0, 20.0, 0.5)
@@ -212,60 +351,112 @@ def _back_projection(v: VectorFile, rng: np.random.Generator) -> None:
         rays = camera.back_project(pix, K, dist)
         _check(rays, cam / cam[:, 2:], 1e-8, "back_project")
         flags = ["random"] + (["distortion"] if dist is not None else [])
-        g.add(f"5 pixels #{i}", {"pixels": pix, "K": K, "distortion": dist}, flags=flags,
-              result={"rays": rays})
+        g.add(
+            f"5 pixels #{i}",
+            {"pixels": pix, "K": K, "distortion": dist},
+            flags=flags,
+            result={"rays": rays},
+        )
         pts = camera.back_project_to_depth(pix, cam[:, 2], K, dist)
         _check(pts, cam, 1e-7, "back_project_to_depth")
-        g2.add(f"5 pixels #{i}", {"pixels": pix, "depth": cam[:, 2], "K": K,
-               "distortion": dist}, flags=flags, result={"points": pts})
-    g.add("NaN pixel", {"pixels": [[math.nan, 1.0]], "K": np.eye(3)}, flags=["non_finite"],
-          error={"kind": "invalid_argument", "argument": "pixels"})
-    g2.add("negative depth", {"pixels": [[1.0, 1.0]], "depth": [-1.0], "K": np.eye(3)},
-           flags=["out_of_range"], error={"kind": "invalid_argument", "argument": "depth"})
-    g2.add("depth count differs from pixel count", {"pixels": [[1.0, 1.0], [2.0, 2.0]],
-           "depth": [1.0, 2.0, 3.0], "K": np.eye(3)}, flags=["invalid_shape"],
-           error={"kind": "invalid_argument", "argument": "depth"})
+        g2.add(
+            f"5 pixels #{i}",
+            {"pixels": pix, "depth": cam[:, 2], "K": K, "distortion": dist},
+            flags=flags,
+            result={"points": pts},
+        )
+    g.add(
+        "NaN pixel",
+        {"pixels": [[math.nan, 1.0]], "K": np.eye(3)},
+        flags=["non_finite"],
+        error={"kind": "invalid_argument", "argument": "pixels"},
+    )
+    g2.add(
+        "negative depth",
+        {"pixels": [[1.0, 1.0]], "depth": [-1.0], "K": np.eye(3)},
+        flags=["out_of_range"],
+        error={"kind": "invalid_argument", "argument": "depth"},
+    )
+    g2.add(
+        "depth count differs from pixel count",
+        {"pixels": [[1.0, 1.0], [2.0, 2.0]], "depth": [1.0, 2.0, 3.0], "K": np.eye(3)},
+        flags=["invalid_shape"],
+        error={"kind": "invalid_argument", "argument": "depth"},
+    )
 
 
 def _distortion(v: VectorFile, rng: np.random.Generator) -> None:
-    g = v.group("distort_pixels", "plumb_bob distortion of ideal pixels", "cv2.projectPoints",
-                atol=1e-6)
-    g2 = v.group("undistort_pixels", "inverse of plumb_bob distortion",
-                 "cv2.undistortPoints (200 iterations, eps 1e-14)", atol=1e-6)
+    g = v.group(
+        "distort_pixels", "plumb_bob distortion of ideal pixels", "cv2.projectPoints", atol=1e-6
+    )
+    g2 = v.group(
+        "undistort_pixels",
+        "inverse of plumb_bob distortion",
+        "cv2.undistortPoints (200 iterations, eps 1e-14)",
+        atol=1e-6,
+    )
     crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-14)
-    for i, dist in enumerate([np.array([-0.28, 0.07, 0.0, 0.0, 0.0]),
-                              np.array([0.1, -0.05, 0.002, -0.003, 0.01]),
-                              np.zeros(5)]):
+    for i, dist in enumerate(
+        [
+            np.array([-0.28, 0.07, 0.0, 0.0, 0.0]),
+            np.array([0.1, -0.05, 0.002, -0.003, 0.01]),
+            np.zeros(5),
+        ]
+    ):
         K = _random_K(rng)
         xy = rng.uniform(-0.5, 0.5, (6, 2))
         ideal = xy * [K[0, 0], K[1, 1]] + K[:2, 2]
         got = camera.distort_pixels(ideal, K, dist)
-        _check(got, _cv_project(np.c_[xy, np.ones(6)], K, np.eye(3), np.zeros(3), dist), 1e-6,
-               "distort")
+        _check(
+            got,
+            _cv_project(np.c_[xy, np.ones(6)], K, np.eye(3), np.zeros(3), dist),
+            1e-6,
+            "distort",
+        )
         flags = ["random", "distortion"]
-        g.add(f"6 pixels, coefficients #{i}", {"pixels": ideal, "K": K, "distortion": dist},
-              flags=flags, result={"pixels": got})
+        g.add(
+            f"6 pixels, coefficients #{i}",
+            {"pixels": ideal, "K": K, "distortion": dist},
+            flags=flags,
+            result={"pixels": got},
+        )
         back = camera.undistort_pixels(got, K, dist)
-        cv_back = cv2.undistortPoints(got.reshape(-1, 1, 2), K, dist, None, np.eye(3), K,
-                                      crit).reshape(-1, 2)
+        cv_back = cv2.undistortPoints(
+            got.reshape(-1, 1, 2), K, dist, None, np.eye(3), K, crit
+        ).reshape(-1, 2)
         _check(back, cv_back, 1e-5, "undistort vs OpenCV")
         _check(back, ideal, 1e-6, "undistort round trip")
-        g2.add(f"6 pixels, coefficients #{i}", {"pixels": got, "K": K, "distortion": dist},
-               flags=flags, result={"pixels": back})
-    g.add("coefficients with NaN", {"pixels": [[1.0, 1.0]], "K": np.eye(3),
-          "distortion": [math.nan, 0, 0, 0, 0]}, flags=["non_finite"],
-          error={"kind": "invalid_argument", "argument": "distortion"})
-    g2.add("pixels of shape (2,)", {"pixels": [1.0, 1.0], "K": np.eye(3),
-           "distortion": [0.1, 0, 0, 0, 0]}, flags=["invalid_shape"],
-           error={"kind": "invalid_argument", "argument": "pixels"})
+        g2.add(
+            f"6 pixels, coefficients #{i}",
+            {"pixels": got, "K": K, "distortion": dist},
+            flags=flags,
+            result={"pixels": back},
+        )
+    g.add(
+        "coefficients with NaN",
+        {"pixels": [[1.0, 1.0]], "K": np.eye(3), "distortion": [math.nan, 0, 0, 0, 0]},
+        flags=["non_finite"],
+        error={"kind": "invalid_argument", "argument": "distortion"},
+    )
+    g2.add(
+        "pixels of shape (2,)",
+        {"pixels": [1.0, 1.0], "K": np.eye(3), "distortion": [0.1, 0, 0, 0, 0]},
+        flags=["invalid_shape"],
+        error={"kind": "invalid_argument", "argument": "pixels"},
+    )
 
 
 def generate() -> VectorFile:
     rng = np.random.default_rng(RNG_SEED)
-    v = VectorFile(family="camera", capability="camera", flags=FLAGS, header=[
-        "Pinhole camera of thesis chapter 3 (eqs 3.1-3.8) and plumb_bob lens distortion.",
-        "Pixels are in the convention of the K given; extrinsics map world to camera.",
-    ])
+    v = VectorFile(
+        family="camera",
+        capability="camera",
+        flags=FLAGS,
+        header=[
+            "Pinhole camera of thesis chapter 3 (eqs 3.1-3.8) and plumb_bob lens distortion.",
+            "Pixels are in the convention of the K given; extrinsics map world to camera.",
+        ],
+    )
     _intrinsics(v)
     _projection(v, rng)
     _back_projection(v, rng)

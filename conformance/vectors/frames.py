@@ -10,6 +10,7 @@ vehicle at the chapter-8 poses, and expect the true vehicle pose back.
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -22,13 +23,13 @@ FLAGS = {
     "identity": "the identity rotation or transform",
     "axis_turn": "a rotation by a multiple of 90 degrees about a coordinate axis",
     "half_turn": "a rotation by 180 degrees, or within 1e-9 rad of it (w ~ 0): Listing B.1 "
-                 "divides by 4w there",
+    "divides by 4w there",
     "b1_sign_bug": "catches Listing B.1's quaternion matrix with element [2,1] = 2(yz - xw)",
     "non_unit": "a quaternion that is not of unit norm (must be normalized)",
     "gimbal_lock": "pitch at +-90 degrees, where roll and yaw are not unique",
     "random": "random valid input (seeded)",
     "thesis_world": "the camera rig of Table 7.4, the marker map of Tables A.5-A.6 and a "
-                    "vehicle pose of chapter 8",
+    "vehicle pose of chapter 8",
     "eq44_sign": "catches eq 4.4 as printed (no minus sign)",
     "eq47_sum": "catches eqs 4.6-4.7 as printed (translations added)",
     "eq48_order": "catches eq 4.8 as printed (product in the wrong order)",
@@ -60,73 +61,123 @@ def _edge_rotations() -> list[tuple[str, np.ndarray, list[str]]]:
     for axis in "xyz":
         for deg in (90, -90, 180):
             flags = ["half_turn"] if deg == 180 else ["axis_turn"]
-            out.append((f"{deg} deg about {axis}", Rotation.from_euler(axis, deg,
-                        degrees=True).as_matrix(), flags))
-    for name, axis in [("(1, 1, 0)", [1, 1, 0]), ("(1, 1, 1)", [1, 1, 1]),
-                       ("(-1, 2, 0.5)", [-1, 2, 0.5])]:
+            out.append(
+                (
+                    f"{deg} deg about {axis}",
+                    Rotation.from_euler(axis, deg, degrees=True).as_matrix(),
+                    flags,
+                )
+            )
+    for name, axis in [
+        ("(1, 1, 0)", [1, 1, 0]),
+        ("(1, 1, 1)", [1, 1, 1]),
+        ("(-1, 2, 0.5)", [-1, 2, 0.5]),
+    ]:
         a = np.array(axis, float) / np.linalg.norm(axis)
-        out.append((f"180 deg about {name}", Rotation.from_rotvec(np.pi * a).as_matrix(),
-                    ["half_turn"]))
-        out.append((f"180 deg - 1e-9 rad about {name}",
-                    Rotation.from_rotvec((np.pi - 1e-9) * a).as_matrix(), ["half_turn"]))
+        out.append(
+            (f"180 deg about {name}", Rotation.from_rotvec(np.pi * a).as_matrix(), ["half_turn"])
+        )
+        out.append(
+            (
+                f"180 deg - 1e-9 rad about {name}",
+                Rotation.from_rotvec((np.pi - 1e-9) * a).as_matrix(),
+                ["half_turn"],
+            )
+        )
     return out
 
 
 def _conversions(v: VectorFile, rng: np.random.Generator) -> None:
-    g = v.group("quaternion_to_matrix", "rotation matrix of a quaternion (x, y, z, w)",
-                "scipy Rotation.from_quat(q).as_matrix()", atol=1e-12)
-    qs = [("identity", [0.0, 0.0, 0.0, 1.0], ["identity"]),
-          ("90 deg about x: x*w != 0", [math.sqrt(0.5), 0.0, 0.0, math.sqrt(0.5)],
-           ["axis_turn", "b1_sign_bug", "xyzw_order"]),
-          ("180 deg about z", [0.0, 0.0, 1.0, 0.0], ["half_turn", "xyzw_order"]),
-          ("non-unit (norm 2)", [0.2, -0.4, 0.8, 1.6], ["non_unit", "b1_sign_bug"])]
+    g = v.group(
+        "quaternion_to_matrix",
+        "rotation matrix of a quaternion (x, y, z, w)",
+        "scipy Rotation.from_quat(q).as_matrix()",
+        atol=1e-12,
+    )
+    qs = [
+        ("identity", [0.0, 0.0, 0.0, 1.0], ["identity"]),
+        (
+            "90 deg about x: x*w != 0",
+            [math.sqrt(0.5), 0.0, 0.0, math.sqrt(0.5)],
+            ["axis_turn", "b1_sign_bug", "xyzw_order"],
+        ),
+        ("180 deg about z", [0.0, 0.0, 1.0, 0.0], ["half_turn", "xyzw_order"]),
+        ("non-unit (norm 2)", [0.2, -0.4, 0.8, 1.6], ["non_unit", "b1_sign_bug"]),
+    ]
     for i in range(4):
-        qs.append((f"random #{i}", Rotation.random(random_state=rng).as_quat().tolist(),
-                   ["random", "b1_sign_bug", "xyzw_order"]))
+        qs.append(
+            (
+                f"random #{i}",
+                Rotation.random(random_state=rng).as_quat().tolist(),
+                ["random", "b1_sign_bug", "xyzw_order"],
+            )
+        )
     for comment, q, flags in qs:
         got = frames.quaternion_to_matrix(np.array(q))
         _check(got, Rotation.from_quat(q).as_matrix(), 1e-12, comment)
         g.add(comment, {"q": q}, flags=flags, result={"R": got})
-    for comment, q, flag in [("zero quaternion", [0.0, 0.0, 0.0, 0.0], "zero_norm"),
-                             ("NaN component", [math.nan, 0.0, 0.0, 1.0], "non_finite"),
-                             ("three components", [0.0, 0.0, 1.0], "invalid_shape")]:
-        g.add(comment, {"q": q}, flags=[flag], error={"kind": "invalid_argument",
-                                                      "argument": "q"})
+    for comment, q, flag in [
+        ("zero quaternion", [0.0, 0.0, 0.0, 0.0], "zero_norm"),
+        ("NaN component", [math.nan, 0.0, 0.0, 1.0], "non_finite"),
+        ("three components", [0.0, 0.0, 1.0], "invalid_shape"),
+    ]:
+        g.add(comment, {"q": q}, flags=[flag], error={"kind": "invalid_argument", "argument": "q"})
 
-    g = v.group("matrix_to_quaternion", "quaternion (x, y, z, w) of a rotation matrix, +-q",
-                "scipy Rotation.from_matrix(R).as_quat()", atol=1e-9)
+    g = v.group(
+        "matrix_to_quaternion",
+        "quaternion (x, y, z, w) of a rotation matrix, +-q",
+        "scipy Rotation.from_matrix(R).as_quat()",
+        atol=1e-9,
+    )
     for comment, R, flags in _edge_rotations() + [
-            (f"random #{i}", Rotation.random(random_state=rng).as_matrix(), ["random"])
-            for i in range(4)]:
+        (f"random #{i}", Rotation.random(random_state=rng).as_matrix(), ["random"])
+        for i in range(4)
+    ]:
         got = frames.matrix_to_quaternion(R)
         want = Rotation.from_matrix(R).as_quat()
         if not (np.allclose(got, want, atol=1e-9) or np.allclose(got, -want, atol=1e-9)):
             raise AssertionError(comment)
         g.add(comment, {"R": R}, flags=flags, result={"q": got})
-    for comment, R, flag in [("a reflection (det -1)", np.diag([1.0, -1.0, 1.0]),
-                              "not_a_rotation"),
-                             ("scaled rotation (x 1.001)", np.eye(3) * 1.001, "not_a_rotation"),
-                             ("Listing B.1's matrix of 90 deg about x (sign bug)",
-                              frames.listing_b1_quaternion_matrix(
-                                  [math.sqrt(0.5), 0, 0, math.sqrt(0.5)]), "not_a_rotation"),
-                             ("NaN entry", [[1, 0, 0], [0, math.nan, 0], [0, 0, 1]],
-                              "non_finite"),
-                             ("3 x 4", np.eye(3, 4), "invalid_shape")]:
-        g.add(comment, {"R": R}, flags=[flag], error={"kind": "invalid_argument",
-                                                      "argument": "R"})
+    for comment, R, flag in [
+        ("a reflection (det -1)", np.diag([1.0, -1.0, 1.0]), "not_a_rotation"),
+        ("scaled rotation (x 1.001)", np.eye(3) * 1.001, "not_a_rotation"),
+        (
+            "Listing B.1's matrix of 90 deg about x (sign bug)",
+            frames.listing_b1_quaternion_matrix([math.sqrt(0.5), 0, 0, math.sqrt(0.5)]),
+            "not_a_rotation",
+        ),
+        ("NaN entry", [[1, 0, 0], [0, math.nan, 0], [0, 0, 1]], "non_finite"),
+        ("3 x 4", np.eye(3, 4), "invalid_shape"),
+    ]:
+        g.add(comment, {"R": R}, flags=[flag], error={"kind": "invalid_argument", "argument": "R"})
 
-    g = v.group("rpy_to_matrix", "R = Rz(yaw) Ry(pitch) Rx(roll)",
-                "scipy Rotation.from_euler('xyz', rpy).as_matrix()", atol=1e-12)
-    g2 = v.group("matrix_to_rpy", "(roll, pitch, yaw) of a rotation; any equivalent triple",
-                 "scipy Rotation.from_euler('xyz', rpy) rebuilds the matrix", atol=1e-9)
-    triples = [("zero", [0.0, 0.0, 0.0], ["identity"]),
-               ("yaw 1.57 (chapter 8.2)", [0.0, 0.0, 1.57], []),
-               ("yaw pi", [0.0, 0.0, math.pi], ["half_turn"]),
-               ("pitch +90 deg", [0.3, math.pi / 2, -0.2], ["gimbal_lock"]),
-               ("pitch -90 deg", [0.0, -math.pi / 2, 1.0], ["gimbal_lock"])]
+    g = v.group(
+        "rpy_to_matrix",
+        "R = Rz(yaw) Ry(pitch) Rx(roll)",
+        "scipy Rotation.from_euler('xyz', rpy).as_matrix()",
+        atol=1e-12,
+    )
+    g2 = v.group(
+        "matrix_to_rpy",
+        "(roll, pitch, yaw) of a rotation; any equivalent triple",
+        "scipy Rotation.from_euler('xyz', rpy) rebuilds the matrix",
+        atol=1e-9,
+    )
+    triples = [
+        ("zero", [0.0, 0.0, 0.0], ["identity"]),
+        ("yaw 1.57 (chapter 8.2)", [0.0, 0.0, 1.57], []),
+        ("yaw pi", [0.0, 0.0, math.pi], ["half_turn"]),
+        ("pitch +90 deg", [0.3, math.pi / 2, -0.2], ["gimbal_lock"]),
+        ("pitch -90 deg", [0.0, -math.pi / 2, 1.0], ["gimbal_lock"]),
+    ]
     for i in range(4):
-        triples.append((f"random #{i}", [rng.uniform(-3, 3), rng.uniform(-1.5, 1.5),
-                                         rng.uniform(-3, 3)], ["random"]))
+        triples.append(
+            (
+                f"random #{i}",
+                [rng.uniform(-3, 3), rng.uniform(-1.5, 1.5), rng.uniform(-3, 3)],
+                ["random"],
+            )
+        )
     for comment, rpy, flags in triples:
         R = frames.rpy_to_matrix(np.array(rpy))
         _check(R, Rotation.from_euler("xyz", rpy).as_matrix(), 1e-12, comment)
@@ -134,55 +185,99 @@ def _conversions(v: VectorFile, rng: np.random.Generator) -> None:
         back = frames.matrix_to_rpy(R)
         _check(Rotation.from_euler("xyz", back).as_matrix(), R, 1e-9, comment)
         g2.add(comment, {"R": R}, flags=flags, result={"rpy": back})
-    g.add("two angles", {"rpy": [0.0, 0.0]}, flags=["invalid_shape"],
-          error={"kind": "invalid_argument", "argument": "rpy"})
-    g.add("infinite yaw", {"rpy": [0.0, 0.0, math.inf]}, flags=["non_finite"],
-          error={"kind": "invalid_argument", "argument": "rpy"})
-    g2.add("not a rotation", {"R": np.ones((3, 3))}, flags=["not_a_rotation"],
-           error={"kind": "invalid_argument", "argument": "R"})
+    g.add(
+        "two angles",
+        {"rpy": [0.0, 0.0]},
+        flags=["invalid_shape"],
+        error={"kind": "invalid_argument", "argument": "rpy"},
+    )
+    g.add(
+        "infinite yaw",
+        {"rpy": [0.0, 0.0, math.inf]},
+        flags=["non_finite"],
+        error={"kind": "invalid_argument", "argument": "rpy"},
+    )
+    g2.add(
+        "not a rotation",
+        {"R": np.ones((3, 3))},
+        flags=["not_a_rotation"],
+        error={"kind": "invalid_argument", "argument": "R"},
+    )
 
 
 def _transforms(v: VectorFile, rng: np.random.Generator) -> None:
-    g = v.group("compose", "p_c = R_b_c (R_a_b p_a + t_a_b) + t_b_c",
-                "numpy product of 4x4 homogeneous matrices", atol=1e-9)
-    gi = v.group("invert", "R_b_a = R_a_b^T, t_b_a = -R_a_b^T t_a_b",
-                 "numpy.linalg.inv of the 4x4 homogeneous matrix", atol=1e-9)
+    g = v.group(
+        "compose",
+        "p_c = R_b_c (R_a_b p_a + t_a_b) + t_b_c",
+        "numpy product of 4x4 homogeneous matrices",
+        atol=1e-9,
+    )
+    gi = v.group(
+        "invert",
+        "R_b_a = R_a_b^T, t_b_a = -R_a_b^T t_a_b",
+        "numpy.linalg.inv of the 4x4 homogeneous matrix",
+        atol=1e-9,
+    )
     ga = v.group("apply_transform", "p_b = R_a_b p_a + t_a_b", "numpy", atol=1e-9)
-    poses = [("identity", np.eye(3), np.zeros(3), ["identity"]),
-             ("half turn about (1, 1, 1)", Rotation.from_rotvec(
-                 np.pi * np.ones(3) / math.sqrt(3)).as_matrix(), np.array([1.0, 2.0, 3.0]),
-              ["half_turn"])]
+    poses = [
+        ("identity", np.eye(3), np.zeros(3), ["identity"]),
+        (
+            "half turn about (1, 1, 1)",
+            Rotation.from_rotvec(np.pi * np.ones(3) / math.sqrt(3)).as_matrix(),
+            np.array([1.0, 2.0, 3.0]),
+            ["half_turn"],
+        ),
+    ]
     for i in range(3):
-        poses.append((f"random #{i}", Rotation.random(random_state=rng).as_matrix(),
-                      rng.uniform(-50, 50, 3), ["random"]))
+        poses.append(
+            (
+                f"random #{i}",
+                Rotation.random(random_state=rng).as_matrix(),
+                rng.uniform(-50, 50, 3),
+                ["random"],
+            )
+        )
     for i, (comment, R, t, flags) in enumerate(poses):
         R2, t2 = Rotation.random(random_state=rng).as_matrix(), rng.uniform(-50, 50, 3)
         rc, tc = frames.compose(R2, t2, R, t)
         m = _h(R2, t2) @ _h(R, t)
         _check(rc, m[:3, :3], 1e-9, "compose")
         _check(tc, m[:3, 3], 1e-9, "compose")
-        g.add(f"random b->c after {comment}", {"R_b_c": R2, "t_b_c": t2, "R_a_b": R,
-              "t_a_b": t}, flags=flags + ["random"] * (i == 0), result={"R_a_c": rc,
-              "t_a_c": tc})
+        g.add(
+            f"random b->c after {comment}",
+            {"R_b_c": R2, "t_b_c": t2, "R_a_b": R, "t_a_b": t},
+            flags=flags + ["random"] * (i == 0),
+            result={"R_a_c": rc, "t_a_c": tc},
+        )
         ri, ti = frames.invert(R, t)
         m = np.linalg.inv(_h(R, t))
         _check(ri, m[:3, :3], 1e-9, "invert")
         _check(ti, m[:3, 3], 1e-9, "invert")
-        gi.add(comment, {"R_a_b": R, "t_a_b": t}, flags=flags, result={"R_b_a": ri,
-               "t_b_a": ti})
+        gi.add(comment, {"R_a_b": R, "t_a_b": t}, flags=flags, result={"R_b_a": ri, "t_b_a": ti})
         pts = rng.uniform(-10, 10, (4, 3))
         pb = frames.apply(R, t, pts)
         _check(pb, pts @ R.T + t, 1e-9, "apply")
-        ga.add(comment, {"R_a_b": R, "t_a_b": t, "points_a": pts}, flags=flags,
-               result={"points_b": pb})
-    g.add("R_b_c not orthonormal", {"R_b_c": np.eye(3) * 2, "t_b_c": np.zeros(3),
-          "R_a_b": np.eye(3), "t_a_b": np.zeros(3)}, flags=["not_a_rotation"],
-          error={"kind": "invalid_argument", "argument": "R_b_c"})
-    gi.add("t_a_b of length 2", {"R_a_b": np.eye(3), "t_a_b": [1.0, 2.0]},
-           flags=["invalid_shape"], error={"kind": "invalid_argument", "argument": "t_a_b"})
-    ga.add("points of shape (3,)", {"R_a_b": np.eye(3), "t_a_b": np.zeros(3),
-           "points_a": [1.0, 2.0, 3.0]}, flags=["invalid_shape"],
-           error={"kind": "invalid_argument", "argument": "points_a"})
+        ga.add(
+            comment, {"R_a_b": R, "t_a_b": t, "points_a": pts}, flags=flags, result={"points_b": pb}
+        )
+    g.add(
+        "R_b_c not orthonormal",
+        {"R_b_c": np.eye(3) * 2, "t_b_c": np.zeros(3), "R_a_b": np.eye(3), "t_a_b": np.zeros(3)},
+        flags=["not_a_rotation"],
+        error={"kind": "invalid_argument", "argument": "R_b_c"},
+    )
+    gi.add(
+        "t_a_b of length 2",
+        {"R_a_b": np.eye(3), "t_a_b": [1.0, 2.0]},
+        flags=["invalid_shape"],
+        error={"kind": "invalid_argument", "argument": "t_a_b"},
+    )
+    ga.add(
+        "points of shape (3,)",
+        {"R_a_b": np.eye(3), "t_a_b": np.zeros(3), "points_a": [1.0, 2.0, 3.0]},
+        flags=["invalid_shape"],
+        error={"kind": "invalid_argument", "argument": "points_a"},
+    )
 
 
 def _thesis_sightings() -> list[tuple[str, dict[str, np.ndarray]]]:
@@ -193,9 +288,11 @@ def _thesis_sightings() -> list[tuple[str, dict[str, np.ndarray]]]:
     """
     rig = thesis.camera_rig()
     markers = thesis.marker_map()
-    vehicle_poses = [("stationary (65, 13, 0.35), yaw 0 (eq 8.1)", [65.0, 13.0, 0.35], 0.0),
-                     ("corridor (95, 50, 0.35), yaw pi/2", [95.0, 50.0, 0.35], math.pi / 2),
-                     ("S path (75, 15, 0.35), yaw 0.5", [75.0, 15.0, 0.35], 0.5)]
+    vehicle_poses = [
+        ("stationary (65, 13, 0.35), yaw 0 (eq 8.1)", [65.0, 13.0, 0.35], 0.0),
+        ("corridor (95, 50, 0.35), yaw pi/2", [95.0, 50.0, 0.35], math.pi / 2),
+        ("S path (75, 15, 0.35), yaw 0.5", [75.0, 15.0, 0.35], 0.5),
+    ]
     out = []
     for where, t_v_w, yaw in vehicle_poses:
         R_v_w = Rotation.from_euler("z", yaw).as_matrix()
@@ -208,79 +305,135 @@ def _thesis_sightings() -> list[tuple[str, dict[str, np.ndarray]]]:
                 t = m_t_c[:3, 3]
                 if t[2] <= 0 or np.linalg.norm(t) > 20 or z_axis_in_cam @ t >= 0:
                     continue
-                out.append((f"{where}, {cam_name} camera sees marker {marker_id}", {
-                    "R_t_c": m_t_c[:3, :3], "t_t_c": t, "R_c_v": mount.R_c_v,
-                    "t_c_v": mount.t_c_v, "R_t_w": marker.R_t_w, "t_t_w": marker.t_t_w,
-                    "R_v_w": R_v_w, "t_v_w": np.array(t_v_w)}))
+                out.append(
+                    (
+                        f"{where}, {cam_name} camera sees marker {marker_id}",
+                        {
+                            "R_t_c": m_t_c[:3, :3],
+                            "t_t_c": t,
+                            "R_c_v": mount.R_c_v,
+                            "t_c_v": mount.t_c_v,
+                            "R_t_w": marker.R_t_w,
+                            "t_t_w": marker.t_t_w,
+                            "R_v_w": R_v_w,
+                            "t_v_w": np.array(t_v_w),
+                        },
+                    )
+                )
     return out
 
 
 def _chain(v: VectorFile, rng: np.random.Generator) -> None:
     rig = thesis.camera_rig()
-    g = v.group("vehicle_in_camera", "vehicle pose in the camera frame from the camera mount",
-                "numpy.linalg.inv of the 4x4 camera mount", atol=1e-12)
+    g = v.group(
+        "vehicle_in_camera",
+        "vehicle pose in the camera frame from the camera mount",
+        "numpy.linalg.inv of the 4x4 camera mount",
+        atol=1e-12,
+    )
     for name, mount in rig.items():
         r, t = frames.vehicle_in_camera(mount.R_c_v, mount.t_c_v)
         m = np.linalg.inv(_h(mount.R_c_v, mount.t_c_v))
         _check(r, m[:3, :3], 1e-12, name)
         _check(t, m[:3, 3], 1e-12, name)
-        g.add(f"Table 7.4 {name} camera", {"R_c_v": mount.R_c_v, "t_c_v": mount.t_c_v},
-              flags=["thesis_world", "eq44_sign"], result={"R_v_c": r, "t_v_c": t})
-    g.add("R_c_v a reflection", {"R_c_v": np.diag([-1.0, 1.0, 1.0]), "t_c_v": np.zeros(3)},
-          flags=["not_a_rotation"], error={"kind": "invalid_argument", "argument": "R_c_v"})
+        g.add(
+            f"Table 7.4 {name} camera",
+            {"R_c_v": mount.R_c_v, "t_c_v": mount.t_c_v},
+            flags=["thesis_world", "eq44_sign"],
+            result={"R_v_c": r, "t_v_c": t},
+        )
+    g.add(
+        "R_c_v a reflection",
+        {"R_c_v": np.diag([-1.0, 1.0, 1.0]), "t_c_v": np.zeros(3)},
+        flags=["not_a_rotation"],
+        error={"kind": "invalid_argument", "argument": "R_c_v"},
+    )
 
     sightings = _thesis_sightings()
     if len(sightings) < 6:
         raise AssertionError(f"only {len(sightings)} sightings in the thesis world")
-    gm = v.group("vehicle_in_marker", "vehicle pose in the marker frame",
-                 "4x4 matrices: inv(T_t_c) T_v_c", atol=1e-9)
-    gw = v.group("vehicle_in_world", "vehicle pose in the world from its pose in the marker "
-                 "frame", "4x4 matrices: T_t_w T_v_t", atol=1e-9)
-    gc = v.group("vehicle_pose_from_marker", "the whole chain, eqs 4.4-4.10 corrected",
-                 "the true vehicle pose the detection was built from", atol=1e-9)
+    gm = v.group(
+        "vehicle_in_marker",
+        "vehicle pose in the marker frame",
+        "4x4 matrices: inv(T_t_c) T_v_c",
+        atol=1e-9,
+    )
+    gw = v.group(
+        "vehicle_in_world",
+        "vehicle pose in the world from its pose in the marker frame",
+        "4x4 matrices: T_t_w T_v_t",
+        atol=1e-9,
+    )
+    gc = v.group(
+        "vehicle_pose_from_marker",
+        "the whole chain, eqs 4.4-4.10 corrected",
+        "the true vehicle pose the detection was built from",
+        atol=1e-9,
+    )
     for comment, s in sightings:
         r_v_c, t_v_c = frames.vehicle_in_camera(s["R_c_v"], s["t_c_v"])
         r_v_t, t_v_t = frames.vehicle_in_marker(s["R_t_c"], s["t_t_c"], r_v_c, t_v_c)
         m_v_t = np.linalg.inv(_h(s["R_t_c"], s["t_t_c"])) @ _h(r_v_c, t_v_c)
         _check(r_v_t, m_v_t[:3, :3], 1e-9, comment)
         _check(t_v_t, m_v_t[:3, 3], 1e-9, comment)
-        gm.add(comment, {"R_t_c": s["R_t_c"], "t_t_c": s["t_t_c"], "R_v_c": r_v_c,
-               "t_v_c": t_v_c}, flags=["thesis_world", "eq47_sum", "eq48_order"],
-               result={"R_v_t": r_v_t, "t_v_t": t_v_t})
+        gm.add(
+            comment,
+            {"R_t_c": s["R_t_c"], "t_t_c": s["t_t_c"], "R_v_c": r_v_c, "t_v_c": t_v_c},
+            flags=["thesis_world", "eq47_sum", "eq48_order"],
+            result={"R_v_t": r_v_t, "t_v_t": t_v_t},
+        )
         r_v_w, t_v_w = frames.vehicle_in_world(s["R_t_w"], s["t_t_w"], r_v_t, t_v_t)
         _check(r_v_w, s["R_v_w"], 1e-9, comment)
         _check(t_v_w, s["t_v_w"], 1e-9, comment)
-        gw.add(comment, {"R_t_w": s["R_t_w"], "t_t_w": s["t_t_w"], "R_v_t": r_v_t,
-               "t_v_t": t_v_t}, flags=["thesis_world"], result={"R_v_w": r_v_w,
-               "t_v_w": t_v_w})
+        gw.add(
+            comment,
+            {"R_t_w": s["R_t_w"], "t_t_w": s["t_t_w"], "R_v_t": r_v_t, "t_v_t": t_v_t},
+            flags=["thesis_world"],
+            result={"R_v_w": r_v_w, "t_v_w": t_v_w},
+        )
         args = {k: s[k] for k in ("R_t_c", "t_t_c", "R_c_v", "t_c_v", "R_t_w", "t_t_w")}
         r, t = frames.vehicle_pose_from_marker(*args.values())
         _check(r, s["R_v_w"], 1e-9, comment)
         _check(t, s["t_v_w"], 1e-9, comment)
-        gc.add(comment, args, flags=["thesis_world", "eq44_sign", "eq47_sum", "eq48_order"],
-               result={"R_v_w": s["R_v_w"], "t_v_w": s["t_v_w"]})
-    bad = {k: sightings[0][1][k] for k in ("R_t_c", "t_t_c", "R_c_v", "t_c_v", "R_t_w",
-                                           "t_t_w")}
-    gc.add("R_t_c with NaN", {**bad, "R_t_c": np.full((3, 3), math.nan)}, flags=["non_finite"],
-           error={"kind": "invalid_argument", "argument": "R_t_c"})
-    gc.add("R_t_w not orthonormal", {**bad, "R_t_w": np.eye(3) + 0.01}, flags=[
-           "not_a_rotation"], error={"kind": "invalid_argument", "argument": "R_t_w"})
+        gc.add(
+            comment,
+            args,
+            flags=["thesis_world", "eq44_sign", "eq47_sum", "eq48_order"],
+            result={"R_v_w": s["R_v_w"], "t_v_w": s["t_v_w"]},
+        )
+    bad = {k: sightings[0][1][k] for k in ("R_t_c", "t_t_c", "R_c_v", "t_c_v", "R_t_w", "t_t_w")}
+    gc.add(
+        "R_t_c with NaN",
+        {**bad, "R_t_c": np.full((3, 3), math.nan)},
+        flags=["non_finite"],
+        error={"kind": "invalid_argument", "argument": "R_t_c"},
+    )
+    gc.add(
+        "R_t_w not orthonormal",
+        {**bad, "R_t_w": np.eye(3) + 0.01},
+        flags=["not_a_rotation"],
+        error={"kind": "invalid_argument", "argument": "R_t_w"},
+    )
 
-    gg = v.group("gated_vehicle_pose", "the chain with the chapter-8 gates (1 rad, 20 m)",
-                 "planar angle = |pitch| of scipy's 'xyz' angles of the camera in the marker "
-                 "frame, distance = norm of its position there", atol=1e-9,
-                 shared={"max_planar_angle": 1.0, "max_distance": 20.0})
+    gg = v.group(
+        "gated_vehicle_pose",
+        "the chain with the chapter-8 gates (1 rad, 20 m)",
+        "planar angle = |pitch| of scipy's 'xyz' angles of the camera in the marker "
+        "frame, distance = norm of its position there",
+        atol=1e-9,
+        shared={"max_planar_angle": 1.0, "max_distance": 20.0},
+    )
     for comment, s in sightings[:4]:
         args = {k: s[k] for k in ("R_t_c", "t_t_c", "R_c_v", "t_c_v", "R_t_w", "t_t_w")}
         gg.add(comment, args, flags=["thesis_world"], result=_gated(args, 1.0, 20.0, s))
     s = sightings[0][1]
     base = {k: s[k] for k in ("R_c_v", "t_c_v", "R_t_w", "t_t_w")}
     facing = Rotation.from_euler("x", np.pi)
-    for comment, pitch, dist, flag in [("marker seen 1.2 rad off its normal", 1.2, 8.0,
-                                        "gate_angle"),
-                                       ("marker 25 m away", 0.1, 25.0, "gate_distance"),
-                                       ("both gates fail: the angle is reported", 1.3, 30.0,
-                                        "gate_angle")]:
+    for comment, pitch, dist, flag in [
+        ("marker seen 1.2 rad off its normal", 1.2, 8.0, "gate_angle"),
+        ("marker 25 m away", 0.1, 25.0, "gate_distance"),
+        ("both gates fail: the angle is reported", 1.3, 30.0, "gate_angle"),
+    ]:
         # Camera at distance `dist` from the marker, turned by `pitch` about the marker's y.
         R_c_t = (Rotation.from_euler("y", pitch) * facing).as_matrix()
         t_c_t = R_c_t @ np.array([0.0, 0.0, -dist])  # the marker centre straight ahead
@@ -289,16 +442,27 @@ def _chain(v: VectorFile, rng: np.random.Generator) -> None:
         gg.add(comment, args, flags=[flag], result=_gated(args, 1.0, 20.0, None))
 
 
-def _gated(args: dict[str, np.ndarray], max_angle: float, max_dist: float,
-           truth: dict[str, np.ndarray] | None) -> dict:
+def _gated(
+    args: dict[str, np.ndarray],
+    max_angle: float,
+    max_dist: float,
+    truth: dict[str, np.ndarray] | None,
+) -> dict:
     m_c_t = np.linalg.inv(_h(args["R_t_c"], args["t_t_c"]))
-    angle = abs(Rotation.from_matrix(m_c_t[:3, :3]).as_euler("xyz")[1])
+    with warnings.catch_warnings():  # gimbal lock: roll/yaw ambiguous, pitch is not
+        warnings.simplefilter("ignore", UserWarning)
+        angle = abs(Rotation.from_matrix(m_c_t[:3, :3]).as_euler("xyz")[1])
     dist = float(np.linalg.norm(m_c_t[:3, 3]))
-    obs = frames.MarkerObservation(marker_id=0, camera="c", R_t_c=args["R_t_c"],
-                                   t_t_c=args["t_t_c"])
-    est = frames.estimate_vehicle_pose(obs, {"c": (args["R_c_v"], args["t_c_v"])},
-                                       {0: (args["R_t_w"], args["t_t_w"])},
-                                       max_planar_angle=max_angle, max_distance=max_dist)
+    obs = frames.MarkerObservation(
+        marker_id=0, camera="c", R_t_c=args["R_t_c"], t_t_c=args["t_t_c"]
+    )
+    est = frames.estimate_vehicle_pose(
+        obs,
+        {"c": (args["R_c_v"], args["t_c_v"])},
+        {0: (args["R_t_w"], args["t_t_w"])},
+        max_planar_angle=max_angle,
+        max_distance=max_dist,
+    )
     if abs(est.planar_angle - angle) > 1e-9 or abs(est.distance - dist) > 1e-9:
         raise AssertionError("planar angle or distance disagrees with scipy")
     accepted = angle <= max_angle and dist <= max_dist
@@ -307,22 +471,39 @@ def _gated(args: dict[str, np.ndarray], max_angle: float, max_dist: float,
     if isinstance(est, frames.VehiclePoseEstimate):
         if truth is not None:
             _check(est.t_v_w, truth["t_v_w"], 1e-9, "gated chain")
-        return {"accepted": True, "gate": None, "planar_angle": angle, "distance": dist,
-                "R_v_w": est.R_v_w, "t_v_w": est.t_v_w}
+        return {
+            "accepted": True,
+            "gate": None,
+            "planar_angle": angle,
+            "distance": dist,
+            "R_v_w": est.R_v_w,
+            "t_v_w": est.t_v_w,
+        }
     gate = "planar_angle" if angle > max_angle else "distance"
     if est.gate != gate:
         raise AssertionError("gate name disagrees")
-    return {"accepted": False, "gate": gate, "planar_angle": angle, "distance": dist,
-            "R_v_w": None, "t_v_w": None}
+    return {
+        "accepted": False,
+        "gate": gate,
+        "planar_angle": angle,
+        "distance": dist,
+        "R_v_w": None,
+        "t_v_w": None,
+    }
 
 
 def generate() -> VectorFile:
     rng = np.random.default_rng(RNG_SEED)
-    v = VectorFile(family="frames", capability="frames", flags=FLAGS, header=[
-        "Rotations, quaternions (x, y, z, w), roll-pitch-yaw (R = Rz Ry Rx), rigid transforms,",
-        "and the marker-to-vehicle chain of thesis 4.1.3 (eqs 4.4-4.10, corrected).",
-        "R_a_b, t_a_b map frame a to frame b: p_b = R_a_b p_a + t_a_b.",
-    ])
+    v = VectorFile(
+        family="frames",
+        capability="frames",
+        flags=FLAGS,
+        header=[
+            "Rotations, quaternions (x, y, z, w), roll-pitch-yaw (R = Rz Ry Rx), rigid transforms,",
+            "and the marker-to-vehicle chain of thesis 4.1.3 (eqs 4.4-4.10, corrected).",
+            "R_a_b, t_a_b map frame a to frame b: p_b = R_a_b p_a + t_a_b.",
+        ],
+    )
     _conversions(v, rng)
     _transforms(v, rng)
     _chain(v, rng)

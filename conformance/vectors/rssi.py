@@ -43,10 +43,13 @@ C = 299_792_458.0
 # ns-3 src/propagation/test/propagation-loss-model-test-suite.cc
 NS3_LAMBDA = 0.125
 NS3_PT_W = 0.05035702
-NS3_FRIIS = [(100.0, 4.98265e-10), (500.0, 1.99306e-11), (1000.0, 4.98265e-12),
-             (2000.0, 1.24566e-12)]
-NS3_LOGDIST = [(10.0, 4.98265e-9), (20.0, 6.22831e-10), (40.0, 7.78539e-11),
-               (80.0, 9.73173e-12)]
+NS3_FRIIS = [
+    (100.0, 4.98265e-10),
+    (500.0, 1.99306e-11),
+    (1000.0, 4.98265e-12),
+    (2000.0, 1.24566e-12),
+]
+NS3_LOGDIST = [(10.0, 4.98265e-9), (20.0, 6.22831e-10), (40.0, 7.78539e-11), (80.0, 9.73173e-12)]
 
 
 def _check(got: np.ndarray, want: np.ndarray, rtol: float, what: str) -> None:
@@ -54,94 +57,173 @@ def _check(got: np.ndarray, want: np.ndarray, rtol: float, what: str) -> None:
         raise AssertionError(f"reference disagrees with the oracle on {what}: {got} vs {want}")
 
 
-def _listing_b2_rssi(d: float, noise: float, a: float, pt: float, gt: float, gr: float,
-                     f: float) -> float:
+def _listing_b2_rssi(
+    d: float, noise: float, a: float, pt: float, gt: float, gr: float, f: float
+) -> float:
     wave = C / f
-    return (pt + gt + gr - noise + 20 * math.log10(wave) - 20 * math.log10(4 * math.pi)
-            - 10 * a * math.log10(d))
+    return (
+        pt
+        + gt
+        + gr
+        - noise
+        + 20 * math.log10(wave)
+        - 20 * math.log10(4 * math.pi)
+        - 10 * a * math.log10(d)
+    )
 
 
 def _listing_b2_distance(r: float, a: float, pt: float, gt: float, gr: float, f: float) -> float:
     wave = C / f
-    return math.pow(10, (r - pt - gt - gr - 20 * math.log10(wave) + 20 * math.log10(4 * math.pi))
-                    / (-10 * a))
+    return math.pow(
+        10, (r - pt - gt - gr - 20 * math.log10(wave) + 20 * math.log10(4 * math.pi)) / (-10 * a)
+    )
 
 
 def _thesis() -> dict[str, float]:
     spec = thesis.radio_spec()
-    return {"frequency": spec.frequency_hz, "tx_power_dbm": spec.tx_power_dbm,
-            "tx_gain_dbi": spec.tx_gain_db, "rx_gain_dbi": spec.rx_gain_db}
+    return {
+        "frequency": spec.frequency_hz,
+        "tx_power_dbm": spec.tx_power_dbm,
+        "tx_gain_dbi": spec.tx_gain_db,
+        "rx_gain_dbi": spec.rx_gain_db,
+    }
 
 
 def _conversions(v: VectorFile) -> None:
-    g = v.group("wavelength", "lambda = c / f", "closed form c / f with c = 299792458 m/s",
-                atol=0.0, rtol=1e-12)
-    for comment, f, flags in [("2442 MHz (Table 7.5)", 2442e6, ["thesis_radio"]),
-                              ("ns-3's 0.125 m", C / NS3_LAMBDA, ["ns3"]),
-                              ("5 GHz", 5e9, [])]:
+    g = v.group(
+        "wavelength",
+        "lambda = c / f",
+        "closed form c / f with c = 299792458 m/s",
+        atol=0.0,
+        rtol=1e-12,
+    )
+    for comment, f, flags in [
+        ("2442 MHz (Table 7.5)", 2442e6, ["thesis_radio"]),
+        ("ns-3's 0.125 m", C / NS3_LAMBDA, ["ns3"]),
+        ("5 GHz", 5e9, []),
+    ]:
         got = float(rssi.wavelength(f))
         _check(np.array(got), np.array(C / f), 1e-15, comment)
         g.add(comment, {"frequency": f}, flags=flags, result={"wavelength": got})
-    for comment, f, flag in [("zero", 0.0, "non_positive"), ("negative", -2.4e9, "non_positive"),
-                             ("NaN", math.nan, "non_finite")]:
-        g.add(f"{comment} frequency", {"frequency": f}, flags=[flag],
-              error={"kind": "invalid_argument", "argument": "frequency"})
+    for comment, f, flag in [
+        ("zero", 0.0, "non_positive"),
+        ("negative", -2.4e9, "non_positive"),
+        ("NaN", math.nan, "non_finite"),
+    ]:
+        g.add(
+            f"{comment} frequency",
+            {"frequency": f},
+            flags=[flag],
+            error={"kind": "invalid_argument", "argument": "frequency"},
+        )
 
-    g = v.group("watts_to_dbm", "P_dBm = 10 log10(P / 1 mW)",
-                "Table 7.5 (100 W = 50 dBm) and the definition of the milliwatt", atol=1e-12)
+    g = v.group(
+        "watts_to_dbm",
+        "P_dBm = 10 log10(P / 1 mW)",
+        "Table 7.5 (100 W = 50 dBm) and the definition of the milliwatt",
+        atol=1e-12,
+    )
     powers = [100.0, 1e-3, 1.0, NS3_PT_W]
     got = rssi.watts_to_dbm(np.array(powers))
     _check(got[:3], np.array([50.0, 0.0, 30.0]), 1e-15, "Table 7.5")
-    g.add("100 W (Table 7.5), 1 mW, 1 W, ns-3's 0.05035702 W", {"power": powers},
-          flags=["thesis_radio", "dbw_for_dbm", "ns3"], result={"power_dbm": got})
-    g.add("zero power", {"power": [1.0, 0.0]}, flags=["non_positive"],
-          error={"kind": "invalid_argument", "argument": "power"})
-    g.add("NaN power", {"power": [math.nan]}, flags=["non_finite"],
-          error={"kind": "invalid_argument", "argument": "power"})
-    g = v.group("dbm_to_watts", "P = 1 mW 10^(P_dBm / 10)", "Table 7.5 (50 dBm = 100 W)",
-                atol=0.0, rtol=1e-12)
+    g.add(
+        "100 W (Table 7.5), 1 mW, 1 W, ns-3's 0.05035702 W",
+        {"power": powers},
+        flags=["thesis_radio", "dbw_for_dbm", "ns3"],
+        result={"power_dbm": got},
+    )
+    g.add(
+        "zero power",
+        {"power": [1.0, 0.0]},
+        flags=["non_positive"],
+        error={"kind": "invalid_argument", "argument": "power"},
+    )
+    g.add(
+        "NaN power",
+        {"power": [math.nan]},
+        flags=["non_finite"],
+        error={"kind": "invalid_argument", "argument": "power"},
+    )
+    g = v.group(
+        "dbm_to_watts",
+        "P = 1 mW 10^(P_dBm / 10)",
+        "Table 7.5 (50 dBm = 100 W)",
+        atol=0.0,
+        rtol=1e-12,
+    )
     got = rssi.dbm_to_watts(np.array([50.0, 0.0, -85.0]))
     _check(got, np.array([100.0, 1e-3, 10 ** (-8.5) * 1e-3]), 1e-12, "dbm_to_watts")
-    g.add("50 dBm (Table 7.5), 0 dBm, -85 dBm (the cut-off)", {"power_dbm": [50.0, 0.0, -85.0]},
-          flags=["thesis_radio", "dbw_for_dbm"], result={"power": got})
-    g.add("infinite dBm", {"power_dbm": [math.inf]}, flags=["non_finite"],
-          error={"kind": "invalid_argument", "argument": "power_dbm"})
+    g.add(
+        "50 dBm (Table 7.5), 0 dBm, -85 dBm (the cut-off)",
+        {"power_dbm": [50.0, 0.0, -85.0]},
+        flags=["thesis_radio", "dbw_for_dbm"],
+        result={"power": got},
+    )
+    g.add(
+        "infinite dBm",
+        {"power_dbm": [math.inf]},
+        flags=["non_finite"],
+        error={"kind": "invalid_argument", "argument": "power_dbm"},
+    )
     g = v.group("gain_to_dbi", "G_dBi = 10 log10 G", "closed form", atol=1e-12)
-    gains = [1.0, 10.0, 10 ** 0.25, 2.5]
+    gains = [1.0, 10.0, 10**0.25, 2.5]
     got = rssi.gain_to_dbi(np.array(gains))
     _check(got[:3], np.array([0.0, 10.0, 2.5]), 1e-12, "gain_to_dbi")
-    g.add("1, 10, 10^0.25 (2.5 dBi, Table 7.5) and 2.5 (not 2.5 dBi)", {"gain": gains},
-          flags=["db_linear_mixup", "thesis_radio"], result={"gain_dbi": got})
-    g.add("negative gain", {"gain": [-1.0]}, flags=["non_positive"],
-          error={"kind": "invalid_argument", "argument": "gain"})
+    g.add(
+        "1, 10, 10^0.25 (2.5 dBi, Table 7.5) and 2.5 (not 2.5 dBi)",
+        {"gain": gains},
+        flags=["db_linear_mixup", "thesis_radio"],
+        result={"gain_dbi": got},
+    )
+    g.add(
+        "negative gain",
+        {"gain": [-1.0]},
+        flags=["non_positive"],
+        error={"kind": "invalid_argument", "argument": "gain"},
+    )
     g = v.group("dbi_to_gain", "G = 10^(G_dBi / 10)", "closed form", atol=0.0, rtol=1e-12)
     got = rssi.dbi_to_gain(np.array([0.0, 2.5, -3.0]))
-    _check(got, np.array([1.0, 10 ** 0.25, 10 ** -0.3]), 1e-12, "dbi_to_gain")
-    g.add("0, 2.5 (Table 7.5) and -3 dBi", {"gain_dbi": [0.0, 2.5, -3.0]},
-          flags=["db_linear_mixup", "thesis_radio"], result={"gain": got})
+    _check(got, np.array([1.0, 10**0.25, 10**-0.3]), 1e-12, "dbi_to_gain")
+    g.add(
+        "0, 2.5 (Table 7.5) and -3 dBi",
+        {"gain_dbi": [0.0, 2.5, -3.0]},
+        flags=["db_linear_mixup", "thesis_radio"],
+        result={"gain": got},
+    )
 
 
 def _friis(v: VectorFile) -> None:
     f_ns3 = C / NS3_LAMBDA
-    g = v.group("friis_ratio", "Pr/Pt = Gt Gr (lambda / (4 pi d))^2",
-                "ns-3 propagation-loss-model-test-suite.cc (FriisPropagationLossModel)",
-                atol=0.0, rtol=5e-6)
+    g = v.group(
+        "friis_ratio",
+        "Pr/Pt = Gt Gr (lambda / (4 pi d))^2",
+        "ns-3 propagation-loss-model-test-suite.cc (FriisPropagationLossModel)",
+        atol=0.0,
+        rtol=5e-6,
+    )
     d = [x for x, _ in NS3_FRIIS]
     got = rssi.friis_received_power_ratio(np.array(d), f_ns3)
     _check(got * NS3_PT_W, np.array([p for _, p in NS3_FRIIS]), 5e-6, "ns-3 Friis")
-    g.add("ns-3: lambda 0.125 m, unit gains, 100-2000 m",
-          {"distance": d, "frequency": f_ns3, "gain_tx": 1.0, "gain_rx": 1.0},
-          flags=["ns3", "natural_log"], result={"ratio": got})
-    g2 = v.group("friis_ratio", "Pr/Pt = Gt Gr (lambda / (4 pi d))^2", "closed form",
-                 atol=0.0, rtol=1e-12)
-    gt = gr = 10 ** 0.25
+    g.add(
+        "ns-3: lambda 0.125 m, unit gains, 100-2000 m",
+        {"distance": d, "frequency": f_ns3, "gain_tx": 1.0, "gain_rx": 1.0},
+        flags=["ns3", "natural_log"],
+        result={"ratio": got},
+    )
+    g2 = v.group(
+        "friis_ratio", "Pr/Pt = Gt Gr (lambda / (4 pi d))^2", "closed form", atol=0.0, rtol=1e-12
+    )
+    gt = gr = 10**0.25
     d2 = [1.0, 13.0, 250.0]
     got = rssi.friis_received_power_ratio(np.array(d2), 2442e6, gt, gr)
     want = gt * gr * (C / 2442e6 / (4 * math.pi * np.array(d2))) ** 2
     _check(got, want, 1e-12, "Friis closed form")
-    g2.add("thesis radio, linear gains 10^0.25 (2.5 dBi)",
-           {"distance": d2, "frequency": 2442e6, "gain_tx": gt, "gain_rx": gr},
-           flags=["thesis_radio", "db_linear_mixup"], result={"ratio": got})
+    g2.add(
+        "thesis radio, linear gains 10^0.25 (2.5 dBi)",
+        {"distance": d2, "frequency": 2442e6, "gain_tx": gt, "gain_rx": gr},
+        flags=["thesis_radio", "db_linear_mixup"],
+        result={"ratio": got},
+    )
     for comment, args, flag, name in [
         ("zero distance", {"distance": [1.0, 0.0]}, "non_positive", "distance"),
         ("zero frequency", {"frequency": 0.0}, "non_positive", "frequency"),
@@ -149,106 +231,173 @@ def _friis(v: VectorFile) -> None:
         ("distance matrix", {"distance": [[1.0, 2.0]]}, "invalid_shape", "distance"),
     ]:
         base = {"distance": [10.0], "frequency": 2442e6, "gain_tx": 1.0, "gain_rx": 1.0}
-        g2.add(comment, {**base, **args}, flags=[flag],
-               error={"kind": "invalid_argument", "argument": name})
+        g2.add(
+            comment,
+            {**base, **args},
+            flags=[flag],
+            error={"kind": "invalid_argument", "argument": name},
+        )
 
-    g = v.group("log_distance_ratio", "Pr/Pt = Gt Gr / d^a (lambda / (4 pi))^2",
-                "ns-3 propagation-loss-model-test-suite.cc (LogDistancePropagationLossModel, "
-                "reference loss 40.045997 dB at 1 m, exponent 3)", atol=0.0, rtol=5e-6)
+    g = v.group(
+        "log_distance_ratio",
+        "Pr/Pt = Gt Gr / d^a (lambda / (4 pi))^2",
+        "ns-3 propagation-loss-model-test-suite.cc (LogDistancePropagationLossModel, "
+        "reference loss 40.045997 dB at 1 m, exponent 3)",
+        atol=0.0,
+        rtol=5e-6,
+    )
     d = [x for x, _ in NS3_LOGDIST]
     got = rssi.log_distance_received_power_ratio(np.array(d), f_ns3, 3.0)
     _check(got * NS3_PT_W, np.array([p for _, p in NS3_LOGDIST]), 5e-6, "ns-3 log-distance")
-    g.add("ns-3: exponent 3, 10-80 m",
-          {"distance": d, "frequency": f_ns3, "exponent": 3.0, "gain_tx": 1.0, "gain_rx": 1.0},
-          flags=["ns3", "exponent", "natural_log"], result={"ratio": got})
-    g.add("zero exponent",
-          {"distance": d, "frequency": f_ns3, "exponent": 0.0, "gain_tx": 1.0, "gain_rx": 1.0},
-          flags=["non_positive"], error={"kind": "invalid_argument", "argument": "exponent"})
+    g.add(
+        "ns-3: exponent 3, 10-80 m",
+        {"distance": d, "frequency": f_ns3, "exponent": 3.0, "gain_tx": 1.0, "gain_rx": 1.0},
+        flags=["ns3", "exponent", "natural_log"],
+        result={"ratio": got},
+    )
+    g.add(
+        "zero exponent",
+        {"distance": d, "frequency": f_ns3, "exponent": 0.0, "gain_tx": 1.0, "gain_rx": 1.0},
+        flags=["non_positive"],
+        error={"kind": "invalid_argument", "argument": "exponent"},
+    )
 
 
 def _rssi(v: VectorFile, rng: np.random.Generator) -> None:
     radio = _thesis()
-    f, pt, gt, gr = (radio[k] for k in ("frequency", "tx_power_dbm", "tx_gain_dbi",
-                                        "rx_gain_dbi"))
+    f, pt, gt, gr = (radio[k] for k in ("frequency", "tx_power_dbm", "tx_gain_dbi", "rx_gain_dbi"))
     spec = rssi.RadioSpec(**radio)
-    g = v.group("received_power", "eq 5.4 in dBm with shadowing x",
-                "Listing B.2 lines 58-59 re-typed with math.log10", atol=1e-9)
-    g_ns3 = v.group("received_power", "eq 5.4 in dBm", "ns-3 log-distance published values "
-                    "(Pt 17.0206 dBm, 0 dBi, exponent 3)", atol=0.0, rtol=5e-6)
+    g = v.group(
+        "received_power",
+        "eq 5.4 in dBm with shadowing x",
+        "Listing B.2 lines 58-59 re-typed with math.log10",
+        atol=1e-9,
+    )
+    g_ns3 = v.group(
+        "received_power",
+        "eq 5.4 in dBm",
+        "ns-3 log-distance published values (Pt 17.0206 dBm, 0 dBi, exponent 3)",
+        atol=0.0,
+        rtol=5e-6,
+    )
     d = [x for x, _ in NS3_LOGDIST]
-    ns3_radio = {"frequency": C / NS3_LAMBDA, "tx_power_dbm": 10 * math.log10(NS3_PT_W) + 30,
-                 "tx_gain_dbi": 0.0, "rx_gain_dbi": 0.0}
+    ns3_radio = {
+        "frequency": C / NS3_LAMBDA,
+        "tx_power_dbm": 10 * math.log10(NS3_PT_W) + 30,
+        "tx_gain_dbi": 0.0,
+        "rx_gain_dbi": 0.0,
+    }
     got = rssi.received_power_dbm(np.array(d), rssi.RadioSpec(**ns3_radio), 3.0)
     _check(rssi.dbm_to_watts(got), np.array([p for _, p in NS3_LOGDIST]), 5e-6, "ns-3 dBm")
-    g_ns3.add("ns-3 log-distance as dBm (10 log10 of 4.98265e-9 W + 30 ...)",
-              {"distance": d, **ns3_radio, "exponent": 3.0, "shadowing_db": [0.0] * 4},
-              flags=["ns3", "natural_log", "dbw_for_dbm"],
-              result={"rssi_dbm": rssi.watts_to_dbm(np.array([p for _, p in NS3_LOGDIST]))})
+    g_ns3.add(
+        "ns-3 log-distance as dBm (10 log10 of 4.98265e-9 W + 30 ...)",
+        {"distance": d, **ns3_radio, "exponent": 3.0, "shadowing_db": [0.0] * 4},
+        flags=["ns3", "natural_log", "dbw_for_dbm"],
+        result={"rssi_dbm": rssi.watts_to_dbm(np.array([p for _, p in NS3_LOGDIST]))},
+    )
     for a in (2.0, 3.0, 4.5, 6.0):
         dist = [2.0, 13.7, 60.0, 250.0]
         x = [0.0, 1.7, -6.0, 12.0]
         got = rssi.received_power_dbm(np.array(dist), spec, a, np.array(x))
-        want = np.array([_listing_b2_rssi(di, xi, a, pt, gt, gr, f)
-                         for di, xi in zip(dist, x, strict=True)])
+        want = np.array(
+            [_listing_b2_rssi(di, xi, a, pt, gt, gr, f) for di, xi in zip(dist, x, strict=True)]
+        )
         _check(got, want, 1e-12, "Listing B.2 RSSI")
-        g.add(f"thesis radio, a = {a:g}, with shadowing",
-              {"distance": dist, **radio, "exponent": a, "shadowing_db": x},
-              flags=["thesis_radio", "listing_b2", "shadowing", "db_linear_mixup",
-                     "natural_log"] + (["exponent"] if a != 2 else []),
-              result={"rssi_dbm": got})
+        g.add(
+            f"thesis radio, a = {a:g}, with shadowing",
+            {"distance": dist, **radio, "exponent": a, "shadowing_db": x},
+            flags=["thesis_radio", "listing_b2", "shadowing", "db_linear_mixup", "natural_log"]
+            + (["exponent"] if a != 2 else []),
+            result={"rssi_dbm": got},
+        )
     for comment, args, flag, name in [
         ("zero distance", {"distance": [5.0, 0.0]}, "non_positive", "distance"),
         ("negative exponent", {"exponent": -2.0}, "non_positive", "exponent"),
         ("zero frequency", {"frequency": 0.0}, "non_positive", "frequency"),
         ("NaN distance", {"distance": [5.0, math.nan]}, "non_finite", "distance"),
         ("NaN Pt", {"tx_power_dbm": math.nan}, "non_finite", "tx_power_dbm"),
-        ("3 shadowing draws for 2 links", {"shadowing_db": [0.0, 0.0, 0.0]}, "invalid_shape",
-         "shadowing_db"),
+        (
+            "3 shadowing draws for 2 links",
+            {"shadowing_db": [0.0, 0.0, 0.0]},
+            "invalid_shape",
+            "shadowing_db",
+        ),
     ]:
         base = {"distance": [5.0, 30.0], **radio, "exponent": 3.0, "shadowing_db": [0.0, 0.0]}
-        g.add(comment, {**base, **args}, flags=[flag],
-              error={"kind": "invalid_argument", "argument": name})
+        g.add(
+            comment,
+            {**base, **args},
+            flags=[flag],
+            error={"kind": "invalid_argument", "argument": name},
+        )
 
-    g = v.group("distance_from_rssi", "eq 5.5: distance from RSSI",
-                "Listing B.2 lines 22-23 re-typed with math.pow / math.log10", atol=0.0,
-                rtol=1e-10)
+    g = v.group(
+        "distance_from_rssi",
+        "eq 5.5: distance from RSSI",
+        "Listing B.2 lines 22-23 re-typed with math.pow / math.log10",
+        atol=0.0,
+        rtol=1e-10,
+    )
     p0 = spec.reference_power_dbm
     for a in (2.0, 3.5, 6.0):
         readings = [p0 - 0.5, 0.0, -40.0, -85.0] + list(rng.uniform(-90.0, -20.0, 3))
         got = rssi.distance_from_rssi(np.array(readings), spec, a)
         want = np.array([_listing_b2_distance(r, a, pt, gt, gr, f) for r in readings])
         _check(got, want, 1e-12, "Listing B.2 distance")
-        g.add(f"thesis radio, a = {a:g}: just below the 1 m power, 0, -40, -85 dBm and random",
-              {"rssi_dbm": readings, **radio, "exponent": a},
-              flags=["thesis_radio", "listing_b2", "natural_log", "sign_flip", "random"]
-              + (["exponent"] if a != 2 else []), result={"distance": got})
+        g.add(
+            f"thesis radio, a = {a:g}: just below the 1 m power, 0, -40, -85 dBm and random",
+            {"rssi_dbm": readings, **radio, "exponent": a},
+            flags=["thesis_radio", "listing_b2", "natural_log", "sign_flip", "random"]
+            + (["exponent"] if a != 2 else []),
+            result={"distance": got},
+        )
     base = {"rssi_dbm": [-60.0, -70.0], **radio, "exponent": 3.0}
     for comment, args, flag, name in [
-        ("RSSI 2 dB above the 1 m power", {"rssi_dbm": [-60.0, p0 + 2.0]}, "above_reference",
-         "rssi_dbm"),
+        (
+            "RSSI 2 dB above the 1 m power",
+            {"rssi_dbm": [-60.0, p0 + 2.0]},
+            "above_reference",
+            "rssi_dbm",
+        ),
         ("NaN RSSI", {"rssi_dbm": [-60.0, math.nan]}, "non_finite", "rssi_dbm"),
         ("infinite RSSI", {"rssi_dbm": [-math.inf]}, "non_finite", "rssi_dbm"),
         ("zero exponent", {"exponent": 0.0}, "non_positive", "exponent"),
         ("negative frequency", {"frequency": -1.0}, "non_positive", "frequency"),
         ("RSSI matrix", {"rssi_dbm": [[-60.0], [-70.0]]}, "invalid_shape", "rssi_dbm"),
     ]:
-        g.add(comment, {**base, **args}, flags=[flag],
-              error={"kind": "invalid_argument", "argument": name})
+        g.add(
+            comment,
+            {**base, **args},
+            flags=[flag],
+            error={"kind": "invalid_argument", "argument": name},
+        )
 
-    g = v.group("usable_transmitters", "RSSI > cutoff", "Listing B.2 line 61 ('if r > -75')",
-                atol=0.0)
+    g = v.group(
+        "usable_transmitters", "RSSI > cutoff", "Listing B.2 line 61 ('if r > -75')", atol=0.0
+    )
     for cut in (-85.0, -80.0, -75.0):
         readings = [-70.0, cut, cut + 1e-9, cut - 1e-9, -90.0, -60.0]
         got = rssi.usable_transmitters(np.array(readings), cut)
         if got.tolist() != [r > cut for r in readings]:
             raise AssertionError("usable_transmitters")
-        g.add(f"cut-off {cut:g} dBm with a reading exactly at it",
-              {"rssi_dbm": readings, "cutoff_dbm": cut},
-              flags=["cutoff_equality", "thesis_cutoff"], result={"usable": got})
-    g.add("NaN reading", {"rssi_dbm": [-60.0, math.nan], "cutoff_dbm": -85.0},
-          flags=["non_finite"], error={"kind": "invalid_argument", "argument": "rssi_dbm"})
-    g.add("NaN cut-off", {"rssi_dbm": [-60.0], "cutoff_dbm": math.nan},
-          flags=["non_finite"], error={"kind": "invalid_argument", "argument": "cutoff_dbm"})
+        g.add(
+            f"cut-off {cut:g} dBm with a reading exactly at it",
+            {"rssi_dbm": readings, "cutoff_dbm": cut},
+            flags=["cutoff_equality", "thesis_cutoff"],
+            result={"usable": got},
+        )
+    g.add(
+        "NaN reading",
+        {"rssi_dbm": [-60.0, math.nan], "cutoff_dbm": -85.0},
+        flags=["non_finite"],
+        error={"kind": "invalid_argument", "argument": "rssi_dbm"},
+    )
+    g.add(
+        "NaN cut-off",
+        {"rssi_dbm": [-60.0], "cutoff_dbm": math.nan},
+        flags=["non_finite"],
+        error={"kind": "invalid_argument", "argument": "cutoff_dbm"},
+    )
 
 
 def generate() -> VectorFile:

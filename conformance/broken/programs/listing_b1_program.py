@@ -34,15 +34,25 @@ def quaternion_from_matrix(q):
     w = math.sqrt(max(1 + q[0][0] + q[1][1] + q[2][2], 0.0)) * 0.5
     if w == 0.0:
         raise ZeroDivisionError("w = 0")
-    return [(q[2][1] - q[1][2]) / (4 * w), (q[0][2] - q[2][0]) / (4 * w),
-            (q[1][0] - q[0][1]) / (4 * w), w]
+    return [
+        (q[2][1] - q[1][2]) / (4 * w),
+        (q[0][2] - q[2][0]) / (4 * w),
+        (q[1][0] - q[0][1]) / (4 * w),
+        w,
+    ]
 
 
 def answer(request):
     op, args = request.get("op"), request.get("args", {})
     if op == "hello":
-        return {"result": {"name": "listing-b1", "version": "2020",
-                           "protocol_version": "1.0", "capabilities": ["frames"]}}
+        return {
+            "result": {
+                "name": "listing-b1",
+                "version": "2020",
+                "protocol_version": "1.0",
+                "capabilities": ["frames"],
+            }
+        }
     if op == "quaternion_to_matrix":
         q = args["q"]
         if not isinstance(q, list) or len(q) != 4:
@@ -61,7 +71,7 @@ def main():
             return 0
         try:
             reply = answer(request)
-        except Exception as exc:  # noqa: BLE001 -- a crash becomes an error answer
+        except Exception as exc:
             reply = {"error": {"kind": "unsupported", "argument": None, "message": repr(exc)}}
         reply["id"] = request.get("id")
         print(json.dumps(reply), flush=True)
