@@ -36,7 +36,7 @@ __all__ = [
 #: thousand times in float64, tight enough to reject a transposed-sign bug.
 ROTATION_TOLERANCE = 1e-6
 
-Shape = Sequence[int | None | EllipsisType]
+Shape = Sequence[EllipsisType | int | None]
 
 
 def _shape_matches(actual: tuple[int, ...], expected: Shape) -> bool:
@@ -115,9 +115,12 @@ def as_rotation(
         If a matrix is not orthonormal or is a reflection (det -1).
     """
     r = as_array(value, name, (..., 3, 3))
-    gram = np.einsum("...ji,...jk->...ik", r, r)
-    orth_err = np.max(np.abs(gram - np.eye(3)), axis=(-2, -1)) if r.size else np.zeros(0)
-    det = np.linalg.det(r) if r.size else np.zeros(0)
+    if r.size == 0:
+        return r
+    gram = np.matmul(np.swapaxes(r, -1, -2), r)
+    orth_err = np.max(np.abs(gram - np.eye(3)), axis=(-2, -1))
+    # det as the triple product of the rows: cheaper than LU for 3x3 batches.
+    det = np.sum(r[..., 0, :] * np.cross(r[..., 1, :], r[..., 2, :]), axis=-1)
     if np.any(orth_err > tolerance):
         worst = float(np.max(orth_err))
         raise NotARotationError(
