@@ -175,6 +175,17 @@ def _marker_truth(
     inside = bool(
         np.all((x >= -0.5) & (x <= camera.width - 0.5) & (y >= -0.5) & (y <= camera.height - 0.5))
     )
+    # the printed marker's outline (quiet zone included), projected exactly
+    n = marker.cells.shape[0]
+    outer_cam = marker_corners_3d(marker.side * (n + 2 * marker.quiet_zone_cells) / n)
+    outer_cam = outer_cam @ r_mc.T + t_mc
+    quiet_inside = False
+    if np.all(outer_cam[:, 2] > 0.01):
+        ouv = outer_cam @ camera.K.T
+        ouv = ouv[:, :2] / ouv[:, 2:3]
+        quiet_inside = bool(
+            np.all((ouv >= -0.5) & (ouv <= np.array([camera.width, camera.height]) - 0.5))
+        )
     return {
         "dictionary": dictionary,
         "id": int(marker_id),
@@ -190,6 +201,7 @@ def _marker_truth(
         "side_px": round(math.sqrt(area), 6),
         "min_side_px": round(float(edges.min()), 6),
         "in_image": inside,
+        "quiet_zone_in_image": quiet_inside,
         "occluded_fraction": round(float(occluded_fraction), 6),
     }
 
@@ -240,12 +252,58 @@ def _placed_marker(
 ) -> MarkerQuad:
     """A marker at ``distance`` along a ray through a (seeded) image point, turned by
     ``view_angle`` away from the line of sight about a random in-plane axis, then
-    rolled by ``roll`` about its normal. The camera is at the identity pose."""
-    half_extent = 0.5 * camera.fx * side / distance * 1.35 + 8
-    margin = max(0.0, min(camera.width, camera.height) / 2 - half_extent)
-    if centre_px is None:
-        du, dv = rng.uniform(-1.0, 1.0, 2) * min(margin, 220.0)
-        centre_px = (camera.cx + du, camera.cy + dv)
+    rolled by ``roll`` about its normal. The camera is at the identity pose.
+
+    The image point is drawn (up to 200 tries, shrinking the offset) so that the
+    whole printed marker, quiet zone included, is inside the frame; a marker too
+    big to fit is centred."""
+    n = cells.shape[0]
+    for attempt in range(200):
+        if centre_px is not None:
+            pick = centre_px
+        else:
+            spread = 220.0 * (1.0 - attempt / 200.0)
+            du, dv = rng.uniform(-1.0, 1.0, 2) * spread
+            pick = (camera.cx + du, camera.cy + dv)
+        m = _oriented_marker(
+            camera, cells, distance, view_angle, roll, rng, side, tilt_axis_angle, pick
+        )
+        if centre_px is not None or _quiet_zone_inside(camera, m, n):
+            return m
+    return _oriented_marker(
+        camera,
+        cells,
+        distance,
+        view_angle,
+        roll,
+        rng,
+        side,
+        tilt_axis_angle,
+        (camera.cx, camera.cy),
+    )
+
+
+def _quiet_zone_inside(camera: CameraModel, m: MarkerQuad, n: int) -> bool:
+    scale = (n + 2 * m.quiet_zone_cells) / n
+    outer = marker_corners_3d(m.side * scale) @ m.R_marker_world.T + m.t_marker_world
+    if np.any(outer[:, 2] <= 0):
+        return False
+    uv = outer @ camera.K.T
+    uv = uv[:, :2] / uv[:, 2:3]
+    return bool(np.all((uv >= 1.0) & (uv <= np.array([camera.width, camera.height]) - 2.0)))
+
+
+def _oriented_marker(
+    camera: CameraModel,
+    cells: NDArray[np.uint8],
+    distance: float,
+    view_angle: float,
+    roll: float,
+    rng: np.random.Generator,
+    side: float,
+    tilt_axis_angle: float | None,
+    centre_px: tuple[float, float],
+) -> MarkerQuad:
     ray = np.linalg.solve(camera.K, np.array([centre_px[0], centre_px[1], 1.0]))
     ray = ray / np.linalg.norm(ray)
     t = ray * distance

@@ -1,0 +1,710 @@
+"""Detector metrics over the golden sets: the nine of thesis chapter 4 (introduction).
+
+The thesis characterises a fiducial-marker system by (chapter 4, list 1-9):
+false positive rate, false negative rate, inter-marker confusion rate, vertex
+jitter, marker library size, minimal marker detection size, immunity to
+lighting variation, immunity to occlusion, and speed. :func:`evaluate` measures
+all nine for any detector callable ``image -> list[Detection]`` (the reference,
+the OpenCV ArucoDetector peer, the AprilTag peer: :mod:`simulation.peers`) on the
+golden sets of the detector's dictionary (:mod:`simulation.golden`), plus the
+pose error of IPPE (``cv2.solvePnP(..., flags=cv2.SOLVEPNP_IPPE_SQUARE)``) on
+the detected corners.
+
+Images are the committed noise-free frames with the thesis noise applied
+(``N(0, 0.007)``, section 7.3.2, each frame's recorded seed), except where a
+metric says "noise-free".
+
+Matching a detection to the ground truth: a detection matches the truth marker
+of the same dictionary whose projected black square contains the detection's
+corner centroid. Same id: a true positive; another id: a confusion; no truth
+marker there (a negative, a distractor, a marker of another dictionary): a
+false positive.
+
+Pass bars (:data:`BARS`), stated and justified
+----------------------------------------------
+- ``no_confusion``: no wrong id anywhere (sweeps, id library, thesis world). A
+  localisation stack turns a wrong id into a pose tens of metres off; the thesis
+  quotes ARTag's confusion as "minimal" (4.1) and the dictionaries used have a
+  minimum distance >= 4 cells, so a correct decoder never confuses at these noise
+  levels.
+- ``no_false_positive``: no detection on the negatives (empty, clutter,
+  distractors, other dictionaries). ARTag's quoted rate is < 0.0039 % of
+  quadrilaterals (4.1); 50 frames cannot measure that, but any false positive
+  in them is a failure.
+- ``detects_30px_within_60deg``: every unoccluded marker fully in the frame (its
+  white quiet zone too, which a square detector needs to see the black square) whose
+  shortest projected edge is >= 30 px and whose view angle is <= 60 degrees is
+  detected (sweeps, thesis noise, normal lighting, no blur). 30 px gives 3.3
+  px per cell for ALVAR's 9 cells, 4.3 for ArUco's 7: enough to sample every
+  cell centre; the thesis drops tags beyond 1 rad (57 degrees, 8.1.1), so 60
+  degrees covers every tag the thesis uses.
+- ``corner_rms_0p3px``: RMS corner error <= 0.3 px on noise-free frames over the
+  same domain. OpenCV's SUBPIX refinement reaches 0.06-0.2 px on such frames
+  (project notes); pose error grows with the corner error (IPPE), and 0.3 px on
+  a 30 px marker is the 1 % scale error of the next bar.
+- ``position_1pct``: IPPE position error < 1 % of the distance for every detected
+  marker of the same domain (with thesis noise). Thesis Table 8.1 reports a
+  0.39 m mean position error at ~10-30 m from the tags; 1 % is well inside it.
+
+Command line::
+
+    python -m simulation.metrics [--json PATH] [--detectors NAME ...] [--seeds N]
+
+prints one markdown table per dictionary with the detectors side by side and
+writes every number to JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from reference.errors import InvalidArgumentError
+from reference.markers.detector import Detection
+from simulation.golden import FrameError, GoldenSet, load_set
+from simulation.peers import (
+    PeerDetector,
+    opencv_aruco,
+    pupil_apriltag,
+    reference_detector,
+)
+
+__all__ = [
+    "BARS",
+    "DetectorReport",
+    "FrameMatch",
+    "default_detectors",
+    "evaluate",
+    "main",
+    "markdown_table",
+    "match_detections",
+    "pose_ippe",
+]
+
+SCHEMA = "agvloc.detector_metrics"
+VERSION = 1
+
+#: Pass bars: name -> what it requires (module docstring: why).
+BARS: dict[str, str] = {
+    "no_confusion": "no wrong id on any matched detection",
+    "no_false_positive": "no detection on the negatives",
+    "detects_30px_within_60deg": "every marker >= 30 px (shortest edge), <= 60 deg, in frame, "
+    "unoccluded, detected",
+    "corner_rms_0p3px": "corner RMS <= 0.3 px on noise-free frames (same domain)",
+    "position_1pct": "IPPE position error < 1 % of the distance (same domain, thesis noise)",
+}
+
+#: Sweeps whose frames make the "must detect" domain (normal lighting, no blur,
+#: no occlusion, thesis noise).
+_GEOMETRIC_SWEEPS = ("distance", "view_angle", "rotation", "size_angle")
+
+
+# --------------------------------------------------------------------------- matching
+
+
+@dataclass
+class FrameMatch:
+    """Detections of one frame matched to its ground truth."""
+
+    true_positives: list[tuple[dict[str, Any], Detection]] = field(default_factory=list)
+    confusions: list[tuple[dict[str, Any], Detection]] = field(default_factory=list)
+    false_positives: list[Detection] = field(default_factory=list)
+    missed: list[dict[str, Any]] = field(default_factory=list)
+
+
+def match_detections(
+    truth_markers: Sequence[dict[str, Any]], detections: Sequence[Detection], dictionary: str
+) -> FrameMatch:
+    """Match detections to the truth markers of ``dictionary`` (module docstring)."""
+    out = FrameMatch()
+    mine = [m for m in truth_markers if m["dictionary"] == dictionary]
+    claimed: set[int] = set()
+    for det in detections:
+        centre = np.asarray(det.corners, np.float64).mean(axis=0)
+        hit = None
+        for k, m in enumerate(mine):
+            quad = np.asarray(m["corners_px"], np.float32).reshape(-1, 1, 2)
+            if cv2.pointPolygonTest(quad, (float(centre[0]), float(centre[1])), False) >= 0:
+                hit = k
+                break
+        if hit is None or det.dictionary != dictionary:
+            out.false_positives.append(det)
+            continue
+        m = mine[hit]
+        if det.marker_id == m["id"] and hit not in claimed:
+            out.true_positives.append((m, det))
+            claimed.add(hit)
+        elif det.marker_id == m["id"]:
+            out.false_positives.append(det)  # a duplicate report of the same marker
+        else:
+            out.confusions.append((m, det))
+    out.missed = [m for k, m in enumerate(mine) if k not in claimed]
+    return out
+
+
+def corner_errors(truth: dict[str, Any], det: Detection) -> NDArray[np.float64]:
+    """Distances (px) between detected and true corners, in order TL, TR, BR, BL."""
+    return np.asarray(
+        np.linalg.norm(np.asarray(det.corners) - np.asarray(truth["corners_px"]), axis=1)
+    )
+
+
+def pose_ippe(
+    corners: ArrayLike, side: float, K: ArrayLike
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``R_marker_cam, t_marker_cam`` from the four corners by IPPE (square planar target).
+
+    ``cv2.solvePnP(object, corners, K, None, flags=cv2.SOLVEPNP_IPPE_SQUARE)`` with
+    object points TL, TR, BR, BL = ``(-e/2, e/2, 0), (e/2, e/2, 0), (e/2, -e/2, 0),
+    (-e/2, -e/2, 0)``: the order OpenCV's IPPE_SQUARE requires, which is the
+    project's corner order. Raises ``InvalidArgumentError`` if OpenCV finds no pose.
+    """
+    c = np.asarray(corners, np.float64).reshape(4, 2)
+    e = float(side) / 2.0
+    obj = np.array([[-e, e, 0.0], [e, e, 0.0], [e, -e, 0.0], [-e, -e, 0.0]])
+    ok, rvec, tvec = cv2.solvePnP(
+        obj, c, np.asarray(K, np.float64), None, flags=cv2.SOLVEPNP_IPPE_SQUARE
+    )
+    if not ok:
+        raise InvalidArgumentError("corners", "IPPE found no pose")
+    r = np.asarray(cv2.Rodrigues(rvec)[0], np.float64)
+    return r, np.asarray(tvec, np.float64).reshape(3)
+
+
+# --------------------------------------------------------------------------- evaluation
+
+
+def _in_domain(frame: dict[str, Any], m: dict[str, Any]) -> bool:
+    return (
+        frame["sweep"] in _GEOMETRIC_SWEEPS
+        and m["in_image"]
+        and m.get("quiet_zone_in_image", True)
+        and m["occluded_fraction"] == 0.0
+        and m["min_side_px"] >= 30.0
+        and math.degrees(m["view_angle_rad"]) <= 60.0
+    )
+
+
+def _rms(values: Sequence[float] | NDArray[np.float64]) -> float | None:
+    v = np.asarray(values, np.float64)
+    return float(np.sqrt(np.mean(v**2))) if v.size else None
+
+
+def _rate(num: int, den: int) -> float | None:
+    return num / den if den else None
+
+
+@dataclass
+class DetectorReport:
+    """Every number :func:`evaluate` measured for one detector (JSON-able via ``to_json``)."""
+
+    detector: str
+    dictionary: str
+    metrics: dict[str, Any]
+    bars: dict[str, bool | None]
+    errors: list[str]
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "detector": self.detector,
+            "dictionary": self.dictionary,
+            "metrics": self.metrics,
+            "bars": self.bars,
+            "errors": self.errors,
+        }
+
+
+def _run(
+    detector: Callable[[NDArray[np.uint8]], list[Detection]],
+    gs: GoldenSet,
+    frames: Sequence[dict[str, Any]],
+    *,
+    noisy: bool,
+    errors: list[FrameError],
+    seed: int | None = None,
+    times: list[float] | None = None,
+) -> list[tuple[dict[str, Any], list[Detection]]]:
+    out = []
+    for frame in frames:
+        try:
+            img = gs.image(frame, noisy=noisy, seed=seed)
+        except Exception as exc:  # a corrupt frame is reported, the run goes on
+            errors.append(FrameError(gs.name, int(frame["index"]), str(exc)))
+            continue
+        t0 = time.perf_counter()
+        try:
+            dets = detector(img)
+        except Exception as exc:
+            errors.append(
+                FrameError(
+                    gs.name, int(frame["index"]), f"detector raised {type(exc).__name__}: {exc}"
+                )
+            )
+            continue
+        if times is not None:
+            times.append(time.perf_counter() - t0)
+        out.append((frame, dets))
+    return out
+
+
+def evaluate(
+    detector: PeerDetector,
+    *,
+    root: str | Path | None = None,
+    jitter_seeds: int = 8,
+    jitter_frames: int = 12,
+    subsample: int = 1,
+) -> DetectorReport:
+    """Measure the nine chapter-4 metrics (and IPPE pose error) for ``detector``.
+
+    Uses ``sweeps_<dict>``, ``library_<dict>``, ``negatives`` and, for ALVAR,
+    ``thesis_world``. ``subsample`` keeps every n-th frame (quick runs, tests).
+    """
+    d = detector.dictionary
+    if jitter_seeds < 2:
+        raise InvalidArgumentError("jitter_seeds", "needs at least 2 seeds")
+    errors: list[FrameError] = []
+    sweeps = load_set(f"sweeps_{d}", root)
+    library = load_set(f"library_{d}", root)
+    negatives = load_set("negatives", root)
+    world = load_set("thesis_world", root) if d == "alvar" else None
+    k = gs_k = sweeps.camera_matrix
+    del gs_k
+    sweep_frames = sweeps.frames[::subsample]
+
+    times: list[float] = []
+    noisy_runs = _run(detector, sweeps, sweep_frames, noisy=True, errors=errors, times=times)
+    clean_runs = _run(
+        detector,
+        sweeps,
+        [f for f in sweep_frames if f["sweep"] in _GEOMETRIC_SWEEPS],
+        noisy=False,
+        errors=errors,
+    )
+    lib_runs = _run(
+        detector,
+        library,
+        library.frames[:: max(1, subsample // 4)],
+        noisy=True,
+        errors=errors,
+        times=times,
+    )
+    neg_runs = _run(detector, negatives, negatives.frames, noisy=True, errors=errors, times=times)
+    world_runs = (
+        _run(detector, world, world.frames[::subsample], noisy=True, errors=errors, times=times)
+        if world is not None
+        else []
+    )
+
+    # 1. false positives on the negatives (frames with no marker of this dictionary count
+    #    every detection; frames with one count detections that match nothing)
+    fp_by_kind: dict[str, int] = {}
+    neg_frames = 0
+    fp_total = 0
+    for frame, dets in neg_runs:
+        fm = match_detections(frame["markers"], dets, d)
+        kind = frame["sweep"]
+        if frame["sweep"] == "distractor":
+            kind = "distractor: " + frame["params"]["distractor"]
+        fp_by_kind[kind] = fp_by_kind.get(kind, 0) + len(fm.false_positives) + len(fm.confusions)
+        fp_total += len(fm.false_positives) + len(fm.confusions)
+        neg_frames += 1
+    fp_in_positives = 0
+
+    # 2, 6, 7, 8: detection rates by sweep
+    def detected(fm: FrameMatch) -> bool:
+        return bool(fm.true_positives)
+
+    by_sweep: dict[str, list[tuple[dict[str, Any], FrameMatch]]] = {}
+    confusions = 0
+    matched = 0
+    for frame, dets in noisy_runs:
+        fm = match_detections(frame["markers"], dets, d)
+        by_sweep.setdefault(frame["sweep"], []).append((frame, fm))
+        confusions += len(fm.confusions)
+        matched += len(fm.true_positives) + len(fm.confusions)
+        fp_in_positives += len(fm.false_positives)
+
+    size_angle = by_sweep.get("size_angle", [])
+    fnr_table: dict[str, dict[str, float | None]] = {}
+    for frame, fm in size_angle:
+        size = str(frame["params"]["frontal_side_px"])
+        ang = str(frame["params"]["view_angle_deg"])
+        fnr_table.setdefault(size, {})[ang] = 0.0 if detected(fm) else 1.0
+    domain_total = domain_missed = 0
+    missed_examples: list[dict[str, Any]] = []
+    for sweep in _GEOMETRIC_SWEEPS:
+        for frame, fm in by_sweep.get(sweep, []):
+            for m in frame["markers"]:
+                if _in_domain(frame, m):
+                    domain_total += 1
+                    if any(t is m for t, _ in fm.true_positives) is False:
+                        domain_missed += 1
+                        missed_examples.append(
+                            {
+                                "index": frame["index"],
+                                "sweep": sweep,
+                                "min_side_px": m["min_side_px"],
+                                "view_angle_deg": round(math.degrees(m["view_angle_rad"]), 2),
+                            }
+                        )
+    all_markers = [
+        (f, m, fm) for s in _GEOMETRIC_SWEEPS for f, fm in by_sweep.get(s, []) for m in f["markers"]
+    ]
+    fn_all = sum(1 for f, m, fm in all_markers if not any(t is m for t, _ in fm.true_positives))
+
+    # minimal detectable size: smallest frontal size from which every frontal marker
+    # (view angle 0) of that size and larger is detected
+    sizes = sorted({int(f["params"]["frontal_side_px"]) for f, _ in size_angle})
+    frontal = {
+        int(f["params"]["frontal_side_px"]): detected(fm)
+        for f, fm in size_angle
+        if f["params"]["view_angle_deg"] == 0
+    }
+    min_size = None
+    for s in sizes:
+        if all(frontal.get(t, False) for t in sizes if t >= s):
+            min_size = s
+            break
+    distance_frames = by_sweep.get("distance", [])
+    max_distance = max(
+        (f["params"]["distance_m"] for f, fm in distance_frames if detected(fm)), default=None
+    )
+
+    def sweep_rates(name: str, key: Callable[[dict[str, Any]], str]) -> dict[str, float]:
+        acc: dict[str, list[int]] = {}
+        for frame, fm in by_sweep.get(name, []):
+            acc.setdefault(key(frame), []).append(1 if detected(fm) else 0)
+        return {k2: float(np.mean(v)) for k2, v in acc.items()}
+
+    def light_key(f: dict[str, Any]) -> str:
+        return ",".join(f"{k2}={v}" for k2, v in sorted(f["params"].items()))
+
+    lighting = sweep_rates("lighting", light_key)
+    occlusion = sweep_rates(
+        "occlusion", lambda f: f"{f['params']['kind']} {int(100 * f['params']['fraction'])}%"
+    )
+    noise = sweep_rates("noise", lambda f: str(f["params"]["noise_stddev"]))
+    blur = sweep_rates(
+        "motion_blur", lambda f: f"{f['params']['motion']} {f['params']['blur_px']}px"
+    )
+
+    # 4. corner error: noise-free RMS over the domain; jitter over noise seeds
+    clean_err: list[float] = []
+    clean_all: list[float] = []
+    for frame, dets in clean_runs:
+        fm = match_detections(frame["markers"], dets, d)
+        for m, det in fm.true_positives:
+            e = corner_errors(m, det)
+            clean_all.extend(e.tolist())
+            if _in_domain(frame, m):
+                clean_err.extend(e.tolist())
+    noisy_err: list[float] = []
+    pos_rel: list[float] = []
+    for sweep in _GEOMETRIC_SWEEPS:
+        for frame, fm in by_sweep.get(sweep, []):
+            for m, det in fm.true_positives:
+                if _in_domain(frame, m):
+                    noisy_err.extend(corner_errors(m, det).tolist())
+                    try:
+                        _, t = pose_ippe(det.corners, m["side_m"], k)
+                    except InvalidArgumentError:
+                        pos_rel.append(float("inf"))
+                        continue
+                    pos_rel.append(
+                        float(np.linalg.norm(t - np.asarray(m["t_marker_cam"])) / m["distance_m"])
+                    )
+    jitter_pool = [
+        f
+        for f in sweeps.frames
+        if f["sweep"] in ("distance", "view_angle")
+        and f["markers"]
+        and _in_domain(f, f["markers"][0])
+    ][:jitter_frames]
+    jitter_std: list[float] = []
+    jitter_err: list[float] = []
+    for frame in jitter_pool:
+        per_seed = []
+        for s in range(jitter_seeds):
+            runs = _run(detector, sweeps, [frame], noisy=True, errors=errors, seed=10_000 + s)
+            if not runs:
+                continue
+            fm = match_detections(frame["markers"], runs[0][1], d)
+            if fm.true_positives:
+                per_seed.append(np.asarray(fm.true_positives[0][1].corners))
+                jitter_err.extend(
+                    corner_errors(fm.true_positives[0][0], fm.true_positives[0][1]).tolist()
+                )
+        if len(per_seed) >= 2:
+            stack = np.stack(per_seed)  # seeds x 4 x 2
+            jitter_std.extend(np.linalg.norm(stack.std(axis=0, ddof=1), axis=1).tolist())
+
+    # 3. confusion also over the id library and the thesis world; 5. library size
+    lib_ids: set[int] = set()
+    lib_conf = 0
+    lib_truth = 0
+    for frame, dets in lib_runs:
+        fm = match_detections(frame["markers"], dets, d)
+        lib_ids.update(m["id"] for m, _ in fm.true_positives)
+        lib_conf += len(fm.confusions)
+        matched += len(fm.true_positives) + len(fm.confusions)
+        lib_truth += len(frame["markers"])
+        fp_in_positives += len(fm.false_positives)
+    world_tp = world_conf = world_truth = 0
+    for frame, dets in world_runs:
+        fm = match_detections(frame["markers"], dets, d)
+        world_tp += len(fm.true_positives)
+        world_conf += len(fm.confusions)
+        matched += len(fm.true_positives) + len(fm.confusions)
+        world_truth += sum(
+            1
+            for m in frame["markers"]
+            if m["in_image"] and m["occluded_fraction"] == 0 and m["min_side_px"] >= 30
+        )
+        fp_in_positives += len(fm.false_positives)
+    confusions += lib_conf + world_conf
+
+    t_ms = np.asarray(times) * 1e3
+    metrics: dict[str, Any] = {
+        "false_positive": {
+            "count": fp_total,
+            "frames": neg_frames,
+            "per_frame": _rate(fp_total, neg_frames),
+            "by_kind": fp_by_kind,
+            "unmatched_detections_in_positive_sets": fp_in_positives,
+        },
+        "false_negative": {
+            "rate_all_geometric": _rate(fn_all, len(all_markers)),
+            "missed_in_domain": domain_missed,
+            "domain_markers": domain_total,
+            "missed_in_domain_examples": missed_examples[:10],
+            "by_size_px_and_angle_deg": fnr_table,
+            "max_distance_detected_m": max_distance,
+        },
+        "inter_marker_confusion": {
+            "wrong_ids": confusions,
+            "matched": matched,
+            "rate": _rate(confusions, matched),
+        },
+        "corner_error_px": {
+            "rms_noise_free_domain": _rms(clean_err),
+            "rms_noise_free_all": _rms(clean_all),
+            "rms_thesis_noise_domain": _rms(noisy_err),
+            "jitter_std_rms": _rms(jitter_std),
+            "jitter_std_max": max(jitter_std) if jitter_std else None,
+            "jitter_error_rms": _rms(jitter_err),
+            "jitter_frames": len(jitter_pool),
+            "jitter_seeds": jitter_seeds,
+        },
+        "library_size": {
+            "declared": detector.library_size,
+            "decoded_correctly": len(lib_ids),
+            "library_markers": lib_truth,
+        },
+        "minimal_size_px": {"frontal_side_px": min_size, "sizes_tried": sizes},
+        "lighting_immunity": {
+            "detection_rate": float(np.mean(list(lighting.values()))) if lighting else None,
+            "by_condition": lighting,
+        },
+        "occlusion_immunity": {
+            "detection_rate": float(np.mean(list(occlusion.values()))) if occlusion else None,
+            "by_condition": occlusion,
+        },
+        "noise_immunity": noise,
+        "motion_blur_immunity": blur,
+        "speed_ms": {
+            "median": float(np.median(t_ms)) if t_ms.size else None,
+            "p90": float(np.percentile(t_ms, 90)) if t_ms.size else None,
+            "frames": int(t_ms.size),
+            "image": "800 x 800 RGB",
+        },
+        "pose_ippe": {
+            "position_error_rel_max": max(pos_rel) if pos_rel else None,
+            "position_error_rel_median": float(np.median(pos_rel)) if pos_rel else None,
+            "markers": len(pos_rel),
+        },
+        "thesis_world": {
+            "true_positives": world_tp,
+            "confusions": world_conf,
+            "markers_30px_unoccluded": world_truth,
+        }
+        if world is not None
+        else None,
+    }
+    corner_rms = metrics["corner_error_px"]["rms_noise_free_domain"]
+    pmax = metrics["pose_ippe"]["position_error_rel_max"]
+    bars: dict[str, bool | None] = {
+        "no_confusion": confusions == 0,
+        "no_false_positive": fp_total == 0,
+        "detects_30px_within_60deg": domain_missed == 0 if domain_total else None,
+        "corner_rms_0p3px": None if corner_rms is None else corner_rms <= 0.3,
+        "position_1pct": None if pmax is None else pmax < 0.01,
+    }
+    return DetectorReport(
+        detector.name, d, metrics, bars, [f"{e.set_name}[{e.index}]: {e.problem}" for e in errors]
+    )
+
+
+# --------------------------------------------------------------------------- report
+
+
+def _fmt(v: Any, digits: int = 3) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, bool):
+        return "PASS" if v else "FAIL"
+    if isinstance(v, float):
+        return f"{v:.{digits}g}"
+    return str(v)
+
+
+def markdown_table(reports: Sequence[DetectorReport]) -> str:
+    """One markdown table, a column per detector (the same dictionary's side by side)."""
+    rows: list[tuple[str, Callable[[DetectorReport], Any]]] = [
+        (
+            "1 false positives on negatives (count / frames)",
+            lambda r: (
+                f"{r.metrics['false_positive']['count']} / {r.metrics['false_positive']['frames']}"
+            ),
+        ),
+        (
+            "2 false negative rate, all geometric sweeps",
+            lambda r: r.metrics["false_negative"]["rate_all_geometric"],
+        ),
+        (
+            "2 missed in domain (>= 30 px, <= 60 deg)",
+            lambda r: (
+                f"{r.metrics['false_negative']['missed_in_domain']} / "
+                f"{r.metrics['false_negative']['domain_markers']}"
+            ),
+        ),
+        (
+            "2 max distance detected (1 m marker) [m]",
+            lambda r: r.metrics["false_negative"]["max_distance_detected_m"],
+        ),
+        (
+            "3 inter-marker confusion (wrong / matched)",
+            lambda r: (
+                f"{r.metrics['inter_marker_confusion']['wrong_ids']} / "
+                f"{r.metrics['inter_marker_confusion']['matched']}"
+            ),
+        ),
+        (
+            "4 corner RMS, noise-free, domain [px]",
+            lambda r: r.metrics["corner_error_px"]["rms_noise_free_domain"],
+        ),
+        (
+            "4 corner RMS, thesis noise, domain [px]",
+            lambda r: r.metrics["corner_error_px"]["rms_thesis_noise_domain"],
+        ),
+        (
+            "4 vertex jitter, std over seeds (RMS / max) [px]",
+            lambda r: (
+                f"{_fmt(r.metrics['corner_error_px']['jitter_std_rms'])} / "
+                f"{_fmt(r.metrics['corner_error_px']['jitter_std_max'])}"
+            ),
+        ),
+        (
+            "5 library size (decoded / declared)",
+            lambda r: (
+                f"{r.metrics['library_size']['decoded_correctly']} / "
+                f"{r.metrics['library_size']['declared']}"
+            ),
+        ),
+        ("6 minimal size, frontal [px]", lambda r: r.metrics["minimal_size_px"]["frontal_side_px"]),
+        (
+            "7 lighting immunity (detection rate)",
+            lambda r: r.metrics["lighting_immunity"]["detection_rate"],
+        ),
+        (
+            "8 occlusion immunity (detection rate)",
+            lambda r: r.metrics["occlusion_immunity"]["detection_rate"],
+        ),
+        (
+            "9 speed, median / p90 [ms per 800x800 frame]",
+            lambda r: (
+                f"{_fmt(r.metrics['speed_ms']['median'])} / {_fmt(r.metrics['speed_ms']['p90'])}"
+            ),
+        ),
+        (
+            "IPPE position error / distance, max",
+            lambda r: r.metrics["pose_ippe"]["position_error_rel_max"],
+        ),
+    ]
+    rows += [(f"bar: {name}", lambda r, n=name: r.bars[n]) for name in BARS]  # type: ignore[misc]
+    head = "| metric | " + " | ".join(r.detector for r in reports) + " |"
+    sep = "|---|" + "---|" * len(reports)
+    lines = [head, sep]
+    for label, get in rows:
+        lines.append(f"| {label} | " + " | ".join(_fmt(get(r)) for r in reports) + " |")
+    return "\n".join(lines)
+
+
+def default_detectors() -> dict[str, PeerDetector]:
+    """The detectors the command measures, by short name."""
+    return {
+        "reference-alvar": reference_detector("alvar"),
+        "reference-aruco_original": reference_detector("aruco_original"),
+        "opencv-aruco_original": opencv_aruco("aruco_original"),
+        "reference-apriltag_36h11": reference_detector("apriltag_36h11"),
+        "opencv-apriltag_36h11": opencv_aruco("apriltag_36h11"),
+        "pupil-apriltag_36h11": pupil_apriltag(),
+    }
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m simulation.metrics", description="Detector metrics over the golden sets."
+    )
+    parser.add_argument("--json", default="detector_metrics.json", help="output (%(default)s)")
+    parser.add_argument("--detectors", nargs="*", help="short names (default: all)")
+    parser.add_argument("--seeds", type=int, default=8, help="noise seeds for jitter")
+    parser.add_argument("--subsample", type=int, default=1, help="keep every n-th frame")
+    args = parser.parse_args(argv)
+    available = default_detectors()
+    names = args.detectors or list(available)
+    unknown = [n for n in names if n not in available]
+    if unknown:
+        parser.error(f"unknown detectors {unknown}; known: {sorted(available)}")
+    reports = []
+    for n in names:
+        t0 = time.perf_counter()
+        rep = evaluate(available[n], jitter_seeds=args.seeds, subsample=args.subsample)
+        print(f"{n}: {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+        reports.append(rep)
+    by_dict: dict[str, list[DetectorReport]] = {}
+    for r in reports:
+        by_dict.setdefault(r.dictionary, []).append(r)
+    for dct, reps in by_dict.items():
+        print(f"\n### {dct}\n")
+        print(markdown_table(reps))
+    Path(args.json).write_text(
+        json.dumps(
+            {
+                "schema": SCHEMA,
+                "version": VERSION,
+                "bars": BARS,
+                "reports": [r.to_json() for r in reports],
+            },
+            indent=1,
+            default=float,
+        )
+        + "\n"
+    )
+    print(f"\nwrote {args.json}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
