@@ -147,7 +147,7 @@ def test_sample_and_classify_read_the_cells() -> None:
     img = frame([(77, quad)])
     means = sample_cells(img, quad, dct.grid_size)
     assert means.shape == (11, 11)
-    content, verdict = classify_cells(means, dct.border_cells)
+    content, _unc, verdict, _lev = classify_cells(means, dct.border_cells)
     assert str(verdict) == "ok"
     assert np.array_equal(content, alvar_cells(77)[2:7, 2:7])
     batch = sample_cells(img, np.stack([quad, quad]), dct.grid_size)
@@ -158,14 +158,14 @@ def test_classify_rejects_blank_and_black_squares() -> None:
     quad = square((400, 400), 180)
     dct = get_dictionary("alvar")
     grey = np.full(SIZE, 128, np.uint8)
-    assert str(classify_cells(sample_cells(grey, quad, 9), 2)[1]) == "contrast"
+    assert str(classify_cells(sample_cells(grey, quad, 9), 2).verdict) == "contrast"
     black = add_pixel_noise(draw_cells(np.full(SIZE, 128.0), np.ones((9, 9), np.uint8), quad),
                             rng=0)
-    assert str(classify_cells(sample_cells(black, quad, dct.grid_size), 2)[1]) == "changes"
+    assert str(classify_cells(sample_cells(black, quad, dct.grid_size), 2).verdict) == "changes"
     ring = np.ones((9, 9), np.uint8)
     ring[1:8, 0] = ring[1:8, 8] = 0  # 14 of the 32 border cells white
     broken = add_pixel_noise(draw_cells(np.full(SIZE, 128.0), ring, quad), rng=0)
-    assert str(classify_cells(sample_cells(broken, quad, 9), 2)[1]) == "border"
+    assert str(classify_cells(sample_cells(broken, quad, 9), 2).verdict) == "border"
 
 
 def test_order_corners_follows_the_orientation() -> None:

@@ -38,7 +38,7 @@ from __future__ import annotations
 from collections.abc import Collection, Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import cv2
 import numpy as np
@@ -49,6 +49,7 @@ from reference.markers.dictionaries import MarkerDictionary, get_dictionary
 
 __all__ = [
     "Candidate",
+    "CellRead",
     "Detection",
     "DetectorParams",
     "binarize",
@@ -131,7 +132,17 @@ class DetectorParams:
         as ``cv2.aruco``'s ``polygonalApproxAccuracyRate``).
     min_contrast:
         Smallest accepted difference, grey levels, between the fitted white
-        and black levels of a quad (rejects blank, grey and all-black quads).
+        and black levels of a quad (rejects blank, grey and all-black
+        quads). 8 levels is 4.5 times the thesis's pixel noise (1.8 levels)
+        and admits a marker lit at 6 % of full scale.
+    min_cell_margin:
+        Cells read within this fraction of the contrast from the threshold
+        are erasures for the decoder (see :func:`classify_cells`).
+    min_soft_gap:
+        The read's soft distance to the accepted code word must beat every
+        other code word's by this many cells
+        (:meth:`MarkerDictionary.match_batch`; None = a quarter of the
+        dictionary's minimum distance, at least half a cell).
     max_border_error_rate:
         Largest fraction of border cells read white (partial occlusion of the
         border; ``cv2.aruco`` allows 0.35, 0.2 is stricter).
@@ -161,7 +172,9 @@ class DetectorParams:
     adaptive_offset: float = 7.0
     min_side_px: float = 12.0
     approx_rate: float = 0.03
-    min_contrast: float = 20.0
+    min_contrast: float = 8.0
+    min_cell_margin: float = 0.15
+    min_soft_gap: float | None = None
     max_border_error_rate: float = 0.2
     max_errors: int | None = None
     refine: Literal["edges", "subpix", "none"] = "edges"
@@ -405,13 +418,23 @@ def _level_design(grid_size: int, border_cells: int) -> tuple[
             np.linalg.pinv(design[border_f]))
 
 
+class CellRead(NamedTuple):
+    """Output of :func:`classify_cells`."""
+
+    content: NDArray[np.uint8]
+    uncertain: NDArray[np.bool_]
+    verdict: NDArray[np.str_]
+    levels: NDArray[np.float64]
+
+
 def classify_cells(
     means: ArrayLike,
     border_cells: int,
     *,
-    min_contrast: float = 20.0,
+    min_contrast: float = 8.0,
     max_border_error_rate: float = 0.2,
-) -> tuple[NDArray[np.uint8], NDArray[np.str_]]:
+    min_cell_margin: float = 0.15,
+) -> CellRead:
     """Black/white content cells from sampled means, with a verdict per quad.
 
     ``means`` is ``(G+2, G+2)`` or ``(K, G+2, G+2)`` from :func:`sample_cells`.
@@ -426,8 +449,16 @@ def classify_cells(
     when the black square has no black/white change along its rows or along
     its columns (an all-black square); else ``"ok"``.
 
-    Returns ``(content, verdict)``: ``(n, n)`` uint8 and a 0-d string array for
-    one quad, ``(K, n, n)`` and ``(K,)`` for a batch.
+    A content cell is ``uncertain`` when its mean lies within
+    ``min_cell_margin`` of the contrast from the threshold (between 35 % and
+    65 % of the way from black to white with the default 0.15): the decoder
+    treats it as an erasure (:meth:`MarkerDictionary.match_batch`).
+
+    Returns :class:`CellRead` ``(content, uncertain, verdict, levels)``:
+    ``(n, n)`` uint8 (1 = black), ``(n, n)`` bool, a 0-d string array and the
+    content cells' normalized brightness ``(n, n)`` (0 = black level, 1 = white
+    level) for one quad; ``(K, n, n)``, ``(K, n, n)``, ``(K,)``, ``(K, n, n)``
+    for a batch.
     """
     m = np.asarray(means, dtype=np.float64)
     single = m.ndim == 2
@@ -452,9 +483,13 @@ def classify_cells(
                        np.where(~border_ok, "border", np.where(~changes_ok, "changes", "ok")))
     b = border_cells
     content = dark[:, 1 + b : g - 1 - b, 1 + b : g - 1 - b].astype(np.uint8)
+    level = (flat - black) / np.maximum(white - black, 1e-9)
+    doubtful = (np.abs(level - 0.5) < min_cell_margin).reshape(k, g, g)
+    uncertain = doubtful[:, 1 + b : g - 1 - b, 1 + b : g - 1 - b]
+    inner = level.reshape(k, g, g)[:, 1 + b : g - 1 - b, 1 + b : g - 1 - b]
     if single:
-        return content[0], np.asarray(verdict[0])
-    return content, np.asarray(verdict)
+        return CellRead(content[0], uncertain[0], np.asarray(verdict[0]), inner[0])
+    return CellRead(content, uncertain, np.asarray(verdict), inner)
 
 
 # --------------------------------------------------------------------------- stage 6-8
@@ -486,14 +521,16 @@ def decode_quads(
         return []
     means = sample_cells(gray, quads, dictionary.grid_size,
                          samples_per_axis=params.samples_per_axis)
-    content, verdict = classify_cells(
+    content, uncertain, verdict, levels = classify_cells(
         means, dictionary.border_cells, min_contrast=params.min_contrast,
         max_border_error_rate=params.max_border_error_rate,
+        min_cell_margin=params.min_cell_margin,
     )
     ok = np.nonzero(verdict == "ok")[0]
     if ok.size == 0:
         return []
-    ids, orient, dist = dictionary.match_batch(content[ok], params.max_errors)
+    ids, orient, dist = dictionary.match_batch(content[ok], params.max_errors, uncertain[ok],
+                                               levels[ok], params.min_soft_gap)
     out = []
     for i, mid, o, d in zip(ok, ids, orient, dist, strict=True):
         if mid < 0:
@@ -601,16 +638,34 @@ def refine_corners_edges(
     start = np.asarray(corners, dtype=np.float64)
     single = start.ndim == 2
     quads = start[None] if single else start
+    refined, _ = _refine_edges(gray, quads, cell_px, iterations)
+    return refined[0] if single else refined
+
+
+def _refine_edges(
+    gray: NDArray[np.uint8], quads: NDArray[np.float64], cell_px: ArrayLike, iterations: int
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """Batched :func:`refine_corners_edges` -> ``(corners, ok)``; failed quads keep their
+    input corners and ``ok`` False.
+
+    Coarse to fine: when half a cell exceeds 3 px, a first pass searches the
+    edge over half a cell each way (the contour of a large marker may be the
+    inner boundary of the dark band an adaptive threshold leaves along its
+    edges, many pixels inside), then ``iterations`` passes over at most 3 px.
+    """
     k_quads = quads.shape[0]
     if k_quads == 0:
-        return quads.copy()
+        return quads.copy(), np.zeros(0, dtype=bool)
     cell = np.broadcast_to(np.asarray(cell_px, dtype=np.float64), (k_quads,))
     c = quads.copy()
     valid = np.ones(k_quads, dtype=bool)
     n_steps = 13
     unit = np.linspace(-1.0, 1.0, n_steps)
     k_end = 3
-    for _ in range(iterations):
+    fine = np.clip(0.5 * cell, 1.0, 3.0)
+    schedule = [np.maximum(0.5 * cell, 1.0)] if np.any(0.5 * cell > 3.0) else []
+    schedule += [fine] * iterations
+    for reach in schedule:
         p0 = c
         p1 = np.roll(c, -1, axis=1)
         vec = p1 - p0  # (K, 4, 2)
@@ -622,7 +677,6 @@ def refine_corners_edges(
         n = np.where((outward < 0)[..., None], -n, n)
         m = int(np.clip(float(length.max()) / 3.0, 6, 40))
         t = np.linspace(0.15, 0.85, m)
-        reach = np.clip(0.5 * cell, 1.0, 3.0)  # (K,)
         steps = reach[:, None] * unit[None, :]  # (K, S)
         base = p0[:, :, None, :] + t[None, None, :, None] * vec[:, :, None, :]  # (K,4,m,2)
         pts = (base[:, :, :, None, :]
@@ -662,7 +716,9 @@ def refine_corners_edges(
         valid &= ok
         c = np.where(valid[:, None, None], new, quads)
     c = np.where(valid[:, None, None], c, quads)
-    return c[0] if single else c
+    return c, valid
+
+
 
 
 def _fit_lines(points: NDArray[np.float64], weights: NDArray[np.float64]
@@ -770,7 +826,12 @@ def detect_markers(
     side = np.linalg.norm(corners - np.roll(corners, -1, axis=1), axis=2).mean(axis=1)
     cell_px = side / dct.grid_size
     if p.refine == "edges":
-        corners = refine_corners_edges(gray, corners, cell_px)
+        corners, refined_ok = _refine_edges(gray, corners, cell_px, 2)
+        # A marker whose edges cannot be measured (cut by the frame, smeared
+        # by motion) is dropped rather than reported with contour corners
+        # that may be pixels off.
+        kept = [c for c, ok in zip(kept, refined_ok, strict=True) if ok]
+        corners = corners[refined_ok]
     elif p.refine == "subpix":
         corners = np.stack([
             refine_corners(gray, q, float(cp), window_cells=p.refine_window_cells)

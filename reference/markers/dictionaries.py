@@ -104,6 +104,11 @@ class MarkerDictionary:
         rotation).
     max_errors:
         Default acceptance radius of :meth:`match`: ``(min_distance - 1) // 2``.
+    decode_distance:
+        Minimum distance between any two code words a read may be matched
+        to: distinct ids in any rotations, and distinct rotations of one id
+        (for ids not in ``orientation_ambiguous_ids``); the ``d`` of the
+        errors-and-erasures bound of :meth:`match_batch`.
     orientation_ambiguous_ids:
         Ids whose own rotations lie within ``2 max_errors`` cells of each other,
         so that the read cannot fix which corner is the first: ARUCO_ORIGINAL's
@@ -119,6 +124,7 @@ class MarkerDictionary:
     max_errors: int
     templates: NDArray[np.int64] = field(repr=False)
     orientation_ambiguous_ids: frozenset[int] = frozenset()
+    decode_distance: int = 1
 
     @property
     def size(self) -> int:
@@ -174,10 +180,38 @@ class MarkerDictionary:
         return DictionaryMatch(mid, o, d)
 
 
-    def match_batch(self, contents: ArrayLike, max_errors: int | None = None
-                    ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
+    def match_batch(
+        self,
+        contents: ArrayLike,
+        max_errors: int | None = None,
+        erasures: ArrayLike | None = None,
+        levels: ArrayLike | None = None,
+        min_soft_gap: float | None = None,
+    ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
         """:meth:`match` over ``(K, n, n)`` reads: ``(ids, orientations, distances)``,
-        id -1 where rejected."""
+        id -1 where rejected.
+
+        ``erasures`` (``(K, n, n)`` bool, optional) marks cells read too close
+        to the threshold to trust. They are left out of the distance, and a
+        read is accepted only when ``2 e + f < decode_distance`` (``e`` cells
+        in error among the trusted ones, ``f`` erasures), the classical bound
+        for unique errors-and-erasures decoding, besides ``e <= max_errors``.
+        A read of a few confident cells plus many doubtful ones (a small,
+        blurred or oblique marker) is thus rejected instead of being pulled to
+        the nearest code word of another id.
+
+        ``levels`` (``(K, n, n)``, optional) are the cells' normalized
+        brightness (0 = the black level, 1 = the white level). With them the
+        read must also be *soft*-unambiguous: its soft distance
+        ``sum |level - expected|`` to the accepted code word must be smaller
+        than to every other (id, rotation) code word by at least
+        ``min_soft_gap`` cells (default ``max(0.5, decode_distance / 4)``: 1
+        cell for ALVAR, 2.75 for 36h11, 0.5 for ARUCO_ORIGINAL, whose
+        nearest ids differ in a single cell). Blur of a small oblique marker leaves cells
+        grey yet on the "right" side of the threshold; this catches the read
+        that is one confident cell away from a wrong id and three grey cells
+        away from the right one.
+        """
         arr = np.asarray(contents)
         n = self.content_size
         if arr.ndim != 3 or arr.shape[1:] != (n, n):
@@ -186,16 +220,59 @@ class MarkerDictionary:
         k = arr.shape[0]
         flat = arr.reshape(k, n * n).astype(np.int64)
         words = flat @ self._weights
-        dist = popcount(words[:, None, None] ^ self.templates[None]).reshape(k, -1)
+        if erasures is None:
+            trust = np.full(k, (np.int64(1) << (n * n)) - 1, dtype=np.int64)
+            n_erased = np.zeros(k, dtype=np.int64)
+        else:
+            er = np.asarray(erasures, dtype=bool).reshape(k, n * n)
+            n_erased = er.sum(axis=1).astype(np.int64)
+            trust = (~er).astype(np.int64) @ self._weights
+        diff = (words[:, None, None] ^ self.templates[None]) & trust[:, None, None]
+        dist = popcount(diff).reshape(k, -1)
         best = np.argmin(dist, axis=1)
         d = dist[np.arange(k), best]
         ids, orient = np.divmod(best, 4)
         black = flat.sum(axis=1)
         reject = (d > radius) | (black == 0) | (black == n * n)
+        reject |= 2 * d + n_erased >= self.decode_distance
+        if levels is not None and k:
+            gap = max(0.5, self.decode_distance / 4) if min_soft_gap is None else min_soft_gap
+            reject |= self._soft_gap(np.asarray(levels, dtype=np.float64).reshape(k, n * n),
+                                     dist, best) < gap
         if self.orientation_ambiguous_ids:
             reject |= np.isin(ids, list(self.orientation_ambiguous_ids))
         ids = np.where(reject, -1, ids)
-        return ids.astype(np.int64), orient.astype(np.int64), d.astype(np.int64)
+        return ids.astype(np.int64), orient.astype(np.int64), (d + n_erased).astype(np.int64)
+
+    def _soft_gap(self, levels: NDArray[np.float64], dist: NDArray[np.int64],
+                  best: NDArray[np.int64]) -> NDArray[np.float64]:
+        """Soft distance of the runner-up minus that of the hard-best code word.
+
+        The runner-up is searched among the 16 code words nearest in hard
+        distance (a far code word cannot be soft-near: every cell it gets
+        wrong costs at least 0.35 with the default erasure band).
+        """
+        n_words = dist.shape[1]
+        m = min(16, n_words)
+        near = np.argpartition(dist, m - 1, axis=1)[:, :m]  # (K, m)
+        tmpl = self._template_bits[near]  # (K, m, n2) 1 = black
+        level = np.clip(levels, 0.0, 1.0)[:, None, :]
+        soft = np.abs(level - (1.0 - tmpl)).sum(axis=2)  # (K, m)
+        is_best = near == best[:, None]
+        best_soft = np.where(is_best, soft, np.inf).min(axis=1)
+        other = np.where(is_best, np.inf, soft).min(axis=1)
+        return other - best_soft
+
+    @property
+    def _template_bits(self) -> NDArray[np.float64]:
+        """(N * 4, n*n) float 0/1 bits of every (id, rotation) code word, cached."""
+        cached = self.__dict__.get("_bits_cache")
+        if cached is None:
+            n = self.content_size
+            rot = np.stack([np.rot90(self.contents, o, axes=(1, 2)) for o in range(4)], axis=1)
+            cached = rot.reshape(-1, n * n).astype(np.float64)
+            object.__setattr__(self, "_bits_cache", cached)
+        return cached
 
     @property
     def _weights(self) -> NDArray[np.int64]:
@@ -235,7 +312,10 @@ def _build(name: str, contents: NDArray[np.uint8], border: int,
     radius = (dmin - 1) // 2 if max_errors is None else max_errors
     self_dist = popcount(templates[:, 1:] ^ templates[:, :1]).min(axis=1)
     ambiguous = frozenset(int(i) for i in np.nonzero(self_dist <= 2 * radius)[0])
-    return MarkerDictionary(name, n, border, contents, dmin, radius, templates, ambiguous)
+    usable = np.setdiff1d(np.arange(n_ids), np.array(sorted(ambiguous), dtype=np.int64))
+    d_decode = min(dmin, int(self_dist[usable].min())) if usable.size else dmin
+    return MarkerDictionary(name, n, border, contents, dmin, radius, templates, ambiguous,
+                            d_decode)
 
 
 _CV_PREFIX = "DICT_"
