@@ -118,6 +118,8 @@ class _State:
         outcome = report.outcome
         if hasattr(report, "wasxfail"):
             outcome = "xfailed" if report.skipped else "xpassed"
+        elif report.failed and str(report.longrepr).startswith("[XPASS(strict)]"):
+            outcome = "xpassed"  # a known failure that passes: the list is stale
         self.results.append((props, outcome, message))
 
     def implementation(self) -> Implementation:

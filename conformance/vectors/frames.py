@@ -40,6 +40,7 @@ FLAGS = {
     "not_a_rotation": "a rotation argument that is not orthonormal with det +1",
     "zero_norm": "a quaternion of zero norm",
     "xyzw_order": "catches a (w, x, y, z) reading of an (x, y, z, w) quaternion",
+    "out_of_range": "a value outside its domain",
 }
 
 RNG_SEED = 413  # section 4.1.3
@@ -440,6 +441,18 @@ def _chain(v: VectorFile, rng: np.random.Generator) -> None:
         R_t_c, t_t_c = frames.invert(R_c_t, t_c_t)
         args = {"R_t_c": R_t_c, "t_t_c": t_t_c, **base}
         gg.add(comment, args, flags=[flag], result=_gated(args, 1.0, 20.0, None))
+    gg.add(
+        "negative distance gate",
+        {**bad, "max_distance": -1.0},
+        flags=["out_of_range"],
+        error={"kind": "invalid_argument", "argument": "max_distance"},
+    )
+    gg.add(
+        "NaN angle gate",
+        {**bad, "max_planar_angle": math.nan},
+        flags=["non_finite"],
+        error={"kind": "invalid_argument", "argument": "max_planar_angle"},
+    )
 
 
 def _gated(
