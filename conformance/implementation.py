@@ -118,7 +118,7 @@ def _instantiate(obj: Any) -> Implementation:
     impl.capabilities = frozenset(impl.capabilities)
     if not hasattr(impl, "close"):
         impl.close = lambda: None
-    return impl  # type: ignore[no-any-return]
+    return impl
 
 
 def load_implementation(

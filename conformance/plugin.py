@@ -115,7 +115,7 @@ class _State:
             message = crash.message if crash is not None else str(report.longrepr)[-500:]
         if report.skipped and isinstance(report.longrepr, tuple):
             message = str(report.longrepr[2])
-        outcome = report.outcome
+        outcome: str = report.outcome
         if hasattr(report, "wasxfail"):
             outcome = "xfailed" if report.skipped else "xpassed"
         elif report.failed and str(report.longrepr).startswith("[XPASS(strict)]"):

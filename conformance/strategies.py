@@ -34,18 +34,20 @@ __all__ = [
     "translations",
 ]
 
-_finite = {"allow_nan": False, "allow_infinity": False}
+
+def _floats(lo: float, hi: float, exclude_min: bool = False) -> st.SearchStrategy[float]:
+    return st.floats(lo, hi, allow_nan=False, allow_infinity=False, exclude_min=exclude_min)
 
 
 @st.composite
 def quaternions(draw: st.DrawFn, unit: bool = True) -> np.ndarray:
     """Quaternions (x, y, z, w), uniform over rotations when ``unit`` (else scaled)."""
-    v = np.array(draw(st.lists(st.floats(-1, 1, **_finite), min_size=4, max_size=4)))
+    v = np.array(draw(st.lists(_floats(-1, 1), min_size=4, max_size=4)))
     if np.linalg.norm(v) < 1e-3:
         v = np.array([0.0, 0.0, 0.0, 1.0])
     q = v / np.linalg.norm(v)
     if not unit:
-        q = q * draw(st.floats(0.01, 100.0, **_finite))
+        q = q * draw(_floats(0.01, 100.0))
     return q
 
 
@@ -55,7 +57,7 @@ def half_turns(draw: st.DrawFn) -> np.ndarray:
 
     These break conversions that divide by w (Listing B.1's ``4 w``).
     """
-    axis = np.array(draw(st.lists(st.floats(-1, 1, **_finite), min_size=3, max_size=3)))
+    axis = np.array(draw(st.lists(_floats(-1, 1), min_size=3, max_size=3)))
     if np.linalg.norm(axis) < 1e-3:
         axis = np.array([1.0, 0.0, 0.0])
     axis = axis / np.linalg.norm(axis)
@@ -78,7 +80,7 @@ def rotations(draw: st.DrawFn, include_half_turns: bool = True) -> np.ndarray:
 
 def translations(scale: float = 100.0) -> st.SearchStrategy[np.ndarray]:
     """Translations (3,) with components in [-scale, scale] metres."""
-    return st.lists(st.floats(-scale, scale, **_finite), min_size=3, max_size=3).map(np.array)
+    return st.lists(_floats(-scale, scale), min_size=3, max_size=3).map(np.array)
 
 
 def poses(scale: float = 100.0) -> st.SearchStrategy[tuple[np.ndarray, np.ndarray]]:
@@ -89,20 +91,20 @@ def poses(scale: float = 100.0) -> st.SearchStrategy[tuple[np.ndarray, np.ndarra
 @st.composite
 def rpy_angles(draw: st.DrawFn, pitch_margin: float = 1e-3) -> np.ndarray:
     """(roll, pitch, yaw) with roll, yaw in (-pi, pi] and |pitch| <= pi/2 - pitch_margin."""
-    roll = draw(st.floats(-np.pi, np.pi, exclude_min=True, **_finite))
-    yaw = draw(st.floats(-np.pi, np.pi, exclude_min=True, **_finite))
-    pitch = draw(st.floats(-np.pi / 2 + pitch_margin, np.pi / 2 - pitch_margin, **_finite))
+    roll = draw(_floats(-np.pi, np.pi, exclude_min=True))
+    yaw = draw(_floats(-np.pi, np.pi, exclude_min=True))
+    pitch = draw(_floats(-np.pi / 2 + pitch_margin, np.pi / 2 - pitch_margin))
     return np.array([roll, pitch, yaw])
 
 
 @st.composite
 def intrinsics(draw: st.DrawFn, skew: bool = False) -> np.ndarray:
     """3x3 intrinsic matrices: f 100..2000 px, aspect 0.8..1.25, principal point 0..2000."""
-    fx = draw(st.floats(100.0, 2000.0, **_finite))
-    fy = fx * draw(st.floats(0.8, 1.25, **_finite))
-    cx = draw(st.floats(0.0, 2000.0, **_finite))
-    cy = draw(st.floats(0.0, 2000.0, **_finite))
-    s = draw(st.floats(-5.0, 5.0, **_finite)) if skew else 0.0
+    fx = draw(_floats(100.0, 2000.0))
+    fy = fx * draw(_floats(0.8, 1.25))
+    cx = draw(_floats(0.0, 2000.0))
+    cy = draw(_floats(0.0, 2000.0))
+    s = draw(_floats(-5.0, 5.0)) if skew else 0.0
     return np.array([[fx, s, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
 
 
@@ -113,11 +115,11 @@ def distortions(draw: st.DrawFn, strength: float = 1.0) -> np.ndarray:
     Magnitudes like calibrated webcams and machine-vision lenses; scale with
     ``strength``. Use them with normalized coordinates within about 0.6 of the axis.
     """
-    k1 = draw(st.floats(-0.3, 0.3, **_finite)) * strength
-    k2 = draw(st.floats(-0.1, 0.1, **_finite)) * strength
-    p1 = draw(st.floats(-0.005, 0.005, **_finite)) * strength
-    p2 = draw(st.floats(-0.005, 0.005, **_finite)) * strength
-    k3 = draw(st.floats(-0.02, 0.02, **_finite)) * strength
+    k1 = draw(_floats(-0.3, 0.3)) * strength
+    k2 = draw(_floats(-0.1, 0.1)) * strength
+    p1 = draw(_floats(-0.005, 0.005)) * strength
+    p2 = draw(_floats(-0.005, 0.005)) * strength
+    k3 = draw(_floats(-0.02, 0.02)) * strength
     return np.array([k1, k2, p1, p2, k3])
 
 
@@ -133,9 +135,9 @@ def points_in_view(
     count = n if n is not None else draw(st.integers(1, 8))
     pts = []
     for _ in range(count):
-        z = draw(st.floats(min_depth, max_depth, **_finite))
-        x = draw(st.floats(-half_angle, half_angle, **_finite)) * z
-        y = draw(st.floats(-half_angle, half_angle, **_finite)) * z
+        z = draw(_floats(min_depth, max_depth))
+        x = draw(_floats(-half_angle, half_angle)) * z
+        y = draw(_floats(-half_angle, half_angle)) * z
         pts.append([x, y, z])
     return np.array(pts, dtype=np.float64).reshape(count, 3)
 
@@ -150,14 +152,14 @@ def marker_sightings(draw: st.DrawFn) -> dict[str, np.ndarray]:
     computed here with 4x4 homogeneous matrices, independently of any
     implementation of eqs 4.4-4.10.
     """
-    yaw = draw(st.floats(-np.pi, np.pi, **_finite))
-    small = st.floats(-0.1, 0.1, **_finite)
+    yaw = draw(_floats(-np.pi, np.pi))
+    small = _floats(-0.1, 0.1)
     R_v_w = Rotation.from_euler("xyz", [draw(small), draw(small), yaw]).as_matrix()
     t_v_w = np.array(
         [
-            draw(st.floats(-100, 100, **_finite)),
-            draw(st.floats(-100, 100, **_finite)),
-            draw(st.floats(0.0, 1.0, **_finite)),
+            draw(_floats(-100, 100)),
+            draw(_floats(-100, 100)),
+            draw(_floats(0.0, 1.0)),
         ]
     )
     R_c_v = draw(rotations(include_half_turns=False))
@@ -165,10 +167,8 @@ def marker_sightings(draw: st.DrawFn) -> dict[str, np.ndarray]:
     # The marker: in front of the camera, facing it (its z towards the camera) within 60 deg.
     t_t_c = draw(points_in_view(n=1, min_depth=1.0, max_depth=20.0, half_angle=0.5))[0]
     facing = Rotation.from_euler("x", np.pi)  # marker z points back at the camera
-    tilt = Rotation.from_euler(
-        "xy", [draw(st.floats(-1.0, 1.0, **_finite)), draw(st.floats(-1.0, 1.0, **_finite))]
-    )
-    spin = Rotation.from_euler("z", draw(st.floats(-np.pi, np.pi, **_finite)))
+    tilt = Rotation.from_euler("xy", [draw(_floats(-1.0, 1.0)), draw(_floats(-1.0, 1.0))])
+    spin = Rotation.from_euler("z", draw(_floats(-np.pi, np.pi)))
     R_t_c = (tilt * facing * spin).as_matrix()
 
     def h(R: np.ndarray, t: np.ndarray) -> np.ndarray:

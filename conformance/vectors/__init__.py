@@ -19,13 +19,14 @@ from typing import Any
 
 import jsonschema
 
+import fixtures
 from conformance import codec
 from conformance.compare import Tolerance
 from conformance.operations import SCHEMA_DIR, operation, schema_registry
 
 __all__ = ["VECTOR_DIR", "Case", "Group", "VectorFile", "load_cases", "vector_files"]
 
-VECTOR_DIR = Path(__file__).resolve().parents[2] / "fixtures" / "vectors"
+VECTOR_DIR = fixtures.ROOT / "vectors"
 SCHEMA_NAME = "agvloc-conformance-vectors"
 SCHEMA_VERSION = "1.0"
 

@@ -8,6 +8,7 @@ before they are written; generation fails if they disagree.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import cv2
 import numpy as np
@@ -139,7 +140,7 @@ def _intrinsics(v: VectorFile) -> None:
         f = w / (2 * math.tan(hfov / 2))
         c = -0.5 if conv == "pixel_center" else 0.5
         want = np.array([[f, 0, w / 2 + c], [0, f, h / 2 + c], [0, 0, 1]])
-        got = camera.intrinsics_from_fov(w, h, hfov, conv).matrix
+        got = camera.intrinsics_from_fov(w, h, hfov, conv).matrix  # type: ignore[arg-type]
         _check(got, want, 1e-9, "intrinsics_from_fov")
         flags = ["hand_worked", f"{conv}_convention"]
         if (w, h, hfov) == (800, 800, 1.3962634):
@@ -153,7 +154,7 @@ def _intrinsics(v: VectorFile) -> None:
             result={"K": got},
         )
     good = {"width": 800, "height": 800, "hfov": 1.3962634, "principal_point": "gazebo"}
-    for arg, value, flag in [
+    bad_fov: list[tuple[str, Any, str]] = [
         ("hfov", 0.0, "out_of_range"),
         ("hfov", math.pi, "out_of_range"),
         ("hfov", -1.0, "out_of_range"),
@@ -162,7 +163,8 @@ def _intrinsics(v: VectorFile) -> None:
         ("height", -800, "non_positive"),
         ("width", 800.5, "out_of_range"),
         ("principal_point", "centre", "out_of_range"),
-    ]:
+    ]
+    for arg, value, flag in bad_fov:
         g.add(
             f"{arg} = {value}",
             {**good, arg: value},
@@ -211,7 +213,7 @@ def _projection(v: VectorFile, rng: np.random.Generator) -> None:
             flags=["hand_worked", "thesis_camera", "pixel_center_convention", "depth_division"],
             result={"pixels": got, "depth": pts[:, 2]},
         )
-    cases = [
+    cases: list[tuple[str, dict[str, Any], list[str]]] = [
         ("random pose, 6 points", {}, ["random", "depth_division"]),
         ("random pose, distortion", {"dist": True}, ["random", "distortion"]),
         ("far points (1 km)", {"zmin": 900.0, "zmax": 1000.0}, ["random", "far"]),

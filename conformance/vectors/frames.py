@@ -69,12 +69,13 @@ def _edge_rotations() -> list[tuple[str, np.ndarray, list[str]]]:
                     flags,
                 )
             )
-    for name, axis in [
+    half_turn_axes: list[tuple[str, list[float]]] = [
         ("(1, 1, 0)", [1, 1, 0]),
         ("(1, 1, 1)", [1, 1, 1]),
         ("(-1, 2, 0.5)", [-1, 2, 0.5]),
-    ]:
-        a = np.array(axis, float) / np.linalg.norm(axis)
+    ]
+    for name, direction in half_turn_axes:
+        a = np.array(direction, float) / np.linalg.norm(direction)
         out.append(
             (f"180 deg about {name}", Rotation.from_rotvec(np.pi * a).as_matrix(), ["half_turn"])
         )
