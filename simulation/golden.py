@@ -342,8 +342,16 @@ def _sweep_specs(dictionary: str, seed: int) -> list[FrameSpec]:
             )
         )
 
+    from reference.markers.dictionaries import get_dictionary
+
+    # ids whose rotations read alike (ARUCO_ORIGINAL's 1023) have no defined first
+    # corner: no corner order or pose can be checked on them, so sweeps skip them
+    ambiguous = get_dictionary(dictionary).orientation_ambiguous_ids
+
     def cells() -> tuple[NDArray[np.uint8], int]:
         mid = int(rng.integers(n_ids))
+        while mid in ambiguous:
+            mid = int(rng.integers(n_ids))
         return marker_cells(dictionary, mid), mid
 
     def roll() -> float:
