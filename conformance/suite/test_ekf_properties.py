@@ -73,7 +73,8 @@ def test_transition_matches_scipy(impl, seed, dt):
         minus = (rot * Rotation.from_rotvec(-h * x[9:12])).as_euler("xyz")
     rpy = x[3:6] + _wrap(plus - minus) / (2 * h) * dt
     expect(np.allclose(got[0:3], p, atol=1e-8), "6.11",
-           f"position {got[0:3].tolist()} is not p + R(rpy)(v dt + a dt^2/2) = {p.tolist()}")  # fmt: skip
+           f"position {got[0:3].tolist()} is not p + R(rpy)(v dt + a dt^2/2) = "
+           f"{p.tolist()}")  # fmt: skip
     expect(np.allclose(_wrap(got[3:6] - rpy), 0.0, atol=1e-5), "6.11",
            f"orientation {got[3:6].tolist()} is not rpy + E(rpy) omega dt = {_wrap(rpy).tolist()}"
            " (E is the Euler-rate matrix, not a rotation)")  # fmt: skip
@@ -127,7 +128,8 @@ def test_predict_covariance(impl, seed, dt, conv):
     want = F @ P @ F.T + (Q if conv == "per_step" else dt * Q)
     Pp = np.asarray(out["P"], dtype=float)
     expect(np.allclose(Pp, want, atol=1e-9, rtol=1e-9), "6.5-6.6",
-           f"P is not F P F^T + {'Q' if conv == 'per_step' else 'dt Q'} ({conv} convention)")  # fmt: skip
+           f"P is not F P F^T + {'Q' if conv == 'per_step' else 'dt Q'} "
+           f"({conv} convention)")  # fmt: skip
     expect(_psd(Pp), "6.5-6.6", "the predicted covariance is not symmetric PSD")
     expect(np.allclose(np.asarray(out["x"], float), xt, atol=1e-12), "6.5-6.6",
            "the predicted state is not the transition of x(k-1|k-1)")  # fmt: skip
@@ -164,7 +166,8 @@ def test_update_textbook(impl, seed, idx):
     gx, gP = np.asarray(got["x"], float), np.asarray(got["P"], float)
     expect(np.allclose(_wrap(gx[3:6] - xn[3:6]), 0, atol=1e-9)
            and np.allclose(np.delete(gx, [3, 4, 5]), np.delete(xn, [3, 4, 5]), atol=1e-9),
-           "6.7-6.9", f"x(k|k) differs from x + L nu (L = P H^T S^-1, nu = {nu.tolist()})")  # fmt: skip
+           "6.7-6.9",
+           f"x(k|k) differs from x + L nu (L = P H^T S^-1, nu = {nu.tolist()})")  # fmt: skip
     expect(np.allclose(gP, Pn, atol=1e-9), "6.7-6.9",
            "P(k|k) differs from the Joseph form (I - L H) P (I - L H)^T + L R L^T")  # fmt: skip
 
@@ -208,7 +211,7 @@ def test_step_uses_prediction(impl, seed, dt, conv):
                                      "z": z, "R": R, "indices": idx, "gate": None})  # fmt: skip
     pred = call_ok(impl, "ekf_predict", {"x": x, "P": P, "dt": dt, "Q": Q, "q_convention": conv})
     xp, Pp = np.asarray(pred["x"], float), np.asarray(pred["P"], float)
-    xn, Pn, nu = _textbook(xp, Pp, z, R, idx)
+    xn, _, nu = _textbook(xp, Pp, z, R, idx)
     expect(np.allclose(np.asarray(got["innovation"], float), nu, atol=1e-9), "6.5-6.9",
            f"innovation {got['innovation']} is not z - H x(k|k-1) = {nu.tolist()}")  # fmt: skip
     expect(np.allclose(np.asarray(got["x"], float), xn, atol=1e-8), "6.5-6.9",

@@ -41,7 +41,7 @@ def test_matches_scipy(impl, seed):
     out = call_ok(impl, "imu_measurement", {
         "rpy": rpy, "acceleration_world": acc, "angular_velocity": omega,
         "accelerometer_bias": b_a, "gyroscope_bias": b_w, "gravity": 9.80665})  # fmt: skip
-    want = Rotation.from_euler("xyz", rpy).inv().apply(acc + [0.0, 0.0, 9.80665]) + b_a
+    want = Rotation.from_euler("xyz", rpy).inv().apply(acc + np.array([0.0, 0.0, 9.80665])) + b_a
     expect(np.allclose(np.asarray(out["accelerometer"], float), want, atol=1e-9), "7.2-7.3",
            "accelerometer is not R^T (p_ddot + g e3) + b_a")  # fmt: skip
     expect(np.allclose(np.asarray(out["gyroscope"], float), omega + b_w, atol=1e-12), "7.2-7.3",

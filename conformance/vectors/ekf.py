@@ -376,7 +376,7 @@ def _predict(v: VectorFile, rng: np.random.Generator) -> None:
     neg[5, 5] = -0.1
     base = {"x": _state(), "P": np.eye(15), "dt": 0.1, "Q": Q_RL, "q_convention": "rate"}
     invalid = "invalid_argument"
-    for comment, change, flag, kind, arg in [
+    bad: list[tuple[str, dict[str, Any], str, str, str]] = [
         ("negative dt", {"dt": -0.1}, "negative", invalid, "dt"),
         ("NaN dt", {"dt": math.nan}, "non_finite", invalid, "dt"),
         ("asymmetric P", {"P": asym}, "not_psd", invalid, "P"),
@@ -389,7 +389,8 @@ def _predict(v: VectorFile, rng: np.random.Generator) -> None:
          "q_convention"),
         ("pitch exactly -pi/2", {"x": _state(rpy=(0, -math.pi / 2, 0))}, "gimbal_lock",
          "degenerate_geometry", "x"),
-    ]:  # fmt: skip
+    ]  # fmt: skip
+    for comment, change, flag, kind, arg in bad:
         g.add(comment, {**base, **change}, flags=[flag], error={"kind": kind, "argument": arg})
 
 
@@ -469,8 +470,10 @@ def _update(v: VectorFile, rng: np.random.Generator) -> None:
         rtol=1e-9,
     )
     for comment, args, flags in _update_cases(rng):
-        a = {k: (np.asarray(val, dtype=float) if k not in ("indices", "gate") else val)
-             for k, val in args.items()}  # fmt: skip
+        a: dict[str, Any] = {
+            k: (np.asarray(val, dtype=float) if k not in ("indices", "gate") else val)
+            for k, val in args.items()
+        }
         res = ekf.update(a["x"], a["P"], a["z"], a["R"], a["indices"], gate=a["gate"])
         want = _oracle_update(a["x"], a["P"], a["z"], a["R"], a["indices"], a["gate"])
         _check_update(res, want, max(1.0, float(np.max(np.abs(a["P"])))), comment)
@@ -503,7 +506,7 @@ def _update(v: VectorFile, rng: np.random.Generator) -> None:
     neg = np.eye(15)
     neg[2, 2] = -1.0
     invalid = "invalid_argument"
-    for comment, change, flag, kind, arg in [
+    bad: list[tuple[str, dict[str, Any], str, str, str]] = [
         ("NaN in z (rejected, not dropped)", {"z": [1.0, math.nan, 3.0]}, "non_finite",
          invalid, "z"),
         ("index 15, outside the state", {"indices": [0, 1, 15]}, "bad_index", invalid,
@@ -519,7 +522,8 @@ def _update(v: VectorFile, rng: np.random.Generator) -> None:
         ("zero prior variance and zero R on x: S singular",
          {"P": P_zero, "z": [1.0], "R": [[0.0]], "indices": [0]}, "singular_innovation",
          "degenerate_geometry", "R"),
-    ]:  # fmt: skip
+    ]  # fmt: skip
+    for comment, change, flag, kind, arg in bad:
         g.add(comment, {**base, **change}, flags=[flag], error={"kind": kind, "argument": arg})
 
 
@@ -540,7 +544,7 @@ def _step(v: VectorFile, rng: np.random.Generator) -> None:
     P0 = _random_cov(rng, 15, 0.05)
     R_wifi = np.diag([var["outdoor_xy"], var["outdoor_xy"], 1.0])
     R_pose = np.diag([var["indoor_xy"], var["indoor_xy"], 1e-4, 1e-4, 1e-4, var["indoor_yaw"]])
-    cases = [
+    cases: list[tuple[str, dict[str, Any], list[str]]] = [
         ("outdoor moving (eq 8.4) at 5 m/s: Wi-Fi fix after 0.4 s",
          {"x": x_out, "P": P0, "dt": 0.4, "Q": Q_RL, "q_convention": "rate",
           "z": [-36.9, -77.8, 0.35], "R": R_wifi, "indices": [0, 1, 2], "gate": None},
@@ -565,8 +569,11 @@ def _step(v: VectorFile, rng: np.random.Generator) -> None:
          ["gate", "thesis_outdoor"]),
     ]  # fmt: skip
     for comment, args, flags in cases:
-        a = {k: (np.asarray(val, dtype=float) if k not in ("indices", "gate", "q_convention")
-                 else val) for k, val in args.items()}  # fmt: skip
+        a: dict[str, Any] = {
+            k: (np.asarray(val, dtype=float) if k not in ("indices", "gate", "q_convention")
+                else val)
+            for k, val in args.items()
+        }  # fmt: skip
         dt = float(a["dt"])
         xp, Pp = ekf.predict(a["x"], a["P"], dt, a["Q"], q_convention=a["q_convention"])
         res = ekf.update(xp, Pp, a["z"], a["R"], a["indices"], gate=a["gate"])

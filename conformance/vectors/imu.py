@@ -8,6 +8,7 @@ hand-worked attitudes (level: +g on z, REP-145; rolled 90 deg: +g on y).
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -33,7 +34,7 @@ RNG_SEED = 732  # eqs 7.2-7.3
 
 
 def _oracle(rpy, acc, omega, b_a, b_w, g):
-    f = Rotation.from_euler("xyz", rpy).inv().apply(np.asarray(acc) + [0.0, 0.0, g])
+    f = Rotation.from_euler("xyz", rpy).inv().apply(np.asarray(acc) + np.array([0.0, 0.0, g]))
     return f + np.asarray(b_a), np.asarray(omega) + np.asarray(b_w)
 
 
@@ -98,7 +99,7 @@ def generate() -> VectorFile:
               result={"accelerometer": out.accelerometer, "gyroscope": out.gyroscope})  # fmt: skip
     base = {"rpy": zero, "acceleration_world": zero, "angular_velocity": zero,
             "accelerometer_bias": zero, "gyroscope_bias": zero, "gravity": 9.8}  # fmt: skip
-    for comment, change, flag, arg in [
+    bad: list[tuple[str, dict[str, Any], str, str]] = [
         ("two angles", {"rpy": [0.0, 0.0]}, "invalid_shape", "rpy"),
         ("NaN acceleration", {"acceleration_world": [math.nan, 0.0, 0.0]}, "non_finite",
          "acceleration_world"),
@@ -110,7 +111,8 @@ def generate() -> VectorFile:
          "gyroscope_bias"),
         ("negative gravity", {"gravity": -9.8}, "negative", "gravity"),
         ("zero gravity", {"gravity": 0.0}, "negative", "gravity"),
-    ]:  # fmt: skip
+    ]  # fmt: skip
+    for comment, change, flag, arg in bad:
         g.add(comment, {**base, **change}, flags=[flag],
               error={"kind": "invalid_argument", "argument": arg})  # fmt: skip
     return v
