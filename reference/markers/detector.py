@@ -57,6 +57,7 @@ __all__ = [
     "decode_candidate",
     "decode_quads",
     "detect_markers",
+    "estimate_noise",
     "find_quads",
     "order_corners",
     "refine_corners",
@@ -124,6 +125,10 @@ class DetectorParams:
         Grey levels a pixel must lie below the local mean to count as dark (7,
         ``cv2.aruco``'s ``adaptiveThreshConstant``); 4 times the thesis's
         pixel noise (0.007 x 255 = 1.8 grey levels).
+    noise_offset_factor:
+        The adaptive offset is at least this many times the image noise
+        estimated by :func:`estimate_noise` (0 disables); 3 sigma leaves a
+        flat noisy area about 0.1 % dark pixels.
     min_side_px:
         Shortest accepted quad side. 9 cells need about 1.5 px each to be
         sampled at all.
@@ -170,6 +175,7 @@ class DetectorParams:
     threshold: Literal["adaptive", "otsu", "both"] = "adaptive"
     adaptive_block: int = 23
     adaptive_offset: float = 7.0
+    noise_offset_factor: float = 3.0
     min_side_px: float = 12.0
     approx_rate: float = 0.03
     min_contrast: float = 8.0
@@ -228,6 +234,28 @@ def to_gray(image: ArrayLike, name: str = "image") -> NDArray[np.uint8]:
 # --------------------------------------------------------------------------- stage 2
 
 
+def estimate_noise(gray: NDArray[np.uint8], *, band_step: int = 24) -> float:
+    """Standard deviation of additive white noise, grey levels (Immerkaer 1996).
+
+    ``sigma = sqrt(pi / 2) / 6 * mean |I * N|`` with the Laplacian difference
+    ``N = [[1, -2, 1], [-2, 4, -2], [1, -2, 1]]``, which cancels locally
+    linear image content; evaluated on three-row bands every ``band_step``
+    rows (a fraction of the cost of the whole frame). Used to raise the
+    adaptive threshold's offset above the noise.
+    """
+    h, w = gray.shape
+    if h < 3 or w < 3:
+        return 0.0
+    starts = np.arange(0, h - 2, band_step)
+    rows = (starts[:, None] + np.arange(3)[None, :]).reshape(-1)
+    bands = gray[rows].astype(np.int32).reshape(starts.size, 3, w)
+    r0, r1, r2 = bands[:, 0], bands[:, 1], bands[:, 2]
+    lap = (r0[:, :-2] - 2 * r0[:, 1:-1] + r0[:, 2:]
+           - 2 * (r1[:, :-2] - 2 * r1[:, 1:-1] + r1[:, 2:])
+           + r2[:, :-2] - 2 * r2[:, 1:-1] + r2[:, 2:])
+    return float(np.sqrt(np.pi / 2.0) / 6.0 * np.mean(np.abs(lap)))
+
+
 def binarize(
     gray: NDArray[np.uint8],
     method: Literal["adaptive", "otsu"] = "adaptive",
@@ -268,6 +296,7 @@ def _signed_area(quad: NDArray[np.float64]) -> NDArray[np.float64]:
 
 
 _NEXT = np.array([1, 2, 3, 0])
+_PREV = np.array([3, 0, 1, 2])
 
 
 def find_quads(
@@ -291,11 +320,10 @@ def find_quads(
     contours, _ = cv2.findContours(binary, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
     min_len = 4.0 * min_side_px
     found: list[NDArray[np.generic]] = []
-    for cnt in contours:
-        n_pts = len(cnt)
-        if n_pts < min_len:
-            continue
-        approx = cv2.approxPolyDP(cnt, approx_rate * n_pts, True)
+    lengths = np.fromiter(map(len, contours), dtype=np.int64, count=len(contours))
+    for i in np.nonzero(lengths >= min_len)[0].tolist():
+        cnt = contours[i]
+        approx = cv2.approxPolyDP(cnt, approx_rate * float(lengths[i]), True)
         if len(approx) == 4 and cv2.isContourConvex(approx):
             found.append(approx)
     if not found:
@@ -595,8 +623,8 @@ def _line_intersections(normals: NDArray[np.float64], offsets: NDArray[np.float6
     ``normals`` (K, 4, 2), ``offsets`` (K, 4) -> corners (K, 4, 2) and a (K,)
     mask of quads whose adjacent sides are not parallel.
     """
-    n_prev = np.roll(normals, 1, axis=1)
-    c_prev = np.roll(offsets, 1, axis=1)
+    n_prev = normals[:, _PREV]
+    c_prev = offsets[:, _PREV]
     a11, a12 = n_prev[..., 0], n_prev[..., 1]
     a21, a22 = normals[..., 0], normals[..., 1]
     det = a11 * a22 - a12 * a21
@@ -648,10 +676,11 @@ def _refine_edges(
     """Batched :func:`refine_corners_edges` -> ``(corners, ok)``; failed quads keep their
     input corners and ``ok`` False.
 
-    Coarse to fine: when half a cell exceeds 3 px, a first pass searches the
-    edge over half a cell each way (the contour of a large marker may be the
-    inner boundary of the dark band an adaptive threshold leaves along its
-    edges, many pixels inside), then ``iterations`` passes over at most 3 px.
+    Coarse to fine: when half a cell exceeds 3 px, the first of the
+    ``iterations`` passes searches the edge over half a cell each way (the
+    contour of a large marker may be the inner boundary of the dark band an
+    adaptive threshold leaves along its edges, many pixels inside), the
+    others over at most 3 px.
     """
     k_quads = quads.shape[0]
     if k_quads == 0:
@@ -663,11 +692,12 @@ def _refine_edges(
     unit = np.linspace(-1.0, 1.0, n_steps)
     k_end = 3
     fine = np.clip(0.5 * cell, 1.0, 3.0)
-    schedule = [np.maximum(0.5 * cell, 1.0)] if np.any(0.5 * cell > 3.0) else []
-    schedule += [fine] * iterations
+    coarse = np.any(0.5 * cell > 3.0)
+    schedule = [np.maximum(0.5 * cell, 1.0)] if coarse else []
+    schedule += [fine] * max(1, iterations - int(coarse))
     for reach in schedule:
         p0 = c
-        p1 = np.roll(c, -1, axis=1)
+        p1 = c[:, _NEXT]
         vec = p1 - p0  # (K, 4, 2)
         length = np.linalg.norm(vec, axis=2)
         length = np.where(length > 1e-9, length, 1.0)
@@ -813,9 +843,15 @@ def detect_markers(
         p = DetectorParams(**{**p.__dict__, "expected_ids": ids})
     methods: tuple[Literal["adaptive", "otsu"], ...]
     methods = ("adaptive", "otsu") if p.threshold == "both" else (p.threshold,)
+    offset = p.adaptive_offset
+    if p.noise_offset_factor > 0 and "adaptive" in methods:
+        # Keep the local threshold above the noise: with the offset under
+        # about 3 sigma every noisy flat area breaks into thousands of
+        # specks, and contour tracing of them dominates the frame time.
+        offset = max(offset, p.noise_offset_factor * estimate_noise(gray))
     cands: list[Candidate] = []
     for method in methods:
-        binary = binarize(gray, method, block=p.adaptive_block, offset=p.adaptive_offset)
+        binary = binarize(gray, method, block=p.adaptive_block, offset=offset)
         quads = find_quads(binary, min_side_px=p.min_side_px, approx_rate=p.approx_rate)
         cands.extend(decode_quads(gray, quads, dct, p))
     n_content = dct.content_size**2
@@ -823,7 +859,7 @@ def detect_markers(
     if not kept:
         return []
     corners = np.stack([order_corners(c.quad, c.orientation) for c in kept])
-    side = np.linalg.norm(corners - np.roll(corners, -1, axis=1), axis=2).mean(axis=1)
+    side = np.linalg.norm(corners - corners[:, _NEXT], axis=2).mean(axis=1)
     cell_px = side / dct.grid_size
     if p.refine == "edges":
         corners, refined_ok = _refine_edges(gray, corners, cell_px, 2)
