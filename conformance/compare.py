@@ -50,7 +50,7 @@ def _numeric(path: str, expected: Any, actual: Any, tol: Tolerance) -> list[str]
     both_nan = np.isnan(e) & np.isnan(a)
     diff = np.where(both_nan, 0.0, np.abs(a - e))
     bound = tol.atol + tol.rtol * np.abs(e)
-    bad = ~(diff <= bound)  # NaN in only one of them counts as bad
+    bad = ~both_nan & ~(diff <= bound)  # NaN in only one of them counts as bad
     if not np.any(bad):
         return []
     worst = np.unravel_index(
@@ -91,6 +91,13 @@ def _rpy(path: str, expected: Any, actual: Any, tol: Tolerance) -> list[str]:
 _KINDS = {"quaternion": _quaternion, "rpy": _rpy}
 
 
+def _all_numbers(value: Any) -> bool:
+    """True for a number or a (nested) list holding only numbers (not booleans)."""
+    if isinstance(value, list):
+        return all(_all_numbers(v) for v in value)
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
 def compare(
     expected: Any,
     actual: Any,
@@ -122,6 +129,14 @@ def compare(
     if expected is None or isinstance(expected, bool | str):
         ok = actual == expected and type(actual) is type(expected)
         return [] if ok else [f"{path}: expected {expected!r}, got {str(actual)[:80]}"]
+    if isinstance(expected, list) and not _all_numbers(expected):
+        # A list of strings, objects or mixed values: element by element.
+        if not isinstance(actual, list) or len(actual) != len(expected):
+            return [f"{path}: expected a list of {len(expected)}, got {str(actual)[:80]}"]
+        problems = []
+        for i, (e, a) in enumerate(zip(expected, actual, strict=True)):
+            problems += compare(e, a, tolerance, None, f"{path}[{i}]")
+        return problems
     if isinstance(expected, int) and not isinstance(expected, bool):
         if isinstance(actual, bool) or not isinstance(actual, int | float) or actual != expected:
             return [f"{path}: expected {expected!r}, got {str(actual)[:80]}"]

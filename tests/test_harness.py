@@ -300,3 +300,13 @@ def test_report_identifies_the_implementation(pytester: pytest.Pytester) -> None
     assert report["environment"]["hypothesis_profile"] == "ci"
     assert report["verdict"] == "conformant"
     assert report["totals"]["passed"] == len(report["cases"])
+
+
+def test_compare_nan_and_lists_of_strings() -> None:
+    tol = Tolerance()
+    assert compare({"p": [[1.0, math.nan]]}, {"p": [[1.0, math.nan]]}, tol) == []
+    assert compare({"p": [[1.0, math.nan]]}, {"p": [[1.0, 2.0]]}, tol)
+    assert compare({"p": [[1.0, 3.0]]}, {"p": [[1.0, math.nan]]}, tol)
+    assert compare({"s": ["ok", "degenerate"]}, {"s": ["ok", "degenerate"]}, tol) == []
+    assert compare({"s": ["ok", "degenerate"]}, {"s": ["ok", "ok"]}, tol)
+    assert compare({"s": ["ok"]}, {"s": ["ok", "ok"]}, tol)

@@ -190,7 +190,7 @@ def load_cases(directory: Path = VECTOR_DIR) -> Iterator[Case]:
                     flags=tuple(case["flags"]),
                     args={**shared, **case["args"]},
                     tolerance=Tolerance.from_json(group["tolerance"]),
-                    result=case.get("result"),
+                    result=codec.decode(case.get("result")),
                     error=case.get("error"),
                     source=path.name,
                 )
