@@ -587,10 +587,14 @@ def predict(
         F = transition_jacobian(x, dt, validate=False)
         x_pred = transition(x, dt, validate=False)
     Q_k = Q if q_convention == "per_step" else dt * Q
-    FP = F @ P
-    FPFt = FP @ np.swapaxes(F, -1, -2)
-    # (FPF^T + (FPF^T)^T) / 2 + Q_k, reusing FP's memory (large batches are memory-bound).
-    P_pred = np.add(FPFt, np.swapaxes(FPFt, -1, -2), out=FP if FP.shape == FPFt.shape else None)
+    if F.ndim == 2:
+        FPFt = F @ P @ F.T
+    else:
+        # For stacks of small matrices einsum's contraction path beats matmul's loop.
+        FPFt = np.einsum("...ij,...jk,...lk->...il", F, P, F, optimize=True)
+    # (FPF^T + (FPF^T)^T) / 2 + Q_k, reusing F's memory (large batches are memory-bound).
+    out = F if F.shape == FPFt.shape else None
+    P_pred = np.add(FPFt, np.swapaxes(FPFt, -1, -2), out=out)
     P_pred *= 0.5
     P_pred += Q_k
     return x_pred, P_pred
@@ -793,12 +797,12 @@ def update(
         P = np.broadcast_to(P, (*batch, STATE_SIZE, STATE_SIZE))
     ix = np.asarray(idx)
 
-    innovation = z - x[..., ix]
+    innovation = z - x.take(ix, axis=-1)
     angle_cols = [j for j, i in enumerate(idx) if i in ANGLE_INDICES]
     if angle_cols:
         innovation[..., angle_cols] = wrap_angle(innovation[..., angle_cols])
-    HP = P[..., ix, :]  # H P: rows ix of P, (..., m, 15)
-    S = HP[..., ix] + R  # H P H^T + R (a selection of symmetric P is exactly symmetric)
+    HP = P.take(ix, axis=-2)  # H P: rows ix of P, (..., m, 15)
+    S = HP.take(ix, axis=-1) + R  # H P H^T + R (a selection of symmetric P is symmetric)
     S_inv = _spd_inverse(S)
     Lt = S_inv @ HP  # L^T = S^-1 H P, since S and P are symmetric
     S_inv_nu = (S_inv @ innovation[..., None])[..., 0]
@@ -812,7 +816,7 @@ def update(
     # In-place steps keep a large batch to three full-size temporaries.
     AP = L @ HP
     np.subtract(P, AP, out=AP)
-    APAt = AP[..., :, ix] @ Lt
+    APAt = AP.take(ix, axis=-1) @ Lt
     np.subtract(AP, APAt, out=AP)
     AP += (L @ R) @ Lt  # + L R L^T
     P_new = np.add(AP, np.swapaxes(AP, -1, -2), out=APAt)
@@ -1110,6 +1114,19 @@ class Filter:
     def run(self, measurements: Iterable[Measurement]) -> list[EstimateRecord]:
         """Process a stream of measurements in order; return the records it added."""
         return [self.process(m) for m in measurements]
+
+    def history_arrays(
+        self, *, settled_only: bool = False
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """The history as arrays: times (K,), states (K, 15), covariances (K, 15, 15)."""
+        records = self.settled_history() if settled_only else self.history
+        if not records:
+            return np.zeros(0), np.zeros((0, STATE_SIZE)), np.zeros((0, STATE_SIZE, STATE_SIZE))
+        return (
+            np.array([r.time for r in records]),
+            np.stack([r.x for r in records]),
+            np.stack([r.P for r in records]),
+        )
 
     def settled_history(self) -> list[EstimateRecord]:
         """The records after the settling time (what the thesis's statistics use)."""

@@ -567,6 +567,10 @@ def test_filter_settling_time_flags_history():
     settled = f.settled_history()
     assert settled and all(r.time - f.history[0].time >= 2.5 for r in settled)
     assert len(settled) < len(f.history)
+    t, X, P = f.history_arrays(settled_only=True)
+    assert t.shape == (len(settled),) and X.shape == (len(settled), 15)
+    assert P.shape == (len(settled), 15, 15) and t[0] >= 2.5
+    np.testing.assert_array_equal(X[-1], f.x)
 
 
 def test_filter_bad_arguments():
