@@ -2,8 +2,9 @@
 
 Options that change the answer (reference beacon, solver, known height, noise
 model) are required protocol arguments; ``usable`` and ``known_height`` may be
-null (all beacons; a 3D solve). Batch statuses are the lower-case names of
-:class:`reference.trilateration.Status`.
+null (all beacons; a 3D solve). Batch statuses are the integer codes of
+:class:`reference.trilateration.Status`, and batch positions are those of the
+epochs whose status is OK (0), in epoch order, so that no NaN goes on the wire.
 """
 
 from __future__ import annotations
@@ -81,9 +82,9 @@ def trilaterate_lls_batch(
         b, r, mask, reference=_reference(reference), known_height=known_height
     )
     return {
-        "positions": res.positions,
-        "status": [name.lower() for name in res.status_names()],
+        "status": res.status.astype(int),
         "rank": res.rank,
+        "positions": res.positions[res.ok],
     }
 
 

@@ -11,6 +11,7 @@ The thesis radio (Table 7.5) comes from ``fixtures.thesis.radio_spec()``.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -50,6 +51,10 @@ NS3_FRIIS = [
     (2000.0, 1.24566e-12),
 ]
 NS3_LOGDIST = [(10.0, 4.98265e-9), (20.0, 6.22831e-10), (40.0, 7.78539e-11), (80.0, 9.73173e-12)]
+
+
+def _merge(base: dict[str, Any], extra: Any) -> dict[str, Any]:
+    return {**base, **extra}
 
 
 def _check(got: np.ndarray, want: np.ndarray, rtol: float, what: str) -> None:
@@ -233,7 +238,7 @@ def _friis(v: VectorFile) -> None:
         base = {"distance": [10.0], "frequency": 2442e6, "gain_tx": 1.0, "gain_rx": 1.0}
         g2.add(
             comment,
-            {**base, **args},
+            _merge(base, args),
             flags=[flag],
             error={"kind": "invalid_argument", "argument": name},
         )
@@ -326,7 +331,7 @@ def _rssi(v: VectorFile, rng: np.random.Generator) -> None:
         base = {"distance": [5.0, 30.0], **radio, "exponent": 3.0, "shadowing_db": [0.0, 0.0]}
         g.add(
             comment,
-            {**base, **args},
+            _merge(base, args),
             flags=[flag],
             error={"kind": "invalid_argument", "argument": name},
         )
@@ -340,7 +345,7 @@ def _rssi(v: VectorFile, rng: np.random.Generator) -> None:
     )
     p0 = spec.reference_power_dbm
     for a in (2.0, 3.5, 6.0):
-        readings = [p0 - 0.5, 0.0, -40.0, -85.0] + list(rng.uniform(-90.0, -20.0, 3))
+        readings = [p0 - 0.5, 0.0, -40.0, -85.0, *rng.uniform(-90.0, -20.0, 3).tolist()]
         got = rssi.distance_from_rssi(np.array(readings), spec, a)
         want = np.array([_listing_b2_distance(r, a, pt, gt, gr, f) for r in readings])
         _check(got, want, 1e-12, "Listing B.2 distance")
@@ -367,7 +372,7 @@ def _rssi(v: VectorFile, rng: np.random.Generator) -> None:
     ]:
         g.add(
             comment,
-            {**base, **args},
+            _merge(base, args),
             flags=[flag],
             error={"kind": "invalid_argument", "argument": name},
         )

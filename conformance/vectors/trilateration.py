@@ -14,6 +14,7 @@ vehicle of eq 8.3.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import scipy.linalg
@@ -52,6 +53,10 @@ FLAGS = {
 RNG_SEED = 52  # section 5.2
 VEHICLE = np.array([-37.0, -80.0, 0.35])  # eq 8.3
 AXES = np.array([[0.0, 0, 0], [10, 0, 0], [0, 10, 0], [0, 0, 10]])
+
+
+def _merge(base: dict[str, Any], extra: Any) -> dict[str, Any]:
+    return {**base, **extra}
 
 
 def _layouts() -> dict[str, np.ndarray]:
@@ -174,7 +179,7 @@ def _linearize(v: VectorFile, layouts: dict[str, np.ndarray]) -> None:
         base = {"beacons": axes, "ranges": _ranges(axes, p), "reference": 0, "known_height": None}
         g.add(
             comment,
-            {**base, **args},
+            _merge(base, args),
             flags=[flag],
             error={"kind": "invalid_argument", "argument": name},
         )
@@ -193,7 +198,7 @@ def _lls(v: VectorFile, layouts: dict[str, np.ndarray], rng: np.random.Generator
         x = VEHICLE if name != "moving" else np.array([-36.0, -70.0, 0.35])
         r = _ranges(b, x)
         for ref in ("first", "nearest", "mean"):
-            res = tri.trilaterate_lls(b, r, reference=ref, known_height=x[2])  # type: ignore[arg-type]
+            res = tri.trilaterate_lls(b, r, reference=ref, known_height=x[2])
             _close(res.position, x, 1e-8, f"{name} exact")
             j = res.reference
             A = (b - (b[j] if j is not None else b.mean(axis=0)))[:, :2]
@@ -215,7 +220,7 @@ def _lls(v: VectorFile, layouts: dict[str, np.ndarray], rng: np.random.Generator
         x = rng.uniform(-30.0, 30.0, 3)
         r = _ranges(b, x)
         for solver in ("normal", "pinv"):
-            res = tri.trilaterate_lls(b, r, solver=solver)  # type: ignore[arg-type]
+            res = tri.trilaterate_lls(b, r, solver=solver)
             _close(res.position, x, 1e-7, "3D exact")
             if res.rank != np.linalg.matrix_rank(_rows_eq_5_11(b, r, 0)[0]):
                 raise AssertionError("rank")
@@ -236,8 +241,9 @@ def _lls(v: VectorFile, layouts: dict[str, np.ndarray], rng: np.random.Generator
     for name in ("stationary_8", "stationary_14"):
         b = layouts[name]
         r = _ranges(b, VEHICLE) * np.exp(rng.normal(0.0, 0.3, len(b)))
-        for ref in ("first", 3):
-            res = tri.trilaterate_lls(b, r, reference=ref, known_height=VEHICLE[2])  # type: ignore[arg-type]
+        refs: tuple[Any, ...] = ("first", 3)
+        for ref in refs:
+            res = tri.trilaterate_lls(b, r, reference=ref, known_height=VEHICLE[2])
             j = 0 if ref == "first" else 3
             A, rhs = _rows_eq_5_11(b, r, j)
             rhs = rhs - A[:, 2] * (VEHICLE[2] - b[j, 2])
@@ -329,7 +335,7 @@ def _lls(v: VectorFile, layouts: dict[str, np.ndarray], rng: np.random.Generator
         )
     b8 = layouts["stationary_8"]
     r8 = _ranges(b8, VEHICLE)
-    for comment, args, flag, name in [
+    bad: list[tuple[str, dict[str, Any], str, str]] = [
         ("7 ranges for 8 beacons", {"ranges": r8[:7]}, "invalid_shape", "ranges"),
         ("beacons (8, 2)", {"beacons": b8[:, :2]}, "invalid_shape", "beacons"),
         ("NaN range", {"ranges": np.where(np.arange(8) == 3, np.nan, r8)}, "non_finite", "ranges"),
@@ -350,14 +356,21 @@ def _lls(v: VectorFile, layouts: dict[str, np.ndarray], rng: np.random.Generator
         ),
         ("solver 'qr'", {"solver": "qr"}, "unknown_option", "solver"),
         ("NaN known height", {"known_height": math.nan}, "non_finite", "known_height"),
-    ]:
+    ]
+    for comment, args, flag, name in bad:
         base = _lls_args(b8, r8, known_height=0.35)
         g.add(
             comment,
-            {**base, **args},
+            _merge(base, args),
             flags=[flag],
             error={"kind": "invalid_argument", "argument": name},
         )
+
+
+def _batch_result(res: tri.BatchResult) -> dict:
+    """Wire form: status codes per epoch, positions of the ok epochs only (no NaN)."""
+    return {"status": res.status.astype(int), "rank": res.rank,
+            "positions": res.positions[res.ok]}
 
 
 def _batch(v: VectorFile, layouts: dict[str, np.ndarray], rng: np.random.Generator) -> None:
@@ -368,7 +381,6 @@ def _batch(v: VectorFile, layouts: dict[str, np.ndarray], rng: np.random.Generat
         atol=1e-6,
         rtol=1e-6,
     )
-    names = {s.value: s.name.lower() for s in tri.Status}
     b = layouts["stationary_14"]
     epochs = 12
     x = np.column_stack(
@@ -381,7 +393,7 @@ def _batch(v: VectorFile, layouts: dict[str, np.ndarray], rng: np.random.Generat
     usable[7, :] = False
     usable[7, [0, 6, 10]] = True  # (-45,-90), (-37,-70), (-37,-110): not collinear
     for ref in ("first", "mean", 0):
-        res = tri.trilaterate_lls_batch(b, r, usable, reference=ref, known_height=0.35)  # type: ignore[arg-type]
+        res = tri.trilaterate_lls_batch(b, r, usable, reference=ref, known_height=0.35)
         ok = res.status == tri.Status.OK
         _close(res.positions[ok], x[ok], 1e-7, "batch exact")
         for e in range(epochs):
@@ -390,7 +402,7 @@ def _batch(v: VectorFile, layouts: dict[str, np.ndarray], rng: np.random.Generat
                     b,
                     r[e],
                     usable=usable[e],
-                    reference=ref,  # type: ignore[arg-type]
+                    reference=ref,
                     known_height=0.35,
                 )
                 _close(res.positions[e], one.position, 1e-9, "batch vs single")
@@ -404,39 +416,27 @@ def _batch(v: VectorFile, layouts: dict[str, np.ndarray], rng: np.random.Generat
             {"beacons": b, "ranges": r, "usable": usable, "reference": ref, "known_height": 0.35},
             flags=["thesis_layout", "noise_free", "cutoff_mask", "mixed_status", "known_height"]
             + (["reference_choice"] if ref != "first" else []),
-            result={
-                "positions": res.positions,
-                "status": [names[int(s)] for s in res.status],
-                "rank": res.rank,
-            },
+            result=_batch_result(res),
         )
     b4 = layouts["moving"]
     r4 = np.tile(_ranges(b4, VEHICLE), (3, 1))
     u4 = np.ones((3, 14), dtype=bool)
     u4[1] = [i in (0, 1, 7) for i in range(14)]
     res = tri.trilaterate_lls_batch(b4, r4, u4, reference="first", known_height=None)
-    if [names[int(s)] for s in res.status] != ["coplanar", "too_few_beacons", "coplanar"]:
+    if res.status_names() != ["COPLANAR", "TOO_FEW_BEACONS", "COPLANAR"]:
         raise AssertionError(res.status_names())
     g.add(
         "Table A.4 in 3D: coplanar, too few, coplanar",
         {"beacons": b4, "ranges": r4, "usable": u4, "reference": "first", "known_height": None},
         flags=["thesis_layout", "coplanar", "too_few", "mixed_status"],
-        result={
-            "positions": res.positions,
-            "status": [names[int(s)] for s in res.status],
-            "rank": res.rank,
-        },
+        result=_batch_result(res),
     )
     res = tri.trilaterate_lls_batch(b4, r4, u4, reference="first", known_height=0.35)
     g.add(
         "Table A.4 with a known height: ok, duplicate_beacons, ok",
         {"beacons": b4, "ranges": r4, "usable": u4, "reference": "first", "known_height": 0.35},
         flags=["thesis_layout", "duplicate", "mixed_status", "known_height"],
-        result={
-            "positions": res.positions,
-            "status": [names[int(s)] for s in res.status],
-            "rank": res.rank,
-        },
+        result=_batch_result(res),
     )
     g.add(
         "usable of shape (2, 14) for 3 epochs",
@@ -480,7 +480,7 @@ def _ml(v: VectorFile, layouts: dict[str, np.ndarray], rng: np.random.Generator)
         "fix and from the truth, agreeing",
         atol=1e-5,
     )
-    cases = []
+    cases: list[tuple[str, np.ndarray, np.ndarray, float | None, list[str]]] = []
     for name in ("stationary_8", "stationary_14"):
         b = layouts[name]
         r = _ranges(b, VEHICLE) * np.exp(rng.normal(0.0, 0.1, len(b)))
@@ -493,7 +493,7 @@ def _ml(v: VectorFile, layouts: dict[str, np.ndarray], rng: np.random.Generator)
     cases.append(("random 3D layout, 5% noise", b3, r3, None, ["random"]))
     for comment, b, r, h, flags in cases:
         for noise in ("log_normal", "gaussian"):
-            res = tri.trilaterate_ml(b, r, known_height=h, noise=noise)  # type: ignore[arg-type]
+            res = tri.trilaterate_ml(b, r, known_height=h, noise=noise)
             lls = tri.trilaterate_lls(b, r, reference="mean", known_height=h).position
             truth = VEHICLE if h is not None else np.array([3.0, -4.0, 10.0])
             for start in (lls, truth):
@@ -576,7 +576,7 @@ def _vehicle(v: VectorFile, rng: np.random.Generator) -> None:
     ]:
         g.add(
             comment,
-            {**base, **args},
+            _merge(base, args),
             flags=[flag],
             error={"kind": "invalid_argument", "argument": name},
         )
@@ -654,7 +654,7 @@ def _crlb(v: VectorFile, layouts: dict[str, np.ndarray]) -> None:
         error={"kind": "degenerate_geometry", "argument": "beacons"},
     )
     for comment, args, flag, name in [
-        ("position on a beacon", {"position": [10.0, 0.0, 0.0]}, "non_positive", "position"),
+        ("position on a beacon", {"position": [20.0, 0.0, 0.0]}, "non_positive", "position"),
         ("zero exponent", {"exponent": 0.0}, "non_positive", "exponent"),
         ("zero sigma", {"sigma_db": 0.0}, "non_positive", "sigma_db"),
         ("position of length 2", {"position": [1.0, 2.0]}, "invalid_shape", "position"),
@@ -668,7 +668,7 @@ def _crlb(v: VectorFile, layouts: dict[str, np.ndarray]) -> None:
         }
         g.add(
             comment,
-            {**base, **args},
+            _merge(base, args),
             flags=[flag],
             error={"kind": "invalid_argument", "argument": name},
         )
