@@ -59,6 +59,7 @@ from numpy.typing import ArrayLike, NDArray
 from reference.errors import (
     DegenerateGeometryError,
     InvalidArgumentError,
+    NonFiniteError,
     ShapeError,
 )
 from reference.validation import as_array, as_positive, as_rotation, as_scalar
@@ -593,11 +594,14 @@ def _batch_inputs(
     known_height: ArrayLike | None,
 ) -> tuple[FloatArray, FloatArray, NDArray[np.bool_], FloatArray | None]:
     p = _beacons(beacons)
-    r = as_array(ranges, "ranges", (None, p.shape[0]))
+    r = as_array(ranges, "ranges", (None, p.shape[0]), finite=False)
     mask = _mask(usable, r.shape)
-    # only used ranges must be valid; unused ones may be anything finite
+    # only usable ranges must be valid: a missing reading may be NaN if it is masked out
+    if not np.all(np.isfinite(r[mask])):
+        raise NonFiniteError("ranges", "a usable range is NaN or infinite")
     if np.any((r <= 0) & mask):
         raise InvalidArgumentError("ranges", "every usable range must be positive (metres)")
+    r = np.where(mask, r, 1.0)
     h = None
     if known_height is not None:
         h_arr = as_array(known_height, "known_height")
@@ -719,7 +723,7 @@ def _count_status(
         dup_upper[i, j] = 1.0
     if dup_upper.any():
         wf = w.astype(np.float64)
-        twin_of_earlier = (wf @ dup_upper > 0) & w
+        twin_of_earlier = (np.einsum("en,nm->em", wf, dup_upper) > 0) & w
         distinct = m - twin_of_earlier.sum(axis=1)
         status[distinct < dims + 1] = Status.DUPLICATE_BEACONS
     status[m < dims + 1] = Status.TOO_FEW_BEACONS
@@ -770,7 +774,8 @@ def trilaterate_lls_batch(
     beacons:
         ``(N, 3)`` beacon positions.
     ranges:
-        ``(E, N)`` ranges; only usable ones must be positive.
+        ``(E, N)`` ranges; only usable ones must be finite and positive (a
+        missing reading may be NaN when its ``usable`` entry is False).
     usable:
         ``(E, N)`` boolean mask (each epoch its own cut-off set); all if None.
     reference, known_height:

@@ -542,3 +542,19 @@ def test_bad_input_names_the_argument(
     with pytest.raises(error) as err:
         call()  # type: ignore[operator]
     assert err.value.argument == argument
+
+
+def test_batch_accepts_nan_only_where_masked_out() -> None:
+    beacons = np.asarray(LAYOUTS["stationary_8"].positions)
+    r = np.tile(ranges_to(beacons, VEHICLE), (2, 1))
+    usable = np.ones((2, 8), dtype=bool)
+    r[0, 5] = np.nan  # a missing reading, masked out
+    usable[0, 5] = False
+    res = trilaterate_lls_batch(beacons, r, usable, known_height=0.35)
+    np.testing.assert_allclose(res.positions, [VEHICLE, VEHICLE], atol=1e-9)
+    ml = trilaterate_ml_batch(beacons, r, usable, known_height=0.35)
+    np.testing.assert_allclose(ml.positions, [VEHICLE, VEHICLE], atol=1e-7)
+    usable[0, 5] = True
+    with pytest.raises(NonFiniteError) as err:
+        trilaterate_lls_batch(beacons, r, usable, known_height=0.35)
+    assert err.value.argument == "ranges"
