@@ -708,10 +708,9 @@ def _update_single(
     x_new = x + L @ innovation
     for i in (3, 4, 5):
         x_new[i] = _wrap_scalar(float(x_new[i]))
-    # Joseph form (6.8) with A = I - L H, as in the batched code.
+    # Joseph form (6.8), expanded as in the batched code: A P - (P H^T - L S) L^T.
     AP = P - L @ HP
-    AP -= AP.take(ix, axis=1) @ Lt
-    AP += L @ R @ Lt
+    AP -= (HP.T - L @ S) @ Lt
     P_new = AP + AP.T
     P_new *= 0.5
     return UpdateResult(x_new, P_new, innovation, S, np.asarray(nis), np.asarray(True))
@@ -811,15 +810,16 @@ def update(
 
     x_new = x + (L @ innovation[..., None])[..., 0]
     x_new[..., ORIENTATION] = wrap_angle(x_new[..., ORIENTATION])
-    # Joseph form with A = I - L H: A P A^T = (P - L H P) - (P - L H P) H^T L^T, where
-    # H P is rows ix of P and (.) H^T is columns ix: selections instead of dense products.
-    # In-place steps keep a large batch to three full-size temporaries.
+    # Joseph form (6.8) with A = I - L H, expanded through H being a selection:
+    #   A P A^T + L R L^T = A P - (A P H^T) L^T + L R L^T
+    #                     = A P - (P H^T - L (H P H^T) - L R) L^T = A P - W L^T,
+    # with A P = P - L (H P) and W = P H^T - L S (15 x m). Exact for any gain L (no
+    # optimal-gain simplification), with two 15 x m x 15 products instead of 15^3 ones.
     AP = L @ HP
     np.subtract(P, AP, out=AP)
-    APAt = AP.take(ix, axis=-1) @ Lt
-    np.subtract(AP, APAt, out=AP)
-    AP += (L @ R) @ Lt  # + L R L^T
-    P_new = np.add(AP, np.swapaxes(AP, -1, -2), out=APAt)
+    W = np.swapaxes(HP, -1, -2) - L @ S  # P H^T - L S
+    AP -= W @ Lt
+    P_new = np.add(AP, np.swapaxes(AP, -1, -2), out=np.empty_like(AP))
     P_new *= 0.5
 
     accepted = np.ones(batch, dtype=bool) if gate is None else nis < gate * gate
