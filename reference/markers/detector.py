@@ -676,11 +676,10 @@ def _refine_edges(
     """Batched :func:`refine_corners_edges` -> ``(corners, ok)``; failed quads keep their
     input corners and ``ok`` False.
 
-    Coarse to fine: when half a cell exceeds 3 px, the first of the
-    ``iterations`` passes searches the edge over half a cell each way (the
-    contour of a large marker may be the inner boundary of the dark band an
-    adaptive threshold leaves along its edges, many pixels inside), the
-    others over at most 3 px.
+    Coarse to fine: when half a cell exceeds 3 px, a first pass searches the
+    edge over half a cell each way (the contour of a large marker may be the
+    inner boundary of the dark band an adaptive threshold leaves along its
+    edges, many pixels inside), then ``iterations`` passes over at most 3 px.
     """
     k_quads = quads.shape[0]
     if k_quads == 0:
@@ -694,7 +693,7 @@ def _refine_edges(
     fine = np.clip(0.5 * cell, 1.0, 3.0)
     coarse = np.any(0.5 * cell > 3.0)
     schedule = [np.maximum(0.5 * cell, 1.0)] if coarse else []
-    schedule += [fine] * max(1, iterations - int(coarse))
+    schedule += [fine] * iterations
     for reach in schedule:
         p0 = c
         p1 = c[:, _NEXT]
