@@ -103,8 +103,14 @@ def _positive_array(value: ArrayLike, name: str) -> NDArray[np.float64]:
     return arr
 
 
-def _out(arr: NDArray[np.float64]) -> Any:
-    """A 0-d result as a numpy float scalar, anything else as the array."""
+def _out(arr: NDArray[np.float64], name: str) -> Any:
+    """A 0-d result as a numpy float scalar, anything else as the array.
+
+    Raises :class:`InvalidArgumentError` naming ``name`` (the input that drove
+    it there) when the result over- or underflows to a non-finite value.
+    """
+    if not np.all(np.isfinite(arr)):
+        raise InvalidArgumentError(name, "the result overflows float64 (value out of range)")
     return arr[()]
 
 
@@ -114,7 +120,7 @@ def wavelength(frequency: ArrayLike) -> Any:
     ``frequency`` in hertz, positive; any shape.
     """
     f = _positive_array(frequency, "frequency")
-    return _out(SPEED_OF_LIGHT / f)
+    return _out(SPEED_OF_LIGHT / f, "frequency")
 
 
 def watts_to_dbm(power: ArrayLike) -> Any:
@@ -124,25 +130,29 @@ def watts_to_dbm(power: ArrayLike) -> Any:
     reference adds 30 dB (Table 7.5: 100 W = 50 dBm). ``power`` must be > 0.
     """
     p = _positive_array(power, "power")
-    return _out(10.0 * np.log10(p) + 30.0)
+    return _out(10.0 * np.log10(p) + 30.0, "power")
 
 
 def dbm_to_watts(power_dbm: ArrayLike) -> Any:
     """Power in watts from dBm: ``1 mW * 10^(P_dBm / 10)`` (inverse of eq 5.3)."""
     p = as_array(power_dbm, "power_dbm")
-    return _out(1e-3 * np.power(10.0, p / 10.0))
+    with np.errstate(over="ignore"):
+        watts = 1e-3 * np.power(10.0, p / 10.0)
+    return _out(watts, "power_dbm")
 
 
 def gain_to_dbi(gain: ArrayLike) -> Any:
     """Antenna gain in dBi from a linear gain: ``10 log10 G`` (eq 5.3). ``gain`` > 0."""
     g = _positive_array(gain, "gain")
-    return _out(10.0 * np.log10(g))
+    return _out(10.0 * np.log10(g), "gain")
 
 
 def dbi_to_gain(gain_dbi: ArrayLike) -> Any:
     """Linear antenna gain from dBi: ``10^(G_dBi / 10)`` (inverse of eq 5.3)."""
     g = as_array(gain_dbi, "gain_dbi")
-    return _out(np.power(10.0, g / 10.0))
+    with np.errstate(over="ignore"):
+        linear = np.power(10.0, g / 10.0)
+    return _out(linear, "gain_dbi")
 
 
 def friis_received_power_ratio(
@@ -154,10 +164,12 @@ def friis_received_power_ratio(
     hertz, ``gain_tx`` and ``gain_rx`` linear (not dBi), > 0.
     """
     d = _positive_array(distance, "distance")
-    lam = float(wavelength(frequency))
+    lam = SPEED_OF_LIGHT / as_positive(frequency, "frequency")
     gt = as_positive(gain_tx, "gain_tx")
     gr = as_positive(gain_rx, "gain_rx")
-    return _out(gt * gr * (lam / (4.0 * math.pi * d)) ** 2)
+    with np.errstate(over="ignore", under="ignore"):
+        ratio = gt * gr * (lam / (4.0 * math.pi * d)) ** 2
+    return _out(ratio, "distance")
 
 
 def log_distance_received_power_ratio(
@@ -175,10 +187,12 @@ def log_distance_received_power_ratio(
     """
     d = _positive_array(distance, "distance")
     a = as_positive(exponent, "exponent")
-    lam = float(wavelength(frequency))
+    lam = SPEED_OF_LIGHT / as_positive(frequency, "frequency")
     gt = as_positive(gain_tx, "gain_tx")
     gr = as_positive(gain_rx, "gain_rx")
-    return _out(gt * gr / d**a * (lam / (4.0 * math.pi)) ** 2)
+    with np.errstate(over="ignore", under="ignore", divide="ignore"):
+        ratio = gt * gr / d**a * (lam / (4.0 * math.pi)) ** 2
+    return _out(ratio, "distance")
 
 
 @dataclass(frozen=True)
@@ -266,7 +280,7 @@ def received_power_dbm(
         raise ShapeError(
             "shadowing_db", f"shape {x.shape} does not broadcast against distance {d.shape}"
         ) from None
-    return _out(radio.reference_power_dbm - x - 10.0 * a * np.log10(d))
+    return _out(radio.reference_power_dbm - x - 10.0 * a * np.log10(d), "distance")
 
 
 def distance_from_rssi(
@@ -303,7 +317,23 @@ def distance_from_rssi(
             f"{worst:.2f} dBm is above the {p0:.2f} dBm this radio delivers at the "
             f"{REFERENCE_DISTANCE:g} m reference distance (eq 5.5 would give d < 1 m)",
         )
-    return _out(np.power(10.0, (p0 - rssi) / (10.0 * a)))
+    with np.errstate(over="ignore"):
+        d = np.power(10.0, (p0 - rssi) / (10.0 * a))
+    return _out(d, "rssi_dbm")
+
+
+def _is_size(s: object) -> bool:
+    return isinstance(s, int | np.integer) and not isinstance(s, bool) and int(s) >= 0
+
+
+def _shape(shape: object) -> tuple[int, ...]:
+    """``shape`` as a non-empty tuple of sizes >= 0, or a typed error naming it."""
+    if _is_size(shape):
+        return (int(shape),)  # type: ignore[call-overload]
+    if isinstance(shape, tuple | list) and len(shape) > 0 and all(_is_size(s) for s in shape):
+        return tuple(int(s) for s in shape)
+    raise InvalidArgumentError("shape", f"must be a size or a non-empty tuple of sizes >= 0, "
+                               f"got {shape!r}")
 
 
 def draw_shadowing(
@@ -330,11 +360,7 @@ def draw_shadowing(
     if mode not in ("per_link", "per_epoch"):
         raise InvalidArgumentError("mode", f"must be 'per_link' or 'per_epoch', got {mode!r}")
     sigma = as_positive(sigma_db, "sigma_db", allow_zero=True)
-    shp = (shape,) if isinstance(shape, int) else tuple(shape)
-    if len(shp) == 0 or any((not isinstance(s, int | np.integer)) or s < 0 for s in shp):
-        raise InvalidArgumentError(
-            "shape", f"must be a non-empty tuple of sizes >= 0, got {shape!r}"
-        )
+    shp = _shape(shape)
     gen = np.random.default_rng(rng)
     if mode == "per_link":
         return gen.normal(0.0, sigma, size=shp)

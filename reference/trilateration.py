@@ -66,6 +66,7 @@ from reference.validation import as_array, as_positive, as_rotation, as_scalar
 
 __all__ = [
     "DUPLICATE_TOLERANCE",
+    "MAX_MAGNITUDE",
     "RANK_TOLERANCE",
     "BatchResult",
     "LinearSystem",
@@ -92,6 +93,11 @@ RANK_TOLERANCE = 1e-6
 
 #: Beacons closer than this (metres) are the same point (Table A.4's 0 and 7).
 DUPLICATE_TOLERANCE = 1e-9
+
+#: Largest accepted coordinate, range or height magnitude (metres): far beyond
+#: any localization problem, small enough that the sums of products of squares
+#: in the normal equations and their determinants stay finite in float64.
+MAX_MAGNITUDE = 1e30
 
 Reference = Literal["first", "nearest", "mean"] | int
 NoiseModel = Literal["log_normal", "gaussian"]
@@ -120,8 +126,16 @@ class Status(IntEnum):
 # input checks
 
 
+def _bounded(arr: FloatArray, name: str) -> FloatArray:
+    # the normal equations hold products of squares: keep them inside float64
+    if arr.size and np.nanmax(np.abs(arr)) > MAX_MAGNITUDE:
+        raise InvalidArgumentError(name, f"magnitudes above {MAX_MAGNITUDE:g} m overflow the "
+                                   "normal equations")
+    return arr
+
+
 def _beacons(value: ArrayLike) -> FloatArray:
-    return as_array(value, "beacons", (None, 3))
+    return _bounded(as_array(value, "beacons", (None, 3)), "beacons")
 
 
 def _ranges(value: ArrayLike, shape: tuple[int, ...]) -> FloatArray:
@@ -130,7 +144,7 @@ def _ranges(value: ArrayLike, shape: tuple[int, ...]) -> FloatArray:
         raise ShapeError("ranges", f"expected shape {shape} to match beacons, got {r.shape}")
     if np.any(r <= 0):
         raise InvalidArgumentError("ranges", "every range must be positive (metres)")
-    return r
+    return _bounded(r, "ranges")
 
 
 def _mask(value: ArrayLike | None, shape: tuple[int, ...]) -> NDArray[np.bool_]:
@@ -232,7 +246,7 @@ def linearize(
         b = 0.5 * (r[j] ** 2 - r[list(rows)] ** 2 + d_ij2)  # eq 5.11
         ref = j
     if known_height is not None:
-        h = as_scalar(known_height, "known_height")
+        h = float(_bounded(np.asarray(as_scalar(known_height, "known_height")), "known_height"))
         b = b - A[:, 2] * (h - origin[2])
         A = A[:, :2]
     return LinearSystem(A=A, b=b, origin=origin.copy(), reference=ref, rows=rows)
@@ -510,7 +524,7 @@ def crlb(
         Non-positive exponent or sigma, ``position`` on a beacon.
     """
     p = _beacons(beacons)
-    x = as_array(position, "position", (3,))
+    x = _bounded(as_array(position, "position", (3,)), "position")
     a = as_positive(exponent, "exponent")
     s = as_positive(sigma_db, "sigma_db")
     diff = x - p
@@ -601,7 +615,7 @@ def _batch_inputs(
         raise NonFiniteError("ranges", "a usable range is NaN or infinite")
     if np.any((r <= 0) & mask):
         raise InvalidArgumentError("ranges", "every usable range must be positive (metres)")
-    r = np.where(mask, r, 1.0)
+    r = _bounded(np.where(mask, r, 1.0), "ranges")
     h = None
     if known_height is not None:
         h_arr = as_array(known_height, "known_height")
@@ -610,7 +624,7 @@ def _batch_inputs(
                 "known_height",
                 f"expected a scalar or shape ({r.shape[0]},), got {h_arr.shape}",
             )
-        h = np.broadcast_to(h_arr, (r.shape[0],)).copy()
+        h = _bounded(np.broadcast_to(h_arr, (r.shape[0],)).copy(), "known_height")
     return p, r, mask, h
 
 

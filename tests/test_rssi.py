@@ -346,3 +346,42 @@ def test_mismatched_shadowing_shape() -> None:
     with pytest.raises(ShapeError) as err:
         received_power_dbm(np.ones(3), thesis_radio(), 2.0, shadowing_db=np.ones(4))
     assert err.value.argument == "shadowing_db"
+
+
+_values = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.lists(st.floats(allow_nan=True, allow_infinity=True), max_size=4),
+    st.lists(st.lists(st.floats(-1e3, 1e3), min_size=2, max_size=2), max_size=3),
+    st.integers(-3, 5),
+    st.tuples(st.integers(-2, 4), st.integers(-2, 4)),
+    st.just("x"),
+    st.none(),
+)
+
+
+@given(a=_values, b=_values, c=_values)
+@settings(max_examples=200, deadline=None)
+def test_fuzz_raises_only_typed_errors(a: object, b: object, c: object) -> None:
+    from reference.errors import LocalizationError
+
+    radio = thesis_radio()
+    for call in (
+        lambda: wavelength(a),
+        lambda: watts_to_dbm(a),
+        lambda: dbm_to_watts(a),
+        lambda: gain_to_dbi(a),
+        lambda: dbi_to_gain(a),
+        lambda: friis_received_power_ratio(a, b, c),  # type: ignore[arg-type]
+        lambda: log_distance_received_power_ratio(a, 2.4e9, b, c),  # type: ignore[arg-type]
+        lambda: received_power_dbm(a, radio, b, c),  # type: ignore[arg-type]
+        lambda: distance_from_rssi(a, radio, b),  # type: ignore[arg-type]
+        lambda: usable_transmitters(a, b),  # type: ignore[arg-type]
+        lambda: draw_shadowing(a, b, 0, "per_link"),  # type: ignore[arg-type]
+        lambda: draw_shadowing(a, 1.0, 0, c),  # type: ignore[arg-type]
+        lambda: ranges_from_rssi(a, radio, 3.0, b, above_reference="use"),  # type: ignore[arg-type]
+        lambda: RadioSpec(a, b, c, 0.0),  # type: ignore[arg-type]
+    ):
+        try:
+            call()
+        except LocalizationError:
+            pass

@@ -558,3 +558,61 @@ def test_batch_accepts_nan_only_where_masked_out() -> None:
     with pytest.raises(NonFiniteError) as err:
         trilaterate_lls_batch(beacons, r, usable, known_height=0.35)
     assert err.value.argument == "ranges"
+
+
+# --------------------------------------------------------------------------
+# fuzzing: any input gives an answer or a typed error, never a numpy crash
+
+
+_values = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.floats(-1e3, 1e3),
+    st.lists(st.lists(st.floats(-1e200, 1e200), min_size=3, max_size=3), min_size=4,
+             max_size=5),
+    st.lists(st.floats(1e-300, 1e200), min_size=4, max_size=5),
+    st.lists(st.floats(-1e3, 1e3), max_size=5),
+    st.lists(st.lists(st.floats(-100, 100), min_size=3, max_size=3), max_size=6),
+    st.lists(st.lists(st.floats(-100, 100), min_size=2, max_size=2), max_size=3),
+    st.lists(st.booleans(), max_size=6),
+    st.just("x"),
+    st.none(),
+)
+
+
+@given(beacons=_values, ranges=_values, usable=_values, height=_values,
+       reference=st.sampled_from(["first", "nearest", "mean", 0, 2, "bad"]))
+@settings(max_examples=300, deadline=None)
+def test_fuzz_lls_raises_only_typed_errors(beacons: object, ranges: object, usable: object,
+                                           height: object, reference: object) -> None:
+    from reference.errors import LocalizationError
+
+    for call in (
+        lambda: trilaterate_lls(beacons, ranges, usable=usable, reference=reference,  # type: ignore[arg-type]
+                                known_height=height),  # type: ignore[arg-type]
+        lambda: trilaterate_lls_batch(beacons, ranges, usable, reference=reference,  # type: ignore[arg-type]
+                                      known_height=height),  # type: ignore[arg-type]
+        lambda: trilaterate_ml_batch(beacons, ranges, usable, known_height=height),  # type: ignore[arg-type]
+        lambda: linearize(beacons, ranges, reference if reference != "first" else 0),  # type: ignore[arg-type]
+        lambda: crlb(beacons, ranges, 3.0, 6.0),  # type: ignore[arg-type]
+    ):
+        try:
+            call()
+        except LocalizationError:
+            pass
+
+
+@given(seed=seeds, scale=st.sampled_from([1e-6, 1e-3, 1.0, 1e3, 1e6, 1e12, 1e25]))
+@settings(max_examples=40, deadline=None)
+def test_finite_answer_or_typed_error_at_any_scale(seed: int, scale: float) -> None:
+    """No silent NaN: a result is finite, whatever the scale of the layout."""
+    rng = np.random.default_rng(seed)
+    beacons = random_layout(rng, 6) * scale
+    x = rng.uniform(-30, 30, 3) * scale
+    r = ranges_to(beacons, x) * np.exp(rng.normal(0, 0.1, 6))
+    res = trilaterate_lls(beacons, r)
+    assert np.all(np.isfinite(res.position))
+    batch = trilaterate_lls_batch(beacons, r[None, :])
+    assert batch.status[0] != Status.OK or np.all(np.isfinite(batch.positions[0]))
+    ml = trilaterate_ml_batch(beacons, r[None, :])
+    assert ml.status[0] not in (Status.OK, Status.NOT_CONVERGED) or np.all(
+        np.isfinite(ml.positions[0]))
