@@ -237,6 +237,12 @@ def _check_psd(P: FloatArray, name: str) -> None:
     """
     if P.size == 0:
         return
+    if P.ndim == 2:  # one matrix: the same checks with less per-call overhead
+        scale2 = float(np.abs(P).max())
+        if float(np.abs(P - P.T).max()) > _SYMMETRY_RTOL * scale2:
+            raise InvalidArgumentError(name, "not symmetric")
+        if _lapack.dpotrf(P, lower=1, clean=0)[1] == 0:
+            return  # Cholesky succeeded: positive definite
     scale = np.max(np.abs(P), axis=(-2, -1))
     asym = np.max(np.abs(P - np.swapaxes(P, -1, -2)), axis=(-2, -1))
     if np.any(asym > _SYMMETRY_RTOL * scale):
