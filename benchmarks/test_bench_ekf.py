@@ -122,6 +122,12 @@ def test_single_step_reference_equals_filterpy(measurement: np.ndarray) -> None:
     np.testing.assert_allclose(kf.P, P, atol=1e-12)
 
 
+def _report_rate(benchmark: Any) -> None:
+    benchmark.extra_info["filters"] = BATCH
+    if benchmark.stats is not None:  # None under --benchmark-disable
+        benchmark.extra_info["filter_steps_per_second"] = BATCH / benchmark.stats.stats.mean
+
+
 def batch_inputs() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     rng = np.random.default_rng(2)
     x0, P0 = initial_state(rng)
@@ -140,8 +146,7 @@ def test_batch_step_reference(benchmark: Any) -> None:
         return ekf.update(xp, Pp, zs, R_POSE, POSE, validate=False)
 
     res = benchmark(step)
-    benchmark.extra_info["filters"] = BATCH
-    benchmark.extra_info["filter_steps_per_second"] = BATCH / benchmark.stats.stats.mean
+    _report_rate(benchmark)
     assert res.P.shape == (BATCH, 15, 15)
 
 
@@ -156,6 +161,5 @@ def test_batch_step_filterpy_loop(benchmark: Any) -> None:
             kf.step(z)
 
     benchmark.pedantic(step, rounds=3, iterations=1)
-    benchmark.extra_info["filters"] = BATCH
-    benchmark.extra_info["filter_steps_per_second"] = BATCH / benchmark.stats.stats.mean
+    _report_rate(benchmark)
     assert np.all(np.isfinite(filters[-1].P))
