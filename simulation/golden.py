@@ -516,6 +516,19 @@ def _clutter_texture(rng: np.random.Generator, size: int = 512) -> NDArray[np.ui
     return img
 
 
+def _exact_twin(dictionary: str, cells: NDArray[np.uint8]) -> int | None:
+    """The id of ``dictionary`` whose cells equal ``cells`` in some rotation, else None.
+
+    A mirrored ALVAR marker always has one (``codec.mirror_id``); a mirrored
+    ARUCO_ORIGINAL id 12 is, cell for cell, id 192: no detector can tell them
+    apart without a list of installed ids."""
+    for mid in range(DICTIONARIES.get(dictionary, 0)):
+        ref = marker_cells(dictionary, mid)
+        if any(np.array_equal(np.rot90(ref, o), cells) for o in range(4)):
+            return mid
+    return None
+
+
 def _negative_specs(seed: int) -> list[FrameSpec]:
     from reference.markers.codec import MIRROR_SAFE_IDS, mirror_id
 
@@ -606,7 +619,8 @@ def _negative_specs(seed: int) -> list[FrameSpec]:
             (
                 "mirrored",
                 marker_cells(dct, i, mirrored=True),
-                {"kind": "mirrored marker", "dictionary": dct, "id": i},
+                {"kind": "mirrored marker", "dictionary": dct, "id": i,
+                 "reads_as": _exact_twin(dct, marker_cells(dct, i, mirrored=True))},
             )
         )
     for label, cells, info in frame_cells:

@@ -30,7 +30,11 @@ Pass bars (:data:`BARS`), stated and justified
 - ``no_false_positive``: no detection on the negatives (empty, clutter,
   distractors, other dictionaries). ARTag's quoted rate is < 0.0039 % of
   quadrilaterals (4.1); 50 frames cannot measure that, but any false positive
-  in them is a failure.
+  in them is a failure. One exception, reported apart as ``mirror_reads``: a
+  mirrored ALVAR marker, or the mirrored ARUCO_ORIGINAL id 12, *is* cell for cell
+  another valid marker of its dictionary (the distractor's ``reads_as``), so
+  reading that id is what any correct decoder does; only a list of installed
+  ids (``expected_ids`` of the reference detector) can reject it.
 - ``detects_30px_within_60deg``: every unoccluded marker fully in the frame (its
   white quiet zone too, which a square detector needs to see the black square) whose
   shortest projected edge is >= 30 px and whose view angle is <= 60 degrees is
@@ -312,7 +316,16 @@ def evaluate(
     fp_by_kind: dict[str, int] = {}
     neg_frames = 0
     fp_total = 0
+    mirror_reads = 0
     for frame, dets in neg_runs:
+        twins = {
+            x.get("reads_as")
+            for x in frame["distractors"]
+            if x.get("dictionary") == d and x.get("reads_as") is not None
+        }
+        if twins:
+            mirror_reads += sum(1 for det in dets if det.marker_id in twins)
+            dets = [det for det in dets if det.marker_id not in twins]
         fm = match_detections(frame["markers"], dets, d)
         kind = frame["sweep"]
         if frame["sweep"] == "distractor":
@@ -482,6 +495,7 @@ def evaluate(
             "frames": neg_frames,
             "per_frame": _rate(fp_total, neg_frames),
             "by_kind": fp_by_kind,
+            "mirror_reads": mirror_reads,
             "unmatched_detections_in_positive_sets": fp_in_positives,
         },
         "false_negative": {
@@ -577,6 +591,10 @@ def markdown_table(reports: Sequence[DetectorReport]) -> str:
             lambda r: (
                 f"{r.metrics['false_positive']['count']} / {r.metrics['false_positive']['frames']}"
             ),
+        ),
+        (
+            "1 mirror reads (a mirrored marker read as its valid twin)",
+            lambda r: r.metrics["false_positive"]["mirror_reads"],
         ),
         (
             "2 false negative rate, all geometric sweeps",

@@ -171,6 +171,24 @@ def test_negatives_have_no_marker_of_the_frame_dictionary(sets):
     assert distractors == {"black frame, white inside", "all-black square", "mirrored marker"}
 
 
+def test_mirrored_distractor_twins_agree_with_opencv(sets):
+    """``reads_as`` of the mirrored ArUco marker (computed from cells) is what OpenCV reads."""
+    params = cv2.aruco.DetectorParameters()
+    det = cv2.aruco.ArucoDetector(
+        cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_ARUCO_ORIGINAL), params
+    )
+    gs = sets["negatives"]
+    frames = [
+        f
+        for f in gs.frames
+        if f["distractors"] and f["distractors"][0].get("dictionary") == "aruco_original"
+    ]
+    assert len(frames) == 3
+    for f in frames:
+        _, ids, _ = det.detectMarkers(cv2.cvtColor(gs.image(f), cv2.COLOR_RGB2GRAY))
+        assert ids is not None and list(np.ravel(ids)) == [f["distractors"][0]["reads_as"]]
+
+
 def test_library_sets_hold_every_id_once(sets):
     from simulation.render import DICTIONARIES
 

@@ -207,6 +207,10 @@ def test_good_peer_meets_the_robust_bars(good_report):
     assert m["library_size"]["decoded_correctly"] > 0
     assert m["speed_ms"]["frames"] > 0 and m["speed_ms"]["median"] > 0
     assert m["minimal_size_px"]["frontal_side_px"] is not None
+    # the mirrored ArUco id 12 is id 192 cell for cell: read, reported apart, not a
+    # false positive; every other negative is clean for OpenCV
+    assert m["false_positive"]["mirror_reads"] == 3
+    assert m["false_positive"]["count"] == 0
     assert set(good_report.bars) == set(BARS)
 
 
