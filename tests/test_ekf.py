@@ -253,6 +253,20 @@ def test_zero_velocities_leave_pose_unchanged():
     np.testing.assert_allclose(xp, x, atol=1e-14)
 
 
+def test_covariance_grows_without_measurements():
+    """robot_localization's behaviour users report: prediction alone only inflates P."""
+    x = np.zeros(15)
+    x[6], x[11] = 2.0, 0.2
+    P = ekf.DEFAULT_INITIAL_COVARIANCE.copy()
+    for _ in range(30):
+        x, P_next = ekf.predict(x, P, 1 / 15, ekf.ROBOT_LOCALIZATION_PROCESS_NOISE,
+                                q_convention="rate")  # fmt: skip
+        assert np.min(np.linalg.eigvalsh(P_next - P)) > -1e-15
+        P = P_next
+    # position variance after 2 s: at least the integrated rate 0.05 m^2/s * 2 s
+    assert P[0, 0] > 0.1
+
+
 def test_predict_requires_a_valid_convention():
     with pytest.raises(InvalidArgumentError) as err:
         ekf.predict(np.zeros(15), np.eye(15), 0.1, np.eye(15), q_convention="continuous")  # type: ignore[arg-type]
