@@ -114,13 +114,23 @@ def _out(arr: NDArray[np.float64], name: str) -> Any:
     return arr[()]
 
 
+def _scalar_wavelength(frequency: object) -> float:
+    """``c / f`` for one positive frequency, or a typed error naming ``frequency``."""
+    lam = SPEED_OF_LIGHT / as_positive(frequency, "frequency")
+    if not math.isfinite(lam):
+        raise InvalidArgumentError("frequency", "too small: the wavelength overflows")
+    return lam
+
+
 def wavelength(frequency: ArrayLike) -> Any:
     """Carrier wavelength ``lambda = c / f`` in metres (thesis 5.1, below eq 5.1).
 
     ``frequency`` in hertz, positive; any shape.
     """
     f = _positive_array(frequency, "frequency")
-    return _out(SPEED_OF_LIGHT / f, "frequency")
+    with np.errstate(over="ignore"):
+        lam = SPEED_OF_LIGHT / f
+    return _out(lam, "frequency")
 
 
 def watts_to_dbm(power: ArrayLike) -> Any:
@@ -164,7 +174,7 @@ def friis_received_power_ratio(
     hertz, ``gain_tx`` and ``gain_rx`` linear (not dBi), > 0.
     """
     d = _positive_array(distance, "distance")
-    lam = SPEED_OF_LIGHT / as_positive(frequency, "frequency")
+    lam = _scalar_wavelength(frequency)
     gt = as_positive(gain_tx, "gain_tx")
     gr = as_positive(gain_rx, "gain_rx")
     with np.errstate(over="ignore", under="ignore"):
@@ -187,7 +197,7 @@ def log_distance_received_power_ratio(
     """
     d = _positive_array(distance, "distance")
     a = as_positive(exponent, "exponent")
-    lam = SPEED_OF_LIGHT / as_positive(frequency, "frequency")
+    lam = _scalar_wavelength(frequency)
     gt = as_positive(gain_tx, "gain_tx")
     gr = as_positive(gain_rx, "gain_rx")
     with np.errstate(over="ignore", under="ignore", divide="ignore"):
@@ -218,7 +228,7 @@ class RadioSpec:
     rx_gain_dbi: float
 
     def __post_init__(self) -> None:
-        as_positive(self.frequency, "frequency")
+        _scalar_wavelength(self.frequency)
         as_scalar(self.tx_power_dbm, "tx_power_dbm")
         as_scalar(self.tx_gain_dbi, "tx_gain_dbi")
         as_scalar(self.rx_gain_dbi, "rx_gain_dbi")
@@ -280,7 +290,9 @@ def received_power_dbm(
         raise ShapeError(
             "shadowing_db", f"shape {x.shape} does not broadcast against distance {d.shape}"
         ) from None
-    return _out(radio.reference_power_dbm - x - 10.0 * a * np.log10(d), "distance")
+    with np.errstate(over="ignore", invalid="ignore"):
+        rssi = radio.reference_power_dbm - x - 10.0 * a * np.log10(d)
+    return _out(rssi, "distance")
 
 
 def distance_from_rssi(
