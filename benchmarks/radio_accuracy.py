@@ -16,7 +16,19 @@ the bound assumes), turns the RSSI of the thesis radio (Table 7.5) into ranges
 
 - ``LLS``: eqs 5.11-5.20 against the first beacon (Listing B.2) and against the
   centroid (``reference="mean"``);
+- ``WLS``: the centroid system weighted by ``r_i^-4`` (the ML start,
+  :func:`reference.trilateration.ml_start_weights`);
 - ``ML``: the batched maximum-likelihood fix on the log ranges.
+
+``failed`` counts epochs without a fix (too few beacons after the cut-off) plus
+ML epochs that did not converge in the iteration budget; RMSEs are over the
+epochs that have one. ML is asymptotically efficient: it approaches the bound
+when the per-link log-range noise ``sigma ln10 / (10 a)`` is small against the
+geometry (large ``a``, many transmitters) and stays above it with 4
+transmitters (2 redundant links) or ``a <= 3`` (0.46-0.69 in log range: the
+ranges are off by a factor 1.6-2 at one sigma, a strongly non-linear regime
+where the estimator is biased and the bound for unbiased estimators no longer
+describes it).
 
 It prints a markdown table of RMSE / sqrt(trace(CRLB)) (Patwari et al. 2003,
 :func:`reference.trilateration.crlb`) and writes the numbers as JSON with
@@ -46,6 +58,7 @@ from reference.rssi import (
 from reference.trilateration import (
     Status,
     crlb_rmse,
+    ml_start_weights,
     trilaterate_lls_batch,
     trilaterate_ml_batch,
 )
@@ -81,6 +94,8 @@ def evaluate(
     r, usable, h = readings.ranges, readings.usable, VEHICLE[2]
     lls_first = trilaterate_lls_batch(beacons, r, usable, reference="first", known_height=h)
     lls_mean = trilaterate_lls_batch(beacons, r, usable, reference="mean", known_height=h)
+    lls_wls = trilaterate_lls_batch(beacons, r, usable, reference="mean", known_height=h,
+                                    weights=ml_start_weights(r, usable))
     ml = trilaterate_ml_batch(beacons, r, usable, known_height=h)
     bound = crlb_rmse(beacons, VEHICLE, exponent, sigma_db, known_height=True)
     ok_ml = ml.status == Status.OK
@@ -91,6 +106,7 @@ def evaluate(
         "crlb_rmse_m": bound,
         "lls_first_rmse_m": _rmse(lls_first.positions, lls_first.ok),
         "lls_mean_rmse_m": _rmse(lls_mean.positions, lls_mean.ok),
+        "lls_weighted_rmse_m": _rmse(lls_wls.positions, lls_wls.ok),
         "ml_rmse_m": _rmse(ml.positions, ok_ml),
         "ml_bias_m": float(np.linalg.norm(np.mean(ml.positions[ok_ml, :2], axis=0) - VEHICLE[:2]))
         if ok_ml.any() else float("nan"),
@@ -98,7 +114,7 @@ def evaluate(
         "failed_epochs": int(np.sum(~lls_mean.ok)),
         "epochs": epochs,
     }
-    for key in ("lls_first", "lls_mean", "ml"):
+    for key in ("lls_first", "lls_mean", "lls_weighted", "ml"):
         row[f"{key}_ratio"] = row[f"{key}_rmse_m"] / bound
     return row
 
@@ -108,14 +124,14 @@ def markdown(rows: list[dict[str, Any]], header: str) -> str:
         header,
         "",
         "| layout | Tx | a | sqrt(tr CRLB) [m] | LLS first / bound | LLS mean / bound "
-        "| ML / bound | ML bias [m] | failed |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| WLS mean / bound | ML / bound | ML bias [m] | failed |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         lines.append(
             f"| {r['layout']} | {r['transmitters']} | {r['exponent']:g} | "
             f"{r['crlb_rmse_m']:.3f} | {r['lls_first_ratio']:.3f} | {r['lls_mean_ratio']:.3f} | "
-            f"{r['ml_ratio']:.3f} | {r['ml_bias_m']:.3f} | "
+            f"{r['lls_weighted_ratio']:.3f} | {r['ml_ratio']:.3f} | {r['ml_bias_m']:.3f} | "
             f"{r['failed_epochs'] + r['ml_not_converged']} |"
         )
     return "\n".join(lines)

@@ -46,7 +46,12 @@ from reference.rssi import (
     received_power_dbm,
     thesis_radio,
 )
-from reference.trilateration import Status, trilaterate_lls_batch, trilaterate_ml_batch
+from reference.trilateration import (
+    Status,
+    ml_start_weights,
+    trilaterate_lls_batch,
+    trilaterate_ml_batch,
+)
 
 EPOCHS = 100_000
 PEER_EPOCHS_LSTSQ = 20_000
@@ -159,8 +164,9 @@ def scipy_loop(ranges: np.ndarray, usable: np.ndarray, start: np.ndarray,
     return out
 
 
-START = trilaterate_lls_batch(BEACONS, RANGES, USABLE, reference="mean",
-                              known_height=HEIGHT).positions[:, :2]
+# the batched ML's own start (weighted centroid LLS), given to scipy too
+START = trilaterate_lls_batch(BEACONS, RANGES, USABLE, reference="mean", known_height=HEIGHT,
+                              weights=ml_start_weights(RANGES, USABLE)).positions[:, :2]
 
 
 @pytest.mark.benchmark(group="ml")

@@ -76,6 +76,7 @@ __all__ = [
     "crlb_rmse",
     "duplicate_pairs",
     "linearize",
+    "ml_start_weights",
     "rank_and_condition",
     "receiver_to_vehicle",
     "solve_normal_equations",
@@ -772,6 +773,7 @@ def trilaterate_lls_batch(
     *,
     reference: Reference = "first",
     known_height: ArrayLike | None = None,
+    weights: ArrayLike | None = None,
 ) -> BatchResult:
     """Linear least-squares trilateration of E epochs at once (eqs 5.9-5.20).
 
@@ -794,11 +796,35 @@ def trilaterate_lls_batch(
         ``(E, N)`` boolean mask (each epoch its own cut-off set); all if None.
     reference, known_height:
         As :func:`trilaterate_lls`; ``known_height`` scalar or ``(E,)``.
+    weights:
+        ``(E, N)`` non-negative row weights for a weighted least-squares
+        solve (an extension: the thesis solves unweighted, Guvenc et al. 2007
+        weight by the equations' variances); with ``reference="mean"`` the
+        centroid is the weighted one. None is unweighted. Status, rank and
+        condition number then refer to the weighted system.
 
     Epochs that cannot be solved get a :class:`Status` other than OK and NaN
     positions; the others are solved regardless.
     """
     p_world, r, w, h_world = _batch_inputs(beacons, ranges, usable, known_height)
+    wts = None
+    if weights is not None:
+        wts = as_array(weights, "weights", r.shape, finite=False)
+        if not np.all(np.isfinite(wts[w])) or np.any(wts[w] < 0):
+            raise InvalidArgumentError("weights", "usable weights must be finite and >= 0")
+        wts = np.where(w, wts, 0.0)
+    return _lls_batch_core(p_world, r, w, h_world, reference, wts)
+
+
+def _lls_batch_core(
+    p_world: FloatArray,
+    r: FloatArray,
+    w: NDArray[np.bool_],
+    h_world: FloatArray | None,
+    reference: Reference,
+    weights: FloatArray | None,
+) -> BatchResult:
+    """The batched LLS on validated input; ``weights`` (E, N) weight the rows (WLS)."""
     dims = _dims(h_world)
     n_epochs = r.shape[0]
     centre = p_world.mean(axis=0) if p_world.shape[0] else np.zeros(3)
@@ -806,6 +832,9 @@ def trilaterate_lls_batch(
     status, m = _count_status(p, w, dims)
     ref = _reference_index(reference, r, w, status)
     wf = w.astype(np.float64)
+    if weights is not None:
+        wf *= weights
+        m = _rowsum(wf)
     d2 = np.where(w, r, 0.0)
     d2 *= d2
 
@@ -985,6 +1014,23 @@ def _positive_definite(H: FloatArray) -> NDArray[np.bool_]:
     return np.asarray(pd)
 
 
+def ml_start_weights(ranges: ArrayLike, usable: ArrayLike | None = None) -> FloatArray:
+    """Row weights ``r_i^-4`` (scaled to at most 1 per epoch) for the ML start.
+
+    With multiplicative (log-normal) range noise the variance of ``r_i^2``,
+    and so of the row ``b_i`` of eq 5.11, grows as ``r_i^4``; weighting by its
+    inverse gives the weighted centroid LLS fix :func:`trilaterate_ml_batch`
+    starts from. Unusable entries get weight 0.
+    """
+    r = as_array(ranges, "ranges", (None, None), finite=False)
+    w = _mask(usable, r.shape)
+    rw = np.where(w & np.isfinite(r) & (r > 0), r, np.inf)
+    inv4 = 1.0 / (rw * rw) ** 2
+    with np.errstate(invalid="ignore", divide="ignore"):
+        top = np.max(inv4, axis=1, keepdims=True)
+        return np.where(top > 0, inv4 / top, 0.0)
+
+
 def trilaterate_ml_batch(
     beacons: ArrayLike,
     ranges: ArrayLike,
@@ -1000,7 +1046,8 @@ def trilaterate_ml_batch(
 
     Minimises ``sum_i w_i (y_i - f_i(x))^2`` per epoch (see the noise models
     below), starting from :func:`trilaterate_lls_batch` with
-    ``reference="mean"`` unless ``initial`` ``(E, 3)`` is given. Each
+    ``reference="mean"`` and the weights :func:`ml_start_weights` unless
+    ``initial`` ``(E, 3)`` is given. Each
     iteration solves ``(J^T J + lambda diag(J^T J)) delta = J^T res`` in closed
     form for every epoch still running, with Newton's Hessian in place of
     ``J^T J`` wherever it is positive definite (quadratic convergence near the
@@ -1031,8 +1078,10 @@ def trilaterate_ml_batch(
     centre = p_world.mean(axis=0) if p_world.shape[0] else np.zeros(3)
     p = p_world - centre
     if initial is None:
-        start = trilaterate_lls_batch(p_world, np.where(w, r, 1.0), w, reference="mean",
-                                      known_height=h_world)
+        # weighted centroid LLS: with multiplicative range noise the variance of
+        # r_i^2 grows as r_i^4, so weight the rows by r_i^-4 (a closer start)
+        start = trilaterate_lls_batch(p_world, r, w, reference="mean", known_height=h_world,
+                                      weights=ml_start_weights(r, w))
         status = start.status.copy()
         ref = start.reference
         x0 = start.positions
@@ -1137,14 +1186,14 @@ def trilaterate_ml(
     used = [int(i) for i in np.flatnonzero(mask)]
     dups = _check_geometry(p, used, dims)
     if initial is None:
-        start = trilaterate_lls(p, r, usable=mask, reference="mean", known_height=known_height)
-        x0 = start.position
+        # raises for the geometry the linear start cannot solve (coplanar in 3D...)
+        trilaterate_lls(p, r, usable=mask, reference="mean", known_height=known_height)
+        x0 = None
     else:
-        x0 = as_array(initial, "initial", (3,))
+        x0 = as_array(initial, "initial", (3,))[None, :]
     res = trilaterate_ml_batch(
         p, r[None, :], mask[None, :],
-        known_height=known_height, noise=noise, initial=x0[None, :],
-        max_iterations=max_iterations,
+        known_height=known_height, noise=noise, initial=x0, max_iterations=max_iterations,
     )
     status = Status(int(res.status[0]))
     if status == Status.NOT_CONVERGED:

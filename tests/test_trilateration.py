@@ -616,3 +616,40 @@ def test_finite_answer_or_typed_error_at_any_scale(seed: int, scale: float) -> N
     ml = trilaterate_ml_batch(beacons, r[None, :])
     assert ml.status[0] not in (Status.OK, Status.NOT_CONVERGED) or np.all(
         np.isfinite(ml.positions[0]))
+
+
+@pytest.mark.parametrize("reference", ["first", "mean"])
+def test_weighted_batch_matches_scipy_weighted_lstsq(reference: str) -> None:
+    rng = np.random.default_rng(21)
+    beacons = random_layout(rng, 7)
+    n_epochs = 20
+    x = rng.uniform(-30, 30, (n_epochs, 3))
+    r = ranges_to(beacons[None], x[:, None, :]) * np.exp(rng.normal(0, 0.1, (n_epochs, 7)))
+    wts = rng.uniform(0.1, 2.0, (n_epochs, 7))
+    res = trilaterate_lls_batch(beacons, r, reference=reference,  # type: ignore[arg-type]
+                                weights=wts)
+    for e in range(n_epochs):
+        w, d = wts[e], r[e]
+        if reference == "first":
+            o = beacons[0]
+            A = beacons[1:] - o
+            b = 0.5 * (d[0] ** 2 - d[1:] ** 2 + np.sum(A**2, axis=1))
+            sw = np.sqrt(w[1:])
+        else:  # weighted centroid: subtract the weighted mean of the sphere equations
+            o = np.sum(w[:, None] * beacons, axis=0) / w.sum()
+            A = beacons - o
+            q2 = np.sum(A**2, axis=1)
+            kappa = np.sum(w * (d**2 - q2)) / w.sum()
+            b = 0.5 * (q2 - d**2 + kappa)
+            sw = np.sqrt(w)
+        want = scipy.linalg.lstsq(A * sw[:, None], b * sw)[0] + o
+        np.testing.assert_allclose(res.positions[e], want, atol=1e-7)
+    # weights of 1 are the unweighted solve
+    np.testing.assert_allclose(
+        trilaterate_lls_batch(beacons, r, reference=reference,  # type: ignore[arg-type]
+                              weights=np.ones_like(r)).positions,
+        trilaterate_lls_batch(beacons, r, reference=reference).positions,  # type: ignore[arg-type]
+        atol=1e-9)
+    with pytest.raises(InvalidArgumentError) as err:
+        trilaterate_lls_batch(beacons, r, weights=-wts)
+    assert err.value.argument == "weights"
