@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import inspect
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -361,7 +362,7 @@ _values = st.one_of(
 
 @given(a=_values, b=_values, c=_values)
 @settings(max_examples=200, deadline=None)
-def test_fuzz_raises_only_typed_errors(a: object, b: object, c: object) -> None:
+def test_fuzz_raises_only_typed_errors(a: Any, b: Any, c: Any) -> None:
     from reference.errors import LocalizationError
 
     radio = thesis_radio()
@@ -371,15 +372,15 @@ def test_fuzz_raises_only_typed_errors(a: object, b: object, c: object) -> None:
         lambda: dbm_to_watts(a),
         lambda: gain_to_dbi(a),
         lambda: dbi_to_gain(a),
-        lambda: friis_received_power_ratio(a, b, c),  # type: ignore[arg-type]
-        lambda: log_distance_received_power_ratio(a, 2.4e9, b, c),  # type: ignore[arg-type]
-        lambda: received_power_dbm(a, radio, b, c),  # type: ignore[arg-type]
-        lambda: distance_from_rssi(a, radio, b),  # type: ignore[arg-type]
-        lambda: usable_transmitters(a, b),  # type: ignore[arg-type]
-        lambda: draw_shadowing(a, b, 0, "per_link"),  # type: ignore[arg-type]
-        lambda: draw_shadowing(a, 1.0, 0, c),  # type: ignore[arg-type]
-        lambda: ranges_from_rssi(a, radio, 3.0, b, above_reference="use"),  # type: ignore[arg-type]
-        lambda: RadioSpec(a, b, c, 0.0),  # type: ignore[arg-type]
+        lambda: friis_received_power_ratio(a, b, c),
+        lambda: log_distance_received_power_ratio(a, 2.4e9, b, c),
+        lambda: received_power_dbm(a, radio, b, c),
+        lambda: distance_from_rssi(a, radio, b),
+        lambda: usable_transmitters(a, b),
+        lambda: draw_shadowing(a, b, 0, "per_link"),
+        lambda: draw_shadowing(a, 1.0, 0, c),
+        lambda: ranges_from_rssi(a, radio, 3.0, b, above_reference="use"),
+        lambda: RadioSpec(a, b, c, 0.0),
     ):
         try:
             call()
