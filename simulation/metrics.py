@@ -189,15 +189,20 @@ def pose_ippe(
 # --------------------------------------------------------------------------- evaluation
 
 
-def _in_domain(frame: dict[str, Any], m: dict[str, Any]) -> bool:
-    return (
-        frame["sweep"] in _GEOMETRIC_SWEEPS
-        and m["in_image"]
+def _visible_domain(m: dict[str, Any]) -> bool:
+    """In frame with its quiet zone, unoccluded, >= 30 px shortest edge, <= 60 deg."""
+    return bool(
+        m["in_image"]
         and m.get("quiet_zone_in_image", True)
         and m["occluded_fraction"] == 0.0
         and m["min_side_px"] >= 30.0
         and math.degrees(m["view_angle_rad"]) <= 60.0
     )
+
+
+def _in_domain(frame: dict[str, Any], m: dict[str, Any]) -> bool:
+    """A marker of a geometric sweep frame inside the "must detect" domain."""
+    return frame["sweep"] in _GEOMETRIC_SWEEPS and _visible_domain(m)
 
 
 def _rms(values: Sequence[float] | NDArray[np.float64]) -> float | None:
@@ -474,17 +479,18 @@ def evaluate(
         matched += len(fm.true_positives) + len(fm.confusions)
         lib_truth += len(frame["markers"])
         fp_in_positives += len(fm.false_positives)
-    world_tp = world_conf = world_truth = 0
+    world_tp = world_conf = world_truth = world_domain = world_domain_hit = 0
     for frame, dets in world_runs:
         fm = match_detections(frame["markers"], dets, d)
         world_tp += len(fm.true_positives)
         world_conf += len(fm.confusions)
         matched += len(fm.true_positives) + len(fm.confusions)
-        world_truth += sum(
-            1
-            for m in frame["markers"]
-            if m["in_image"] and m["occluded_fraction"] == 0 and m["min_side_px"] >= 30
-        )
+        world_truth += len(frame["markers"])
+        hits = {id(m) for m, _ in fm.true_positives}
+        for m in frame["markers"]:
+            if _visible_domain(m):
+                world_domain += 1
+                world_domain_hit += id(m) in hits
         fp_in_positives += len(fm.false_positives)
     confusions += lib_conf + world_conf
 
@@ -551,7 +557,9 @@ def evaluate(
         "thesis_world": {
             "true_positives": world_tp,
             "confusions": world_conf,
-            "markers_30px_unoccluded": world_truth,
+            "markers_in_view": world_truth,
+            "domain_detected": world_domain_hit,
+            "domain_markers": world_domain,
         }
         if world is not None
         else None,
@@ -581,6 +589,10 @@ def _fmt(v: Any, digits: int = 3) -> str:
     if isinstance(v, float):
         return f"{v:.{digits}g}"
     return str(v)
+
+
+def _mean_rate(rates: dict[str, float]) -> float | None:
+    return float(np.mean(list(rates.values()))) if rates else None
 
 
 def markdown_table(reports: Sequence[DetectorReport]) -> str:
@@ -648,6 +660,24 @@ def markdown_table(reports: Sequence[DetectorReport]) -> str:
         (
             "8 occlusion immunity (detection rate)",
             lambda r: r.metrics["occlusion_immunity"]["detection_rate"],
+        ),
+        (
+            "noise 0-0.1 / motion blur 1-16 px (detection rate)",
+            lambda r: (
+                f"{_fmt(_mean_rate(r.metrics['noise_immunity']))} / "
+                f"{_fmt(_mean_rate(r.metrics['motion_blur_immunity']))}"
+            ),
+        ),
+        (
+            "thesis world: detected / in view; in domain",
+            lambda r: (
+                "-"
+                if r.metrics["thesis_world"] is None
+                else f"{r.metrics['thesis_world']['true_positives']} / "
+                f"{r.metrics['thesis_world']['markers_in_view']}; "
+                f"{r.metrics['thesis_world']['domain_detected']} / "
+                f"{r.metrics['thesis_world']['domain_markers']}"
+            ),
         ),
         (
             "9 speed, median / p90 [ms per 800x800 frame]",

@@ -293,6 +293,9 @@ def test_illumination_hand_worked():
     )  # 0.2*255 + 100 = 151
     ramp = apply_illumination(img, gradient=(0.5, 0.0))
     np.testing.assert_array_equal(ramp[0], [100, 150, 200, 250, 255])  # clipped at 1
+    # a hard shadow edge: columns u < 2 (n = (1, 0), c = 1.5) get gain 0.25
+    shade = apply_illumination(img, shadow=(1.0, 0.0, 1.5, 0.25))
+    np.testing.assert_array_equal(shade[1], [50, 50, 200, 200, 200])
     with pytest.raises(InvalidArgumentError) as exc:
         apply_illumination(img, gradient=(2.0, 0.0))
     assert exc.value.argument == "gradient"
