@@ -169,3 +169,17 @@ def test_chapter8_gates_reject_far_and_oblique_markers() -> None:
     res = vehicle_poses_from_detections({"front": [far, oblique]}, K, mounts, surveyed, 1.0)
     gates = sorted(r.gate for r in res if isinstance(r, frames.GateRejection))
     assert gates == ["distance", "planar_angle"]
+
+
+def test_square_on_view_where_opencv_ippe_square_gives_nan() -> None:
+    # A configuration from the golden sweeps (1 m, square-on) on which
+    # cv2.SOLVEPNP_IPPE_SQUARE returns NaN in OpenCV 5.1: the fallback must
+    # give the finite pose.
+    corners = np.array([[437.08214051267197, 64.59397708746157],
+                        [734.4060229125382, 437.0821405126718],
+                        [361.9178594873275, 734.4060229125382],
+                        [64.59397708746133, 361.917859487328]])
+    p = estimate_marker_pose(corners, 1.0, K)
+    assert np.all(np.isfinite(p.R_t_c)) and np.all(np.isfinite(p.t_t_c))
+    assert p.t_t_c[2] == pytest.approx(1.0, abs=0.01)
+    assert p.reprojection_error < 1e-3

@@ -164,8 +164,15 @@ def estimate_marker_pose(
     n_sol, rvecs, tvecs, errs = cv2.solvePnPGeneric(
         obj, img, k, dist, flags=cv2.SOLVEPNP_IPPE_SQUARE
     )
-    if n_sol < 1:
-        raise DegenerateGeometryError("corners", "IPPE found no pose for these corners")
+    if n_sol < 1 or not all(np.all(np.isfinite(v)) for v in (*rvecs, *tvecs)):
+        # OpenCV 5.1's IPPE_SQUARE returns NaN for some exactly square-on views
+        # (a golden frame at 1 m does it); the general planar IPPE, same
+        # algorithm without the square shortcut, does not.
+        n_sol, rvecs, tvecs, errs = cv2.solvePnPGeneric(
+            obj, img, k, dist, flags=cv2.SOLVEPNP_IPPE
+        )
+    if n_sol < 1 or not all(np.all(np.isfinite(v)) for v in (*rvecs, *tvecs)):
+        raise DegenerateGeometryError("corners", "IPPE found no finite pose for these corners")
     sols = []
     for i in range(n_sol):
         r = np.asarray(cv2.Rodrigues(np.asarray(rvecs[i], dtype=np.float64))[0], dtype=np.float64)
