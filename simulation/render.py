@@ -442,8 +442,11 @@ def add_pixel_noise(
     drawn independently for every pixel and channel (float32 standard normals
     from ``numpy.random.default_rng(rng)``, in C order of the image array).
     This is *the* function that turns a committed noise-free golden frame into
-    the noisy frame of its seed; the same seed gives the same frame on every
-    platform that has the same numpy Generator stream (PCG64, ziggurat normals).
+    the noisy frame of its seed; the same seed gives the same frame wherever
+    numpy's ``Generator.standard_normal`` stream is the same (PCG64, ziggurat).
+    NumPy keeps bit generators stable but does not promise the distribution
+    methods' streams across releases (NEP 19): the committed noisy golden frames
+    pin the stream, and ``tests/test_golden.py`` fails if a numpy upgrade changes it.
     ``stddev = 0`` returns a copy.
     """
     img = np.asarray(image)

@@ -1,9 +1,11 @@
 """Tests of the committed golden sets (fixtures/golden) and of simulation.golden.
 
-Re-render tolerance (web-platform-tests style fuzzy limits): a re-rendered
-frame may differ from the committed one in at most 0.05 % of its pixels (320 of
-800 x 800), by any amount (OSMesa's rasterisation tie-breaks at edges flip
-whole pixels between Mesa versions); every other pixel must be identical.
+Re-render tolerance (web-platform-tests style fuzzy limits,
+``maxDifference=0-2;totalPixels=0-320`` for the pixels beyond 2): every pixel of
+a re-rendered frame may differ from the committed one by at most 2 grey levels
+(texture filtering of mipmapped edges may round differently on another Mesa),
+except at most 0.05 % of the pixels (320 of 800 x 800), which may differ by any
+amount (rasterisation tie-breaks at edges flip whole pixels).
 """
 
 from __future__ import annotations
@@ -33,6 +35,13 @@ from simulation.golden import (
 from simulation.render import MarkerRenderer, thesis_camera
 
 FUZZY_MAX_PIXELS = 320  # 0.05 % of 640 000
+FUZZY_MAX_DIFFERENCE = 2  # grey levels allowed on any pixel
+
+
+def _differing(a: np.ndarray, b: np.ndarray) -> int:
+    """Pixels whose largest channel difference exceeds FUZZY_MAX_DIFFERENCE."""
+    diff = np.abs(a.astype(np.int16) - b.astype(np.int16)).max(axis=2)
+    return int(np.count_nonzero(diff > FUZZY_MAX_DIFFERENCE))
 
 
 @pytest.fixture(scope="module")
@@ -218,8 +227,18 @@ def test_rerendered_sample_matches_committed_frames(sets, set_name, indices):
         for i in indices:
             fresh = golden._render_frame(r, specs[i])
             committed = gs.image(by_index[i], noisy=False)
-            differing = int(np.count_nonzero(np.any(fresh != committed, axis=2)))
+            differing = _differing(fresh, committed)
             assert differing <= FUZZY_MAX_PIXELS, (set_name, i, differing)
+
+
+def test_fuzzy_comparison_catches_a_one_pixel_shift(sets):
+    """The re-render check can fail: the Gazebo principal point (1 px shift) exceeds it."""
+    _, make_specs = golden._SETS["sweeps_alvar"]
+    spec = make_specs()[60]
+    committed = sets["sweeps_alvar"].image(sets["sweeps_alvar"].frames[60], noisy=False)
+    with MarkerRenderer(thesis_camera("gazebo")) as r:
+        shifted = golden._render_frame(r, spec)
+    assert _differing(shifted, committed) > FUZZY_MAX_PIXELS
 
 
 def test_pinned_noisy_frames_are_reproduced_bit_for_bit(sets):
@@ -340,11 +359,6 @@ def test_generation_writes_only_under_the_output_folder(tmp_path):
     fresh = load_set("library_alvar", tmp_path / "out")
     committed = load_set("library_alvar")
     assert [f["sha256"] for f in fresh.frames] == [f["sha256"] for f in committed.frames] or all(
-        int(
-            np.count_nonzero(
-                np.any(fresh.image(a, noisy=False) != committed.image(b, noisy=False), axis=2)
-            )
-        )
-        <= FUZZY_MAX_PIXELS
+        _differing(fresh.image(a, noisy=False), committed.image(b, noisy=False)) <= FUZZY_MAX_PIXELS
         for a, b in zip(fresh.frames, committed.frames, strict=True)
     )
