@@ -10,13 +10,15 @@ Validation (:func:`load_scenario`, :func:`parse_scenario`) rejects a bad file wi
 :class:`ScenarioError` (an :class:`~reference.errors.InvalidArgumentError`) whose ``argument``
 is ``"<file>: <field>"``, e.g. ``"indoor_moving.json: markers[3]"``:
 
-- a missing field, a wrong type, a non-finite number;
+- a missing field, an unknown field (a misspelt optional one), a wrong type, a non-finite
+  number;
 - a pose outside the world: the start or end position must lie in a region of
   :data:`INDOOR_REGIONS` (indoors) or :data:`ROADS` (outdoors), and so must every sample of an
   S path;
 - an unknown marker id (Tables A.5-A.6 have ids 0-29 without 19);
-- an unknown transmitter layout, or one with fewer than :data:`MIN_TRANSMITTERS` transmitters
-  (Listing B.2 trilaterates only with at least 4 heard);
+- an unknown transmitter layout, or one (named, or given inline as ``{"name": ...,
+  "positions": [[x, y, z], ...]}``) with fewer than :data:`MIN_TRANSMITTERS` distinct
+  transmitter positions (Listing B.2 trilaterates only with at least 4 heard);
 - fields inconsistent with each other or with the thesis: an S path whose end heading differs
   from its start heading (eqs 8.2 and 8.4 print ``theta_1 = theta_0``), a ``thesis_scenario``
   whose printed values (``fixtures/thesis/scenarios.json``) differ from the file's.
@@ -81,21 +83,35 @@ class Region:
         """Mask of the points (..., 2) inside the rectangle (boundary included)."""
         p = np.asarray(xy, dtype=np.float64)
         return np.asarray(
-            (p[..., 0] >= self.x[0]) & (p[..., 0] <= self.x[1])
-            & (p[..., 1] >= self.y[0]) & (p[..., 1] <= self.y[1])
+            (p[..., 0] >= self.x[0])
+            & (p[..., 0] <= self.x[1])
+            & (p[..., 1] >= self.y[0])
+            & (p[..., 1] <= self.y[1])
         )
 
 
 #: The buildings' floor, inferred from the marker walls of Tables A.5-A.6 (each wall is the
 #: plane of a row of markers; the same walls as the golden-set world of simulation.golden).
 INDOOR_REGIONS: tuple[Region, ...] = (
-    Region("potroom 1", (40.0, 100.2), (0.5, 24.0),
-           "walls y = 0.5 (tags 5-7) and y = 24 (tags 12, 14, 18, 25), Table A.6"),
-    Region("corridor", (91.0, 100.2), (24.0, 100.0),
-           "walls x = 91 (tags 13, 15, 20-22, 24) and x = 100.2 (tags 0-4, 8-10, 16, 23); "
-           "north end y = 100 (tag 11)"),
-    Region("potroom 2", (100.2, 130.0), (85.2, 109.0),
-           "walls y = 85.2 (tag 29) and y = 109 (tags 26-28)"),
+    Region(
+        "potroom 1",
+        (40.0, 100.2),
+        (0.5, 24.0),
+        "walls y = 0.5 (tags 5-7) and y = 24 (tags 12, 14, 18, 25), Table A.6",
+    ),
+    Region(
+        "corridor",
+        (91.0, 100.2),
+        (24.0, 100.0),
+        "walls x = 91 (tags 13, 15, 20-22, 24) and x = 100.2 (tags 0-4, 8-10, 16, 23); "
+        "north end y = 100 (tag 11)",
+    ),
+    Region(
+        "potroom 2",
+        (100.2, 130.0),
+        (85.2, 109.0),
+        "walls y = 85.2 (tag 29) and y = 109 (tags 26-28)",
+    ),
 )
 
 #: The roads of the outdoor map, inferred from Table A.4: its transmitters stand "along the
@@ -184,8 +200,11 @@ class Scenario:
                 self.start_position, (0.0, 0.0, self.start_yaw), d, rate_hz
             )
         return s_path_trajectory(
-            self.s_path(), speed=self.speed_m_s, height=float(self.start_position[2]),
-            rate_hz=rate_hz, hold_s=self.hold_s,
+            self.s_path(),
+            speed=self.speed_m_s,
+            height=float(self.start_position[2]),
+            rate_hz=rate_hz,
+            hold_s=self.hold_s,
         )
 
 
@@ -217,8 +236,9 @@ class _Reader:
             self.fail(key, f"must be one of {list(choices)}, got {v!r}")
         return str(v)
 
-    def number(self, key: str, value: Any = None, *, positive: bool = False,
-               non_negative: bool = False) -> float:
+    def number(
+        self, key: str, value: Any = None, *, positive: bool = False, non_negative: bool = False
+    ) -> float:
         v = self.raw(key) if value is None else value
         if isinstance(v, bool) or not isinstance(v, int | float):
             self.fail(key, f"must be a number, got {v!r}")
@@ -235,7 +255,9 @@ class _Reader:
         return self.number(key, **kw) if self.has(key) else None
 
     def vector(self, key: str, n: int) -> FloatArray:
-        v = self.raw(key)
+        return self.vector_value(key, self.raw(key), n)
+
+    def vector_value(self, key: str, v: Any, n: int) -> FloatArray:
         if not isinstance(v, list) or len(v) != n:
             self.fail(key, f"must be a list of {n} numbers, got {v!r}")
         return np.array([self.number(f"{key}[{i}]", x) for i, x in enumerate(v)])
@@ -270,21 +292,37 @@ def _markers(r: _Reader) -> tuple[int, ...]:
 
 
 def _layout(r: _Reader) -> tuple[str, FloatArray, tuple[int, ...]]:
+    """A named layout of Tables A.1-A.4, or ``{"name": ..., "positions": [[x, y, z], ...]}``."""
     from fixtures.thesis import transmitter_layouts
 
-    layouts = transmitter_layouts()
-    name = r.text("transmitter_layout")
-    if name not in layouts:
-        r.fail("transmitter_layout", f"unknown layout {name!r} (known: {sorted(layouts)})")
-    lay = layouts[name]
-    distinct = {tuple(p) for p in lay.positions.tolist()}
+    spec = r.raw("transmitter_layout")
+    if isinstance(spec, dict):
+        lr = _Reader(spec, f"{r.source}: transmitter_layout")
+        name = lr.text("name")
+        rows = lr.raw("positions")
+        if not isinstance(rows, list):
+            lr.fail("positions", f"must be a list of [x, y, z] positions, got {rows!r}")
+        positions = np.array(
+            [lr.vector_value(f"positions[{i}]", row, 3) for i, row in enumerate(rows)]
+        ).reshape(-1, 3)
+        ids = tuple(range(positions.shape[0]))
+        where = "transmitter_layout.positions"
+    else:
+        layouts = transmitter_layouts()
+        name = r.text("transmitter_layout")
+        if name not in layouts:
+            r.fail("transmitter_layout", f"unknown layout {name!r} (known: {sorted(layouts)})")
+        positions = np.array(layouts[name].positions, dtype=np.float64)
+        ids = tuple(int(i) for i in layouts[name].ids)
+        where = "transmitter_layout"
+    distinct = {tuple(p) for p in positions.tolist()}
     if len(distinct) < MIN_TRANSMITTERS:
         r.fail(
-            "transmitter_layout",
+            where,
             f"layout {name!r} has {len(distinct)} distinct transmitter positions; "
             f"Listing B.2 needs at least {MIN_TRANSMITTERS}",
         )
-    return name, np.array(lay.positions, dtype=np.float64), tuple(int(i) for i in lay.ids)
+    return name, positions, ids
 
 
 def _check_thesis(r: _Reader, sc: Scenario) -> None:
@@ -294,8 +332,10 @@ def _check_thesis(r: _Reader, sc: Scenario) -> None:
     printed = scenarios()
     assert sc.thesis_scenario is not None
     if sc.thesis_scenario not in printed:
-        r.fail("thesis_scenario", f"unknown thesis scenario {sc.thesis_scenario!r} "
-               f"(known: {sorted(printed)})")
+        r.fail(
+            "thesis_scenario",
+            f"unknown thesis scenario {sc.thesis_scenario!r} (known: {sorted(printed)})",
+        )
     t = printed[sc.thesis_scenario]
     checks: list[tuple[str, Any, Any]] = [
         ("environment", sc.environment, t.environment),
@@ -317,8 +357,39 @@ def _check_thesis(r: _Reader, sc: Scenario) -> None:
         checks.append(("max_tag_distance_m", sc.max_tag_distance_m, t.max_tag_distance_m))
     for key, mine, theirs in checks:
         if mine != theirs:
-            r.fail(key, f"is {mine!r} but thesis scenario {sc.thesis_scenario!r} "
-                        f"({t.table}) prints {theirs!r}")
+            r.fail(
+                key,
+                f"is {mine!r} but thesis scenario {sc.thesis_scenario!r} "
+                f"({t.table}) prints {theirs!r}",
+            )
+
+
+_KNOWN_FIELDS = frozenset(
+    {
+        "schema",
+        "version",
+        "name",
+        "environment",
+        "motion",
+        "thesis_scenario",
+        "variant_of",
+        "result_tables",
+        "start_position",
+        "start_yaw_rad",
+        "end_position",
+        "end_yaw_rad",
+        "duration_s",
+        "speed_m_s",
+        "hold_s",
+        "path",
+        "markers",
+        "max_tag_angle_rad",
+        "max_tag_distance_m",
+        "rssi_cutoff_dbm",
+        "transmitter_layout",
+        "provenance",
+    }
+)
 
 
 def parse_scenario(data: Any, source: str = "<scenario>") -> Scenario:
@@ -328,6 +399,9 @@ def parse_scenario(data: Any, source: str = "<scenario>") -> Scenario:
     the module docstring.
     """
     r = _Reader(data, source)
+    unknown = sorted(set(r.data) - _KNOWN_FIELDS)
+    if unknown:
+        r.fail(unknown[0], f"is not a scenario field (known: {sorted(_KNOWN_FIELDS)})")
     schema = r.raw("schema")
     version = r.raw("version")
     if (schema, version) != SCHEMA:
@@ -359,8 +433,11 @@ def parse_scenario(data: Any, source: str = "<scenario>") -> Scenario:
         _check_in_world(r, "end_position", env, end)
         end_yaw = r.number("end_yaw_rad")
         if end_yaw != yaw:
-            r.fail("end_yaw_rad", f"is {end_yaw!r} but the S path ends with the start heading "
-                   f"{yaw!r} (eqs 8.2 and 8.4: theta_1 = theta_0)")
+            r.fail(
+                "end_yaw_rad",
+                f"is {end_yaw!r} but the S path ends with the start heading "
+                f"{yaw!r} (eqs 8.2 and 8.4: theta_1 = theta_0)",
+            )
         speed = r.number("speed_m_s", positive=True)
         path = r.raw("path")
         pr = _Reader(path, f"{source}: path")
@@ -368,8 +445,10 @@ def parse_scenario(data: Any, source: str = "<scenario>") -> Scenario:
         rad = pr.raw("radii_m")
         if not isinstance(rad, list) or len(rad) != 2:
             pr.fail("radii_m", f"must be a list of 2 radii, got {rad!r}")
-        radii = (pr.number("radii_m[0]", rad[0], positive=True),
-                 pr.number("radii_m[1]", rad[1], positive=True))
+        radii = (
+            pr.number("radii_m[0]", rad[0], positive=True),
+            pr.number("radii_m[1]", rad[1], positive=True),
+        )
         first = pr.text("first_turn", ("left", "right"))  # type: ignore[assignment]
 
     cutoff = tx = None
@@ -388,13 +467,29 @@ def parse_scenario(data: Any, source: str = "<scenario>") -> Scenario:
     if not isinstance(prov, dict) or not all(isinstance(v, str) for v in prov.values()):
         r.fail("provenance", "must map field names to source strings")
     sc = Scenario(
-        name=name, environment=env, motion=motion,  # type: ignore[arg-type]
-        result_tables=tuple(tables), thesis_scenario=thesis,
-        start_position=start, start_yaw=yaw, end_position=end, speed_m_s=speed,
-        duration_s=duration, hold_s=hold, path_middle_m=middle, path_radii_m=radii,
-        first_turn=first, rssi_cutoff_dbm=cutoff, transmitter_layout=layout,
-        transmitters=tx, transmitter_ids=tx_ids, marker_ids=markers,
-        max_tag_angle_rad=angle, max_tag_distance_m=dist, provenance=dict(prov), source=source,
+        name=name,
+        environment=env,
+        motion=motion,  # type: ignore[arg-type]
+        result_tables=tuple(tables),
+        thesis_scenario=thesis,
+        start_position=start,
+        start_yaw=yaw,
+        end_position=end,
+        speed_m_s=speed,
+        duration_s=duration,
+        hold_s=hold,
+        path_middle_m=middle,
+        path_radii_m=radii,
+        first_turn=first,
+        rssi_cutoff_dbm=cutoff,
+        transmitter_layout=layout,
+        transmitters=tx,
+        transmitter_ids=tx_ids,
+        marker_ids=markers,
+        max_tag_angle_rad=angle,
+        max_tag_distance_m=dist,
+        provenance=dict(prov),
+        source=source,
     )
     if thesis is not None:
         _check_thesis(r, sc)
@@ -402,15 +497,19 @@ def parse_scenario(data: Any, source: str = "<scenario>") -> Scenario:
         try:
             traj = sc.trajectory(15.0)
         except InvalidArgumentError as exc:
-            key = {"middle": "path.middle_m", "radii": "path.radii_m",
-                   "end_xy": "end_position"}.get(exc.argument, exc.argument)
+            key = {
+                "middle": "path.middle_m",
+                "radii": "path.radii_m",
+                "end_xy": "end_position",
+            }.get(exc.argument, exc.argument)
             r.fail(key, exc.problem)
         outside = ~region_of(env, traj.positions[:, :2])
         if np.any(outside):
             k = int(np.argmax(outside))
             x, y = traj.positions[k, :2]
-            r.fail("path", f"leaves the {env} world at t = {traj.times[k]:.2f} s, "
-                   f"({x:.2f}, {y:.2f})")
+            r.fail(
+                "path", f"leaves the {env} world at t = {traj.times[k]:.2f} s, ({x:.2f}, {y:.2f})"
+            )
     return sc
 
 
