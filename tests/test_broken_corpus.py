@@ -10,43 +10,19 @@ equations the entry names.
 
 from __future__ import annotations
 
-import importlib
-import json
-import pkgutil
 import shlex
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import pytest
 
-import conformance
 from conformance.broken import Broken, corpus
 
-# pytester's in-process runs restore sys.modules afterwards, and scipy does not
-# survive being imported twice: load everything the suite imports up front.
-for _module in pkgutil.walk_packages(conformance.__path__, "conformance."):
-    importlib.import_module(_module.name)
-
-SUITE = Path(__file__).resolve().parents[1] / "conformance" / "suite"
 PROGRAMS = Path(__file__).resolve().parents[1] / "conformance" / "broken" / "programs"
 CORPUS = corpus()
-
-
-def run_suite(pytester: pytest.Pytester, *args: str) -> dict:
-    report = pytester.path / "report.json"
-    pytester.runpytest_inprocess(
-        str(SUITE),
-        "-p",
-        "no:cacheprovider",
-        "-q",
-        "--tb=no",
-        "--hypothesis-profile",
-        "ci",
-        "--conformance-report",
-        str(report),
-        *args,
-    )
-    return json.loads(report.read_text())
+RunSuite = Callable[..., dict[str, Any]]
 
 
 def _assert_rejected(report: dict, broken: Broken) -> None:
@@ -73,23 +49,23 @@ def test_corpus_is_not_empty() -> None:
 @pytest.mark.parametrize(
     "broken", [b for b in CORPUS if not b.program], ids=lambda b: b.spec.split(":")[-1]
 )
-def test_rejected_in_process(pytester: pytest.Pytester, broken: Broken) -> None:
-    report = run_suite(pytester, "--impl", broken.spec, "--capability", broken.capability)
+def test_rejected_in_process(run_suite: RunSuite, broken: Broken) -> None:
+    report = run_suite("--impl", broken.spec, "--capability", broken.capability)
     _assert_rejected(report, broken)
 
 
 @pytest.mark.parametrize("broken", CORPUS, ids=lambda b: b.spec.split(":")[-1])
-def test_rejected_through_protocol(pytester: pytest.Pytester, broken: Broken) -> None:
-    report = run_suite(pytester, "--impl-cmd", _command(broken), "--capability", broken.capability)
+def test_rejected_through_protocol(run_suite: RunSuite, broken: Broken) -> None:
+    report = run_suite("--impl-cmd", _command(broken), "--capability", broken.capability)
     assert report["implementation"]["kind"] == "program"
     _assert_rejected(report, broken)
 
 
-def test_reference_passes_through_protocol(pytester: pytest.Pytester) -> None:
+def test_reference_passes_through_protocol(run_suite: RunSuite) -> None:
     """The control: the reference served over the protocol is conformant, like in process."""
     cmd = f"{shlex.quote(sys.executable)} -m conformance.serve"
-    report = run_suite(pytester, "--impl-cmd", cmd)
+    report = run_suite("--impl-cmd", cmd)
     assert report["verdict"] == "conformant", report["failures"][:3]
-    in_process = run_suite(pytester)
+    in_process = run_suite()
     assert in_process["verdict"] == "conformant"
     assert report["totals"] == in_process["totals"]

@@ -7,10 +7,7 @@ operations, unclaimed capabilities, known failures) must behave as documented.
 
 from __future__ import annotations
 
-import importlib
-import json
 import math
-import pkgutil
 import sys
 import textwrap
 from pathlib import Path
@@ -24,10 +21,6 @@ from conformance.compare import Tolerance, compare
 from conformance.implementation import Adapter, MissingOperation, Rejected, load_implementation
 from conformance.invoke import check_outcome, invoke
 from conformance.program import ProgramImplementation
-
-# pytester's in-process runs restore sys.modules; pre-load what the suite imports.
-for _module in pkgutil.walk_packages(conformance.__path__, "conformance."):
-    importlib.import_module(_module.name)
 
 SUITE = Path(conformance.__file__).resolve().parent / "suite"
 K = [[500.0, 0.0, 320.0], [0.0, 500.0, 240.0], [0.0, 0.0, 1.0]]
@@ -216,32 +209,15 @@ def invoke_raw(impl: ProgramImplementation, args: dict) -> str:
 
 
 # -- the plugin, end to end ---------------------------------------------------------------------
-def _run(pytester: pytest.Pytester, *args: str) -> dict:
-    report = pytester.path / "report.json"
-    pytester.runpytest_inprocess(
-        str(SUITE),
-        "-p",
-        "no:cacheprovider",
-        "-q",
-        "--tb=no",
-        "--hypothesis-profile",
-        "ci",
-        "--conformance-report",
-        str(report),
-        *args,
-    )
-    return json.loads(report.read_text())
-
-
-def test_unclaimed_capabilities_are_skipped_and_reported(pytester: pytest.Pytester) -> None:
-    report = _run(pytester, "--impl", "conformance.broken.camera:PrintedEq34SkewAsSy")
+def test_unclaimed_capabilities_are_skipped_and_reported(run_suite) -> None:
+    report = run_suite("--impl", "conformance.broken.camera:PrintedEq34SkewAsSy")
     frames = report["capabilities"]["frames"]
     assert sum(c["skipped"] for c in frames.values()) > 0
     assert all(c["passed"] == 0 and c["failed"] == 0 for c in frames.values())
     assert report["implementation"]["capabilities"] == ["camera"]
 
 
-def test_claimed_capability_missing_operations_fails(pytester: pytest.Pytester) -> None:
+def test_claimed_capability_missing_operations_fails(pytester: pytest.Pytester, run_suite) -> None:
     pytester.makepyfile(
         partial=textwrap.dedent("""
         import numpy as np
@@ -254,16 +230,16 @@ def test_claimed_capability_missing_operations_fails(pytester: pytest.Pytester) 
     """)
     )
     pytester.syspathinsert()
-    report = _run(pytester, "--impl", "partial:Partial", "--capability", "camera")
+    report = run_suite("--impl", "partial:Partial", "--capability", "camera")
     assert report["verdict"] == "not conformant"
     messages = " ".join(f["message"] for f in report["failures"])
     assert "no operation 'project_points'" in messages
     assert report["capabilities"]["camera"]["3.7"]["passed"] > 0
 
 
-def test_known_failures_file(pytester: pytest.Pytester) -> None:
+def test_known_failures_file(pytester: pytest.Pytester, run_suite) -> None:
     impl = "conformance.broken.camera:PrintedEq34SkewAsSy"
-    first = _run(pytester, "--impl", impl, "--capability", "camera")
+    first = run_suite("--impl", impl, "--capability", "camera")
     failing = sorted(f["id"] for f in first["failures"])
     assert failing, "the broken implementation must fail something"
     listed = pytester.path / "known.txt"
@@ -271,16 +247,13 @@ def test_known_failures_file(pytester: pytest.Pytester) -> None:
         "# eq 3.4 skew bug, fixed in 2.0\n" + "\n".join(failing) + "\n"
         "camera/no_such_op/0001  # matches nothing\n"
     )
-    second = _run(
-        pytester, "--impl", impl, "--capability", "camera", "--known-failures", str(listed)
-    )
+    second = run_suite("--impl", impl, "--capability", "camera", "--known-failures", str(listed))
     assert second["verdict"] == "partially conformant (known failures)"
     assert second["totals"]["xfailed"] == len(failing)
     assert second["known_failures_unmatched"] == ["camera/no_such_op/0001"]
     # A listed case that passes fails the run: the file cannot go stale.
     listed.write_text("camera/intrinsic_matrix/0001\n")
-    third = _run(
-        pytester,
+    third = run_suite(
         "--impl",
         "conformance.reference_impl:ReferenceImplementation",
         "--capability",
@@ -292,8 +265,8 @@ def test_known_failures_file(pytester: pytest.Pytester) -> None:
     assert third["verdict"] == "not conformant"
 
 
-def test_report_identifies_the_implementation(pytester: pytest.Pytester) -> None:
-    report = _run(pytester, "--capability", "frames")
+def test_report_identifies_the_implementation(run_suite) -> None:
+    report = run_suite("--capability", "frames")
     assert report["schema"] == "agvloc-conformance-report"
     assert report["implementation"]["name"] == "agvloc-reference"
     assert report["harness"]["protocol_version"] == "1.0"

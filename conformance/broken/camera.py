@@ -10,6 +10,14 @@ from conformance.broken import Broken, BrokenReference
 from reference import camera
 
 
+def _camera_points(points: Any, R: Any, T: Any) -> np.ndarray:
+    """x = R X + T (eq 3.8), done right: these broken classes break what comes after."""
+    x = np.asarray(points, float)
+    if R is not None:
+        x = x @ np.asarray(R, float).T + np.asarray(T, float)
+    return x
+
+
 class PrintedEq37WithoutDepthDivision(BrokenReference):
     """Eq 3.7 read literally: [y1, y2, 1] = K Pi0 G X, no division by lambda = x3."""
 
@@ -18,9 +26,7 @@ class PrintedEq37WithoutDepthDivision(BrokenReference):
     def project_points(
         self, points: Any, K: Any, R: Any = None, T: Any = None, distortion: Any = None
     ) -> dict:
-        x = np.asarray(points, float)
-        if R is not None:
-            x = x @ np.asarray(R, float).T + np.asarray(T, float)
+        x = _camera_points(points, R, T)
         homogeneous = x @ np.asarray(K, float).T
         return {"pixels": homogeneous[:, :2], "depth": x[:, 2]}
 
@@ -44,9 +50,7 @@ class ProjectsPointsBehindTheCamera(BrokenReference):
     def project_points(
         self, points: Any, K: Any, R: Any = None, T: Any = None, distortion: Any = None
     ) -> dict:
-        x = np.asarray(points, float)
-        if R is not None:
-            x = x @ np.asarray(R, float).T + np.asarray(T, float)
+        x = _camera_points(points, R, T)
         uv = (x / x[:, 2:]) @ np.asarray(K, float).T
         return {"pixels": uv[:, :2], "depth": x[:, 2]}
 
