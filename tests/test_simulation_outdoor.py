@@ -54,7 +54,7 @@ def test_lls_fixes_match_listing_b2(scen, name: str) -> None:  # type: ignore[no
     rng = np.random.default_rng(7)
     noise = rng.normal(0.0, 6.0, size=len(tr))
     shadow = np.repeat(noise[None, :, None], sc.transmitters.shape[0], axis=2)
-    fixes, status, heard = wifi_fixes(sc, tr, params, shadow, "lls")
+    fixes, status, _ = wifi_fixes(sc, tr, params, shadow, "lls")
     compared = 0
     for k in range(len(tr)):
         ref = _listing_b2_fix(tr.positions[k], sc.transmitters, noise[k], 5.0,
@@ -155,7 +155,7 @@ def test_fit_recovers_a_known_exponent(scen) -> None:  # type: ignore[no-untyped
     sc = scen["outdoor_stationary_8"]
     truth = run_outdoor(sc, OutdoorParams(4.25), range(3), "lls", ekf_enabled=False)
     target = float(np.nanmean(truth.raw_error))
-    a, grid, means = fit_path_loss_exponent(sc, target, range(3), np.arange(3.0, 5.51, 0.25))
+    a, _, means = fit_path_loss_exponent(sc, target, range(3), np.arange(3.0, 5.51, 0.25))
     assert a == pytest.approx(4.25)
     assert np.all(np.diff(means) < 0)  # a larger exponent shrinks the range errors
 
