@@ -376,7 +376,7 @@ def _sweep_specs(dictionary: str, seed: int) -> list[FrameSpec]:
         )
         add(m, mid, "rotation", {"roll_deg": deg, "view_angle_deg": 20})
     # marker size in pixels x view angle (false negative rate, minimal size)
-    for size_px in (10, 12, 14, 16, 18, 20, 24, 30, 40, 60):
+    for size_px in (7, 8, 10, 12, 14, 16, 18, 20, 24, 30, 40, 60):
         for deg in (0, 20, 40, 60, 70):
             c, mid = cells()
             d = cam.fx * 1.0 / size_px
@@ -619,8 +619,12 @@ def _negative_specs(seed: int) -> list[FrameSpec]:
             (
                 "mirrored",
                 marker_cells(dct, i, mirrored=True),
-                {"kind": "mirrored marker", "dictionary": dct, "id": i,
-                 "reads_as": _exact_twin(dct, marker_cells(dct, i, mirrored=True))},
+                {
+                    "kind": "mirrored marker",
+                    "dictionary": dct,
+                    "id": i,
+                    "reads_as": _exact_twin(dct, marker_cells(dct, i, mirrored=True)),
+                },
             )
         )
     for label, cells, info in frame_cells:

@@ -384,15 +384,15 @@ def evaluate(
 
     # minimal detectable size: smallest frontal size from which every frontal marker
     # (view angle 0) of that size and larger is detected
-    sizes = sorted({int(f["params"]["frontal_side_px"]) for f, _ in size_angle})
     frontal = {
         int(f["params"]["frontal_side_px"]): detected(fm)
         for f, fm in size_angle
         if f["params"]["view_angle_deg"] == 0
     }
+    sizes = sorted(frontal)
     min_size = None
     for s in sizes:
-        if all(frontal.get(t, False) for t in sizes if t >= s):
+        if all(frontal[t] for t in sizes if t >= s):
             min_size = s
             break
     distance_frames = by_sweep.get("distance", [])
@@ -532,7 +532,11 @@ def evaluate(
             "decoded_correctly": len(lib_ids),
             "library_markers": lib_truth,
         },
-        "minimal_size_px": {"frontal_side_px": min_size, "sizes_tried": sizes},
+        "minimal_size_px": {
+            "frontal_side_px": min_size,
+            "sizes_tried": sizes,
+            "at_smallest_tried": bool(sizes) and min_size == sizes[0],
+        },
         "lighting_immunity": {
             "detection_rate": float(np.mean(list(lighting.values()))) if lighting else None,
             "by_condition": lighting,
@@ -652,7 +656,13 @@ def markdown_table(reports: Sequence[DetectorReport]) -> str:
                 f"{r.metrics['library_size']['declared']}"
             ),
         ),
-        ("6 minimal size, frontal [px]", lambda r: r.metrics["minimal_size_px"]["frontal_side_px"]),
+        (
+            "6 minimal size, frontal [px]",
+            lambda r: (
+                ("<= " if r.metrics["minimal_size_px"]["at_smallest_tried"] else "")
+                + _fmt(r.metrics["minimal_size_px"]["frontal_side_px"])
+            ),
+        ),
         (
             "7 lighting immunity (detection rate)",
             lambda r: r.metrics["lighting_immunity"]["detection_rate"],

@@ -161,7 +161,7 @@ def test_sweeps_cover_the_issue_ranges(sets):
         assert min(dist) == pytest.approx(1.0) and max(dist) == pytest.approx(25.0)
         angles = [math.degrees(f["markers"][0]["view_angle_rad"]) for f in by["view_angle"]]
         assert min(angles) < 1 and max(angles) == pytest.approx(80, abs=0.01)
-        assert min(f["markers"][0]["min_side_px"] for f in by["size_angle"]) < 10
+        assert min(f["markers"][0]["min_side_px"] for f in by["size_angle"]) < 8
         for kind in ("rotation", "lighting", "noise", "occlusion", "motion_blur"):
             assert len(by[kind]) >= 5, kind
         assert all(m["dictionary"] == dct for f in frames for m in f["markers"])
