@@ -8,6 +8,8 @@ same frames as the peer for ids and corner accuracy.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import cv2
 import numpy as np
 import pytest
@@ -20,8 +22,10 @@ from reference.markers.detector import (
     binarize,
     classify_cells,
     detect_markers,
+    detect_markers_in_files,
     find_quads,
     order_corners,
+    read_image_file,
     refine_corners_edges,
     sample_cells,
     square_to_quad,
@@ -353,3 +357,24 @@ def test_other_refinements_are_less_accurate(refine: str) -> None:
             d = detect_markers(img, params=DetectorParams(refine=mode))  # type: ignore[arg-type]
             errs[mode].append(rms(d[0].corners, quad))
     assert np.mean(errs["edges"]) < np.mean(errs[refine])
+
+
+def test_long_run_reports_a_corrupt_frame_and_goes_on(tmp_path: Path) -> None:
+    good = frame([(12, square((400, 400), 200, 0.3))])
+    paths = []
+    for name in ("a.png", "b.png", "c.png"):
+        p = tmp_path / name
+        cv2.imwrite(str(p), good)
+        paths.append(p)
+    paths[1].write_bytes(b"\x89PNG\r\n\x1a\n truncated")
+    cv2.imwrite(str(tmp_path / "deep.png"), np.zeros((20, 20), np.uint16))
+    paths += [tmp_path / "deep.png", tmp_path / "missing.png"]
+    results = list(detect_markers_in_files(paths))
+    assert [r.ok for r in results] == [True, False, True, False, False]
+    assert [d.marker_id for d in results[2].detections] == [12]
+    assert "not a readable image" in (results[1].error or "")
+    assert "8-bit" in (results[3].error or "") and "cannot be read" in (results[4].error or "")
+    with pytest.raises(InvalidArgumentError):
+        list(detect_markers_in_files(paths, dictionary="artag"))
+    with pytest.raises(InvalidArgumentError):
+        read_image_file(tmp_path / "missing.png")

@@ -35,16 +35,17 @@ pixel is (0, 0) (OpenCV's).
 
 from __future__ import annotations
 
-from collections.abc import Collection, Sequence
+from collections.abc import Collection, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
+from pathlib import Path
 from typing import Literal, NamedTuple
 
 import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from reference.errors import InvalidArgumentError, ShapeError
+from reference.errors import InvalidArgumentError, LocalizationError, ShapeError
 from reference.markers.dictionaries import MarkerDictionary, get_dictionary
 
 __all__ = [
@@ -52,14 +53,17 @@ __all__ = [
     "CellRead",
     "Detection",
     "DetectorParams",
+    "FrameResult",
     "binarize",
     "classify_cells",
     "decode_candidate",
     "decode_quads",
     "detect_markers",
+    "detect_markers_in_files",
     "estimate_noise",
     "find_quads",
     "order_corners",
+    "read_image_file",
     "refine_corners",
     "refine_corners_edges",
     "sample_cells",
@@ -877,3 +881,78 @@ def detect_markers(
     out.sort(key=lambda d: (d.marker_id, float(d.corners[0, 0]), float(d.corners[0, 1])))
     return out
 
+
+
+# --------------------------------------------------------------------------- long runs
+
+
+@dataclass(frozen=True, eq=False)
+class FrameResult:
+    """The outcome of one frame of :func:`detect_markers_in_files`.
+
+    ``error`` is None for a frame that was read and searched (``detections``
+    may be empty), else says why the frame was skipped (``detections`` empty).
+    """
+
+    source: str
+    detections: tuple[Detection, ...]
+    error: str | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.error is None
+
+
+def read_image_file(path: str | Path) -> NDArray[np.uint8]:
+    """An 8-bit PNG/JPEG/... file as grey ``(H, W)`` or RGB ``(H, W, 3)`` uint8.
+
+    Raises
+    ------
+    InvalidArgumentError
+        Naming ``path`` when the file is missing, unreadable, not an image or
+        not 8-bit.
+    """
+    p = Path(path)
+    try:
+        data = p.read_bytes()
+    except OSError as exc:
+        raise InvalidArgumentError("path", f"{p}: cannot be read ({exc.strerror})") from None
+    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise InvalidArgumentError("path", f"{p}: not a readable image")
+    if img.dtype != np.uint8:
+        raise InvalidArgumentError("path", f"{p}: not an 8-bit image ({img.dtype})")
+    if img.ndim == 3 and img.shape[2] == 3:
+        return np.ascontiguousarray(cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
+    if img.ndim == 3 and img.shape[2] == 4:
+        return np.ascontiguousarray(cv2.cvtColor(img, cv2.COLOR_BGRA2RGB))
+    return np.asarray(img, dtype=np.uint8)
+
+
+def detect_markers_in_files(
+    paths: Iterable[str | Path],
+    *,
+    dictionary: str = "alvar",
+    params: DetectorParams | None = None,
+    expected_ids: Collection[int] | None = None,
+) -> Iterator[FrameResult]:
+    """Detect markers in a sequence of image files, one :class:`FrameResult` per file.
+
+    A corrupt, missing or unsupported frame is reported in its result and the
+    run goes on (a long recording with one bad frame still gives every other
+    frame). An unknown dictionary or a bad ``expected_ids`` is an error of the
+    whole run and raises before the first frame.
+    """
+    get_dictionary(dictionary)
+    if expected_ids is not None:
+        dct = get_dictionary(dictionary)
+        expected_ids = frozenset(dct.check_id(i, "expected_ids") for i in expected_ids)
+    for path in paths:
+        try:
+            img = read_image_file(path)
+            dets = detect_markers(img, dictionary=dictionary, params=params,
+                                  expected_ids=expected_ids)
+        except LocalizationError as exc:
+            yield FrameResult(str(path), (), str(exc))
+            continue
+        yield FrameResult(str(path), tuple(dets))
