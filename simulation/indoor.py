@@ -113,14 +113,16 @@ class IndoorWorld:
     """The potroom scene (markers of Tables A.5-A.6, walls) and the three-camera renderer.
 
     Duplicate marker poses (tags 15 and 17, Table A.6) are rendered once, as tag 15: two
-    markers cannot occupy one place. Call :meth:`close` (or use ``with``) to free OSMesa.
+    markers cannot occupy one place. ``dictionary`` is the marker family drawn (ALVAR, what
+    the thesis's ar_track_alvar read; an OpenCV one such as ``"aruco_original"`` lets
+    OpenCV's detector run on the same world, as the pipeline benchmark does). Call
+    :meth:`close` (or use ``with``) to free OSMesa.
     """
 
-    def __init__(self, marker_ids: Sequence[int]) -> None:
+    def __init__(self, marker_ids: Sequence[int], dictionary: str = "alvar") -> None:
         from fixtures.thesis import camera_rig, marker_map
         from simulation.golden import _wall_panels
         from simulation.render import (
-            ALVAR,
             MarkerQuad,
             MarkerRenderer,
             Scene,
@@ -139,7 +141,7 @@ class IndoorWorld:
             if any(np.allclose(m.t_t_w, t) for t in seen):
                 continue
             seen.append(m.t_t_w)
-            quads.append(MarkerQuad(marker_cells(ALVAR, mid), m.size, m.R_t_w, m.t_t_w))
+            quads.append(MarkerQuad(marker_cells(dictionary, mid), m.size, m.R_t_w, m.t_t_w))
             self.rendered_ids.append(mid)
         # walls of the golden-set world (simulation.golden): they occlude markers behind them
         self.scene = Scene(quads, _wall_panels(), background=0.8)
