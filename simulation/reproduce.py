@@ -352,6 +352,7 @@ def build_report(
             entry: dict[str, Any] = {
                 "thesis": None if thesis is None else
                 {"mean": thesis.mean, "variance": thesis.variance, "std": thesis.std},
+                "thesis_printed": None if thesis is None else dict(thesis.printed),
             }
             for label, method in (("reproduction", case.thesis_method),
                                   ("better", case.better_method)):
@@ -576,7 +577,7 @@ def _markdown(doc: dict[str, Any]) -> str:
             if e["thesis"] is None and e["reproduction"] is None:
                 continue
             for key in ("mean", "variance", "std"):
-                th = "not printed" if e["thesis"] is None else _fmt(e["thesis"][key])
+                th = "not printed" if e["thesis"] is None else e["thesis_printed"][key]
                 lines.append(f"| {label} | {key} | {th} | {_cell(e['reproduction'], key)} | "
                              f"{_cell(e['better'], key)} |")
         if "printed_pose" in rows["odometry"]:

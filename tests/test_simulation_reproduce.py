@@ -1,0 +1,98 @@
+"""The reproduction command: statistics, the quick run's report, the CLI's bad input."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from fixtures.thesis import result_tables
+from simulation.reproduce import CASES, error_stats, main
+
+
+def test_error_stats_hand_worked() -> None:
+    # seed 0: errors 1, 2, 3 -> mean 2, variance 2/3; seed 1: 2, 2, NaN -> mean 2, var 0
+    e = np.array([[1.0, 2.0, 3.0], [2.0, 2.0, np.nan]])
+    s = error_stats(e)
+    assert s["samples"] == 5 and s["seeds_with_samples"] == 2
+    assert s["mean"] == pytest.approx(2.0) and s["mean_mc_std"] == pytest.approx(0.0)
+    assert s["variance"] == pytest.approx((2.0 / 3.0 + 0.0) / 2.0)
+    assert s["std"] == pytest.approx(np.sqrt(2.0 / 3.0) / 2.0)
+    assert s["std_mc_std"] == pytest.approx(np.sqrt(2.0 / 3.0) / 2.0)
+    # the thesis's form: variance is the square of std for one seed
+    one = error_stats(e[:1])
+    assert one["variance"] == pytest.approx(one["std"] ** 2)
+
+
+def test_error_stats_without_samples_reports_none() -> None:
+    s = error_stats(np.full((2, 4), np.nan))
+    assert s["samples"] == 0 and s["mean"] is None and s["std_mc_std"] is None
+
+
+def test_every_table_is_a_case() -> None:
+    assert {c.table for c in CASES} == set(result_tables())
+    for c in CASES:
+        assert result_tables()[c.table].scenario == c.scenario
+        assert result_tables()[c.table].quantity == c.quantity
+
+
+@pytest.mark.parametrize("argv", [["--seeds", "0"], ["--workers", "0"],
+                                  ["--shadowing", "per_pixel"]])
+def test_cli_rejects_bad_arguments(argv: list[str]) -> None:
+    with pytest.raises(SystemExit) as info:
+        main(argv)
+    assert info.value.code == 2
+
+
+@pytest.fixture(scope="module")
+def quick_report(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any], str]:
+    out = tmp_path_factory.mktemp("reproduction")
+    assert main(["--quick", "--out", str(out), "--no-progress"]) == 0
+    doc = json.loads((out / "report.json").read_text())
+    return out, doc, (out / "report.md").read_text()
+
+
+@pytest.mark.slow
+def test_quick_run_reports_every_table_next_to_the_thesis(
+        quick_report: tuple[Path, dict[str, Any], str]) -> None:
+    _, doc, md = quick_report
+    printed = result_tables()
+    assert [t["table"] for t in doc["tables"]] == [c.table for c in CASES]
+    for t in doc["tables"]:
+        for row, stats in printed[t["table"]].rows.items():
+            entry = t["rows"][row]
+            if stats is None:
+                assert entry["thesis"] is None
+                continue
+            assert entry["thesis"] == {"mean": stats.mean, "variance": stats.variance,
+                                       "std": stats.std}
+            assert entry["reproduction"]["samples"] > 0, (t["table"], row)
+            assert entry["better"]["samples"] > 0, (t["table"], row)
+        assert f"### Table {t['table']}:" in md
+    # the thesis's own number appears verbatim next to the reproduction
+    assert "| Odometry | mean | 2.8802 |" in md
+    assert "## Differences from the thesis, explained" in md
+
+
+@pytest.mark.slow
+def test_quick_run_counts_failures_and_writes_plots(
+        quick_report: tuple[Path, dict[str, Any], str]) -> None:
+    out, doc, md = quick_report
+    f = doc["failures"]
+    # at the printed indoor pose every camera step is a gated failure
+    assert f["indoor_stationary"]["failed"] == {
+        "gated_planar_angle": f["indoor_stationary"]["camera_steps"]}
+    # Table 8.5's run hears fewer than 4 transmitters now and then
+    assert f["outdoor_stationary_4"]["lls"]["failed"].get("TOO_FEW_BEACONS", 0) > 0
+    assert doc["plots"]
+    for name in doc["plots"]:
+        data = (out / name).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000
+        assert f"]({name})" in md
+    par = doc["parameters"]
+    assert 2.0 <= par["fit"]["path_loss_exponent"] <= 6.0
+    assert all(v > 0 for v in par["outdoor"]["wifi_variance_m2"])
+    assert doc["config"]["quick"] is True
