@@ -468,8 +468,8 @@ def parse_scenario(data: Any, source: str = "<scenario>") -> Scenario:
         r.fail("provenance", "must map field names to source strings")
     sc = Scenario(
         name=name,
-        environment=env,
-        motion=motion,  # type: ignore[arg-type]
+        environment="indoor" if env == "indoor" else "outdoor",
+        motion="stationary" if motion == "stationary" else "moving",
         result_tables=tuple(tables),
         thesis_scenario=thesis,
         start_position=start,
