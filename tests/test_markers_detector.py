@@ -378,3 +378,14 @@ def test_long_run_reports_a_corrupt_frame_and_goes_on(tmp_path: Path) -> None:
         list(detect_markers_in_files(paths, dictionary="artag"))
     with pytest.raises(InvalidArgumentError):
         read_image_file(tmp_path / "missing.png")
+
+
+def test_edge_refinement_accepts_either_winding() -> None:
+    rng = np.random.default_rng(10)
+    quad = random_quad(rng, (120, 200))
+    img = frame([(6, quad)])
+    start = quad + rng.uniform(-0.5, 0.5, (4, 2))
+    cell = float(np.linalg.norm(quad[1] - quad[0]) / 9)
+    cw = refine_corners_edges(img, start, cell)
+    ccw = refine_corners_edges(img, start[::-1], cell)
+    assert rms(cw, quad) < 0.1 and rms(ccw[::-1], quad) < 0.1

@@ -169,6 +169,8 @@ class DetectorParams:
         px (0.3 and 5 px: ``cv2.aruco``'s ``relativeCornerRefinmentWinSize``
         and ``cornerRefinementWinSize``, so that ``"subpix"`` reproduces
         ``CORNER_REFINE_SUBPIX``).
+    refine_passes:
+        Fine passes of ``"edges"`` (after a coarse pass for cells over 12 px).
     samples_per_axis:
         Bilinear samples per cell and axis (3 x 3 over the central 40 %).
     expected_ids:
@@ -189,6 +191,7 @@ class DetectorParams:
     max_errors: int | None = None
     refine: Literal["edges", "subpix", "none"] = "edges"
     refine_window_cells: float = 0.3
+    refine_passes: int = 2
     samples_per_axis: int = 3
     expected_ids: frozenset[int] | None = field(default=None)
 
@@ -674,53 +677,69 @@ def refine_corners_edges(
     return refined[0] if single else refined
 
 
+_UNIT = np.linspace(-1.0, 1.0, 13)  # profile samples across an edge, in units of the reach
+_END = 3  # samples at each end of a profile that give its dark and bright levels
+_T_CACHE: dict[int, NDArray[np.float64]] = {}
+
+
+def _along(m: int) -> NDArray[np.float64]:
+    """m positions between 15 % and 85 % of a side (cached)."""
+    t = _T_CACHE.get(m)
+    if t is None:
+        t = _T_CACHE[m] = np.linspace(0.15, 0.85, m)
+    return t
+
+
 def _refine_edges(
     gray: NDArray[np.uint8], quads: NDArray[np.float64], cell_px: ArrayLike, iterations: int
 ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
     """Batched :func:`refine_corners_edges` -> ``(corners, ok)``; failed quads keep their
     input corners and ``ok`` False.
 
-    Coarse to fine: when half a cell exceeds 3 px, a first pass searches the
+    Coarse to fine: when half a cell exceeds 6 px, a first pass searches the
     edge over half a cell each way (the contour of a large marker may be the
     inner boundary of the dark band an adaptive threshold leaves along its
     edges, many pixels inside), then ``iterations`` passes over at most 3 px.
+    Written with few, whole-batch numpy operations: the per-call overhead,
+    not the arithmetic, is what costs here.
     """
     k_quads = quads.shape[0]
     if k_quads == 0:
         return quads.copy(), np.zeros(0, dtype=bool)
     cell = np.broadcast_to(np.asarray(cell_px, dtype=np.float64), (k_quads,))
+    n_sides = 4 * k_quads
     c = quads.copy()
     valid = np.ones(k_quads, dtype=bool)
-    n_steps = 13
-    unit = np.linspace(-1.0, 1.0, n_steps)
-    k_end = 3
     fine = np.clip(0.5 * cell, 1.0, 3.0)
-    coarse = np.any(0.5 * cell > 3.0)
+    coarse = bool(np.any(0.5 * cell > 6.0))
     schedule = [np.maximum(0.5 * cell, 1.0)] if coarse else []
     schedule += [fine] * iterations
+    limit = np.maximum(cell, 2.0)
+    n_steps = _UNIT.size
+    # +1 for quads clockwise on screen (the detector's order), -1 otherwise, so
+    # that the normals below point out of the square either way.
+    winding = np.repeat(np.where(_signed_area(quads) >= 0, 1.0, -1.0), 4)
     for reach in schedule:
-        p0 = c
-        p1 = c[:, _NEXT]
-        vec = p1 - p0  # (K, 4, 2)
-        length = np.linalg.norm(vec, axis=2)
-        length = np.where(length > 1e-9, length, 1.0)
-        d = vec / length[..., None]
-        n = np.stack([d[..., 1], -d[..., 0]], axis=-1)
-        outward = np.einsum("kij,kij->ki", n, 0.5 * (p0 + p1) - c.mean(axis=1, keepdims=True))
-        n = np.where((outward < 0)[..., None], -n, n)
+        p0 = c.reshape(n_sides, 2)
+        vec = (c[:, _NEXT] - c).reshape(n_sides, 2)
+        length = np.sqrt(vec[:, 0] ** 2 + vec[:, 1] ** 2)
+        length[length < 1e-9] = 1.0
+        # Normal (d_y, -d_x): outward for a clockwise (screen) quad.
+        nx = winding * vec[:, 1] / length
+        ny = -winding * vec[:, 0] / length
         m = int(np.clip(float(length.max()) / 3.0, 6, 40))
-        t = np.linspace(0.15, 0.85, m)
-        steps = reach[:, None] * unit[None, :]  # (K, S)
-        base = p0[:, :, None, :] + t[None, None, :, None] * vec[:, :, None, :]  # (K,4,m,2)
-        pts = (base[:, :, :, None, :]
-               + steps[:, None, None, :, None] * n[:, :, None, None, :])  # (K,4,m,S,2)
-        rows_total = k_quads * 4 * m
-        map_x = np.ascontiguousarray(pts[..., 0].reshape(rows_total, n_steps), dtype=np.float32)
-        map_y = np.ascontiguousarray(pts[..., 1].reshape(rows_total, n_steps), dtype=np.float32)
-        prof = cv2.remap(gray, map_x, map_y, cv2.INTER_LINEAR,
-                         borderMode=cv2.BORDER_REPLICATE).astype(np.float64)
-        lo = prof[:, :k_end].mean(axis=1)
-        hi = prof[:, -k_end:].mean(axis=1)
+        t = _along(m)
+        r_side = np.repeat(reach, 4)  # (S,)
+        steps = r_side[:, None] * _UNIT[None, :]  # (S, n)
+        bx = p0[:, 0:1] + t[None, :] * vec[:, 0:1]  # (S, m)
+        by = p0[:, 1:2] + t[None, :] * vec[:, 1:2]
+        map_x = (bx[:, :, None] + steps[:, None, :] * nx[:, None, None]).astype(np.float32)
+        map_y = (by[:, :, None] + steps[:, None, :] * ny[:, None, None]).astype(np.float32)
+        prof = cv2.remap(gray, map_x.reshape(-1, n_steps), map_y.reshape(-1, n_steps),
+                         cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        prof = prof.astype(np.float64).reshape(n_sides, m, n_steps)
+        lo = prof[:, :, :_END].mean(axis=2)
+        hi = prof[:, :, -_END:].mean(axis=2)
         contrast = hi - lo
         good = contrast > 10.0
         # Edge position by the integral of the normalized profile: for a step
@@ -728,66 +747,63 @@ def _refine_edges(
         # over [-r, r] is s0 + r, exactly, also for the box filter of pixel
         # integration (a 50 %-crossing with linear interpolation is biased by
         # up to 0.1 px there, depending on the sub-pixel phase).
-        dark = 1.0 - np.clip((prof - lo[:, None]) / np.where(good, contrast, 1.0)[:, None],
-                             0.0, 1.0)
-        delta = np.repeat(reach * (unit[1] - unit[0]), 4 * m)
-        integral = delta * (dark.sum(axis=1) - 0.5 * (dark[:, 0] + dark[:, -1]))
-        s_cross = integral - np.repeat(reach, 4 * m)
-        edge = base + s_cross.reshape(k_quads, 4, m)[..., None] * n[:, :, None, :]
-        w = good.reshape(k_quads * 4, m).astype(np.float64)
+        bright = np.clip((prof - lo[:, :, None]) / np.where(good, contrast, 1.0)[:, :, None],
+                         0.0, 1.0)
+        dark_sum = n_steps - bright.sum(axis=2) - 0.5 * (2.0 - bright[:, :, 0]
+                                                          - bright[:, :, -1])
+        delta = r_side * (_UNIT[1] - _UNIT[0])
+        s_cross = delta[:, None] * dark_sum - r_side[:, None]  # (S, m)
+        ex = bx + s_cross * nx[:, None]
+        ey = by + s_cross * ny[:, None]
+        w = good.astype(np.float64)
         enough = (w.sum(axis=1) >= 4).reshape(k_quads, 4).all(axis=1)
         w[np.repeat(~enough, 4)] = 1.0  # keep the fit defined; the quad is reset below
-        normals, offsets = _fit_lines(edge.reshape(k_quads * 4, m, 2), w)
-        normals = normals.reshape(k_quads, 4, 2)
-        offsets = offsets.reshape(k_quads, 4)
-        flip = np.einsum("kij,kij->ki", normals, n) < 0
-        normals = np.where(flip[..., None], -normals, normals)
-        offsets = np.where(flip, -offsets, offsets)
-        new, ok = _line_intersections(normals, offsets)
-        moved = np.linalg.norm(new - quads, axis=2).max(axis=1)
-        ok &= enough & (moved <= np.maximum(cell, 2.0))
-        valid &= ok
+        lnx, lny, off = _fit_lines(ex, ey, w)
+        flip = lnx * nx + lny * ny < 0
+        lnx[flip] *= -1.0
+        lny[flip] *= -1.0
+        off[flip] *= -1.0
+        new, ok = _line_intersections(np.stack([lnx, lny], axis=1).reshape(k_quads, 4, 2),
+                                      off.reshape(k_quads, 4))
+        moved = np.sqrt(((new - quads) ** 2).sum(axis=2)).max(axis=1)
+        valid &= ok & enough & (moved <= limit)
         c = np.where(valid[:, None, None], new, quads)
-    c = np.where(valid[:, None, None], c, quads)
     return c, valid
 
 
+def _fit_lines(x: NDArray[np.float64], y: NDArray[np.float64], weights: NDArray[np.float64]
+               ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Weighted total-least-squares lines ``nx x + ny y = c`` through (S, m) points.
 
-
-def _fit_lines(points: NDArray[np.float64], weights: NDArray[np.float64]
-               ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Weighted total-least-squares lines n . x = c through (K, m, 2) points.
-
-    One robust refit: points more than 3 x 1.4826 x the median absolute
-    residual (at least 0.05 px) off the first line get weight 0.
+    The normal is perpendicular to the direction of largest spread of the 2 x 2
+    weighted covariance (closed form). One robust refit: points more than
+    3 x 1.4826 x the median absolute residual (at least 0.05 px) off the first
+    line get weight 0.
     """
-    w = weights.copy()
-    normals = np.zeros((points.shape[0], 2))
-    offsets = np.zeros(points.shape[0])
+    w = weights
     for it in range(2):
         wsum = w.sum(axis=1)
-        mean = np.einsum("km,kmi->ki", w, points) / wsum[:, None]
-        dev = points - mean[:, None, :]
-        sxx = np.einsum("km,km->k", w, dev[..., 0] ** 2)
-        syy = np.einsum("km,km->k", w, dev[..., 1] ** 2)
-        sxy = np.einsum("km,km->k", w, dev[..., 0] * dev[..., 1])
-        # Direction of the largest spread of a 2x2 covariance, in closed form;
-        # the normal is perpendicular to it.
+        mx = (w * x).sum(axis=1) / wsum
+        my = (w * y).sum(axis=1) / wsum
+        dx = x - mx[:, None]
+        dy = y - my[:, None]
+        sxx = (w * dx * dx).sum(axis=1)
+        syy = (w * dy * dy).sum(axis=1)
+        sxy = (w * dx * dy).sum(axis=1)
         theta = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)
-        normals = np.stack([-np.sin(theta), np.cos(theta)], axis=1)
-        offsets = np.einsum("ki,ki->k", normals, mean)
+        nx = -np.sin(theta)
+        ny = np.cos(theta)
         if it == 1:
             break
-        resid = np.einsum("kmi,ki->km", points, normals) - offsets[:, None]
-        absr = np.where(w > 0, np.abs(resid), np.inf)
-        srt = np.sort(absr, axis=1)
+        absr = np.abs(dx * nx[:, None] + dy * ny[:, None])
+        absr[w <= 0] = np.inf
         count = (w > 0).sum(axis=1)
-        med = srt[np.arange(srt.shape[0]), count // 2]
-        new_w = np.where(absr <= np.maximum(3.0 * 1.4826 * med, 0.05)[:, None], w, 0.0)
+        med = np.sort(absr, axis=1)[np.arange(x.shape[0]), count // 2]
+        new_w = np.where(absr <= np.maximum(4.4478 * med, 0.05)[:, None], w, 0.0)
         if np.any(new_w.sum(axis=1) < 4):
             break
         w = new_w
-    return normals, offsets
+    return nx, ny, nx * mx + ny * my
 
 
 def _dedupe(cands: Sequence[Candidate]) -> list[Candidate]:
@@ -865,7 +881,7 @@ def detect_markers(
     side = np.linalg.norm(corners - corners[:, _NEXT], axis=2).mean(axis=1)
     cell_px = side / dct.grid_size
     if p.refine == "edges":
-        corners, refined_ok = _refine_edges(gray, corners, cell_px, 2)
+        corners, refined_ok = _refine_edges(gray, corners, cell_px, p.refine_passes)
         # A marker whose edges cannot be measured (cut by the frame, smeared
         # by motion) is dropped rather than reported with contour corners
         # that may be pixels off.
