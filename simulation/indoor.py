@@ -24,6 +24,9 @@ Every camera step (15 frames/s, Table 7.3) of a scenario of :mod:`simulation.sce
      leaving out the poses IPPE reports as ambiguous
      (:attr:`reference.markers.pose.MarkerPose.ambiguous`) when others remain.
 
+   - ``chain="printed"``: eqs 4.4-4.10 exactly as printed (:func:`printed_chain_pose`), the
+     last accepted detection, to show what the errata are worth.
+
    A step with no accepted detection is a *localization failure*, counted by cause: nothing
    detected, or every detection gated out (by which gate).
 4. **EKF** (:mod:`reference.ekf`, ``two_d_mode``): the marker pose (x, y, yaw), and the IMU's
@@ -57,13 +60,14 @@ __all__ = [
     "IndoorWorld",
     "StepResult",
     "listing_b1_vehicle_rotation",
+    "printed_chain_pose",
     "refuse",
     "run_indoor",
     "step_estimates",
 ]
 
 FloatArray = NDArray[np.float64]
-Chain = Literal["listing_b1", "corrected"]
+Chain = Literal["listing_b1", "corrected", "printed"]
 GAZEBO_GRAVITY = 9.8
 CAMERAS = ("right", "front", "left")
 
@@ -223,11 +227,31 @@ def listing_b1_vehicle_rotation(
     return float(frames.quaternion_to_rpy(q)[2])
 
 
+def printed_chain_pose(
+    R_t_c: FloatArray, t_t_c: FloatArray, R_c_v: FloatArray, t_c_v: FloatArray,
+    R_t_w: FloatArray, t_t_w: FloatArray,
+) -> tuple[float, float, float]:
+    """The vehicle ``(x, y, yaw)`` from eqs 4.4-4.10 exactly as printed (errata included).
+
+    ``T_v^c = (R_c^v)^T T_c^v`` (4.4, minus missing), ``T_{v,t}^c = T_t^c + T_v^c`` (4.6),
+    ``T_v^t = (R_t^c)^T T_{v,t}^c`` (4.7), ``R_v^t = (R_c^v)^T (R_t^c)^T`` (4.8, wrong
+    order), ``T_v^w = T_t^w + R_t^w T_v^t`` (4.9), ``R_v^w = R_t^w R_v^t`` (4.10 without its
+    ``R_t^t`` typo). Kept to show what the corrections are worth; never use it.
+    """
+    t_v_c = R_c_v.T @ t_c_v
+    t_v_t = R_t_c.T @ (t_t_c + t_v_c)
+    r_v_t = R_c_v.T @ R_t_c.T
+    t_v_w = t_t_w + R_t_w @ t_v_t
+    r_v_w = R_t_w @ r_v_t
+    return float(t_v_w[0]), float(t_v_w[1]), float(frames.matrix_to_rpy(r_v_w)[2])
+
+
 @dataclass(frozen=True)
 class StepResult:
     """Raw vehicle estimates of one camera step for both chains.
 
-    ``xyyaw[chain]`` is ``(x, y, yaw)`` or None (a failure); ``failure`` names its cause
+    ``xyyaw[chain]`` (``"listing_b1"``, ``"corrected"``, ``"printed"``) is ``(x, y, yaw)``
+    or None (a failure); ``failure`` names its cause
     (``"nothing_detected"``, ``"gated_planar_angle"``, ``"gated_distance"``,
     ``"pose_failed"``) or is ``""``; ``detected`` and ``accepted`` count detections.
     """
@@ -246,6 +270,7 @@ def step_estimates(
 ) -> StepResult:
     """Both chains' raw estimates from the detections of the three cameras of one step."""
     accepted: list[tuple[frames.VehiclePoseEstimate, float | None, bool]] = []
+    printed: tuple[float, float, float] | None = None
     gates: list[str] = []
     n_det = 0
     pose_failed = 0
@@ -269,11 +294,15 @@ def step_estimates(
                 gates.append(est.gate)
                 continue
             r_cv = world.mounts[cam][0]
-            r_tw = world.marker_poses[det.marker_id][0]
             yaw_b1 = listing_b1_vehicle_rotation(np.asarray(pose.R_t_c), np.asarray(r_cv),
-                                                 np.asarray(r_tw))
+                                                 np.asarray(world.marker_poses[det.marker_id][0]))
             accepted.append((est, yaw_b1, bool(pose.ambiguous)))
-    out: dict[str, tuple[float, float, float] | None] = {"listing_b1": None, "corrected": None}
+            r_tw, t_tw = world.marker_poses[det.marker_id]
+            printed = printed_chain_pose(np.asarray(pose.R_t_c), np.asarray(pose.t_t_c),
+                                         np.asarray(r_cv), np.asarray(world.mounts[cam][1]),
+                                         np.asarray(r_tw), np.asarray(t_tw))
+    out: dict[str, tuple[float, float, float] | None] = {
+        "listing_b1": None, "corrected": None, "printed": printed}
     failure = ""
     if accepted:
         # the corrected estimate leaves out poses IPPE flags as ambiguous (two solutions
@@ -414,7 +443,8 @@ def run_indoor(
         accel[i] = remove_gravity(imu.accelerometer, traj.rpy, gravity=GAZEBO_GRAVITY)
     camera_step = np.zeros(n_epochs, dtype=bool)
     camera_step[:: int(params.camera_stride)] = True
-    raw = {c: np.full((n_seeds, n_epochs, 3), np.nan) for c in ("listing_b1", "corrected")}
+    raw = {c: np.full((n_seeds, n_epochs, 3), np.nan)
+           for c in ("listing_b1", "corrected", "printed")}
     failures: dict[str, int] = {}
     detections = np.zeros((n_seeds, n_epochs), dtype=np.intp)
     max_angle = scenario.max_tag_angle_rad or 1.0

@@ -358,6 +358,10 @@ def build_report(
                                   ("better", case.better_method)):
                 err = _method_errors(case, method, row, outdoor_runs, indoor_runs, scen)
                 entry[label] = None if err is None else {"method": method, **error_stats(err)}
+            if case.scenario.startswith("indoor"):
+                err = _method_errors(case, "printed", row, outdoor_runs, indoor_runs, scen)
+                entry["printed_equations"] = None if err is None else {
+                    "method": "printed", **error_stats(err)}
             if case.scenario == "indoor_stationary":
                 err = _method_errors(case, case.thesis_method, row, outdoor_runs, indoor_runs,
                                      "indoor_stationary")
@@ -568,10 +572,12 @@ def _markdown(doc: dict[str, Any]) -> str:
         m_bet = better["method"] if better else ""
         names = {"lls": "LLS (thesis)", "ml": "ML", "listing_b1": "Listing B.1 chain (thesis)",
                  "corrected": "corrected chain"}
+        extra = "printed_equations" in rows["odometry"]
         lines += [f"### Table {t['table']}: {t['title']}", "",
                   f"Scenario `{t['simulated_scenario']}`, {t['quantity']} [{t['unit']}].", "",
                   f"| row | statistic | thesis | {names.get(m_rep, m_rep)} | "
-                  f"{names.get(m_bet, m_bet)} |", "|---|---|---|---|---|"]
+                  f"{names.get(m_bet, m_bet)} |" + (" eqs 4.4-4.10 as printed |" if extra else ""),
+                  "|---|---|---|---|---|" + ("---|" if extra else "")]
         for row, label in (("odometry", "Odometry"), ("odometry_imu", "Odometry and IMU")):
             e = rows[row]
             if e["thesis"] is None and e["reproduction"] is None:
@@ -579,7 +585,8 @@ def _markdown(doc: dict[str, Any]) -> str:
             for key in ("mean", "variance", "std"):
                 th = "not printed" if e["thesis"] is None else e["thesis_printed"][key]
                 lines.append(f"| {label} | {key} | {th} | {_cell(e['reproduction'], key)} | "
-                             f"{_cell(e['better'], key)} |")
+                             f"{_cell(e['better'], key)} |"
+                             + (f" {_cell(e['printed_equations'], key)} |" if extra else ""))
         if "printed_pose" in rows["odometry"]:
             pp = rows["odometry"]["printed_pose"]
             lines += ["", f"At the printed pose (65, 13): {pp['samples'] if pp else 0} raw "

@@ -122,6 +122,10 @@ def test_chain_recovers_the_vehicle_from_exact_corners(world) -> None:  # type: 
     xb, yb, thb = res.xyyaw["listing_b1"]  # type: ignore[misc]
     assert (xb, yb) == pytest.approx((80.0, 13.0), abs=1e-6)
     assert abs(thb - yaw) < 1e-6
+    # eqs 4.4-4.10 as printed: the missing minus and the sum of 4.6 move the vehicle by
+    # twice the camera lever arm and more; 4.8's order turns the yaw
+    xp, yp, _ = res.xyyaw["printed"]  # type: ignore[misc]
+    assert math.hypot(xp - 80.0, yp - 13.0) > 0.5
 
 
 def test_step_failures_are_named(world) -> None:  # type: ignore[no-untyped-def]
