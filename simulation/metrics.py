@@ -74,8 +74,9 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from reference.errors import InvalidArgumentError
+from reference.errors import DegenerateGeometryError, InvalidArgumentError
 from reference.markers.detector import Detection
+from reference.validation import as_array, as_positive
 from simulation.golden import FrameError, GoldenSet, load_set
 from simulation.peers import (
     PeerDetector,
@@ -172,18 +173,27 @@ def pose_ippe(
     ``cv2.solvePnP(object, corners, K, None, flags=cv2.SOLVEPNP_IPPE_SQUARE)`` with
     object points TL, TR, BR, BL = ``(-e/2, e/2, 0), (e/2, e/2, 0), (e/2, -e/2, 0),
     (-e/2, -e/2, 0)``: the order OpenCV's IPPE_SQUARE requires, which is the
-    project's corner order. Raises ``InvalidArgumentError`` if OpenCV finds no pose.
+    project's corner order. OpenCV 5.1's IPPE_SQUARE can return a non-finite pose
+    for an exactly square-on view (seen by the markers engineer on a golden frame);
+    then the general ``SOLVEPNP_IPPE`` on the same points is used.
+
+    Raises
+    ------
+    InvalidArgumentError
+        For corners that are not four finite points or a non-positive side.
+    DegenerateGeometryError
+        If neither IPPE variant returns a finite pose (never a silent NaN).
     """
-    c = np.asarray(corners, np.float64).reshape(4, 2)
-    e = float(side) / 2.0
+    c = as_array(corners, "corners", (4, 2))
+    e = as_positive(side, "side") / 2.0
+    k = as_array(K, "K", (3, 3))
     obj = np.array([[-e, e, 0.0], [e, e, 0.0], [e, -e, 0.0], [-e, -e, 0.0]])
-    ok, rvec, tvec = cv2.solvePnP(
-        obj, c, np.asarray(K, np.float64), None, flags=cv2.SOLVEPNP_IPPE_SQUARE
-    )
-    if not ok:
-        raise InvalidArgumentError("corners", "IPPE found no pose")
-    r = np.asarray(cv2.Rodrigues(rvec)[0], np.float64)
-    return r, np.asarray(tvec, np.float64).reshape(3)
+    for flag in (cv2.SOLVEPNP_IPPE_SQUARE, cv2.SOLVEPNP_IPPE):
+        ok, rvec, tvec = cv2.solvePnP(obj, c, k, None, flags=flag)
+        if ok and np.all(np.isfinite(rvec)) and np.all(np.isfinite(tvec)):
+            r = np.asarray(cv2.Rodrigues(rvec)[0], np.float64)
+            return r, np.asarray(tvec, np.float64).reshape(3)
+    raise DegenerateGeometryError("corners", "IPPE found no finite pose")
 
 
 # --------------------------------------------------------------------------- evaluation
@@ -437,8 +447,8 @@ def evaluate(
                     noisy_err.extend(corner_errors(m, det).tolist())
                     try:
                         _, t = pose_ippe(det.corners, m["side_m"], k)
-                    except InvalidArgumentError:
-                        pos_rel.append(float("inf"))
+                    except (InvalidArgumentError, DegenerateGeometryError):
+                        pos_rel.append(float("inf"))  # no pose fails the bar, never NaN
                         continue
                     pos_rel.append(
                         float(np.linalg.norm(t - np.asarray(m["t_marker_cam"])) / m["distance_m"])

@@ -87,6 +87,36 @@ def test_pose_ippe_recovers_an_exact_projection():
     np.testing.assert_allclose(r, r_true, atol=1e-6)
 
 
+def test_pose_ippe_square_on_is_finite_and_bad_input_is_named():
+    """An exactly square-on, centred view (where OpenCV 5.1's IPPE_SQUARE may return
+    NaN) still gives a finite pose, checked against the hand-worked answer."""
+    k = np.array([[476.7014, 0, 399.5], [0, 476.7014, 399.5], [0, 0, 1.0]])
+    h = 0.5 * 476.7014 / 4.0  # half side in px of a 1 m marker at 4 m
+    uv = np.array(
+        [
+            [399.5 - h, 399.5 - h],
+            [399.5 + h, 399.5 - h],
+            [399.5 + h, 399.5 + h],
+            [399.5 - h, 399.5 + h],
+        ]
+    )
+    r, t = pose_ippe(uv, 1.0, k)
+    assert np.all(np.isfinite(r)) and np.all(np.isfinite(t))
+    np.testing.assert_allclose(t, [0.0, 0.0, 4.0], atol=1e-6)
+    np.testing.assert_allclose(r, np.diag([1.0, -1.0, -1.0]), atol=1e-6)
+    with pytest.raises(InvalidArgumentError) as exc:
+        pose_ippe(uv[:3], 1.0, k)
+    assert exc.value.argument == "corners"
+    with pytest.raises(InvalidArgumentError) as exc:
+        pose_ippe(uv, 0.0, k)
+    assert exc.value.argument == "side"
+    bad = uv.copy()
+    bad[0, 0] = np.nan
+    with pytest.raises(InvalidArgumentError) as exc:
+        pose_ippe(bad, 1.0, k)
+    assert exc.value.argument == "corners"
+
+
 # --------------------------------------------------------------------------- peers
 
 
