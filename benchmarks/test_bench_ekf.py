@@ -11,9 +11,12 @@ Groups:
   filterpy's ``ExtendedKalmanFilter`` with ``predict_x`` overridden by
   :func:`reference.ekf.transition` and ``F`` set from :func:`reference.ekf.transition_jacobian`
   every step (the same model, so the difference is the filter's own linear algebra).
-- ``ekf-batch``: 10,000 independent filters stepped once (a Monte Carlo step). The peer is
-  the same filterpy filter stepped once per Monte Carlo run, in a Python loop (what one
-  does without a batched filter). ``extra_info["filter_steps_per_second"]`` is reported.
+- ``ekf-batch``: 10,000 independent filters stepped once (a Monte Carlo step):
+  :class:`reference.ekf.BatchFilter` (the fast path, fused predict + update in
+  cache-sized chunks), the plain batched :func:`reference.ekf.predict` and
+  :func:`reference.ekf.update` (the reference form), and the same filterpy filter stepped
+  once per Monte Carlo run in a Python loop (what one does without a batched filter).
+  ``extra_info["filter_steps_per_second"]`` is reported.
 
 No timing is asserted (CONTRIBUTING: speed is reported as ratios, never asserted).
 """
@@ -148,6 +151,44 @@ def test_batch_step_reference(benchmark: Any) -> None:
     res = benchmark(step)
     _report_rate(benchmark)
     assert res.P.shape == (BATCH, 15, 15)
+
+
+@pytest.mark.benchmark(group="ekf-batch")
+def test_batch_step_batch_filter(benchmark: Any) -> None:
+    xs, Ps, zs = batch_inputs()
+    bank = ekf.BatchFilter(xs, Ps)
+
+    def step() -> ekf.BatchUpdate:
+        return bank.step(DT, Q, zs, R_POSE, POSE, q_convention="rate", validate=False)
+
+    res = benchmark(step)
+    _report_rate(benchmark)
+    assert bool(res.accepted.all()) and np.all(np.isfinite(bank.P))
+
+
+@pytest.mark.benchmark(group="ekf-batch")
+def test_batch_step_batch_filter_validated(benchmark: Any) -> None:
+    """The fast path with its inputs checked (Q, z, R, indices; the state is its own)."""
+    xs, Ps, zs = batch_inputs()
+    bank = ekf.BatchFilter(xs, Ps)
+
+    def step() -> ekf.BatchUpdate:
+        return bank.step(DT, Q, zs, R_POSE, POSE, q_convention="rate")
+
+    res = benchmark(step)
+    _report_rate(benchmark)
+    assert bool(res.accepted.all())
+
+
+def test_batch_filter_equals_reference_on_the_benchmark_batch() -> None:
+    """The fast and the plain sides of the batch group compute the same numbers."""
+    xs, Ps, zs = batch_inputs()
+    bank = ekf.BatchFilter(xs, Ps)
+    bank.step(DT, Q, zs, R_POSE, POSE, q_convention="rate")
+    xp, Pp = ekf.predict(xs, Ps, DT, Q, q_convention="rate")
+    res = ekf.update(xp, Pp, zs, R_POSE, POSE)
+    np.testing.assert_allclose(bank.x, res.x, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(bank.P, res.P, rtol=0, atol=1e-12 * float(np.abs(res.P).max()))
 
 
 @pytest.mark.benchmark(group="ekf-batch")

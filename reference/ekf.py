@@ -58,6 +58,7 @@ from reference.validation import as_array, as_positive
 __all__ = [
     "ANGLE_INDICES",
     "ANGULAR_VELOCITY",
+    "BATCH_CHUNK",
     "DEFAULT_INITIAL_COVARIANCE",
     "LINEAR_ACCELERATION",
     "LINEAR_VELOCITY",
@@ -71,6 +72,8 @@ __all__ = [
     "STATE_SIZE",
     "TWO_D_INDICES",
     "TWO_D_VARIANCE",
+    "BatchFilter",
+    "BatchUpdate",
     "EstimateRecord",
     "Filter",
     "Measurement",
@@ -636,15 +639,17 @@ class UpdateResult(NamedTuple):
     accepted: NDArray[np.bool_]
 
 
+_NOT_POSITIVE_DEFINITE_S = (
+    "the innovation covariance H P H^T + R is not positive definite: "
+    "the measurement cannot be weighed"
+)
+
+
 def _cholesky(S: FloatArray) -> FloatArray:
     try:
         return np.asarray(np.linalg.cholesky(S), dtype=np.float64)
     except np.linalg.LinAlgError:
-        raise DegenerateGeometryError(
-            "R",
-            "the innovation covariance H P H^T + R is not positive definite: "
-            "the measurement cannot be weighed",
-        ) from None
+        raise DegenerateGeometryError("R", _NOT_POSITIVE_DEFINITE_S) from None
 
 
 def _spd_inverse(S: FloatArray) -> FloatArray:
@@ -1146,3 +1151,462 @@ class Filter:
         if dt < 0:
             raise InvalidArgumentError("time", f"{time!r} s is before the filter time")
         return predict(self.x, self.P, dt, self.Q, q_convention=self.q_convention)
+
+
+# ------------------------------------------------- many filters at once (the fast path)
+#
+# :func:`predict` and :func:`update` above are the reference form. On a Monte Carlo batch
+# their time goes to numpy overhead on stacks of dense 15 x 15 products, to memory traffic
+# (a batch of 1e4 covariances is 18 MB, far larger than the CPU's L2 cache) and to fresh
+# allocations. :class:`BatchFilter` computes the same equations, changed only in the order
+# of floating-point operations:
+#
+# - **Cache-sized chunks.** The batch is stepped in chunks of ``chunk`` filters whose work
+#   arrays stay in L2 cache; a fused :meth:`BatchFilter.step` runs a chunk's predict and
+#   update back to back, so the covariances cross main memory once per step, into
+#   preallocated buffers.
+# - **Structure.** ``F`` differs from the identity only in its position and orientation
+#   rows (and ``dt I`` in the velocity rows), so ``F P F^T`` needs two 6 x 15 products
+#   instead of two dense 15 x 15 ones; ``H`` is a selection, so ``H P`` is a row slice.
+# - **Batched small inverses.** ``S^-1`` is a Cholesky factorization written out over the
+#   (m, m) entries, each a vector over the chunk (LAPACK would be called once per filter).
+#
+# The tests check the fast path against :func:`predict` and :func:`update` on random
+# batches (angle wrapping, gating, shared and per-filter Q and R included).
+
+#: Default filters per chunk of :class:`BatchFilter`: a chunk's arrays (about 2 KB per
+#: filter for P, its prediction and the Joseph-form products) fit a 2 MB L2 cache, and
+#: numpy's per-call overhead (about 1 us) stays small against each call's work.
+BATCH_CHUNK = 512
+
+def _transition_and_jacobian_chunk(
+    x: FloatArray, dt: float, F: FloatArray, FT: FloatArray
+) -> FloatArray:
+    """:func:`transition` of a chunk ``x`` (C, 15); its Jacobian goes into ``F`` and ``F^T``
+    into ``FT`` (both (C, 15, 15), written directly: batched products skip BLAS for
+    transposed views, and a transposing copy costs as much as a product).
+
+    ``F`` and ``FT`` must hold :func:`_constant_jacobian` and its transpose; the
+    state-dependent entries of rows 0-5 are written over them. The entries are those of
+    ``_jacobian_blocks``, computed on the transposed chunk (each state entry a contiguous
+    vector over the filters) with the sines and cosines shared by state and Jacobian.
+    """
+    xt = np.ascontiguousarray(x.T)  # (15, C)
+    r, p, y = xt[3], xt[4], xt[5]
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    _check_pitch(cp, "x")
+    h = 0.5 * dt * dt
+    ux, uy, uz = (xt[6 + i] * dt + h * xt[12 + i] for i in range(3))
+    spcr, spsr = sp * cr, sp * sr
+    # R = Rz(yaw) Ry(pitch) Rx(roll), as body_to_world_rotation
+    rot = (
+        (cy * cp, cy * spsr - sy * cr, cy * spcr + sy * sr),
+        (sy * cp, sy * spsr + cy * cr, sy * spcr - cy * sr),
+        (-sp, cp * sr, cp * cr),
+    )
+    sec = 1.0 / cp
+    tp = sp * sec
+    wr, wp, wy = xt[9], xt[10], xt[11]
+    a = sr * wp + cr * wy
+    b = cr * wp - sr * wy
+    dt_a_sec2 = dt * a * sec * sec
+    entries = {
+        # d position / d(roll, pitch, yaw) = d(R u)/d rpy, u = v dt + a dt^2/2
+        (0, 3): (cy * spcr + sy * sr) * uy + (sy * cr - cy * spsr) * uz,
+        (0, 4): cy * (cp * (sr * uy + cr * uz) - sp * ux),
+        (0, 5): -sy * cp * ux - (sy * spsr + cy * cr) * uy + (cy * sr - sy * spcr) * uz,
+        (1, 3): (sy * spcr - cy * sr) * uy - (sy * spsr + cy * cr) * uz,
+        (1, 4): sy * (cp * (sr * uy + cr * uz) - sp * ux),
+        (1, 5): cy * cp * ux + (cy * spsr - sy * cr) * uy + (cy * spcr + sy * sr) * uz,
+        (2, 3): cp * (cr * uy - sr * uz),
+        (2, 4): -cp * ux - spsr * uy - spcr * uz,
+        # d rpy / d rpy = I + dt d(E omega)/d(roll, pitch)
+        (3, 3): 1.0 + dt * b * tp,
+        (3, 4): dt_a_sec2,
+        (4, 3): -dt * a,
+        (5, 3): dt * b * sec,
+        (5, 4): dt_a_sec2 * sp,
+        # d rpy / d omega = E dt (E's first column (1, 0, 0) is constant)
+        (3, 10): dt * sr * tp,
+        (3, 11): dt * cr * tp,
+        (4, 10): dt * cr,
+        (4, 11): -dt * sr,
+        (5, 10): dt * sr * sec,
+        (5, 11): dt * cr * sec,
+    }
+    for i in range(3):
+        for j in range(3):
+            entries[i, 6 + j] = dt * rot[i][j]  # d position / d v = R dt
+            entries[i, 12 + j] = h * rot[i][j]  # d position / d a = R dt^2 / 2
+    F_entries, FT_entries = F.transpose(1, 2, 0), FT.transpose(1, 2, 0)
+    for (i, j), value in entries.items():
+        F_entries[i, j] = value
+        FT_entries[j, i] = value
+
+    out = xt.copy()
+    for i in range(3):
+        out[i] += rot[i][0] * ux + rot[i][1] * uy + rot[i][2] * uz
+    out[3] = wrap_angle(r + dt * (wr + tp * a))
+    out[4] = wrap_angle(p + dt * b)
+    out[5] = wrap_angle(y + dt * a * sec)
+    out[LINEAR_VELOCITY] += dt * xt[LINEAR_ACCELERATION]
+    return np.ascontiguousarray(out.T)
+
+
+def _constant_jacobian(dt: float) -> FloatArray:
+    """The state-independent part of :func:`transition_jacobian` (15, 15): the identity,
+    ``dv/da = dt I`` and ``d roll / d vroll = dt`` (E's first row starts with 1)."""
+    F = np.eye(STATE_SIZE)
+    F[LINEAR_VELOCITY, LINEAR_ACCELERATION] = dt * np.eye(3)
+    F[3, 9] = dt
+    return F
+
+
+def _predict_chunk(
+    x: FloatArray,
+    P: FloatArray,
+    dt: float,
+    Q_k: FloatArray,
+    F: FloatArray,
+    FT: FloatArray,
+    P_out: FloatArray,
+    *,
+    symmetrize: bool = True,
+) -> FloatArray:
+    """:func:`predict` of a chunk: ``x`` (C, 15), ``P`` (C, 15, 15), ``Q_k`` (15, 15) or
+    (C, 15, 15). ``F`` and ``FT`` (C, 15, 15) hold :func:`_constant_jacobian` and its
+    transpose and receive the Jacobian; the covariance goes to ``P_out``; the predicted
+    state is returned.
+
+    ``P_out = F (P F^T) + Q_k``, two batched products with contiguous operands (BLAS),
+    symmetrized as :func:`predict` does unless ``symmetrize`` is false (the fused
+    :meth:`BatchFilter.step` symmetrizes once, after its update).
+    """
+    x_pred = _transition_and_jacobian_chunk(x, dt, F, FT)
+    PFt = P @ FT
+    if symmetrize:
+        FPFt = F @ PFt
+        np.add(FPFt, FPFt.transpose(0, 2, 1), out=P_out)
+        P_out *= 0.5
+    else:
+        np.matmul(F, PFt, out=P_out)
+    P_out += Q_k
+    return x_pred
+
+
+def _spd_inverse_entries(S: FloatArray) -> FloatArray:
+    """``S^-1`` of each symmetric positive-definite (m, m) matrix of ``S`` (C, m, m).
+
+    Cholesky ``S = G G^T`` and ``S^-1 = G^-T G^-1``, written out over the entries, each
+    a contiguous vector over the chunk (numpy's LAPACK calls loop over the filters).
+
+    Raises
+    ------
+    DegenerateGeometryError
+        Some ``S`` is not positive definite (``R`` named, as in :func:`update`).
+    """
+    m = S.shape[-1]
+    s = np.ascontiguousarray(S.transpose(1, 2, 0))  # (m, m, C)
+    G = np.zeros_like(s)  # lower Cholesky factor
+    for j in range(m):
+        pivot = s[j, j] - np.einsum("kn,kn->n", G[j, :j], G[j, :j])
+        if not np.all(pivot > 0.0):  # also catches NaN
+            raise DegenerateGeometryError("R", _NOT_POSITIVE_DEFINITE_S)
+        G[j, j] = np.sqrt(pivot)
+        if j + 1 < m:
+            below = s[j + 1 :, j] - np.einsum("ikn,kn->in", G[j + 1 :, :j], G[j, :j])
+            np.divide(below, G[j, j], out=G[j + 1 :, j])
+    Gi = np.zeros_like(s)  # G^-1, lower triangular, row by row
+    for i in range(m):
+        Gi[i, i] = 1.0 / G[i, i]
+        if i:
+            Gi[i, :i] = np.einsum("kn,kjn->jn", G[i, :i], Gi[:i, :i]) * -Gi[i, i]
+    S_inv = np.einsum("kin,kjn->ijn", Gi, Gi)  # G^-T G^-1, (m, m, C)
+    return np.ascontiguousarray(S_inv.transpose(2, 0, 1))
+
+
+def _update_chunk(
+    x: FloatArray,
+    P: FloatArray,
+    z: FloatArray,
+    R: FloatArray,
+    idx: tuple[int, ...],
+    gate: float | None,
+    P_out: FloatArray,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, NDArray[np.bool_]]:
+    """:func:`update` of a chunk with the same algebra; the covariance goes to ``P_out``.
+
+    Returns ``x, innovation, S, nis, accepted``. ``L`` and ``L^T`` are both formed by a
+    product (``P H^T S^-1`` and ``S^-1 H P``, transposes of each other since ``P`` and
+    ``S^-1`` are symmetric) so that every batched product has contiguous operands.
+    """
+    m = len(idx)
+    if idx == tuple(range(idx[0], idx[0] + m)):  # a block of the state: views, no copies
+        sel: slice | NDArray[np.intp] = slice(idx[0], idx[0] + m)
+        HP, PHt = P[:, sel], P[:, :, sel]
+        S = P[:, sel, sel] + R
+    else:
+        sel = np.asarray(idx)
+        HP, PHt = P[:, sel], P[:, :, sel]
+        S = HP[:, :, sel] + R
+    innovation = z - x[:, sel]
+    angle_cols = [j for j, i in enumerate(idx) if i in ANGLE_INDICES]
+    if angle_cols:
+        innovation[:, angle_cols] = wrap_angle(innovation[:, angle_cols])
+    S_inv = _spd_inverse_entries(S)
+    Lt = S_inv @ HP  # L^T = S^-1 H P (C, m, 15)
+    L = PHt @ S_inv  # L = P H^T S^-1 (C, 15, m)
+    S_inv_nu = np.einsum("nij,nj->ni", S_inv, innovation)
+    nis = np.einsum("ni,ni->n", innovation, S_inv_nu)
+    x_new = x + np.einsum("nij,nj->ni", L, innovation)
+    x_new[:, ORIENTATION] = wrap_angle(x_new[:, ORIENTATION])
+    # Joseph form (6.8) as in update: A P - W L^T with A P = P - L H P and
+    # W = P H^T - L S.
+    AP = L @ HP
+    np.subtract(P, AP, out=AP)
+    W = PHt - L @ S
+    AP -= W @ Lt
+    np.add(AP, AP.transpose(0, 2, 1), out=P_out)
+    P_out *= 0.5
+    accepted = np.ones(x.shape[0], dtype=bool) if gate is None else nis < gate * gate
+    if not accepted.all():
+        rejected = ~accepted
+        x_new[rejected] = x[rejected]
+        # unchanged, symmetrized: P may come unsymmetrized from the fused step's predict
+        P_out[rejected] = _symmetrize(P[rejected])
+    return x_new, innovation, S, nis, accepted
+
+
+class BatchUpdate(NamedTuple):
+    """What :meth:`BatchFilter.update` and :meth:`BatchFilter.step` return, per filter.
+
+    The fields of :class:`UpdateResult` other than the state and covariance (read those
+    from :attr:`BatchFilter.x` and :attr:`BatchFilter.P`): ``innovation`` (N, m) with
+    angles wrapped, ``S`` (N, m, m), ``nis`` (N,) and ``accepted`` (N,).
+    """
+
+    innovation: FloatArray
+    S: FloatArray
+    nis: FloatArray
+    accepted: NDArray[np.bool_]
+
+
+class BatchFilter:
+    """N independent 15-state filters stepped together: the fast path for Monte Carlo runs.
+
+    The same filter as :func:`predict` and :func:`update` (thesis eqs 6.5-6.9, with the
+    departures documented there), computed in cache-sized chunks with preallocated
+    buffers (see the comment above :data:`BATCH_CHUNK`); results equal those functions'
+    up to floating-point rounding (the tests hold them to ``1e-12`` relative).
+
+    Parameters
+    ----------
+    x:
+        States (N, 15), or one state (15,) copied to every filter of ``size``.
+    P:
+        Covariances (N, 15, 15) or one (15, 15) for every filter, symmetric positive
+        semi-definite.
+    size:
+        N, needed only when both ``x`` and ``P`` are single.
+    chunk:
+        Filters per chunk (default :data:`BATCH_CHUNK`).
+
+    :attr:`x` and :attr:`P` are read-only views of the current buffers, valid until the
+    next :meth:`predict`, :meth:`update` or :meth:`step` (copy them to keep them). A step
+    that raises (bad input, pitch at +-pi/2, a singular ``S``) leaves the filters
+    unchanged.
+
+    Example: a Monte Carlo step of every filter with a marker pose::
+
+        bank = BatchFilter(x0, P0)
+        res = bank.step(dt, Q, z, R, MEASUREMENT_INDICES["marker_pose"], q_convention="rate")
+    """
+
+    def __init__(
+        self, x: ArrayLike, P: ArrayLike, *, size: int | None = None, chunk: int = BATCH_CHUNK
+    ) -> None:
+        xs = _as_state(x, "x")
+        Ps = _as_covariance(P, "P", STATE_SIZE)
+        if xs.ndim > 2 or Ps.ndim > 3:
+            raise ShapeError("x", "expected one batch axis: x (N, 15), P (N, 15, 15)")
+        sizes = {a.shape[0] for a in (xs, Ps) if a.ndim == (2 if a is xs else 3)}
+        if size is not None:
+            sizes.add(int(as_positive(size, "size")))
+        if len(sizes) != 1:
+            raise ShapeError(
+                "P", f"the batch sizes of x, P and size disagree or are missing: {sorted(sizes)}"
+            )
+        n = sizes.pop()
+        if n < 1:
+            raise ShapeError("x", "the batch is empty")
+        self.chunk = int(as_positive(chunk, "chunk"))
+        if self.chunk != chunk or self.chunk < 1:
+            raise InvalidArgumentError("chunk", f"must be a positive integer, got {chunk!r}")
+        self._x = np.empty((n, STATE_SIZE))
+        self._x[:] = xs
+        self._x[:, ORIENTATION] = wrap_angle(self._x[:, ORIENTATION])
+        self._P = np.empty((n, STATE_SIZE, STATE_SIZE))
+        self._P[:] = Ps
+        self._x_next = np.empty_like(self._x)
+        self._P_next = np.empty_like(self._P)
+        c = min(self.chunk, n)
+        self._P_work = np.empty((c, STATE_SIZE, STATE_SIZE))
+        self._F = np.empty((c, STATE_SIZE, STATE_SIZE))
+        self._FT = np.empty((c, STATE_SIZE, STATE_SIZE))
+        self._F_dt: float | None = None  # the dt whose constant Jacobian F holds
+
+    @property
+    def size(self) -> int:
+        """The number of filters N."""
+        return int(self._x.shape[0])
+
+    @property
+    def x(self) -> FloatArray:
+        """The states (N, 15), a read-only view valid until the next step."""
+        view = self._x.view()
+        view.flags.writeable = False
+        return view
+
+    @property
+    def P(self) -> FloatArray:
+        """The covariances (N, 15, 15), a read-only view valid until the next step."""
+        view = self._P.view()
+        view.flags.writeable = False
+        return view
+
+    def _chunks(self) -> Iterable[slice]:
+        n = self.size
+        return (slice(i, min(i + self.chunk, n)) for i in range(0, n, self.chunk))
+
+    def _jacobian_buffers(self, dt: float, c: int) -> tuple[FloatArray, FloatArray]:
+        if self._F_dt != dt:
+            F0 = _constant_jacobian(dt)
+            self._F[:] = F0
+            self._FT[:] = F0.T
+            self._F_dt = dt
+        return self._F[:c], self._FT[:c]
+
+    def _process_noise(
+        self, dt: ArrayLike, Q: ArrayLike, q_convention: QConvention, validate: bool
+    ) -> tuple[float, FloatArray]:
+        if q_convention not in ("per_step", "rate"):
+            raise InvalidArgumentError(
+                "q_convention", f"must be 'per_step' or 'rate', got {q_convention!r}"
+            )
+        if validate:
+            step = _as_dt(dt)
+            Qa = _as_covariance(Q, "Q", STATE_SIZE, (self.size,))
+            if Qa.ndim > 3:
+                raise ShapeError("Q", f"expected (15, 15) or (N, 15, 15), got {Qa.shape}")
+        else:
+            step, Qa = float(dt), np.asarray(Q, dtype=np.float64)  # type: ignore[arg-type]
+        return step, (Qa if q_convention == "per_step" else step * Qa)
+
+    def _measurement(
+        self,
+        z: ArrayLike,
+        R: ArrayLike,
+        indices: Sequence[int],
+        gate: float | None,
+        validate: bool,
+    ) -> tuple[FloatArray, FloatArray, tuple[int, ...], float | None]:
+        if not validate:
+            return (
+                np.asarray(z, dtype=np.float64),
+                np.asarray(R, dtype=np.float64),
+                tuple(int(i) for i in indices),
+                gate,
+            )
+        idx = _as_indices(indices)
+        m = len(idx)
+        za = as_array(z, "z", (..., m))
+        if za.shape[:-1] not in ((), (self.size,)):
+            raise ShapeError("z", f"expected ({m},) or ({self.size}, {m}), got {za.shape}")
+        Ra = _as_covariance(R, "R", m, (self.size,))
+        if Ra.ndim > 3:
+            raise ShapeError("R", f"expected ({m}, {m}) or ({self.size}, {m}, {m})")
+        g = None if gate is None else as_positive(gate, "gate")
+        return za, Ra, idx, g
+
+    def _run(
+        self,
+        dt: float | None,
+        Q_k: FloatArray | None,
+        meas: tuple[FloatArray, FloatArray, tuple[int, ...], float | None] | None,
+    ) -> BatchUpdate | None:
+        """Predict (when ``dt`` is given) and/or update every chunk into the spare buffers,
+        then swap them in; nothing changes if a chunk raises."""
+        out: BatchUpdate | None = None
+        if meas is not None:
+            m = len(meas[2])
+            out = BatchUpdate(
+                np.empty((self.size, m)),
+                np.empty((self.size, m, m)),
+                np.empty(self.size),
+                np.empty(self.size, dtype=bool),
+            )
+        for sl in self._chunks():
+            c = sl.stop - sl.start
+            x, P = self._x[sl], self._P[sl]
+            if dt is not None:
+                assert Q_k is not None
+                F, FT = self._jacobian_buffers(dt, c)
+                Q_c = Q_k if Q_k.ndim == 2 else Q_k[sl]
+                P_pred = self._P_next[sl] if meas is None else self._P_work[:c]
+                # the fused step symmetrizes once, after its update
+                x = _predict_chunk(x, P, dt, Q_c, F, FT, P_pred, symmetrize=meas is None)
+                P = P_pred
+            if meas is None:
+                self._x_next[sl] = x
+                continue
+            assert out is not None
+            z, R, idx, gate = meas
+            z_c = z if z.ndim == 1 else z[sl]
+            R_c = R if R.ndim == 2 else R[sl]
+            x_new, nu, S, nis, acc = _update_chunk(x, P, z_c, R_c, idx, gate, self._P_next[sl])
+            self._x_next[sl] = x_new
+            out.innovation[sl], out.S[sl], out.nis[sl], out.accepted[sl] = nu, S, nis, acc
+        self._x, self._x_next = self._x_next, self._x
+        self._P, self._P_next = self._P_next, self._P
+        return out
+
+    def predict(
+        self, dt: float, Q: ArrayLike, *, q_convention: QConvention, validate: bool = True
+    ) -> None:
+        """:func:`predict` every filter by ``dt`` (same arguments; ``Q`` (15, 15) shared or
+        (N, 15, 15))."""
+        step, Q_k = self._process_noise(dt, Q, q_convention, validate)
+        self._run(step, Q_k, None)
+
+    def update(
+        self,
+        z: ArrayLike,
+        R: ArrayLike,
+        indices: Sequence[int],
+        *,
+        gate: float | None = None,
+        validate: bool = True,
+    ) -> BatchUpdate:
+        """:func:`update` every filter (``z`` (N, m) or (m,) shared, ``R`` (m, m) or
+        (N, m, m)); rejected filters (gate) keep their state."""
+        res = self._run(None, None, self._measurement(z, R, indices, gate, validate))
+        assert res is not None
+        return res
+
+    def step(
+        self,
+        dt: float,
+        Q: ArrayLike,
+        z: ArrayLike,
+        R: ArrayLike,
+        indices: Sequence[int],
+        *,
+        q_convention: QConvention,
+        gate: float | None = None,
+        validate: bool = True,
+    ) -> BatchUpdate:
+        """:meth:`predict` then :meth:`update`, fused chunk by chunk (one pass over memory)."""
+        step, Q_k = self._process_noise(dt, Q, q_convention, validate)
+        res = self._run(step, Q_k, self._measurement(z, R, indices, gate, validate))
+        assert res is not None
+        return res

@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 from filterpy.kalman import ExtendedKalmanFilter
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
@@ -634,3 +634,234 @@ def test_a_million_filter_steps_keep_covariance_symmetric_psd():
     eig = np.linalg.eigvalsh(P)
     assert np.all(eig[:, 0] >= -1e-9 * eig[:, -1])
     assert np.all(np.isfinite(x))
+
+
+# ------------------------------------------------------- BatchFilter (the fast path)
+
+
+def assert_states_close(actual: np.ndarray, expected: np.ndarray, rtol: float = 1e-12) -> None:
+    """States equal to ``rtol`` of their scale; angles compared through their wrapped
+    difference (pi - 1e-16 and -pi + 1e-16 are the same angle)."""
+    diff = actual - expected
+    diff[..., 3:6] = ekf.wrap_angle(diff[..., 3:6])
+    scale = max(1.0, float(np.abs(expected).max()))
+    assert float(np.abs(diff).max()) <= rtol * scale, float(np.abs(diff).max())
+
+
+def assert_covariances_close(actual: np.ndarray, expected: np.ndarray, rtol: float = 1e-12):
+    """Covariances equal to ``rtol`` of each matrix's largest entry."""
+    scale = np.abs(expected).max(axis=(-2, -1), keepdims=True)
+    assert np.all(np.abs(actual - expected) <= rtol * scale), float(
+        (np.abs(actual - expected) / scale).max()
+    )
+
+
+@st.composite
+def batch_cases(draw):
+    """A random batch, chunking, model step and measurement for BatchFilter vs the plain
+    functions: angles anywhere (wrapping), any subset of measured entries in any order,
+    shared or per-filter Q and R, both Q conventions, with or without a gate."""
+    seed = draw(st.integers(0, 2**32 - 1))
+    rng = np.random.default_rng(seed)
+    n = draw(st.integers(1, 24))
+    chunk = draw(st.integers(1, n + 3))
+    x = random_state(rng, n)
+    x[:, 6:] *= 0.5
+    P = np.stack([random_covariance(rng, 15, float(10 ** rng.uniform(-4, 1))) for _ in range(n)])
+    dt = draw(st.sampled_from([0.0, 1 / 15, 0.4]))
+    q_convention = draw(st.sampled_from(["rate", "per_step"]))
+    Q = random_covariance(rng, 15, 0.01)
+    if draw(st.booleans()):
+        Q = np.stack([random_covariance(rng, 15, 0.01) for _ in range(n)])
+    idx = tuple(draw(st.permutations(range(15)))[: draw(st.integers(1, 15))])
+    m = len(idx)
+    R = random_covariance(rng, m, 0.05)
+    if draw(st.booleans()):
+        R = np.stack([random_covariance(rng, m, 0.05) for _ in range(n)])
+    z = x[:, list(idx)] + rng.normal(0.0, 0.5, (n, m))
+    for j, i in enumerate(idx):  # put angle measurements across the +-pi seam
+        if i in ekf.ANGLE_INDICES:
+            z[:, j] = ekf.wrap_angle(z[:, j] + np.pi)
+    gate = draw(st.sampled_from([None, 2.0, 5.0]))
+    return x, P, dt, Q, q_convention, z, R, idx, gate, chunk
+
+
+def plain_step(x, P, dt, Q, q_convention, z, R, idx, gate):
+    xp, Pp = ekf.predict(x, P, dt, Q, q_convention=q_convention)
+    return xp, Pp, ekf.update(xp, Pp, z, R, idx, gate=gate)
+
+
+@settings(max_examples=60, deadline=None)
+@given(case=batch_cases())
+def test_batch_filter_step_matches_predict_and_update(case):
+    x, P, dt, Q, q_convention, z, R, idx, gate, chunk = case
+    xp, Pp, expected = plain_step(x, P, dt, Q, q_convention, z, R, idx, gate)
+    if gate is not None:  # a NIS within rounding of the gate may fall on either side
+        assume(np.all(np.abs(expected.nis - gate**2) > 1e-9 * gate**2))
+    bank = ekf.BatchFilter(x, P, chunk=chunk)
+    got = bank.step(dt, Q, z, R, idx, q_convention=q_convention, gate=gate)
+    np.testing.assert_array_equal(got.accepted, expected.accepted)
+    assert_states_close(bank.x, expected.x)
+    assert_covariances_close(bank.P, expected.P)
+    np.testing.assert_array_equal(bank.P, np.swapaxes(bank.P, -1, -2))
+    np.testing.assert_allclose(ekf.wrap_angle(got.innovation - expected.innovation), 0.0,
+                               atol=1e-12 * max(1.0, float(np.abs(expected.innovation).max())))
+    assert_covariances_close(got.S, expected.S)
+    np.testing.assert_allclose(got.nis, expected.nis, rtol=1e-9, atol=1e-12)
+
+    # the same through separate predict and update calls
+    bank = ekf.BatchFilter(x, P, chunk=chunk)
+    bank.predict(dt, Q, q_convention=q_convention)
+    assert_states_close(bank.x, xp)
+    assert_covariances_close(bank.P, Pp)
+    np.testing.assert_array_equal(bank.P, np.swapaxes(bank.P, -1, -2))
+    got2 = bank.update(z, R, idx, gate=gate)
+    np.testing.assert_array_equal(got2.accepted, expected.accepted)
+    assert_states_close(bank.x, expected.x)
+    assert_covariances_close(bank.P, expected.P)
+
+
+def test_batch_filter_rejected_filters_keep_the_prediction():
+    rng = np.random.default_rng(RNG_SEED + 20)
+    n = 6
+    x = random_state(rng, n)
+    P = np.stack([random_covariance(rng) for _ in range(n)])
+    idx = ekf.MEASUREMENT_INDICES["wifi_position"]
+    z = x[:, list(idx)].copy()
+    z[::2] += 100.0  # every other measurement is far outside a 3-sigma gate
+    bank = ekf.BatchFilter(x, P, chunk=4)
+    res = bank.step(0.1, ekf.ROBOT_LOCALIZATION_PROCESS_NOISE, z, 0.01 * np.eye(3), idx,
+                    q_convention="rate", gate=3.0)
+    np.testing.assert_array_equal(res.accepted, [False, True] * 3)
+    xp, Pp = ekf.predict(x, P, 0.1, ekf.ROBOT_LOCALIZATION_PROCESS_NOISE, q_convention="rate")
+    assert_states_close(bank.x[::2], xp[::2])
+    assert_covariances_close(bank.P[::2], Pp[::2])
+    assert np.all(np.abs(bank.x[1::2, 0:3] - z[1::2]) < np.abs(xp[1::2, 0:3] - z[1::2]) + 1e-12)
+
+
+def test_batch_filter_matches_filterpy_over_steps():
+    """Independent check: filterpy's EKF given the same model, five steps, three filters."""
+    rng = np.random.default_rng(RNG_SEED + 21)
+    n, dt = 3, 1 / 15
+    idx = ekf.MEASUREMENT_INDICES["marker_pose"]
+    H = selection(idx)
+    R = np.diag([0.02, 0.02, 0.01, 1e-3, 1e-3, 2e-3])
+    Q = ekf.ROBOT_LOCALIZATION_PROCESS_NOISE
+    x = random_state(rng, n)
+    x[:, 3:6] = rng.uniform(-0.5, 0.5, (n, 3))  # away from the wrap: filterpy subtracts plainly
+    x[:, 6:] *= 0.2
+    P = np.stack([random_covariance(rng) for _ in range(n)])
+    bank = ekf.BatchFilter(x, P)
+    peers = []
+    for i in range(n):
+        kf = ExtendedKalmanFilter(dim_x=15, dim_z=6)
+        kf.x, kf.P, kf.Q = x[i].copy()[:, None], P[i].copy(), Q * dt
+        peers.append(kf)
+    for _ in range(5):
+        z = bank.x[:, list(idx)] + rng.normal(0, 0.05, (n, 6))
+        for i, kf in enumerate(peers):
+            # filterpy's predict uses F x; the model is nonlinear, so set x and F by hand
+            kf.F = ekf.transition_jacobian(kf.x[:, 0], dt)
+            kf.x = ekf.transition(kf.x[:, 0], dt)[:, None]
+            kf.P = kf.F @ kf.P @ kf.F.T + kf.Q
+            kf.update(z[i][:, None], lambda s: H, lambda s: H @ s, R=R)
+        bank.step(dt, Q, z, R, idx, q_convention="rate")
+    for i, kf in enumerate(peers):
+        np.testing.assert_allclose(bank.x[i], kf.x[:, 0], atol=1e-10)
+        np.testing.assert_allclose(bank.P[i], kf.P, atol=1e-10)
+
+
+def test_batch_filter_chunking_does_not_change_results():
+    rng = np.random.default_rng(RNG_SEED + 22)
+    n = 37
+    x = random_state(rng, n)
+    P = np.stack([random_covariance(rng) for _ in range(n)])
+    idx = (5, 0, 1, 11)
+    z = x[:, list(idx)] + rng.normal(0, 0.1, (n, 4))
+    R = 0.02 * np.eye(4)
+    results = []
+    for chunk in (1, 5, 36, 37, 1000):
+        bank = ekf.BatchFilter(x, P, chunk=chunk)
+        bank.step(0.1, ekf.ROBOT_LOCALIZATION_PROCESS_NOISE, z, R, idx, q_convention="rate")
+        results.append((bank.x.copy(), bank.P.copy()))
+    for xs, Ps in results[1:]:
+        assert_states_close(xs, results[0][0], 1e-14)
+        assert_covariances_close(Ps, results[0][1], 1e-14)
+
+
+def test_batch_filter_single_state_and_covariance_broadcast():
+    x = np.zeros(15)
+    bank = ekf.BatchFilter(x, np.eye(15), size=4)
+    assert bank.size == 4 and bank.x.shape == (4, 15) and bank.P.shape == (4, 15, 15)
+    with pytest.raises(ValueError):
+        bank.x[0, 0] = 1.0  # read-only view of the internal buffer
+
+
+def test_batch_filter_errors_leave_the_filters_unchanged():
+    rng = np.random.default_rng(RNG_SEED + 23)
+    n = 5
+    x = random_state(rng, n, pitch_max=1.0)
+    P = np.stack([random_covariance(rng) for _ in range(n)])
+    bank = ekf.BatchFilter(x, P, chunk=2)
+    x0, P0 = bank.x.copy(), bank.P.copy()
+    Q = ekf.ROBOT_LOCALIZATION_PROCESS_NOISE
+    idx = (0, 1, 2)
+    z = x[:, :3]
+
+    with pytest.raises(NonFiniteError) as e1:
+        bank.step(0.1, Q, np.where(np.eye(n, 3, dtype=bool), np.nan, z), np.eye(3), idx,
+                  q_convention="rate")
+    assert e1.value.argument == "z"
+    with pytest.raises(InvalidArgumentError) as e2:
+        bank.step(0.1, Q, z, -np.eye(3), idx, q_convention="rate")
+    assert e2.value.argument == "R"
+    with pytest.raises(InvalidArgumentError) as e3:
+        bank.step(-0.1, Q, z, np.eye(3), idx, q_convention="rate")
+    assert e3.value.argument == "dt"
+    with pytest.raises(InvalidArgumentError) as e4:
+        bank.predict(0.1, Q, q_convention="per_second")  # type: ignore[arg-type]
+    assert e4.value.argument == "q_convention"
+    with pytest.raises(ShapeError) as e5:
+        bank.update(z[:3], np.eye(3), idx)
+    assert e5.value.argument == "z"
+    with pytest.raises(InvalidArgumentError) as e6:
+        bank.update(z, np.eye(3), (0, 1, 15))
+    assert e6.value.argument == "indices"
+
+    # a singular S in the last chunk: H P H^T + R = 0 for that filter
+    P_bad = P.copy()
+    P_bad[-1] = np.diag([0.0] * 3 + [1.0] * 12)
+    singular = ekf.BatchFilter(x, P_bad, chunk=2)
+    with pytest.raises(DegenerateGeometryError) as e7:
+        singular.update(z, np.zeros((3, 3)), idx)
+    assert e7.value.argument == "R"
+    np.testing.assert_array_equal(singular.P, P_bad)
+
+    # gimbal lock in the last chunk
+    x_lock = x.copy()
+    x_lock[-1, 4] = np.pi / 2
+    locked = ekf.BatchFilter(x_lock, P, chunk=2)
+    with pytest.raises(DegenerateGeometryError) as e8:
+        locked.step(0.1, Q, z, np.eye(3), idx, q_convention="rate")
+    assert e8.value.argument == "x"
+    np.testing.assert_array_equal(locked.x, ekf.BatchFilter(x_lock, P).x)
+    np.testing.assert_array_equal(bank.x, x0)
+    np.testing.assert_array_equal(bank.P, P0)
+
+
+def test_batch_filter_bad_construction():
+    with pytest.raises(ShapeError) as e9:
+        ekf.BatchFilter(np.zeros((3, 14)), np.eye(15))
+    assert e9.value.argument == "x"
+    with pytest.raises(ShapeError):
+        ekf.BatchFilter(np.zeros((3, 15)), np.stack([np.eye(15)] * 4))
+    with pytest.raises(ShapeError):
+        ekf.BatchFilter(np.zeros(15), np.eye(15))  # no batch size anywhere
+    with pytest.raises(InvalidArgumentError) as e10:
+        ekf.BatchFilter(np.zeros((3, 15)), -np.eye(15))
+    assert e10.value.argument == "P"
+    with pytest.raises(InvalidArgumentError) as e11:
+        ekf.BatchFilter(np.zeros((3, 15)), np.eye(15), chunk=0)
+    assert e11.value.argument == "chunk"
+    with pytest.raises(NonFiniteError):
+        ekf.BatchFilter(np.full((3, 15), np.nan), np.eye(15))
