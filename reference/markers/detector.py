@@ -241,7 +241,7 @@ def to_gray(image: ArrayLike, name: str = "image") -> NDArray[np.uint8]:
 # --------------------------------------------------------------------------- stage 2
 
 
-def estimate_noise(gray: NDArray[np.uint8], *, band_step: int = 24) -> float:
+def estimate_noise(gray: NDArray[np.uint8], *, band_step: int = 40) -> float:
     """Standard deviation of additive white noise, grey levels (Immerkaer 1996).
 
     ``sigma = sqrt(pi / 2) / 6 * mean |I * N|`` with the Laplacian difference
@@ -512,8 +512,8 @@ def classify_cells(
     # Changes counted over the black square (border included), so that codes
     # constant along one direction (ARUCO_ORIGINAL id 0) still pass while an
     # all-dark square does not.
-    changes_ok = (np.any(np.diff(square, axis=1) != 0, axis=(1, 2))
-                  & np.any(np.diff(square, axis=2) != 0, axis=(1, 2)))
+    changes_ok = ((square[:, 1:, :] != square[:, :-1, :]).any(axis=(1, 2))
+                  & (square[:, :, 1:] != square[:, :, :-1]).any(axis=(1, 2)))
     verdict = np.where(~contrast_ok, "contrast",
                        np.where(~border_ok, "border", np.where(~changes_ok, "changes", "ok")))
     b = border_cells
@@ -807,17 +807,26 @@ def _fit_lines(x: NDArray[np.float64], y: NDArray[np.float64], weights: NDArray[
 
 
 def _dedupe(cands: Sequence[Candidate]) -> list[Candidate]:
-    """Keep one candidate per physical marker: the same id at nearly the same place."""
-    kept: list[Candidate] = []
-    for c in sorted(cands, key=lambda c: (c.errors, -abs(float(_signed_area(c.quad))))):
-        centre = c.quad.mean(axis=0)
-        size = float(np.sqrt(abs(float(_signed_area(c.quad)))))
-        if any(k.marker_id == c.marker_id
-               and float(np.linalg.norm(k.quad.mean(axis=0) - centre)) < 0.5 * size
-               for k in kept):
+    """Keep one candidate per physical marker: the same id at nearly the same place.
+
+    Of the candidates of one id within half a marker side of each other, the
+    one read with the fewest errors is kept, then the larger (the outer
+    contour of the black square rather than an inner one).
+    """
+    if len(cands) <= 1:
+        return list(cands)
+    quads = np.stack([c.quad for c in cands])
+    area = np.abs(_signed_area(quads))
+    centres = quads.mean(axis=1)
+    order = sorted(range(len(cands)), key=lambda i: (cands[i].errors, -float(area[i])))
+    kept: list[int] = []
+    for i in order:
+        size = float(np.sqrt(area[i]))
+        if any(cands[k].marker_id == cands[i].marker_id
+               and float(np.hypot(*(centres[k] - centres[i]))) < 0.5 * size for k in kept):
             continue
-        kept.append(c)
-    return kept
+        kept.append(i)
+    return [cands[i] for i in kept]
 
 
 def detect_markers(

@@ -240,9 +240,18 @@ class MarkerDictionary:
             reject |= self._soft_gap(np.asarray(levels, dtype=np.float64).reshape(k, n * n),
                                      dist, best) < gap
         if self.orientation_ambiguous_ids:
-            reject |= np.isin(ids, list(self.orientation_ambiguous_ids))
+            reject |= self._ambiguous_mask[ids]
         ids = np.where(reject, -1, ids)
         return ids.astype(np.int64), orient.astype(np.int64), (d + n_erased).astype(np.int64)
+
+    @property
+    def _ambiguous_mask(self) -> NDArray[np.bool_]:
+        cached = self.__dict__.get("_ambiguous_cache")
+        if cached is None:
+            cached = np.zeros(self.size, dtype=bool)
+            cached[list(self.orientation_ambiguous_ids)] = True
+            object.__setattr__(self, "_ambiguous_cache", cached)
+        return cached
 
     def _soft_gap(self, levels: NDArray[np.float64], dist: NDArray[np.int64],
                   best: NDArray[np.int64]) -> NDArray[np.float64]:
