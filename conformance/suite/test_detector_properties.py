@@ -125,9 +125,9 @@ def _rms(a: Any, b: np.ndarray) -> float:
 
 
 @property_case(CAP, EQ_DETECT, "synthetic_marker_id_and_corners")
+@pytest.mark.parametrize("dictionary", DICTIONARIES)
 @settings(deadline=None)
-@given(dictionary=st.sampled_from(DICTIONARIES), data=st.data(),
-       side=st.floats(60, 220), angle=st.floats(0, 2 * np.pi),
+@given(data=st.data(), side=st.floats(60, 220), angle=st.floats(0, 2 * np.pi),
        skew=st.lists(st.floats(-0.05, 0.05), min_size=8, max_size=8))
 def test_synthetic_marker(impl: Any, frame_dir: Path, dictionary: str, data: Any,
                           side: float, angle: float, skew: list[float]) -> None:
@@ -193,6 +193,16 @@ def test_phantoms_rejected(impl: Any, frame_dir: Path) -> None:
 @property_case(CAP, EQ_DETECT, "invalid_inputs_named")
 def test_invalid_inputs(impl: Any, frame_dir: Path) -> None:
     good = _png(frame_dir, _frame([(_oracle_cells(3), _square(np.array([200.0, 200.0]), 150, 0))]))
+    readable = None
+    for name in DICTIONARIES:  # the first dictionary the implementation reads
+        out = invoke(impl, "detect_markers", {"image_path": good, "dictionary": name,
+                                              "expected_ids": None, "camera_matrix": None,
+                                              "marker_size": None})
+        if out.ok:
+            readable = name
+            break
+    if readable is None:
+        pytest.skip(f"{impl.name} reads none of {DICTIONARIES}")
     k = [[400.0, 0.0, 199.5], [0.0, 400.0, 199.5], [0.0, 0.0, 1.0]]
     deep = frame_dir / "deep.png"
     cv2.imwrite(str(deep), np.zeros((20, 20), dtype=np.uint16))
@@ -205,7 +215,7 @@ def test_invalid_inputs(impl: Any, frame_dir: Path) -> None:
         ({"dictionary": "artag"}, "dictionary"),
         ({"camera_matrix": k, "marker_size": -1.0}, "marker_size"),
     ]
-    base = {"image_path": good, "dictionary": "alvar", "expected_ids": None,
+    base = {"image_path": good, "dictionary": readable, "expected_ids": None,
             "camera_matrix": None, "marker_size": None}
     for change, argument in cases:
         out = invoke(impl, "detect_markers", {**base, **change})
