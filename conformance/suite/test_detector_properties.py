@@ -18,11 +18,13 @@ skipped for that dictionary), and why:
 - no false positive on the negatives and no inter-marker confusion anywhere:
   a wrong id puts the vehicle at another marker's surveyed pose, metres away,
   which no filter downstream can undo (thesis ch. 4 metrics 1 and 3);
-- every marker of at least 30 px side seen within 60 degrees detected, on
+- every marker whose shortest projected edge is at least 30 px, seen within
+  60 degrees, in the frame with its quiet zone and unoccluded, detected, on
   the geometric sweeps (distance, view angle, rotation, size) with the
-  thesis's noise: at 30 px a 1 m marker is 16 m away (Table 7.3 camera), the
-  range the thesis relies on (8.1: accuracy is lost beyond 10 m, gate 20 m),
-  and 60 degrees stays inside the chapter-8 planar-angle gate of 1 rad;
+  thesis's noise (the domain of ``simulation.metrics``'s bars): at 30 px a
+  1 m marker is 16 m away (Table 7.3 camera), the range the thesis relies
+  on (8.1: accuracy is lost beyond 10 m, gate 20 m), and 60 degrees stays
+  inside the chapter-8 planar-angle gate of 1 rad;
   lighting, occlusion and blur are immunity metrics, not bars;
 - corner error at most 0.3 px RMS on noise-free frames: the error of
   cv2.aruco with sub-pixel refinement on such frames (project notes:
@@ -255,11 +257,19 @@ def _noisy_png(folder: Path, gset: Any, frame: dict) -> str:
 N_IDS = {"alvar": 256, "aruco_original": 1024, "apriltag_36h11": 587}
 
 
+#: The sweeps whose frames make the "must detect" domain (normal lighting, no
+#: blur, no occlusion, the thesis's noise), as in ``simulation.metrics``.
+GEOMETRIC_SWEEPS = ("distance", "view_angle", "rotation", "size_angle")
+
+
 def _bar_marker(m: dict, frame: dict, dictionary: str) -> bool:
-    p = frame["params"]
-    return (m["dictionary"] == dictionary and m["in_image"] and m["occluded_fraction"] == 0
-            and m["side_px"] >= 30 and m["view_angle_rad"] <= np.radians(60)
-            and not any(k in p for k in ("blur_px", "gain", "fraction", "noise_stddev")))
+    """The bar's domain, the same as ``simulation.metrics``'s: a marker of a geometric
+    sweep, in the frame with its quiet zone, unoccluded, shortest projected edge
+    >= 30 px, view angle <= 60 degrees."""
+    return bool(m["dictionary"] == dictionary and frame.get("sweep") in GEOMETRIC_SWEEPS
+                and m["in_image"] and m.get("quiet_zone_in_image", True)
+                and m["occluded_fraction"] == 0 and m["min_side_px"] >= 30
+                and m["view_angle_rad"] <= np.radians(60))
 
 
 @property_case(CAP, EQ_BARS, "golden_sweeps_pass_bars")
