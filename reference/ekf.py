@@ -1297,8 +1297,10 @@ def _predict_chunk(
 def _spd_inverse_entries(S: FloatArray) -> FloatArray:
     """``S^-1`` of each symmetric positive-definite (m, m) matrix of ``S`` (C, m, m).
 
-    Cholesky ``S = G G^T`` and ``S^-1 = G^-T G^-1``, written out over the entries, each
-    a contiguous vector over the chunk (numpy's LAPACK calls loop over the filters).
+    Cholesky ``S = G G^T`` (Cholesky-Crout, column by column), ``G^-1`` by forward
+    substitution and ``S^-1 = G^-T G^-1``, the same steps as ``_spd_inverse`` written out
+    over the entries, each a contiguous vector over the chunk: for m <= 15 and hundreds of
+    filters this beats numpy's LAPACK calls, which loop over the filters.
 
     Raises
     ------
@@ -1306,23 +1308,41 @@ def _spd_inverse_entries(S: FloatArray) -> FloatArray:
         Some ``S`` is not positive definite (``R`` named, as in :func:`update`).
     """
     m = S.shape[-1]
-    s = np.ascontiguousarray(S.transpose(1, 2, 0))  # (m, m, C)
-    G = np.zeros_like(s)  # lower Cholesky factor
+    s = np.ascontiguousarray(S.transpose(1, 2, 0))  # s[i, j]: entry (i, j) over the chunk
+    G: list[list[FloatArray]] = [[] for _ in range(m)]  # G[i][j], j <= i
+    inv_diag: list[FloatArray] = []  # 1 / G[j][j]
     for j in range(m):
-        pivot = s[j, j] - np.einsum("kn,kn->n", G[j, :j], G[j, :j])
+        pivot = s[j, j].copy()
+        for k in range(j):
+            pivot -= G[j][k] * G[j][k]
         if not np.all(pivot > 0.0):  # also catches NaN
             raise DegenerateGeometryError("R", _NOT_POSITIVE_DEFINITE_S)
-        G[j, j] = np.sqrt(pivot)
-        if j + 1 < m:
-            below = s[j + 1 :, j] - np.einsum("ikn,kn->in", G[j + 1 :, :j], G[j, :j])
-            np.divide(below, G[j, j], out=G[j + 1 :, j])
-    Gi = np.zeros_like(s)  # G^-1, lower triangular, row by row
+        G[j].append(np.sqrt(pivot))
+        inv_diag.append(1.0 / G[j][j])
+        for i in range(j + 1, m):
+            acc = s[i, j].copy()
+            for k in range(j):
+                acc -= G[i][k] * G[j][k]
+            acc *= inv_diag[j]
+            G[i].append(acc)
+    Gi: list[list[FloatArray]] = [[] for _ in range(m)]  # (G^-1)[i][j], j <= i
     for i in range(m):
-        Gi[i, i] = 1.0 / G[i, i]
-        if i:
-            Gi[i, :i] = np.einsum("kn,kjn->jn", G[i, :i], Gi[:i, :i]) * -Gi[i, i]
-    S_inv = np.einsum("kin,kjn->ijn", Gi, Gi)  # G^-T G^-1, (m, m, C)
-    return np.ascontiguousarray(S_inv.transpose(2, 0, 1))
+        for j in range(i):
+            acc = G[i][j] * Gi[j][j]
+            for k in range(j + 1, i):
+                acc += G[i][k] * Gi[k][j]
+            acc *= -inv_diag[i]
+            Gi[i].append(acc)
+        Gi[i].append(inv_diag[i])
+    out = np.empty_like(s)  # (G^-T G^-1)[i][j] = sum over k >= max(i, j) of Gi[k][i] Gi[k][j]
+    for i in range(m):
+        for j in range(i, m):
+            acc = Gi[j][i] * Gi[j][j]
+            for k in range(j + 1, m):
+                acc += Gi[k][i] * Gi[k][j]
+            out[i, j] = acc
+            out[j, i] = acc
+    return np.ascontiguousarray(out.transpose(2, 0, 1))
 
 
 def _update_chunk(
