@@ -405,7 +405,7 @@ def _cell(stats: dict[str, Any] | None, key: str) -> str:
     if stats is None or stats.get(key) is None:
         return "n/a"
     spread = stats.get(f"{key}_mc_std")
-    return f"{_fmt(stats[key])} ± {_fmt(spread, 2)}" if spread else _fmt(stats[key])
+    return f"{_fmt(stats[key])} ± {spread:.2g}" if spread else _fmt(stats[key])
 
 
 def _plots(outdoor: dict[tuple[str, str], OutdoorRun], indoor: dict[str, IndoorRun],
@@ -456,6 +456,7 @@ def _plots(outdoor: dict[tuple[str, str], OutdoorRun], indoor: dict[str, IndoorR
         for label, e in yaw_err.items():
             axes[1].plot(t, e, "." if "raw" in label else "-", ms=3, label=label)
         axes[1].set_ylabel("|yaw error| [rad]")
+        axes[1].legend(fontsize=8)
         axes[1].set_xlabel("time [s]")
         axes[0].set_title(f"{name}: errors against time, seed 0")
         save(fig, f"{name}_error.png")
