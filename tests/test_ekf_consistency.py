@@ -34,8 +34,18 @@ R_POSE = np.diag([0.02, 0.02, 0.01, 1e-3, 1e-3, 2e-3])
 R_IMU = np.diag([1e-4, 1e-4, 1e-4, 1e-2, 1e-2, 1e-2])
 
 
-def simulate(rng: np.random.Generator, Q_filter: np.ndarray, q_convention: ekf.QConvention):
-    """Return (truth, estimates, covariances, pose NIS) of shapes (RUNS, STEPS, ...)."""
+def simulate(
+    rng: np.random.Generator,
+    Q_filter: np.ndarray,
+    q_convention: ekf.QConvention,
+    *,
+    batch_filter: bool = False,
+):
+    """Return (truth, estimates, covariances, pose NIS) of shapes (RUNS, STEPS, ...).
+
+    The filter is :func:`reference.ekf.predict` and :func:`reference.ekf.update`, or with
+    ``batch_filter`` the fast path :class:`reference.ekf.BatchFilter` on the same draws.
+    """
     x0 = np.zeros(15)
     x0[0:2] = [65.0, 13.0]  # thesis eq 8.1
     x0[5] = 3.0  # near +pi, so yaw crosses the wrap in many runs
@@ -51,6 +61,7 @@ def simulate(rng: np.random.Generator, Q_filter: np.ndarray, q_convention: ekf.Q
     truth[:, 3:6] = ekf.wrap_angle(truth[:, 3:6])
     x = np.broadcast_to(x0, (RUNS, 15)).copy()
     P = np.broadcast_to(P0, (RUNS, 15, 15)).copy()
+    bank = ekf.BatchFilter(x, P, chunk=64) if batch_filter else None
     out_t, out_x, out_p, out_nis = [], [], [], []
     for _ in range(STEPS):
         truth = ekf.transition(truth, DT) + rng.standard_normal((RUNS, 15)) @ chol_Q.T
@@ -59,14 +70,19 @@ def simulate(rng: np.random.Generator, Q_filter: np.ndarray, q_convention: ekf.Q
         z_pose[:, 3:6] = ekf.wrap_angle(z_pose[:, 3:6])
         z_imu = truth[:, list(IMU)] + rng.standard_normal((RUNS, 6)) @ chol_Ri.T
 
-        x, P = ekf.predict(x, P, DT, Q_filter, q_convention=q_convention)
-        res = ekf.update(x, P, z_pose, R_POSE, POSE)
-        res2 = ekf.update(res.x, res.P, z_imu, R_IMU, IMU)
-        x, P = res2.x, res2.P
+        if bank is None:
+            x, P = ekf.predict(x, P, DT, Q_filter, q_convention=q_convention)
+            res = ekf.update(x, P, z_pose, R_POSE, POSE)
+            res2 = ekf.update(res.x, res.P, z_imu, R_IMU, IMU)
+            x, P, nis = res2.x, res2.P, res.nis
+        else:
+            nis = bank.step(DT, Q_filter, z_pose, R_POSE, POSE, q_convention=q_convention).nis
+            bank.update(z_imu, R_IMU, IMU)
+            x, P = bank.x.copy(), bank.P.copy()
         out_t.append(truth)
         out_x.append(x)
         out_p.append(P)
-        out_nis.append(res.nis)
+        out_nis.append(nis)
     stack = [np.stack(a, axis=1) for a in (out_t, out_x, out_p, out_nis)]
     return tuple(stack)
 
@@ -91,6 +107,21 @@ def test_average_nis_inside_95_percent_bounds(consistent_run):
     lo, hi = consistency.chi_square_bounds(6, RUNS, 0.95)
     assert consistency.fraction_inside(anis, (lo, hi)) >= 0.88
     assert 5.5 < float(anis.mean()) < 6.5
+
+
+def test_batch_filter_is_consistent_and_equals_the_plain_filter(consistent_run):
+    """The fast path on the same draws: the same NEES statistics and the same estimates."""
+    truth, est, cov, nis = simulate(np.random.default_rng(2020), Q, "per_step", batch_filter=True)
+    np.testing.assert_array_equal(truth, consistent_run[0])  # same draws
+    anees = consistency.average_nees(truth, est, cov)
+    lo, hi = consistency.chi_square_bounds(15, RUNS, 0.95)
+    assert consistency.fraction_inside(anees, (lo, hi)) >= 0.88
+    diff = est - consistent_run[1]
+    diff[..., 3:6] = ekf.wrap_angle(diff[..., 3:6])
+    assert float(np.abs(diff).max()) < 1e-11  # positions are ~65 m
+    scale = np.abs(consistent_run[2]).max(axis=(-2, -1), keepdims=True)
+    assert float((np.abs(cov - consistent_run[2]) / scale).max()) < 1e-12
+    np.testing.assert_allclose(nis, consistent_run[3], rtol=1e-10)
 
 
 def test_wrong_q_convention_is_detected():
