@@ -252,6 +252,8 @@ def reproduce(config: RunConfig, out_dir: Path, *, progress: bool = True) -> dic
             outdoor_runs[(name, est)] = run_outdoor(scenarios[name], outdoor_params, seeds, est)
             bar.update(1)
 
+    ablations = _ablations(scenarios, outdoor_params, seeds)
+
     base = IndoorParams()
     tasks = []
     for name in indoor_names:
@@ -294,8 +296,31 @@ def reproduce(config: RunConfig, out_dir: Path, *, progress: bool = True) -> dic
         environment={"python": platform.python_version(), "machine": platform.machine(),
                      "cpus": os.cpu_count()},
     )
+    doc["ablations"] = ablations
     write_report(doc, outdoor_runs, indoor_runs, out_dir)
     return doc
+
+
+def _ablations(scenarios: dict[str, Scenario], params: OutdoorParams, seeds: Sequence[int]
+               ) -> list[dict[str, Any]]:
+    """Outdoor variants that explain the differences: one switch at a time, same seeds."""
+    out = []
+    sc = scenarios["outdoor_moving_80"]
+    for label, p in (("centripetal term removed (default)", params),
+                     ("accelerometer fused raw (robot_localization)",
+                      replace(params, compensate_centripetal=False))):
+        run = run_outdoor(sc, p, seeds, "lls")
+        out.append({"scenario": sc.name, "variant": label, "row": "odometry_imu",
+                    "estimator": "lls", "mean_error_m": error_stats(run.ekf_error)["mean"]})
+    for name in ("outdoor_stationary_8", "outdoor_stationary_14"):
+        for shadowing in ("per_epoch", "per_link"):
+            p = replace(params, shadowing=shadowing)
+            for est in ("lls", "ml"):
+                run = run_outdoor(scenarios[name], p, seeds, est, ekf_enabled=False)
+                out.append({"scenario": name, "variant": f"shadowing {shadowing}",
+                            "row": "odometry", "estimator": est,
+                            "mean_error_m": error_stats(run.raw_error)["mean"]})
+    return out
 
 
 # --------------------------------------------------------------------------- report
@@ -604,6 +629,13 @@ def _markdown(doc: dict[str, Any]) -> str:
             for est, g in f.items():
                 lines.append(f"| {name} | {est} | {g['epochs']} | {g['failed'] or 'none'} | "
                              f"{g['mean_heard']:.2f} transmitters |")
+    if doc.get("ablations"):
+        lines += ["", "## Ablations (outdoor, one switch at a time, same seeds)", "",
+                  "| scenario | variant | row | estimator | mean error [m] |",
+                  "|---|---|---|---|---|"]
+        for a in doc["ablations"]:
+            lines.append(f"| {a['scenario']} | {a['variant']} | {a['row']} | {a['estimator']} "
+                         f"| {_fmt(a['mean_error_m'])} |")
     lines += ["", "## Plots", ""]
     for p in doc.get("plots", []):
         lines += [f"![{p}]({p})", ""]
@@ -640,11 +672,11 @@ def _differences(doc: dict[str, Any]) -> list[str]:
         f"- **Outdoor EKF** (rows \"Odometry and IMU\"): {m('8.5', 'odometry_imu')}, "
         f"{m('8.6', 'odometry_imu')}, {m('8.7', 'odometry_imu')} m stationary (thesis 1.3491, "
         f"0.9883, 0.8181), {m('8.9', 'odometry_imu')} and {m('8.10', 'odometry_imu')} m moving "
-        "(thesis 2.1041, 1.7739). The EKF's R is the raw error's own variance here; the thesis's "
-        "R is not printed, and a larger R or a shorter averaging explains a larger error. The "
-        "accelerometer is fused with the centripetal term removed (robot_localization fuses it "
-        "raw, which integrates v^2 kappa into a lateral velocity in every turn; "
-        "`OutdoorParams(compensate_centripetal=False)` shows it).",
+        "(thesis 2.1041, 1.7739). The EKF's R is the raw fixes' own variance here; the "
+        "thesis's R is not printed, and an R below the fixes' real scatter (the filter then "
+        "averages over fewer epochs) gives a larger error. The accelerometer is fused with the "
+        "centripetal term removed (robot_localization fuses it raw, which integrates "
+        "v^2 kappa into a lateral velocity in every turn; see the ablations).",
         f"- **Outdoor orientation** (Tables 8.8, 8.11, 8.12): {m('8.8', 'odometry_imu')}, "
         f"{m('8.11', 'odometry_imu')}, {m('8.12', 'odometry_imu')} rad (thesis 7.4941e-4, 0.0028, "
         "0.0059). The thesis's 8.8 row is a nearly constant offset (std 2.7e-5 rad against a "
@@ -666,11 +698,17 @@ def _differences(doc: dict[str, Any]) -> list[str]:
         "(sub-pixel) where ar_track_alvar in Gazebo returned noisier poses. The thesis's own "
         "analysis (errors grow with tag distance and off-axis angle, and in the hard turn) holds "
         "qualitatively; see the error plots.",
-        "- **Listing B.1 vs the corrected chain**: Listing B.1's translation is right (its 4x4 "
-        "inverse supplies eq 4.4's missing minus); its rotation passes through "
-        "`quaternion_matrix_function`, whose [2, 1] sign error bends the yaw whenever the "
-        "camera-in-tag quaternion has x w != 0. The corrected chain also averages all accepted "
-        "detections of a step instead of keeping the last.",
+        "- **Listing B.1 vs the corrected chain vs the printed equations**: Listing B.1's "
+        "translation is right (its 4x4 inverse supplies eq 4.4's missing minus), and the sign "
+        "error of its `quaternion_matrix_function` ([2, 1]) bends the yaw of a level vehicle "
+        "only to second order in the view angle (tests: nothing at 0.05 rad, over 1e-3 rad at "
+        "0.3 rad); what separates the two columns is mostly that the listing keeps the *last* "
+        "accepted detection of a step (sometimes a far or ambiguous marker) where the corrected "
+        "pipeline averages the unambiguous ones. The third column, eqs 4.4-4.10 exactly as "
+        f"printed, is off by {m('8.1', 'odometry', 'printed_equations')} m standing and "
+        f"{m('8.3', 'odometry', 'printed_equations')} m moving (yaw "
+        f"{m('8.4', 'odometry', 'printed_equations')} rad): the missing minus of 4.4, the sum "
+        "of 4.6 and the product order of 4.8 are not cosmetic.",
         "- **Timing**: at the printed 5 m/s the indoor S path (113 m) takes 23 s after the "
         "3 s hold, against the 45-52 s of the thesis's figures; eq 8.2's speed is flagged "
         "doubtful (5 km/h would take 82 s). The outdoor turns fall at 7.6-11.4 s and "
