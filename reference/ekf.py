@@ -33,7 +33,9 @@ Departures from the printed thesis (errata, chapter 6):
 
 Every public function takes a single filter (``x`` of shape (15,), ``P`` of (15, 15)) or a
 batch of independent filters along leading axes (``x`` of (..., 15), ``P`` of
-(..., 15, 15)), the natural form of a Monte Carlo run.
+(..., 15, 15)), the natural form of a Monte Carlo run. :class:`BatchFilter` steps N
+filters at once in a faster order of the same computation, for Monte Carlo hot loops; the
+functions stay the reference form it is tested against.
 """
 
 from __future__ import annotations
@@ -1156,28 +1158,39 @@ class Filter:
 # ------------------------------------------------- many filters at once (the fast path)
 #
 # :func:`predict` and :func:`update` above are the reference form. On a Monte Carlo batch
-# their time goes to numpy overhead on stacks of dense 15 x 15 products, to memory traffic
-# (a batch of 1e4 covariances is 18 MB, far larger than the CPU's L2 cache) and to fresh
-# allocations. :class:`BatchFilter` computes the same equations, changed only in the order
-# of floating-point operations:
+# their time goes to numpy overhead on stacks of small products (a three-operand einsum for
+# F P F^T, an inverse looped over the filters), to memory traffic (1e4 covariances are
+# 18 MB, far more than a core's 2 MB L2 cache) and to fresh allocations. :class:`BatchFilter`
+# computes the same equations with the floating-point operations only reordered:
 #
-# - **Cache-sized chunks.** The batch is stepped in chunks of ``chunk`` filters whose work
-#   arrays stay in L2 cache; a fused :meth:`BatchFilter.step` runs a chunk's predict and
-#   update back to back, so the covariances cross main memory once per step, into
-#   preallocated buffers.
-# - **Structure.** ``F`` differs from the identity only in its position and orientation
-#   rows (and ``dt I`` in the velocity rows), so ``F P F^T`` needs two 6 x 15 products
-#   instead of two dense 15 x 15 ones; ``H`` is a selection, so ``H P`` is a row slice.
-# - **Batched small inverses.** ``S^-1`` is a Cholesky factorization written out over the
-#   (m, m) entries, each a vector over the chunk (LAPACK would be called once per filter).
+# - **Chunks.** The batch is stepped in chunks of ``chunk`` filters; the fused
+#   :meth:`BatchFilter.step` runs a chunk's predict and update back to back, so the
+#   covariances cross main memory once per step, into preallocated buffers.
+# - **Contiguous BLAS products.** Every batched product has C-contiguous operands
+#   (numpy's matmul calls BLAS per matrix only then): ``F`` and ``F^T`` are written
+#   directly, ``L`` and ``L^T`` each come from their own product. ``F`` differs from the
+#   identity only in rows 0-5; its constant part is kept across steps of equal ``dt``.
+# - **Entry-wise small algebra.** The state model, the Jacobian entries and ``S^-1``
+#   (Cholesky, forward substitution, ``G^-T G^-1``) are written out over the entries, each
+#   a contiguous vector over the chunk (numpy's LAPACK calls would loop over the filters).
+#
+# Measured (benchmarks/test_bench_ekf.py, 2-core Xeon shared with other jobs): about 2x the
+# plain batched functions and 10x a Python loop of filterpy filters; 1.2-1.5e5 filter-steps
+# per second on the loaded machine. Where the time goes, per filter-step: the three
+# 15 x 6 x 15 products of the Joseph form and the two 15 x 15 x 15 products of F P F^T
+# (BLAS called once per 15 x 15 matrix: its per-call overhead, not the arithmetic, is most
+# of it), the state model and Jacobian entries, S^-1, and the transposing additions that
+# symmetrize. Going further needs a fused per-filter kernel (numba or C), not numpy.
 #
 # The tests check the fast path against :func:`predict` and :func:`update` on random
-# batches (angle wrapping, gating, shared and per-filter Q and R included).
+# batches (angle wrapping, gating, shared and per-filter Q and R included), against
+# filterpy, and on the Monte Carlo consistency run.
 
-#: Default filters per chunk of :class:`BatchFilter`: a chunk's arrays (about 2 KB per
-#: filter for P, its prediction and the Joseph-form products) fit a 2 MB L2 cache, and
-#: numpy's per-call overhead (about 1 us) stays small against each call's work.
+#: Default filters per chunk of :class:`BatchFilter`: numpy's per-call overhead (about
+#: 1 us) is small against each call's work, and a chunk's arrays (about 15 KB per filter)
+#: mostly stay in cache. Measured best between 256 and 1024 filters on a 2 MB-L2 Xeon.
 BATCH_CHUNK = 512
+
 
 def _transition_and_jacobian_chunk(
     x: FloatArray, dt: float, F: FloatArray, FT: FloatArray
