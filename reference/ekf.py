@@ -1464,7 +1464,9 @@ class BatchFilter:
             raise ShapeError("x", "expected one batch axis: x (N, 15), P (N, 15, 15)")
         sizes = {a.shape[0] for a in (xs, Ps) if a.ndim == (2 if a is xs else 3)}
         if size is not None:
-            sizes.add(int(as_positive(size, "size")))
+            if isinstance(size, bool) or not isinstance(size, int | np.integer) or size < 1:
+                raise InvalidArgumentError("size", f"must be a positive integer, got {size!r}")
+            sizes.add(int(size))
         if len(sizes) != 1:
             raise ShapeError(
                 "P", f"the batch sizes of x, P and size disagree or are missing: {sorted(sizes)}"
@@ -1472,9 +1474,9 @@ class BatchFilter:
         n = sizes.pop()
         if n < 1:
             raise ShapeError("x", "the batch is empty")
-        self.chunk = int(as_positive(chunk, "chunk"))
-        if self.chunk != chunk or self.chunk < 1:
+        if isinstance(chunk, bool) or not isinstance(chunk, int | np.integer) or chunk < 1:
             raise InvalidArgumentError("chunk", f"must be a positive integer, got {chunk!r}")
+        self.chunk = int(chunk)
         self._x = np.empty((n, STATE_SIZE))
         self._x[:] = xs
         self._x[:, ORIENTATION] = wrap_angle(self._x[:, ORIENTATION])

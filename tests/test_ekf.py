@@ -795,6 +795,14 @@ def test_batch_filter_single_state_and_covariance_broadcast():
     assert bank.size == 4 and bank.x.shape == (4, 15) and bank.P.shape == (4, 15, 15)
     with pytest.raises(ValueError):
         bank.x[0, 0] = 1.0  # read-only view of the internal buffer
+    # one measurement shared by every filter equals it repeated per filter
+    z, R, idx = np.array([1.0, -2.0, 0.5]), 0.1 * np.eye(3), (0, 1, 5)
+    shared = bank.update(z, R, idx)
+    other = ekf.BatchFilter(x, np.eye(15), size=4)
+    repeated = other.update(np.tile(z, (4, 1)), np.stack([R] * 4), idx)
+    np.testing.assert_allclose(bank.x, other.x, rtol=1e-14, atol=1e-15)
+    np.testing.assert_allclose(shared.nis, repeated.nis, rtol=1e-14)
+    np.testing.assert_allclose(bank.x[:, 5], 0.5 / 1.1)  # z P / (P + R), hand-worked
 
 
 def test_batch_filter_errors_leave_the_filters_unchanged():
@@ -865,3 +873,6 @@ def test_batch_filter_bad_construction():
     assert e11.value.argument == "chunk"
     with pytest.raises(NonFiniteError):
         ekf.BatchFilter(np.full((3, 15), np.nan), np.eye(15))
+    for bad in (0, 2.5, True):
+        with pytest.raises(InvalidArgumentError):
+            ekf.BatchFilter(np.zeros(15), np.eye(15), size=bad)  # type: ignore[arg-type]
