@@ -14,11 +14,14 @@ Every camera step (15 frames/s, Table 7.3) of a scenario of :mod:`simulation.sce
 3. **Chain** each detection to a vehicle pose with the chapter-8 gates (planar angle < 1 rad,
    distance < 20 m; :func:`reference.frames.estimate_vehicle_pose`). Two chains:
 
-   - ``chain="listing_b1"``: the thesis's code (Listing B.1). Its translation is right; its
-     rotation goes through ``quaternion_matrix_function``, whose element [2, 1] has the
-     wrong sign (errata), and ``quaternion_from_matrix``'s ``4 w`` division; the step's
-     estimate is the *last* accepted detection (the listing overwrites one odometry message
-     per detection and publishes the latest).
+   - ``chain="listing_b1"``: the thesis's code (Listing B.1) with the thesis's camera
+     matrix. Its translation is right; its rotation goes through
+     ``quaternion_matrix_function``, whose element [2, 1] has the wrong sign (errata), and
+     ``quaternion_from_matrix``'s ``4 w`` division; the step's estimate is the *last*
+     accepted detection (the listing overwrites one odometry message per detection and
+     publishes the latest). The marker poses come from the corners with the K of Gazebo's
+     ``camera_info`` (``cx = cy = 400.5``) while the frames are rendered with a centred
+     frustum (399.5), as in the thesis's simulator (errata, "Camera").
    - ``chain="corrected"``: the corrected chain (eqs 4.4-4.10 as the errata fix them) and
      the mean of the step's accepted detections (position mean, circular mean of yaw),
      leaving out the poses IPPE reports as ambiguous
@@ -151,7 +154,10 @@ class IndoorWorld:
         self.scene = Scene(quads, _wall_panels(), background=0.8)
         self.corners = np.stack([q.corners_world() for q in quads])  # (M, 4, 3)
         self.camera = thesis_camera("pixel_center")
+        #: K of the rendered frames (pixel-centre convention, cx = cy = 399.5)
         self.K = np.asarray(self.camera.K)
+        #: K Gazebo's camera_info reports (cx = cy = 400.5), what the thesis's detector used
+        self.K_thesis = np.asarray(thesis_camera("gazebo").K)
         self.mounts = {k: v.pose for k, v in camera_rig().items()}
         self._renderer: Any = MarkerRenderer(self.camera)
 
@@ -268,54 +274,69 @@ def step_estimates(
     max_angle: float,
     max_distance: float,
 ) -> StepResult:
-    """Both chains' raw estimates from the detections of the three cameras of one step."""
-    accepted: list[tuple[frames.VehiclePoseEstimate, float | None, bool]] = []
+    """The chains' raw estimates from the detections of the three cameras of one step.
+
+    The corrected and printed chains take the marker poses from the corners with the K the
+    frames were rendered with (:attr:`IndoorWorld.K`); the Listing B.1 chain with the K the
+    thesis's detector read from Gazebo's ``camera_info`` (:attr:`IndoorWorld.K_thesis`,
+    ``cx = cy = 400.5`` while Gazebo renders a centred frustum: the errata's 1 px offset).
+    Failures (and ``accepted``) are those of the corrected chain.
+    """
+    accepted: list[tuple[frames.VehiclePoseEstimate, bool]] = []
     printed: tuple[float, float, float] | None = None
+    b1: tuple[float, float, float] | None = None
     gates: list[str] = []
     n_det = 0
     pose_failed = 0
+
+    def chain(det: Detection, cam: str, K: FloatArray) -> Any:
+        pose = estimate_marker_pose(det.corners, world.marker_size[det.marker_id], K)
+        obs = frames.MarkerObservation(det.marker_id, cam, pose.R_t_c, pose.t_t_c)
+        est = frames.estimate_vehicle_pose(
+            obs, world.mounts, world.marker_poses,
+            max_planar_angle=max_angle, max_distance=max_distance,
+        )
+        return pose, est
+
     for cam in CAMERAS:
+        r_cv, t_cv = (np.asarray(a) for a in world.mounts[cam])
         for det in detections.get(cam, []):
             if det.marker_id not in world.marker_poses:
                 continue
             n_det += 1
+            r_tw, t_tw = (np.asarray(a) for a in world.marker_poses[det.marker_id])
             try:
-                pose = estimate_marker_pose(det.corners, world.marker_size[det.marker_id],
-                                            world.K)
+                pose_t, est_t = chain(det, cam, world.K_thesis)
+            except DegenerateGeometryError:
+                est_t = None
+            if isinstance(est_t, frames.VehiclePoseEstimate):
+                yaw_b1 = listing_b1_vehicle_rotation(np.asarray(pose_t.R_t_c), r_cv, r_tw)
+                # a failed conversion keeps the previous one, as the listing's odom message
+                if yaw_b1 is not None:
+                    b1 = (float(est_t.t_v_w[0]), float(est_t.t_v_w[1]), yaw_b1)
+            try:
+                pose, est = chain(det, cam, world.K)
             except DegenerateGeometryError:
                 pose_failed += 1
                 continue
-            obs = frames.MarkerObservation(det.marker_id, cam, pose.R_t_c, pose.t_t_c)
-            est = frames.estimate_vehicle_pose(
-                obs, world.mounts, world.marker_poses,
-                max_planar_angle=max_angle, max_distance=max_distance,
-            )
             if isinstance(est, frames.GateRejection):
                 gates.append(est.gate)
                 continue
-            r_cv = world.mounts[cam][0]
-            yaw_b1 = listing_b1_vehicle_rotation(np.asarray(pose.R_t_c), np.asarray(r_cv),
-                                                 np.asarray(world.marker_poses[det.marker_id][0]))
-            accepted.append((est, yaw_b1, bool(pose.ambiguous)))
-            r_tw, t_tw = world.marker_poses[det.marker_id]
+            accepted.append((est, bool(pose.ambiguous)))
             printed = printed_chain_pose(np.asarray(pose.R_t_c), np.asarray(pose.t_t_c),
-                                         np.asarray(r_cv), np.asarray(world.mounts[cam][1]),
-                                         np.asarray(r_tw), np.asarray(t_tw))
+                                         r_cv, t_cv, r_tw, t_tw)
     out: dict[str, tuple[float, float, float] | None] = {
-        "listing_b1": None, "corrected": None, "printed": printed}
+        "listing_b1": b1, "corrected": None, "printed": printed}
     failure = ""
     if accepted:
         # the corrected estimate leaves out poses IPPE flags as ambiguous (two solutions
         # within the corner noise: a far or square-on marker), unless nothing else is left
-        sure = [e for e, _, amb in accepted if not amb] or [e for e, _, _ in accepted]
+        sure = [e for e, amb in accepted if not amb] or [e for e, _ in accepted]
         pos = np.array([e.t_v_w for e in sure])
         yaws = np.array([float(frames.matrix_to_rpy(e.R_v_w)[2]) for e in sure])
         mean_yaw = float(np.arctan2(np.sin(yaws).mean(), np.cos(yaws).mean()))
         out["corrected"] = (float(pos[:, 0].mean()), float(pos[:, 1].mean()), mean_yaw)
-        last, yaw_b1, _ = accepted[-1]
-        if yaw_b1 is not None:
-            out["listing_b1"] = (float(last.t_v_w[0]), float(last.t_v_w[1]), yaw_b1)
-    if not accepted:
+    else:
         if n_det == 0:
             failure = "nothing_detected"
         elif gates:
@@ -482,7 +503,8 @@ def run_indoor(
                 if res.failure:
                     failures[res.failure] = failures.get(res.failure, 0) + 1
                 elif res.xyyaw["listing_b1"] is None:
-                    failures["listing_b1_quaternion"] = failures.get("listing_b1_quaternion", 0) + 1
+                    # the corrected chain localized, the thesis's (other K, B.1) did not
+                    failures["listing_b1_only"] = failures.get("listing_b1_only", 0) + 1
             if progress is not None:
                 progress(1)
     est = {c: _ekf_indoor(raw[c], gyro, accel, params) for c in raw}

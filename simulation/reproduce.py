@@ -596,7 +596,7 @@ def _markdown(doc: dict[str, Any]) -> str:
         better = rows["odometry_imu"]["better"]
         m_rep = rep["method"] if rep else ""
         m_bet = better["method"] if better else ""
-        names = {"lls": "LLS (thesis)", "ml": "ML", "listing_b1": "Listing B.1 chain (thesis)",
+        names = {"lls": "LLS (thesis)", "ml": "ML", "listing_b1": "Listing B.1, Gazebo K (thesis)",
                  "corrected": "corrected chain"}
         extra = "printed_equations" in rows["odometry"]
         lines += [f"### Table {t['table']}: {t['title']}", "",
@@ -698,12 +698,14 @@ def _differences(doc: dict[str, Any]) -> list[str]:
         "(sub-pixel) where ar_track_alvar in Gazebo returned noisier poses. The thesis's own "
         "analysis (errors grow with tag distance and off-axis angle, and in the hard turn) holds "
         "qualitatively; see the error plots.",
-        "- **Listing B.1 vs the corrected chain vs the printed equations**: Listing B.1's "
-        "translation is right (its 4x4 inverse supplies eq 4.4's missing minus), and the sign "
-        "error of its `quaternion_matrix_function` ([2, 1]) bends the yaw of a level vehicle "
-        "only to second order in the view angle (tests: nothing at 0.05 rad, over 1e-3 rad at "
-        "0.3 rad); what separates the two columns is mostly that the listing keeps the *last* "
-        "accepted detection of a step (sometimes a far or ambiguous marker) where the corrected "
+        "- **Listing B.1 vs the corrected chain vs the printed equations**: the thesis column "
+        "reads the corners with the K of Gazebo's `camera_info` (cx = cy = 400.5, while "
+        "Gazebo renders a centred frustum, 399.5: a 1 px shift, 2.5 cm at 12 m) and chains "
+        "them with Listing B.1, whose translation is right (its 4x4 inverse supplies eq 4.4's "
+        "missing minus) and whose `quaternion_matrix_function` sign error ([2, 1]) bends the "
+        "yaw of a level vehicle only to second order in the view angle (tests: nothing at "
+        "0.05 rad, over 1e-3 rad at 0.3 rad). The listing also keeps the *last* accepted "
+        "detection of a step (sometimes a far or ambiguous marker) where the corrected "
         "pipeline averages the unambiguous ones. The third column, eqs 4.4-4.10 exactly as "
         f"printed, is off by {m('8.1', 'odometry', 'printed_equations')} m standing and "
         f"{m('8.3', 'odometry', 'printed_equations')} m moving (yaw "

@@ -117,11 +117,12 @@ def test_chain_recovers_the_vehicle_from_exact_corners(world) -> None:  # type: 
     assert res.failure == "" and res.accepted >= 3
     x, y, th = res.xyyaw["corrected"]  # type: ignore[misc]
     assert (x, y, th) == pytest.approx((80.0, 13.0, yaw), abs=1e-6)
-    # Listing B.1's translation is right; the quaternion bug bends its yaw only to second
-    # order for a level vehicle seen nearly square-on (test above: 0.3 rad off gives > 1e-3)
+    # the Listing B.1 column reads the corners with Gazebo's camera_info K (cx = cy = 400.5
+    # for frames rendered centred at 399.5): a 1 px shift, hand-worked 11.8 m / 476.7 px =
+    # 2.5 cm at the last accepted marker (tag 14, left camera, 11.8 m away)
     xb, yb, thb = res.xyyaw["listing_b1"]  # type: ignore[misc]
-    assert (xb, yb) == pytest.approx((80.0, 13.0), abs=1e-6)
-    assert abs(thb - yaw) < 1e-6
+    assert 0.01 < math.hypot(xb - 80.0, yb - 13.0) < 0.05
+    assert abs(thb - yaw) < 5e-3
     # eqs 4.4-4.10 as printed: the missing minus and the sum of 4.6 move the vehicle by
     # twice the camera lever arm and more; 4.8's order turns the yaw
     xp, yp, _ = res.xyyaw["printed"]  # type: ignore[misc]
