@@ -146,7 +146,7 @@ def _step_function(world: IndoorWorld, detect: Callable[[np.ndarray, Any], list[
                 continue
             img = add_pixel_noise(world.render(r_cw, t_cw), rng)
             dets[cam] = detect(img, ids)
-        res = step_estimates(world, dets, 1.0, 20.0)
+        res = step_estimates(world, dets, 1.0, 20.0, thesis_chain=False)
         fuser.step(res.xyyaw["corrected"])
         return res.accepted
     return step
@@ -249,7 +249,7 @@ def test_stage_pose_and_chain(benchmark: Any, worlds: dict[str, IndoorWorld],
     cycle = itertools.cycle(step_detections)
     benchmark.group = "pipeline-stage"
     benchmark.extra_info.update(budget_ms=BUDGET_MS)
-    benchmark.pedantic(lambda: step_estimates(w, next(cycle), 1.0, 20.0),
+    benchmark.pedantic(lambda: step_estimates(w, next(cycle), 1.0, 20.0, thesis_chain=False),
                        rounds=4 * len(step_detections), iterations=1, warmup_rounds=1)
     _record(benchmark, "pipeline-stage:pose+chain")
 

@@ -273,8 +273,13 @@ def step_estimates(
     detections: dict[str, list[Detection]],
     max_angle: float,
     max_distance: float,
+    *,
+    thesis_chain: bool = True,
 ) -> StepResult:
     """The chains' raw estimates from the detections of the three cameras of one step.
+
+    ``thesis_chain=False`` skips the Listing B.1 column (its second pose estimate per
+    detection): what a vehicle running the corrected pipeline alone does.
 
     The corrected and printed chains take the marker poses from the corners with the K the
     frames were rendered with (:attr:`IndoorWorld.K`); the Listing B.1 chain with the K the
@@ -305,10 +310,12 @@ def step_estimates(
                 continue
             n_det += 1
             r_tw, t_tw = (np.asarray(a) for a in world.marker_poses[det.marker_id])
-            try:
-                pose_t, est_t = chain(det, cam, world.K_thesis)
-            except DegenerateGeometryError:
-                est_t = None
+            est_t = None
+            if thesis_chain:
+                try:
+                    pose_t, est_t = chain(det, cam, world.K_thesis)
+                except DegenerateGeometryError:
+                    est_t = None
             if isinstance(est_t, frames.VehiclePoseEstimate):
                 yaw_b1 = listing_b1_vehicle_rotation(np.asarray(pose_t.R_t_c), r_cv, r_tw)
                 # a failed conversion keeps the previous one, as the listing's odom message

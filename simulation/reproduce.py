@@ -565,6 +565,16 @@ def _markdown(doc: dict[str, Any]) -> str:
         "(markers or Wi-Fi alone, whole run), \"Odometry and IMU\" the EKF (after the "
         "initialization time).",
         "",
+        "Rerun: `python -m simulation.reproduce [--quick] [--seeds N] [--out DIR] "
+        "[--shadowing per_epoch|per_link]`; scenarios in `simulation/scenarios/*.json`.",
+        "",
+        "## At a glance: mean errors",
+        "",
+        "| table | scenario | quantity | row | thesis | reproduction (thesis method) | "
+        "better method |",
+        "|---|---|---|---|---|---|---|",
+        *_glance(doc),
+        "",
         "## Parameters the thesis does not print",
         "",
         "| parameter | value | how it was chosen |",
@@ -641,6 +651,22 @@ def _markdown(doc: dict[str, Any]) -> str:
         lines += [f"![{p}]({p})", ""]
     lines += _differences(doc)
     return "\n".join(lines) + "\n"
+
+
+def _glance(doc: dict[str, Any]) -> list[str]:
+    out = []
+    for t in doc["tables"]:
+        for row, label in (("odometry", "Odometry"), ("odometry_imu", "Odometry and IMU")):
+            e = t["rows"][row]
+            if e["thesis"] is None:
+                continue
+            rep, bet = e["reproduction"], e["better"]
+            out.append(
+                f"| {t['table']} | {t['simulated_scenario']} | {t['quantity']} [{t['unit']}] "
+                f"| {label} | {e['thesis_printed']['mean']} | {_cell(rep, 'mean')} "
+                f"({rep['method'] if rep else ''}) | {_cell(bet, 'mean')} "
+                f"({bet['method'] if bet else ''}) |")
+    return out
 
 
 def _differences(doc: dict[str, Any]) -> list[str]:
