@@ -5,29 +5,40 @@ Stages (each a public function that can be tested alone):
 1. :func:`to_gray` -- "RGB2gray": uint8 RGB (H, W, 3) or grey (H, W) -> grey.
 2. :func:`binarize` -- "Otsu algorithm" + "Gray2Binary": global Otsu as the
    thesis prints it, or a local mean (``cv2.adaptiveThreshold``) that survives
-   uneven illumination (the default). Dark pixels become 255.
+   uneven illumination (the default), its offset kept above three times the
+   noise measured by :func:`estimate_noise`. Dark pixels become 255.
 3. :func:`find_quads` -- "Edge detection" + "Quadrilateral detection":
    ``cv2.findContours`` boundaries, ``cv2.approxPolyDP`` to four vertices,
    convexity, and the fast rejection of 4.1.1 ("FAST ACCEPTANCE AND REJECTION
    CRITERIA": quads with too few perimeter pixels, too short sides).
-4. :func:`sample_cells` -- "Internal area sampling": the quad is unwarped by a
-   homography (``cv2.getPerspectiveTransform`` + ``cv2.warpPerspective``) and
-   each cell's mean intensity is read over its central part, for the black
-   square and a one-cell quiet-zone ring around it.
-5. :func:`classify_cells` -- the cell threshold, the rejection of
-   low-contrast and all-black quads (4.1.1 "reject quadrilaterals which have
-   all pixels black") and of quads without enough intensity changes in two
-   perpendicular directions (4.1.1, last criterion); the black border check.
-6. decoding -- "Forward error correction" + "ID extraction": bounded-distance
-   matching in the dictionary (:mod:`reference.markers.dictionaries`; for ALVAR
-   the same decoder as :func:`reference.markers.codec.decode_cells`). The CRC
-   step of Table 4.2 belongs to ARTag, which did not run (errata); see
-   :mod:`reference.markers.coding` for it.
-7. :func:`refine_corners` -- "Corners extraction": ``cv2.cornerSubPix`` on the
-   grey image, window scaled to the cell size.
-8. :func:`order_corners` -- corners rotated so that corner 0 is the marker's
+4. :func:`sample_cells` -- "Internal area sampling": each cell of the quad's
+   grid (and a one-cell quiet-zone ring around it) is read at 3 x 3 bilinear
+   samples over its central part, through the quad's homography
+   (:func:`square_to_quad`, one ``cv2.remap`` for all quads of a frame).
+5. :func:`classify_cells` -- the cell threshold (halfway between planes fitted
+   to the white ring and the black border), the rejection of low-contrast and
+   all-black quads (4.1.1 "reject quadrilaterals which have all pixels
+   black") and of quads without intensity changes in two perpendicular
+   directions (4.1.1, last criterion); the black border check; cells too near
+   the threshold are marked uncertain.
+6. :func:`decode_quads` -- "Forward error correction" + "ID extraction":
+   errors-and-erasures matching against every id and rotation of the
+   dictionary, with a soft-distance margin
+   (:meth:`reference.markers.dictionaries.MarkerDictionary.match_batch`), so
+   that no read is pulled to a wrong id (no inter-marker confusion on the
+   golden sets). The CRC step of Table 4.2 belongs to ARTag, which did not run
+   (errata); see :mod:`reference.markers.coding` for it.
+7. :func:`order_corners` -- corners rotated so that corner 0 is the marker's
    top-left (TL, TR, BR, BL of the marker frame: (-e/2, e/2), (e/2, e/2),
    (e/2, -e/2), (-e/2, -e/2)).
+8. :func:`refine_corners_edges` -- "Corners extraction": lines fitted to
+   sub-pixel edge points of the four sides, intersected (default; about ten
+   times more accurate than ``cv2.cornerSubPix``, which :func:`refine_corners`
+   offers as ``refine="subpix"``). A marker whose edges cannot be measured is
+   dropped.
+
+The pose (Table 4.2's last rows) is in :mod:`reference.markers.pose`; long
+runs over files in :func:`detect_markers_in_files`.
 
 Pixel coordinates use the pixel-centre convention: the centre of the top-left
 pixel is (0, 0) (OpenCV's).

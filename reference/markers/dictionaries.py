@@ -20,8 +20,11 @@ z out of the marker; corners TL, TR, BR, BL = (-e/2, e/2), (e/2, e/2),
 
 Decoding is bounded-distance: the nearest code over all ids and rotations,
 accepted within ``max_errors`` cells, by default ``(d_min - 1) // 2`` where
-``d_min`` is the dictionary's minimum distance over distinct (id, rotation)
-pairs, the largest radius at which no read is ambiguous.
+``d_min`` is the dictionary's minimum distance between distinct ids (over
+rotations), the largest radius at which no read is ambiguous; with the cells'
+certainty (:meth:`MarkerDictionary.match_batch`) doubtful cells are erasures
+(``2 e + f < d``) and the read must beat every other code word by a soft
+margin.
 """
 
 from __future__ import annotations
