@@ -268,7 +268,7 @@ def _as_covariance(
     P: ArrayLike, name: str, n: int, batch_shape: tuple[int, ...] | None = None
 ) -> FloatArray:
     arr = as_array(P, name, (..., n, n))
-    if batch_shape is not None:
+    if batch_shape and arr.ndim > 2:  # a single matrix broadcasts against any batch
         try:
             np.broadcast_shapes(arr.shape[:-2], batch_shape)
         except ValueError:
@@ -788,7 +788,8 @@ def update(
         P = _as_covariance(P, "P", STATE_SIZE, x.shape[:-1])
         z = as_array(z, "z", (..., m))
         try:
-            np.broadcast_shapes(z.shape[:-1], x.shape[:-1])
+            if z.ndim > 1 and x.ndim > 1:  # a single z or x broadcasts against any batch
+                np.broadcast_shapes(z.shape[:-1], x.shape[:-1])
         except ValueError:
             raise ShapeError(
                 "z", f"batch shape {z.shape[:-1]} does not match the state's {x.shape[:-1]}"
