@@ -40,6 +40,10 @@ Shape = Sequence[EllipsisType | int | None]
 
 
 def _shape_matches(actual: tuple[int, ...], expected: Shape) -> bool:
+    if len(actual) == len(expected) and all(
+        e is None or e == a for a, e in zip(actual, expected, strict=True)
+    ):
+        return True  # the common case: an exact shape, no leading ellipsis
     exp = list(expected)
     if exp and exp[0] is Ellipsis:
         tail = exp[1:]
@@ -81,7 +85,7 @@ def as_array(
         raise InvalidArgumentError(name, f"not an array of real numbers ({exc})") from None
     if shape is not None and not _shape_matches(arr.shape, shape):
         raise ShapeError(name, f"expected shape {_shape_text(shape)}, got {arr.shape}")
-    if finite and not np.all(np.isfinite(arr)):
+    if finite and not np.isfinite(arr).all():
         raise NonFiniteError(name, "contains NaN or infinity")
     return arr
 
