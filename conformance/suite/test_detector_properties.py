@@ -62,6 +62,14 @@ ID_RANGE = {"alvar": 255, "aruco_original": 1022, "apriltag_36h11": 586}
 FRAME = (400, 400)
 
 
+#: In-plane angles at least 2 degrees from the image axes: the box-filter
+#: renderer (4 x 4 samples per pixel) quantizes the coverage of an edge that is
+#: within a fraction of a degree of a pixel row, which would bias the ground
+#: truth by up to 0.1 px (a bias of the frame, not of the detector).
+_ANGLES = st.tuples(st.integers(0, 3), st.floats(0.035, np.pi / 2 - 0.035)).map(
+    lambda ka: ka[0] * np.pi / 2 + ka[1])
+
+
 @functools.cache
 def _cv_dictionary(name: str) -> Any:
     return cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, "DICT_" + name.upper()))
@@ -83,7 +91,7 @@ def _frame(draws: list[tuple[np.ndarray, np.ndarray]], noise: float = 0.0,
 
     img = np.full(FRAME, 128.0)
     for cells, corners in draws:
-        img = draw_cells(img, cells, corners, supersample=3)
+        img = draw_cells(img, cells, corners, supersample=4)
     return add_pixel_noise(img, noise, rng=seed)
 
 
@@ -129,7 +137,7 @@ def _rms(a: Any, b: np.ndarray) -> float:
 @property_case(CAP, EQ_DETECT, "synthetic_marker_id_and_corners")
 @pytest.mark.parametrize("dictionary", DICTIONARIES)
 @settings(deadline=None)
-@given(data=st.data(), side=st.floats(60, 220), angle=st.floats(0, 2 * np.pi),
+@given(data=st.data(), side=st.floats(60, 220), angle=_ANGLES,
        skew=st.lists(st.floats(-0.05, 0.05), min_size=8, max_size=8))
 def test_synthetic_marker(impl: Any, frame_dir: Path, dictionary: str, data: Any,
                           side: float, angle: float, skew: list[float]) -> None:
@@ -150,7 +158,7 @@ def test_synthetic_marker(impl: Any, frame_dir: Path, dictionary: str, data: Any
 
 @property_case(CAP, EQ_DETECT, "quarter_turns_keep_the_id")
 @settings(deadline=None, max_examples=8)
-@given(marker_id=st.integers(0, 255), base=st.floats(-0.3, 0.3))
+@given(marker_id=st.integers(0, 255), base=_ANGLES)
 def test_quarter_turns(impl: Any, frame_dir: Path, marker_id: int, base: float) -> None:
     cells = _oracle_cells(marker_id)
     draws = [(cells, _square(np.array([100.0 + 200 * (k % 2), 100.0 + 200 * (k // 2)]), 120,
@@ -169,7 +177,7 @@ def test_quarter_turns(impl: Any, frame_dir: Path, marker_id: int, base: float) 
 @given(marker_id=st.sampled_from([i for i in range(256)
                                   if not np.array_equal(_oracle_cells(i)[:, ::-1],
                                                         _oracle_cells(i))]),
-       angle=st.floats(0, 2 * np.pi))
+       angle=_ANGLES)
 def test_mirror_rejected(impl: Any, frame_dir: Path, marker_id: int, angle: float) -> None:
     mirrored = _oracle_cells(marker_id)[:, ::-1]
     path = _png(frame_dir, _frame([(mirrored, _square(np.array([200.0, 200.0]), 160, angle))]))

@@ -9,6 +9,13 @@ interpolation or aliasing bias: the known corners are the ground truth to a
 small fraction of a pixel, independent of the detector and of OpenGL (the
 golden sets of ``fixtures/golden/`` are the rendered counterpart).
 
+The box filter is sampled on a regular ``supersample x supersample`` grid per
+pixel, so a pixel's coverage is quantized to steps of 1/supersample along each
+axis: an edge within a fraction of a degree of a pixel row or column comes out
+as a staircase, which can bias a line fitted to it by up to about
+1/(2 supersample) px at its ends. Use a larger ``supersample``, or edges at
+least a couple of degrees off the axes, where sub-0.1 px truth matters.
+
 Pixel coordinates: pixel-centre convention, the centre of the top-left pixel
 is (0, 0), pixel ``(r, c)`` covers ``[c - 0.5, c + 0.5] x [r - 0.5, r + 0.5]``.
 Noise: the thesis's additive white Gaussian noise, N(0, 0.007) on a 0..1
