@@ -158,3 +158,46 @@ def test_pixel_noise_is_seeded_and_scaled() -> None:
     assert np.array_equal(a, b)
     assert float(np.std(a.astype(float))) == pytest.approx(0.007 * 255, rel=0.05)
     assert np.array_equal(add_pixel_noise(base, 0.0), base.astype(np.uint8))
+
+
+def test_errors_and_erasures_bound() -> None:
+    # ALVAR: decode distance 4, so 2 e + f < 4 is accepted, anything else rejected.
+    dct = get_dictionary("alvar")
+    rng = np.random.default_rng(11)
+    for _ in range(50):
+        mid, o = int(rng.integers(256)), int(rng.integers(4))
+        read = np.rot90(dct.contents[mid], o).copy().reshape(-1)
+        cells = rng.choice(25, 4, replace=False)
+        for e, f in [(0, 0), (1, 0), (0, 1), (0, 3), (1, 1), (1, 2), (0, 4), (2, 0)]:
+            bad = read.copy()
+            bad[cells[:e]] ^= 1
+            erased = np.zeros(25, dtype=bool)
+            erased[cells[e : e + f]] = True
+            bad[cells[e : e + f]] = rng.integers(0, 2, f)  # an erased cell may read anything
+            ids, orient, _ = dct.match_batch(bad.reshape(1, 5, 5), None, erased.reshape(1, 5, 5))
+            if 2 * e + f < 4:
+                assert (ids[0], orient[0]) == (mid, o)
+            else:
+                assert ids[0] == -1
+
+
+def test_soft_gap_rejects_grey_reads() -> None:
+    dct = get_dictionary("alvar")
+    content = dct.contents[35].astype(float)
+    clean = 1.0 - content  # brightness: black cells 0, white 1
+    ids, _, _ = dct.match_batch(content[None].astype(np.uint8), None, None, clean[None])
+    assert ids[0] == 35
+    # Of the four cells that tell 35 from 32, one reads clearly as 35's and
+    # three read grey but on 32's side of the threshold (a small blurred
+    # oblique marker of the golden sweeps): the hard read is 32 at distance 1,
+    # the soft distances to 32 and 35 differ by far less than a cell.
+    other = 1.0 - dct.contents[32].astype(float)
+    diff = np.argwhere(dct.contents[35] != dct.contents[32])
+    assert len(diff) == 4
+    grey = clean.copy()
+    for j, i in diff[1:]:
+        grey[j, i] = 0.5 + 0.18 * (1 if other[j, i] > 0.5 else -1)
+    read = (grey < 0.5).astype(np.uint8)
+    hard, _, _ = dct.match_batch(read[None], None)
+    soft, _, _ = dct.match_batch(read[None], None, None, grey[None])
+    assert hard[0] == 32 and soft[0] == -1
