@@ -61,7 +61,7 @@ def read_frame(image_path: Any) -> NDArray[np.uint8]:
     if img.ndim == 3 and img.shape[2] == 4:
         return np.ascontiguousarray(cv2.cvtColor(img, cv2.COLOR_BGRA2RGB))
     if img.ndim == 2:
-        return img
+        return np.asarray(img, dtype=np.uint8)
     raise InvalidArgumentError("image_path", f"unexpected image shape {img.shape}")
 
 
