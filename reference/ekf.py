@@ -43,7 +43,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
-from typing import Literal, NamedTuple
+from typing import Any, Literal, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -1411,6 +1411,25 @@ def _update_chunk(
     return x_new, innovation, S, nis, accepted
 
 
+def _compiled_backend(backend: str) -> Any:
+    """The module of ``BatchFilter``'s compiled backend, or ``None`` for numpy. numba is
+    optional: it is imported here, only when asked for."""
+    if backend == "numpy":
+        return None
+    if backend != "numba":
+        raise InvalidArgumentError("backend", f"must be 'numpy' or 'numba', got {backend!r}")
+    try:
+        from reference import ekf_kernel
+    except ModuleNotFoundError as exc:
+        if exc.name is None or not exc.name.startswith(("numba", "llvmlite")):
+            raise
+        raise ImportError(
+            "BatchFilter(backend='numba') needs the optional package numba "
+            "(pip install numba); backend='numpy' works without it"
+        ) from exc
+    return ekf_kernel
+
+
 class BatchUpdate(NamedTuple):
     """What :meth:`BatchFilter.update` and :meth:`BatchFilter.step` return, per filter.
 
@@ -1443,7 +1462,12 @@ class BatchFilter:
     size:
         N, needed only when both ``x`` and ``P`` are single.
     chunk:
-        Filters per chunk (default :data:`BATCH_CHUNK`).
+        Filters per chunk (default :data:`BATCH_CHUNK`) of the numpy backend.
+    backend:
+        ``"numpy"`` (default): chunked numpy, below. ``"numba"``: one compiled, fused
+        kernel per filter (:mod:`reference.ekf_kernel`; needs the optional ``numba``
+        package, imported only here; ``ImportError`` if it is missing), threaded over
+        large batches. Same results to rounding.
 
     :attr:`x` and :attr:`P` are read-only views of the current buffers, valid until the
     next :meth:`predict`, :meth:`update` or :meth:`step` (copy them to keep them). A step
@@ -1457,8 +1481,15 @@ class BatchFilter:
     """
 
     def __init__(
-        self, x: ArrayLike, P: ArrayLike, *, size: int | None = None, chunk: int = BATCH_CHUNK
+        self,
+        x: ArrayLike,
+        P: ArrayLike,
+        *,
+        size: int | None = None,
+        chunk: int = BATCH_CHUNK,
+        backend: Literal["numpy", "numba"] = "numpy",
     ) -> None:
+        self._kernel = _compiled_backend(backend)
         xs = _as_state(x, "x")
         Ps = _as_covariance(P, "P", STATE_SIZE)
         if xs.ndim > 2 or Ps.ndim > 3:
@@ -1524,7 +1555,8 @@ class BatchFilter:
 
     def _process_noise(
         self, dt: ArrayLike, Q: ArrayLike, q_convention: QConvention, validate: bool
-    ) -> tuple[float, FloatArray]:
+    ) -> tuple[float, FloatArray, float | None]:
+        """``(dt, Q, q_scale)`` with ``Q_k = q_scale * Q`` (``None``: ``Q_k = Q``)."""
         if q_convention not in ("per_step", "rate"):
             raise InvalidArgumentError(
                 "q_convention", f"must be 'per_step' or 'rate', got {q_convention!r}"
@@ -1536,7 +1568,7 @@ class BatchFilter:
                 raise ShapeError("Q", f"expected (15, 15) or (N, 15, 15), got {Qa.shape}")
         else:
             step, Qa = float(dt), np.asarray(Q, dtype=np.float64)  # type: ignore[arg-type]
-        return step, (Qa if q_convention == "per_step" else step * Qa)
+        return step, Qa, (None if q_convention == "per_step" else step)
 
     def _measurement(
         self,
@@ -1567,12 +1599,20 @@ class BatchFilter:
     def _run(
         self,
         dt: float | None,
-        Q_k: FloatArray | None,
+        Q: FloatArray | None,
+        q_scale: float | None,
         meas: tuple[FloatArray, FloatArray, tuple[int, ...], float | None] | None,
     ) -> BatchUpdate | None:
         """Predict (when ``dt`` is given) and/or update every chunk into the spare buffers,
         then swap them in; nothing changes if a chunk raises."""
         out: BatchUpdate | None = None
+        if self._kernel is not None:  # compiled backend: every filter in one call
+            scale = 1.0 if q_scale is None else q_scale
+            out = self._kernel.run(self._x, self._P, self._x_next, self._P_next, dt, Q, scale, meas)
+            self._x, self._x_next = self._x_next, self._x
+            self._P, self._P_next = self._P_next, self._P
+            return out
+        Q_k = Q if q_scale is None or Q is None else q_scale * Q
         if meas is not None:
             m = len(meas[2])
             out = BatchUpdate(
@@ -1611,8 +1651,8 @@ class BatchFilter:
     ) -> None:
         """:func:`predict` every filter by ``dt`` (same arguments; ``Q`` (15, 15) shared or
         (N, 15, 15))."""
-        step, Q_k = self._process_noise(dt, Q, q_convention, validate)
-        self._run(step, Q_k, None)
+        step, Qa, q_scale = self._process_noise(dt, Q, q_convention, validate)
+        self._run(step, Qa, q_scale, None)
 
     def update(
         self,
@@ -1625,7 +1665,7 @@ class BatchFilter:
     ) -> BatchUpdate:
         """:func:`update` every filter (``z`` (N, m) or (m,) shared, ``R`` (m, m) or
         (N, m, m)); rejected filters (gate) keep their state."""
-        res = self._run(None, None, self._measurement(z, R, indices, gate, validate))
+        res = self._run(None, None, None, self._measurement(z, R, indices, gate, validate))
         assert res is not None
         return res
 
@@ -1642,7 +1682,7 @@ class BatchFilter:
         validate: bool = True,
     ) -> BatchUpdate:
         """:meth:`predict` then :meth:`update`, fused chunk by chunk (one pass over memory)."""
-        step, Q_k = self._process_noise(dt, Q, q_convention, validate)
-        res = self._run(step, Q_k, self._measurement(z, R, indices, gate, validate))
+        step, Qa, q_scale = self._process_noise(dt, Q, q_convention, validate)
+        res = self._run(step, Qa, q_scale, self._measurement(z, R, indices, gate, validate))
         assert res is not None
         return res

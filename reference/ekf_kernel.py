@@ -1,0 +1,578 @@
+"""Compiled (numba) EKF step of N independent filters: ``BatchFilter(..., backend="numba")``.
+
+The same filter as :func:`reference.ekf.predict` and :func:`reference.ekf.update` (thesis
+ch. 6, eqs 6.5-6.11, with the departures documented in :mod:`reference.ekf`), computed one
+filter at a time in a fused kernel: the 15 x 15 covariance and every intermediate stay in
+L1 cache, and the zero entries of the Jacobian and of ``H`` are skipped instead of
+multiplied. Per filter-step that is about 2 kflop for the prediction (``F`` has 56 non-zero
+entries out of 225) and ``~4 m 15^2`` for a measurement of ``m`` entries, with no numpy
+call in between: the numpy fast path spends most of its time on per-call overhead, this
+kernel on arithmetic.
+
+What each kernel computes, per filter (equations of :mod:`reference.ekf`):
+
+- **Transition** (eq 6.11 as robot_localization's discrete map, see
+  :func:`reference.ekf.transition`): ``p += R (v dt + a dt^2/2)``,
+  ``rpy = wrap(rpy + E omega dt)``, ``v += a dt``; ``R = Rz Ry Rx`` and ``E`` the
+  Euler-rate matrix, both at the start of the step.
+- **Jacobian** (:func:`reference.ekf.transition_jacobian`), its exact entries.
+- **Prediction** (eqs 6.5-6.6): ``P = F P F^T + Q_k``, ``Q_k = q_scale Q`` with
+  ``q_scale = 1`` (the thesis's per-step ``Q``) or ``dt`` (robot_localization's rate).
+- **Update** (eqs 6.7-6.9, Joseph form), ``h(x) = x[indices]``: ``nu = z - x[indices]``
+  with angle entries wrapped to (-pi, pi]; ``S = H P H^T + R``; ``S^-1`` by Cholesky;
+  ``L = P H^T S^-1``; ``x += L nu`` (angles wrapped); ``P = A P - (P H^T - L S) L^T`` with
+  ``A P = P - L H P`` (the Joseph form expanded through ``H`` being a selection, exactly
+  as :func:`reference.ekf.update`), symmetrized. An optional Mahalanobis gate rejects
+  ``nu^T S^-1 nu >= gate^2`` and keeps the prediction.
+
+The kernels return a status per filter instead of raising (a compiled loop cannot raise a
+typed error and go on): :data:`OK`, :data:`GIMBAL_LOCK` (``|cos(pitch)| <``
+:data:`reference.ekf.PITCH_SINGULARITY_TOLERANCE`) or :data:`NOT_POSITIVE_DEFINITE`
+(``S`` failed its Cholesky factorization). :func:`run` turns them into the errors of
+:mod:`reference.ekf`. Inputs are validated by :class:`reference.ekf.BatchFilter`; :func:`run`
+always checks shapes and indices (cheap, and a compiled loop does not bounds-check).
+
+Compiled with ``fastmath=False`` (IEEE arithmetic, so results match the numpy reference to
+rounding) and ``cache=True`` (compiled once per machine, into ``__pycache__``). This
+module imports numba; :mod:`reference.ekf` imports it only when the backend is asked for.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from reference.ekf import (
+    _NOT_POSITIVE_DEFINITE_S,
+    PITCH_SINGULARITY_TOLERANCE,
+    STATE_SIZE,
+    BatchUpdate,
+)
+from reference.errors import DegenerateGeometryError, InvalidArgumentError, ShapeError
+
+__all__ = [
+    "GIMBAL_LOCK",
+    "NOT_POSITIVE_DEFINITE",
+    "OK",
+    "PARALLEL_MINIMUM",
+    "run",
+]
+
+FloatArray = NDArray[np.float64]
+
+#: Status of a filter after a compiled step: stepped.
+OK = 0
+#: Status: pitch at +-pi/2, the Euler-rate matrix of eq 6.11 is singular; nothing written.
+GIMBAL_LOCK = 1
+#: Status: ``H P H^T + R`` is not positive definite (Cholesky failed); nothing written.
+NOT_POSITIVE_DEFINITE = 2
+
+#: Batches at least this large are stepped by the multi-threaded kernel (numba ``prange``
+#: over blocks of filters); smaller ones by the serial kernel, whose start-up is cheaper.
+PARALLEL_MINIMUM = 2048
+#: Filters per block of the threaded kernel (each block allocates its scratch once).
+_BLOCK = 256
+
+# numba freezes these globals into the compiled code (and its cache) as constants.
+_N = STATE_SIZE
+_PITCH_TOLERANCE = PITCH_SINGULARITY_TOLERANCE
+_TWO_PI = 2.0 * math.pi
+
+# Columns of the possibly non-zero entries of each row of the transition Jacobian F
+# (reference.ekf.transition_jacobian), padded with -1; _F_COUNT[i] of them are used.
+#   rows 0-2 (position):    own, d/d(roll, pitch, yaw), d/dv = R dt, d/da = R dt^2/2
+#   row 3 (roll):           d/d(roll, pitch), d/d(vroll, vpitch, vyaw) = E's first row dt
+#   row 4 (pitch):          d/d(roll, pitch), d/d(vpitch, vyaw)  (E's second row is (0, c, -s))
+#   row 5 (yaw):            d/d(roll, pitch, yaw), d/d(vpitch, vyaw)  (E does not hold yaw)
+#   rows 6-8 (velocity):    own, d/da = dt
+#   rows 9-14:              own (omega and a are constant)
+_F_COLUMNS = np.array(
+    [[i, 3, 4, 5, 6, 7, 8, 12, 13, 14] for i in range(3)]
+    + [[3, 4, 9, 10, 11] + [-1] * 5, [3, 4, 10, 11] + [-1] * 6, [3, 4, 5, 10, 11] + [-1] * 5]
+    + [[i, i + 6] + [-1] * 8 for i in range(6, 9)]
+    + [[i] + [-1] * 9 for i in range(9, 15)],
+    dtype=np.int64,
+)
+_F_COUNT = np.array([10, 10, 10, 5, 4, 5, 2, 2, 2, 1, 1, 1, 1, 1, 1], dtype=np.int64)
+
+_jit = numba.njit(cache=True, fastmath=False)
+
+
+@_jit
+def _wrap(a: float) -> float:
+    """An angle wrapped to (-pi, pi], as ``reference.ekf.wrap_angle`` (floored modulo)."""
+    w = math.pi - (math.pi - a) % _TWO_PI
+    return w + _TWO_PI if w <= -math.pi else w
+
+
+@_jit
+def _transition_and_jacobian(x: Any, dt: float, x_out: Any, F: Any) -> bool:
+    """Eq 6.11 and its Jacobian for one filter: ``x_out = f(x, dt)``, ``F = df/dx``.
+
+    ``F`` must already hold the identity and ``dv/da = dt I`` (:func:`_constant_jacobian`);
+    only the state-dependent entries are written, the same expressions, in the same order
+    of operations, as ``reference.ekf._single_model``. Returns false at gimbal lock
+    (nothing written).
+    """
+    r, p, y = x[3], x[4], x[5]
+    cr, sr, cp, sp = math.cos(r), math.sin(r), math.cos(p), math.sin(p)
+    cy, sy = math.cos(y), math.sin(y)
+    if abs(cp) < _PITCH_TOLERANCE:
+        return False
+    tp = sp / cp
+    # R = Rz(yaw) Ry(pitch) Rx(roll) (body to world, REP-103)
+    r00, r01, r02 = cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr
+    r10, r11, r12 = sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr
+    r20, r21, r22 = -sp, cp * sr, cp * cr
+    h = 0.5 * dt * dt
+    ux, uy, uz = x[6] * dt + h * x[12], x[7] * dt + h * x[13], x[8] * dt + h * x[14]
+    wr, wp, wy = x[9], x[10], x[11]
+    a = sr * wp + cr * wy  # (E omega) needs a and b; so do its derivatives in roll, pitch
+    b = cr * wp - sr * wy
+
+    # the state: p += R u, rpy = wrap(rpy + E omega dt), v += a dt, omega and a unchanged
+    x_out[0] = x[0] + r00 * ux + r01 * uy + r02 * uz
+    x_out[1] = x[1] + r10 * ux + r11 * uy + r12 * uz
+    x_out[2] = x[2] + r20 * ux + r21 * uy + r22 * uz
+    x_out[3] = _wrap(r + dt * (wr + tp * a))
+    x_out[4] = _wrap(p + dt * b)
+    x_out[5] = _wrap(y + dt * a / cp)
+    for i in range(3):
+        x_out[6 + i] = x[6 + i] + dt * x[12 + i]
+    for i in range(9, _N):
+        x_out[i] = x[i]
+
+    # d position / d (roll, pitch, yaw) = d(R u)/d rpy
+    F[0, 3] = (cy * sp * cr + sy * sr) * uy + (-cy * sp * sr + sy * cr) * uz
+    F[0, 4] = -cy * sp * ux + cy * cp * sr * uy + cy * cp * cr * uz
+    F[0, 5] = -sy * cp * ux + (-sy * sp * sr - cy * cr) * uy + (-sy * sp * cr + cy * sr) * uz
+    F[1, 3] = (sy * sp * cr - cy * sr) * uy + (-sy * sp * sr - cy * cr) * uz
+    F[1, 4] = -sy * sp * ux + sy * cp * sr * uy + sy * cp * cr * uz
+    F[1, 5] = cy * cp * ux + (cy * sp * sr - sy * cr) * uy + (cy * sp * cr + sy * sr) * uz
+    F[2, 3] = cp * cr * uy - cp * sr * uz
+    F[2, 4] = -cp * ux - sp * sr * uy - sp * cr * uz
+    F[2, 5] = 0.0
+    # d position / d v = R dt, d position / d a = R dt^2 / 2
+    F[0, 6], F[0, 7], F[0, 8] = dt * r00, dt * r01, dt * r02
+    F[1, 6], F[1, 7], F[1, 8] = dt * r10, dt * r11, dt * r12
+    F[2, 6], F[2, 7], F[2, 8] = dt * r20, dt * r21, dt * r22
+    F[0, 12], F[0, 13], F[0, 14] = h * r00, h * r01, h * r02
+    F[1, 12], F[1, 13], F[1, 14] = h * r10, h * r11, h * r12
+    F[2, 12], F[2, 13], F[2, 14] = h * r20, h * r21, h * r22
+    # d rpy / d (roll, pitch) = I + dt d(E omega)/d(roll, pitch)
+    sec2 = 1.0 / (cp * cp)
+    F[3, 3], F[3, 4] = 1.0 + dt * b * tp, dt * a * sec2
+    F[4, 3] = -dt * a
+    F[5, 3], F[5, 4] = dt * b / cp, dt * a * sp * sec2
+    # d rpy / d omega = E dt (F[3, 9] = dt is constant)
+    F[3, 10], F[3, 11] = dt * sr * tp, dt * cr * tp
+    F[4, 10], F[4, 11] = dt * cr, -dt * sr
+    F[5, 10], F[5, 11] = dt * sr / cp, dt * cr / cp
+    return True
+
+
+@_jit
+def _constant_jacobian(F: Any, dt: float) -> None:
+    """The state-independent part of the Jacobian: identity, ``dv/da = dt I``,
+    ``d roll / d vroll = dt`` (``reference.ekf._constant_jacobian``)."""
+    F[:, :] = 0.0
+    for i in range(_N):
+        F[i, i] = 1.0
+    for i in range(3):
+        F[6 + i, 12 + i] = dt
+    F[3, 9] = dt
+
+
+@_jit
+def _predict_covariance(P: Any, F: Any, Q: Any, q_scale: float, A: Any, P_out: Any) -> None:
+    """Eq 6.6: ``P_out = (B + B^T)/2 + q_scale Q`` with ``B = F P F^T``, as
+    ``reference.ekf.predict``, skipping the structural zeros of ``F``.
+
+    ``A = F P`` row by row (row i a sum of ``_F_COUNT[i]`` rows of ``P``), then
+    ``B = A F^T`` column by column (column j a sum of ``_F_COUNT[j]`` columns of ``A``).
+    Both are written as sums of whole rows or columns, not as dot products: the 15 entries
+    of a row are independent, so the loop runs at the processor's throughput rather than
+    at the latency of a chain of additions. ``B`` goes to ``P_out`` before symmetrizing.
+    """
+    for i in range(_N):
+        for j in range(_N):
+            A[i, j] = 0.0
+        for c in range(_F_COUNT[i]):
+            k = _F_COLUMNS[i, c]
+            f = F[i, k]
+            for j in range(_N):
+                A[i, j] += f * P[k, j]
+    for j in range(_N):
+        for i in range(_N):
+            P_out[i, j] = 0.0
+        for c in range(_F_COUNT[j]):
+            k = _F_COLUMNS[j, c]
+            f = F[j, k]
+            for i in range(_N):
+                P_out[i, j] += A[i, k] * f
+    for i in range(_N):
+        for j in range(i + 1):
+            v = 0.5 * (P_out[i, j] + P_out[j, i])
+            P_out[i, j] = v + q_scale * Q[i, j]
+            P_out[j, i] = v + q_scale * Q[j, i]
+
+
+@_jit
+def _spd_inverse(S: Any, G: Any, Gi: Any, S_inv: Any) -> bool:
+    """``S^-1`` of a symmetric positive-definite ``S`` (m, m): Cholesky ``S = G G^T``,
+    ``G^-1`` by forward substitution, ``S^-1 = G^-T G^-1`` (as ``reference.ekf._spd_inverse``).
+
+    Returns false (and leaves ``S_inv`` unspecified) when a pivot is not positive (or NaN):
+    ``S`` is not positive definite.
+    """
+    m = S.shape[0]
+    for j in range(m):  # Cholesky-Crout, column by column (lower triangle of G)
+        pivot = S[j, j]
+        for k in range(j):
+            pivot -= G[j, k] * G[j, k]
+        if not pivot > 0.0:
+            return False
+        G[j, j] = math.sqrt(pivot)
+        for i in range(j + 1, m):
+            acc = S[i, j]
+            for k in range(j):
+                acc -= G[i, k] * G[j, k]
+            G[i, j] = acc / G[j, j]
+    for j in range(m):  # G^-1, lower triangular, column by column
+        Gi[j, j] = 1.0 / G[j, j]
+        for i in range(j + 1, m):
+            acc = 0.0
+            for k in range(j, i):
+                acc += G[i, k] * Gi[k, j]
+            Gi[i, j] = -acc / G[i, i]
+    for i in range(m):  # (G^-T G^-1)[i, j] = sum over k >= max(i, j) of Gi[k, i] Gi[k, j]
+        for j in range(i, m):
+            acc = 0.0
+            for k in range(j, m):
+                acc += Gi[k, i] * Gi[k, j]
+            S_inv[i, j] = acc
+            S_inv[j, i] = acc
+    return True
+
+
+@_jit
+def _update(
+    x: Any,
+    P: Any,
+    z: Any,
+    R: Any,
+    idx: Any,
+    is_angle: Any,
+    has_gate: bool,
+    gate2: float,
+    s: Any,
+    x_out: Any,
+    P_out: Any,
+    nu: Any,
+    S: Any,
+) -> tuple[int, float, bool]:
+    """Eqs 6.7-6.9 in Joseph form for one filter, ``h(x) = x[idx]``; returns
+    ``(status, nis, accepted)``. Writes ``x_out, P_out`` (the prior itself when rejected by
+    the gate), the innovation ``nu`` and ``S``. ``s`` is the scratch tuple of
+    :func:`_scratch`.
+    """
+    m = idx.shape[0]
+    G, Gi, S_inv, Lt, W, AP, S_inv_nu = s[2], s[3], s[4], s[5], s[6], s[7], s[8]
+    # (6.7) innovation, angle entries wrapped; S = H P H^T + R (H selects rows idx)
+    for a in range(m):
+        d = z[a] - x[idx[a]]
+        nu[a] = _wrap(d) if is_angle[a] else d
+        for b in range(m):
+            S[a, b] = P[idx[a], idx[b]] + R[a, b]
+    if not _spd_inverse(S, G, Gi, S_inv):
+        return NOT_POSITIVE_DEFINITE, 0.0, False
+    # (6.9) L^T = S^-1 H P (m, 15): the gain L = P H^T S^-1 transposed (P, S^-1 symmetric)
+    for a in range(m):
+        for j in range(_N):
+            Lt[a, j] = 0.0
+        for b in range(m):
+            sab = S_inv[a, b]
+            row = idx[b]
+            for j in range(_N):
+                Lt[a, j] += sab * P[row, j]
+    for a in range(m):
+        S_inv_nu[a] = 0.0
+    for b in range(m):
+        for a in range(m):
+            S_inv_nu[a] += S_inv[a, b] * nu[b]
+    nis = 0.0
+    for a in range(m):
+        nis += nu[a] * S_inv_nu[a]
+    accepted = (not has_gate) or nis < gate2
+    if not accepted:  # the gate keeps the prior
+        for i in range(_N):
+            x_out[i] = x[i]
+            for j in range(_N):
+                P_out[i, j] = P[i, j]
+        return OK, nis, False
+    # (6.7) x += L nu, angles wrapped
+    dx = W[:, 0]  # scratch: W is written only below
+    dx[:] = 0.0
+    for a in range(m):
+        for i in range(_N):
+            dx[i] += Lt[a, i] * nu[a]
+    for i in range(_N):
+        x_out[i] = x[i] + dx[i]
+    for i in range(3, 6):
+        x_out[i] = _wrap(x_out[i])
+    # (6.8) Joseph form: W = P H^T - L S (15, m); A P = P - L H P; P_out = A P - W L^T
+    for i in range(_N):
+        for b in range(m):
+            W[i, b] = P[idx[b], i]  # (P H^T)[i, b] = (H P)[b, i], as the reference takes it
+        for a in range(m):
+            la = Lt[a, i]
+            for b in range(m):
+                W[i, b] -= la * S[a, b]
+    for i in range(_N):
+        for j in range(_N):
+            AP[i, j] = P[i, j]
+        for a in range(m):
+            la = Lt[a, i]
+            row = idx[a]
+            wa = W[i, a]
+            for j in range(_N):
+                AP[i, j] -= la * P[row, j] + wa * Lt[a, j]
+    for i in range(_N):
+        for j in range(i + 1):
+            v = 0.5 * (AP[i, j] + AP[j, i])
+            P_out[i, j] = v
+            P_out[j, i] = v
+    return OK, nis, True
+
+
+@_jit
+def _scratch(m: int, dt: float) -> tuple[Any, ...]:
+    """Per-block work arrays: ``F`` (with its constant part), ``F P``, Cholesky factor,
+    its inverse, ``S^-1``, ``L^T``, ``W``, ``A P``, ``S^-1 nu``, prior ``x``, prior ``P``."""
+    F = np.empty((_N, _N))
+    _constant_jacobian(F, dt)
+    mm = max(m, 1)
+    return (
+        F,
+        np.empty((_N, _N)),
+        np.zeros((mm, mm)),
+        np.zeros((mm, mm)),
+        np.empty((mm, mm)),
+        np.empty((mm, _N)),
+        np.empty((_N, mm)),
+        np.empty((_N, _N)),
+        np.empty(mm),
+        np.empty(_N),
+        np.empty((_N, _N)),
+    )
+
+
+@_jit
+def _step_block(
+    start: int,
+    stop: int,
+    x: Any,
+    P: Any,
+    x_out: Any,
+    P_out: Any,
+    do_predict: bool,
+    dt: float,
+    Q: Any,
+    q_scale: float,
+    do_update: bool,
+    z: Any,
+    R: Any,
+    idx: Any,
+    has_gate: bool,
+    gate2: float,
+    nu_out: Any,
+    S_out: Any,
+    nis_out: Any,
+    accepted_out: Any,
+    status: Any,
+) -> None:
+    """Filters ``start:stop``: predict and/or update each one, fused, into the outputs."""
+    m = idx.shape[0]
+    s = _scratch(m, dt)
+    F, FP, x_prior, P_prior = s[0], s[1], s[9], s[10]
+    is_angle = np.empty(m, dtype=np.bool_)
+    for a in range(m):
+        is_angle[a] = 3 <= idx[a] <= 5
+    for n in range(start, stop):
+        if do_predict:
+            if not _transition_and_jacobian(x[n], dt, x_prior, F):
+                status[n] = GIMBAL_LOCK
+                continue
+            Qn = Q[n] if Q.shape[0] > 1 else Q[0]
+            if not do_update:  # straight into the outputs
+                _predict_covariance(P[n], F, Qn, q_scale, FP, P_out[n])
+                x_out[n, :] = x_prior
+                status[n] = OK
+                continue
+            _predict_covariance(P[n], F, Qn, q_scale, FP, P_prior)
+            xp, Pp = x_prior, P_prior
+        else:
+            xp, Pp = x[n], P[n]
+        code, nis, accepted = _update(
+            xp,
+            Pp,
+            z[n] if z.shape[0] > 1 else z[0],
+            R[n] if R.shape[0] > 1 else R[0],
+            idx,
+            is_angle,
+            has_gate,
+            gate2,
+            s,
+            x_out[n],
+            P_out[n],
+            nu_out[n],
+            S_out[n],
+        )
+        status[n] = code
+        nis_out[n] = nis
+        accepted_out[n] = accepted
+
+
+@_jit
+def _step_serial(
+    x: Any, P: Any, x_out: Any, P_out: Any, do_predict: bool, dt: float, Q: Any,
+    q_scale: float, do_update: bool, z: Any, R: Any, idx: Any, has_gate: bool, gate2: float,
+    nu_out: Any, S_out: Any, nis_out: Any, accepted_out: Any, status: Any,
+) -> None:  # fmt: skip
+    """Every filter, one after the other (one thread)."""
+    _step_block(
+        0, x.shape[0], x, P, x_out, P_out, do_predict, dt, Q, q_scale, do_update, z, R, idx,
+        has_gate, gate2, nu_out, S_out, nis_out, accepted_out, status,
+    )  # fmt: skip
+
+
+@numba.njit(cache=True, fastmath=False, parallel=True)
+def _step_parallel(
+    x: Any, P: Any, x_out: Any, P_out: Any, do_predict: bool, dt: float, Q: Any,
+    q_scale: float, do_update: bool, z: Any, R: Any, idx: Any, has_gate: bool, gate2: float,
+    nu_out: Any, S_out: Any, nis_out: Any, accepted_out: Any, status: Any,
+) -> None:  # fmt: skip
+    """Blocks of :data:`_BLOCK` filters spread over numba's threads (``prange``); the
+    filters are independent, so the result equals the serial kernel's bit for bit."""
+    n = x.shape[0]
+    blocks = (n + _BLOCK - 1) // _BLOCK
+    for blk in numba.prange(blocks):
+        start = blk * _BLOCK
+        _step_block(
+            start, min(start + _BLOCK, n), x, P, x_out, P_out, do_predict, dt, Q, q_scale,
+            do_update, z, R, idx, has_gate, gate2, nu_out, S_out, nis_out, accepted_out,
+            status,
+        )  # fmt: skip
+
+
+# ----------------------------------------------------------------------- Python wrapper
+
+
+def _stack(a: Any, name: str, shape: tuple[int, ...], n: int) -> FloatArray:
+    """``a`` as a C-contiguous float64 stack (1 or n, *shape): one shared item or one per
+    filter. Shapes are checked even when the caller skipped validation: the compiled loop
+    does not bounds-check."""
+    arr = np.ascontiguousarray(a, dtype=np.float64)
+    if arr.shape == shape:
+        return arr.reshape((1, *shape))
+    if arr.shape == (n, *shape):
+        return arr
+    raise ShapeError(name, f"expected {shape} or {(n, *shape)}, got {arr.shape}")
+
+
+_NO_Q = np.zeros((1, _N, _N))
+_NO_Z = np.zeros((1, 1))
+_NO_R = np.zeros((1, 1, 1))
+_NO_IDX = np.zeros(0, dtype=np.int64)
+
+
+def run(
+    x: FloatArray,
+    P: FloatArray,
+    x_out: FloatArray,
+    P_out: FloatArray,
+    dt: float | None,
+    Q: FloatArray | None,
+    q_scale: float,
+    measurement: tuple[FloatArray, FloatArray, tuple[int, ...], float | None] | None,
+    *,
+    parallel: bool | None = None,
+) -> BatchUpdate | None:
+    """Predict (when ``dt`` is given) and/or update (when ``measurement`` is given) the N
+    filters ``x`` (N, 15), ``P`` (N, 15, 15) into ``x_out``, ``P_out`` (preallocated, same
+    shapes, C-contiguous float64, not the inputs).
+
+    ``Q`` (15, 15) or (N, 15, 15) is added as ``q_scale * Q`` (``1`` for the per-step
+    convention, ``dt`` for the rate). ``measurement`` is ``(z, R, indices, gate)`` with
+    ``z`` (m,) or (N, m), ``R`` (m, m) or (N, m, m), as :meth:`reference.ekf.BatchFilter.update`.
+    ``parallel`` picks the threaded kernel (default: when N >= :data:`PARALLEL_MINIMUM` and
+    numba has more than one thread).
+
+    This is the engine of ``BatchFilter(..., backend="numba")``, which validates the values
+    (finite, symmetric PSD, ``dt >= 0``); here only shapes and indices are checked.
+
+    Returns
+    -------
+    The :class:`reference.ekf.BatchUpdate` of the measurement, or ``None`` without one.
+
+    Raises
+    ------
+    ShapeError, InvalidArgumentError
+        A shape or an index that does not fit (named).
+    DegenerateGeometryError
+        Some filter at pitch +-pi/2 (``x`` named) or with ``H P H^T + R`` not positive
+        definite (``R`` named); ``x_out, P_out`` are then partly written.
+    """
+    n = x.shape[0]
+    for arr, name, shape in ((x, "x", (n, _N)), (P, "P", (n, _N, _N))):
+        if arr.shape != shape or arr.dtype != np.float64 or not arr.flags.c_contiguous:
+            raise ShapeError(name, f"expected a C-contiguous float64 array of shape {shape}")
+    for arr, like in ((x_out, x), (P_out, P)):
+        if arr.shape != like.shape or arr.dtype != np.float64 or not arr.flags.c_contiguous:
+            raise ShapeError("out", "output buffers must be C-contiguous float64 like x and P")
+        if np.shares_memory(arr, like):
+            raise InvalidArgumentError("out", "output buffers must not overlap the inputs")
+    do_predict = dt is not None
+    Q3 = _NO_Q if Q is None or not do_predict else _stack(Q, "Q", (_N, _N), n)
+    result: BatchUpdate | None = None
+    if measurement is None:
+        z2, R3, idx, has_gate, gate2 = _NO_Z, _NO_R, _NO_IDX, False, 0.0
+        nu, S, nis, acc = np.empty((1, 1)), np.empty((1, 1, 1)), np.empty(1), np.empty(1, bool)
+    else:
+        z, R, indices, gate = measurement
+        idx = np.asarray(indices, dtype=np.int64)
+        m = idx.shape[0]
+        if idx.ndim != 1 or m == 0 or np.any((idx < 0) | (idx >= _N)):
+            raise InvalidArgumentError("indices", f"expected state indices 0..14, got {indices}")
+        z2 = _stack(z, "z", (m,), n)
+        R3 = _stack(R, "R", (m, m), n)
+        has_gate, gate2 = gate is not None, 0.0 if gate is None else float(gate) ** 2
+        result = BatchUpdate(
+            np.empty((n, m)), np.empty((n, m, m)), np.empty(n), np.empty(n, dtype=bool)
+        )
+        nu, S, nis, acc = result
+    status = np.zeros(n, dtype=np.int8)
+    if parallel is None:
+        parallel = n >= PARALLEL_MINIMUM and numba.get_num_threads() > 1
+    kernel = _step_parallel if parallel else _step_serial
+    kernel(
+        x, P, x_out, P_out, do_predict, 0.0 if dt is None else float(dt), Q3, float(q_scale),
+        measurement is not None, z2, R3, idx, has_gate, gate2, nu, S, nis, acc, status,
+    )  # fmt: skip
+    if status.any():
+        if np.any(status == GIMBAL_LOCK):
+            raise DegenerateGeometryError(
+                "x",
+                "pitch is at +-pi/2 (|cos(pitch)| < "
+                f"{PITCH_SINGULARITY_TOLERANCE:g}): the Euler-rate matrix is singular "
+                f"(gimbal lock), filter {int(np.argmax(status == GIMBAL_LOCK))}",
+            )
+        raise DegenerateGeometryError(
+            "R", f"{_NOT_POSITIVE_DEFINITE_S} (filter {int(np.argmax(status != OK))})"
+        )
+    return result
+
