@@ -54,6 +54,15 @@ class Operation:
         validator = _validator(self.name, "result")
         return [_describe(e) for e in validator.iter_errors(result)]
 
+    def result_property_errors(self, key: str, value: Any) -> list[str]:
+        """Schema violations of one property of a result (unknown keys are violations)."""
+        props = self.schema["result"].get("properties", {})
+        if key not in props:
+            return [f"{key}: not a result property of {self.name}"]
+        schema = {"$schema": "https://json-schema.org/draft/2020-12/schema", **props[key]}
+        validator = jsonschema.Draft202012Validator(schema, registry=schema_registry())
+        return [_describe(e) for e in validator.iter_errors(value)]
+
     def args_errors(self, args: Any) -> list[str]:
         validator = _validator(self.name, "args")
         return [_describe(e) for e in validator.iter_errors(args)]

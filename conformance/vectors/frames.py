@@ -403,7 +403,22 @@ def _chain(v: VectorFile, rng: np.random.Generator) -> None:
             flags=["thesis_world", "eq44_sign", "eq47_sum", "eq48_order"],
             result={"R_v_w": s["R_v_w"], "t_v_w": s["t_v_w"]},
         )
-    bad = {k: sightings[0][1][k] for k in ("R_t_c", "t_t_c", "R_c_v", "t_c_v", "R_t_w", "t_t_w")}
+    first = sightings[0][1]
+    gm.add(
+        "R_t_c a reflection",
+        {"R_t_c": np.diag([1.0, 1.0, -1.0]), "t_t_c": first["t_t_c"], "R_v_c": np.eye(3),
+         "t_v_c": np.zeros(3)},
+        flags=["not_a_rotation"],
+        error={"kind": "invalid_argument", "argument": "R_t_c"},
+    )  # fmt: skip
+    gw.add(
+        "t_v_t with infinity",
+        {"R_t_w": first["R_t_w"], "t_t_w": first["t_t_w"], "R_v_t": np.eye(3),
+         "t_v_t": [0.0, math.inf, 0.0]},
+        flags=["non_finite"],
+        error={"kind": "invalid_argument", "argument": "t_v_t"},
+    )  # fmt: skip
+    bad = {k: first[k] for k in ("R_t_c", "t_t_c", "R_c_v", "t_c_v", "R_t_w", "t_t_w")}
     gc.add(
         "R_t_c with NaN",
         {**bad, "R_t_c": np.full((3, 3), math.nan)},

@@ -195,6 +195,12 @@ def _conversions(v: VectorFile) -> None:
         flags=["db_linear_mixup", "thesis_radio"],
         result={"gain": got},
     )
+    g.add(
+        "a NaN gain",
+        {"gain_dbi": [2.5, math.nan]},
+        flags=["non_finite"],
+        error={"kind": "invalid_argument", "argument": "gain_dbi"},
+    )
 
 
 def _friis(v: VectorFile) -> None:
