@@ -12,11 +12,17 @@ Groups:
   :func:`reference.ekf.transition` and ``F`` set from :func:`reference.ekf.transition_jacobian`
   every step (the same model, so the difference is the filter's own linear algebra).
 - ``ekf-batch``: 10,000 independent filters stepped once (a Monte Carlo step):
-  :class:`reference.ekf.BatchFilter` (the fast path, fused predict + update in
-  cache-sized chunks), the plain batched :func:`reference.ekf.predict` and
+  :class:`reference.ekf.BatchFilter` (the numpy fast path, fused predict + update in
+  cache-sized chunks), ``BatchFilter(..., backend="numba")`` (one compiled, fused kernel
+  per filter, :mod:`reference.ekf_kernel`; serial and threaded; compiled before the timed
+  rounds; skipped without numba), the plain batched :func:`reference.ekf.predict` and
   :func:`reference.ekf.update` (the reference form), and the same filterpy filter stepped
   once per Monte Carlo run in a Python loop (what one does without a batched filter).
   ``extra_info["filter_steps_per_second"]`` is reported.
+
+Measure with ``OPENBLAS_NUM_THREADS=1`` (the numpy side then uses one core, like the
+serial kernel) and several times: the machine is shared, and the threaded kernel gains only
+from cores that are idle.
 
 No timing is asserted (CONTRIBUTING: speed is reported as ratios, never asserted).
 """
@@ -30,6 +36,12 @@ import pytest
 from filterpy.kalman import ExtendedKalmanFilter
 
 from reference import ekf
+
+try:
+    from reference import ekf_kernel
+except ImportError:  # numba is optional
+    ekf_kernel = None  # type: ignore[assignment]
+needs_numba = pytest.mark.skipif(ekf_kernel is None, reason="numba is not installed")
 
 DT = 1.0 / 15.0
 POSE = ekf.MEASUREMENT_INDICES["marker_pose"]
@@ -189,6 +201,78 @@ def test_batch_filter_equals_reference_on_the_benchmark_batch() -> None:
     res = ekf.update(xp, Pp, zs, R_POSE, POSE)
     np.testing.assert_allclose(bank.x, res.x, rtol=0, atol=1e-12)
     np.testing.assert_allclose(bank.P, res.P, rtol=0, atol=1e-12 * float(np.abs(res.P).max()))
+
+
+def _compiled_bank(parallel: bool) -> tuple[ekf.BatchFilter, np.ndarray]:
+    """A compiled-backend bank on the benchmark batch, its kernel compiled (or loaded from
+    numba's cache) by one untimed step, serial or threaded."""
+    assert ekf_kernel is not None
+    ekf_kernel.PARALLEL_MINIMUM = 1 if parallel else BATCH + 1  # the dispatch threshold
+    xs, Ps, zs = batch_inputs()
+    ekf.BatchFilter(xs, Ps, backend="numba").step(DT, Q, zs, R_POSE, POSE, q_convention="rate")
+    return ekf.BatchFilter(xs, Ps, backend="numba"), zs
+
+
+@pytest.fixture
+def restore_parallel_minimum() -> Any:
+    """Yields the default :data:`reference.ekf_kernel.PARALLEL_MINIMUM`, restored after."""
+    assert ekf_kernel is not None
+    saved = ekf_kernel.PARALLEL_MINIMUM
+    yield saved
+    ekf_kernel.PARALLEL_MINIMUM = saved
+
+
+@needs_numba
+@pytest.mark.benchmark(group="ekf-batch")
+@pytest.mark.parametrize("threads", ["serial", "threaded"])
+def test_batch_step_compiled(benchmark: Any, threads: str, restore_parallel_minimum: Any) -> None:
+    """The compiled backend (validate=False, as the numpy fast path above)."""
+    bank, zs = _compiled_bank(parallel=threads == "threaded")
+
+    def step() -> ekf.BatchUpdate:
+        return bank.step(DT, Q, zs, R_POSE, POSE, q_convention="rate", validate=False)
+
+    res = benchmark(step)
+    _report_rate(benchmark)
+    benchmark.extra_info["numba_threads"] = 1 if threads == "serial" else _numba_threads()
+    assert bool(res.accepted.all()) and np.all(np.isfinite(bank.P))
+
+
+@needs_numba
+@pytest.mark.benchmark(group="ekf-batch")
+def test_batch_step_compiled_validated(benchmark: Any, restore_parallel_minimum: Any) -> None:
+    """The compiled backend with its inputs checked, threaded when N is large (default)."""
+    assert ekf_kernel is not None
+    bank, zs = _compiled_bank(parallel=True)
+    ekf_kernel.PARALLEL_MINIMUM = restore_parallel_minimum  # the default dispatch
+
+    def step() -> ekf.BatchUpdate:
+        return bank.step(DT, Q, zs, R_POSE, POSE, q_convention="rate")
+
+    res = benchmark(step)
+    _report_rate(benchmark)
+    assert bool(res.accepted.all())
+
+
+def _numba_threads() -> int:
+    import numba
+
+    return int(numba.get_num_threads())
+
+
+@needs_numba
+def test_compiled_equals_reference_on_the_benchmark_batch(restore_parallel_minimum: Any) -> None:
+    """The compiled and the plain sides of the batch group compute the same numbers."""
+    xs, Ps, zs = batch_inputs()
+    xp, Pp = ekf.predict(xs, Ps, DT, Q, q_convention="rate")
+    res = ekf.update(xp, Pp, zs, R_POSE, POSE)
+    for parallel in (False, True):
+        bank, _ = _compiled_bank(parallel)
+        bank.step(DT, Q, zs, R_POSE, POSE, q_convention="rate")
+        np.testing.assert_allclose(bank.x, res.x, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(
+            bank.P, res.P, rtol=0, atol=1e-12 * float(np.abs(res.P).max())
+        )
 
 
 @pytest.mark.benchmark(group="ekf-batch")

@@ -189,15 +189,23 @@ def _constant_jacobian(F: Any, dt: float) -> None:
 
 @_jit
 def _predict_covariance(P: Any, F: Any, Q: Any, q_scale: float, A: Any, P_out: Any) -> None:
-    """Eq 6.6: ``P_out = (B + B^T)/2 + q_scale Q`` with ``B = F P F^T``, as
-    ``reference.ekf.predict``, skipping the structural zeros of ``F``.
+    """Eq 6.6: ``P_out = F P_s F^T + q_scale Q`` with ``P_s = (P + P^T)/2``, skipping the
+    structural zeros of ``F``.
 
-    ``A = F P`` row by row (row i a sum of ``_F_COUNT[i]`` rows of ``P``), then
-    ``B = A F^T`` column by column (column j a sum of ``_F_COUNT[j]`` columns of ``A``).
-    Both are written as sums of whole rows or columns, not as dot products: the 15 entries
-    of a row are independent, so the loop runs at the processor's throughput rather than
-    at the latency of a chain of additions. ``B`` goes to ``P_out`` before symmetrizing.
+    ``reference.ekf.predict`` computes ``(F P F^T + (F P F^T)^T)/2 + Q_k``; that is
+    ``F P_s F^T + Q_k`` exactly, and ``F P_s F^T`` is symmetric, so only its lower triangle
+    is computed and mirrored (a validated ``P`` is symmetric only to within 1e-9).
+    ``A = F P_s`` row by row (row i a sum of ``_F_COUNT[i]`` rows of ``P_s``), then the
+    lower triangle of ``A F^T`` column by column (column j a sum of ``_F_COUNT[j]`` columns
+    of ``A``): sums of whole rows or columns, whose entries are independent, not dot
+    products, so the loops run at the processor's throughput rather than at the latency of
+    a chain of additions. ``P_out`` holds ``P_s`` first.
     """
+    for i in range(_N):
+        for j in range(i + 1):
+            v = 0.5 * (P[i, j] + P[j, i])
+            P_out[i, j] = v
+            P_out[j, i] = v
     for i in range(_N):
         for j in range(_N):
             A[i, j] = 0.0
@@ -205,18 +213,18 @@ def _predict_covariance(P: Any, F: Any, Q: Any, q_scale: float, A: Any, P_out: A
             k = _F_COLUMNS[i, c]
             f = F[i, k]
             for j in range(_N):
-                A[i, j] += f * P[k, j]
+                A[i, j] += f * P_out[k, j]
     for j in range(_N):
-        for i in range(_N):
+        for i in range(j, _N):
             P_out[i, j] = 0.0
         for c in range(_F_COUNT[j]):
             k = _F_COLUMNS[j, c]
             f = F[j, k]
-            for i in range(_N):
+            for i in range(j, _N):
                 P_out[i, j] += A[i, k] * f
     for i in range(_N):
         for j in range(i + 1):
-            v = 0.5 * (P_out[i, j] + P_out[j, i])
+            v = P_out[i, j]
             P_out[i, j] = v + q_scale * Q[i, j]
             P_out[j, i] = v + q_scale * Q[j, i]
 
@@ -237,18 +245,18 @@ def _spd_inverse(S: Any, G: Any, Gi: Any, S_inv: Any) -> bool:
         if not pivot > 0.0:
             return False
         G[j, j] = math.sqrt(pivot)
+        Gi[j, j] = 1.0 / G[j, j]  # the diagonal of G^-1: one division per row
         for i in range(j + 1, m):
             acc = S[i, j]
             for k in range(j):
                 acc -= G[i, k] * G[j, k]
-            G[i, j] = acc / G[j, j]
-    for j in range(m):  # G^-1, lower triangular, column by column
-        Gi[j, j] = 1.0 / G[j, j]
+            G[i, j] = acc * Gi[j, j]
+    for j in range(m):  # the rest of G^-1 (lower triangular), column by column
         for i in range(j + 1, m):
             acc = 0.0
             for k in range(j, i):
                 acc += G[i, k] * Gi[k, j]
-            Gi[i, j] = -acc / G[i, i]
+            Gi[i, j] = -acc * Gi[i, i]
     for i in range(m):  # (G^-T G^-1)[i, j] = sum over k >= max(i, j) of Gi[k, i] Gi[k, j]
         for j in range(i, m):
             acc = 0.0
@@ -281,7 +289,7 @@ def _update(
     :func:`_scratch`.
     """
     m = idx.shape[0]
-    G, Gi, S_inv, Lt, W, AP, S_inv_nu = s[2], s[3], s[4], s[5], s[6], s[7], s[8]
+    G, Gi, S_inv, Lt, Y, T, S_inv_nu = s[2], s[3], s[4], s[5], s[6], s[7], s[8]
     # (6.7) innovation, angle entries wrapped; S = H P H^T + R (H selects rows idx)
     for a in range(m):
         d = z[a] - x[idx[a]]
@@ -315,7 +323,7 @@ def _update(
                 P_out[i, j] = P[i, j]
         return OK, nis, False
     # (6.7) x += L nu, angles wrapped
-    dx = W[:, 0]  # scratch: W is written only below
+    dx = Y[0]  # scratch: Y is written only below
     dx[:] = 0.0
     for a in range(m):
         for i in range(_N):
@@ -324,26 +332,34 @@ def _update(
         x_out[i] = x[i] + dx[i]
     for i in range(3, 6):
         x_out[i] = _wrap(x_out[i])
-    # (6.8) Joseph form: W = P H^T - L S (15, m); A P = P - L H P; P_out = A P - W L^T
-    for i in range(_N):
-        for b in range(m):
-            W[i, b] = P[idx[b], i]  # (P H^T)[i, b] = (H P)[b, i], as the reference takes it
+    # (6.8) Joseph form, as reference.ekf.update: P_out = sym(A P - W L^T) with
+    # A P = P - L H P and W = P H^T - L S. Written with u_a = L^T[a, :] (row a of L^T),
+    # v_a = (H P)[a, :] and w_a = W[:, a]:  L H P + W L^T = sum_a u_a v_a^T + w_a u_a^T, so
+    #     A P + (A P)^T = P + P^T - sum_a (u_a y_a^T + y_a u_a^T),   y_a = v_a + w_a,
+    # a symmetric rank-2m update: only its lower triangle is computed (half the products
+    # of the two 15 x m x 15 ones), exactly the same algebra for any gain L.
+    # Y[a, :] = y_a = 2 (H P)[a, :] - (L S)[:, a]  ((P H^T)[:, a] = (H P)[a, :] for P = P^T,
+    # taken from H P as the reference does).
+    for a in range(m):
+        row = idx[a]
+        for i in range(_N):
+            Y[a, i] = 2.0 * P[row, i]
+    for b in range(m):
         for a in range(m):
-            la = Lt[a, i]
-            for b in range(m):
-                W[i, b] -= la * S[a, b]
-    for i in range(_N):
-        for j in range(_N):
-            AP[i, j] = P[i, j]
-        for a in range(m):
-            la = Lt[a, i]
-            row = idx[a]
-            wa = W[i, a]
-            for j in range(_N):
-                AP[i, j] -= la * P[row, j] + wa * Lt[a, j]
+            sba = S[b, a]
+            for i in range(_N):
+                Y[a, i] -= Lt[b, i] * sba
+    for i in range(_N):  # T = sum_a (u_a y_a^T + y_a u_a^T), lower triangle
+        for j in range(i + 1):
+            T[i, j] = 0.0
+    for a in range(m):
+        for i in range(_N):
+            ui, yi = Lt[a, i], Y[a, i]
+            for j in range(i + 1):
+                T[i, j] += ui * Y[a, j] + yi * Lt[a, j]
     for i in range(_N):
         for j in range(i + 1):
-            v = 0.5 * (AP[i, j] + AP[j, i])
+            v = 0.5 * ((P[i, j] + P[j, i]) - T[i, j])
             P_out[i, j] = v
             P_out[j, i] = v
     return OK, nis, True
@@ -352,7 +368,7 @@ def _update(
 @_jit
 def _scratch(m: int, dt: float) -> tuple[Any, ...]:
     """Per-block work arrays: ``F`` (with its constant part), ``F P``, Cholesky factor,
-    its inverse, ``S^-1``, ``L^T``, ``W``, ``A P``, ``S^-1 nu``, prior ``x``, prior ``P``."""
+    its inverse, ``S^-1``, ``L^T``, ``Y``, ``T``, ``S^-1 nu``, prior ``x``, prior ``P``."""
     F = np.empty((_N, _N))
     _constant_jacobian(F, dt)
     mm = max(m, 1)
@@ -363,7 +379,7 @@ def _scratch(m: int, dt: float) -> tuple[Any, ...]:
         np.zeros((mm, mm)),
         np.empty((mm, mm)),
         np.empty((mm, _N)),
-        np.empty((_N, mm)),
+        np.empty((mm, _N)),
         np.empty((_N, _N)),
         np.empty(mm),
         np.empty(_N),
