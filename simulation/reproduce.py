@@ -35,6 +35,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import multiprocessing
 import os
 import platform
 import sys
@@ -266,7 +267,10 @@ def reproduce(config: RunConfig, out_dir: Path, *, progress: bool = True) -> dic
     results: dict[str, list[IndoorRun]] = {n: [] for n in indoor_names}
     bar.set_postfix_str("indoor: render, detect, chain")
     if config.workers > 1:
-        with ProcessPoolExecutor(max_workers=config.workers) as pool:
+        # spawn, not fork: a forked child inherits the parent's OSMesa/pyrender state (any
+        # renderer the caller used before) and can deadlock in it
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=config.workers, mp_context=ctx) as pool:
             futures = [(n, pool.submit(_indoor_task, a)) for n, a in tasks]
             for n, fut in futures:
                 results[n].append(fut.result())
