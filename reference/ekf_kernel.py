@@ -102,6 +102,12 @@ _F_COUNT = np.array([10, 10, 10, 5, 4, 5, 2, 2, 2, 1, 1, 1, 1, 1, 1], dtype=np.i
 _jit = numba.njit(cache=True, fastmath=False)
 
 
+
+# Every helper below takes whole arrays and the index of the filter it works on (x[n],
+# P[n]...), never a view: creating a view counts a reference (an atomic operation), and
+# a dozen of them per filter cost as much as a small measurement's arithmetic.
+
+
 @_jit
 def _wrap(a: float) -> float:
     """An angle wrapped to (-pi, pi], as ``reference.ekf.wrap_angle`` (floored modulo)."""
@@ -110,15 +116,15 @@ def _wrap(a: float) -> float:
 
 
 @_jit
-def _transition_and_jacobian(x: Any, dt: float, x_out: Any, F: Any) -> bool:
-    """Eq 6.11 and its Jacobian for one filter: ``x_out = f(x, dt)``, ``F = df/dx``.
+def _transition_and_jacobian(x: Any, n: int, dt: float, x_out: Any, F: Any) -> bool:
+    """Eq 6.11 and its Jacobian for filter ``n``: ``x_out[0] = f(x[n], dt)``, ``F = df/dx``.
 
     ``F`` must already hold the identity and ``dv/da = dt I`` (:func:`_constant_jacobian`);
     only the state-dependent entries are written, the same expressions, in the same order
     of operations, as ``reference.ekf._single_model``. Returns false at gimbal lock
     (nothing written).
     """
-    r, p, y = x[3], x[4], x[5]
+    r, p, y = x[n, 3], x[n, 4], x[n, 5]
     cr, sr, cp, sp = math.cos(r), math.sin(r), math.cos(p), math.sin(p)
     cy, sy = math.cos(y), math.sin(y)
     if abs(cp) < _PITCH_TOLERANCE:
@@ -129,22 +135,24 @@ def _transition_and_jacobian(x: Any, dt: float, x_out: Any, F: Any) -> bool:
     r10, r11, r12 = sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr
     r20, r21, r22 = -sp, cp * sr, cp * cr
     h = 0.5 * dt * dt
-    ux, uy, uz = x[6] * dt + h * x[12], x[7] * dt + h * x[13], x[8] * dt + h * x[14]
-    wr, wp, wy = x[9], x[10], x[11]
+    ux = x[n, 6] * dt + h * x[n, 12]
+    uy = x[n, 7] * dt + h * x[n, 13]
+    uz = x[n, 8] * dt + h * x[n, 14]
+    wr, wp, wy = x[n, 9], x[n, 10], x[n, 11]
     a = sr * wp + cr * wy  # (E omega) needs a and b; so do its derivatives in roll, pitch
     b = cr * wp - sr * wy
 
     # the state: p += R u, rpy = wrap(rpy + E omega dt), v += a dt, omega and a unchanged
-    x_out[0] = x[0] + r00 * ux + r01 * uy + r02 * uz
-    x_out[1] = x[1] + r10 * ux + r11 * uy + r12 * uz
-    x_out[2] = x[2] + r20 * ux + r21 * uy + r22 * uz
-    x_out[3] = _wrap(r + dt * (wr + tp * a))
-    x_out[4] = _wrap(p + dt * b)
-    x_out[5] = _wrap(y + dt * a / cp)
+    x_out[0, 0] = x[n, 0] + r00 * ux + r01 * uy + r02 * uz
+    x_out[0, 1] = x[n, 1] + r10 * ux + r11 * uy + r12 * uz
+    x_out[0, 2] = x[n, 2] + r20 * ux + r21 * uy + r22 * uz
+    x_out[0, 3] = _wrap(r + dt * (wr + tp * a))
+    x_out[0, 4] = _wrap(p + dt * b)
+    x_out[0, 5] = _wrap(y + dt * a / cp)
     for i in range(3):
-        x_out[6 + i] = x[6 + i] + dt * x[12 + i]
+        x_out[0, 6 + i] = x[n, 6 + i] + dt * x[n, 12 + i]
     for i in range(9, _N):
-        x_out[i] = x[i]
+        x_out[0, i] = x[n, i]
 
     # d position / d (roll, pitch, yaw) = d(R u)/d rpy
     F[0, 3] = (cy * sp * cr + sy * sr) * uy + (-cy * sp * sr + sy * cr) * uz
@@ -188,9 +196,11 @@ def _constant_jacobian(F: Any, dt: float) -> None:
 
 
 @_jit
-def _predict_covariance(P: Any, F: Any, Q: Any, q_scale: float, A: Any, P_out: Any) -> None:
-    """Eq 6.6: ``P_out = F P_s F^T + q_scale Q`` with ``P_s = (P + P^T)/2``, skipping the
-    structural zeros of ``F``.
+def _predict_covariance(
+    P: Any, n: int, F: Any, Q: Any, nq: int, q_scale: float, A: Any, P_out: Any, no: int
+) -> None:
+    """Eq 6.6: ``P_out[no] = F P_s F^T + q_scale Q[nq]`` with ``P_s = (P[n] + P[n]^T)/2``,
+    skipping the structural zeros of ``F``.
 
     ``reference.ekf.predict`` computes ``(F P F^T + (F P F^T)^T)/2 + Q_k``; that is
     ``F P_s F^T + Q_k`` exactly, and ``F P_s F^T`` is symmetric, so only its lower triangle
@@ -199,13 +209,13 @@ def _predict_covariance(P: Any, F: Any, Q: Any, q_scale: float, A: Any, P_out: A
     lower triangle of ``A F^T`` column by column (column j a sum of ``_F_COUNT[j]`` columns
     of ``A``): sums of whole rows or columns, whose entries are independent, not dot
     products, so the loops run at the processor's throughput rather than at the latency of
-    a chain of additions. ``P_out`` holds ``P_s`` first.
+    a chain of additions. ``P_out[no]`` holds ``P_s`` first.
     """
     for i in range(_N):
         for j in range(i + 1):
-            v = 0.5 * (P[i, j] + P[j, i])
-            P_out[i, j] = v
-            P_out[j, i] = v
+            v = 0.5 * (P[n, i, j] + P[n, j, i])
+            P_out[no, i, j] = v
+            P_out[no, j, i] = v
     for i in range(_N):
         for j in range(_N):
             A[i, j] = 0.0
@@ -213,33 +223,32 @@ def _predict_covariance(P: Any, F: Any, Q: Any, q_scale: float, A: Any, P_out: A
             k = _F_COLUMNS[i, c]
             f = F[i, k]
             for j in range(_N):
-                A[i, j] += f * P_out[k, j]
+                A[i, j] += f * P_out[no, k, j]
     for j in range(_N):
         for i in range(j, _N):
-            P_out[i, j] = 0.0
+            P_out[no, i, j] = 0.0
         for c in range(_F_COUNT[j]):
             k = _F_COLUMNS[j, c]
             f = F[j, k]
             for i in range(j, _N):
-                P_out[i, j] += A[i, k] * f
+                P_out[no, i, j] += A[i, k] * f
     for i in range(_N):
         for j in range(i + 1):
-            v = P_out[i, j]
-            P_out[i, j] = v + q_scale * Q[i, j]
-            P_out[j, i] = v + q_scale * Q[j, i]
+            v = P_out[no, i, j]
+            P_out[no, i, j] = v + q_scale * Q[nq, i, j]
+            P_out[no, j, i] = v + q_scale * Q[nq, j, i]
 
 
 @_jit
-def _spd_inverse(S: Any, G: Any, Gi: Any, S_inv: Any) -> bool:
-    """``S^-1`` of a symmetric positive-definite ``S`` (m, m): Cholesky ``S = G G^T``,
+def _spd_inverse(S: Any, n: int, m: int, G: Any, Gi: Any, S_inv: Any) -> bool:
+    """``S^-1`` of a symmetric positive-definite ``S[n]`` (m, m): Cholesky ``S = G G^T``,
     ``G^-1`` by forward substitution, ``S^-1 = G^-T G^-1`` (as ``reference.ekf._spd_inverse``).
 
     Returns false (and leaves ``S_inv`` unspecified) when a pivot is not positive (or NaN):
     ``S`` is not positive definite.
     """
-    m = S.shape[0]
     for j in range(m):  # Cholesky-Crout, column by column (lower triangle of G)
-        pivot = S[j, j]
+        pivot = S[n, j, j]
         for k in range(j):
             pivot -= G[j, k] * G[j, k]
         if not pivot > 0.0:
@@ -247,7 +256,7 @@ def _spd_inverse(S: Any, G: Any, Gi: Any, S_inv: Any) -> bool:
         G[j, j] = math.sqrt(pivot)
         Gi[j, j] = 1.0 / G[j, j]  # the diagonal of G^-1: one division per row
         for i in range(j + 1, m):
-            acc = S[i, j]
+            acc = S[n, i, j]
             for k in range(j):
                 acc -= G[i, k] * G[j, k]
             G[i, j] = acc * Gi[j, j]
@@ -269,34 +278,25 @@ def _spd_inverse(S: Any, G: Any, Gi: Any, S_inv: Any) -> bool:
 
 @_jit
 def _update(
-    x: Any,
-    P: Any,
-    z: Any,
-    R: Any,
-    idx: Any,
-    is_angle: Any,
-    has_gate: bool,
-    gate2: float,
-    s: Any,
-    x_out: Any,
-    P_out: Any,
-    nu: Any,
-    S: Any,
-) -> tuple[int, float, bool]:
-    """Eqs 6.7-6.9 in Joseph form for one filter, ``h(x) = x[idx]``; returns
-    ``(status, nis, accepted)``. Writes ``x_out, P_out`` (the prior itself when rejected by
-    the gate), the innovation ``nu`` and ``S``. ``s`` is the scratch tuple of
-    :func:`_scratch`.
+    x: Any, nx: int, P: Any, nP: int, z: Any, nz: int, R: Any, nR: int, idx: Any,
+    is_angle: Any, has_gate: bool, gate2: float,
+    G: Any, Gi: Any, S_inv: Any, Lt: Any, Y: Any, T: Any, v: Any, dx: Any,
+    x_out: Any, P_out: Any, nu: Any, S: Any, no: int,
+) -> tuple[int, float, bool]:  # fmt: skip
+    """Eqs 6.7-6.9 in Joseph form for the prior ``x[nx], P[nP]`` and the measurement
+    ``z[nz], R[nR]`` of the entries ``idx``; returns ``(status, nis, accepted)``.
+
+    Writes ``x_out[no], P_out[no]`` (the prior itself when the gate rejects), the
+    innovation ``nu[no]`` and ``S[no]``. ``G`` to ``dx`` are work arrays.
     """
     m = idx.shape[0]
-    G, Gi, S_inv, Lt, Y, T, S_inv_nu = s[2], s[3], s[4], s[5], s[6], s[7], s[8]
     # (6.7) innovation, angle entries wrapped; S = H P H^T + R (H selects rows idx)
     for a in range(m):
-        d = z[a] - x[idx[a]]
-        nu[a] = _wrap(d) if is_angle[a] else d
+        d = z[nz, a] - x[nx, idx[a]]
+        nu[no, a] = _wrap(d) if is_angle[a] else d
         for b in range(m):
-            S[a, b] = P[idx[a], idx[b]] + R[a, b]
-    if not _spd_inverse(S, G, Gi, S_inv):
+            S[no, a, b] = P[nP, idx[a], idx[b]] + R[nR, a, b]
+    if not _spd_inverse(S, no, m, G, Gi, S_inv):
         return NOT_POSITIVE_DEFINITE, 0.0, False
     # (6.9) L^T = S^-1 H P (m, 15): the gain L = P H^T S^-1 transposed (P, S^-1 symmetric)
     for a in range(m):
@@ -306,148 +306,114 @@ def _update(
             sab = S_inv[a, b]
             row = idx[b]
             for j in range(_N):
-                Lt[a, j] += sab * P[row, j]
-    for a in range(m):
-        S_inv_nu[a] = 0.0
+                Lt[a, j] += sab * P[nP, row, j]
+    for a in range(m):  # v = S^-1 nu, nis = nu^T S^-1 nu
+        v[a] = 0.0
     for b in range(m):
+        nub = nu[no, b]
         for a in range(m):
-            S_inv_nu[a] += S_inv[a, b] * nu[b]
+            v[a] += S_inv[a, b] * nub
     nis = 0.0
     for a in range(m):
-        nis += nu[a] * S_inv_nu[a]
+        nis += nu[no, a] * v[a]
     accepted = (not has_gate) or nis < gate2
     if not accepted:  # the gate keeps the prior
         for i in range(_N):
-            x_out[i] = x[i]
+            x_out[no, i] = x[nx, i]
             for j in range(_N):
-                P_out[i, j] = P[i, j]
+                P_out[no, i, j] = P[nP, i, j]
         return OK, nis, False
     # (6.7) x += L nu, angles wrapped
-    dx = Y[0]  # scratch: Y is written only below
-    dx[:] = 0.0
-    for a in range(m):
-        for i in range(_N):
-            dx[i] += Lt[a, i] * nu[a]
     for i in range(_N):
-        x_out[i] = x[i] + dx[i]
+        dx[i] = 0.0
+    for a in range(m):
+        nua = nu[no, a]
+        for i in range(_N):
+            dx[i] += Lt[a, i] * nua
+    for i in range(_N):
+        x_out[no, i] = x[nx, i] + dx[i]
     for i in range(3, 6):
-        x_out[i] = _wrap(x_out[i])
+        x_out[no, i] = _wrap(x_out[no, i])
     # (6.8) Joseph form, as reference.ekf.update: P_out = sym(A P - W L^T) with
     # A P = P - L H P and W = P H^T - L S. Written with u_a = L^T[a, :] (row a of L^T),
     # v_a = (H P)[a, :] and w_a = W[:, a]:  L H P + W L^T = sum_a u_a v_a^T + w_a u_a^T, so
-    #     A P + (A P)^T = P + P^T - sum_a (u_a y_a^T + y_a u_a^T),   y_a = v_a + w_a,
-    # a symmetric rank-2m update: only its lower triangle is computed (half the products
-    # of the two 15 x m x 15 ones), exactly the same algebra for any gain L.
+    #     A P + (A P)^T = P + P^T - (M + M^T),   M = sum_a u_a y_a^T,   y_a = v_a + w_a,
+    # one 15 x m x 15 product instead of the two of A P and W L^T, exactly the same
+    # algebra for any gain L.
     # Y[a, :] = y_a = 2 (H P)[a, :] - (L S)[:, a]  ((P H^T)[:, a] = (H P)[a, :] for P = P^T,
     # taken from H P as the reference does).
     for a in range(m):
         row = idx[a]
         for i in range(_N):
-            Y[a, i] = 2.0 * P[row, i]
+            Y[a, i] = 2.0 * P[nP, row, i]
     for b in range(m):
         for a in range(m):
-            sba = S[b, a]
+            sba = S[no, b, a]
             for i in range(_N):
                 Y[a, i] -= Lt[b, i] * sba
-    for i in range(_N):  # T = sum_a (u_a y_a^T + y_a u_a^T), lower triangle
-        for j in range(i + 1):
+    for i in range(_N):  # T = M = sum_a u_a y_a^T, row by row (whole rows: independent entries)
+        for j in range(_N):
             T[i, j] = 0.0
-    for a in range(m):
-        for i in range(_N):
-            ui, yi = Lt[a, i], Y[a, i]
-            for j in range(i + 1):
-                T[i, j] += ui * Y[a, j] + yi * Lt[a, j]
+        for a in range(m):
+            ui = Lt[a, i]
+            for j in range(_N):
+                T[i, j] += ui * Y[a, j]
     for i in range(_N):
         for j in range(i + 1):
-            v = 0.5 * ((P[i, j] + P[j, i]) - T[i, j])
-            P_out[i, j] = v
-            P_out[j, i] = v
+            pij = 0.5 * ((P[nP, i, j] + P[nP, j, i]) - (T[i, j] + T[j, i]))
+            P_out[no, i, j] = pij
+            P_out[no, j, i] = pij
     return OK, nis, True
 
 
 @_jit
-def _scratch(m: int, dt: float) -> tuple[Any, ...]:
-    """Per-block work arrays: ``F`` (with its constant part), ``F P``, Cholesky factor,
-    its inverse, ``S^-1``, ``L^T``, ``Y``, ``T``, ``S^-1 nu``, prior ``x``, prior ``P``."""
+def _step_block(
+    start: int, stop: int, x: Any, P: Any, x_out: Any, P_out: Any,
+    do_predict: bool, dt: float, Q: Any, q_scale: float,
+    do_update: bool, z: Any, R: Any, idx: Any, has_gate: bool, gate2: float,
+    nu_out: Any, S_out: Any, nis_out: Any, accepted_out: Any, status: Any,
+) -> None:  # fmt: skip
+    """Filters ``start:stop``: predict and/or update each one, fused, into the outputs.
+    A shared ``Q``, ``z`` or ``R`` has a leading axis of length 1."""
+    m = idx.shape[0]
+    mm = max(m, 1)
+    # work arrays, allocated once per block
     F = np.empty((_N, _N))
     _constant_jacobian(F, dt)
-    mm = max(m, 1)
-    return (
-        F,
-        np.empty((_N, _N)),
-        np.zeros((mm, mm)),
-        np.zeros((mm, mm)),
-        np.empty((mm, mm)),
-        np.empty((mm, _N)),
-        np.empty((mm, _N)),
-        np.empty((_N, _N)),
-        np.empty(mm),
-        np.empty(_N),
-        np.empty((_N, _N)),
-    )
-
-
-@_jit
-def _step_block(
-    start: int,
-    stop: int,
-    x: Any,
-    P: Any,
-    x_out: Any,
-    P_out: Any,
-    do_predict: bool,
-    dt: float,
-    Q: Any,
-    q_scale: float,
-    do_update: bool,
-    z: Any,
-    R: Any,
-    idx: Any,
-    has_gate: bool,
-    gate2: float,
-    nu_out: Any,
-    S_out: Any,
-    nis_out: Any,
-    accepted_out: Any,
-    status: Any,
-) -> None:
-    """Filters ``start:stop``: predict and/or update each one, fused, into the outputs."""
-    m = idx.shape[0]
-    s = _scratch(m, dt)
-    F, FP, x_prior, P_prior = s[0], s[1], s[9], s[10]
-    is_angle = np.empty(m, dtype=np.bool_)
+    A = np.empty((_N, _N))
+    x_prior = np.empty((1, _N))
+    P_prior = np.empty((1, _N, _N))
+    G, Gi, S_inv = np.zeros((mm, mm)), np.zeros((mm, mm)), np.empty((mm, mm))
+    Lt, Y, T = np.empty((mm, _N)), np.empty((mm, _N)), np.empty((_N, _N))
+    v, dx = np.empty(mm), np.empty(_N)
+    is_angle = np.empty(mm, dtype=np.bool_)
     for a in range(m):
         is_angle[a] = 3 <= idx[a] <= 5
+    per_q, per_z, per_r = Q.shape[0] > 1, z.shape[0] > 1, R.shape[0] > 1
     for n in range(start, stop):
+        nq = n if per_q else 0
         if do_predict:
-            if not _transition_and_jacobian(x[n], dt, x_prior, F):
+            if not _transition_and_jacobian(x, n, dt, x_prior, F):
                 status[n] = GIMBAL_LOCK
                 continue
-            Qn = Q[n] if Q.shape[0] > 1 else Q[0]
             if not do_update:  # straight into the outputs
-                _predict_covariance(P[n], F, Qn, q_scale, FP, P_out[n])
-                x_out[n, :] = x_prior
+                _predict_covariance(P, n, F, Q, nq, q_scale, A, P_out, n)
+                for i in range(_N):
+                    x_out[n, i] = x_prior[0, i]
                 status[n] = OK
                 continue
-            _predict_covariance(P[n], F, Qn, q_scale, FP, P_prior)
-            xp, Pp = x_prior, P_prior
+            _predict_covariance(P, n, F, Q, nq, q_scale, A, P_prior, 0)
+            code, nis, accepted = _update(
+                x_prior, 0, P_prior, 0, z, n if per_z else 0, R, n if per_r else 0, idx,
+                is_angle, has_gate, gate2, G, Gi, S_inv, Lt, Y, T, v, dx,
+                x_out, P_out, nu_out, S_out, n,
+            )  # fmt: skip
         else:
-            xp, Pp = x[n], P[n]
-        code, nis, accepted = _update(
-            xp,
-            Pp,
-            z[n] if z.shape[0] > 1 else z[0],
-            R[n] if R.shape[0] > 1 else R[0],
-            idx,
-            is_angle,
-            has_gate,
-            gate2,
-            s,
-            x_out[n],
-            P_out[n],
-            nu_out[n],
-            S_out[n],
-        )
+            code, nis, accepted = _update(
+                x, n, P, n, z, n if per_z else 0, R, n if per_r else 0, idx,
+                is_angle, has_gate, gate2, G, Gi, S_inv, Lt, Y, T, v, dx,
+                x_out, P_out, nu_out, S_out, n,
+            )  # fmt: skip
         status[n] = code
         nis_out[n] = nis
         accepted_out[n] = accepted
