@@ -1514,6 +1514,8 @@ class BatchFilter:
         self._x[:, ORIENTATION] = wrap_angle(self._x[:, ORIENTATION])
         self._P = np.empty((n, STATE_SIZE, STATE_SIZE))
         self._P[:] = Ps
+        if self._kernel is not None:  # its prediction computes one triangle of F P F^T
+            self._P[:] = _symmetrize(self._P)
         self._x_next = np.empty_like(self._x)
         self._P_next = np.empty_like(self._P)
         c = min(self.chunk, n)

@@ -199,23 +199,19 @@ def _constant_jacobian(F: Any, dt: float) -> None:
 def _predict_covariance(
     P: Any, n: int, F: Any, Q: Any, nq: int, q_scale: float, A: Any, P_out: Any, no: int
 ) -> None:
-    """Eq 6.6: ``P_out[no] = F P_s F^T + q_scale Q[nq]`` with ``P_s = (P[n] + P[n]^T)/2``,
-    skipping the structural zeros of ``F``.
+    """Eq 6.6: ``P_out[no] = F P[n] F^T + q_scale Q[nq]`` for an exactly symmetric
+    ``P[n]``, skipping the structural zeros of ``F``.
 
-    ``reference.ekf.predict`` computes ``(F P F^T + (F P F^T)^T)/2 + Q_k``; that is
-    ``F P_s F^T + Q_k`` exactly, and ``F P_s F^T`` is symmetric, so only its lower triangle
-    is computed and mirrored (a validated ``P`` is symmetric only to within 1e-9).
-    ``A = F P_s`` row by row (row i a sum of ``_F_COUNT[i]`` rows of ``P_s``), then the
-    lower triangle of ``A F^T`` column by column (column j a sum of ``_F_COUNT[j]`` columns
-    of ``A``): sums of whole rows or columns, whose entries are independent, not dot
-    products, so the loops run at the processor's throughput rather than at the latency of
-    a chain of additions. ``P_out[no]`` holds ``P_s`` first.
+    ``reference.ekf.predict`` computes ``(F P F^T + (F P F^T)^T)/2 + Q_k``; for a symmetric
+    ``P``, ``F P F^T`` is symmetric, so only its lower triangle is computed and mirrored.
+    (:class:`reference.ekf.BatchFilter` stores its covariances exactly symmetric: it
+    symmetrizes the initial ones, and every step's result is mirrored.)
+    ``A = F P`` row by row (row i a sum of ``_F_COUNT[i]`` rows of ``P``), then the lower
+    triangle of ``A F^T`` column by column (column j a sum of ``_F_COUNT[j]`` columns of
+    ``A``; the last six columns of ``F^T`` are those of the identity): sums of whole rows or
+    columns, whose entries are independent, not dot products, so the loops run at the
+    processor's throughput rather than at the latency of a chain of additions.
     """
-    for i in range(_N):
-        for j in range(i + 1):
-            v = 0.5 * (P[n, i, j] + P[n, j, i])
-            P_out[no, i, j] = v
-            P_out[no, j, i] = v
     for i in range(_N):
         for j in range(_N):
             A[i, j] = 0.0
@@ -223,8 +219,12 @@ def _predict_covariance(
             k = _F_COLUMNS[i, c]
             f = F[i, k]
             for j in range(_N):
-                A[i, j] += f * P_out[no, k, j]
+                A[i, j] += f * P[n, k, j]
     for j in range(_N):
+        if _F_COUNT[j] == 1:  # F[j] = e_j: column j of A F^T is column j of A
+            for i in range(j, _N):
+                P_out[no, i, j] = A[i, j]
+            continue
         for i in range(j, _N):
             P_out[no, i, j] = 0.0
         for c in range(_F_COUNT[j]):
@@ -491,6 +491,8 @@ def run(
     ``Q`` (15, 15) or (N, 15, 15) is added as ``q_scale * Q`` (``1`` for the per-step
     convention, ``dt`` for the rate). ``measurement`` is ``(z, R, indices, gate)`` with
     ``z`` (m,) or (N, m), ``R`` (m, m) or (N, m, m), as :meth:`reference.ekf.BatchFilter.update`.
+    Each ``P[n]`` must be exactly symmetric (``P == P^T``) for the prediction, which
+    computes one triangle.
     ``parallel`` picks the threaded kernel (default: when N >= :data:`PARALLEL_MINIMUM` and
     numba has more than one thread).
 

@@ -325,3 +325,21 @@ def test_kernel_constants_are_the_reference_constants():
     for i in range(15):
         cols = set(ekf_kernel._F_COLUMNS[i, : ekf_kernel._F_COUNT[i]].tolist())
         assert set(np.flatnonzero(nonzero[i]).tolist()) <= cols, i
+
+
+def test_initial_covariance_is_stored_symmetrized():
+    """The compiled prediction computes one triangle of F P F^T, so the bank stores
+    (P + P^T)/2; the reference's prediction symmetrizes the same way, so a P symmetric only
+    to rounding (validated to 1e-9) gives the reference's step."""
+    rng = np.random.default_rng(23)
+    n = 4
+    x = random_state(rng, n)
+    P = np.stack([random_covariance(rng) for _ in range(n)])
+    P_skew = P + 1e-11 * rng.normal(size=P.shape)  # accepted: symmetric to 1e-9
+    bank = ekf.BatchFilter(x, P_skew, backend="numba")
+    np.testing.assert_array_equal(bank.P, np.swapaxes(bank.P, -1, -2))
+    np.testing.assert_allclose(bank.P, 0.5 * (P_skew + np.swapaxes(P_skew, -1, -2)), rtol=1e-15)
+    bank.predict(0.2, Q_RL, q_convention="rate")
+    xp, Pp = ekf.predict(x, P_skew, 0.2, Q_RL, q_convention="rate")
+    assert_states_close(bank.x, xp)
+    assert_covariances_close(bank.P, Pp)
