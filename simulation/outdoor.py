@@ -219,7 +219,7 @@ def wifi_fixes(
     status[(status == trilateration.Status.OK) & (heard < MIN_TRANSMITTERS)] = (
         trilateration.Status.TOO_FEW_BEACONS
     )
-    # NOT_CONVERGED keeps its last point; count it as a fix (it is reported in failures()).
+    # NOT_CONVERGED (ML ran out of iterations) is a failed fix too, reported in failures().
     pos = np.where((status == trilateration.Status.OK)[:, None], res.positions, np.nan)
     return (
         pos.reshape(s, e, 3),
