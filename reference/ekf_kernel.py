@@ -212,10 +212,13 @@ def _predict_covariance(
     columns, whose entries are independent, not dot products, so the loops run at the
     processor's throughput rather than at the latency of a chain of additions.
     """
+    # Each sum starts from its first term (not from zero: one pass less, same rounding).
     for i in range(_N):
+        k = _F_COLUMNS[i, 0]
+        f = F[i, k]
         for j in range(_N):
-            A[i, j] = 0.0
-        for c in range(_F_COUNT[i]):
+            A[i, j] = f * P[n, k, j]
+        for c in range(1, _F_COUNT[i]):
             k = _F_COLUMNS[i, c]
             f = F[i, k]
             for j in range(_N):
@@ -225,9 +228,11 @@ def _predict_covariance(
             for i in range(j, _N):
                 P_out[no, i, j] = A[i, j]
             continue
+        k = _F_COLUMNS[j, 0]
+        f = F[j, k]
         for i in range(j, _N):
-            P_out[no, i, j] = 0.0
-        for c in range(_F_COUNT[j]):
+            P_out[no, i, j] = A[i, k] * f
+        for c in range(1, _F_COUNT[j]):
             k = _F_COLUMNS[j, c]
             f = F[j, k]
             for i in range(j, _N):
@@ -299,10 +304,12 @@ def _update(
     if not _spd_inverse(S, no, m, G, Gi, S_inv):
         return NOT_POSITIVE_DEFINITE, 0.0, False
     # (6.9) L^T = S^-1 H P (m, 15): the gain L = P H^T S^-1 transposed (P, S^-1 symmetric)
-    for a in range(m):
+    for a in range(m):  # (each sum below starts from its first term: one pass less)
+        sab = S_inv[a, 0]
+        row = idx[0]
         for j in range(_N):
-            Lt[a, j] = 0.0
-        for b in range(m):
+            Lt[a, j] = sab * P[nP, row, j]
+        for b in range(1, m):
             sab = S_inv[a, b]
             row = idx[b]
             for j in range(_N):
@@ -324,9 +331,10 @@ def _update(
                 P_out[no, i, j] = P[nP, i, j]
         return OK, nis, False
     # (6.7) x += L nu, angles wrapped
+    nua = nu[no, 0]
     for i in range(_N):
-        dx[i] = 0.0
-    for a in range(m):
+        dx[i] = Lt[0, i] * nua
+    for a in range(1, m):
         nua = nu[no, a]
         for i in range(_N):
             dx[i] += Lt[a, i] * nua
@@ -352,9 +360,10 @@ def _update(
             for i in range(_N):
                 Y[a, i] -= Lt[b, i] * sba
     for i in range(_N):  # T = M = sum_a u_a y_a^T, row by row (whole rows: independent entries)
+        ui = Lt[0, i]
         for j in range(_N):
-            T[i, j] = 0.0
-        for a in range(m):
+            T[i, j] = ui * Y[0, j]
+        for a in range(1, m):
             ui = Lt[a, i]
             for j in range(_N):
                 T[i, j] += ui * Y[a, j]
