@@ -11,6 +11,9 @@ within a group; ratios, never absolute times):
   the detect stage replaced by ``cv2.aruco.ArucoDetector`` (SUBPIX) on the same world drawn
   with ArUco markers (OpenCV cannot read ALVAR), and ``reference-aruco`` is the project's
   detector on those ArUco frames.
+- ``pipeline-vehicle-side``: the same step without the simulator's share (render and
+  noise): detect three pre-rendered noisy frames, pose + chain, EKF -- what the vehicle's
+  computer does per step, since its cameras make the frames.
 - ``pipeline-stage``: the stages of ``reference-alvar`` alone (render 3 cameras, noise 3
   frames, detect 3 frames, pose + chain of the step's detections, EKF step), to see where
   the budget goes.
@@ -182,6 +185,56 @@ def test_pipeline_step(benchmark: Any, worlds: dict[str, IndoorWorld],
 
 
 @pytest.fixture(scope="module")
+def noisy_world_frames(worlds: dict[str, IndoorWorld],
+                       poses: list[tuple[np.ndarray, np.ndarray]]
+                       ) -> dict[str, list[dict[str, np.ndarray | None]]]:
+    """Noisy frames of both worlds at every pose (None where a camera sees no marker)."""
+    rng = np.random.default_rng(3)
+    out: dict[str, list[dict[str, np.ndarray | None]]] = {}
+    for name, w in worlds.items():
+        steps = []
+        for R_v_w, t_v_w in poses:
+            step: dict[str, np.ndarray | None] = {}
+            for cam in CAMERAS:
+                r_cw, t_cw = w.camera_pose(cam, R_v_w, t_v_w)
+                step[cam] = (add_pixel_noise(w.render(r_cw, t_cw), rng)
+                             if w.may_see_markers(r_cw, t_cw) else None)
+            steps.append(step)
+        out[name] = steps
+    return out
+
+
+@pytest.mark.parametrize(("name", "dictionary", "factory"), STEP_CASES,
+                         ids=[c[0] for c in STEP_CASES])
+def test_vehicle_side_step(benchmark: Any, worlds: dict[str, IndoorWorld],
+                           noisy_world_frames: dict[str, list[dict[str, np.ndarray | None]]],
+                           name: str, dictionary: str,
+                           factory: Callable[[], Callable[[np.ndarray, Any], list[Detection]]]
+                           ) -> None:
+    """What the vehicle computes per step (the camera makes the frames): detect the three
+    frames, pose + chain, EKF; the simulator's render and noise are left out."""
+    world = worlds[dictionary]
+    detect = factory()
+    ids = frozenset(world.marker_poses)
+    fuser = _Fuser()
+    steps = noisy_world_frames[dictionary]
+    cycle = itertools.cycle(steps)
+
+    def step() -> int:
+        frames_ = next(cycle)
+        dets = {cam: ([] if img is None else detect(img, ids)) for cam, img in frames_.items()}
+        res = step_estimates(world, dets, 1.0, 20.0, thesis_chain=False)
+        fuser.step(res.xyyaw["corrected"])
+        return res.accepted
+    accepted = sum(step() for _ in steps)
+    benchmark.group = "pipeline-vehicle-side"
+    benchmark.extra_info.update(budget_ms=BUDGET_MS, poses=len(steps), accepted=accepted)
+    benchmark.pedantic(step, rounds=3 * len(steps), iterations=1, warmup_rounds=1)
+    assert accepted >= len(steps) // 2, f"{name} accepted {accepted} detections"
+    _record(benchmark, f"pipeline-vehicle-side:{name}")
+
+
+@pytest.fixture(scope="module")
 def clean_frames(worlds: dict[str, IndoorWorld], poses: list[tuple[np.ndarray, np.ndarray]]
                  ) -> list[list[np.ndarray]]:
     w = worlds["alvar"]
@@ -346,5 +399,5 @@ def test_report_budget() -> None:
         pytest.skip("no benchmark ran (--benchmark-disable?)")
     print("\nindoor pipeline against the real-time budget (3 cameras at 15 frames/s):")
     for key, mean_ms in sorted(_RESULTS.items()):
-        print(f"  {key:34s} {mean_ms:8.2f} ms  {1000.0 / mean_ms:7.1f} steps/s  "
+        print(f"  {key:44s} {mean_ms:8.2f} ms  {1000.0 / mean_ms:7.1f} steps/s  "
               f"margin {BUDGET_MS / mean_ms:5.2f}")
