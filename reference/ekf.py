@@ -1181,7 +1181,8 @@ class Filter:
 # 15 x 6 x 15 products of the Joseph form and the two 15 x 15 x 15 products of F P F^T
 # (BLAS called once per 15 x 15 matrix: its per-call overhead, not the arithmetic, is most
 # of it), the state model and Jacobian entries, S^-1, and the transposing additions that
-# symmetrize. Going further needs a fused per-filter kernel (numba or C), not numpy.
+# symmetrize. Going further needs a fused per-filter kernel (numba or C), not numpy:
+# ``BatchFilter(..., backend="numba")`` (reference/ekf_kernel.py, measured there).
 #
 # The tests check the fast path against :func:`predict` and :func:`update` on random
 # batches (angle wrapping, gating, shared and per-filter Q and R included), against

@@ -33,8 +33,24 @@ typed error and go on): :data:`OK`, :data:`GIMBAL_LOCK` (``|cos(pitch)| <``
 always checks shapes and indices (cheap, and a compiled loop does not bounds-check).
 
 Compiled with ``fastmath=False`` (IEEE arithmetic, so results match the numpy reference to
-rounding) and ``cache=True`` (compiled once per machine, into ``__pycache__``). This
-module imports numba; :mod:`reference.ekf` imports it only when the backend is asked for.
+rounding) and ``cache=True`` (compiled once per machine, into ``__pycache__``; the first
+compilation takes about 10 s). This module imports numba; :mod:`reference.ekf` imports it
+only when the backend is asked for.
+
+Measured (benchmarks/test_bench_ekf.py, group ``ekf-batch``: 10,000 filters, one step with
+a marker pose, m = 6; 2-core Xeon VM shared with other jobs, ``OPENBLAS_NUM_THREADS=1``,
+numba 0.68): serial 25-30 ms per step (3.4-4.0e5 filter-steps/s, 1.5-1.6x the numpy
+:class:`reference.ekf.BatchFilter` at 40-42 ms), threaded over both cores 12.4-13 ms when
+the other core is idle (7.7-8.1e5 filter-steps/s, 3.2-3.4x the numpy path, 32-36x a
+Python loop of filterpy filters) and no faster than serial when it is busy. That is about
+2.2 us of arithmetic per filter-step with the data in cache, plus about 0.3 us of memory
+traffic. Where it stops: the code is scalar. With
+``fastmath=False`` LLVM may not reassociate sums, numba's SLP vectorizer is off by default
+(``NUMBA_SLP_VECTORIZE``; it was switched off for miscompilations) and the loop vectorizer
+does not pay on rows of 15; measured on this machine, a scalar multiply-add costs
+0.25-0.35 ns, so the ~4,000 multiply-adds of a step (``F P F^T`` with the zeros skipped,
+``L``, the Joseph form) take ~1.5 us at best. 1e6 filter-steps/s per core needs SIMD
+across filters (a structure-of-arrays kernel in C++ or explicit vector intrinsics).
 """
 
 from __future__ import annotations
