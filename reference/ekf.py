@@ -721,10 +721,11 @@ def _update_single(
     x_new = x + L @ innovation
     for i in (3, 4, 5):
         x_new[i] = _wrap_scalar(float(x_new[i]))
-    # Joseph form (6.8), expanded as in the batched code: A P - (P H^T - L S) L^T.
-    AP = P - L @ HP
-    AP -= (HP.T - L @ S) @ Lt
-    P_new = AP + AP.T
+    # Joseph form (6.8), factored as in the batched code: (A P) A^T + L R L^T.
+    AP = P - L @ HP  # A P = (I - L H) P
+    P_new = AP - AP.take(ix, axis=1) @ Lt  # (A P)(I - H^T L^T)
+    P_new += (L @ R) @ Lt
+    P_new += P_new.T
     P_new *= 0.5
     return UpdateResult(x_new, P_new, innovation, S, np.asarray(nis), np.asarray(True))
 
@@ -824,16 +825,17 @@ def update(
 
     x_new = x + (L @ innovation[..., None])[..., 0]
     x_new[..., ORIENTATION] = wrap_angle(x_new[..., ORIENTATION])
-    # Joseph form (6.8) with A = I - L H, expanded through H being a selection:
-    #   A P A^T + L R L^T = A P - (A P H^T) L^T + L R L^T
-    #                     = A P - (P H^T - L (H P H^T) - L R) L^T = A P - W L^T,
-    # with A P = P - L (H P) and W = P H^T - L S (15 x m). Exact for any gain L (no
-    # optimal-gain simplification), with two 15 x m x 15 products instead of 15^3 ones.
+    # Joseph form (6.8) with A = I - L H, factored through H being a selection:
+    #   A P A^T + L R L^T = (A P) - (A P)[:, idx] L^T + (L R) L^T,  A P = P - L (H P),
+    # exact for any gain L (no optimal-gain simplification), with 15 x m x 15 products
+    # instead of 15^3 ones. Kept factored, not expanded into A P - (P H^T - L S) L^T: with
+    # a huge prior (1e10 and up) the expanded form subtracts numbers of the prior's size
+    # and loses the posterior's digits (at 1e16 it returns 0 for a variance of R).
     AP = L @ HP
     np.subtract(P, AP, out=AP)
-    W = np.swapaxes(HP, -1, -2) - L @ S  # P H^T - L S
-    AP -= W @ Lt
-    P_new = np.add(AP, np.swapaxes(AP, -1, -2), out=np.empty_like(AP))
+    P_new = AP - AP.take(ix, axis=-1) @ Lt
+    P_new += (L @ R) @ Lt
+    P_new = P_new + np.swapaxes(P_new, -1, -2)
     P_new *= 0.5
 
     accepted = np.ones(batch, dtype=bool) if gate is None else nis < gate * gate
@@ -1395,12 +1397,12 @@ def _update_chunk(
     nis = np.einsum("ni,ni->n", innovation, S_inv_nu)
     x_new = x + np.einsum("nij,nj->ni", L, innovation)
     x_new[:, ORIENTATION] = wrap_angle(x_new[:, ORIENTATION])
-    # Joseph form (6.8) as in update: A P - W L^T with A P = P - L H P and
-    # W = P H^T - L S.
+    # Joseph form (6.8) factored as in update: (A P) - (A P) H^T L^T + (L R) L^T with
+    # A P = P - L H P (robust to huge priors, see update).
     AP = L @ HP
     np.subtract(P, AP, out=AP)
-    W = PHt - L @ S
-    AP -= W @ Lt
+    AP -= AP[:, :, sel] @ Lt
+    AP += (L @ R) @ Lt
     np.add(AP, AP.transpose(0, 2, 1), out=P_out)
     P_out *= 0.5
     accepted = np.ones(x.shape[0], dtype=bool) if gate is None else nis < gate * gate

@@ -20,8 +20,8 @@ What each kernel computes, per filter (equations of :mod:`reference.ekf`):
   ``q_scale = 1`` (the thesis's per-step ``Q``) or ``dt`` (robot_localization's rate).
 - **Update** (eqs 6.7-6.9, Joseph form), ``h(x) = x[indices]``: ``nu = z - x[indices]``
   with angle entries wrapped to (-pi, pi]; ``S = H P H^T + R``; ``S^-1`` by Cholesky;
-  ``L = P H^T S^-1``; ``x += L nu`` (angles wrapped); ``P = A P - (P H^T - L S) L^T`` with
-  ``A P = P - L H P`` (the Joseph form expanded through ``H`` being a selection, exactly
+  ``L = P H^T S^-1``; ``x += L nu`` (angles wrapped); ``P = (A P) A^T + L R L^T`` with
+  ``A P = P - L H P`` (the Joseph form factored through ``H`` being a selection, exactly
   as :func:`reference.ekf.update`), symmetrized. An optional Mahalanobis gate rejects
   ``nu^T S^-1 nu >= gate^2`` and keeps the prediction.
 
@@ -358,34 +358,33 @@ def _update(
         x_out[no, i] = x[nx, i] + dx[i]
     for i in range(3, 6):
         x_out[no, i] = _wrap(x_out[no, i])
-    # (6.8) Joseph form, as reference.ekf.update: P_out = sym(A P - W L^T) with
-    # A P = P - L H P and W = P H^T - L S. Written with u_a = L^T[a, :] (row a of L^T),
-    # v_a = (H P)[a, :] and w_a = W[:, a]:  L H P + W L^T = sum_a u_a v_a^T + w_a u_a^T, so
-    #     A P + (A P)^T = P + P^T - (M + M^T),   M = sum_a u_a y_a^T,   y_a = v_a + w_a,
-    # one 15 x m x 15 product instead of the two of A P and W L^T, exactly the same
-    # algebra for any gain L.
-    # Y[a, :] = y_a = 2 (H P)[a, :] - (L S)[:, a]  ((P H^T)[:, a] = (H P)[a, :] for P = P^T,
-    # taken from H P as the reference does).
+    # (6.8) Joseph form, factored as reference.ekf.update (robust to huge priors):
+    #     P_out = sym((A P) + D^T L^T),  A P = P - L H P,  D[b, :] = (L R)[:, b] - (A P)[:, idx[b]]
+    # i.e. (A P) - (A P) H^T L^T + L R L^T, exact for any gain L; T holds A P, Y holds D.
+    for i in range(_N):
+        for j in range(_N):
+            T[i, j] = P[nP, i, j]
     for a in range(m):
         row = idx[a]
         for i in range(_N):
-            Y[a, i] = 2.0 * P[nP, row, i]
-    for b in range(m):
-        for a in range(m):
-            sba = S[no, b, a]
-            for i in range(_N):
-                Y[a, i] -= Lt[b, i] * sba
-    for i in range(_N):  # T = M = sum_a u_a y_a^T, row by row (whole rows: independent entries)
-        ui = Lt[0, i]
-        for j in range(_N):
-            T[i, j] = ui * Y[0, j]
-        for a in range(1, m):
-            ui = Lt[a, i]
+            lai = Lt[a, i]
             for j in range(_N):
-                T[i, j] += ui * Y[a, j]
+                T[i, j] -= lai * P[nP, row, j]
+    for b in range(m):
+        col = idx[b]
+        for i in range(_N):
+            acc = -T[i, col]
+            for a in range(m):
+                acc += Lt[a, i] * R[nR, a, b]
+            Y[b, i] = acc
     for i in range(_N):
         for j in range(i + 1):
-            pij = 0.5 * ((P[nP, i, j] + P[nP, j, i]) - (T[i, j] + T[j, i]))
+            pij = T[i, j]
+            pji = T[j, i]
+            for b in range(m):
+                pij += Y[b, i] * Lt[b, j]
+                pji += Y[b, j] * Lt[b, i]
+            pij = 0.5 * (pij + pji)
             P_out[no, i, j] = pij
             P_out[no, j, i] = pij
     return OK, nis, True

@@ -876,3 +876,24 @@ def test_batch_filter_bad_construction():
     for bad in (0, 2.5, True):
         with pytest.raises(InvalidArgumentError):
             ekf.BatchFilter(np.zeros(15), np.eye(15), size=bad)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("prior", [1e10, 1e13, 1e16])
+def test_joseph_form_keeps_its_digits_under_a_huge_prior(prior: float) -> None:
+    """A measurement of variance r on a prior of variance p leaves p r / (p + r) (hand-worked).
+
+    The Joseph form expanded into A P - (P H^T - L S) L^T subtracts numbers of the prior's
+    size: at 1e16 it returns 0 instead of r. The factored form keeps the digits.
+    """
+    r = 0.05
+    want = prior * r / (prior + r)
+    x = np.zeros(15)
+    P = np.eye(15) * prior
+    z = np.array([1.0, 2.0, 3.0])
+    single = ekf.update(x, P, z, np.eye(3) * r, [0, 1, 2])
+    batch = ekf.update(np.stack([x, x]), np.stack([P, P]), z, np.eye(3) * r, [0, 1, 2])
+    fast = ekf.BatchFilter(np.stack([x, x]), np.stack([P, P]))
+    fast.update(z, np.eye(3) * r, [0, 1, 2])
+    for got in (single.P[0, 0], batch.P[1, 2, 2], fast.P[0, 1, 1]):
+        assert got == pytest.approx(want, rel=1e-12, abs=0)
+    assert single.P[3, 3] == prior  # unmeasured entries untouched
