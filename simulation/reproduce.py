@@ -186,9 +186,12 @@ def fit_parameters(
 # --------------------------------------------------------------------------- indoor tasks
 
 
-def _indoor_task(args: tuple[Scenario, IndoorParams, int, float | None]) -> IndoorRun:
+def _indoor_task(args: tuple[Scenario, IndoorParams, int, float | None]
+                 ) -> tuple[IndoorRun, float]:
     scenario, params, seed, duration = args
-    return run_indoor(scenario, params, [seed], duration_s=duration)
+    t0 = time.perf_counter()
+    run = run_indoor(scenario, params, [seed], duration_s=duration)
+    return run, time.perf_counter() - t0
 
 
 def _merge_indoor(runs: Sequence[IndoorRun]) -> IndoorRun:
@@ -265,6 +268,7 @@ def reproduce(config: RunConfig, out_dir: Path, *, progress: bool = True) -> dic
         for seed in range(config.indoor_seeds):
             tasks.append((name, (sc, p, seed, duration)))
     results: dict[str, list[IndoorRun]] = {n: [] for n in indoor_names}
+    timing: list[tuple[str, int, float]] = []
     bar.set_postfix_str("indoor: render, detect, chain")
     if config.workers > 1:
         # spawn, not fork: a forked child inherits the parent's OSMesa/pyrender state (any
@@ -273,11 +277,15 @@ def reproduce(config: RunConfig, out_dir: Path, *, progress: bool = True) -> dic
         with ProcessPoolExecutor(max_workers=config.workers, mp_context=ctx) as pool:
             futures = [(n, pool.submit(_indoor_task, a)) for n, a in tasks]
             for n, fut in futures:
-                results[n].append(fut.result())
+                run, seconds = fut.result()
+                results[n].append(run)
+                timing.append((n, int(run.camera_step.sum()), seconds))
                 bar.update(1)
     else:
         for n, a in tasks:
-            results[n].append(_indoor_task(a))
+            run, seconds = _indoor_task(a)
+            results[n].append(run)
+            timing.append((n, int(run.camera_step.sum()), seconds))
             bar.update(1)
     indoor_runs = {n: _merge_indoor(r) for n, r in results.items()}
     marker_var = _marker_variance(indoor_runs[INDOOR_STATIONARY_VARIANT])
@@ -301,6 +309,17 @@ def reproduce(config: RunConfig, out_dir: Path, *, progress: bool = True) -> dic
                      "cpus": os.cpu_count()},
     )
     doc["ablations"] = ablations
+    steps = sum(k for _, k, _ in timing)
+    seconds = sum(t for _, _, t in timing)
+    doc["speed"] = {
+        "indoor_camera_steps": steps,
+        "indoor_worker_seconds": seconds,
+        "simulated_steps_per_second_per_worker": steps / seconds if seconds > 0 else None,
+        "note": ("each step renders the three cameras, adds the noise, detects and runs the "
+                 "three chains (the Listing B.1 column estimates every pose twice); the "
+                 "vehicle-side cost against the 15 steps/s budget is measured by "
+                 "benchmarks/test_bench_pipeline.py"),
+    }
     write_report(doc, outdoor_runs, indoor_runs, out_dir)
     return doc
 
@@ -650,6 +669,16 @@ def _markdown(doc: dict[str, Any]) -> str:
         for a in doc["ablations"]:
             lines.append(f"| {a['scenario']} | {a['variant']} | {a['row']} | {a['estimator']} "
                          f"| {_fmt(a['mean_error_m'])} |")
+    sp = doc.get("speed")
+    if sp and sp.get("simulated_steps_per_second_per_worker"):
+        lines += ["", "## Speed", "",
+                  f"The indoor runs simulated {sp['indoor_camera_steps']} camera steps in "
+                  f"{sp['indoor_worker_seconds']:.0f} worker-seconds: "
+                  f"{sp['simulated_steps_per_second_per_worker']:.1f} steps/s per worker "
+                  f"({sp['note']}). Real time is 15 steps/s (three cameras at 15 frames/s, "
+                  "Table 7.3). Run `pytest benchmarks/test_bench_pipeline.py "
+                  "--benchmark-group-by=group -s` for the per-stage and vehicle-side costs "
+                  "beside OpenCV's ArucoDetector."]
     lines += ["", "## Plots", ""]
     for p in doc.get("plots", []):
         lines += [f"![{p}]({p})", ""]
