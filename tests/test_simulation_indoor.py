@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import replace
 
 import cv2
@@ -79,13 +80,13 @@ def test_listing_b1_rotation_is_right_only_when_xw_vanishes() -> None:
 
 
 @pytest.fixture(scope="module")
-def world():  # type: ignore[no-untyped-def]
+def world() -> Iterator[IndoorWorld]:
     w = IndoorWorld(sorted(marker_map()))
     yield w
     w.close()
 
 
-def _exact_detections(world: IndoorWorld, R_v_w: np.ndarray, t_v_w: np.ndarray
+def _exact_detections(world, R_v_w: np.ndarray, t_v_w: np.ndarray
                       ) -> dict[str, list[Detection]]:
     """Corners projected with OpenCV (an independent projection) for every marker in view."""
     out: dict[str, list[Detection]] = {}
@@ -102,12 +103,12 @@ def _exact_detections(world: IndoorWorld, R_v_w: np.ndarray, t_v_w: np.ndarray
             uv, _ = cv2.projectPoints(obj, cv2.Rodrigues(r_tc)[0], t_tc, K, None)
             uv = uv.reshape(4, 2)
             if np.all((uv > 20) & (uv < 780)):
-                dets.append(Detection(mid, uv, "alvar"))
+                dets.append(Detection(mid, np.asarray(uv, dtype=np.float64), "alvar"))
         out[cam] = dets
     return out
 
 
-def test_chain_recovers_the_vehicle_from_exact_corners(world) -> None:  # type: ignore[no-untyped-def]
+def test_chain_recovers_the_vehicle_from_exact_corners(world: IndoorWorld) -> None:
     yaw = 0.05
     R_v_w = Rotation.from_euler("z", yaw).as_matrix()
     t_v_w = np.array([80.0, 13.0, 0.35])
@@ -129,7 +130,7 @@ def test_chain_recovers_the_vehicle_from_exact_corners(world) -> None:  # type: 
     assert math.hypot(xp - 80.0, yp - 13.0) > 0.5
 
 
-def test_step_failures_are_named(world) -> None:  # type: ignore[no-untyped-def]
+def test_step_failures_are_named(world: IndoorWorld) -> None:
     res = step_estimates(world, {"right": [], "front": [], "left": []}, 1.0, 20.0)
     assert res.failure == "nothing_detected" and res.xyyaw["corrected"] is None
     # the printed stationary pose (65, 13): tag 6 edge-on in the front camera only
@@ -144,7 +145,8 @@ def test_step_failures_are_named(world) -> None:  # type: ignore[no-untyped-def]
         e = 0.5
         obj = np.array([[-e, e, 0], [e, e, 0], [e, -e, 0], [-e, -e, 0]], dtype=np.float64)
         uv, _ = cv2.projectPoints(obj, cv2.Rodrigues(r_tc)[0], t_tc, K, None)
-        dets = {"front": [Detection(6, uv.reshape(4, 2), "alvar")]}
+        corners = np.asarray(uv, dtype=np.float64).reshape(4, 2)
+        dets = {"front": [Detection(6, corners, "alvar")]}
     res = step_estimates(world, dets, 1.0, 20.0)
     assert res.failure.startswith("gated_"), res
 

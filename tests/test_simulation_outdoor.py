@@ -10,11 +10,11 @@ import pytest
 
 from reference.errors import InvalidArgumentError
 from simulation.outdoor import OutdoorParams, fit_path_loss_exponent, run_outdoor, wifi_fixes
-from simulation.scenario import load_scenarios
+from simulation.scenario import Scenario, load_scenarios
 
 
 @pytest.fixture(scope="module")
-def scen():  # type: ignore[no-untyped-def]
+def scen() -> dict[str, Scenario]:
     return load_scenarios()
 
 
@@ -47,8 +47,9 @@ def _listing_b2_fix(position: np.ndarray, beacons: np.ndarray, noise: float, a: 
 
 
 @pytest.mark.parametrize("name", ["outdoor_stationary_4", "outdoor_moving_75"])
-def test_lls_fixes_match_listing_b2(scen, name: str) -> None:  # type: ignore[no-untyped-def]
+def test_lls_fixes_match_listing_b2(scen: dict[str, Scenario], name: str) -> None:
     sc = scen[name]
+    assert sc.transmitters is not None and sc.rssi_cutoff_dbm is not None
     params = OutdoorParams(5.0)
     tr = sc.trajectory()
     rng = np.random.default_rng(7)
@@ -69,22 +70,23 @@ def test_lls_fixes_match_listing_b2(scen, name: str) -> None:  # type: ignore[no
     assert compared > len(tr) // 2
 
 
-def test_noise_free_fixes_are_exact(scen) -> None:  # type: ignore[no-untyped-def]
+def test_noise_free_fixes_are_exact(scen: dict[str, Scenario]) -> None:
     sc = scen["outdoor_moving_80"]
     params = OutdoorParams(4.0, shadowing_std_db=0.0, imu_noise_std=0.0)
     for est in ("lls", "ml"):
-        run = run_outdoor(sc, params, [0], est)  # type: ignore[arg-type]
+        run = run_outdoor(sc, params, [0], est)
         err = run.raw_error[np.isfinite(run.raw_error)]
         assert err.size > 0.9 * len(run.trajectory)
         assert float(err.max()) < 1e-6, est
 
 
-def test_shared_shadowing_scales_every_range_alike(scen) -> None:  # type: ignore[no-untyped-def]
+def test_shared_shadowing_scales_every_range_alike(scen: dict[str, Scenario]) -> None:
     # Listing B.2: one draw per epoch -> every range times 10^(x / (10 a))
     sc = scen["outdoor_stationary_8"]
     from reference import rssi
 
     tr = sc.trajectory(duration_s=1.0)
+    assert sc.transmitters is not None
     a = 4.5
     shadow = rssi.draw_shadowing((1, len(tr), 8), 6.0, 3, "per_epoch")
     d = np.linalg.norm(tr.positions[:, None, :] - sc.transmitters[None], axis=-1)
@@ -95,7 +97,7 @@ def test_shared_shadowing_scales_every_range_alike(scen) -> None:  # type: ignor
     np.testing.assert_allclose(ratio[:, 0], 10 ** (shadow[0, :, 0] / (10 * a)), rtol=1e-12)
 
 
-def test_failures_are_counted_not_dropped(scen) -> None:  # type: ignore[no-untyped-def]
+def test_failures_are_counted_not_dropped(scen: dict[str, Scenario]) -> None:
     sc = replace(scen["outdoor_stationary_14"], rssi_cutoff_dbm=-20.0)  # nothing that weak
     run = run_outdoor(sc, OutdoorParams(5.0), [0, 1], "lls", duration_s=1.0)
     assert run.failures() == {"TOO_FEW_BEACONS": run.status.size}
@@ -107,7 +109,7 @@ def test_failures_are_counted_not_dropped(scen) -> None:  # type: ignore[no-unty
     assert n_fail > 0 and run4.failures()["TOO_FEW_BEACONS"] == n_fail
 
 
-def test_ekf_tracks_the_s_path_without_noise(scen) -> None:  # type: ignore[no-untyped-def]
+def test_ekf_tracks_the_s_path_without_noise(scen: dict[str, Scenario]) -> None:
     sc = scen["outdoor_moving_80"]
     params = OutdoorParams(4.0, shadowing_std_db=0.0, imu_noise_std=0.0,
                            wifi_variance_m2=(1.0, 1.0))
@@ -127,14 +129,14 @@ def test_ekf_tracks_the_s_path_without_noise(scen) -> None:  # type: ignore[no-u
     assert float(np.nanmax(raw_acc.ekf_error)) > 1.5
 
 
-def test_ekf_reduces_the_stationary_error(scen) -> None:  # type: ignore[no-untyped-def]
+def test_ekf_reduces_the_stationary_error(scen: dict[str, Scenario]) -> None:
     # the thesis's qualitative result (Tables 8.5-8.7): the EKF beats Wi-Fi alone
     run = run_outdoor(scen["outdoor_stationary_8"], OutdoorParams(5.9, (1.4, 12.0)),
                       range(4), "lls")
     assert np.nanmean(run.ekf_error) < 0.5 * np.nanmean(run.raw_error)
 
 
-def test_ml_beats_lls_with_many_transmitters(scen) -> None:  # type: ignore[no-untyped-def]
+def test_ml_beats_lls_with_many_transmitters(scen: dict[str, Scenario]) -> None:
     sc = scen["outdoor_stationary_14"]
     params = OutdoorParams(5.9, shadowing="per_link")
     lls = run_outdoor(sc, params, range(4), "lls", ekf_enabled=False)
@@ -142,7 +144,7 @@ def test_ml_beats_lls_with_many_transmitters(scen) -> None:  # type: ignore[no-u
     assert np.nanmean(ml.raw_error) < 0.8 * np.nanmean(lls.raw_error)
 
 
-def test_same_seed_same_draws(scen) -> None:  # type: ignore[no-untyped-def]
+def test_same_seed_same_draws(scen: dict[str, Scenario]) -> None:
     sc = scen["outdoor_stationary_8"]
     a = run_outdoor(sc, OutdoorParams(5.0), [3], "lls", duration_s=2.0)
     b = run_outdoor(sc, OutdoorParams(5.0), [3], "lls", duration_s=2.0)
@@ -151,16 +153,16 @@ def test_same_seed_same_draws(scen) -> None:  # type: ignore[no-untyped-def]
     assert not np.allclose(a.raw, c.raw)
 
 
-def test_fit_recovers_a_known_exponent(scen) -> None:  # type: ignore[no-untyped-def]
+def test_fit_recovers_a_known_exponent(scen: dict[str, Scenario]) -> None:
     sc = scen["outdoor_stationary_8"]
     truth = run_outdoor(sc, OutdoorParams(4.25), range(3), "lls", ekf_enabled=False)
     target = float(np.nanmean(truth.raw_error))
-    a, _, means = fit_path_loss_exponent(sc, target, range(3), np.arange(3.0, 5.51, 0.25))
+    a, _, means = fit_path_loss_exponent(sc, target, range(3), np.arange(3.0, 5.51, 0.25).tolist())
     assert a == pytest.approx(4.25)
     assert np.all(np.diff(means) < 0)  # a larger exponent shrinks the range errors
 
 
-def test_bad_input_names_the_argument(scen) -> None:  # type: ignore[no-untyped-def]
+def test_bad_input_names_the_argument(scen: dict[str, Scenario]) -> None:
     with pytest.raises(InvalidArgumentError) as e:
         OutdoorParams(0.5)
     assert e.value.argument == "path_loss_exponent"

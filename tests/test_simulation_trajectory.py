@@ -9,7 +9,7 @@ import pytest
 
 from reference.errors import InvalidArgumentError
 from reference.imu import ImuModel
-from simulation.scenario import load_scenarios, region_of
+from simulation.scenario import Scenario, load_scenarios, region_of
 from simulation.trajectory import (
     SPath,
     imu_readings,
@@ -19,16 +19,17 @@ from simulation.trajectory import (
 
 
 @pytest.fixture(scope="module")
-def scen():  # type: ignore[no-untyped-def]
+def scen() -> dict[str, Scenario]:
     return load_scenarios()
 
 
 @pytest.mark.parametrize("name", ["indoor_moving", "outdoor_moving_80"])
-def test_s_path_joins_the_printed_end_points(scen, name: str) -> None:  # type: ignore[no-untyped-def]
+def test_s_path_joins_the_printed_end_points(scen: dict[str, Scenario], name: str) -> None:
     sc = scen[name]
     path = sc.s_path()
     xy, heading, _ = path.evaluate([0.0, path.length])
     np.testing.assert_allclose(xy[0], sc.start_position[:2], atol=1e-12)
+    assert sc.end_position is not None
     np.testing.assert_allclose(xy[1], sc.end_position[:2], atol=1e-9)
     # eqs 8.2 / 8.4: the end heading equals the start heading
     assert heading[0] == pytest.approx(sc.start_yaw)
@@ -36,7 +37,7 @@ def test_s_path_joins_the_printed_end_points(scen, name: str) -> None:  # type: 
 
 
 @pytest.mark.parametrize("name", ["indoor_moving", "outdoor_moving_80"])
-def test_path_length_matches_a_dense_polyline(scen, name: str) -> None:  # type: ignore[no-untyped-def]
+def test_path_length_matches_a_dense_polyline(scen: dict[str, Scenario], name: str) -> None:
     path = scen[name].s_path()
     s = np.linspace(0.0, path.length, 200_001)
     xy, _, _ = path.evaluate(s)
@@ -44,7 +45,7 @@ def test_path_length_matches_a_dense_polyline(scen, name: str) -> None:  # type:
     assert poly == pytest.approx(path.length, rel=1e-8)
 
 
-def test_indoor_path_is_the_golden_set_path(scen) -> None:  # type: ignore[no-untyped-def]
+def test_indoor_path_is_the_golden_set_path(scen: dict[str, Scenario]) -> None:
     # simulation.golden.s_path is another engineer's implementation of the same path
     from simulation.golden import s_path
 
@@ -56,7 +57,7 @@ def test_indoor_path_is_the_golden_set_path(scen) -> None:  # type: ignore[no-un
     np.testing.assert_allclose(heading, ref[:, 2], atol=1e-9)
 
 
-def test_one_left_and_one_right_turn(scen) -> None:  # type: ignore[no-untyped-def]
+def test_one_left_and_one_right_turn(scen: dict[str, Scenario]) -> None:
     for name, first in (("indoor_moving", 1.0), ("outdoor_moving_80", -1.0)):
         tr = scen[name].trajectory()
         w = tr.angular_velocity[:, 2]
@@ -68,14 +69,14 @@ def test_one_left_and_one_right_turn(scen) -> None:  # type: ignore[no-untyped-d
         assert np.sum(np.clip(w, 0, None)) * dt == pytest.approx(math.pi / 2, rel=0.05)
 
 
-def test_trajectories_stay_in_the_corridor_and_on_the_road(scen) -> None:  # type: ignore[no-untyped-def]
+def test_trajectories_stay_in_the_corridor_and_on_the_road(scen: dict[str, Scenario]) -> None:
     for name in ("indoor_moving", "outdoor_moving_80", "outdoor_moving_75"):
         sc = scen[name]
         xy, _, _ = sc.s_path().evaluate(np.linspace(0, sc.s_path().length, 5000))
         assert np.all(region_of(sc.environment, xy)), name
 
 
-def test_kinematics_agree_with_finite_differences(scen) -> None:  # type: ignore[no-untyped-def]
+def test_kinematics_agree_with_finite_differences(scen: dict[str, Scenario]) -> None:
     sc = scen["outdoor_moving_80"]
     path = sc.s_path()
     tr = s_path_trajectory(path, speed=5.0, height=0.35, rate_hz=600.0, hold_s=1.0)
@@ -93,7 +94,7 @@ def test_kinematics_agree_with_finite_differences(scen) -> None:  # type: ignore
     np.testing.assert_allclose(yaw_rate[smooth], tr.angular_velocity[smooth, 2], atol=1e-4)
 
 
-def test_speed_profile_hold_ramp_cruise(scen) -> None:  # type: ignore[no-untyped-def]
+def test_speed_profile_hold_ramp_cruise(scen: dict[str, Scenario]) -> None:
     tr = scen["indoor_moving"].trajectory()
     assert np.all(tr.speed[tr.times < 3.0] == 0.0)
     assert tr.speed.max() == pytest.approx(5.0)
@@ -116,7 +117,7 @@ def test_stationary_imu_reads_gravity_up() -> None:
     np.testing.assert_array_equal(noisy.gyroscope, again.gyroscope)  # seeded
 
 
-def test_turning_imu_reads_the_centripetal_acceleration(scen) -> None:  # type: ignore[no-untyped-def]
+def test_turning_imu_reads_the_centripetal_acceleration(scen: dict[str, Scenario]) -> None:
     tr = scen["outdoor_moving_80"].trajectory()
     imu = imu_readings(tr, ImuModel(gravity=9.8), 0)
     turning = np.abs(tr.angular_velocity[:, 2]) > 0.1
