@@ -1419,8 +1419,10 @@ def _compiled_backend(backend: str) -> Any:
     optional: it is imported here, only when asked for."""
     if backend == "numpy":
         return None
-    if backend != "numba":
-        raise InvalidArgumentError("backend", f"must be 'numpy' or 'numba', got {backend!r}")
+    if backend not in ("numba", "numba-soa"):
+        raise InvalidArgumentError(
+            "backend", f"must be 'numpy', 'numba' or 'numba-soa', got {backend!r}"
+        )
     try:
         from reference import ekf_kernel
     except ModuleNotFoundError as exc:
@@ -1470,7 +1472,11 @@ class BatchFilter:
         ``"numpy"`` (default): chunked numpy, below. ``"numba"``: one compiled, fused
         kernel per filter (:mod:`reference.ekf_kernel`; needs the optional ``numba``
         package, imported only here; ``ImportError`` if it is missing), threaded over
-        large batches. Same results to rounding.
+        large batches. Same results to rounding. ``"numba-soa"``: the same filter compiled
+        as a struct of arrays (each entry of ``x`` and ``P`` stored as an array over the
+        filters, looped over innermost, so the compiler vectorizes across filters; same
+        results as ``"numba"`` bit for bit); :attr:`x` and :attr:`P` are then transposed
+        (non-contiguous) views of (15, N) and (15, 15, N) arrays.
 
     :attr:`x` and :attr:`P` are read-only views of the current buffers, valid until the
     next :meth:`predict`, :meth:`update` or :meth:`step` (copy them to keep them). A step
@@ -1490,9 +1496,10 @@ class BatchFilter:
         *,
         size: int | None = None,
         chunk: int = BATCH_CHUNK,
-        backend: Literal["numpy", "numba"] = "numpy",
+        backend: Literal["numpy", "numba", "numba-soa"] = "numpy",
     ) -> None:
         self._kernel = _compiled_backend(backend)
+        self._soa = backend == "numba-soa"
         xs = _as_state(x, "x")
         Ps = _as_covariance(P, "P", STATE_SIZE)
         if xs.ndim > 2 or Ps.ndim > 3:
@@ -1512,15 +1519,19 @@ class BatchFilter:
         if isinstance(chunk, bool) or not isinstance(chunk, int | np.integer) or chunk < 1:
             raise InvalidArgumentError("chunk", f"must be a positive integer, got {chunk!r}")
         self.chunk = int(chunk)
-        self._x = np.empty((n, STATE_SIZE))
+        if self._soa:  # struct of arrays: (N, 15) views of (15, N) arrays, and so on
+            self._x, self._P = self._kernel.soa_layout(n)
+            self._x_next, self._P_next = self._kernel.soa_layout(n)
+        else:
+            self._x = np.empty((n, STATE_SIZE))
+            self._P = np.empty((n, STATE_SIZE, STATE_SIZE))
+            self._x_next = np.empty_like(self._x)
+            self._P_next = np.empty_like(self._P)
         self._x[:] = xs
         self._x[:, ORIENTATION] = wrap_angle(self._x[:, ORIENTATION])
-        self._P = np.empty((n, STATE_SIZE, STATE_SIZE))
         self._P[:] = Ps
         if self._kernel is not None:  # its prediction computes one triangle of F P F^T
             self._P[:] = _symmetrize(self._P)
-        self._x_next = np.empty_like(self._x)
-        self._P_next = np.empty_like(self._P)
         c = min(self.chunk, n)
         self._P_work = np.empty((c, STATE_SIZE, STATE_SIZE))
         self._F = np.empty((c, STATE_SIZE, STATE_SIZE))
@@ -1613,7 +1624,8 @@ class BatchFilter:
         out: BatchUpdate | None = None
         if self._kernel is not None:  # compiled backend: every filter in one call
             scale = 1.0 if q_scale is None else q_scale
-            out = self._kernel.run(self._x, self._P, self._x_next, self._P_next, dt, Q, scale, meas)
+            engine = self._kernel.run_soa if self._soa else self._kernel.run
+            out = engine(self._x, self._P, self._x_next, self._P_next, dt, Q, scale, meas)
             self._x, self._x_next = self._x_next, self._x
             self._P, self._P_next = self._P_next, self._P
             return out

@@ -76,6 +76,8 @@ __all__ = [
     "OK",
     "PARALLEL_MINIMUM",
     "run",
+    "run_soa",
+    "soa_layout",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -584,3 +586,521 @@ def run(
         )
     return result
 
+
+
+# ============================================================ struct-of-arrays backend
+#
+# ``BatchFilter(..., backend="numba-soa")``: the same filter, with every entry of the
+# state and of the covariance stored as an array over the filters (x[i, n], P[i, j, n],
+# n innermost and contiguous). Every loop runs over entries outside and over filters
+# ("lanes") inside, ``for b in range(B): out[i, j, b] = a[i, j, b] * c[..., b] + ...``:
+# independent lanes, which LLVM's loop vectorizer turns into SIMD instructions without
+# reassociating anything (no fastmath), so each lane computes exactly the operations, in
+# the same order, of the scalar kernel above, and the results equal it bit for bit
+# (tested). Lanes are processed in blocks of _SOA_BLOCK, whose work arrays stay in L1/L2.
+# ``error_model="numpy"``: a division is a plain IEEE division (the "python" model puts a
+# zero test, a branch, in front of each, which stops vectorization); lanes that fail
+# (gimbal lock, S not positive definite) are computed on harmless stand-in values,
+# flagged in ``status`` and turned into typed errors by :func:`run_soa`.
+
+#: Filters (lanes) per block of the struct-of-arrays kernels.
+_SOA_BLOCK = 64
+
+_soa_jit = numba.njit(cache=True, fastmath=False, error_model="numpy")
+
+
+@_soa_jit
+def _soa_transition_and_jacobian(
+    x: Any, s: int, nb: int, dt: float, xp: Any, F: Any, status: Any
+) -> None:
+    """Eq 6.11 and its Jacobian for lanes ``s:s+nb`` into ``xp[:, b]`` and ``F[:, :, b]``:
+    the expressions of :func:`_transition_and_jacobian`, in the same order of operations
+    (its scalar trigonometry is per lane). ``F`` already holds the constant entries.
+    A lane at gimbal lock gets ``status = GIMBAL_LOCK`` and is computed with ``cos(pitch)``
+    replaced by 1 (its results are discarded)."""
+    h = 0.5 * dt * dt
+    for b in range(nb):
+        n = s + b
+        r, p, y = x[3, n], x[4, n], x[5, n]
+        cr, sr, cp, sp = math.cos(r), math.sin(r), math.cos(p), math.sin(p)
+        cy, sy = math.cos(y), math.sin(y)
+        if abs(cp) < _PITCH_TOLERANCE:
+            status[n] = GIMBAL_LOCK
+            cp = 1.0
+        tp = sp / cp
+        r00, r01, r02 = cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr
+        r10, r11, r12 = sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr
+        r20, r21, r22 = -sp, cp * sr, cp * cr
+        ux = x[6, n] * dt + h * x[12, n]
+        uy = x[7, n] * dt + h * x[13, n]
+        uz = x[8, n] * dt + h * x[14, n]
+        wr, wp, wy = x[9, n], x[10, n], x[11, n]
+        a = sr * wp + cr * wy
+        c = cr * wp - sr * wy
+        xp[0, b] = x[0, n] + r00 * ux + r01 * uy + r02 * uz
+        xp[1, b] = x[1, n] + r10 * ux + r11 * uy + r12 * uz
+        xp[2, b] = x[2, n] + r20 * ux + r21 * uy + r22 * uz
+        xp[3, b] = _wrap(r + dt * (wr + tp * a))
+        xp[4, b] = _wrap(p + dt * c)
+        xp[5, b] = _wrap(y + dt * a / cp)
+        for i in range(3):
+            xp[6 + i, b] = x[6 + i, n] + dt * x[12 + i, n]
+        for i in range(9, _N):
+            xp[i, b] = x[i, n]
+        F[0, 3, b] = (cy * sp * cr + sy * sr) * uy + (-cy * sp * sr + sy * cr) * uz
+        F[0, 4, b] = -cy * sp * ux + cy * cp * sr * uy + cy * cp * cr * uz
+        F[0, 5, b] = -sy * cp * ux + (-sy * sp * sr - cy * cr) * uy + (-sy * sp * cr + cy * sr) * uz
+        F[1, 3, b] = (sy * sp * cr - cy * sr) * uy + (-sy * sp * sr - cy * cr) * uz
+        F[1, 4, b] = -sy * sp * ux + sy * cp * sr * uy + sy * cp * cr * uz
+        F[1, 5, b] = cy * cp * ux + (cy * sp * sr - sy * cr) * uy + (cy * sp * cr + sy * sr) * uz
+        F[2, 3, b] = cp * cr * uy - cp * sr * uz
+        F[2, 4, b] = -cp * ux - sp * sr * uy - sp * cr * uz
+        F[2, 5, b] = 0.0
+        F[0, 6, b], F[0, 7, b], F[0, 8, b] = dt * r00, dt * r01, dt * r02
+        F[1, 6, b], F[1, 7, b], F[1, 8, b] = dt * r10, dt * r11, dt * r12
+        F[2, 6, b], F[2, 7, b], F[2, 8, b] = dt * r20, dt * r21, dt * r22
+        F[0, 12, b], F[0, 13, b], F[0, 14, b] = h * r00, h * r01, h * r02
+        F[1, 12, b], F[1, 13, b], F[1, 14, b] = h * r10, h * r11, h * r12
+        F[2, 12, b], F[2, 13, b], F[2, 14, b] = h * r20, h * r21, h * r22
+        sec2 = 1.0 / (cp * cp)
+        F[3, 3, b], F[3, 4, b] = 1.0 + dt * c * tp, dt * a * sec2
+        F[4, 3, b] = -dt * a
+        F[5, 3, b], F[5, 4, b] = dt * c / cp, dt * a * sp * sec2
+        F[3, 10, b], F[3, 11, b] = dt * sr * tp, dt * cr * tp
+        F[4, 10, b], F[4, 11, b] = dt * cr, -dt * sr
+        F[5, 10, b], F[5, 11, b] = dt * sr / cp, dt * cr / cp
+
+
+@_soa_jit
+def _soa_predict_covariance(P: Any, F: Any, Q: Any, q_scale: float, A: Any, Po: Any) -> None:
+    """Eq 6.6 for the :data:`_SOA_BLOCK` lanes of a block (``P``, ``Q``, ``Po`` are the
+    block's (15, 15, B) buffers): ``Po = F P F^T + q_scale Q``, the operations of
+    :func:`_predict_covariance` (``F`` row sums, then the lower triangle of ``A F^T``,
+    mirrored), each a loop over the lanes."""
+    for i in range(_N):
+        for j in range(_N):
+            k = _F_COLUMNS[i, 0]
+            for b in range(_SOA_BLOCK):
+                A[i, j, b] = F[i, k, b] * P[k, j, b]
+            for c in range(1, _F_COUNT[i]):
+                k = _F_COLUMNS[i, c]
+                for b in range(_SOA_BLOCK):
+                    A[i, j, b] += F[i, k, b] * P[k, j, b]
+    for j in range(_N):
+        for i in range(j, _N):
+            if _F_COUNT[j] == 1:
+                for b in range(_SOA_BLOCK):
+                    Po[i, j, b] = A[i, j, b]
+                continue
+            k = _F_COLUMNS[j, 0]
+            for b in range(_SOA_BLOCK):
+                Po[i, j, b] = A[i, k, b] * F[j, k, b]
+            for c in range(1, _F_COUNT[j]):
+                k = _F_COLUMNS[j, c]
+                for b in range(_SOA_BLOCK):
+                    Po[i, j, b] += A[i, k, b] * F[j, k, b]
+    for i in range(_N):
+        for j in range(i + 1):
+            for b in range(_SOA_BLOCK):
+                v = Po[i, j, b]
+                Po[i, j, b] = v + q_scale * Q[i, j, b]
+                Po[j, i, b] = v + q_scale * Q[j, i, b]
+
+
+@_soa_jit
+def _soa_update(
+    x: Any, P: Any, z: Any, R: Any, idx: Any, is_angle: Any, has_gate: bool, gate2: float,
+    G: Any, Gi: Any, Si: Any, Lt: Any, Y: Any, T: Any, v: Any, acc: Any, acc2: Any,
+    xo: Any, Po: Any, nu: Any, S: Any, nis: Any, accepted: Any, bad: Any,
+) -> None:  # fmt: skip
+    """Eqs 6.7-6.9 (Joseph form) for the lanes of a block, every array a block buffer
+    (lanes last, :data:`_SOA_BLOCK` of them): the operations of :func:`_update` in the
+    same order, each a loop over the lanes; the gate's choice is made per lane at the
+    end. ``bad[b]`` is set where ``S`` is not positive definite (that lane goes on with
+    a pivot of 1; its results are discarded)."""
+    m = idx.shape[0]
+    B = _SOA_BLOCK
+    # (6.7) innovation (angles wrapped), S = P[idx][:, idx] + R
+    for a in range(m):
+        ia = idx[a]
+        for b in range(B):
+            nu[a, b] = z[a, b] - x[ia, b]
+        if is_angle[a]:
+            for b in range(B):
+                nu[a, b] = _wrap(nu[a, b])
+        for c in range(m):
+            ic = idx[c]
+            for b in range(B):
+                S[a, c, b] = P[ia, ic, b] + R[a, c, b]
+    # S^-1 by Cholesky per lane, as _spd_inverse
+    for b in range(B):
+        bad[b] = False
+    for j in range(m):
+        for b in range(B):
+            acc[b] = S[j, j, b]
+        for k in range(j):
+            for b in range(B):
+                acc[b] -= G[j, k, b] * G[j, k, b]
+        for b in range(B):
+            if not acc[b] > 0.0:
+                bad[b] = True
+                acc[b] = 1.0
+        for b in range(B):
+            G[j, j, b] = math.sqrt(acc[b])
+            Gi[j, j, b] = 1.0 / G[j, j, b]
+        for i in range(j + 1, m):
+            for b in range(B):
+                acc[b] = S[i, j, b]
+            for k in range(j):
+                for b in range(B):
+                    acc[b] -= G[i, k, b] * G[j, k, b]
+            for b in range(B):
+                G[i, j, b] = acc[b] * Gi[j, j, b]
+    for j in range(m):
+        for i in range(j + 1, m):
+            for b in range(B):
+                acc[b] = 0.0
+            for k in range(j, i):
+                for b in range(B):
+                    acc[b] += G[i, k, b] * Gi[k, j, b]
+            for b in range(B):
+                Gi[i, j, b] = -acc[b] * Gi[i, i, b]
+    for i in range(m):
+        for j in range(i, m):
+            for b in range(B):
+                acc[b] = 0.0
+            for k in range(j, m):
+                for b in range(B):
+                    acc[b] += Gi[k, i, b] * Gi[k, j, b]
+            for b in range(B):
+                Si[i, j, b] = acc[b]
+                Si[j, i, b] = acc[b]
+    # (6.9) L^T = S^-1 H P
+    for a in range(m):
+        for j in range(_N):
+            row = idx[0]
+            for b in range(B):
+                Lt[a, j, b] = Si[a, 0, b] * P[row, j, b]
+            for c in range(1, m):
+                row = idx[c]
+                for b in range(B):
+                    Lt[a, j, b] += Si[a, c, b] * P[row, j, b]
+    # v = S^-1 nu, nis = nu^T S^-1 nu, the gate
+    for a in range(m):
+        for b in range(B):
+            v[a, b] = 0.0
+    for c in range(m):
+        for a in range(m):
+            for b in range(B):
+                v[a, b] += Si[a, c, b] * nu[c, b]
+    for b in range(B):
+        acc[b] = 0.0
+    for a in range(m):
+        for b in range(B):
+            acc[b] += nu[a, b] * v[a, b]
+    for b in range(B):
+        nis[b] = acc[b]
+        accepted[b] = (not has_gate) or acc[b] < gate2
+    # (6.7) x += L nu, angles wrapped
+    for i in range(_N):
+        for b in range(B):
+            acc[b] = Lt[0, i, b] * nu[0, b]
+        for a in range(1, m):
+            for b in range(B):
+                acc[b] += Lt[a, i, b] * nu[a, b]
+        for b in range(B):
+            xo[i, b] = x[i, b] + acc[b]
+    for i in range(3, 6):
+        for b in range(B):
+            xo[i, b] = _wrap(xo[i, b])
+    # (6.8) Joseph form factored as reference.ekf.update: A P = P - L (H P),
+    # P_new = sym(A P - (A P)[:, idx] L^T + (L R) L^T);
+    # T = A P (entry by entry, the m terms in _update's order), Y[c] = (L R)[:, c] - T[:, idx[c]]
+    for i in range(_N):
+        for j in range(_N):
+            for b in range(B):
+                T[i, j, b] = P[i, j, b]
+            for a in range(m):
+                row = idx[a]
+                for b in range(B):
+                    T[i, j, b] -= Lt[a, i, b] * P[row, j, b]
+    for c in range(m):
+        col = idx[c]
+        for i in range(_N):
+            for b in range(B):
+                acc[b] = -T[i, col, b]
+            for a in range(m):
+                for b in range(B):
+                    acc[b] += Lt[a, i, b] * R[a, c, b]
+            for b in range(B):
+                Y[c, i, b] = acc[b]
+    for i in range(_N):
+        for j in range(i + 1):
+            for b in range(B):
+                acc[b] = T[i, j, b]
+                acc2[b] = T[j, i, b]
+            for c in range(m):
+                for b in range(B):
+                    acc[b] += Y[c, i, b] * Lt[c, j, b]
+                    acc2[b] += Y[c, j, b] * Lt[c, i, b]
+            for b in range(B):
+                pij = 0.5 * (acc[b] + acc2[b])
+                Po[i, j, b] = pij
+                Po[j, i, b] = pij
+    # the gate keeps the prior of the rejected lanes
+    for b in range(B):
+        if not accepted[b]:
+            for i in range(_N):
+                xo[i, b] = x[i, b]
+                for j in range(_N):
+                    Po[i, j, b] = P[i, j, b]
+
+
+@_soa_jit
+def _soa_step_blocks(
+    first: int, last: int, x: Any, P: Any, xo: Any, Po: Any,
+    do_predict: bool, dt: float, Q: Any, q_scale: float,
+    do_update: bool, z: Any, R: Any, idx: Any, has_gate: bool, gate2: float,
+    nu: Any, S: Any, nis: Any, accepted: Any, status: Any,
+) -> None:  # fmt: skip
+    """Blocks ``first:last`` of :data:`_SOA_BLOCK` lanes: predict and/or update, fused.
+    The global arrays are struct-of-arrays: ``x`` (15, N), ``P`` (15, 15, N), ``z``
+    (m, N or 1), ``R`` (m, m, N or 1), ``Q`` (15, 15, N or 1), ``nu`` (m, N), ``S``
+    (m, m, N). Each block is copied into (.., B) buffers allocated once (zeroed, so the
+    unused lanes of a last, partial block compute on finite values), computed there in
+    loops of constant length B, and copied out."""
+    n = x.shape[1]
+    m = idx.shape[0]
+    mm = max(m, 1)
+    B = _SOA_BLOCK
+    per_q, per_z, per_r = Q.shape[2] > 1, z.shape[1] > 1, R.shape[2] > 1
+    is_angle = np.empty(mm, dtype=np.bool_)
+    for a in range(m):
+        is_angle[a] = 3 <= idx[a] <= 5
+    # block buffers
+    F = np.zeros((_N, _N, B))  # the constant entries, as _constant_jacobian
+    for i in range(_N):
+        for b in range(B):
+            F[i, i, b] = 1.0
+    for i in range(3):
+        for b in range(B):
+            F[6 + i, 12 + i, b] = dt
+    for b in range(B):
+        F[3, 9, b] = dt
+    A, Pin, Pp = np.zeros((_N, _N, B)), np.zeros((_N, _N, B)), np.zeros((_N, _N, B))
+    xin, xp = np.zeros((_N, B)), np.zeros((_N, B))
+    Qb, zb, Rb = np.zeros((_N, _N, B)), np.zeros((mm, B)), np.zeros((mm, mm, B))
+    G, Gi, Si = np.zeros((mm, mm, B)), np.zeros((mm, mm, B)), np.zeros((mm, mm, B))
+    Lt, Y, T = np.zeros((mm, _N, B)), np.zeros((mm, _N, B)), np.zeros((_N, _N, B))
+    v, acc, acc2 = np.zeros((mm, B)), np.zeros(B), np.zeros(B)
+    xob, Pob = np.zeros((_N, B)), np.zeros((_N, _N, B))
+    nub, Sb = np.zeros((mm, B)), np.zeros((mm, mm, B))
+    nisb, accb, bad = np.zeros(B), np.zeros(B, dtype=np.bool_), np.zeros(B, dtype=np.bool_)
+    if not per_q:  # shared Q, z, R: broadcast once
+        for i in range(_N):
+            for j in range(_N):
+                for b in range(B):
+                    Qb[i, j, b] = Q[i, j, 0]
+    if not per_z:
+        for a in range(m):
+            for b in range(B):
+                zb[a, b] = z[a, 0]
+    if not per_r:
+        for a in range(m):
+            for c in range(m):
+                for b in range(B):
+                    Rb[a, c, b] = R[a, c, 0]
+    for blk in range(first, last):
+        s = blk * B
+        nb = min(s + B, n) - s
+        # copy in
+        if per_q and do_predict:
+            for i in range(_N):
+                for j in range(_N):
+                    for b in range(nb):
+                        Qb[i, j, b] = Q[i, j, s + b]
+        if do_update:
+            if per_z:
+                for a in range(m):
+                    for b in range(nb):
+                        zb[a, b] = z[a, s + b]
+            if per_r:
+                for a in range(m):
+                    for c in range(m):
+                        for b in range(nb):
+                            Rb[a, c, b] = R[a, c, s + b]
+        for i in range(_N):
+            for b in range(nb):
+                xin[i, b] = x[i, s + b]
+            for j in range(_N):
+                for b in range(nb):
+                    Pin[i, j, b] = P[i, j, s + b]
+        # compute
+        if do_predict:
+            _soa_transition_and_jacobian(x, s, nb, dt, xp, F, status)
+            _soa_predict_covariance(Pin, F, Qb, q_scale, A, Pp)
+            xu, Pu = xp, Pp
+        else:
+            xu, Pu = xin, Pin
+        if do_update:
+            _soa_update(
+                xu, Pu, zb, Rb, idx, is_angle, has_gate, gate2, G, Gi, Si, Lt, Y, T, v,
+                acc, acc2, xob, Pob, nub, Sb, nisb, accb, bad,
+            )  # fmt: skip
+            xr, Pr = xob, Pob
+        else:
+            xr, Pr = xp, Pp
+        # copy out
+        for i in range(_N):
+            for b in range(nb):
+                xo[i, s + b] = xr[i, b]
+            for j in range(_N):
+                for b in range(nb):
+                    Po[i, j, s + b] = Pr[i, j, b]
+        if do_update:
+            for a in range(m):
+                for b in range(nb):
+                    nu[a, s + b] = nub[a, b]
+                for c in range(m):
+                    for b in range(nb):
+                        S[a, c, s + b] = Sb[a, c, b]
+            for b in range(nb):
+                nis[s + b] = nisb[b]
+                accepted[s + b] = accb[b]
+                if bad[b] and status[s + b] == OK:  # a gimbal lock found first is reported
+                    status[s + b] = NOT_POSITIVE_DEFINITE
+
+
+@_soa_jit
+def _soa_step_serial(
+    x: Any, P: Any, xo: Any, Po: Any, do_predict: bool, dt: float, Q: Any,
+    q_scale: float, do_update: bool, z: Any, R: Any, idx: Any, has_gate: bool, gate2: float,
+    nu: Any, S: Any, nis: Any, accepted: Any, status: Any,
+) -> None:  # fmt: skip
+    """Every block of lanes, one after the other (one thread)."""
+    blocks = (x.shape[1] + _SOA_BLOCK - 1) // _SOA_BLOCK
+    _soa_step_blocks(
+        0, blocks, x, P, xo, Po, do_predict, dt, Q, q_scale, do_update,
+        z, R, idx, has_gate, gate2, nu, S, nis, accepted, status,
+    )  # fmt: skip
+
+
+@numba.njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
+def _soa_step_parallel(
+    x: Any, P: Any, xo: Any, Po: Any, do_predict: bool, dt: float, Q: Any,
+    q_scale: float, do_update: bool, z: Any, R: Any, idx: Any, has_gate: bool, gate2: float,
+    nu: Any, S: Any, nis: Any, accepted: Any, status: Any, threads: int,
+) -> None:  # fmt: skip
+    """The blocks in ``threads`` contiguous groups, one per numba thread (``prange``; each group
+    allocates its work arrays once); lanes are independent, so the result equals the
+    serial kernel's bit for bit."""
+    blocks = (x.shape[1] + _SOA_BLOCK - 1) // _SOA_BLOCK
+    groups = max(1, min(threads, blocks))
+    for g in numba.prange(groups):
+        _soa_step_blocks(
+            g * blocks // groups, (g + 1) * blocks // groups, x, P, xo, Po, do_predict, dt,
+            Q, q_scale, do_update, z, R, idx, has_gate, gate2, nu, S, nis, accepted, status,
+        )  # fmt: skip
+
+
+def _soa_stack(a: Any, name: str, shape: tuple[int, ...], n: int) -> FloatArray:
+    """``a`` (``shape`` shared, or (n, *shape) per filter) as a C-contiguous
+    struct-of-arrays stack (*shape, 1 or n)."""
+    arr = _stack(a, name, shape, n)
+    return np.ascontiguousarray(np.moveaxis(arr, 0, -1))
+
+
+def soa_layout(n: int) -> tuple[FloatArray, FloatArray]:
+    """Empty state and covariance buffers of ``n`` filters in the struct-of-arrays layout,
+    seen as (n, 15) and (n, 15, 15): transposed views of C-contiguous (15, n) and
+    (15, 15, n) arrays (``x[k, i]`` is stored at ``i * n + k``)."""
+    x = np.empty((_N, n)).T
+    P = np.empty((_N, _N, n)).transpose(2, 0, 1)
+    return x, P
+
+
+def _soa_internal(a: FloatArray, name: str) -> FloatArray:
+    """The C-contiguous struct-of-arrays array behind the view ``a`` from :func:`soa_layout`."""
+    inner = a.T if a.ndim == 2 else a.transpose(1, 2, 0)
+    if inner.dtype != np.float64 or not inner.flags.c_contiguous:
+        raise ShapeError(name, "expected a float64 view from soa_layout (struct of arrays)")
+    return inner
+
+
+def run_soa(
+    x: FloatArray,
+    P: FloatArray,
+    x_out: FloatArray,
+    P_out: FloatArray,
+    dt: float | None,
+    Q: FloatArray | None,
+    q_scale: float,
+    measurement: tuple[FloatArray, FloatArray, tuple[int, ...], float | None] | None,
+    *,
+    parallel: bool | None = None,
+) -> BatchUpdate | None:
+    """:func:`run` on struct-of-arrays buffers: ``x``, ``P``, ``x_out``, ``P_out`` are
+    (N, 15) and (N, 15, 15) views made by :func:`soa_layout` (the engine of
+    ``BatchFilter(..., backend="numba-soa")``). Same arguments, results (bit for bit)
+    and errors as :func:`run`; the returned ``innovation`` and ``S`` are likewise
+    transposed views of struct-of-arrays buffers."""
+    n = x.shape[0]
+    if x.shape != (n, _N) or P.shape != (n, _N, _N):
+        raise ShapeError("P", f"expected x (N, 15) and P (N, 15, 15), got {x.shape}, {P.shape}")
+    xs, Ps = _soa_internal(x, "x"), _soa_internal(P, "P")
+    for arr, like in ((x_out, x), (P_out, P)):
+        if arr.shape != like.shape:
+            raise ShapeError("out", "output buffers must have the shapes of x and P")
+        if np.shares_memory(arr, like):
+            raise InvalidArgumentError("out", "output buffers must not overlap the inputs")
+    xo, Po = _soa_internal(x_out, "out"), _soa_internal(P_out, "out")
+    do_predict = dt is not None
+    if Q is None or not do_predict:
+        Q3 = _NO_Q.reshape(_N, _N, 1)
+    else:
+        Q3 = _soa_stack(Q, "Q", (_N, _N), n)
+    result: BatchUpdate | None = None
+    if measurement is None:
+        z2, R3, idx, has_gate, gate2 = _NO_Z, _NO_R, _NO_IDX, False, 0.0
+        nu, S, nis, acc = np.empty((1, 1)), np.empty((1, 1, 1)), np.empty(1), np.empty(1, bool)
+    else:
+        z, R, indices, gate = measurement
+        idx = np.asarray(indices, dtype=np.int64)
+        m = idx.shape[0]
+        if idx.ndim != 1 or m == 0 or np.any((idx < 0) | (idx >= _N)):
+            raise InvalidArgumentError("indices", f"expected state indices 0..14, got {indices}")
+        z2 = _soa_stack(z, "z", (m,), n)
+        R3 = _soa_stack(R, "R", (m, m), n)
+        has_gate, gate2 = gate is not None, 0.0 if gate is None else float(gate) ** 2
+        nu, S = np.empty((m, n)), np.empty((m, m, n))
+        nis, acc = np.empty(n), np.empty(n, dtype=bool)
+        result = BatchUpdate(nu.T, S.transpose(2, 0, 1), nis, acc)
+    status = np.zeros(n, dtype=np.int8)
+    if parallel is None:
+        parallel = n >= PARALLEL_MINIMUM and numba.get_num_threads() > 1
+    args = (
+        xs, Ps, xo, Po, do_predict, 0.0 if dt is None else float(dt), Q3, float(q_scale),
+        measurement is not None, z2, R3, idx, has_gate, gate2, nu, S, nis, acc, status,
+    )  # fmt: skip
+    if parallel:
+        _soa_step_parallel(*args, numba.get_num_threads())
+    else:
+        _soa_step_serial(*args)
+    _raise_status(status)
+    return result
+
+
+def _raise_status(status: NDArray[np.int8]) -> None:
+    """The typed error of the first failed filter, if any (as :func:`run`)."""
+    if not status.any():
+        return
+    if np.any(status == GIMBAL_LOCK):
+        raise DegenerateGeometryError(
+            "x",
+            "pitch is at +-pi/2 (|cos(pitch)| < "
+            f"{PITCH_SINGULARITY_TOLERANCE:g}): the Euler-rate matrix is singular "
+            f"(gimbal lock), filter {int(np.argmax(status == GIMBAL_LOCK))}",
+        )
+    raise DegenerateGeometryError(
+        "R", f"{_NOT_POSITIVE_DEFINITE_S} (filter {int(np.argmax(status != OK))})"
+    )
