@@ -15,9 +15,11 @@ Groups:
   :class:`reference.ekf.BatchFilter` (the numpy fast path, fused predict + update in
   cache-sized chunks), ``BatchFilter(..., backend="numba")`` (one compiled, fused kernel
   per filter, :mod:`reference.ekf_kernel`; serial and threaded; compiled before the timed
-  rounds; skipped without numba), the plain batched :func:`reference.ekf.predict` and
-  :func:`reference.ekf.update` (the reference form), and the same filterpy filter stepped
-  once per Monte Carlo run in a Python loop (what one does without a batched filter).
+  rounds; skipped without numba), ``backend="numba-soa"`` (the struct-of-arrays kernels,
+  vectorized across filters; serial and threaded), the plain batched
+  :func:`reference.ekf.predict` and :func:`reference.ekf.update` (the reference form), and
+  the same filterpy filter stepped once per Monte Carlo run in a Python loop (what one
+  does without a batched filter).
   ``extra_info["filter_steps_per_second"]`` is reported.
 
 Measure with ``OPENBLAS_NUM_THREADS=1`` (the numpy side then uses one core, like the
@@ -203,14 +205,14 @@ def test_batch_filter_equals_reference_on_the_benchmark_batch() -> None:
     np.testing.assert_allclose(bank.P, res.P, rtol=0, atol=1e-12 * float(np.abs(res.P).max()))
 
 
-def _compiled_bank(parallel: bool) -> tuple[ekf.BatchFilter, np.ndarray]:
+def _compiled_bank(parallel: bool, backend: Any = "numba") -> tuple[ekf.BatchFilter, np.ndarray]:
     """A compiled-backend bank on the benchmark batch, its kernel compiled (or loaded from
     numba's cache) by one untimed step, serial or threaded."""
     assert ekf_kernel is not None
     ekf_kernel.PARALLEL_MINIMUM = 1 if parallel else BATCH + 1  # the dispatch threshold
     xs, Ps, zs = batch_inputs()
-    ekf.BatchFilter(xs, Ps, backend="numba").step(DT, Q, zs, R_POSE, POSE, q_convention="rate")
-    return ekf.BatchFilter(xs, Ps, backend="numba"), zs
+    ekf.BatchFilter(xs, Ps, backend=backend).step(DT, Q, zs, R_POSE, POSE, q_convention="rate")
+    return ekf.BatchFilter(xs, Ps, backend=backend), zs
 
 
 @pytest.fixture
@@ -225,9 +227,13 @@ def restore_parallel_minimum() -> Any:
 @needs_numba
 @pytest.mark.benchmark(group="ekf-batch")
 @pytest.mark.parametrize("threads", ["serial", "threaded"])
-def test_batch_step_compiled(benchmark: Any, threads: str, restore_parallel_minimum: Any) -> None:
-    """The compiled backend (validate=False, as the numpy fast path above)."""
-    bank, zs = _compiled_bank(parallel=threads == "threaded")
+@pytest.mark.parametrize("backend", ["numba", "numba-soa"])
+def test_batch_step_compiled(
+    benchmark: Any, backend: str, threads: str, restore_parallel_minimum: Any
+) -> None:
+    """The compiled backends (validate=False, as the numpy fast path above): the scalar
+    kernel and the struct-of-arrays kernels vectorized across filters."""
+    bank, zs = _compiled_bank(parallel=threads == "threaded", backend=backend)
 
     def step() -> ekf.BatchUpdate:
         return bank.step(DT, Q, zs, R_POSE, POSE, q_convention="rate", validate=False)
@@ -266,8 +272,9 @@ def test_compiled_equals_reference_on_the_benchmark_batch(restore_parallel_minim
     xs, Ps, zs = batch_inputs()
     xp, Pp = ekf.predict(xs, Ps, DT, Q, q_convention="rate")
     res = ekf.update(xp, Pp, zs, R_POSE, POSE)
-    for parallel in (False, True):
-        bank, _ = _compiled_bank(parallel)
+    for parallel, backend in ((False, "numba"), (True, "numba"), (False, "numba-soa"),
+                              (True, "numba-soa")):  # fmt: skip
+        bank, _ = _compiled_bank(parallel, backend)
         bank.step(DT, Q, zs, R_POSE, POSE, q_convention="rate")
         np.testing.assert_allclose(bank.x, res.x, rtol=0, atol=1e-12)
         np.testing.assert_allclose(
