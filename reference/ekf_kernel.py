@@ -51,6 +51,29 @@ does not pay on rows of 15; measured on this machine, a scalar multiply-add cost
 0.25-0.35 ns, so the ~4,000 multiply-adds of a step (``F P F^T`` with the zeros skipped,
 ``L``, the Joseph form) take ~1.5 us at best. 1e6 filter-steps/s per core needs SIMD
 across filters (a structure-of-arrays kernel in C++ or explicit vector intrinsics).
+
+**Struct of arrays** (``BatchFilter(..., backend="numba-soa")``, :func:`run_soa`, the
+second half of this module): the same filter with each entry of ``x`` and ``P`` stored as
+an array over the filters (``x`` (15, N), ``P`` (15, 15, N), filters innermost). Blocks of
+:data:`_SOA_BLOCK` filters are copied into (.., B) buffers, and every loop runs over the
+entries outside and the B filters ("lanes") inside, ``for b in range(B): out[i, j, b] =
+a[i, k, b] * c[k, j, b] + ...``: independent lanes, which LLVM's *loop* vectorizer turns
+into packed instructions (``vmulpd``/``vaddpd`` on ``ymm`` registers; checked by
+``tests/test_ekf_kernel.py::test_soa_kernels_are_vectorized``) with ``fastmath=False``:
+nothing is reassociated and no multiply-add is contracted (there is no ``vfmadd``; IEEE
+rounding of each operation), so every lane does exactly the scalar kernel's operations in
+its order and the results equal it bit for bit (tested). Measured as above (group
+``ekf-batch``, N = 10,000, m = 6, one core, machine busy with other jobs, so absolute
+times vary 2x between runs): 20-23 ms per step serial (4.3-5.0e5 filter-steps/s),
+1.7-3x the scalar kernel measured in the same run; block sizes 32, 64, 128, 256 gave
+31, 23, 20, 24 ms (128 kept: shorter lane loops pay their set-up, longer ones leave L2).
+Still short of 1e6 per core on this machine: about 5,000 mul-adds per filter-step at a
+measured ~0.3 ns per lane with three 3-D operands (a plain 1-D vector loop: 0.16 ns), so
+the loop overhead and the loads of the operands, not the arithmetic, now bound it; what
+remains is register blocking across the sums (unrolling them four terms at a time in the
+same order was tried at B = 64 and gained nothing measurable), 512-bit vectors, or fused
+multiply-adds (``fastmath={"contract"}``, which changes the rounding: no longer bit for
+bit, only to ~1e-15).
 """
 
 from __future__ import annotations
@@ -603,8 +626,9 @@ def run(
 # (gimbal lock, S not positive definite) are computed on harmless stand-in values,
 # flagged in ``status`` and turned into typed errors by :func:`run_soa`.
 
-#: Filters (lanes) per block of the struct-of-arrays kernels.
-_SOA_BLOCK = 64
+#: Filters (lanes) per block of the struct-of-arrays kernels (measured: see the module
+#: docstring).
+_SOA_BLOCK = 128
 
 _soa_jit = numba.njit(cache=True, fastmath=False, error_model="numpy")
 

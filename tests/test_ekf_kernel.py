@@ -437,7 +437,7 @@ def test_soa_joseph_form_keeps_its_digits_under_a_huge_prior(prior):
     p r / (p + r); the expanded Joseph form would return 0 at 1e16."""
     r = 0.05
     want = prior * r / (prior + r)
-    n = 70  # a full block and a partial one
+    n = 130  # a full block of 128 and a partial one
     bank = ekf.BatchFilter(np.zeros((n, 15)), np.eye(15) * prior, backend="numba-soa")
     bank.update(np.array([1.0, 2.0, 3.0]), np.eye(3) * r, [2, 0, 1])
     for i in range(3):
@@ -500,6 +500,6 @@ def test_soa_kernels_are_vectorized(tmp_path):
         timeout=600, check=True,
     ).stdout  # fmt: skip
     counts = dict(line.split() for line in out.strip().splitlines())
-    # measured with numba 0.68 on AVX-512 hardware (256-bit ymm preferred): 416 and 1056
+    # measured with numba 0.68 on AVX-512 hardware (256-bit ymm preferred), B = 64: 416 and 1056
     assert int(counts["_soa_predict_covariance"]) >= 200, out
     assert int(counts["_soa_update"]) >= 500, out
