@@ -521,6 +521,21 @@ _NO_R = np.zeros((1, 1, 1))
 _NO_IDX = np.zeros(0, dtype=np.int64)
 
 
+def _measurement_arrays(
+    measurement: tuple[Any, Any, Any, Any], n: int, stack: Any
+) -> tuple[FloatArray, FloatArray, NDArray[np.int64], bool, float]:
+    """``(z, R, indices, gate)`` checked and stacked with ``stack`` (the AoS or SoA layout):
+    ``(z, R, idx, has_gate, gate^2)``. Indices are checked even without validation: the
+    compiled loop does not bounds-check."""
+    z, R, indices, gate = measurement
+    idx = np.asarray(indices, dtype=np.int64)
+    m = idx.shape[0]
+    if idx.ndim != 1 or m == 0 or np.any((idx < 0) | (idx >= _N)):
+        raise InvalidArgumentError("indices", f"expected state indices 0..14, got {indices}")
+    has_gate, gate2 = gate is not None, 0.0 if gate is None else float(gate) ** 2
+    return stack(z, "z", (m,), n), stack(R, "R", (m, m), n), idx, has_gate, gate2
+
+
 def run(
     x: FloatArray,
     P: FloatArray,
@@ -576,14 +591,8 @@ def run(
         z2, R3, idx, has_gate, gate2 = _NO_Z, _NO_R, _NO_IDX, False, 0.0
         nu, S, nis, acc = np.empty((1, 1)), np.empty((1, 1, 1)), np.empty(1), np.empty(1, bool)
     else:
-        z, R, indices, gate = measurement
-        idx = np.asarray(indices, dtype=np.int64)
+        z2, R3, idx, has_gate, gate2 = _measurement_arrays(measurement, n, _stack)
         m = idx.shape[0]
-        if idx.ndim != 1 or m == 0 or np.any((idx < 0) | (idx >= _N)):
-            raise InvalidArgumentError("indices", f"expected state indices 0..14, got {indices}")
-        z2 = _stack(z, "z", (m,), n)
-        R3 = _stack(R, "R", (m, m), n)
-        has_gate, gate2 = gate is not None, 0.0 if gate is None else float(gate) ** 2
         result = BatchUpdate(
             np.empty((n, m)), np.empty((n, m, m)), np.empty(n), np.empty(n, dtype=bool)
         )
@@ -1088,14 +1097,8 @@ def run_soa(
         z2, R3, idx, has_gate, gate2 = _NO_Z, _NO_R, _NO_IDX, False, 0.0
         nu, S, nis, acc = np.empty((1, 1)), np.empty((1, 1, 1)), np.empty(1), np.empty(1, bool)
     else:
-        z, R, indices, gate = measurement
-        idx = np.asarray(indices, dtype=np.int64)
+        z2, R3, idx, has_gate, gate2 = _measurement_arrays(measurement, n, _soa_stack)
         m = idx.shape[0]
-        if idx.ndim != 1 or m == 0 or np.any((idx < 0) | (idx >= _N)):
-            raise InvalidArgumentError("indices", f"expected state indices 0..14, got {indices}")
-        z2 = _soa_stack(z, "z", (m,), n)
-        R3 = _soa_stack(R, "R", (m, m), n)
-        has_gate, gate2 = gate is not None, 0.0 if gate is None else float(gate) ** 2
         nu, S = np.empty((m, n)), np.empty((m, m, n))
         nis, acc = np.empty(n), np.empty(n, dtype=bool)
         result = BatchUpdate(nu.T, S.transpose(2, 0, 1), nis, acc)
