@@ -623,6 +623,8 @@ def distort_pixels(
 ) -> FloatArray:
     """Distort ideal pixels: ``K distort(K^-1 pixels)``.
 
+    OpenCV / ROS plumb_bob model, not printed in the thesis (its camera of Table 7.3 is ideal).
+
     ``pixels`` (N, 2) or (2,); ``K`` an :class:`Intrinsics` or a 3x3 matrix;
     ``coeffs`` ``(k1, k2, p1, p2, k3)``.
     """
@@ -788,6 +790,8 @@ def project_points_masked(
 ) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
     """Like :func:`project_points`, but never raises for points behind the camera.
 
+    Eqs 3.6-3.8, as :func:`project_points`.
+
     Returns ``(pixels, depth, in_front)``: ``pixels`` (N, 2), ``depth`` (N,)
     the camera-frame ``x3``, ``in_front`` (N,) bool, True where
     ``depth > min_depth``. Pixels of points that are not in front are NaN --
@@ -829,6 +833,8 @@ def back_project_to_depth(
     distortion: ArrayLike | None = None,
 ) -> FloatArray:
     """Camera-frame points at the given depths ``z`` through the given pixels.
+
+    Eq 3.3 inverted with the depth known (section 3.1.1: one image gives only the ratios).
 
     ``depth`` is a positive scalar or an (N,) array (one per pixel), in metres
     along the optical axis (``x3``, not the range along the ray). Returns

@@ -63,6 +63,8 @@ def nees(
 ) -> FloatArray:
     """Normalized estimation error squared ``e^T P^-1 e`` per filter, shape (...).
 
+    Not from the thesis: the standard consistency test (Bar-Shalom et al.), checking ch. 6.
+
     ``x_true`` and ``x_estimate`` are (..., n), ``P`` (..., n, n) positive definite. The
     error's angle entries are wrapped to (-pi, pi]; by default these are
     :data:`reference.ekf.ANGLE_INDICES` when n = 15, none otherwise.
@@ -97,6 +99,8 @@ def nees(
 
 def nis(innovation: ArrayLike, S: ArrayLike) -> FloatArray:
     """Normalized innovation squared ``nu^T S^-1 nu``, shape (...).
+
+    Not from the thesis: the standard consistency test (Bar-Shalom et al.), checking ch. 6.
 
     ``innovation`` (..., m) already wrapped (as :func:`reference.ekf.update` returns it),
     ``S`` (..., m, m) positive definite.
@@ -134,7 +138,10 @@ def average_nees(
     *,
     angle_indices: Sequence[int] | None = None,
 ) -> FloatArray:
-    """NEES averaged over Monte Carlo runs: inputs (runs, steps, n), result (steps,)."""
+    """NEES averaged over Monte Carlo runs: inputs (runs, steps, n), result (steps,).
+
+    Not from the thesis: the standard Monte Carlo consistency test (Bar-Shalom et al.).
+    """
     eps = nees(x_true, x_estimate, P, angle_indices=angle_indices)
     if eps.ndim != 2:
         raise ShapeError("x_true", f"expected (runs, steps, n), got {np.shape(x_true)}")
@@ -143,7 +150,10 @@ def average_nees(
 
 def fraction_inside(values: ArrayLike, bounds: tuple[float, float]) -> float:
     """Fraction of ``values`` inside the closed interval ``bounds`` (a consistent filter's
-    per-step average NEES falls inside its 95% bounds about 95% of the time)."""
+    per-step average NEES falls inside its 95% bounds about 95% of the time).
+
+    Not from the thesis: a summary of the consistency test.
+    """
     v = as_array(values, "values")
     lo, hi = bounds
     if not lo <= hi:

@@ -86,6 +86,8 @@ _GIMBAL_EPS = 4.0 * np.finfo(np.float64).eps
 def validate_rotation(R: ArrayLike, name: str = "rotation") -> FloatArray:
     """Return ``R`` as a float64 ``(..., 3, 3)`` array of proper rotations.
 
+    Section 4.1.3 assumes proper rotations; the check is not printed.
+
     The criterion is :func:`reference.validation.as_rotation`'s:
     ``max |R^T R - I| <= ROTATION_TOLERANCE`` and ``|det R - 1| <=
     ROTATION_TOLERANCE``. A fast batched check (one matmul and the triple
@@ -305,6 +307,8 @@ def matrix_to_quaternion(R: ArrayLike) -> FloatArray:
 def wrap_angle(a: ArrayLike) -> FloatArray:
     """Angles wrapped to (-pi, pi], elementwise; any shape (0-d for a scalar).
 
+    Not printed in the thesis: its innovations must be wrapped (errata, ch. 6).
+
     ``-pi`` maps to ``pi``. Raises NonFiniteError naming ``a`` for NaN/inf.
     """
     ang = as_array(a, "a")
@@ -368,12 +372,17 @@ def matrix_to_rpy(R: ArrayLike) -> FloatArray:
 
 
 def quaternion_to_rpy(q: ArrayLike) -> FloatArray:
-    """Roll, pitch, yaw of ``(x, y, z, w)`` quaternions (see :func:`matrix_to_rpy`)."""
+    """Roll, pitch, yaw of ``(x, y, z, w)`` quaternions (see :func:`matrix_to_rpy`).
+
+    Listing B.1 (euler_from_quaternion), ROS convention.
+    """
     return matrix_to_rpy(quaternion_to_matrix(q))
 
 
 def rpy_to_quaternion(rpy: ArrayLike) -> FloatArray:
     """Canonical ``(x, y, z, w)`` quaternions of ``Rz(yaw) Ry(pitch) Rx(roll)``.
+
+    Listing B.1, ROS convention.
 
     ``q = q_z(yaw) q_y(pitch) q_x(roll)`` from the half angles, then the
     canonical sign of :func:`matrix_to_quaternion` (``w >= 0``).
@@ -401,6 +410,8 @@ def compose(
 ) -> tuple[FloatArray, FloatArray]:
     """Chain two transforms, *outer first*: (b -> c) after (a -> b) is a -> c.
 
+    Section 4.1.3 (the products of eqs 4.8-4.10).
+
     ``p_c = R_b_c (R_a_b p_a + t_a_b) + t_b_c``, so
     ``R_a_c = R_b_c R_a_b`` and ``t_a_c = R_b_c t_a_b + t_b_c`` -- the same
     order as the 4x4 product ``M_a_c = M_b_c M_a_b``. Batch dimensions
@@ -420,7 +431,10 @@ def compose(
 
 
 def invert(R_a_b: ArrayLike, t_a_b: ArrayLike) -> tuple[FloatArray, FloatArray]:
-    """Inverse transform: ``R_b_a = R_a_b^T``, ``t_b_a = -R_a_b^T t_a_b``."""
+    """Inverse transform: ``R_b_a = R_a_b^T``, ``t_b_a = -R_a_b^T t_a_b``.
+
+    Eqs 4.4-4.5, with the minus sign the print lacks (errata).
+    """
     r = validate_rotation(R_a_b, "R_a_b")
     t = _vectors(t_a_b, "t_a_b")
     r_ba = np.ascontiguousarray(np.swapaxes(r, -1, -2))
@@ -434,6 +448,8 @@ def invert(R_a_b: ArrayLike, t_a_b: ArrayLike) -> tuple[FloatArray, FloatArray]:
 
 def apply(R_a_b: ArrayLike, t_a_b: ArrayLike, points_a: ArrayLike) -> FloatArray:
     """Points in frame b: ``p_b = R_a_b p_a + t_a_b`` for ``points_a`` (..., 3).
+
+    Eq 3.8 (x = R X + T) and eq 4.9.
 
     A single transform applied to (N, 3) points uses one BLAS product.
     """
@@ -449,7 +465,10 @@ def apply(R_a_b: ArrayLike, t_a_b: ArrayLike, points_a: ArrayLike) -> FloatArray
 
 
 def to_matrix(R: ArrayLike, t: ArrayLike) -> FloatArray:
-    """Homogeneous ``(..., 4, 4)`` matrices ``[[R, t], [0, 0, 0, 1]]``."""
+    """Homogeneous ``(..., 4, 4)`` matrices ``[[R, t], [0, 0, 0, 1]]``.
+
+    The 4x4 G of eq 3.7.
+    """
     r = validate_rotation(R, "R")
     v = _vectors(t, "t")
     try:
@@ -465,6 +484,8 @@ def to_matrix(R: ArrayLike, t: ArrayLike) -> FloatArray:
 
 def from_matrix(M: ArrayLike) -> tuple[FloatArray, FloatArray]:
     """``(R, t)`` of homogeneous ``(..., 4, 4)`` matrices.
+
+    The 4x4 G of eq 3.7, inverted.
 
     Raises InvalidArgumentError naming ``M`` if the bottom row is not
     ``[0, 0, 0, 1]`` (within :data:`~reference.validation.ROTATION_TOLERANCE`)

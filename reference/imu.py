@@ -134,6 +134,8 @@ def remove_gravity(
 def body_rates_from_euler_rates(rpy: ArrayLike, rpy_rates: ArrayLike) -> FloatArray:
     """Body angular velocity ``omega = E^-1 d(rpy)/dt`` for ``R = Rz Ry Rx``, (..., 3).
 
+    Inverse of the Euler-rate matrix of eq 6.11 (errata: not a rotation matrix).
+
     The inverse of :func:`reference.ekf.euler_rate_matrix`, defined at every attitude::
 
         E^-1 = [[1, 0,       -sin(p)       ],
@@ -244,6 +246,8 @@ def imu_from_trajectory(
     rng: np.random.Generator | int | None = None,
 ) -> ImuReadings:
     """IMU readings along a sampled trajectory (world positions and attitudes), seeded.
+
+    Eqs 7.2-7.3 along a trajectory (z-up sign, errata).
 
     World acceleration and Euler-angle rates are second-order finite differences
     (``numpy.gradient``) of the samples (angles unwrapped first), the body rates come from

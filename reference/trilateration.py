@@ -256,6 +256,8 @@ def linearize(
 def rank_and_condition(A: ArrayLike) -> tuple[int, float]:
     """Numerical rank and 2-norm condition number of ``A`` from its singular values.
 
+    Section 5.2.2: "well formed if and only if A^T A is not singular or poorly conditioned".
+
     The rank counts singular values above ``RANK_TOLERANCE * s_max``; the
     condition number is ``s_max / s_min`` (inf when ``s_min = 0`` or ``A`` has
     fewer rows than columns).
@@ -551,7 +553,10 @@ def crlb_rmse(
     *,
     known_height: bool = False,
 ) -> float:
-    """``sqrt(trace(CRLB))``: the smallest RMS position error, metres (see :func:`crlb`)."""
+    """``sqrt(trace(CRLB))``: the smallest RMS position error, metres (see :func:`crlb`).
+
+    Not from the thesis: Patwari et al. 2003, the bound trilateration is measured against.
+    """
     return float(math.sqrt(np.trace(crlb(beacons, position, exponent, sigma_db,
                                          known_height=known_height))))
 
