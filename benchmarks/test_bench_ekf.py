@@ -16,7 +16,9 @@ Groups:
   cache-sized chunks), ``BatchFilter(..., backend="numba")`` (one compiled, fused kernel
   per filter, :mod:`reference.ekf_kernel`; serial and threaded; compiled before the timed
   rounds; skipped without numba), ``backend="numba-soa"`` (the struct-of-arrays kernels,
-  vectorized across filters; serial and threaded), the plain batched
+  vectorized across filters; serial and threaded), ``backend="native"`` (the same
+  struct-of-arrays filter in C++, :mod:`reference.ekf_native`; serial and threaded over
+  every core; skipped without a C++ compiler), the plain batched
   :func:`reference.ekf.predict` and :func:`reference.ekf.update` (the reference form), and
   the same filterpy filter stepped once per Monte Carlo run in a Python loop (what one
   does without a batched filter).
@@ -43,7 +45,7 @@ try:
     from reference import ekf_kernel
 except ImportError:  # numba is optional
     ekf_kernel = None  # type: ignore[assignment]
-needs_numba = pytest.mark.skipif(ekf_kernel is None, reason="numba is not installed")
+from reference import ekf_native  # imports without a compiler; building needs one
 
 DT = 1.0 / 15.0
 POSE = ekf.MEASUREMENT_INDICES["marker_pose"]
@@ -205,34 +207,48 @@ def test_batch_filter_equals_reference_on_the_benchmark_batch() -> None:
     np.testing.assert_allclose(bank.P, res.P, rtol=0, atol=1e-12 * float(np.abs(res.P).max()))
 
 
-def _compiled_bank(parallel: bool, backend: Any = "numba") -> tuple[ekf.BatchFilter, np.ndarray]:
-    """A compiled-backend bank on the benchmark batch, its kernel compiled (or loaded from
-    numba's cache) by one untimed step, serial or threaded."""
-    assert ekf_kernel is not None
-    ekf_kernel.PARALLEL_MINIMUM = 1 if parallel else BATCH + 1  # the dispatch threshold
-    xs, Ps, zs = batch_inputs()
-    ekf.BatchFilter(xs, Ps, backend=backend).step(DT, Q, zs, R_POSE, POSE, q_convention="rate")
-    return ekf.BatchFilter(xs, Ps, backend=backend), zs
+def _engine(backend: str) -> Any:
+    """The module behind a compiled backend, or a skip when this machine lacks it."""
+    try:
+        ekf.BatchFilter(np.zeros((1, 15)), np.eye(15), backend=backend)  # type: ignore[arg-type]
+    except ImportError as exc:
+        pytest.skip(str(exc))
+    return ekf_native if backend == "native" else ekf_kernel
 
 
 @pytest.fixture
-def restore_parallel_minimum() -> Any:
-    """Yields the default :data:`reference.ekf_kernel.PARALLEL_MINIMUM`, restored after."""
-    assert ekf_kernel is not None
-    saved = ekf_kernel.PARALLEL_MINIMUM
-    yield saved
-    ekf_kernel.PARALLEL_MINIMUM = saved
+def parallel_minimum() -> Any:
+    """Restores the engines' thread-dispatch thresholds (``PARALLEL_MINIMUM``) after a test
+    that sets them."""
+    engines: list[Any] = [m for m in (ekf_kernel, ekf_native) if m is not None]
+    saved = [m.PARALLEL_MINIMUM for m in engines]
+    yield
+    for m, value in zip(engines, saved, strict=True):
+        m.PARALLEL_MINIMUM = value
 
 
-@needs_numba
+def _compiled_bank(parallel: bool, backend: str) -> tuple[ekf.BatchFilter, np.ndarray]:
+    """A compiled-backend bank on the benchmark batch, its kernel compiled (or loaded from
+    its cache) by one untimed step, serial or threaded (over every core numba or the
+    native engine uses)."""
+    engine = _engine(backend)
+    engine.PARALLEL_MINIMUM = 1 if parallel else BATCH + 1  # the dispatch threshold
+    xs, Ps, zs = batch_inputs()
+    ekf.BatchFilter(xs, Ps, backend=backend).step(DT, Q, zs, R_POSE, POSE, q_convention="rate")  # type: ignore[arg-type]
+    return ekf.BatchFilter(xs, Ps, backend=backend), zs  # type: ignore[arg-type]
+
+
+COMPILED_BACKENDS = ["numba", "numba-soa", "native"]
+
+
 @pytest.mark.benchmark(group="ekf-batch")
 @pytest.mark.parametrize("threads", ["serial", "threaded"])
-@pytest.mark.parametrize("backend", ["numba", "numba-soa"])
+@pytest.mark.parametrize("backend", COMPILED_BACKENDS)
 def test_batch_step_compiled(
-    benchmark: Any, backend: str, threads: str, restore_parallel_minimum: Any
+    benchmark: Any, backend: str, threads: str, parallel_minimum: Any
 ) -> None:
-    """The compiled backends (validate=False, as the numpy fast path above): the scalar
-    kernel and the struct-of-arrays kernels vectorized across filters."""
+    """The compiled backends (validate=False, as the numpy fast path above): numba's
+    scalar kernel and struct-of-arrays kernels, and the C++ struct-of-arrays kernel."""
     bank, zs = _compiled_bank(parallel=threads == "threaded", backend=backend)
 
     def step() -> ekf.BatchUpdate:
@@ -240,17 +256,18 @@ def test_batch_step_compiled(
 
     res = benchmark(step)
     _report_rate(benchmark)
-    benchmark.extra_info["numba_threads"] = 1 if threads == "serial" else _numba_threads()
+    benchmark.extra_info["threads"] = 1 if threads == "serial" else _threads(backend)
     assert bool(res.accepted.all()) and np.all(np.isfinite(bank.P))
 
 
-@needs_numba
 @pytest.mark.benchmark(group="ekf-batch")
-def test_batch_step_compiled_validated(benchmark: Any, restore_parallel_minimum: Any) -> None:
-    """The compiled backend with its inputs checked, threaded when N is large (default)."""
-    assert ekf_kernel is not None
-    bank, zs = _compiled_bank(parallel=True)
-    ekf_kernel.PARALLEL_MINIMUM = restore_parallel_minimum  # the default dispatch
+@pytest.mark.parametrize("backend", ["numba", "native"])
+def test_batch_step_compiled_validated(benchmark: Any, backend: str, parallel_minimum: Any) -> None:
+    """A compiled backend with its inputs checked, threaded when N is large (default)."""
+    engine = _engine(backend)
+    default = engine.PARALLEL_MINIMUM
+    bank, zs = _compiled_bank(parallel=True, backend=backend)
+    engine.PARALLEL_MINIMUM = default
 
     def step() -> ekf.BatchUpdate:
         return bank.step(DT, Q, zs, R_POSE, POSE, q_convention="rate")
@@ -260,26 +277,28 @@ def test_batch_step_compiled_validated(benchmark: Any, restore_parallel_minimum:
     assert bool(res.accepted.all())
 
 
-def _numba_threads() -> int:
+def _threads(backend: str) -> int:
+    if backend == "native":
+        assert ekf_native is not None
+        return ekf_native.available_threads()
     import numba
 
     return int(numba.get_num_threads())
 
 
-@needs_numba
-def test_compiled_equals_reference_on_the_benchmark_batch(restore_parallel_minimum: Any) -> None:
+@pytest.mark.parametrize("backend", COMPILED_BACKENDS)
+@pytest.mark.parametrize("parallel", [False, True])
+def test_compiled_equals_reference_on_the_benchmark_batch(
+    backend: str, parallel: bool, parallel_minimum: Any
+) -> None:
     """The compiled and the plain sides of the batch group compute the same numbers."""
     xs, Ps, zs = batch_inputs()
     xp, Pp = ekf.predict(xs, Ps, DT, Q, q_convention="rate")
     res = ekf.update(xp, Pp, zs, R_POSE, POSE)
-    for parallel, backend in ((False, "numba"), (True, "numba"), (False, "numba-soa"),
-                              (True, "numba-soa")):  # fmt: skip
-        bank, _ = _compiled_bank(parallel, backend)
-        bank.step(DT, Q, zs, R_POSE, POSE, q_convention="rate")
-        np.testing.assert_allclose(bank.x, res.x, rtol=0, atol=1e-12)
-        np.testing.assert_allclose(
-            bank.P, res.P, rtol=0, atol=1e-12 * float(np.abs(res.P).max())
-        )
+    bank, _ = _compiled_bank(parallel, backend)
+    bank.step(DT, Q, zs, R_POSE, POSE, q_convention="rate")
+    np.testing.assert_allclose(bank.x, res.x, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(bank.P, res.P, rtol=0, atol=1e-12 * float(np.abs(res.P).max()))
 
 
 @pytest.mark.benchmark(group="ekf-batch")

@@ -1184,7 +1184,8 @@ class Filter:
 # (BLAS called once per 15 x 15 matrix: its per-call overhead, not the arithmetic, is most
 # of it), the state model and Jacobian entries, S^-1, and the transposing additions that
 # symmetrize. Going further needs a fused per-filter kernel (numba or C), not numpy:
-# ``BatchFilter(..., backend="numba")`` (reference/ekf_kernel.py, measured there).
+# ``BatchFilter(..., backend="numba")`` and ``"numba-soa"`` (reference/ekf_kernel.py) and
+# ``"native"`` (C++, reference/ekf_native.py), each measured in its module.
 #
 # The tests check the fast path against :func:`predict` and :func:`update` on random
 # batches (angle wrapping, gating, shared and per-filter Q and R included), against
@@ -1415,13 +1416,19 @@ def _update_chunk(
 
 
 def _compiled_backend(backend: str) -> Any:
-    """The module of ``BatchFilter``'s compiled backend, or ``None`` for numpy. numba is
-    optional: it is imported here, only when asked for."""
+    """The module of ``BatchFilter``'s compiled backend, or ``None`` for numpy. numba and
+    a C++ compiler are optional: the backend's module is imported here, only when asked
+    for, and a missing one is an ``ImportError`` that says so."""
     if backend == "numpy":
         return None
+    if backend == "native":
+        from reference import ekf_native
+
+        ekf_native.library()  # built now, so that a missing compiler is reported here
+        return ekf_native
     if backend not in ("numba", "numba-soa"):
         raise InvalidArgumentError(
-            "backend", f"must be 'numpy', 'numba' or 'numba-soa', got {backend!r}"
+            "backend", f"must be 'numpy', 'numba', 'numba-soa' or 'native', got {backend!r}"
         )
     try:
         from reference import ekf_kernel
@@ -1476,7 +1483,10 @@ class BatchFilter:
         as a struct of arrays (each entry of ``x`` and ``P`` stored as an array over the
         filters, looped over innermost, so the compiler vectorizes across filters; same
         results as ``"numba"`` bit for bit); :attr:`x` and :attr:`P` are then transposed
-        (non-contiguous) views of (15, N) and (15, 15, N) arrays.
+        (non-contiguous) views of (15, N) and (15, 15, N) arrays. ``"native"``: the
+        struct-of-arrays filter in C++ (:mod:`reference.ekf_native`, built on first use
+        with the machine's C++ compiler; ``ImportError`` without one), the fastest; same
+        layout, and the same results as ``"numba"`` bit for bit.
 
     :attr:`x` and :attr:`P` are read-only views of the current buffers, valid until the
     next :meth:`predict`, :meth:`update` or :meth:`step` (copy them to keep them). A step
@@ -1496,10 +1506,10 @@ class BatchFilter:
         *,
         size: int | None = None,
         chunk: int = BATCH_CHUNK,
-        backend: Literal["numpy", "numba", "numba-soa"] = "numpy",
+        backend: Literal["numpy", "numba", "numba-soa", "native"] = "numpy",
     ) -> None:
         self._kernel = _compiled_backend(backend)
-        self._soa = backend == "numba-soa"
+        self._soa = backend in ("numba-soa", "native")
         xs = _as_state(x, "x")
         Ps = _as_covariance(P, "P", STATE_SIZE)
         if xs.ndim > 2 or Ps.ndim > 3:

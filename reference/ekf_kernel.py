@@ -67,13 +67,15 @@ its order and the results equal it bit for bit (tested). Measured as above (grou
 times vary 2x between runs): 20-23 ms per step serial (4.3-5.0e5 filter-steps/s),
 1.7-3x the scalar kernel measured in the same run; block sizes 32, 64, 128, 256 gave
 31, 23, 20, 24 ms (128 kept: shorter lane loops pay their set-up, longer ones leave L2).
-Still short of 1e6 per core on this machine: about 5,000 mul-adds per filter-step at a
-measured ~0.3 ns per lane with three 3-D operands (a plain 1-D vector loop: 0.16 ns), so
-the loop overhead and the loads of the operands, not the arithmetic, now bound it; what
-remains is register blocking across the sums (unrolling them four terms at a time in the
-same order was tried at B = 64 and gained nothing measurable), 512-bit vectors, or fused
-multiply-adds (``fastmath={"contract"}``, which changes the rounding: no longer bit for
-bit, only to ~1e-15).
+Still short of 1e6 per core on this machine: every term of every sum is a loop over the
+lanes that loads its operands and the running sum from memory and stores the sum back, and
+at B = 128 a 15 x 15 matrix of lanes is 230 KiB, so those loads come from L2 (measured: the
+final Joseph product alone, 1,440 multiply-adds per filter, takes 0.37 ns each). Keeping
+the sums in registers needs the lane loop outermost with short constant-length loops inside
+it, which numba's vectorizer does not manage for these loops (tried: tiles of 3 x 5 entries
+ran 3x slower, unvectorized). :mod:`reference.ekf_native` is this kernel written in C++ with
+explicit vectors of 8 filters: the same operations in the same order (bit for bit the same
+results), 2-2.5x faster.
 """
 
 from __future__ import annotations
@@ -85,13 +87,16 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from reference.ekf import (
-    _NOT_POSITIVE_DEFINITE_S,
-    PITCH_SINGULARITY_TOLERANCE,
-    STATE_SIZE,
-    BatchUpdate,
+from reference.ekf import PITCH_SINGULARITY_TOLERANCE, STATE_SIZE, BatchUpdate
+from reference.ekf_engine import (
+    GIMBAL_LOCK,
+    NOT_POSITIVE_DEFINITE,
+    OK,
+    Measurement,
+    prepare,
+    raise_status,
+    soa_layout,
 )
-from reference.errors import DegenerateGeometryError, InvalidArgumentError, ShapeError
 
 __all__ = [
     "GIMBAL_LOCK",
@@ -104,13 +109,6 @@ __all__ = [
 ]
 
 FloatArray = NDArray[np.float64]
-
-#: Status of a filter after a compiled step: stepped.
-OK = 0
-#: Status: pitch at +-pi/2, the Euler-rate matrix of eq 6.11 is singular; nothing written.
-GIMBAL_LOCK = 1
-#: Status: ``H P H^T + R`` is not positive definite (Cholesky failed); nothing written.
-NOT_POSITIVE_DEFINITE = 2
 
 #: Batches at least this large are stepped by the multi-threaded kernel (numba ``prange``
 #: over blocks of filters); smaller ones by the serial kernel, whose start-up is cheaper.
@@ -503,39 +501,6 @@ def _step_parallel(
 # ----------------------------------------------------------------------- Python wrapper
 
 
-def _stack(a: Any, name: str, shape: tuple[int, ...], n: int) -> FloatArray:
-    """``a`` as a C-contiguous float64 stack (1 or n, *shape): one shared item or one per
-    filter. Shapes are checked even when the caller skipped validation: the compiled loop
-    does not bounds-check."""
-    arr = np.ascontiguousarray(a, dtype=np.float64)
-    if arr.shape == shape:
-        return arr.reshape((1, *shape))
-    if arr.shape == (n, *shape):
-        return arr
-    raise ShapeError(name, f"expected {shape} or {(n, *shape)}, got {arr.shape}")
-
-
-_NO_Q = np.zeros((1, _N, _N))
-_NO_Z = np.zeros((1, 1))
-_NO_R = np.zeros((1, 1, 1))
-_NO_IDX = np.zeros(0, dtype=np.int64)
-
-
-def _measurement_arrays(
-    measurement: tuple[Any, Any, Any, Any], n: int, stack: Any
-) -> tuple[FloatArray, FloatArray, NDArray[np.int64], bool, float]:
-    """``(z, R, indices, gate)`` checked and stacked with ``stack`` (the AoS or SoA layout):
-    ``(z, R, idx, has_gate, gate^2)``. Indices are checked even without validation: the
-    compiled loop does not bounds-check."""
-    z, R, indices, gate = measurement
-    idx = np.asarray(indices, dtype=np.int64)
-    m = idx.shape[0]
-    if idx.ndim != 1 or m == 0 or np.any((idx < 0) | (idx >= _N)):
-        raise InvalidArgumentError("indices", f"expected state indices 0..14, got {indices}")
-    has_gate, gate2 = gate is not None, 0.0 if gate is None else float(gate) ** 2
-    return stack(z, "z", (m,), n), stack(R, "R", (m, m), n), idx, has_gate, gate2
-
-
 def run(
     x: FloatArray,
     P: FloatArray,
@@ -544,7 +509,7 @@ def run(
     dt: float | None,
     Q: FloatArray | None,
     q_scale: float,
-    measurement: tuple[FloatArray, FloatArray, tuple[int, ...], float | None] | None,
+    measurement: Measurement | None,
     *,
     parallel: bool | None = None,
 ) -> BatchUpdate | None:
@@ -575,49 +540,13 @@ def run(
         Some filter at pitch +-pi/2 (``x`` named) or with ``H P H^T + R`` not positive
         definite (``R`` named); ``x_out, P_out`` are then partly written.
     """
-    n = x.shape[0]
-    for arr, name, shape in ((x, "x", (n, _N)), (P, "P", (n, _N, _N))):
-        if arr.shape != shape or arr.dtype != np.float64 or not arr.flags.c_contiguous:
-            raise ShapeError(name, f"expected a C-contiguous float64 array of shape {shape}")
-    for arr, like in ((x_out, x), (P_out, P)):
-        if arr.shape != like.shape or arr.dtype != np.float64 or not arr.flags.c_contiguous:
-            raise ShapeError("out", "output buffers must be C-contiguous float64 like x and P")
-        if np.shares_memory(arr, like):
-            raise InvalidArgumentError("out", "output buffers must not overlap the inputs")
-    do_predict = dt is not None
-    Q3 = _NO_Q if Q is None or not do_predict else _stack(Q, "Q", (_N, _N), n)
-    result: BatchUpdate | None = None
-    if measurement is None:
-        z2, R3, idx, has_gate, gate2 = _NO_Z, _NO_R, _NO_IDX, False, 0.0
-        nu, S, nis, acc = np.empty((1, 1)), np.empty((1, 1, 1)), np.empty(1), np.empty(1, bool)
-    else:
-        z2, R3, idx, has_gate, gate2 = _measurement_arrays(measurement, n, _stack)
-        m = idx.shape[0]
-        result = BatchUpdate(
-            np.empty((n, m)), np.empty((n, m, m)), np.empty(n), np.empty(n, dtype=bool)
-        )
-        nu, S, nis, acc = result
-    status = np.zeros(n, dtype=np.int8)
+    call = prepare(x, P, x_out, P_out, dt, Q, q_scale, measurement, soa=False)
     if parallel is None:
-        parallel = n >= PARALLEL_MINIMUM and numba.get_num_threads() > 1
+        parallel = call.n >= PARALLEL_MINIMUM and numba.get_num_threads() > 1
     kernel = _step_parallel if parallel else _step_serial
-    kernel(
-        x, P, x_out, P_out, do_predict, 0.0 if dt is None else float(dt), Q3, float(q_scale),
-        measurement is not None, z2, R3, idx, has_gate, gate2, nu, S, nis, acc, status,
-    )  # fmt: skip
-    if status.any():
-        if np.any(status == GIMBAL_LOCK):
-            raise DegenerateGeometryError(
-                "x",
-                "pitch is at +-pi/2 (|cos(pitch)| < "
-                f"{PITCH_SINGULARITY_TOLERANCE:g}): the Euler-rate matrix is singular "
-                f"(gimbal lock), filter {int(np.argmax(status == GIMBAL_LOCK))}",
-            )
-        raise DegenerateGeometryError(
-            "R", f"{_NOT_POSITIVE_DEFINITE_S} (filter {int(np.argmax(status != OK))})"
-        )
-    return result
-
+    kernel(*call.kernel_arguments())
+    raise_status(call.status)
+    return call.result
 
 
 # ============================================================ struct-of-arrays backend
@@ -1036,30 +965,6 @@ def _soa_step_parallel(
         )  # fmt: skip
 
 
-def _soa_stack(a: Any, name: str, shape: tuple[int, ...], n: int) -> FloatArray:
-    """``a`` (``shape`` shared, or (n, *shape) per filter) as a C-contiguous
-    struct-of-arrays stack (*shape, 1 or n)."""
-    arr = _stack(a, name, shape, n)
-    return np.ascontiguousarray(np.moveaxis(arr, 0, -1))
-
-
-def soa_layout(n: int) -> tuple[FloatArray, FloatArray]:
-    """Empty state and covariance buffers of ``n`` filters in the struct-of-arrays layout,
-    seen as (n, 15) and (n, 15, 15): transposed views of C-contiguous (15, n) and
-    (15, 15, n) arrays (``x[k, i]`` is stored at ``i * n + k``)."""
-    x = np.empty((_N, n)).T
-    P = np.empty((_N, _N, n)).transpose(2, 0, 1)
-    return x, P
-
-
-def _soa_internal(a: FloatArray, name: str) -> FloatArray:
-    """The C-contiguous struct-of-arrays array behind the view ``a`` from :func:`soa_layout`."""
-    inner = a.T if a.ndim == 2 else a.transpose(1, 2, 0)
-    if inner.dtype != np.float64 or not inner.flags.c_contiguous:
-        raise ShapeError(name, "expected a float64 view from soa_layout (struct of arrays)")
-    return inner
-
-
 def run_soa(
     x: FloatArray,
     P: FloatArray,
@@ -1068,7 +973,7 @@ def run_soa(
     dt: float | None,
     Q: FloatArray | None,
     q_scale: float,
-    measurement: tuple[FloatArray, FloatArray, tuple[int, ...], float | None] | None,
+    measurement: Measurement | None,
     *,
     parallel: bool | None = None,
 ) -> BatchUpdate | None:
@@ -1077,57 +982,13 @@ def run_soa(
     ``BatchFilter(..., backend="numba-soa")``). Same arguments, results (bit for bit)
     and errors as :func:`run`; the returned ``innovation`` and ``S`` are likewise
     transposed views of struct-of-arrays buffers."""
-    n = x.shape[0]
-    if x.shape != (n, _N) or P.shape != (n, _N, _N):
-        raise ShapeError("P", f"expected x (N, 15) and P (N, 15, 15), got {x.shape}, {P.shape}")
-    xs, Ps = _soa_internal(x, "x"), _soa_internal(P, "P")
-    for arr, like in ((x_out, x), (P_out, P)):
-        if arr.shape != like.shape:
-            raise ShapeError("out", "output buffers must have the shapes of x and P")
-        if np.shares_memory(arr, like):
-            raise InvalidArgumentError("out", "output buffers must not overlap the inputs")
-    xo, Po = _soa_internal(x_out, "out"), _soa_internal(P_out, "out")
-    do_predict = dt is not None
-    if Q is None or not do_predict:
-        Q3 = _NO_Q.reshape(_N, _N, 1)
-    else:
-        Q3 = _soa_stack(Q, "Q", (_N, _N), n)
-    result: BatchUpdate | None = None
-    if measurement is None:
-        z2, R3, idx, has_gate, gate2 = _NO_Z, _NO_R, _NO_IDX, False, 0.0
-        nu, S, nis, acc = np.empty((1, 1)), np.empty((1, 1, 1)), np.empty(1), np.empty(1, bool)
-    else:
-        z2, R3, idx, has_gate, gate2 = _measurement_arrays(measurement, n, _soa_stack)
-        m = idx.shape[0]
-        nu, S = np.empty((m, n)), np.empty((m, m, n))
-        nis, acc = np.empty(n), np.empty(n, dtype=bool)
-        result = BatchUpdate(nu.T, S.transpose(2, 0, 1), nis, acc)
-    status = np.zeros(n, dtype=np.int8)
+    call = prepare(x, P, x_out, P_out, dt, Q, q_scale, measurement, soa=True)
     if parallel is None:
-        parallel = n >= PARALLEL_MINIMUM and numba.get_num_threads() > 1
-    args = (
-        xs, Ps, xo, Po, do_predict, 0.0 if dt is None else float(dt), Q3, float(q_scale),
-        measurement is not None, z2, R3, idx, has_gate, gate2, nu, S, nis, acc, status,
-    )  # fmt: skip
+        parallel = call.n >= PARALLEL_MINIMUM and numba.get_num_threads() > 1
     if parallel:
-        _soa_step_parallel(*args, numba.get_num_threads())
+        args = (*call.kernel_arguments(), numba.get_num_threads())
+        _soa_step_parallel(*args)
     else:
-        _soa_step_serial(*args)
-    _raise_status(status)
-    return result
-
-
-def _raise_status(status: NDArray[np.int8]) -> None:
-    """The typed error of the first failed filter, if any (as :func:`run`)."""
-    if not status.any():
-        return
-    if np.any(status == GIMBAL_LOCK):
-        raise DegenerateGeometryError(
-            "x",
-            "pitch is at +-pi/2 (|cos(pitch)| < "
-            f"{PITCH_SINGULARITY_TOLERANCE:g}): the Euler-rate matrix is singular "
-            f"(gimbal lock), filter {int(np.argmax(status == GIMBAL_LOCK))}",
-        )
-    raise DegenerateGeometryError(
-        "R", f"{_NOT_POSITIVE_DEFINITE_S} (filter {int(np.argmax(status != OK))})"
-    )
+        _soa_step_serial(*call.kernel_arguments())
+    raise_status(call.status)
+    return call.result

@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 import pytest
+from ekf_cases import assert_covariances_close, assert_states_close, batch_cases
 from filterpy.kalman import ExtendedKalmanFilter
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
@@ -639,51 +640,13 @@ def test_a_million_filter_steps_keep_covariance_symmetric_psd():
 # ------------------------------------------------------- BatchFilter (the fast path)
 
 
-def assert_states_close(actual: np.ndarray, expected: np.ndarray, rtol: float = 1e-12) -> None:
-    """States equal to ``rtol`` of their scale; angles compared through their wrapped
-    difference (pi - 1e-16 and -pi + 1e-16 are the same angle)."""
-    diff = actual - expected
-    diff[..., 3:6] = ekf.wrap_angle(diff[..., 3:6])
-    scale = max(1.0, float(np.abs(expected).max()))
-    assert float(np.abs(diff).max()) <= rtol * scale, float(np.abs(diff).max())
-
-
-def assert_covariances_close(actual: np.ndarray, expected: np.ndarray, rtol: float = 1e-12):
-    """Covariances equal to ``rtol`` of each matrix's largest entry."""
-    scale = np.abs(expected).max(axis=(-2, -1), keepdims=True)
-    assert np.all(np.abs(actual - expected) <= rtol * scale), float(
-        (np.abs(actual - expected) / scale).max()
-    )
-
-
 @st.composite
-def batch_cases(draw):
-    """A random batch, chunking, model step and measurement for BatchFilter vs the plain
-    functions: angles anywhere (wrapping), any subset of measured entries in any order,
-    shared or per-filter Q and R, both Q conventions, with or without a gate."""
-    seed = draw(st.integers(0, 2**32 - 1))
-    rng = np.random.default_rng(seed)
-    n = draw(st.integers(1, 24))
-    chunk = draw(st.integers(1, n + 3))
-    x = random_state(rng, n)
-    x[:, 6:] *= 0.5
-    P = np.stack([random_covariance(rng, 15, float(10 ** rng.uniform(-4, 1))) for _ in range(n)])
-    dt = draw(st.sampled_from([0.0, 1 / 15, 0.4]))
-    q_convention = draw(st.sampled_from(["rate", "per_step"]))
-    Q = random_covariance(rng, 15, 0.01)
-    if draw(st.booleans()):
-        Q = np.stack([random_covariance(rng, 15, 0.01) for _ in range(n)])
-    idx = tuple(draw(st.permutations(range(15)))[: draw(st.integers(1, 15))])
-    m = len(idx)
-    R = random_covariance(rng, m, 0.05)
-    if draw(st.booleans()):
-        R = np.stack([random_covariance(rng, m, 0.05) for _ in range(n)])
-    z = x[:, list(idx)] + rng.normal(0.0, 0.5, (n, m))
-    for j, i in enumerate(idx):  # put angle measurements across the +-pi seam
-        if i in ekf.ANGLE_INDICES:
-            z[:, j] = ekf.wrap_angle(z[:, j] + np.pi)
-    gate = draw(st.sampled_from([None, 2.0, 5.0]))
-    return x, P, dt, Q, q_convention, z, R, idx, gate, chunk
+def chunked_batch_cases(draw):
+    """:func:`ekf_cases.batch_cases` (a random batch, model step and measurement) with a
+    chunk size for the numpy fast path."""
+    case = draw(batch_cases())
+    n = case[0].shape[0]
+    return (*case, draw(st.integers(1, n + 3)))
 
 
 def plain_step(x, P, dt, Q, q_convention, z, R, idx, gate):
@@ -692,7 +655,7 @@ def plain_step(x, P, dt, Q, q_convention, z, R, idx, gate):
 
 
 @settings(max_examples=60, deadline=None)
-@given(case=batch_cases())
+@given(case=chunked_batch_cases())
 def test_batch_filter_step_matches_predict_and_update(case):
     x, P, dt, Q, q_convention, z, R, idx, gate, chunk = case
     xp, Pp, expected = plain_step(x, P, dt, Q, q_convention, z, R, idx, gate)
@@ -737,38 +700,6 @@ def test_batch_filter_rejected_filters_keep_the_prediction():
     assert_states_close(bank.x[::2], xp[::2])
     assert_covariances_close(bank.P[::2], Pp[::2])
     assert np.all(np.abs(bank.x[1::2, 0:3] - z[1::2]) < np.abs(xp[1::2, 0:3] - z[1::2]) + 1e-12)
-
-
-def test_batch_filter_matches_filterpy_over_steps():
-    """Independent check: filterpy's EKF given the same model, five steps, three filters."""
-    rng = np.random.default_rng(RNG_SEED + 21)
-    n, dt = 3, 1 / 15
-    idx = ekf.MEASUREMENT_INDICES["marker_pose"]
-    H = selection(idx)
-    R = np.diag([0.02, 0.02, 0.01, 1e-3, 1e-3, 2e-3])
-    Q = ekf.ROBOT_LOCALIZATION_PROCESS_NOISE
-    x = random_state(rng, n)
-    x[:, 3:6] = rng.uniform(-0.5, 0.5, (n, 3))  # away from the wrap: filterpy subtracts plainly
-    x[:, 6:] *= 0.2
-    P = np.stack([random_covariance(rng) for _ in range(n)])
-    bank = ekf.BatchFilter(x, P)
-    peers = []
-    for i in range(n):
-        kf = ExtendedKalmanFilter(dim_x=15, dim_z=6)
-        kf.x, kf.P, kf.Q = x[i].copy()[:, None], P[i].copy(), Q * dt
-        peers.append(kf)
-    for _ in range(5):
-        z = bank.x[:, list(idx)] + rng.normal(0, 0.05, (n, 6))
-        for i, kf in enumerate(peers):
-            # filterpy's predict uses F x; the model is nonlinear, so set x and F by hand
-            kf.F = ekf.transition_jacobian(kf.x[:, 0], dt)
-            kf.x = ekf.transition(kf.x[:, 0], dt)[:, None]
-            kf.P = kf.F @ kf.P @ kf.F.T + kf.Q
-            kf.update(z[i][:, None], lambda s: H, lambda s: H @ s, R=R)
-        bank.step(dt, Q, z, R, idx, q_convention="rate")
-    for i, kf in enumerate(peers):
-        np.testing.assert_allclose(bank.x[i], kf.x[:, 0], atol=1e-10)
-        np.testing.assert_allclose(bank.P[i], kf.P, atol=1e-10)
 
 
 def test_batch_filter_chunking_does_not_change_results():

@@ -1,0 +1,245 @@
+"""What the compiled engines of :class:`reference.ekf.BatchFilter` share: the layouts of a
+bank of filters, the checks of the arrays handed to compiled code, and the status codes
+that compiled code returns instead of raising.
+
+The engines are :mod:`reference.ekf_kernel` (numba: ``backend="numba"`` and
+``"numba-soa"``) and :mod:`reference.ekf_native` (C++: ``backend="native"``). Compiled
+loops do not bounds-check, so every shape and index is checked here, even when the caller
+skipped validation; values (finite, symmetric positive semi-definite, ``dt >= 0``) are
+validated by :class:`reference.ekf.BatchFilter`.
+
+Layouts of N filters:
+
+- array of structs: ``x`` (N, 15), ``P`` (N, 15, 15), C-contiguous (``backend="numba"``);
+- struct of arrays: each entry of ``x`` and ``P`` stored as an array over the filters,
+  ``x[i, n]`` and ``P[i, j, n]`` in C-contiguous (15, N) and (15, 15, N) arrays, handed
+  around as their (N, 15) and (N, 15, 15) transposed views (:func:`soa_layout`;
+  ``backend="numba-soa"`` and ``"native"``): compiled code loops over the filters
+  innermost, which vectorizes across filters.
+
+This module needs numpy only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from reference.ekf import (
+    _NOT_POSITIVE_DEFINITE_S,
+    PITCH_SINGULARITY_TOLERANCE,
+    STATE_SIZE,
+    BatchUpdate,
+)
+from reference.errors import DegenerateGeometryError, InvalidArgumentError, ShapeError
+
+__all__ = [
+    "GIMBAL_LOCK",
+    "NOT_POSITIVE_DEFINITE",
+    "OK",
+    "EngineCall",
+    "Measurement",
+    "measurement_arrays",
+    "prepare",
+    "raise_status",
+    "soa_internal",
+    "soa_layout",
+    "soa_stack",
+    "stack",
+]
+
+FloatArray = NDArray[np.float64]
+#: ``(z, R, indices, gate)`` of :meth:`reference.ekf.BatchFilter.update`.
+Measurement = tuple[Any, Any, Any, Any]
+
+_N = STATE_SIZE
+
+#: Status of a filter after a compiled step: stepped.
+OK = 0
+#: Status: pitch at +-pi/2, the Euler-rate matrix of eq 6.11 is singular; nothing written.
+GIMBAL_LOCK = 1
+#: Status: ``H P H^T + R`` is not positive definite (Cholesky failed); nothing written.
+NOT_POSITIVE_DEFINITE = 2
+
+# Stand-ins for the arrays of a step without a prediction or without a measurement.
+NO_Q = np.zeros((1, _N, _N))
+NO_Z = np.zeros((1, 1))
+NO_R = np.zeros((1, 1, 1))
+NO_IDX = np.zeros(0, dtype=np.int64)
+
+
+def stack(a: Any, name: str, shape: tuple[int, ...], n: int) -> FloatArray:
+    """``a`` as a C-contiguous float64 stack (1 or n, *shape): one item shared by every
+    filter, or one per filter."""
+    arr = np.ascontiguousarray(a, dtype=np.float64)
+    if arr.shape == shape:
+        return arr.reshape((1, *shape))
+    if arr.shape == (n, *shape):
+        return arr
+    raise ShapeError(name, f"expected {shape} or {(n, *shape)}, got {arr.shape}")
+
+
+def soa_stack(a: Any, name: str, shape: tuple[int, ...], n: int) -> FloatArray:
+    """``a`` (``shape`` shared, or (n, *shape) per filter) as a C-contiguous
+    struct-of-arrays stack (*shape, 1 or n)."""
+    return np.ascontiguousarray(np.moveaxis(stack(a, name, shape, n), 0, -1))
+
+
+def measurement_arrays(
+    measurement: Measurement, n: int, stacker: Any
+) -> tuple[FloatArray, FloatArray, NDArray[np.int64], bool, float]:
+    """``(z, R, indices, gate)`` checked and stacked with ``stacker`` (:func:`stack` or
+    :func:`soa_stack`): ``(z, R, idx, has_gate, gate^2)``."""
+    z, R, indices, gate = measurement
+    idx = np.asarray(indices, dtype=np.int64)
+    m = idx.shape[0] if idx.ndim == 1 else 0
+    if m == 0 or m > _N or np.any((idx < 0) | (idx >= _N)):
+        raise InvalidArgumentError(
+            "indices", f"expected 1 to 15 state indices 0..14, got {indices}"
+        )
+    has_gate, gate2 = gate is not None, 0.0 if gate is None else float(gate) ** 2
+    return stacker(z, "z", (m,), n), stacker(R, "R", (m, m), n), idx, has_gate, gate2
+
+
+def soa_layout(n: int) -> tuple[FloatArray, FloatArray]:
+    """Empty state and covariance buffers of ``n`` filters in the struct-of-arrays layout,
+    seen as (n, 15) and (n, 15, 15): transposed views of C-contiguous (15, n) and
+    (15, 15, n) arrays (``x[k, i]`` is stored at ``i * n + k``)."""
+    x = np.empty((_N, n)).T
+    P = np.empty((_N, _N, n)).transpose(2, 0, 1)
+    return x, P
+
+
+def soa_internal(a: FloatArray, name: str) -> FloatArray:
+    """The C-contiguous struct-of-arrays array behind the view ``a`` from :func:`soa_layout`."""
+    inner = a.T if a.ndim == 2 else a.transpose(1, 2, 0)
+    if inner.dtype != np.float64 or not inner.flags.c_contiguous:
+        raise ShapeError(name, "expected a float64 view from soa_layout (struct of arrays)")
+    return inner
+
+
+@dataclass(frozen=True)
+class EngineCall:
+    """The checked arrays of one step (inputs, outputs, work), in the engine's layout:
+    what a compiled engine is called with. ``result`` is what the step returns (``None``
+    without a measurement); its arrays are views of ``nu``, ``S``, ``nis``, ``accepted``.
+    ``Q``, ``z``, ``R`` are stacks of 1 (shared) or N items, on the first axis (array of
+    structs) or the last (struct of arrays)."""
+
+    n: int
+    x: FloatArray
+    P: FloatArray
+    x_out: FloatArray
+    P_out: FloatArray
+    do_predict: bool
+    dt: float
+    Q: FloatArray
+    q_scale: float
+    do_update: bool
+    z: FloatArray
+    R: FloatArray
+    idx: NDArray[np.int64]
+    has_gate: bool
+    gate2: float
+    nu: FloatArray
+    S: FloatArray
+    nis: FloatArray
+    accepted: NDArray[np.bool_]
+    status: NDArray[np.int8]
+    result: BatchUpdate | None
+
+    def kernel_arguments(self) -> tuple[Any, ...]:
+        """The arguments of the numba kernels, in their order."""
+        return (
+            self.x, self.P, self.x_out, self.P_out, self.do_predict, self.dt, self.Q,
+            self.q_scale, self.do_update, self.z, self.R, self.idx, self.has_gate,
+            self.gate2, self.nu, self.S, self.nis, self.accepted, self.status,
+        )  # fmt: skip
+
+
+def _buffers(
+    x: FloatArray, P: FloatArray, x_out: FloatArray, P_out: FloatArray, soa: bool
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """The four state buffers as the compiled code reads them, checked."""
+    n = x.shape[0]
+    if x.shape != (n, _N) or P.shape != (n, _N, _N):
+        raise ShapeError("P", f"expected x (N, 15) and P (N, 15, 15), got {x.shape}, {P.shape}")
+    for arr, like in ((x_out, x), (P_out, P)):
+        if arr.shape != like.shape:
+            raise ShapeError("out", "output buffers must have the shapes of x and P")
+        if np.shares_memory(arr, like):
+            raise InvalidArgumentError("out", "output buffers must not overlap the inputs")
+    if soa:
+        return (
+            soa_internal(x, "x"), soa_internal(P, "P"),
+            soa_internal(x_out, "out"), soa_internal(P_out, "out"),
+        )  # fmt: skip
+    for arr, name in ((x, "x"), (P, "P"), (x_out, "out"), (P_out, "out")):
+        if arr.dtype != np.float64 or not arr.flags.c_contiguous:
+            raise ShapeError(name, f"expected a C-contiguous float64 array of shape {arr.shape}")
+    return x, P, x_out, P_out
+
+
+def prepare(
+    x: FloatArray,
+    P: FloatArray,
+    x_out: FloatArray,
+    P_out: FloatArray,
+    dt: float | None,
+    Q: FloatArray | None,
+    q_scale: float,
+    measurement: Measurement | None,
+    *,
+    soa: bool,
+) -> EngineCall:
+    """Check the state buffers ``x``, ``P``, ``x_out``, ``P_out`` (C-contiguous arrays of
+    structs, or with ``soa`` the views of :func:`soa_layout`; outputs not overlapping
+    inputs), stack ``Q`` and the measurement per filter or shared, and allocate the
+    per-filter outputs, in the same layout."""
+    n = x.shape[0]
+    xs, Ps, xo, Po = _buffers(x, P, x_out, P_out, soa)
+    stacker = soa_stack if soa else stack
+    do_predict = dt is not None
+    if Q is None or not do_predict:
+        Q3 = NO_Q.reshape(_N, _N, 1) if soa else NO_Q
+    else:
+        Q3 = stacker(Q, "Q", (_N, _N), n)
+    result: BatchUpdate | None = None
+    if measurement is None:
+        z2, R3, idx, has_gate, gate2 = NO_Z, NO_R, NO_IDX, False, 0.0
+        nu, S, nis, acc = np.empty((1, 1)), np.empty((1, 1, 1)), np.empty(1), np.empty(1, bool)
+    else:
+        z2, R3, idx, has_gate, gate2 = measurement_arrays(measurement, n, stacker)
+        m = idx.shape[0]
+        nis, acc = np.empty(n), np.empty(n, dtype=bool)
+        if soa:
+            nu, S = np.empty((m, n)), np.empty((m, m, n))
+            result = BatchUpdate(nu.T, S.transpose(2, 0, 1), nis, acc)
+        else:
+            nu, S = np.empty((n, m)), np.empty((n, m, m))
+            result = BatchUpdate(nu, S, nis, acc)
+    return EngineCall(
+        n, xs, Ps, xo, Po, do_predict, 0.0 if dt is None else float(dt), Q3, float(q_scale),
+        measurement is not None, z2, R3, idx, has_gate, gate2, nu, S, nis, acc,
+        np.zeros(n, dtype=np.int8), result,
+    )  # fmt: skip
+
+
+def raise_status(status: NDArray[np.int8]) -> None:
+    """The typed error of the first failed filter, if any: a gimbal lock (``x`` named)
+    before a ``S`` that is not positive definite (``R`` named)."""
+    if not status.any():
+        return
+    if np.any(status == GIMBAL_LOCK):
+        raise DegenerateGeometryError(
+            "x",
+            "pitch is at +-pi/2 (|cos(pitch)| < "
+            f"{PITCH_SINGULARITY_TOLERANCE:g}): the Euler-rate matrix is singular "
+            f"(gimbal lock), filter {int(np.argmax(status == GIMBAL_LOCK))}",
+        )
+    raise DegenerateGeometryError(
+        "R", f"{_NOT_POSITIVE_DEFINITE_S} (filter {int(np.argmax(status != OK))})"
+    )

@@ -1,0 +1,254 @@
+"""The batched EKF step compiled from C++: ``BatchFilter(..., backend="native")``.
+
+The same filter as :func:`reference.ekf.predict` and :func:`reference.ekf.update` (thesis
+ch. 6, eqs 6.5-6.11, with the departures documented in :mod:`reference.ekf`), in the
+struct-of-arrays layout of :mod:`reference.ekf_engine`, from the C++17 source
+``reference/ekf_soa.cpp`` beside this module. It is the numba struct-of-arrays kernel of
+:mod:`reference.ekf_kernel` (``backend="numba-soa"``) written with explicit vectors of 8
+filters (GCC/Clang vector extensions): the same operations in the same order per filter,
+no fused multiply-adds, so the results equal the numba kernels' bit for bit (tested);
+what differs is that each block of 8 filters keeps its 15 x 15 matrices in L1 cache and
+its sums in registers, where numba's loop vectorizer streams every term from memory.
+
+Measured (``benchmarks/test_bench_ekf.py``, group ``ekf-batch``: 10,000 filters, one
+predict + marker-pose update, m = 6, on this project's 2-core x86-64 machine with
+AVX-512): about 9.5 ms per step on one core (1.0-1.1e6 filter-steps/s, ~2x the numba
+struct-of-arrays kernel), 5-6 ms on two threads (1.6-2e6/s). Of the single-core time,
+about 2.5 ms is moving the 36 MB of covariances in and out of memory.
+
+Built on first use with the machine's C++ compiler (``$CXX``, else ``g++``, else
+``clang++``) and ``-O3 -march=native`` into a cache directory (``$AGVLOC_CACHE_DIR``, else
+``$XDG_CACHE_HOME/agvloc``, else ``~/.cache/agvloc``), under a name that hashes the source,
+the compiler, the flags and the processor, so a changed source or another machine builds
+afresh (about 5 s). Without a compiler, asking for the backend raises ``ImportError``.
+The library is called through :mod:`ctypes`, which releases the GIL during the call.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import platform
+import shutil
+import subprocess
+import tempfile
+import threading
+from pathlib import Path
+
+import numpy as np
+
+from reference.ekf import PITCH_SINGULARITY_TOLERANCE, BatchUpdate
+from reference.ekf_engine import (
+    GIMBAL_LOCK,
+    NOT_POSITIVE_DEFINITE,
+    OK,
+    Measurement,
+    prepare,
+    raise_status,
+    soa_layout,
+)
+
+__all__ = [
+    "GIMBAL_LOCK",
+    "NOT_POSITIVE_DEFINITE",
+    "OK",
+    "PARALLEL_MINIMUM",
+    "SOURCE",
+    "available_threads",
+    "build",
+    "library",
+    "run_soa",
+    "soa_layout",
+]
+
+#: The C++ source of the kernel.
+SOURCE = Path(__file__).with_name("ekf_soa.cpp")
+#: The interface version the library must report (``agvloc_ekf_soa_version``).
+INTERFACE_VERSION = 1
+#: Compiler flags. ``-ffp-contract=off``: no fused multiply-add, each operation rounded as
+#: IEEE says (as the numba kernels' ``fastmath=False``). ``-fno-math-errno``: lets sqrt be
+#: vectorized; it changes no result.
+FLAGS = (
+    "-std=c++17", "-O3", "-march=native", "-ffp-contract=off", "-fno-math-errno",
+    "-fPIC", "-shared", "-pthread",
+)  # fmt: skip
+#: Batches at least this large are split over threads (one per available core).
+PARALLEL_MINIMUM = 2048
+
+_lock = threading.Lock()
+_library: ctypes.CDLL | None = None
+_workspaces = threading.local()
+
+
+def _compiler() -> str:
+    cxx = os.environ.get("CXX") or shutil.which("g++") or shutil.which("clang++")
+    if not cxx:
+        raise ImportError(
+            "BatchFilter(backend='native') needs a C++17 compiler (g++ or clang++, or $CXX) "
+            "to build reference/ekf_soa.cpp; backend='numpy' works without one"
+        )
+    return cxx
+
+
+def _cache_dir() -> Path:
+    if os.environ.get("AGVLOC_CACHE_DIR"):
+        return Path(os.environ["AGVLOC_CACHE_DIR"])
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "agvloc"
+
+
+def _processor() -> str:
+    """What ``-march=native`` depends on: the processor's model and feature flags."""
+    try:
+        info = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return platform.processor() + platform.machine()
+    keep = [ln for ln in info.splitlines() if ln.startswith(("model name", "flags"))]
+    return "\n".join(sorted(set(keep))) + platform.machine()
+
+
+def build(cxx: str | None = None, cache_dir: Path | None = None) -> Path:
+    """Compile :data:`SOURCE` (if not already in the cache) and return the library's path.
+
+    Raises ``ImportError`` (no compiler, or the compilation failed, with its output)."""
+    cxx = cxx or _compiler()
+    try:
+        version = subprocess.run(
+            [cxx, "--version"], capture_output=True, text=True, check=True, timeout=60
+        ).stdout
+    except (OSError, subprocess.SubprocessError) as exc:
+        raise ImportError(f"the C++ compiler {cxx!r} does not run: {exc}") from exc
+    source = SOURCE.read_bytes()
+    key = hashlib.sha256(
+        b"\0".join([source, version.encode(), " ".join(FLAGS).encode(), _processor().encode()])
+    ).hexdigest()[:16]
+    directory = cache_dir or _cache_dir()
+    target = directory / f"ekf_soa-{key}.so"
+    if target.exists():
+        return target
+    directory.mkdir(parents=True, exist_ok=True)
+    # compile beside the target and rename: concurrent builds never see a partial file
+    fd, partial = tempfile.mkstemp(prefix="ekf_soa-", suffix=".so.partial", dir=directory)
+    os.close(fd)
+    try:
+        out = subprocess.run(
+            [cxx, *FLAGS, "-o", partial, str(SOURCE)],
+            capture_output=True, text=True, check=False, timeout=600,
+        )  # fmt: skip
+        if out.returncode != 0:
+            raise ImportError(f"building {SOURCE.name} with {cxx} failed:\n{out.stderr}")
+        os.replace(partial, target)
+    finally:
+        if os.path.exists(partial):
+            os.unlink(partial)
+    return target
+
+
+def _declare(lib: ctypes.CDLL) -> None:
+    p, i64, i32, f64 = ctypes.c_void_p, ctypes.c_int64, ctypes.c_int, ctypes.c_double
+    lib.agvloc_ekf_soa_version.restype = i32
+    lib.agvloc_ekf_soa_lanes.restype = i32
+    lib.agvloc_ekf_soa_tile.restype = i32
+    lib.agvloc_ekf_soa_workspace_bytes.restype = i64
+    lib.agvloc_ekf_soa_step.restype = None
+    lib.agvloc_ekf_soa_step.argtypes = [
+        i64, p, p, p, p,  # n, x, P, x_out, P_out
+        i32, f64, f64, p, i32, f64,  # do_predict, dt, pitch tolerance, Q, per_q, q_scale
+        i32, i32, p, p, i32, p, i32,  # do_update, m, idx, z, per_z, R, per_r
+        i32, f64,  # has_gate, gate^2
+        p, p, p, p, p,  # nu, S, nis, accepted, status
+        i32, p,  # threads, workspaces
+    ]  # fmt: skip
+
+
+def library() -> ctypes.CDLL:
+    """The compiled kernel, built and loaded once per process."""
+    global _library
+    with _lock:
+        if _library is None:
+            lib = ctypes.CDLL(str(build()))
+            _declare(lib)
+            if lib.agvloc_ekf_soa_version() != INTERFACE_VERSION:
+                raise ImportError(f"{SOURCE.name}: interface version mismatch")
+            _library = lib
+        return _library
+
+
+def available_threads() -> int:
+    """The threads a parallel step uses: one per core this process may run on."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def _workspace(lib: ctypes.CDLL, threads: int) -> int:
+    """The address of ``threads`` 64-byte aligned workspaces, kept per Python thread (a
+    fresh allocation per call would fault in new pages every step)."""
+    size = int(lib.agvloc_ekf_soa_workspace_bytes())
+    buf = getattr(_workspaces, "buffer", None)
+    if buf is None or buf.size < threads * size + 64:
+        buf = np.zeros(threads * size + 64, dtype=np.uint8)
+        _workspaces.buffer = buf
+    address = int(buf.ctypes.data)
+    return address + (-address) % 64
+
+
+def run_soa(
+    x: np.ndarray,
+    P: np.ndarray,
+    x_out: np.ndarray,
+    P_out: np.ndarray,
+    dt: float | None,
+    Q: np.ndarray | None,
+    q_scale: float,
+    measurement: Measurement | None,
+    *,
+    parallel: bool | None = None,
+) -> BatchUpdate | None:
+    """:func:`reference.ekf_kernel.run_soa` in C++: predict (when ``dt`` is given) and/or
+    update (when ``measurement`` ``(z, R, indices, gate)`` is given) the N filters of the
+    struct-of-arrays views ``x`` (N, 15), ``P`` (N, 15, 15) into ``x_out``, ``P_out``
+    (from :func:`reference.ekf_engine.soa_layout`, not overlapping the inputs).
+
+    ``Q`` (15, 15) or (N, 15, 15) is added as ``q_scale * Q``; ``z`` is (m,) or (N, m),
+    ``R`` (m, m) or (N, m, m). Each ``P[n]`` must be exactly symmetric for the prediction
+    (it computes one triangle). ``parallel`` splits the filters over one thread per
+    available core (default: when N >= :data:`PARALLEL_MINIMUM`); the filters are
+    independent, so the result is the same bit for bit.
+
+    Returns the :class:`reference.ekf.BatchUpdate` of the measurement (transposed views
+    of struct-of-arrays buffers), or ``None`` without one.
+
+    Raises
+    ------
+    ShapeError, InvalidArgumentError
+        A shape, a buffer or an index that does not fit (named).
+    DegenerateGeometryError
+        Some filter at pitch +-pi/2 (``x`` named) or with ``H P H^T + R`` not positive
+        definite (``R`` named); ``x_out, P_out`` are then partly written.
+    """
+    call = prepare(x, P, x_out, P_out, dt, Q, q_scale, measurement, soa=True)
+    lib = library()
+    if parallel is None:
+        parallel = call.n >= PARALLEL_MINIMUM
+    threads = available_threads() if parallel else 1
+    arrays = (call.x, call.P, call.x_out, call.P_out, call.Q, call.z, call.R, call.nu, call.S)
+    for arr in arrays:  # the C++ side reads them as C-contiguous float64
+        assert arr.dtype == np.float64 and arr.flags.c_contiguous
+    idx = np.ascontiguousarray(call.idx, dtype=np.int64)
+    lib.agvloc_ekf_soa_step(
+        call.n, call.x.ctypes.data, call.P.ctypes.data, call.x_out.ctypes.data,
+        call.P_out.ctypes.data,
+        int(call.do_predict), call.dt, PITCH_SINGULARITY_TOLERANCE, call.Q.ctypes.data,
+        int(call.Q.shape[-1] > 1), call.q_scale,
+        int(call.do_update), int(idx.shape[0]), idx.ctypes.data, call.z.ctypes.data,
+        int(call.z.shape[-1] > 1), call.R.ctypes.data, int(call.R.shape[-1] > 1),
+        int(call.has_gate), call.gate2,
+        call.nu.ctypes.data, call.S.ctypes.data, call.nis.ctypes.data,
+        call.accepted.ctypes.data, call.status.ctypes.data,
+        threads, _workspace(lib, threads),
+    )  # fmt: skip
+    raise_status(call.status)
+    return call.result

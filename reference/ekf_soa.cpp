@@ -1,0 +1,515 @@
+// The batched EKF step of reference.ekf_native: n independent 15-state filters in the
+// struct-of-arrays layout, vectorized across filters (C++17, GCC/Clang vector extensions).
+//
+// The same filter, the same operations in the same order, as the numba struct-of-arrays
+// kernel of reference/ekf_kernel.py (thesis ch. 6, eqs 6.5-6.11, with the departures of
+// reference/ekf.py), written for W filters at once: a `vec` holds one entry of W filters
+// ("lanes"), and every expression below is the scalar expression applied lane by lane.
+// Without fused multiply-adds (built with -ffp-contract=off), each lane rounds exactly as
+// the scalar kernel does, so the results equal the numba kernels' bit for bit (tested).
+//
+// Layout (reference.ekf_engine.soa_layout): x[i * n + k] is entry i of filter k and
+// P[(i * 15 + j) * n + k] entry (i, j); Q, z, R likewise, with n lanes or 1 (shared).
+// A tile of TILE filters is copied into a buffer where each block of W filters is one
+// contiguous Matrix (15 x 15 vecs, 14 KiB), stepped there, and copied back: the global
+// rows are read and written 1 KiB at a time, which the prefetchers stream, and a block's
+// work stays in L1/L2 cache.
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <cstdint>
+#include <cstring>
+#include <thread>
+#include <utility>
+#include <vector>
+
+namespace {
+
+constexpr int N = 15;
+constexpr int W = 8;        // lanes per vec: one AVX-512 register, two AVX2 ones
+constexpr int TILE = 128;   // filters per tile (measured: 64 and 256 were slower)
+constexpr int BLOCKS = TILE / W;
+typedef double vec __attribute__((vector_size(W * sizeof(double))));
+typedef std::int64_t mask __attribute__((vector_size(W * sizeof(std::int64_t))));
+typedef vec Vector[N];     // a state of W filters
+typedef vec Matrix[N][N];  // a covariance of W filters
+
+constexpr int OK = 0;
+constexpr int GIMBAL_LOCK = 1;
+constexpr int NOT_POSITIVE_DEFINITE = 2;
+constexpr double PI = 3.14159265358979323846;
+constexpr double TWO_PI = 2.0 * PI;
+
+// Columns of the possibly non-zero entries of each row of the transition Jacobian F
+// (as _F_COLUMNS of reference/ekf_kernel.py); F_COUNT[i] of them are used.
+constexpr int F_COLUMNS[N][10] = {
+    {0, 3, 4, 5, 6, 7, 8, 12, 13, 14},
+    {1, 3, 4, 5, 6, 7, 8, 12, 13, 14},
+    {2, 3, 4, 5, 6, 7, 8, 12, 13, 14},
+    {3, 4, 9, 10, 11},
+    {3, 4, 10, 11},
+    {3, 4, 5, 10, 11},
+    {6, 12},
+    {7, 13},
+    {8, 14},
+    {9}, {10}, {11}, {12}, {13}, {14},
+};
+constexpr int F_COUNT[N] = {10, 10, 10, 5, 4, 5, 2, 2, 2, 1, 1, 1, 1, 1, 1};
+
+vec splat(double a) {
+    vec v;
+    for (int b = 0; b < W; ++b) v[b] = a;
+    return v;
+}
+
+// Python's floored modulo a % m for m > 0 (numba's, and numpy's np.mod).
+double floored_mod(double a, double m) {
+    if (a >= 0.0 && a < m) return a;  // the common case: fmod would return a itself
+    double r = std::fmod(a, m);
+    if (r != 0.0) {
+        if (r < 0.0) r += m;
+    } else {
+        r = std::copysign(0.0, m);
+    }
+    return r;
+}
+
+// An angle wrapped to (-pi, pi], as reference.ekf.wrap_angle: pi - ((pi - a) mod 2 pi).
+double wrap(double a) {
+    double w = PI - floored_mod(PI - a, TWO_PI);
+    return w <= -PI ? w + TWO_PI : w;
+}
+
+vec wrap(vec a) {
+    vec w;
+    for (int b = 0; b < W; ++b) w[b] = wrap(a[b]);
+    return w;
+}
+
+// The arguments of one call, shared by the threads.
+struct Batch {
+    std::int64_t n;
+    const double *x, *P;
+    double *xo, *Po;
+    bool do_predict;
+    double dt, pitch_tolerance;
+    const double* Q;
+    bool per_q;
+    double q_scale;
+    bool do_update;
+    int m;
+    int idx[N];
+    const double *z, *R;
+    bool per_z, per_r;
+    bool has_gate;
+    double gate2;
+    double *nu, *S, *nis;
+    std::uint8_t* accepted;
+    std::int8_t* status;
+};
+
+// The intermediates of one block's step.
+struct Work {
+    Matrix F, A, Q;
+    Vector xp;
+    Matrix Pp;
+    vec z[N];
+    Matrix R, G, Gi, Si, Lt, T, Y;
+};
+
+// A tile: its filters' inputs and outputs, block by block.
+struct Tile {
+    Vector x[BLOCKS], xo[BLOCKS];
+    Matrix P[BLOCKS], Po[BLOCKS];
+    vec nu[BLOCKS][N], S[BLOCKS][N * N];
+};
+
+// The work arrays of one thread: allocated once by the caller and reused (fresh pages
+// from the system on every call would cost as much as the arithmetic).
+struct Workspace {
+    Work work;
+    Tile tile;
+};
+
+// Eq 6.11 and its Jacobian, lane by lane (the expressions of _soa_transition_and_jacobian):
+// xp = f(x, dt), F = df/dx (F's constant entries already set). A lane at gimbal lock is
+// flagged in `gimbal` and computed with cos(pitch) = 1 (its results are not used).
+void transition_and_jacobian(const Vector& x, double dt, double pitch_tolerance, Vector& xp,
+                             Matrix& F, mask& gimbal) {
+    const double h = 0.5 * dt * dt;
+    for (int b = 0; b < W; ++b) {
+        const double r = x[3][b], p = x[4][b], y = x[5][b];
+        double cr = std::cos(r), sr = std::sin(r), cp = std::cos(p), sp = std::sin(p);
+        double cy = std::cos(y), sy = std::sin(y);
+        gimbal[b] = 0;
+        if (std::fabs(cp) < pitch_tolerance) {
+            gimbal[b] = -1;
+            cp = 1.0;
+        }
+        const double tp = sp / cp;
+        const double r00 = cy * cp, r01 = cy * sp * sr - sy * cr, r02 = cy * sp * cr + sy * sr;
+        const double r10 = sy * cp, r11 = sy * sp * sr + cy * cr, r12 = sy * sp * cr - cy * sr;
+        const double r20 = -sp, r21 = cp * sr, r22 = cp * cr;
+        const double ux = x[6][b] * dt + h * x[12][b];
+        const double uy = x[7][b] * dt + h * x[13][b];
+        const double uz = x[8][b] * dt + h * x[14][b];
+        const double wr = x[9][b], wp = x[10][b], wy = x[11][b];
+        const double a = sr * wp + cr * wy;
+        const double c = cr * wp - sr * wy;
+        xp[0][b] = x[0][b] + r00 * ux + r01 * uy + r02 * uz;
+        xp[1][b] = x[1][b] + r10 * ux + r11 * uy + r12 * uz;
+        xp[2][b] = x[2][b] + r20 * ux + r21 * uy + r22 * uz;
+        xp[3][b] = wrap(r + dt * (wr + tp * a));
+        xp[4][b] = wrap(p + dt * c);
+        xp[5][b] = wrap(y + dt * a / cp);
+        for (int i = 0; i < 3; ++i) xp[6 + i][b] = x[6 + i][b] + dt * x[12 + i][b];
+        for (int i = 9; i < N; ++i) xp[i][b] = x[i][b];
+        F[0][3][b] = (cy * sp * cr + sy * sr) * uy + (-cy * sp * sr + sy * cr) * uz;
+        F[0][4][b] = -cy * sp * ux + cy * cp * sr * uy + cy * cp * cr * uz;
+        F[0][5][b] = -sy * cp * ux + (-sy * sp * sr - cy * cr) * uy + (-sy * sp * cr + cy * sr) * uz;
+        F[1][3][b] = (sy * sp * cr - cy * sr) * uy + (-sy * sp * sr - cy * cr) * uz;
+        F[1][4][b] = -sy * sp * ux + sy * cp * sr * uy + sy * cp * cr * uz;
+        F[1][5][b] = cy * cp * ux + (cy * sp * sr - sy * cr) * uy + (cy * sp * cr + sy * sr) * uz;
+        F[2][3][b] = cp * cr * uy - cp * sr * uz;
+        F[2][4][b] = -cp * ux - sp * sr * uy - sp * cr * uz;
+        F[2][5][b] = 0.0;
+        F[0][6][b] = dt * r00, F[0][7][b] = dt * r01, F[0][8][b] = dt * r02;
+        F[1][6][b] = dt * r10, F[1][7][b] = dt * r11, F[1][8][b] = dt * r12;
+        F[2][6][b] = dt * r20, F[2][7][b] = dt * r21, F[2][8][b] = dt * r22;
+        F[0][12][b] = h * r00, F[0][13][b] = h * r01, F[0][14][b] = h * r02;
+        F[1][12][b] = h * r10, F[1][13][b] = h * r11, F[1][14][b] = h * r12;
+        F[2][12][b] = h * r20, F[2][13][b] = h * r21, F[2][14][b] = h * r22;
+        const double sec2 = 1.0 / (cp * cp);
+        F[3][3][b] = 1.0 + dt * c * tp, F[3][4][b] = dt * a * sec2;
+        F[4][3][b] = -dt * a;
+        F[5][3][b] = dt * c / cp, F[5][4][b] = dt * a * sp * sec2;
+        F[3][10][b] = dt * sr * tp, F[3][11][b] = dt * cr * tp;
+        F[4][10][b] = dt * cr, F[4][11][b] = -dt * sr;
+        F[5][10][b] = dt * sr / cp, F[5][11][b] = dt * cr / cp;
+    }
+}
+
+// The state-independent entries of F: identity, dv/da = dt I, d roll / d vroll = dt.
+void constant_jacobian(Matrix& F, double dt) {
+    for (int i = 0; i < N; ++i)
+        for (int j = 0; j < N; ++j) F[i][j] = splat(i == j ? 1.0 : 0.0);
+    for (int i = 0; i < 3; ++i) F[6 + i][12 + i] = splat(dt);
+    F[3][9] = splat(dt);
+}
+
+// Eq 6.6: Pp = F P F^T + q_scale Q for an exactly symmetric P, skipping F's structural
+// zeros (the operations of _soa_predict_covariance): A = F P row by row, then the lower
+// triangle of A F^T, mirrored.
+void predict_covariance(const Matrix& P, const Matrix& F, const Matrix& Q, double q_scale,
+                        Matrix& A, Matrix& Pp) {
+    for (int i = 0; i < N; ++i) {
+        for (int j = 0; j < N; ++j) {
+            int k = F_COLUMNS[i][0];
+            vec s = F[i][k] * P[k][j];
+            for (int c = 1; c < F_COUNT[i]; ++c) {
+                k = F_COLUMNS[i][c];
+                s += F[i][k] * P[k][j];
+            }
+            A[i][j] = s;
+        }
+    }
+    for (int j = 0; j < N; ++j) {
+        for (int i = j; i < N; ++i) {
+            vec s;
+            if (F_COUNT[j] == 1) {  // F[j] = e_j: column j of A F^T is column j of A
+                s = A[i][j];
+            } else {
+                int k = F_COLUMNS[j][0];
+                s = A[i][k] * F[j][k];
+                for (int c = 1; c < F_COUNT[j]; ++c) {
+                    k = F_COLUMNS[j][c];
+                    s += A[i][k] * F[j][k];
+                }
+            }
+            Pp[i][j] = s;
+        }
+    }
+    for (int i = 0; i < N; ++i) {
+        for (int j = 0; j <= i; ++j) {
+            const vec v = Pp[i][j];
+            Pp[i][j] = v + q_scale * Q[i][j];
+            Pp[j][i] = v + q_scale * Q[j][i];
+        }
+    }
+}
+
+// What an update returns per lane besides the posterior.
+struct Outcome {
+    vec nis;
+    mask accepted, bad;
+};
+
+// Eqs 6.7-6.9 in Joseph form for the prior (x, P) and a measurement of the M entries
+// idx (the operations of _soa_update): the innovation nu with angles wrapped,
+// S = H P H^T + R, S^-1 by Cholesky, L^T = S^-1 H P, the gate, x += L nu, and
+// P = sym(T + Y^T L^T) with T = A P = P - L H P and Y[c] = (L R)[:, c] - T[:, idx[c]].
+// M is a template parameter so that the short sums over the measurement are unrolled.
+template <int M>
+Outcome update(const Batch& a, const Vector& x, const Matrix& P, Work& w, Vector& xo,
+               Matrix& Po, vec* nu, vec* S) {
+    const int* idx = a.idx;
+    for (int r = 0; r < M; ++r) {
+        const int ir = idx[r];
+        nu[r] = w.z[r] - x[ir];
+        if (3 <= ir && ir <= 5) nu[r] = wrap(nu[r]);
+        for (int c = 0; c < M; ++c) S[r * M + c] = P[ir][idx[c]] + w.R[r][c];
+    }
+    Outcome out{};
+    for (int j = 0; j < M; ++j) {  // Cholesky-Crout, column by column: S = G G^T
+        vec s = S[j * M + j];
+        for (int k = 0; k < j; ++k) s -= w.G[j][k] * w.G[j][k];
+        const mask not_positive = !(s > 0.0);
+        out.bad |= not_positive;
+        s = not_positive ? splat(1.0) : s;
+        vec g;
+        for (int b = 0; b < W; ++b) g[b] = std::sqrt(s[b]);
+        w.G[j][j] = g;
+        w.Gi[j][j] = 1.0 / g;
+        for (int i = j + 1; i < M; ++i) {
+            vec t = S[i * M + j];
+            for (int k = 0; k < j; ++k) t -= w.G[i][k] * w.G[j][k];
+            w.G[i][j] = t * w.Gi[j][j];
+        }
+    }
+    for (int j = 0; j < M; ++j) {  // G^-1, lower triangular
+        for (int i = j + 1; i < M; ++i) {
+            vec s = splat(0.0);
+            for (int k = j; k < i; ++k) s += w.G[i][k] * w.Gi[k][j];
+            w.Gi[i][j] = -s * w.Gi[i][i];
+        }
+    }
+    for (int i = 0; i < M; ++i) {  // S^-1 = G^-T G^-1
+        for (int j = i; j < M; ++j) {
+            vec s = splat(0.0);
+            for (int k = j; k < M; ++k) s += w.Gi[k][i] * w.Gi[k][j];
+            w.Si[i][j] = s;
+            w.Si[j][i] = s;
+        }
+    }
+    for (int r = 0; r < M; ++r) {  // (6.9) L^T = S^-1 H P
+        for (int j = 0; j < N; ++j) {
+            vec s = w.Si[r][0] * P[idx[0]][j];
+            for (int c = 1; c < M; ++c) s += w.Si[r][c] * P[idx[c]][j];
+            w.Lt[r][j] = s;
+        }
+    }
+    vec v[M];  // v = S^-1 nu, nis = nu^T S^-1 nu, the gate
+    for (int r = 0; r < M; ++r) v[r] = splat(0.0);
+    for (int c = 0; c < M; ++c)
+        for (int r = 0; r < M; ++r) v[r] += w.Si[r][c] * nu[c];
+    out.nis = splat(0.0);
+    for (int r = 0; r < M; ++r) out.nis += nu[r] * v[r];
+    out.accepted = a.has_gate ? mask(out.nis < a.gate2) : ~mask{};
+    for (int i = 0; i < N; ++i) {  // (6.7) x += L nu, angles wrapped
+        vec s = w.Lt[0][i] * nu[0];
+        for (int r = 1; r < M; ++r) s += w.Lt[r][i] * nu[r];
+        xo[i] = x[i] + s;
+    }
+    for (int i = 3; i < 6; ++i) xo[i] = wrap(xo[i]);
+    for (int i = 0; i < N; ++i) {  // (6.8) T = A P = P - L (H P)
+        for (int j = 0; j < N; ++j) {
+            vec s = P[i][j];
+            for (int r = 0; r < M; ++r) s -= w.Lt[r][i] * P[idx[r]][j];
+            w.T[i][j] = s;
+        }
+    }
+    for (int c = 0; c < M; ++c) {  // Y[c] = (L R)[:, c] - T[:, idx[c]]
+        const int col = idx[c];
+        for (int i = 0; i < N; ++i) {
+            vec s = -w.T[i][col];
+            for (int r = 0; r < M; ++r) s += w.Lt[r][i] * w.R[r][c];
+            w.Y[c][i] = s;
+        }
+    }
+    for (int i = 0; i < N; ++i) {  // P = sym(T + Y^T L^T)
+        for (int j = 0; j <= i; ++j) {
+            vec s = w.T[i][j];
+            vec s2 = w.T[j][i];
+            for (int c = 0; c < M; ++c) {
+                s += w.Y[c][i] * w.Lt[c][j];
+                s2 += w.Y[c][j] * w.Lt[c][i];
+            }
+            const vec pij = 0.5 * (s + s2);
+            Po[i][j] = pij;
+            Po[j][i] = pij;
+        }
+    }
+    for (int i = 0; i < N; ++i) {  // the gate keeps the prior of the rejected lanes
+        xo[i] = out.accepted ? xo[i] : x[i];
+        for (int j = 0; j < N; ++j) Po[i][j] = out.accepted ? Po[i][j] : P[i][j];
+    }
+    return out;
+}
+
+typedef Outcome (*UpdateFunction)(const Batch&, const Vector&, const Matrix&, Work&, Vector&,
+                                  Matrix&, vec*, vec*);
+
+template <int... M>
+constexpr std::array<UpdateFunction, sizeof...(M) + 1> update_table(
+    std::integer_sequence<int, M...>) {
+    return {nullptr, &update<M + 1>...};
+}
+
+// UPDATES[m]: the update for a measurement of m = 1..15 entries.
+constexpr auto UPDATES = update_table(std::make_integer_sequence<int, N>{});
+
+// Entry e of lanes s..s+nb of a per-lane (lanes = n) or shared (lanes = 1) input; lanes
+// past nb get `pad`.
+vec load(const double* a, std::int64_t lanes, std::int64_t e, std::int64_t s, int nb,
+         double pad) {
+    if (lanes == 1) return splat(a[e]);
+    vec v;
+    const double* p = a + e * lanes + s;
+    for (int b = 0; b < W; ++b) v[b] = b < nb ? p[b] : pad;
+    return v;
+}
+
+// Lanes s0..s0+nt of the global rows `a` (entries x n) into the tile's blocks: `block(k)`
+// points at block k's first entry (its entries are consecutive vecs). Lanes past nt get
+// `pad(e)`.
+template <typename Block, typename Pad>
+void stage_in(const double* a, int entries, std::int64_t n, std::int64_t s0, int nt,
+              Block block, Pad pad) {
+    for (int e = 0; e < entries; ++e) {
+        const double* row = a + e * n + s0;
+        for (int k = 0; k < BLOCKS; ++k) {
+            vec& v = block(k)[e];
+            if ((k + 1) * W <= nt) {
+                std::memcpy(&v, row + k * W, sizeof v);
+                continue;
+            }
+            for (int b = 0; b < W; ++b) v[b] = k * W + b < nt ? row[k * W + b] : pad(e);
+        }
+    }
+}
+
+template <typename Block>
+void stage_out(double* a, int entries, std::int64_t n, std::int64_t s0, int nt, Block block) {
+    for (int e = 0; e < entries; ++e) {
+        double* row = a + e * n + s0;
+        for (int k = 0; k * W < nt; ++k) {
+            const vec& v = block(k)[e];
+            if ((k + 1) * W <= nt)
+                std::memcpy(row + k * W, &v, sizeof v);
+            else
+                for (int b = 0; k * W + b < nt; ++b) row[k * W + b] = v[b];
+        }
+    }
+}
+
+// Tiles first..last: stage in, predict and/or update each block of W lanes, stage out.
+void step_tiles(const Batch& a, Workspace& ws, std::int64_t first, std::int64_t last) {
+    Work& w = ws.work;
+    Tile& t = ws.tile;
+    const std::int64_t n = a.n;
+    const int m = a.m;
+    const UpdateFunction update_m = a.do_update ? UPDATES[m] : nullptr;
+    const std::int64_t qn = a.per_q ? n : 1, zn = a.per_z ? n : 1, rn = a.per_r ? n : 1;
+    if (a.do_predict) constant_jacobian(w.F, a.dt);
+    bool q_loaded = false;
+    for (std::int64_t tile = first; tile < last; ++tile) {
+        const std::int64_t s0 = tile * TILE;
+        const int nt = static_cast<int>(std::min<std::int64_t>(TILE, n - s0));
+        // lanes past nt (a last, partial tile) compute on x = 0, P = I: never stored
+        stage_in(a.x, N, n, s0, nt, [&](int k) { return &t.x[k][0]; }, [](int) { return 0.0; });
+        stage_in(a.P, N * N, n, s0, nt, [&](int k) { return &t.P[k][0][0]; },
+                 [](int e) { return e / N == e % N ? 1.0 : 0.0; });
+        for (int k = 0; k * W < nt; ++k) {
+            const std::int64_t s = s0 + k * W;
+            const int nb = std::min(W, nt - k * W);
+            if (a.do_predict && (!q_loaded || a.per_q)) {
+                for (int i = 0; i < N; ++i)
+                    for (int j = 0; j < N; ++j) w.Q[i][j] = load(a.Q, qn, i * N + j, s, nb, 0.0);
+                q_loaded = true;
+            }
+            if (a.do_update) {
+                for (int r = 0; r < m; ++r) {
+                    w.z[r] = load(a.z, zn, r, s, nb, 0.0);
+                    for (int c = 0; c < m; ++c)
+                        w.R[r][c] = load(a.R, rn, r * m + c, s, nb, r == c);
+                }
+            }
+            mask gimbal{};
+            const Vector* x = &t.x[k];
+            const Matrix* P = &t.P[k];
+            if (a.do_predict) {
+                Vector& xp = a.do_update ? w.xp : t.xo[k];
+                Matrix& Pp = a.do_update ? w.Pp : t.Po[k];
+                transition_and_jacobian(*x, a.dt, a.pitch_tolerance, xp, w.F, gimbal);
+                predict_covariance(*P, w.F, w.Q, a.q_scale, w.A, Pp);
+                x = &xp;
+                P = &Pp;
+            }
+            for (int b = 0; b < nb; ++b) a.status[s + b] = gimbal[b] ? GIMBAL_LOCK : OK;
+            if (a.do_update) {
+                const Outcome out = update_m(a, *x, *P, w, t.xo[k], t.Po[k], t.nu[k], t.S[k]);
+                for (int b = 0; b < nb; ++b) {
+                    a.nis[s + b] = out.nis[b];
+                    a.accepted[s + b] = out.accepted[b] != 0;
+                    if (out.bad[b] && !gimbal[b]) a.status[s + b] = NOT_POSITIVE_DEFINITE;
+                }
+            } else if (!a.do_predict) {  // neither: a copy
+                std::memcpy(&t.xo[k], x, sizeof(Vector));
+                std::memcpy(&t.Po[k], P, sizeof(Matrix));
+            }
+        }
+        stage_out(a.xo, N, n, s0, nt, [&](int k) { return &t.xo[k][0]; });
+        stage_out(a.Po, N * N, n, s0, nt, [&](int k) { return &t.Po[k][0][0]; });
+        if (a.do_update) {
+            stage_out(a.nu, m, n, s0, nt, [&](int k) { return &t.nu[k][0]; });
+            stage_out(a.S, m * m, n, s0, nt, [&](int k) { return &t.S[k][0]; });
+        }
+    }
+}
+
+}  // namespace
+
+extern "C" {
+
+// The interface version that reference/ekf_native.py checks.
+int agvloc_ekf_soa_version() { return 1; }
+
+// Filters per vec and per tile.
+int agvloc_ekf_soa_lanes() { return W; }
+int agvloc_ekf_soa_tile() { return TILE; }
+
+// Bytes of one thread's workspace; the caller passes `threads` of them, 64-byte aligned.
+std::int64_t agvloc_ekf_soa_workspace_bytes() { return sizeof(Workspace); }
+
+// Predict (do_predict) and/or update (do_update) the n filters, arguments as
+// reference.ekf_native.run_soa (validated there: shapes, 1 <= m <= 15, indices 0..14).
+// The tiles are split into `threads` contiguous groups, one per thread.
+void agvloc_ekf_soa_step(std::int64_t n, const double* x, const double* P, double* xo,
+                         double* Po, int do_predict, double dt, double pitch_tolerance,
+                         const double* Q, int per_q, double q_scale, int do_update, int m,
+                         const std::int64_t* idx, const double* z, int per_z, const double* R,
+                         int per_r, int has_gate, double gate2, double* nu, double* S,
+                         double* nis, std::uint8_t* accepted, std::int8_t* status, int threads,
+                         void* workspaces) {
+    Batch a{};
+    a.n = n, a.x = x, a.P = P, a.xo = xo, a.Po = Po;
+    a.do_predict = do_predict != 0, a.dt = dt, a.pitch_tolerance = pitch_tolerance;
+    a.Q = Q, a.per_q = per_q != 0, a.q_scale = q_scale;
+    a.do_update = do_update != 0, a.m = do_update ? m : 0;
+    for (int r = 0; r < a.m; ++r) a.idx[r] = static_cast<int>(idx[r]);
+    a.z = z, a.per_z = per_z != 0, a.R = R, a.per_r = per_r != 0;
+    a.has_gate = has_gate != 0, a.gate2 = gate2;
+    a.nu = nu, a.S = S, a.nis = nis, a.accepted = accepted, a.status = status;
+    Workspace* workspace = static_cast<Workspace*>(workspaces);
+    const std::int64_t tiles = (n + TILE - 1) / TILE;
+    const std::int64_t groups = std::max<std::int64_t>(1, std::min<std::int64_t>(threads, tiles));
+    std::vector<std::thread> pool;
+    for (std::int64_t g = 1; g < groups; ++g)
+        pool.emplace_back(step_tiles, std::cref(a), std::ref(workspace[g]), g * tiles / groups,
+                          (g + 1) * tiles / groups);
+    step_tiles(a, workspace[0], 0, tiles / groups);
+    for (auto& thread : pool) thread.join();
+}
+
+}  // extern "C"
