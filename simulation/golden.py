@@ -92,6 +92,7 @@ __all__ = [
     "load_image",
     "load_set",
     "main",
+    "wall_panels",
 ]
 
 SCHEMA = "agvloc.golden.truth"
@@ -712,7 +713,10 @@ _WALLS: tuple[tuple[str, float, float, float, float], ...] = (
 )
 
 
-def _wall_panels() -> list[Panel]:
+def wall_panels() -> list[Panel]:
+    """The potroom walls behind the markers (:data:`_WALLS`), grey panels 8 m high: the
+    backdrop of the golden sets and of the chapter-8 indoor renders. Not from the thesis,
+    whose Fig. 7.13 is missing: placed 2 cm behind the markers of Tables A.5-A.6."""
     panels = []
     height = 8.0
     for axis, c, lo, hi, sign in _WALLS:
@@ -801,7 +805,7 @@ def _thesis_world_specs() -> list[FrameSpec]:
         seen_poses.append((mp.R_t_w, mp.t_t_w))
         markers.append(MarkerQuad(marker_cells(ALVAR, mid), mp.size, mp.R_t_w, mp.t_t_w))
         ids.append(mid)
-    scene = Scene(markers, _wall_panels(), background=0.8)
+    scene = Scene(markers, wall_panels(), background=0.8)
     rig = camera_rig()
     sc = scenarios()
     stationary = sc["indoor_stationary"]

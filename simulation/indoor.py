@@ -128,7 +128,7 @@ class IndoorWorld:
 
     def __init__(self, marker_ids: Sequence[int], dictionary: str = "alvar") -> None:
         from fixtures.thesis import camera_rig, marker_map
-        from simulation.golden import _wall_panels
+        from simulation.golden import wall_panels
         from simulation.render import (
             MarkerQuad,
             MarkerRenderer,
@@ -151,7 +151,7 @@ class IndoorWorld:
             quads.append(MarkerQuad(marker_cells(dictionary, mid), m.size, m.R_t_w, m.t_t_w))
             self.rendered_ids.append(mid)
         # walls of the golden-set world (simulation.golden): they occlude markers behind them
-        self.scene = Scene(quads, _wall_panels(), background=0.8)
+        self.scene = Scene(quads, wall_panels(), background=0.8)
         self.corners = np.stack([q.corners_world() for q in quads])  # (M, 4, 3)
         self.camera = thesis_camera("pixel_center")
         #: K of the rendered frames (pixel-centre convention, cx = cy = 399.5)
