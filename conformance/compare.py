@@ -5,7 +5,12 @@ elementwise, with the same shape; booleans, integers given as such, strings and
 null must be equal. Two kinds of value have more than one right answer and are
 compared by what they mean: quaternions (q and -q are one rotation) and
 roll-pitch-yaw triples (compared through the rotation they build, computed here
-with scipy, independently of any implementation).
+with scipy, independently of any implementation). Matrices computed with
+cancellation, such as covariances, are compared to the scale of the whole matrix
+(``"scaled"``: ``|a - e| <= atol + rtol max|e|``): an entry that is zero in exact
+arithmetic comes out as rounding noise of the largest entries, 2e-9 in a covariance
+of 1e10, or exactly zero where an implementation skips a structural zero, and both
+are right.
 """
 
 from __future__ import annotations
@@ -88,7 +93,17 @@ def _rpy(path: str, expected: Any, actual: Any, tol: Tolerance) -> list[str]:
     return errors
 
 
-_KINDS = {"quaternion": _quaternion, "rpy": _rpy}
+def _scaled(path: str, expected: Any, actual: Any, tol: Tolerance) -> list[str]:
+    e = _as_float_array(expected)
+    if e is None or e.size == 0 or not np.all(np.isfinite(e)):
+        return _numeric(path, expected, actual, tol)
+    scale = float(np.abs(e).max())
+    widened = Tolerance(atol=tol.atol + tol.rtol * scale, rtol=0.0)
+    errors = _numeric(path, expected, actual, widened)
+    return [f"{m} (to the scale of the matrix, {scale:g})" for m in errors]
+
+
+_KINDS = {"quaternion": _quaternion, "rpy": _rpy, "scaled": _scaled}
 
 
 def _all_numbers(value: Any) -> bool:
@@ -107,7 +122,8 @@ def compare(
 ) -> list[str]:
     """Differences between ``expected`` and ``actual`` (empty when they agree).
 
-    ``how`` maps top-level keys to a comparison kind (``"quaternion"``, ``"rpy"``).
+    ``how`` maps top-level keys to a comparison kind (``"quaternion"``, ``"rpy"``,
+    ``"scaled"``).
     Only the keys of ``expected`` are compared: an implementation may return more.
     """
     how = how or {}

@@ -4,9 +4,10 @@ Each ``schemas/<op>.json`` file defines one operation: its name, protocol
 version, capability, the thesis equation it implements, a summary, and JSON
 Schemas for its ``args`` and its ``result``. ``schemas/common.json`` holds the
 shared types. A result property may carry ``"x-compare"`` to say how it is
-compared with an expected value: ``"quaternion"`` (q and -q are equal) or
-``"rpy"`` (any angles giving the same rotation are equal); otherwise numbers
-are compared with the case's tolerance and everything else exactly.
+compared with an expected value: ``"quaternion"`` (q and -q are equal),
+``"rpy"`` (any angles giving the same rotation are equal) or ``"scaled"`` (a
+matrix within the tolerance times its largest entry); otherwise numbers are
+compared with the case's tolerance and everything else exactly.
 """
 
 from __future__ import annotations

@@ -33,11 +33,15 @@ Q_RL = ekf.ROBOT_LOCALIZATION_PROCESS_NOISE
 
 
 def _available(name: str) -> str:
-    """``name``, or a skip when this machine lacks what the backend needs."""
+    """``name``, or a skip when this machine lacks what the backend needs. One step is
+    taken here, so that the modules numba imports lazily are imported in this process
+    before any in-process suite run (pytester removes the modules a run imported, and
+    numba cannot be imported twice)."""
     try:
-        ekf.BatchFilter(np.zeros((1, 15)), np.eye(15), backend=name)  # type: ignore[arg-type]
+        bank = ekf.BatchFilter(np.zeros((1, 15)), np.eye(15), backend=name)  # type: ignore[arg-type]
     except ImportError as exc:
         pytest.skip(str(exc))
+    bank.step(0.1, Q_RL, np.zeros(3), np.eye(3), (0, 1, 2), q_convention="rate")
     return name
 
 
@@ -305,3 +309,23 @@ def test_threaded_step_equals_the_serial_step_bit_for_bit(backend, seed, n):
     np.testing.assert_array_equal(outs[0][1], outs[1][1])
     for a, b in zip(outs[0][2], outs[1][2], strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+#: The adapters of conformance/reference_impl/ekf.py that put each backend under the suite.
+ADAPTERS = {
+    "numpy": "BatchFilterEKF",
+    "numba": "NumbaBatchFilter",
+    "numba-soa": "NumbaSoaBatchFilter",
+    "native": "NativeBatchFilter",
+}
+
+
+def test_backend_passes_the_ekf_conformance_suite(any_backend, run_suite):
+    """Each engine, one filter per call, against the language-agnostic EKF vectors and
+    properties (yaw across +-pi, pitch near the singularity, dt = 0, huge and tiny
+    covariances, bad input) that any other implementation must pass."""
+    spec = f"conformance.reference_impl.ekf:{ADAPTERS[any_backend]}"
+    report = run_suite("--impl", spec, "--capability", "ekf")
+    assert report["implementation"]["name"] == f"agvloc-batchfilter-{any_backend}"
+    assert report["verdict"] == "conformant", report["failures"][:3]
+    assert sum(c["capability"] == "ekf" and c["outcome"] == "passed" for c in report["cases"]) > 100

@@ -77,6 +77,30 @@ def test_compare_rpy_through_the_rotation() -> None:
     assert compare({"rpy": [0.3, 0.2, 0.1]}, {"rpy": [0.3, 0.2, 0.2]}, tol, how)
 
 
+def test_compare_scaled_matrices_to_their_largest_entry() -> None:
+    """A covariance of 1e10 whose zero entry comes out as rounding noise (the vector
+    ekf/ekf_predict/0011: 2e-9 expected, 0 from an engine that skips structural zeros)
+    agrees; an error of 1e-8 of the scale does not; elementwise comparison would refuse
+    the first."""
+    how = {"P": "scaled"}
+    tol = Tolerance(atol=1e-9, rtol=1e-9)
+    expected = {"P": [[1e10, 2.08e-9], [2.08e-9, 1e10]]}
+    assert compare(expected, {"P": [[1e10, 0.0], [0.0, 1e10]]}, tol, how) == []
+    assert compare(expected, {"P": [[1e10, 0.0], [0.0, 1e10]]}, tol)  # elementwise: refused
+    problems = compare(expected, {"P": [[1e10 + 100.0, 0.0], [0.0, 1e10]]}, tol, how)
+    assert problems and "scale of the matrix" in problems[0]
+    assert compare({"P": [[1.0, 0.0]]}, {"P": [[1.0, 0.0, 0.0]]}, tol, how)  # shape
+    assert compare({"P": [[float("nan")]]}, {"P": [[1.0]]}, tol, how)  # non-finite expected
+
+
+def test_ekf_schemas_compare_covariances_to_their_scale() -> None:
+    from conformance.operations import operation
+
+    for op, keys in (("ekf_predict", {"P"}), ("ekf_update", {"P", "S"}), ("ekf_step", {"P", "S"})):
+        how = operation(op).compare
+        assert {k for k, v in how.items() if v == "scaled"} == keys, (op, how)
+
+
 # -- adapters -----------------------------------------------------------------------------------
 class _CameraProjectOnly(Adapter):
     name = "partial"
