@@ -159,7 +159,7 @@ DecodeStatus = Literal[
 
 @dataclass(frozen=True)
 class DecodeResult:
-    """Outcome of decoding one cell grid.
+    """Outcome of decoding one cell grid. Thesis section 4.1.2 (decoding), ALVAR's rules.
 
     Attributes
     ----------
@@ -229,6 +229,7 @@ def hamming84_encode(nibble: int) -> NDArray[np.uint8]:
 
 def hamming84_decode(word: ArrayLike) -> tuple[int | None, int]:
     """Decode one SECDED word (positions 1..8) -> ``(nibble | None, corrected)``.
+    Thesis 4.1.2 (Hamming correction), ALVAR's extended Hamming(8,4).
 
     The syndrome is the XOR of the positions 1..7 that hold a one. Zero
     syndrome and even overall parity: no error. Odd overall parity: a single
@@ -261,13 +262,15 @@ def hamming84_decode(word: ArrayLike) -> tuple[int | None, int]:
 
 
 def alvar_code_bits(marker_id: int) -> NDArray[np.uint8]:
-    """The 16 code bits of ``marker_id``: ``hamming84(id >> 4) || hamming84(id & 15)``."""
+    """The 16 code bits of ``marker_id``: ``hamming84(id >> 4) || hamming84(id & 15)``.
+    Thesis 4.1.2 (the id coded with redundancy), ALVAR's format."""
     mid = _check_id(marker_id)
     return np.concatenate([hamming84_encode(mid >> 4), hamming84_encode(mid & 15)])
 
 
 def alvar_content(marker_id: int) -> NDArray[np.uint8]:
-    """The 5 x 5 content grid of ``marker_id`` (1 = black, row 0 on top)."""
+    """The 5 x 5 content grid of ``marker_id`` (1 = black, row 0 on top).
+    Thesis section 4.1, Fig. 4.2 (the 5 x 5 data grid)."""
     bits = alvar_code_bits(marker_id)
     grid = np.zeros((ALVAR_CONTENT_SIZE, ALVAR_CONTENT_SIZE), dtype=np.uint8)
     for (j, i), colour in FIXED_CELLS.items():
@@ -279,6 +282,7 @@ def alvar_content(marker_id: int) -> NDArray[np.uint8]:
 
 def alvar_cells(marker_id: int) -> NDArray[np.uint8]:
     """The 9 x 9 cell grid of ALVAR marker ``marker_id`` (resolution 5, margin 2).
+    Thesis section 4.1, Fig. 4.2 (9 x 9 units, 2-unit border).
 
     ``1`` = black. Row 0 is the top of the printed marker (towards the marker
     frame's +y), column 0 its left (towards -x). The outer two rings are black.
@@ -298,6 +302,7 @@ def cells_to_image(
     cells: NDArray[np.uint8], pixels_per_cell: int = 10, quiet_zone_cells: int = 1
 ) -> NDArray[np.uint8]:
     """Render a black-is-1 cell grid as a uint8 image with a white quiet zone.
+    Not from the thesis: a rendering helper.
 
     Each cell becomes a ``pixels_per_cell`` square; ``quiet_zone_cells`` white
     cells pad every side. 0 = black, 255 = white.
@@ -322,6 +327,7 @@ def marker_image(
     marker_id: int, pixels_per_cell: int = 10, quiet_zone_cells: int = 1
 ) -> NDArray[np.uint8]:
     """A printable / texture image of ALVAR marker ``marker_id``.
+    Thesis section 4.1, Fig. 4.2 (the printed marker).
 
     Returns an ``(H, W)`` uint8 array, 0 = black, 255 = white, with
     ``H = W = (9 + 2 quiet_zone_cells) * pixels_per_cell``: the 9 x 9 black
@@ -344,7 +350,8 @@ def marker_image(
 
 
 def rotate_content(grid: ArrayLike, orientation: int) -> NDArray[np.uint8]:
-    """Physical grid of a canonical grid seen with ``orientation``: ``rot90(grid, o)``."""
+    """Physical grid of a canonical grid seen with ``orientation``: ``rot90(grid, o)``.
+    Thesis 4.1.2 (the orientation read from the marker's fixed cells)."""
     return np.ascontiguousarray(np.rot90(np.asarray(grid, dtype=np.uint8), orientation))
 
 
@@ -460,6 +467,7 @@ def decode_cells(
     expected_ids: Collection[int] | None = None,
 ) -> DecodeResult:
     """Decode an ALVAR cell grid read from an image.
+    Thesis 4.1.2 and Table 4.2 ("Check marker's code"), ALVAR's rules.
 
     Parameters
     ----------
@@ -543,6 +551,7 @@ def _mirror_table() -> tuple[int, ...]:
 
 def mirror_id(marker_id: int) -> int:
     """The id whose cells are the left-right mirror image of ``marker_id``'s.
+    Not from the thesis: names the mirror reads the strict decoder reports.
 
     A marker seen in a mirror (or printed mirrored, or seen through the back of
     a transparent sheet) is read by any decoder as ``mirror_id(marker_id)``;

@@ -100,6 +100,7 @@ def hamming_decode(
     word: ArrayLike, *, extended: bool = False
 ) -> tuple[NDArray[np.uint8] | None, int]:
     """Decode a Hamming word -> ``(data | None, error_position)``.
+    Thesis 4.1.2 (Hamming correction).
 
     The syndrome, the XOR of the (1-based) positions holding a one, is the
     position of a single error (0 = none), which is corrected. With
@@ -132,6 +133,7 @@ def hamming_decode(
 
 def polynomial_bits(exponents: Sequence[int]) -> tuple[int, ...]:
     """Generator bits (MSB first) of the polynomial with the given exponents.
+    Thesis 4.1.2 (the CRC's generator polynomial).
 
     ``polynomial_bits([16, 12, 5, 0]) == CRC16_GENERATOR``.
     """
@@ -169,7 +171,8 @@ def crc_remainder(
 
 
 def crc_append(bits: ArrayLike, generator: Sequence[int] = CRC16_GENERATOR) -> NDArray[np.uint8]:
-    """``bits`` followed by their CRC remainder (the transmitted code word)."""
+    """``bits`` followed by their CRC remainder (the transmitted code word).
+    Thesis 4.1.2 (CRC by polynomial division)."""
     msg = _bits(bits, "bits")
     return np.concatenate([msg, crc_remainder(msg, generator)])
 
@@ -182,6 +185,7 @@ def crc_check(word: ArrayLike, generator: Sequence[int] = CRC16_GENERATOR) -> bo
 
 def crc16(data: bytes, initial: int = 0) -> int:
     """CRC-16 with generator x^16 + x^12 + x^5 + 1 over bytes, MSB first, by division.
+    Thesis 4.1.2 (CRC-16, generator x^16 + x^12 + x^5 + 1).
 
     With ``initial = 0`` this is CRC-16/XMODEM, equal to
     ``binascii.crc_hqx(data, 0)`` (tested); a nonzero ``initial`` register is

@@ -258,6 +258,7 @@ def to_gray(image: ArrayLike, name: str = "image") -> NDArray[np.uint8]:
 
 def estimate_noise(gray: NDArray[np.uint8], *, band_step: int = 40) -> float:
     """Standard deviation of additive white noise, grey levels (Immerkaer 1996).
+    Not from the thesis: sets the binarization offset of Table 4.2's "Gray2Binary".
 
     ``sigma = sqrt(pi / 2) / 6 * mean |I * N|`` with the Laplacian difference
     ``N = [[1, -2, 1], [-2, 4, -2], [1, -2, 1]]``, which cancels locally
@@ -413,6 +414,7 @@ def sample_cells(
     samples_per_axis: int = 3,
 ) -> NDArray[np.float64]:
     """Mean grey level of each cell of the quads' grids plus a one-cell ring around it.
+    Table 4.2, "Internal area sampling".
 
     A quad's corners ``q0..q3`` are the cell-grid points (0, 0), (G, 0),
     (G, G), (0, G) (x along row 0, G = ``grid_size``). Each cell is read at
@@ -472,7 +474,8 @@ def _level_design(grid_size: int, border_cells: int) -> tuple[
 
 
 class CellRead(NamedTuple):
-    """Output of :func:`classify_cells`."""
+    """Output of :func:`classify_cells`.
+    Table 4.2, "Internal area sampling" and the 4.1.1 rejection criteria."""
 
     content: NDArray[np.uint8]
     uncertain: NDArray[np.bool_]
@@ -550,7 +553,8 @@ def classify_cells(
 
 @dataclass(frozen=True, eq=False)
 class Candidate:
-    """A decoded quad before refinement: corners in quad order, id, orientation."""
+    """A decoded quad before refinement: corners in quad order, id, orientation.
+    Table 4.2, "Check marker's code"."""
 
     quad: NDArray[np.float64]
     marker_id: int
@@ -565,6 +569,7 @@ def decode_quads(
     params: DetectorParams,
 ) -> list[Candidate]:
     """Sample, classify and decode a batch of quads; the markers among them.
+    Table 4.2, "Internal area sampling" and "Check marker's code".
 
     Decoding is :meth:`MarkerDictionary.match_batch` (bounded distance within
     the dictionary's unique-decoding radius, orientation-ambiguous ids
@@ -600,13 +605,15 @@ def decode_candidate(
     dictionary: MarkerDictionary,
     params: DetectorParams,
 ) -> Candidate | None:
-    """Sample, classify and decode one quad; ``None`` when it is not a marker."""
+    """Sample, classify and decode one quad; ``None`` when it is not a marker.
+    Table 4.2, "Internal area sampling" and "Check marker's code"."""
     found = decode_quads(gray, np.asarray(quad, dtype=np.float64)[None], dictionary, params)
     return found[0] if found else None
 
 
 def order_corners(quad: NDArray[np.float64], orientation: int) -> NDArray[np.float64]:
     """Corners TL, TR, BR, BL of the marker from the sampled quad and the read's orientation.
+    Table 4.2, "Check marker's code" (orientation).
 
     The sampled grid's row 0 runs from ``quad[0]`` to ``quad[1]``; a read with
     ``physical = rot90(canonical, o)`` has the canonical corner ``k`` at the
@@ -624,6 +631,7 @@ def refine_corners(
     window_cells: float = 0.3,
 ) -> NDArray[np.float64]:
     """Sub-pixel corners by ``cv2.cornerSubPix`` (gradient orthogonality).
+    Not from the thesis (Table 4.2 does not refine corners): sub-pixel corners.
 
     The half-window is ``window_cells`` of a cell, clipped to 2..5 px; contour
     vertices sit on the dark boundary pixels, about half a pixel inside the
@@ -668,6 +676,7 @@ def refine_corners_edges(
     iterations: int = 2,
 ) -> NDArray[np.float64]:
     """Corners as intersections of lines fitted to sub-pixel edge points of the four sides.
+    Not from the thesis (Table 4.2 does not refine corners): sub-pixel corners.
 
     ``corners`` is one quad ``(4, 2)`` or a batch ``(K, 4, 2)`` (all quads of a
     frame are refined together, in one ``cv2.remap`` call per iteration);
@@ -938,7 +947,7 @@ def detect_markers(
 
 @dataclass(frozen=True, eq=False)
 class FrameResult:
-    """The outcome of one frame of :func:`detect_markers_in_files`.
+    """The outcome of one frame of :func:`detect_markers_in_files`. Table 4.2, per frame.
 
     ``error`` is None for a frame that was read and searched (``detections``
     may be empty), else says why the frame was skipped (``detections`` empty).
@@ -955,6 +964,7 @@ class FrameResult:
 
 def read_image_file(path: str | Path) -> NDArray[np.uint8]:
     """An 8-bit PNG/JPEG/... file as grey ``(H, W)`` or RGB ``(H, W, 3)`` uint8.
+    Not from the thesis: file input of Table 4.2's pipeline.
 
     Raises
     ------
@@ -987,6 +997,7 @@ def detect_markers_in_files(
     expected_ids: Collection[int] | None = None,
 ) -> Iterator[FrameResult]:
     """Detect markers in a sequence of image files, one :class:`FrameResult` per file.
+    Table 4.2, frame by frame.
 
     A corrupt, missing or unsupported frame is reported in its result and the
     run goes on (a long recording with one bad frame still gives every other

@@ -56,7 +56,8 @@ __all__ = [
 
 
 def popcount(values: NDArray[np.int64]) -> NDArray[np.int64]:
-    """Number of one bits of each non-negative int64 (up to 63 bits)."""
+    """Number of one bits of each non-negative int64 (up to 63 bits).
+    Not from the thesis: a helper of the nearest-code search."""
     v = np.asarray(values, dtype=np.int64)
     if hasattr(np, "bitwise_count"):
         return np.bitwise_count(v).astype(np.int64)
@@ -79,7 +80,8 @@ def _pack_rows(grid: NDArray[np.uint8]) -> int:
 @dataclass(frozen=True)
 class DictionaryMatch:
     """Nearest code word of a read: id, rotation ``o`` (physical = rot90(canonical, o)),
-    and Hamming distance in cells; ``marker_id`` is None when rejected."""
+    and Hamming distance in cells; ``marker_id`` is None when rejected.
+    Thesis 4.1.2 (identification), generalized to any dictionary."""
 
     marker_id: int | None
     orientation: int
@@ -89,6 +91,7 @@ class DictionaryMatch:
 @dataclass(frozen=True, eq=False)
 class MarkerDictionary:
     """A square binary marker dictionary (see the module docstring).
+    Thesis section 4.1 (ALVAR) and OpenCV's dictionaries, not in the thesis.
 
     Attributes
     ----------
@@ -346,6 +349,7 @@ DICTIONARY_NAMES: tuple[str, ...] = ("alvar", *_cv_names())
 @cache
 def get_dictionary(name: str = "alvar") -> MarkerDictionary:
     """The dictionary called ``name`` (see :data:`DICTIONARY_NAMES`), built once.
+    Thesis section 4.1 (ALVAR) and OpenCV's dictionaries, not in the thesis.
 
     Raises
     ------
@@ -375,7 +379,8 @@ def get_dictionary(name: str = "alvar") -> MarkerDictionary:
 
 
 def marker_cells(marker_id: int, dictionary: str = "alvar") -> NDArray[np.uint8]:
-    """The black square of ``marker_id`` in ``dictionary`` as cells (1 = black)."""
+    """The black square of ``marker_id`` in ``dictionary`` as cells (1 = black).
+    Thesis section 4.1, Fig. 4.2, for any dictionary."""
     return get_dictionary(dictionary).cells(marker_id)
 
 
@@ -386,6 +391,7 @@ def marker_image_for(
     quiet_zone_cells: int = 1,
 ) -> NDArray[np.uint8]:
     """Marker image of any dictionary: 0 black, 255 white, white quiet zone around.
+    Thesis section 4.1, Fig. 4.2, for any dictionary.
 
     For ``"alvar"`` this equals :func:`reference.markers.codec.marker_image`;
     for OpenCV dictionaries the black square equals
@@ -410,6 +416,7 @@ def write_marker_png(
     quiet_zone_cells: int = 1,
 ) -> Path:
     """Write a printable 8-bit grey PNG whose black square prints ``marker_size_m`` wide.
+    Not from the thesis: printing helper.
 
     The physical scale is recorded in the PNG ``pHYs`` chunk (pixels per metre,
     which printers and image viewers honour) and, with the id and dictionary, in

@@ -47,6 +47,7 @@ __all__ = [
 
 def marker_object_points(marker_size: float) -> NDArray[np.float64]:
     """Corners TL, TR, BR, BL of a marker of side ``marker_size`` in its own frame, (4, 3).
+    Thesis 4.1.2 (the marker frame of the pose).
 
     ``(-e/2, e/2, 0), (e/2, e/2, 0), (e/2, -e/2, 0), (-e/2, -e/2, 0)``: the
     order ``SOLVEPNP_IPPE_SQUARE`` requires and :class:`Detection` reports.
@@ -59,6 +60,7 @@ def marker_object_points(marker_size: float) -> NDArray[np.float64]:
 @dataclass(frozen=True, eq=False)
 class MarkerPose:
     """The pose of one marker in a camera's optical frame.
+    Thesis 4.1.2, "Markers pose with respect to the camera reference frame".
 
     Attributes
     ----------

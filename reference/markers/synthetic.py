@@ -61,6 +61,7 @@ def draw_cells(
     white: float = 255.0,
 ) -> NDArray[np.float64]:
     """Composite a black-is-1 cell grid onto a grey canvas, its outer square at ``corners``.
+    Not from the thesis: synthetic test frames.
 
     Parameters
     ----------
@@ -143,6 +144,7 @@ def draw_marker(
     white: float = 255.0,
 ) -> NDArray[np.float64]:
     """Composite marker ``marker_id`` of ``dictionary`` with its black square at ``corners``.
+    Not from the thesis: synthetic test frames.
 
     ``corners`` are TL, TR, BR, BL of the marker frame (the order
     :class:`reference.markers.detector.Detection` reports). See
@@ -159,6 +161,7 @@ def add_pixel_noise(
     rng: np.random.Generator | int | None = None,
 ) -> NDArray[np.uint8]:
     """Quantize to uint8 after adding N(0, sigma) noise on a 0..1 scale (sigma 0 allowed).
+    Thesis section 7.3.2 (camera noise N(0, 0.007)).
 
     ``rng``: a ``numpy.random.Generator``, a seed, or None (fresh entropy).
     """
