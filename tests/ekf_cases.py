@@ -4,6 +4,7 @@ backends (tests/test_ekf_kernel.py, tests/test_ekf_backends.py, tests/test_ekf_n
 from __future__ import annotations
 
 import numpy as np
+from hypothesis import assume
 from hypothesis import strategies as st
 
 from reference import ekf
@@ -65,3 +66,55 @@ def batch_cases(draw):
         z = z[0]  # one measurement shared by every filter
     gate = draw(st.sampled_from([None, 2.0, 5.0]))
     return x, P, dt, Q, q_convention, z, R, idx, gate
+
+
+def grow_case(case: tuple, n_extra: int) -> tuple:
+    """A :func:`batch_cases` case with ``n_extra`` more filters (copies of the first ones),
+    its per-filter arrays grown alike: batches across the engines' blocks and tiles."""
+    x, P, dt, Q, q_convention, z, R, idx, gate = case
+    n = x.shape[0] + n_extra
+    reps = 1 + n // x.shape[0]
+
+    def grow(a: np.ndarray, per_filter_ndim: int) -> np.ndarray:
+        if a.ndim != per_filter_ndim:
+            return a
+        return np.concatenate([a] * reps)[:n]
+
+    return grow(x, 2), grow(P, 3), dt, grow(Q, 3), q_convention, grow(z, 2), grow(R, 3), idx, gate
+
+
+def reference_step(case: tuple) -> tuple[np.ndarray, np.ndarray, ekf.UpdateResult]:
+    """The plain :func:`reference.ekf.predict` then :func:`reference.ekf.update` of a case:
+    ``(x_pred, P_pred, result)``. Cases whose NIS lies within rounding of the gate (where
+    either side is right) are discarded (hypothesis ``assume``)."""
+    x, P, dt, Q, q_convention, z, R, idx, gate = case
+    xp, Pp = ekf.predict(x, P, dt, Q, q_convention=q_convention)
+    expected = ekf.update(xp, Pp, z, R, idx, gate=gate)
+    if gate is not None:
+        assume(np.all(np.abs(expected.nis - gate**2) > 1e-9 * gate**2))
+    return xp, Pp, expected
+
+
+def assert_step_matches(
+    bank: ekf.BatchFilter,
+    got: ekf.BatchUpdate,
+    expected: ekf.UpdateResult,
+    *,
+    innovation_modulo_2pi: bool = False,
+) -> None:
+    """A bank's step against the reference's: the same gate decisions, states and
+    covariances to 1e-12 relative, covariances exactly symmetric, angles in (-pi, pi],
+    innovations, ``S`` and NIS. ``innovation_modulo_2pi`` compares the innovations through
+    their wrapped difference (an angle at the seam may come out as pi or -pi)."""
+    np.testing.assert_array_equal(got.accepted, expected.accepted)
+    assert_states_close(bank.x, expected.x)
+    assert_covariances_close(bank.P, expected.P)
+    np.testing.assert_array_equal(bank.P, np.swapaxes(bank.P, -1, -2))
+    assert np.all(np.abs(bank.x[:, 3:6]) <= np.pi)
+    diff = got.innovation - expected.innovation
+    if innovation_modulo_2pi:
+        diff = ekf.wrap_angle(diff)
+    scale = max(1.0, float(np.abs(expected.innovation).max()))
+    np.testing.assert_allclose(diff, 0.0, rtol=0, atol=1e-12 * scale)
+    assert_covariances_close(got.S, expected.S)
+    np.testing.assert_allclose(got.nis, expected.nis, rtol=1e-9, atol=1e-12)

@@ -11,9 +11,15 @@ import math
 
 import numpy as np
 import pytest
-from ekf_cases import assert_covariances_close, assert_states_close, batch_cases
+from ekf_cases import (
+    assert_covariances_close,
+    assert_states_close,
+    assert_step_matches,
+    batch_cases,
+    reference_step,
+)
 from filterpy.kalman import ExtendedKalmanFilter
-from hypothesis import assume, given, settings
+from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
@@ -649,28 +655,15 @@ def chunked_batch_cases(draw):
     return (*case, draw(st.integers(1, n + 3)))
 
 
-def plain_step(x, P, dt, Q, q_convention, z, R, idx, gate):
-    xp, Pp = ekf.predict(x, P, dt, Q, q_convention=q_convention)
-    return xp, Pp, ekf.update(xp, Pp, z, R, idx, gate=gate)
-
-
 @settings(max_examples=60, deadline=None)
 @given(case=chunked_batch_cases())
 def test_batch_filter_step_matches_predict_and_update(case):
-    x, P, dt, Q, q_convention, z, R, idx, gate, chunk = case
-    xp, Pp, expected = plain_step(x, P, dt, Q, q_convention, z, R, idx, gate)
-    if gate is not None:  # a NIS within rounding of the gate may fall on either side
-        assume(np.all(np.abs(expected.nis - gate**2) > 1e-9 * gate**2))
+    *step_case, chunk = case
+    x, P, dt, Q, q_convention, z, R, idx, gate = step_case
+    xp, Pp, expected = reference_step(tuple(step_case))
     bank = ekf.BatchFilter(x, P, chunk=chunk)
     got = bank.step(dt, Q, z, R, idx, q_convention=q_convention, gate=gate)
-    np.testing.assert_array_equal(got.accepted, expected.accepted)
-    assert_states_close(bank.x, expected.x)
-    assert_covariances_close(bank.P, expected.P)
-    np.testing.assert_array_equal(bank.P, np.swapaxes(bank.P, -1, -2))
-    np.testing.assert_allclose(ekf.wrap_angle(got.innovation - expected.innovation), 0.0,
-                               atol=1e-12 * max(1.0, float(np.abs(expected.innovation).max())))
-    assert_covariances_close(got.S, expected.S)
-    np.testing.assert_allclose(got.nis, expected.nis, rtol=1e-9, atol=1e-12)
+    assert_step_matches(bank, got, expected, innovation_modulo_2pi=True)
 
     # the same through separate predict and update calls
     bank = ekf.BatchFilter(x, P, chunk=chunk)

@@ -18,12 +18,14 @@ import pytest
 from ekf_cases import (
     assert_covariances_close,
     assert_states_close,
+    assert_step_matches,
     batch_cases,
     random_covariance,
     random_state,
+    reference_step,
 )
 from filterpy.kalman import ExtendedKalmanFilter
-from hypothesis import assume, given, settings
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from reference import ekf
@@ -74,22 +76,10 @@ def _engine(backend: str) -> tuple[Any, Any]:
 @given(case=batch_cases())
 def test_compiled_step_matches_predict_and_update(backend, case):
     x, P, dt, Q, q_convention, z, R, idx, gate = case
-    xp, Pp = ekf.predict(x, P, dt, Q, q_convention=q_convention)
-    expected = ekf.update(xp, Pp, z, R, idx, gate=gate)
-    if gate is not None:  # a NIS within rounding of the gate may fall on either side
-        assume(np.all(np.abs(expected.nis - gate**2) > 1e-9 * gate**2))
-
+    xp, Pp, expected = reference_step(case)
     bank = ekf.BatchFilter(x, P, backend=backend)
     got = bank.step(dt, Q, z, R, idx, q_convention=q_convention, gate=gate)
-    np.testing.assert_array_equal(got.accepted, expected.accepted)
-    assert_states_close(bank.x, expected.x)
-    assert_covariances_close(bank.P, expected.P)
-    np.testing.assert_array_equal(bank.P, np.swapaxes(bank.P, -1, -2))
-    assert np.all(np.abs(bank.x[:, 3:6]) <= np.pi)
-    scale = max(1.0, float(np.abs(expected.innovation).max()))
-    np.testing.assert_allclose(got.innovation, expected.innovation, rtol=0, atol=1e-12 * scale)
-    assert_covariances_close(got.S, expected.S)
-    np.testing.assert_allclose(got.nis, expected.nis, rtol=1e-9, atol=1e-12)
+    assert_step_matches(bank, got, expected)
 
     # the numpy fast path on the same case
     numpy_bank = ekf.BatchFilter(x, P)

@@ -14,11 +14,14 @@ import pytest
 from ekf_cases import (
     assert_covariances_close,
     assert_states_close,
+    assert_step_matches,
     batch_cases,
+    grow_case,
     random_covariance,
     random_state,
+    reference_step,
 )
-from hypothesis import assume, given, settings
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from reference import ekf
@@ -92,32 +95,12 @@ def test_soa_step_matches_predict_and_update_and_the_scalar_kernel(case, n_extra
     """The struct-of-arrays backend against the plain reference (1e-12 relative) and
     against the scalar kernel bit for bit (same operations in the same order per lane).
     ``n_extra`` more filters (copies) make batches of one, several and partial blocks."""
+    case = grow_case(case, n_extra)
     x, P, dt, Q, q_convention, z, R, idx, gate = case
-    if n_extra:
-        reps = 1 + n_extra // x.shape[0]
-        x, P = np.concatenate([x] * reps)[: x.shape[0] + n_extra], np.concatenate([P] * reps)
-        P = P[: x.shape[0]]
-        grow = [z, R, Q]
-        for k, a in enumerate(grow):
-            if a.ndim == (2 if a is z else 3) and a.shape[0] != x.shape[0]:
-                grow[k] = np.concatenate([a] * reps)[: x.shape[0]]
-        z, R, Q = grow
-    xp, Pp = ekf.predict(x, P, dt, Q, q_convention=q_convention)
-    expected = ekf.update(xp, Pp, z, R, idx, gate=gate)
-    if gate is not None:
-        assume(np.all(np.abs(expected.nis - gate**2) > 1e-9 * gate**2))
-
+    xp, Pp, expected = reference_step(case)
     soa = ekf.BatchFilter(x, P, backend="numba-soa")
     got = soa.step(dt, Q, z, R, idx, q_convention=q_convention, gate=gate)
-    np.testing.assert_array_equal(got.accepted, expected.accepted)
-    assert_states_close(soa.x, expected.x)
-    assert_covariances_close(soa.P, expected.P)
-    np.testing.assert_array_equal(soa.P, np.swapaxes(soa.P, -1, -2))
-    assert np.all(np.abs(soa.x[:, 3:6]) <= np.pi)
-    scale = max(1.0, float(np.abs(expected.innovation).max()))
-    np.testing.assert_allclose(got.innovation, expected.innovation, rtol=0, atol=1e-12 * scale)
-    assert_covariances_close(got.S, expected.S)
-    np.testing.assert_allclose(got.nis, expected.nis, rtol=1e-9, atol=1e-12)
+    assert_step_matches(soa, got, expected)
 
     scalar = ekf.BatchFilter(x, P, backend="numba")
     want = scalar.step(dt, Q, z, R, idx, q_convention=q_convention, gate=gate)

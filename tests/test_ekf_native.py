@@ -21,11 +21,14 @@ import pytest
 from ekf_cases import (
     assert_covariances_close,
     assert_states_close,
+    assert_step_matches,
     batch_cases,
+    grow_case,
     random_covariance,
     random_state,
+    reference_step,
 )
-from hypothesis import assume, given, settings
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from reference import ekf, ekf_native
@@ -48,36 +51,16 @@ except ImportError:
     HAS_NUMBA = False
 
 
-def _grow(case: tuple, n_extra: int) -> tuple:
-    """The case with ``n_extra`` more filters (copies), per-filter arrays grown alike."""
-    x, P, dt, Q, q_convention, z, R, idx, gate = case
-    n = x.shape[0] + n_extra
-    reps = 1 + n // x.shape[0]
-
-    def grow(a: np.ndarray, per_filter_ndim: int) -> np.ndarray:
-        if a.ndim != per_filter_ndim:
-            return a
-        return np.concatenate([a] * reps)[:n]
-
-    return grow(x, 2), grow(P, 3), dt, grow(Q, 3), q_convention, grow(z, 2), grow(R, 3), idx, gate
-
-
 @needs_native
 @settings(max_examples=40, deadline=None)
 @given(case=batch_cases(), n_extra=st.sampled_from([0, 7, 8, 121, 127, 130, 300]))
 def test_native_step_matches_the_reference_and_numba_bit_for_bit(case, n_extra):
-    x, P, dt, Q, q_convention, z, R, idx, gate = _grow(case, n_extra)
-    xp, Pp = ekf.predict(x, P, dt, Q, q_convention=q_convention)
-    expected = ekf.update(xp, Pp, z, R, idx, gate=gate)
-    if gate is not None:  # a NIS within rounding of the gate may fall on either side
-        assume(np.all(np.abs(expected.nis - gate**2) > 1e-9 * gate**2))
-
+    case = grow_case(case, n_extra)
+    x, P, dt, Q, q_convention, z, R, idx, gate = case
+    *_, expected = reference_step(case)
     native = ekf.BatchFilter(x, P, backend="native")
     got = native.step(dt, Q, z, R, idx, q_convention=q_convention, gate=gate)
-    np.testing.assert_array_equal(got.accepted, expected.accepted)
-    assert_states_close(native.x, expected.x)
-    assert_covariances_close(native.P, expected.P)
-    np.testing.assert_array_equal(native.P, np.swapaxes(native.P, -1, -2))
+    assert_step_matches(native, got, expected)
     if HAS_NUMBA:
         soa = ekf.BatchFilter(x, P, backend="numba-soa")
         want = soa.step(dt, Q, z, R, idx, q_convention=q_convention, gate=gate)
