@@ -73,7 +73,7 @@ NO_IDX = np.zeros(0, dtype=np.int64)
 
 def stack(a: Any, name: str, shape: tuple[int, ...], n: int) -> FloatArray:
     """``a`` as a C-contiguous float64 stack (1 or n, *shape): one item shared by every
-    filter, or one per filter."""
+    filter, or one per filter. Not from the thesis: array plumbing of the engines."""
     arr = np.ascontiguousarray(a, dtype=np.float64)
     if arr.shape == shape:
         return arr.reshape((1, *shape))
@@ -84,7 +84,7 @@ def stack(a: Any, name: str, shape: tuple[int, ...], n: int) -> FloatArray:
 
 def soa_stack(a: Any, name: str, shape: tuple[int, ...], n: int) -> FloatArray:
     """``a`` (``shape`` shared, or (n, *shape) per filter) as a C-contiguous
-    struct-of-arrays stack (*shape, 1 or n)."""
+    struct-of-arrays stack (*shape, 1 or n). Not from the thesis: array plumbing."""
     return np.ascontiguousarray(np.moveaxis(stack(a, name, shape, n), 0, -1))
 
 
@@ -92,7 +92,8 @@ def measurement_arrays(
     measurement: Measurement, n: int, stacker: Any
 ) -> tuple[FloatArray, FloatArray, NDArray[np.int64], bool, float]:
     """``(z, R, indices, gate)`` checked and stacked with ``stacker`` (:func:`stack` or
-    :func:`soa_stack`): ``(z, R, idx, has_gate, gate^2)``."""
+    :func:`soa_stack`): ``(z, R, idx, has_gate, gate^2)``: the measurement of eqs 6.7-6.9
+    (``h(x) = x[indices]``), checked for compiled code."""
     z, R, indices, gate = measurement
     idx = np.asarray(indices, dtype=np.int64)
     m = idx.shape[0] if idx.ndim == 1 else 0
@@ -107,14 +108,16 @@ def measurement_arrays(
 def soa_layout(n: int) -> tuple[FloatArray, FloatArray]:
     """Empty state and covariance buffers of ``n`` filters in the struct-of-arrays layout,
     seen as (n, 15) and (n, 15, 15): transposed views of C-contiguous (15, n) and
-    (15, 15, n) arrays (``x[k, i]`` is stored at ``i * n + k``)."""
+    (15, 15, n) arrays (``x[k, i]`` is stored at ``i * n + k``). Not from the thesis: the
+    layout that vectorizes across filters."""
     x = np.empty((_N, n)).T
     P = np.empty((_N, _N, n)).transpose(2, 0, 1)
     return x, P
 
 
 def soa_internal(a: FloatArray, name: str) -> FloatArray:
-    """The C-contiguous struct-of-arrays array behind the view ``a`` from :func:`soa_layout`."""
+    """The C-contiguous struct-of-arrays array behind the view ``a`` from :func:`soa_layout`.
+    Not from the thesis: array plumbing."""
     inner = a.T if a.ndim == 2 else a.transpose(1, 2, 0)
     if inner.dtype != np.float64 or not inner.flags.c_contiguous:
         raise ShapeError(name, "expected a float64 view from soa_layout (struct of arrays)")
@@ -198,7 +201,7 @@ def prepare(
     """Check the state buffers ``x``, ``P``, ``x_out``, ``P_out`` (C-contiguous arrays of
     structs, or with ``soa`` the views of :func:`soa_layout`; outputs not overlapping
     inputs), stack ``Q`` and the measurement per filter or shared, and allocate the
-    per-filter outputs, in the same layout."""
+    per-filter outputs, in the same layout: the arguments of one step of eqs 6.5-6.9."""
     n = x.shape[0]
     xs, Ps, xo, Po = _buffers(x, P, x_out, P_out, soa)
     stacker = soa_stack if soa else stack
@@ -230,7 +233,8 @@ def prepare(
 
 def raise_status(status: NDArray[np.int8]) -> None:
     """The typed error of the first failed filter, if any: a gimbal lock (``x`` named)
-    before a ``S`` that is not positive definite (``R`` named)."""
+    before a ``S`` that is not positive definite (``R`` named): the degenerate cases of
+    eq 6.11 (the Euler-rate matrix) and eq 6.9 (``S^-1``)."""
     if not status.any():
         return
     if np.any(status == GIMBAL_LOCK):

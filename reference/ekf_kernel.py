@@ -513,9 +513,9 @@ def run(
     *,
     parallel: bool | None = None,
 ) -> BatchUpdate | None:
-    """Predict (when ``dt`` is given) and/or update (when ``measurement`` is given) the N
-    filters ``x`` (N, 15), ``P`` (N, 15, 15) into ``x_out``, ``P_out`` (preallocated, same
-    shapes, C-contiguous float64, not the inputs).
+    """Eqs 6.5-6.11: predict (when ``dt`` is given) and/or update (when ``measurement`` is
+    given) the N filters ``x`` (N, 15), ``P`` (N, 15, 15) into ``x_out``, ``P_out``
+    (preallocated, same shapes, C-contiguous float64, not the inputs).
 
     ``Q`` (15, 15) or (N, 15, 15) is added as ``q_scale * Q`` (``1`` for the per-step
     convention, ``dt`` for the rate). ``measurement`` is ``(z, R, indices, gate)`` with
@@ -977,8 +977,8 @@ def run_soa(
     *,
     parallel: bool | None = None,
 ) -> BatchUpdate | None:
-    """:func:`run` on struct-of-arrays buffers: ``x``, ``P``, ``x_out``, ``P_out`` are
-    (N, 15) and (N, 15, 15) views made by :func:`soa_layout` (the engine of
+    """:func:`run` (eqs 6.5-6.11) on struct-of-arrays buffers: ``x``, ``P``, ``x_out``,
+    ``P_out`` are (N, 15) and (N, 15, 15) views made by :func:`soa_layout` (the engine of
     ``BatchFilter(..., backend="numba-soa")``). Same arguments, results (bit for bit)
     and errors as :func:`run`; the returned ``innovation`` and ``S`` are likewise
     transposed views of struct-of-arrays buffers."""

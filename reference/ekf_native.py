@@ -114,7 +114,8 @@ def _processor() -> str:
 def build(cxx: str | None = None, cache_dir: Path | None = None) -> Path:
     """Compile :data:`SOURCE` (if not already in the cache) and return the library's path.
 
-    Raises ``ImportError`` (no compiler, or the compilation failed, with its output)."""
+    Raises ``ImportError`` (no compiler, or the compilation failed, with its output).
+    Not from the thesis: the build of the engine."""
     cxx = cxx or _compiler()
     try:
         version = subprocess.run(
@@ -166,7 +167,7 @@ def _declare(lib: ctypes.CDLL) -> None:
 
 
 def library() -> ctypes.CDLL:
-    """The compiled kernel, built and loaded once per process."""
+    """The compiled kernel, built and loaded once per process (not from the thesis)."""
     global _library
     with _lock:
         if _library is None:
@@ -179,7 +180,8 @@ def library() -> ctypes.CDLL:
 
 
 def available_threads() -> int:
-    """The threads a parallel step uses: one per core this process may run on."""
+    """The threads a parallel step uses: one per core this process may run on (not from
+    the thesis)."""
     try:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # not on Linux
@@ -210,9 +212,9 @@ def run_soa(
     *,
     parallel: bool | None = None,
 ) -> BatchUpdate | None:
-    """:func:`reference.ekf_kernel.run_soa` in C++: predict (when ``dt`` is given) and/or
-    update (when ``measurement`` ``(z, R, indices, gate)`` is given) the N filters of the
-    struct-of-arrays views ``x`` (N, 15), ``P`` (N, 15, 15) into ``x_out``, ``P_out``
+    """:func:`reference.ekf_kernel.run_soa` in C++, eqs 6.5-6.11: predict (when ``dt`` is
+    given) and/or update (when ``measurement`` ``(z, R, indices, gate)`` is given) the N
+    filters of the struct-of-arrays views ``x`` (N, 15), ``P`` (N, 15, 15) into ``x_out``, ``P_out``
     (from :func:`reference.ekf_engine.soa_layout`, not overlapping the inputs).
 
     ``Q`` (15, 15) or (N, 15, 15) is added as ``q_scale * Q``; ``z`` is (m,) or (N, m),
