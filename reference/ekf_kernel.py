@@ -69,8 +69,9 @@ times vary 2x between runs): 20-23 ms per step serial (4.3-5.0e5 filter-steps/s)
 31, 23, 20, 24 ms (128 kept: shorter lane loops pay their set-up, longer ones leave L2).
 Still short of 1e6 per core on this machine: every term of every sum is a loop over the
 lanes that loads its operands and the running sum from memory and stores the sum back, and
-at B = 128 a 15 x 15 matrix of lanes is 230 KiB, so those loads come from L2 (measured: the
-final Joseph product alone, 1,440 multiply-adds per filter, takes 0.37 ns each). Keeping
+at B = 128 a 15 x 15 matrix of lanes is 230 KiB, so those loads come from L2 (an
+exploratory timing, not a benchmark: the final Joseph product alone, 1,440 multiply-adds
+per filter, takes 0.37 ns each). Keeping
 the sums in registers needs the lane loop outermost with short constant-length loops inside
 it, which numba's vectorizer does not manage for these loops (tried: tiles of 3 x 5 entries
 ran 3x slower, unvectorized). :mod:`reference.ekf_native` is this kernel written in C++ with

@@ -15,9 +15,11 @@ predict + marker-pose update, m = 6, on this project's 2-core x86-64 machine wit
 AVX-512, otherwise idle): 8.9-9.6 ms per step on one core (median about 9.5 ms, 1.05e6
 filter-steps/s, about 2x the numba struct-of-arrays kernel and 4x the numpy
 ``BatchFilter``), 4.6-5.6 ms on both cores (1.8e6/s); when the machine is shared the
-single-core time rises to 11-16 ms. About 2 ms of the single-core time is moving the
-36 MB of covariances in and out of memory (the tile staging); fused multiply-adds would
-save about 1.5 ms more but change the rounding (no longer bit for bit).
+single-core time rises to 11-16 ms. Where the time goes, from a ``perf`` profile and
+exploratory timings outside the benchmarks (explanations, not claims): about a fifth of
+the single-core time is moving the 36 MB of covariances in and out of memory (the tile
+staging); fused multiply-adds cut about 15 % in a trial build, but change the rounding
+(no longer bit for bit), so they are off.
 
 Built on first use with the machine's C++ compiler (``$CXX``, else ``g++``, else
 ``clang++``) and ``-O3 -march=native`` into a cache directory (``$AGVLOC_CACHE_DIR``, else
