@@ -7,6 +7,7 @@ checks them against an independent oracle; the files are written to
 
 from __future__ import annotations
 
+import argparse
 import importlib
 import pkgutil
 import subprocess
@@ -22,11 +23,16 @@ def families() -> list[str]:
 
 
 def main(argv: list[str]) -> int:
-    wanted = argv or families()
+    parser = argparse.ArgumentParser(
+        prog="python -m conformance.vectors",
+        description="Regenerate the conformance vector files (every family, or those named) "
+        "and update the fixtures manifest.",
+    )
+    parser.add_argument("family", nargs="*", help=f"one of {', '.join(families())} (default: all)")
+    wanted = parser.parse_args(argv).family or families()
     unknown = sorted(set(wanted) - set(families()))
     if unknown:
-        print(f"unknown families: {unknown}; known: {families()}", file=sys.stderr)
-        return 2
+        parser.error(f"unknown families: {', '.join(unknown)}; known: {', '.join(families())}")
     for name in wanted:
         module = importlib.import_module(f"conformance.vectors.{name}")
         vector_file = module.generate()
