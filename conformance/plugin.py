@@ -10,9 +10,16 @@ Options (each also read from an environment variable):
     per-request timeout for a program (default 10).
 ``--known-failures FILE``
     ids expected to fail (one per line, ``#`` comments); a listed id that
-    passes fails the run, an id that matches no test is reported.
+    passes fails the run. A line that is not a case id, or an id that is no case
+    of the suite, is a usage error; an id of a case this run does not select
+    (``--capability``) is reported.
 ``--conformance-report FILE``
-    where to write the JSON report (the table is always printed).
+    where to write the JSON report (the table is always printed); a path that
+    cannot be written is a usage error, found before the run.
+
+A program's output that belongs to an earlier request (a stray line after an
+answer, a late second answer) fails that request's case in the report, not the
+case that happened to read it (``ProgramImplementation.violations``).
 
 Suite tests carry ``@pytest.mark.conformance(capability=..., equation=...,
 id=...)``; a test whose capability the implementation does not claim is
@@ -21,10 +28,14 @@ skipped and reported as such.
 
 from __future__ import annotations
 
+import importlib
 import os
+import pkgutil
 import platform
+import re
 import sys
 from collections import defaultdict
+from collections.abc import Collection
 from pathlib import Path
 from typing import Any
 
@@ -33,10 +44,13 @@ from hypothesis import HealthCheck, Phase, settings
 
 from conformance import __version__
 from conformance.implementation import Implementation, load_implementation
-from conformance.program import PROTOCOL_VERSION
-from conformance.report import Report, write_report
+from conformance.program import PROTOCOL_VERSION, ProgramImplementation
+from conformance.report import Report, report_path_problem, write_report
 
-__all__ = ["KnownFailures"]
+__all__ = ["KnownFailures", "KnownFailuresError", "suite_case_ids"]
+
+#: A case id: ``family/op/NNNN`` (vectors) or ``property/capability/name``.
+CASE_ID = re.compile(r"[A-Za-z0-9_.-]+(/[A-Za-z0-9_.-]+)+")
 
 # ci: deterministic and quick; no shrinking, so a failing run stays fast (use dev to shrink).
 settings.register_profile(
@@ -77,27 +91,65 @@ def pytest_addoption(parser: pytest.Parser) -> None:
     )
 
 
-class KnownFailures:
-    """Ids an implementation is known to fail, read from a text file."""
+class KnownFailuresError(ValueError):
+    """The known-failures file cannot be read or is not a list of the suite's case ids."""
 
-    def __init__(self, path: str | None) -> None:
+
+def suite_case_ids() -> set[str]:
+    """The id of every case of the suite, whatever a run selects: vectors and properties."""
+    from conformance import suite
+    from conformance.vectors import load_cases
+
+    ids = {case.id for case in load_cases()}
+    for info in pkgutil.iter_modules(suite.__path__, suite.__name__ + "."):
+        for obj in vars(importlib.import_module(info.name)).values():
+            for mark in getattr(obj, "pytestmark", []):
+                if getattr(mark, "name", None) == "conformance" and "id" in mark.kwargs:
+                    ids.add(mark.kwargs["id"])
+    return ids
+
+
+class KnownFailures:
+    """Ids an implementation is known to fail, read from a text file.
+
+    With ``known_ids``, every id must be one of them; raises :class:`KnownFailuresError`
+    naming the file and line otherwise.
+    """
+
+    def __init__(self, path: str | None, known_ids: Collection[str] | None = None) -> None:
         self.path = path
         self.ids: dict[str, str] = {}
-        if path:
-            for raw in Path(path).read_text().splitlines():
-                line = raw.split("#", 1)[0].strip()
-                if line:
-                    reason = raw.split("#", 1)[1].strip() if "#" in raw else "known failure"
-                    self.ids[line] = reason
         self.matched: set[str] = set()
+        if not path:
+            return
+        try:
+            text = Path(path).read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as exc:
+            reason = exc.strerror if isinstance(exc, OSError) else "not UTF-8 text"
+            raise KnownFailuresError(f"--known-failures {path}: cannot read it: {reason}") from None
+        for number, raw in enumerate(text.splitlines(), 1):
+            line = raw.split("#", 1)[0].strip()
+            if not line:
+                continue
+            where = f"--known-failures {path}:{number}"
+            if not CASE_ID.fullmatch(line):
+                raise KnownFailuresError(
+                    f"{where}: {line[:80]!r} is not a case id "
+                    "(family/op/NNNN or property/capability/name, one per line)"
+                )
+            if known_ids is not None and line not in known_ids:
+                raise KnownFailuresError(f"{where}: no case {line!r} in the suite")
+            reason = raw.split("#", 1)[1].strip() if "#" in raw else "known failure"
+            self.ids[line] = reason
 
 
 class _State:
-    def __init__(self, config: pytest.Config) -> None:
+    def __init__(self, config: pytest.Config, known: KnownFailures) -> None:
         self.config = config
-        self.known = KnownFailures(config.getoption("known_failures"))
+        self.known = known
         self.impl: Implementation | None = None
         self.load_error: str | None = None
+        self.load_protocol_version: Any = None  # what a refused program's hello said
         self.loaded = False
         self.report = Report()
         self.results: list[tuple[dict[str, Any], str, str]] = []
@@ -133,6 +185,7 @@ class _State:
                 )
             except Exception as exc:
                 self.load_error = f"{type(exc).__name__}: {exc}"
+                self.load_protocol_version = getattr(exc, "protocol_version", None)
         if self.impl is None:
             raise RuntimeError(
                 f"the implementation under test could not be loaded: {self.load_error}"
@@ -150,7 +203,17 @@ def pytest_configure(config: pytest.Config) -> None:
     )
     if not config.getoption("hypothesis_profile", default=None):
         settings.load_profile("ci" if os.environ.get("CI") else "dev")
-    state = _State(config)
+    # Bad inputs of the run are usage errors, found before any case runs.
+    path = config.getoption("known_failures")
+    try:
+        known = KnownFailures(path, suite_case_ids() if path else None)
+    except KnownFailuresError as exc:
+        raise pytest.UsageError(str(exc)) from None
+    report_path = config.getoption("conformance_report")
+    problem = report_path_problem(Path(report_path)) if report_path else None
+    if problem:
+        raise pytest.UsageError(f"--conformance-report {report_path}: {problem}")
+    state = _State(config, known)
     config.stash[_STATE] = state
     config.pluginmanager.register(state, "agvloc-conformance-state")
 
@@ -193,6 +256,8 @@ def pytest_runtest_setup(item: pytest.Item) -> None:
         return
     state = item.config.stash[_STATE]
     implementation = state.implementation()
+    if isinstance(implementation, ProgramImplementation):
+        implementation.current_case = mark.kwargs["id"]  # to pin late output on its case
     capability = mark.kwargs["capability"]
     if capability not in implementation.capabilities:
         pytest.skip(f"capability {capability!r} not claimed by {implementation.name}")
@@ -238,14 +303,21 @@ def pytest_terminal_summary(terminalreporter: Any, exitstatus: int, config: pyte
         restarts = getattr(impl, "restarts", None)
         if restarts is not None:
             report.implementation["restarts"] = restarts
+        spoken = getattr(impl, "protocol_version", None)
+        if spoken is not None:
+            report.implementation["protocol_version"] = spoken
     else:
         report.implementation = {"name": "?", "load_error": state.load_error}
+        if state.load_protocol_version is not None:
+            report.implementation["protocol_version"] = state.load_protocol_version
+    violations = _violations(state)
+    report.protocol_violations = violations
     by_cap: dict[str, dict[str, dict[str, int]]] = defaultdict(
         lambda: defaultdict(
             lambda: {"passed": 0, "failed": 0, "skipped": 0, "xfailed": 0, "xpassed": 0}
         )
     )
-    for props, outcome, message in state.results:
+    for props, outcome, message in _pin_violations(state.results, violations):
         by_cap[props["capability"]][props["equation"]][outcome] += 1
         report.add(
             props["conformance_id"], props["capability"], props["equation"], outcome, message
@@ -256,8 +328,46 @@ def pytest_terminal_summary(terminalreporter: Any, exitstatus: int, config: pyte
         terminalreporter.write_line(line)
     path = config.getoption("conformance_report")
     if path:
-        write_report(report, Path(path))
-        terminalreporter.write_line(f"conformance report written to {path}")
+        try:
+            write_report(report, Path(path))
+        except OSError as exc:
+            terminalreporter.write_line(f"conformance report NOT written to {path}: {exc}")
+        else:
+            terminalreporter.write_line(f"conformance report written to {path}")
+
+
+def _violations(state: _State) -> list[dict[str, Any]]:
+    return list(getattr(state.impl, "violations", None) or [])
+
+
+def _pin_violations(
+    results: list[tuple[dict[str, Any], str, str]], violations: list[dict[str, Any]]
+) -> list[tuple[dict[str, Any], str, str]]:
+    """The results with each protocol violation failing the case that caused it.
+
+    The case already ran (and may have passed) when its stray output was found.
+    """
+    pinned = list(results)
+    for violation in violations:
+        for i in range(len(pinned) - 1, -1, -1):
+            props, outcome, message = pinned[i]
+            if props["conformance_id"] != violation["case"]:
+                continue
+            note = f"protocol violation: {violation['message']}"
+            if outcome == "passed":
+                pinned[i] = (props, "failed", note)
+            elif note not in message:
+                pinned[i] = (props, outcome, f"{message} | {note}" if message else note)
+            break
+    return pinned
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    state = session.config.stash.get(_STATE, None)
+    # A violation pinned on a case that pytest saw pass still fails the run.
+    if state is not None and _violations(state) and session.exitstatus == pytest.ExitCode.OK:
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED
 
 
 def pytest_unconfigure(config: pytest.Config) -> None:

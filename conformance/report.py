@@ -2,17 +2,19 @@
 
 The verdict is ``conformant`` when every claimed capability ran with no
 failure (known failures listed in the known-failures file excepted, and
-reported), ``not conformant`` otherwise.
+reported) and a program under test broke no rule of the protocol,
+``not conformant`` otherwise.
 """
 
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-__all__ = ["Report", "write_report"]
+__all__ = ["Report", "report_path_problem", "write_report"]
 
 _COLUMNS = ("passed", "failed", "skipped", "xfailed", "xpassed")
 
@@ -25,6 +27,8 @@ class Report:
     table: dict[str, dict[str, dict[str, int]]] = field(default_factory=dict)
     cases: list[dict[str, str]] = field(default_factory=list)
     known_failures_unmatched: list[str] = field(default_factory=list)
+    # Output of a program that belongs to an earlier request (request, op, case, message).
+    protocol_violations: list[dict[str, Any]] = field(default_factory=list)
 
     def add(self, cid: str, capability: str, equation: str, outcome: str, message: str) -> None:
         self.cases.append(
@@ -55,7 +59,7 @@ class Report:
         totals = self.totals
         if "load_error" in self.implementation:
             return "not conformant (implementation could not be loaded)"
-        if totals["failed"] or totals["xpassed"]:
+        if totals["failed"] or totals["xpassed"] or self.protocol_violations:
             return "not conformant"
         if totals["xfailed"]:
             return "partially conformant (known failures)"
@@ -73,6 +77,7 @@ class Report:
             "capabilities": self.table,
             "failures": self.failures,
             "known_failures_unmatched": self.known_failures_unmatched,
+            "protocol_violations": self.protocol_violations,
             "cases": self.cases,
         }
 
@@ -87,6 +92,12 @@ class Report:
             f"[{impl.get('kind', '?')}: {impl.get('spec', '')}]",
             f"claims: {', '.join(impl.get('capabilities', [])) or '-'}",
             f"hypothesis profile: {self.environment.get('hypothesis_profile')}",
+        ]
+        if "protocol_version" in impl:
+            lines.append(f"protocol spoken by the implementation: {impl['protocol_version']}")
+        if "load_error" in impl:
+            lines.append(f"load error: {impl['load_error']}")
+        lines += [
             "-" * 80,
             f"{'capability':<20}{'equation':<20}" + "".join(f"{c:>8}" for c in _COLUMNS),
         ]
@@ -109,6 +120,13 @@ class Report:
                 lines.append(f"  {f['id']} (eq {f['equation']}): {f['message'][:160]}")
             if len(failures) > 40:
                 lines.append(f"  ... and {len(failures) - 40} more (see the JSON report)")
+        if self.protocol_violations:
+            lines.append("protocol violations (output belonging to an earlier request):")
+            for v in self.protocol_violations[:10]:
+                lines.append(
+                    f"  request {v['request']} ({v['op']}, case {v.get('case') or '-'}): "
+                    f"{v['message'][:160]}"
+                )
         if self.known_failures_unmatched:
             lines.append(
                 "known-failures entries matching no test: "
@@ -117,6 +135,27 @@ class Report:
         lines.append(f"verdict: {self.verdict}")
         lines.append("=" * 80)
         return lines
+
+
+def report_path_problem(path: Path) -> str | None:
+    """Why the report cannot be written at ``path`` (None: it can), checked before a run.
+
+    Creates missing parent folders, as :func:`write_report` does; leaves no file behind.
+    """
+    if path.is_dir():
+        return "is a directory"
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        existed = path.exists()
+        with path.open("a"):
+            pass
+        if not existed:
+            path.unlink()
+    except OSError as exc:
+        return f"cannot be written: {exc.strerror or exc}"
+    if not os.access(path.parent, os.W_OK):  # pragma: no cover - caught by open above
+        return "its folder is not writable"
+    return None
 
 
 def write_report(report: Report, path: Path) -> None:

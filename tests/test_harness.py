@@ -269,12 +269,12 @@ def test_known_failures_file(pytester: pytest.Pytester, run_suite) -> None:
     listed = pytester.path / "known.txt"
     listed.write_text(
         "# eq 3.4 skew bug, fixed in 2.0\n" + "\n".join(failing) + "\n"
-        "camera/no_such_op/0001  # matches nothing\n"
+        "frames/invert/0001  # a case this run does not select\n"
     )
     second = run_suite("--impl", impl, "--capability", "camera", "--known-failures", str(listed))
     assert second["verdict"] == "partially conformant (known failures)"
     assert second["totals"]["xfailed"] == len(failing)
-    assert second["known_failures_unmatched"] == ["camera/no_such_op/0001"]
+    assert second["known_failures_unmatched"] == ["frames/invert/0001"]
     # A listed case that passes fails the run: the file cannot go stale.
     listed.write_text("camera/intrinsic_matrix/0001\n")
     third = run_suite(
