@@ -1,0 +1,141 @@
+"""Bad inputs of a conformance run: one line naming the culprit, exit code 2, no traceback.
+
+Each test runs ``python -m conformance`` as a subprocess with one wrong input;
+the check happens before any case runs, so each takes about a second.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _conformance(tmp_path: Path, *args: str, report: Path | None = None) -> str:
+    """Run with ``args``; check the exit code and the form of the error; return its line."""
+    report = report or tmp_path / "report.json"
+    proc = subprocess.run(
+        [sys.executable, "-m", "conformance", "--report", str(report), *args],
+        cwd=tmp_path,  # modules written to tmp_path are importable; no reports/ in the tree
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert proc.returncode == 2, (proc.returncode, proc.stdout[-1500:], proc.stderr[-1500:])
+    assert "Traceback" not in proc.stderr + proc.stdout
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert lines[0].startswith("python -m conformance: error: ")
+    assert not report.is_file(), "no report for a run that did not start"
+    return lines[0]
+
+
+def _known(tmp_path: Path, text: str) -> Path:
+    path = tmp_path / "known.txt"
+    path.write_text(text)
+    return path
+
+
+def test_a_known_failures_line_that_is_not_a_case_id(tmp_path: Path) -> None:
+    path = _known(tmp_path, "# fine\nframes/invert/0001  # a real case\nthe skew bug, all of it\n")
+    line = _conformance(tmp_path, "--known-failures", str(path))
+    assert f"{path}:3" in line and "'the skew bug, all of it' is not a case id" in line
+
+
+def test_a_known_failures_id_that_is_no_case_of_the_suite(tmp_path: Path) -> None:
+    path = _known(tmp_path, "camera/intrinsic_matrix/0001\ncamera/no_such_op/0001\n")
+    line = _conformance(tmp_path, "--known-failures", str(path))
+    assert f"{path}:2" in line and "no case 'camera/no_such_op/0001'" in line
+
+
+def test_a_known_failures_file_that_does_not_exist(tmp_path: Path) -> None:
+    line = _conformance(tmp_path, "--known-failures", str(tmp_path / "missing.txt"))
+    assert "missing.txt" in line and "cannot read" in line
+
+
+def test_an_impl_that_raises_at_import(tmp_path: Path) -> None:
+    (tmp_path / "exploding.py").write_text(
+        textwrap.dedent("""\
+            raise RuntimeError("no licence server\\nsecond line")
+            """)
+    )
+    line = _conformance(tmp_path, "--impl", "exploding:Impl")
+    assert "--impl exploding:Impl" in line and "RuntimeError: no licence server" in line
+
+
+@pytest.mark.parametrize(
+    ("spec", "symptom"),
+    [
+        ("no_such_module_here:Impl", "ModuleNotFoundError"),
+        ("conformance.reference_impl:NoSuchClass", "AttributeError"),
+    ],
+)
+def test_an_impl_that_names_a_missing_module_or_attribute(
+    tmp_path: Path, spec: str, symptom: str
+) -> None:
+    line = _conformance(tmp_path, "--impl", spec)
+    assert f"--impl {spec}" in line and symptom in line
+
+
+@pytest.mark.parametrize(
+    ("command", "symptom"),
+    [
+        ("./build/no_such_program --conformance", "'./build/no_such_program' does not exist"),
+        ("no-such-program-on-path --x", "'no-such-program-on-path' not found on PATH"),
+        ("'unbalanced", "cannot split it into words"),
+    ],
+)
+def test_an_impl_cmd_program_that_does_not_exist(
+    tmp_path: Path, command: str, symptom: str
+) -> None:
+    line = _conformance(tmp_path, "--impl-cmd", command)
+    assert "--impl-cmd" in line and symptom in line
+
+
+def test_an_impl_cmd_that_is_not_executable(tmp_path: Path) -> None:
+    (tmp_path / "script.py").write_text("print('hi')\n")  # not chmod +x
+    line = _conformance(tmp_path, "--impl-cmd", "./script.py")
+    assert "'./script.py' is not an executable file" in line
+
+
+def test_a_report_path_that_cannot_be_written(tmp_path: Path) -> None:
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    report = blocker / "report.json"  # under a file: no folder can be made there
+    line = _conformance(tmp_path, "--capability", "frames", report=report)
+    assert f"--report {report}" in line and "cannot be written" in line
+
+
+def test_a_report_path_that_is_a_directory(tmp_path: Path) -> None:
+    line = _conformance(tmp_path, report=tmp_path)
+    assert f"--report {tmp_path}: is a directory" in line
+
+
+def test_impl_and_impl_cmd_together(tmp_path: Path) -> None:
+    line = _conformance(tmp_path, "--impl", "a:B", "--impl-cmd", "true")
+    assert "--impl or --impl-cmd, not both" in line
+
+
+def test_plain_pytest_refuses_the_same_inputs(pytester: pytest.Pytester) -> None:
+    """The plugin (pytest --pyargs conformance.suite ...) makes them usage errors too."""
+    suite = ROOT / "conformance" / "suite"
+    known = pytester.path / "known.txt"
+    known.write_text("camera/no_such_op/0001\n")
+    result = pytester.runpytest_inprocess(
+        str(suite), "-p", "no:cacheprovider", "--known-failures", str(known)
+    )
+    assert result.ret == pytest.ExitCode.USAGE_ERROR
+    result.stderr.fnmatch_lines([f"*--known-failures {known}:1: no case 'camera/no_such_op/0001'*"])
+    blocker = pytester.path / "a_file"
+    blocker.write_text("")
+    result = pytester.runpytest_inprocess(
+        str(suite), "-p", "no:cacheprovider", "--conformance-report", str(blocker / "r.json")
+    )
+    assert result.ret == pytest.ExitCode.USAGE_ERROR
+    result.stderr.fnmatch_lines(["*--conformance-report*cannot be written*"])
