@@ -102,11 +102,12 @@ class _Process:
     def _read(self, pipe: IO[bytes] | None, deliver: Callable[[list[str] | None], None]) -> None:
         assert pipe is not None
         fd = pipe.fileno()
+        poller = select.poll()  # unlike select.select, not limited to descriptors below 1024
+        poller.register(fd, select.POLLIN)
         partial = b""
         try:
             while not self._stop.is_set():
-                ready, _, _ = select.select([fd], [], [], _POLL)
-                if not ready:
+                if not poller.poll(_POLL * 1000):
                     continue
                 data = os.read(fd, 65536)
                 if not data:
@@ -131,6 +132,8 @@ class _Process:
         assert self.popen.stdin is not None
         fd = self.popen.stdin.fileno()
         data = memoryview((line + "\n").encode())
+        poller = select.poll()
+        poller.register(fd, select.POLLOUT)
         deadline = time.monotonic() + timeout
         while data:
             remaining = deadline - time.monotonic()
@@ -138,8 +141,7 @@ class _Process:
                 raise ImplementationFailure(
                     f"the program did not read its request within {timeout:g} s (timeout)"
                 )
-            _, writable, _ = select.select([], [fd], [], remaining)
-            if not writable:
+            if not poller.poll(remaining * 1000):
                 continue
             try:
                 data = data[os.write(fd, data) :]

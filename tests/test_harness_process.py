@@ -17,6 +17,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import threading
 import time
 from pathlib import Path
 
@@ -213,3 +214,42 @@ def test_a_misbehaving_program_fails_its_op_only_and_leaves_no_process(
     assert restarts >= len(BAD) - 1
     pids, _ = _recorded(tmp_path / "pids.txt")
     assert len(pids) == (restarts + 1) * (2 if mode.startswith("helper") else 1)
+
+
+def test_a_program_that_stops_reading_cannot_block_the_harness(tmp_path: Path) -> None:
+    """A request larger than the pipe's buffer, to a program that no longer reads its input,
+    fails on the timeout instead of blocking the write forever."""
+    from conformance.implementation import ImplementationFailure
+    from conformance.program import ProgramImplementation
+
+    toy = tmp_path / "deaf.py"
+    toy.write_text(
+        textwrap.dedent("""\
+            import json, sys, time
+            req = json.loads(sys.stdin.readline())
+            print(json.dumps({"id": req["id"], "result": {"name": "deaf", "version": "1",
+                  "protocol_version": "1.0", "capabilities": ["frames"]}}), flush=True)
+            time.sleep(3600)  # and never reads again
+            """)
+    )
+    impl = ProgramImplementation([sys.executable, str(toy)], timeout=1)
+    failure: list[BaseException] = []
+
+    def call() -> None:
+        try:
+            impl.call("invert", {"R_a_b": [[0.5] * 3] * 3, "t_a_b": [0.25] * 300_000})
+        except BaseException as exc:  # handed to the test thread
+            failure.append(exc)
+
+    worker = threading.Thread(target=call, daemon=True)  # so that a hang cannot hang the test
+    worker.start()
+    worker.join(timeout=60)
+    try:
+        assert not worker.is_alive(), "the write blocked past the timeout"
+        assert failure and isinstance(failure[0], ImplementationFailure), failure
+        assert "did not read its request" in str(failure[0])
+    finally:
+        if not worker.is_alive():
+            impl.close()
+        elif impl._process is not None:  # the unfixed harness: end the toy by its pid
+            os.kill(impl._process.popen.pid, signal.SIGKILL)
