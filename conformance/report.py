@@ -9,7 +9,6 @@ reported) and a program under test broke no rule of the protocol,
 from __future__ import annotations
 
 import json
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -153,8 +152,6 @@ def report_path_problem(path: Path) -> str | None:
             path.unlink()
     except OSError as exc:
         return f"cannot be written: {exc.strerror or exc}"
-    if not os.access(path.parent, os.W_OK):  # pragma: no cover - caught by open above
-        return "its folder is not writable"
     return None
 
 
