@@ -76,9 +76,11 @@ TOY = textwrap.dedent("""\
                 after = "debug: stray\\n"  # in the same write as the answer
         sys.stdout.write(before + text + after)
         sys.stdout.flush()
-        if KIND == "stray-later" and op == OP and GO:
+        if KIND in ("stray-later", "exit-later") and op == OP and GO:
             while not os.path.exists(GO):  # the test says when
                 time.sleep(0.01)
+            if KIND == "exit-later":
+                sys.exit(0)  # unasked
             sys.stdout.write("debug: late stray\\n")
             sys.stdout.flush()
             GO = ""
@@ -124,11 +126,7 @@ def test_a_stray_line_found_before_the_next_request_is_pinned_on_the_earlier_cas
         impl.current_case = "toy/a/0001"
         assert impl.call("a", {}) == {"op": "a"}  # the stray line is not written yet
         go.touch()
-        # Wait (generously) until the harness has read the stray line, so that it is found
-        # before the next request is sent; the private queue is the only way to know.
-        deadline = time.monotonic() + 30
-        while impl._process._chunks.empty() and time.monotonic() < deadline:  # type: ignore[union-attr]
-            time.sleep(0.01)
+        _wait_until_read(impl)
         impl.current_case = "toy/b/0001"
         assert impl.call("b", {}) == {"op": "b"}
         assert len(impl.violations) == 1
@@ -136,6 +134,32 @@ def test_a_stray_line_found_before_the_next_request_is_pinned_on_the_earlier_cas
         assert (violation["op"], violation["case"]) == ("a", "toy/a/0001")
         assert "debug: late stray" in violation["message"]
         assert impl.restarts == 0
+    finally:
+        impl.close()
+
+
+def _wait_until_read(impl: ProgramImplementation) -> None:
+    """Wait (generously) until the harness has read what the toy wrote after its answer,
+    so that it is found before the next request is sent; the private queue is the only
+    way to know."""
+    deadline = time.monotonic() + 30
+    while impl._process._chunks.empty() and time.monotonic() < deadline:  # type: ignore[union-attr]
+        time.sleep(0.01)
+
+
+def test_an_unasked_exit_after_an_answer_is_pinned_on_that_case(toy, tmp_path: Path) -> None:
+    go = tmp_path / "go"
+    impl = _open(toy("exit-later:a", TOY_GO=str(go), TOY_ONCE=str(tmp_path / "once")))
+    try:
+        impl.current_case = "toy/a/0001"
+        assert impl.call("a", {}) == {"op": "a"}
+        go.touch()
+        _wait_until_read(impl)
+        impl.current_case = "toy/b/0001"
+        assert impl.call("b", {}) == {"op": "b"}  # on a restarted program
+        assert impl.restarts == 1
+        assert [(v["op"], v["case"]) for v in impl.violations] == [("a", "toy/a/0001")]
+        assert "program exited (code 0)" in impl.violations[0]["message"]
     finally:
         impl.close()
 
