@@ -11,24 +11,50 @@
 // Layout (reference.ekf_engine.soa_layout): x[i * n + k] is entry i of filter k and
 // P[(i * 15 + j) * n + k] entry (i, j); Q, z, R likewise, with n lanes or 1 (shared).
 // A tile of TILE filters is copied into a buffer where each block of W filters is one
-// contiguous Matrix (15 x 15 vecs, 14 KiB), stepped there, and copied back: the global
-// rows are read and written 1 KiB at a time, which the prefetchers stream, and a block's
-// work stays in L1/L2 cache.
+// contiguous Matrix (15 x 15 vecs), stepped there, and copied back: the global rows are
+// read and written TILE * 8 bytes at a time, and a block's work stays in L1/L2 cache.
+//
+// Why it is written so (measurements: docs/performance.md): W is one vector register of
+// the target, and the update is compiled once for any measurement size (plus the sizes 3
+// and 6) instead of once per size 1..15; with 8-wide vectors on an AVX2 machine and 15
+// instantiations, GCC took minutes to build this file and the code ran slower.
 
 #include <algorithm>
-#include <array>
 #include <cmath>
 #include <cstdint>
 #include <cstring>
 #include <thread>
-#include <utility>
 #include <vector>
+#if defined(__SSE2__)
+#include <immintrin.h>
+#endif
 
 namespace {
 
 constexpr int N = 15;
-constexpr int W = 8;        // lanes per vec: one AVX-512 register, two AVX2 ones
-constexpr int TILE = 128;   // filters per tile (measured: 64 and 256 were slower)
+// Lanes per vec: one vector register of the target (-march=native): 8 with AVX-512, 4 with
+// AVX2, 2 otherwise (SSE2, NEON). A wider vec is split by the compiler into several
+// registers, which multiplies the register pressure (spills) and the build time.
+// AGVLOC_LANES and AGVLOC_TILE override them (for measurements only).
+#if defined(AGVLOC_LANES)
+constexpr int W = AGVLOC_LANES;
+#elif defined(__AVX512F__)
+constexpr int W = 8;
+#elif defined(__AVX__)
+constexpr int W = 4;
+#else
+constexpr int W = 2;
+#endif
+#if defined(AGVLOC_TILE)
+constexpr int TILE = AGVLOC_TILE;
+#else
+constexpr int TILE = 128;  // filters per tile (measured on AVX2: 32 and 64 were slower)
+#endif
+// Rows ahead that stage_in asks the memory for while it copies a row.
+constexpr int AHEAD = 4;
+// Batches of at least this many filters (7 MB of covariances) are written out with
+// non-temporal stores; smaller ones stay in the caches for the next step.
+constexpr std::int64_t STREAM_MINIMUM = 4096;
 constexpr int BLOCKS = TILE / W;
 typedef double vec __attribute__((vector_size(W * sizeof(double))));
 typedef std::int64_t mask __attribute__((vector_size(W * sizeof(std::int64_t))));
@@ -198,43 +224,72 @@ void constant_jacobian(Matrix& F, double dt) {
     F[3][9] = splat(dt);
 }
 
-// Eq 6.6: Pp = F P F^T + q_scale Q for an exactly symmetric P, skipping F's structural
-// zeros (the operations of _soa_predict_covariance): A = F P row by row, then the lower
-// triangle of A F^T, mirrored.
-void predict_covariance(const Matrix& P, const Matrix& F, const Matrix& Q, double q_scale,
-                        Matrix& A, Matrix& Pp) {
+// Sums side by side. Each entry below is a chain of dependent adds (its terms in the
+// scalar kernel's order); CHAINS neighbouring entries are summed together, their chains
+// interleaved, so that no add waits on the one before it. `chunks(lo, hi, f)` calls f(s)
+// for chunks s..s+CHAINS covering lo..hi (hi - lo >= CHAINS, the last chunk overlapping
+// its predecessor: an entry computed twice is the same value both times).
+constexpr int CHAINS = 5;
+
+template <typename F>
+inline __attribute__((always_inline)) void chunks(int lo, int hi, F f) {
+    for (int s = lo; s < hi; s += CHAINS) f(std::min(s, hi - CHAINS));
+}
+
+// Whether F[i][k] is exactly 1 (the diagonal but for d roll / d roll): a product by it is
+// its other factor, exactly, so it is skipped.
+inline bool is_one(int i, int k) { return i == k && i != 3; }
+
+// Eq 6.6: Pp = F P F^T + qQ for an exactly symmetric P, qQ = q_scale Q, skipping F's
+// structural zeros (the operations of _soa_predict_covariance): A = F P row by row, then
+// the lower triangle of A F^T, mirrored.
+void predict_covariance(const Matrix& P, const Matrix& F, const Matrix& qQ, Matrix& A,
+                        Matrix& Pp) {
     for (int i = 0; i < N; ++i) {
-        for (int j = 0; j < N; ++j) {
+        chunks(0, N, [&](int j0) {  // A[i][j0..]
+            vec s[CHAINS];
             int k = F_COLUMNS[i][0];
-            vec s = F[i][k] * P[k][j];
+            const vec f0 = F[i][k];
+            for (int q = 0; q < CHAINS; ++q) s[q] = is_one(i, k) ? P[k][j0 + q] : f0 * P[k][j0 + q];
             for (int c = 1; c < F_COUNT[i]; ++c) {
                 k = F_COLUMNS[i][c];
-                s += F[i][k] * P[k][j];
+                const vec f = F[i][k];
+                if (is_one(i, k))
+                    for (int q = 0; q < CHAINS; ++q) s[q] += P[k][j0 + q];
+                else
+                    for (int q = 0; q < CHAINS; ++q) s[q] += f * P[k][j0 + q];
             }
-            A[i][j] = s;
-        }
+            for (int q = 0; q < CHAINS; ++q) A[i][j0 + q] = s[q];
+        });
     }
     for (int j = 0; j < N; ++j) {
-        for (int i = j; i < N; ++i) {
-            vec s;
-            if (F_COUNT[j] == 1) {  // F[j] = e_j: column j of A F^T is column j of A
-                s = A[i][j];
-            } else {
-                int k = F_COLUMNS[j][0];
-                s = A[i][k] * F[j][k];
-                for (int c = 1; c < F_COUNT[j]; ++c) {
-                    k = F_COLUMNS[j][c];
-                    s += A[i][k] * F[j][k];
-                }
-            }
-            Pp[i][j] = s;
+        if (F_COUNT[j] == 1) {  // F[j] = e_j: column j of A F^T is column j of A
+            for (int i = j; i < N; ++i) Pp[i][j] = A[i][j];
+            continue;
         }
+        // Pp[i0..][j] for i >= j; where 15 - j < CHAINS the first chunk starts above the
+        // diagonal, at entries that the mirroring below overwrites
+        chunks(std::min(j, N - CHAINS), N, [&](int i0) {
+            vec s[CHAINS];
+            int k = F_COLUMNS[j][0];
+            const vec f0 = F[j][k];
+            for (int q = 0; q < CHAINS; ++q) s[q] = is_one(j, k) ? A[i0 + q][k] : A[i0 + q][k] * f0;
+            for (int c = 1; c < F_COUNT[j]; ++c) {
+                k = F_COLUMNS[j][c];
+                const vec f = F[j][k];
+                if (is_one(j, k))
+                    for (int q = 0; q < CHAINS; ++q) s[q] += A[i0 + q][k];
+                else
+                    for (int q = 0; q < CHAINS; ++q) s[q] += A[i0 + q][k] * f;
+            }
+            for (int q = 0; q < CHAINS; ++q) Pp[i0 + q][j] = s[q];
+        });
     }
     for (int i = 0; i < N; ++i) {
         for (int j = 0; j <= i; ++j) {
             const vec v = Pp[i][j];
-            Pp[i][j] = v + q_scale * Q[i][j];
-            Pp[j][i] = v + q_scale * Q[j][i];
+            Pp[i][j] = v + qQ[i][j];
+            Pp[j][i] = v + qQ[j][i];
         }
     }
 }
@@ -249,10 +304,12 @@ struct Outcome {
 // idx (the operations of _soa_update): the innovation nu with angles wrapped,
 // S = H P H^T + R, S^-1 by Cholesky, L^T = S^-1 H P, the gate, x += L nu, and
 // P = sym(T + Y^T L^T) with T = A P = P - L H P and Y[c] = (L R)[:, c] - T[:, idx[c]].
-// M is a template parameter so that the short sums over the measurement are unrolled.
-template <int M>
+// FIXED > 0 is the measurement size known at compile time (the short sums over the
+// measurement unrolled), FIXED = 0 the size a.m of any measurement.
+template <int FIXED>
 Outcome update(const Batch& a, const Vector& x, const Matrix& P, Work& w, Vector& xo,
                Matrix& Po, vec* nu, vec* S) {
+    const int M = FIXED > 0 ? FIXED : a.m;
     const int* idx = a.idx;
     for (int r = 0; r < M; ++r) {
         const int ir = idx[r];
@@ -293,53 +350,81 @@ Outcome update(const Batch& a, const Vector& x, const Matrix& P, Work& w, Vector
         }
     }
     for (int r = 0; r < M; ++r) {  // (6.9) L^T = S^-1 H P
-        for (int j = 0; j < N; ++j) {
-            vec s = w.Si[r][0] * P[idx[0]][j];
-            for (int c = 1; c < M; ++c) s += w.Si[r][c] * P[idx[c]][j];
-            w.Lt[r][j] = s;
-        }
+        chunks(0, N, [&](int j0) {
+            vec s[CHAINS];
+            const vec s0 = w.Si[r][0];
+            for (int q = 0; q < CHAINS; ++q) s[q] = s0 * P[idx[0]][j0 + q];
+            for (int c = 1; c < M; ++c) {
+                const vec sc = w.Si[r][c];
+                for (int q = 0; q < CHAINS; ++q) s[q] += sc * P[idx[c]][j0 + q];
+            }
+            for (int q = 0; q < CHAINS; ++q) w.Lt[r][j0 + q] = s[q];
+        });
     }
-    vec v[M];  // v = S^-1 nu, nis = nu^T S^-1 nu, the gate
+    vec v[N];  // v = S^-1 nu, nis = nu^T S^-1 nu, the gate
     for (int r = 0; r < M; ++r) v[r] = splat(0.0);
     for (int c = 0; c < M; ++c)
         for (int r = 0; r < M; ++r) v[r] += w.Si[r][c] * nu[c];
     out.nis = splat(0.0);
     for (int r = 0; r < M; ++r) out.nis += nu[r] * v[r];
     out.accepted = a.has_gate ? mask(out.nis < a.gate2) : ~mask{};
-    for (int i = 0; i < N; ++i) {  // (6.7) x += L nu, angles wrapped
-        vec s = w.Lt[0][i] * nu[0];
-        for (int r = 1; r < M; ++r) s += w.Lt[r][i] * nu[r];
-        xo[i] = x[i] + s;
-    }
-    for (int i = 3; i < 6; ++i) xo[i] = wrap(xo[i]);
+    chunks(0, N, [&](int i0) {  // (6.7) x += L nu
+        vec s[CHAINS];
+        for (int q = 0; q < CHAINS; ++q) s[q] = w.Lt[0][i0 + q] * nu[0];
+        for (int r = 1; r < M; ++r)
+            for (int q = 0; q < CHAINS; ++q) s[q] += w.Lt[r][i0 + q] * nu[r];
+        for (int q = 0; q < CHAINS; ++q) xo[i0 + q] = x[i0 + q] + s[q];
+    });
+    for (int i = 3; i < 6; ++i) xo[i] = wrap(xo[i]);  // angles wrapped
     for (int i = 0; i < N; ++i) {  // (6.8) T = A P = P - L (H P)
-        for (int j = 0; j < N; ++j) {
-            vec s = P[i][j];
-            for (int r = 0; r < M; ++r) s -= w.Lt[r][i] * P[idx[r]][j];
-            w.T[i][j] = s;
-        }
+        chunks(0, N, [&](int j0) {
+            vec s[CHAINS];
+            for (int q = 0; q < CHAINS; ++q) s[q] = P[i][j0 + q];
+            for (int r = 0; r < M; ++r) {
+                const vec l = w.Lt[r][i];
+                for (int q = 0; q < CHAINS; ++q) s[q] -= l * P[idx[r]][j0 + q];
+            }
+            for (int q = 0; q < CHAINS; ++q) w.T[i][j0 + q] = s[q];
+        });
     }
     for (int c = 0; c < M; ++c) {  // Y[c] = (L R)[:, c] - T[:, idx[c]]
         const int col = idx[c];
-        for (int i = 0; i < N; ++i) {
-            vec s = -w.T[i][col];
-            for (int r = 0; r < M; ++r) s += w.Lt[r][i] * w.R[r][c];
-            w.Y[c][i] = s;
-        }
+        chunks(0, N, [&](int i0) {
+            vec s[CHAINS];
+            for (int q = 0; q < CHAINS; ++q) s[q] = -w.T[i0 + q][col];
+            for (int r = 0; r < M; ++r) {
+                const vec rc = w.R[r][c];
+                for (int q = 0; q < CHAINS; ++q) s[q] += w.Lt[r][i0 + q] * rc;
+            }
+            for (int q = 0; q < CHAINS; ++q) w.Y[c][i0 + q] = s[q];
+        });
     }
     for (int i = 0; i < N; ++i) {  // P = sym(T + Y^T L^T)
-        for (int j = 0; j <= i; ++j) {
-            vec s = w.T[i][j];
-            vec s2 = w.T[j][i];
-            for (int c = 0; c < M; ++c) {
-                s += w.Y[c][i] * w.Lt[c][j];
-                s2 += w.Y[c][j] * w.Lt[c][i];
+        // j < CHAINS past the diagonal: pij(i, j) = pij(j, i) exactly (the two sums swap
+        // roles and + commutes), so these writes agree with the later ones
+        chunks(0, std::max(i + 1, CHAINS), [&](int j0) {
+            vec s[CHAINS], s2[CHAINS];
+            for (int q = 0; q < CHAINS; ++q) {
+                s[q] = w.T[i][j0 + q];
+                s2[q] = w.T[j0 + q][i];
             }
-            const vec pij = 0.5 * (s + s2);
-            Po[i][j] = pij;
-            Po[j][i] = pij;
-        }
+            for (int c = 0; c < M; ++c) {
+                const vec yci = w.Y[c][i], lci = w.Lt[c][i];
+                for (int q = 0; q < CHAINS; ++q) {
+                    s[q] += yci * w.Lt[c][j0 + q];
+                    s2[q] += w.Y[c][j0 + q] * lci;
+                }
+            }
+            for (int q = 0; q < CHAINS; ++q) {
+                const vec pij = 0.5 * (s[q] + s2[q]);
+                Po[i][j0 + q] = pij;
+                Po[j0 + q][i] = pij;
+            }
+        });
     }
+    bool all_accepted = true;
+    for (int b = 0; b < W; ++b) all_accepted &= out.accepted[b] != 0;
+    if (all_accepted) return out;
     for (int i = 0; i < N; ++i) {  // the gate keeps the prior of the rejected lanes
         xo[i] = out.accepted ? xo[i] : x[i];
         for (int j = 0; j < N; ++j) Po[i][j] = out.accepted ? Po[i][j] : P[i][j];
@@ -350,14 +435,17 @@ Outcome update(const Batch& a, const Vector& x, const Matrix& P, Work& w, Vector
 typedef Outcome (*UpdateFunction)(const Batch&, const Vector&, const Matrix&, Work&, Vector&,
                                   Matrix&, vec*, vec*);
 
-template <int... M>
-constexpr std::array<UpdateFunction, sizeof...(M) + 1> update_table(
-    std::integer_sequence<int, M...>) {
-    return {nullptr, &update<M + 1>...};
+// The update for a measurement of m entries: unrolled for the sizes of the thesis's
+// sensors (3: Wi-Fi position; 6: marker pose, IMU; about 5 % faster than the general one,
+// measured), the general one otherwise. Every size 1..15 unrolled multiplied the build
+// time for no gain in the common cases.
+template <int... SIZES>
+UpdateFunction pick_update(int m) {
+    UpdateFunction f = &update<0>;
+    ((f = m == SIZES ? &update<SIZES> : f), ...);
+    return f;
 }
-
-// UPDATES[m]: the update for a measurement of m = 1..15 entries.
-constexpr auto UPDATES = update_table(std::make_integer_sequence<int, N>{});
+UpdateFunction update_for(int m) { return pick_update<3, 6>(m); }
 
 // Entry e of lanes s..s+nb of a per-lane (lanes = n) or shared (lanes = 1) input; lanes
 // past nb get `pad`.
@@ -376,29 +464,45 @@ vec load(const double* a, std::int64_t lanes, std::int64_t e, std::int64_t s, in
 template <typename Block, typename Pad>
 void stage_in(const double* a, int entries, std::int64_t n, std::int64_t s0, int nt,
               Block block, Pad pad) {
+    const int full = nt / W;  // blocks without padding
     for (int e = 0; e < entries; ++e) {
         const double* row = a + e * n + s0;
-        for (int k = 0; k < BLOCKS; ++k) {
+        // the row a few ahead, requested now: its lines arrive while these are copied
+        if (e + AHEAD < entries)
+            for (int o = 0; o < nt; o += 8) __builtin_prefetch(row + AHEAD * n + o, 0, 0);
+        for (int k = 0; k < full; ++k) std::memcpy(&block(k)[e], row + k * W, sizeof(vec));
+        for (int k = full; k < BLOCKS; ++k) {
             vec& v = block(k)[e];
-            if ((k + 1) * W <= nt) {
-                std::memcpy(&v, row + k * W, sizeof v);
-                continue;
-            }
             for (int b = 0; b < W; ++b) v[b] = k * W + b < nt ? row[k * W + b] : pad(e);
         }
     }
 }
 
+// Lanes s0..s0+nt of the tile's blocks out into the global rows `a`. `stream`: with
+// non-temporal stores, which write whole lines to memory without reading them first
+// (for batches far larger than the caches; they bypass the cache).
 template <typename Block>
-void stage_out(double* a, int entries, std::int64_t n, std::int64_t s0, int nt, Block block) {
+void stage_out(double* a, int entries, std::int64_t n, std::int64_t s0, int nt, Block block,
+               bool stream) {
+    const int full = nt / W;
     for (int e = 0; e < entries; ++e) {
         double* row = a + e * n + s0;
-        for (int k = 0; k * W < nt; ++k) {
-            const vec& v = block(k)[e];
-            if ((k + 1) * W <= nt)
-                std::memcpy(row + k * W, &v, sizeof v);
-            else
-                for (int b = 0; k * W + b < nt; ++b) row[k * W + b] = v[b];
+        int k = 0;
+#if defined(__SSE2__)
+        if (stream && reinterpret_cast<std::uintptr_t>(row) % 16 == 0) {
+            for (; k < full; ++k) {
+                const vec& v = block(k)[e];
+                for (int b = 0; b < W; b += 2)
+                    _mm_stream_pd(row + k * W + b, _mm_set_pd(v[b + 1], v[b]));
+            }
+        }
+#else
+        (void)stream;
+#endif
+        for (; k < full; ++k) std::memcpy(row + k * W, &block(k)[e], sizeof(vec));
+        if (full * W < nt) {
+            const vec& v = block(full)[e];
+            for (int b = 0; full * W + b < nt; ++b) row[full * W + b] = v[b];
         }
     }
 }
@@ -409,7 +513,7 @@ void step_tiles(const Batch& a, Workspace& ws, std::int64_t first, std::int64_t 
     Tile& t = ws.tile;
     const std::int64_t n = a.n;
     const int m = a.m;
-    const UpdateFunction update_m = a.do_update ? UPDATES[m] : nullptr;
+    const UpdateFunction update_m = a.do_update ? update_for(m) : nullptr;
     const std::int64_t qn = a.per_q ? n : 1, zn = a.per_z ? n : 1, rn = a.per_r ? n : 1;
     if (a.do_predict) constant_jacobian(w.F, a.dt);
     bool q_loaded = false;
@@ -425,7 +529,8 @@ void step_tiles(const Batch& a, Workspace& ws, std::int64_t first, std::int64_t 
             const int nb = std::min(W, nt - k * W);
             if (a.do_predict && (!q_loaded || a.per_q)) {
                 for (int i = 0; i < N; ++i)
-                    for (int j = 0; j < N; ++j) w.Q[i][j] = load(a.Q, qn, i * N + j, s, nb, 0.0);
+                    for (int j = 0; j < N; ++j)
+                        w.Q[i][j] = a.q_scale * load(a.Q, qn, i * N + j, s, nb, 0.0);
                 q_loaded = true;
             }
             if (a.do_update) {
@@ -442,7 +547,7 @@ void step_tiles(const Batch& a, Workspace& ws, std::int64_t first, std::int64_t 
                 Vector& xp = a.do_update ? w.xp : t.xo[k];
                 Matrix& Pp = a.do_update ? w.Pp : t.Po[k];
                 transition_and_jacobian(*x, a.dt, a.pitch_tolerance, xp, w.F, gimbal);
-                predict_covariance(*P, w.F, w.Q, a.q_scale, w.A, Pp);
+                predict_covariance(*P, w.F, w.Q, w.A, Pp);
                 x = &xp;
                 P = &Pp;
             }
@@ -459,13 +564,17 @@ void step_tiles(const Batch& a, Workspace& ws, std::int64_t first, std::int64_t 
                 std::memcpy(&t.Po[k], P, sizeof(Matrix));
             }
         }
-        stage_out(a.xo, N, n, s0, nt, [&](int k) { return &t.xo[k][0]; });
-        stage_out(a.Po, N * N, n, s0, nt, [&](int k) { return &t.Po[k][0][0]; });
+        const bool stream = n >= STREAM_MINIMUM;
+        stage_out(a.xo, N, n, s0, nt, [&](int k) { return &t.xo[k][0]; }, stream);
+        stage_out(a.Po, N * N, n, s0, nt, [&](int k) { return &t.Po[k][0][0]; }, stream);
         if (a.do_update) {
-            stage_out(a.nu, m, n, s0, nt, [&](int k) { return &t.nu[k][0]; });
-            stage_out(a.S, m * m, n, s0, nt, [&](int k) { return &t.S[k][0]; });
+            stage_out(a.nu, m, n, s0, nt, [&](int k) { return &t.nu[k][0]; }, stream);
+            stage_out(a.S, m * m, n, s0, nt, [&](int k) { return &t.S[k][0]; }, stream);
         }
     }
+#if defined(__SSE2__)
+    _mm_sfence();  // the non-temporal stores done before the caller reads the results
+#endif
 }
 
 }  // namespace
