@@ -1,31 +1,22 @@
-"""The batched EKF step compiled from C++: ``BatchFilter(..., backend="native")``.
+"""The batched EKF step compiled from C++: ``BatchFilter(..., backend="native")``, the
+engine that ``backend="auto"`` (the default) picks when a C++ compiler works.
 
 The same filter as :func:`reference.ekf.predict` and :func:`reference.ekf.update` (thesis
 ch. 6, eqs 6.5-6.11, with the departures documented in :mod:`reference.ekf`), in the
 struct-of-arrays layout of :mod:`reference.ekf_engine`, from the C++17 source
 ``reference/ekf_soa.cpp`` beside this module. It is the numba struct-of-arrays kernel of
-:mod:`reference.ekf_kernel` (``backend="numba-soa"``) written with explicit vectors of 8
-filters (GCC/Clang vector extensions): the same operations in the same order per filter,
-no fused multiply-adds, so the results equal the numba kernels' bit for bit (tested);
-what differs is that each block of 8 filters keeps its 15 x 15 matrices in L1 cache and
-its sums in registers, where numba's loop vectorizer streams every term from memory.
-
-Measured (``benchmarks/test_bench_ekf.py``, group ``ekf-batch``: 10,000 filters, one
-predict + marker-pose update, m = 6, on this project's 2-core x86-64 machine with
-AVX-512, otherwise idle): 8.9-9.6 ms per step on one core (median about 9.5 ms, 1.05e6
-filter-steps/s, about 2x the numba struct-of-arrays kernel and 4x the numpy
-``BatchFilter``), 4.6-5.6 ms on both cores (1.8e6/s); when the machine is shared the
-single-core time rises to 11-16 ms. Where the time goes, from a ``perf`` profile and
-exploratory timings outside the benchmarks (explanations, not claims): about a fifth of
-the single-core time is moving the 36 MB of covariances in and out of memory (the tile
-staging); fused multiply-adds cut about 15 % in a trial build, but change the rounding
-(no longer bit for bit), so they are off.
+:mod:`reference.ekf_kernel` (``backend="numba-soa"``) written with explicit vectors of
+filters (GCC/Clang vector extensions; as many filters per vector as one register of the
+target holds: 8 with AVX-512, 4 with AVX2, 2 otherwise): the same operations in the same
+order per filter, no fused multiply-adds, so the results equal the numba kernels' bit for
+bit (tested). How fast it is, how long it takes to build, and why it is written so:
+``docs/performance.md``.
 
 Built on first use with the machine's C++ compiler (``$CXX``, else ``g++``, else
 ``clang++``) and ``-O3 -march=native`` into a cache directory (``$AGVLOC_CACHE_DIR``, else
 ``$XDG_CACHE_HOME/agvloc``, else ``~/.cache/agvloc``), under a name that hashes the source,
 the compiler, the flags and the processor, so a changed source or another machine builds
-afresh (about 5 s). Without a compiler, asking for the backend raises ``ImportError``.
+afresh (a few seconds). Without a compiler, asking for the backend raises ``ImportError``.
 The library is called through :mod:`ctypes`, which releases the GIL during the call.
 """
 
@@ -113,37 +104,45 @@ def _processor() -> str:
     return "\n".join(sorted(set(keep))) + platform.machine()
 
 
-def build(cxx: str | None = None, cache_dir: Path | None = None) -> Path:
-    """Compile :data:`SOURCE` (if not already in the cache) and return the library's path.
+def build(
+    cxx: str | None = None, cache_dir: Path | None = None, source: Path | None = None
+) -> Path:
+    """Compile ``source`` (default :data:`SOURCE`) with :data:`FLAGS`, if it is not already
+    in the cache, and return the library's path. The cache key hashes the source's text,
+    the compiler's ``--version``, the flags and the processor (:func:`_processor`).
 
     Raises ``ImportError`` (no compiler, or the compilation failed, with its output).
     Not from the thesis: the build of the engine."""
     cxx = cxx or _compiler()
+    source = SOURCE if source is None else Path(source)
     try:
         version = subprocess.run(
             [cxx, "--version"], capture_output=True, text=True, check=True, timeout=60
         ).stdout
     except (OSError, subprocess.SubprocessError) as exc:
         raise ImportError(f"the C++ compiler {cxx!r} does not run: {exc}") from exc
-    source = SOURCE.read_bytes()
+    text = source.read_bytes()
     key = hashlib.sha256(
-        b"\0".join([source, version.encode(), " ".join(FLAGS).encode(), _processor().encode()])
+        b"\0".join([text, version.encode(), " ".join(FLAGS).encode(), _processor().encode()])
     ).hexdigest()[:16]
     directory = cache_dir or _cache_dir()
-    target = directory / f"ekf_soa-{key}.so"
+    target = directory / f"{source.stem}-{key}.so"
     if target.exists():
         return target
     directory.mkdir(parents=True, exist_ok=True)
     # compile beside the target and rename: concurrent builds never see a partial file
-    fd, partial = tempfile.mkstemp(prefix="ekf_soa-", suffix=".so.partial", dir=directory)
+    fd, partial = tempfile.mkstemp(prefix=f"{source.stem}-", suffix=".so.partial", dir=directory)
     os.close(fd)
     try:
-        out = subprocess.run(
-            [cxx, *FLAGS, "-o", partial, str(SOURCE)],
-            capture_output=True, text=True, check=False, timeout=600,
-        )  # fmt: skip
+        try:
+            out = subprocess.run(
+                [cxx, *FLAGS, "-o", partial, str(source)],
+                capture_output=True, text=True, check=False, timeout=600,
+            )  # fmt: skip
+        except (OSError, subprocess.SubprocessError) as exc:
+            raise ImportError(f"building {source.name} with {cxx} failed: {exc}") from exc
         if out.returncode != 0:
-            raise ImportError(f"building {SOURCE.name} with {cxx} failed:\n{out.stderr}")
+            raise ImportError(f"building {source.name} with {cxx} failed:\n{out.stderr}")
         os.replace(partial, target)
     finally:
         if os.path.exists(partial):
@@ -173,8 +172,12 @@ def library() -> ctypes.CDLL:
     global _library
     with _lock:
         if _library is None:
-            lib = ctypes.CDLL(str(build()))
-            _declare(lib)
+            path = build()
+            try:
+                lib = ctypes.CDLL(str(path))
+                _declare(lib)
+            except (OSError, AttributeError) as exc:  # not loadable, or not this engine
+                raise ImportError(f"{path} does not load as the EKF engine: {exc}") from exc
             if lib.agvloc_ekf_soa_version() != INTERFACE_VERSION:
                 raise ImportError(f"{SOURCE.name}: interface version mismatch")
             _library = lib

@@ -9,7 +9,9 @@ and tiles of 128 filters, and for every measurement size (one compiled update pe
 
 from __future__ import annotations
 
+import ctypes
 import os
+import shutil
 import stat
 import subprocess
 import sys
@@ -142,13 +144,49 @@ def test_more_than_fifteen_indices_are_refused_even_without_validation():
 # ------------------------------------------------------------------- the build
 
 
+TINY_SOURCE = 'extern "C" int agvloc_tiny() { return %d; }\n'
+
+
 @needs_native
-def test_build_is_cached_by_source_compiler_and_processor(tmp_path):
-    first = ekf_native.build(cache_dir=tmp_path)
+def test_build_is_cached_by_source_compiler_and_processor(tmp_path, monkeypatch):
+    """The cache logic on a one-line source (the real one is built once, below): the same
+    source, compiler and processor reuse the library; a change of any of them builds a
+    new one beside it; no partial files are left."""
+    source = tmp_path / "tiny.cpp"
+    source.write_text(TINY_SOURCE % 1)
+    cache = tmp_path / "cache"
+    first = ekf_native.build(cache_dir=cache, source=source)
     mtime = first.stat().st_mtime_ns
-    again = ekf_native.build(cache_dir=tmp_path)
+    again = ekf_native.build(cache_dir=cache, source=source)
     assert again == first and again.stat().st_mtime_ns == mtime  # not rebuilt
-    assert [p.name for p in tmp_path.iterdir()] == [first.name]  # no partial files left
+    source.write_text(TINY_SOURCE % 2)
+    edited = ekf_native.build(cache_dir=cache, source=source)
+    cxx = _fake_compiler(
+        tmp_path, f'[ "$1" = --version ] && echo "other 2.0" || exec {_real_compiler()} "$@"\n'
+    )
+    recompiled = ekf_native.build(cxx=cxx, cache_dir=cache, source=source)
+    monkeypatch.setattr(ekf_native, "_processor", lambda: "another processor")
+    moved = ekf_native.build(cache_dir=cache, source=source)
+    names = {first.name, edited.name, recompiled.name, moved.name}
+    assert len(names) == 4
+    assert sorted(p.name for p in cache.iterdir()) == sorted(names)  # no partial files left
+    assert ctypes.CDLL(str(edited)).agvloc_tiny() == 2  # built from the edited source
+
+
+@needs_native
+def test_the_engine_source_builds_from_scratch(tmp_path):
+    """The real source, compiled into an empty cache (a few seconds since the update is
+    no longer compiled once per measurement size; docs/performance.md), loads and reports
+    its interface."""
+    path = ekf_native.build(cache_dir=tmp_path)
+    lib = ctypes.CDLL(str(path))
+    assert lib.agvloc_ekf_soa_version() == ekf_native.INTERFACE_VERSION
+    assert lib.agvloc_ekf_soa_lanes() in (2, 4, 8)
+    assert [p.name for p in tmp_path.iterdir()] == [path.name]
+
+
+def _real_compiler() -> str:
+    return os.environ.get("CXX") or shutil.which("g++") or shutil.which("clang++") or "c++"
 
 
 def _fake_compiler(tmp_path: Path, body: str) -> str:
@@ -186,3 +224,71 @@ def test_a_failed_compilation_reports_the_compiler_output(tmp_path):
     with pytest.raises(ImportError, match="error: nope"):
         ekf_native.build(cxx=cxx, cache_dir=tmp_path / "cache")
     assert list((tmp_path / "cache").iterdir()) == []  # no partial library left behind
+
+
+# ------------------------------------------------------------ backend="auto"
+
+
+@needs_native
+def test_auto_is_the_native_engine_where_it_builds():
+    rng = np.random.default_rng(5)
+    x = random_state(rng, 20)
+    P = np.stack([random_covariance(rng) for _ in range(20)])
+    auto = ekf.BatchFilter(x, P)
+    native = ekf.BatchFilter(x, P, backend="native")
+    assert auto.backend == "native"
+    z = x[:, :3] + 0.1
+    for bank in (auto, native):
+        bank.step(0.1, Q_RL, z, 0.01 * np.eye(3), (0, 1, 2), q_convention="rate")
+    np.testing.assert_array_equal(auto.x, native.x)
+    np.testing.assert_array_equal(auto.P, native.P)
+
+
+def test_auto_falls_back_with_a_warning_when_the_build_fails(monkeypatch):
+    """A compiler that fails: "auto" warns with the compiler's message and runs the next
+    engine, which gives the numpy engine's results."""
+
+    def failing_build(*args, **kwargs):
+        raise ImportError("building ekf_soa.cpp with fake-c++ failed:\nekf_soa.cpp:1: error: nope")
+
+    monkeypatch.setattr(ekf, "_auto_choice", None)
+    monkeypatch.setattr(ekf_native, "_library", None)
+    monkeypatch.setattr(ekf_native, "build", failing_build)
+    rng = np.random.default_rng(6)
+    x = random_state(rng, 9)
+    P = np.stack([random_covariance(rng) for _ in range(9)])
+    with pytest.warns(RuntimeWarning, match=r"(?s)'native': building ekf_soa.cpp .*error: nope"):
+        bank = ekf.BatchFilter(x, P)
+    assert bank.backend == ("numba-soa" if HAS_NUMBA else "numpy")
+    plain = ekf.BatchFilter(x, P, backend="numpy")
+    z = x[:, :6] + 0.05
+    for b in (bank, plain):
+        b.step(0.1, Q_RL, z, 0.02 * np.eye(6), tuple(range(6)), q_convention="rate")
+    assert_states_close(bank.x, plain.x)
+    assert_covariances_close(bank.P, plain.P)
+
+
+def test_auto_runs_numpy_without_a_compiler_and_without_numba(tmp_path):
+    """Where only numpy works, "auto" still steps the filters, and the warning names both
+    engines it could not use and why."""
+    code = (
+        "import sys, warnings; sys.modules['numba'] = None\n"
+        "import numpy as np\n"
+        "from reference import ekf\n"
+        "with warnings.catch_warnings(record=True) as caught:\n"
+        "    warnings.simplefilter('always')\n"
+        "    bank = ekf.BatchFilter(np.zeros((3, 15)), np.eye(15))\n"
+        "bank.step(0.1, ekf.ROBOT_LOCALIZATION_PROCESS_NOISE, np.zeros(3), np.eye(3),"
+        " (0, 1, 2), q_convention='rate')\n"
+        "print(bank.backend)\n"
+        "print(' | '.join(str(w.message) for w in caught))\n"
+    )
+    env = dict(os.environ, PATH="/nonexistent", AGVLOC_CACHE_DIR=str(tmp_path / "cache"))
+    env.pop("CXX", None)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         env=env, check=False)  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    backend, message = out.stdout.strip().split("\n")
+    assert backend == "numpy"
+    assert "'native'" in message and "C++17 compiler" in message, message
+    assert "'numba-soa'" in message and "numba" in message, message
