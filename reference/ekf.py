@@ -41,6 +41,8 @@ functions stay the reference form it is tested against.
 from __future__ import annotations
 
 import math
+import threading
+import warnings
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal, NamedTuple
@@ -1415,20 +1417,34 @@ def _update_chunk(
     return x_new, innovation, S, nis, accepted
 
 
-def _compiled_backend(backend: str) -> Any:
-    """The module of ``BatchFilter``'s compiled backend, or ``None`` for numpy. numba and
-    a C++ compiler are optional: the backend's module is imported here, only when asked
-    for, and a missing one is an ``ImportError`` that says so."""
+#: The engines ``BatchFilter(backend="auto")`` tries, fastest first: on the machines
+#: measured (docs/performance.md) the C++ engine steps a large batch about 1.5x as fast as
+#: numba's struct-of-arrays kernel and 3-5x as fast as numpy, and is not slower on one
+#: filter; numba's kernel is 2-3x numpy's.
+_AUTO_ORDER = ("native", "numba-soa", "numpy")
+_auto_choice: tuple[str, Any] | None = None
+_auto_lock = threading.Lock()
+
+
+def _compiled_backend(backend: str) -> tuple[str, Any]:
+    """The name and module of ``BatchFilter``'s engine for ``backend`` (module ``None``
+    for numpy). numba and a C++ compiler are optional: the backend's module is imported
+    here, only when asked for, and a missing one is an ``ImportError`` that says so;
+    ``"auto"`` picks the first engine of ``_AUTO_ORDER`` that works (not from the
+    thesis: engine selection)."""
+    if backend == "auto":
+        return _auto_backend()
     if backend == "numpy":
-        return None
+        return backend, None
     if backend == "native":
         from reference import ekf_native
 
         ekf_native.library()  # built now, so that a missing compiler is reported here
-        return ekf_native
+        return backend, ekf_native
     if backend not in ("numba", "numba-soa"):
         raise InvalidArgumentError(
-            "backend", f"must be 'numpy', 'numba', 'numba-soa' or 'native', got {backend!r}"
+            "backend",
+            f"must be 'auto', 'numpy', 'numba', 'numba-soa' or 'native', got {backend!r}",
         )
     try:
         from reference import ekf_kernel
@@ -1439,7 +1455,40 @@ def _compiled_backend(backend: str) -> Any:
             "BatchFilter(backend='numba') needs the optional package numba "
             "(pip install numba); backend='numpy' works without it"
         ) from exc
-    return ekf_kernel
+    return backend, ekf_kernel
+
+
+def _auto_backend() -> tuple[str, Any]:
+    """The first engine of ``_AUTO_ORDER`` that builds, loads and steps a filter, once
+    per process. An engine that fails is skipped with a ``RuntimeWarning`` that says why;
+    numpy, last, always works."""
+    global _auto_choice
+    with _auto_lock:
+        if _auto_choice is not None:
+            return _auto_choice
+        failures = []
+        choice: tuple[str, Any] = ("numpy", None)
+        for name in _AUTO_ORDER[:-1]:
+            try:
+                engine = _compiled_backend(name)
+                # a first step: numba compiles its kernels then, and fails then if it does
+                probe = BatchFilter(np.zeros((1, STATE_SIZE)), np.eye(STATE_SIZE), backend=name)  # type: ignore[arg-type]
+                probe.step(0.1, np.eye(STATE_SIZE), np.zeros(3), np.eye(3), (0, 1, 2),
+                           q_convention="rate")  # fmt: skip
+            except Exception as exc:  # any failure: "auto" must work wherever numpy does
+                failures.append(f"{name!r}: {exc}")
+                continue
+            choice = engine
+            break
+        if failures:
+            warnings.warn(
+                f"BatchFilter(backend='auto') uses {choice[0]!r}; not available: "
+                + "; ".join(failures),
+                RuntimeWarning,
+                stacklevel=4,
+            )
+        _auto_choice = choice
+        return choice
 
 
 class BatchUpdate(NamedTuple):
@@ -1476,7 +1525,12 @@ class BatchFilter:
     chunk:
         Filters per chunk (default :data:`BATCH_CHUNK`) of the numpy backend.
     backend:
-        ``"numpy"`` (default): chunked numpy, below. ``"numba"``: one compiled, fused
+        The engine. ``"auto"`` (default): the fastest engine this machine has:
+        ``"native"`` when a C++ compiler builds it, else
+        ``"numba-soa"`` when numba is installed, else ``"numpy"`` (chosen once per
+        process; an engine that fails is skipped with a ``RuntimeWarning`` naming why;
+        :attr:`backend` says which one runs; speeds in ``docs/performance.md``).
+        ``"numpy"``: chunked numpy, below. ``"numba"``: one compiled, fused
         kernel per filter (:mod:`reference.ekf_kernel`; needs the optional ``numba``
         package, imported only here; ``ImportError`` if it is missing), threaded over
         large batches. Same results to rounding. ``"numba-soa"``: the same filter compiled
@@ -1506,10 +1560,11 @@ class BatchFilter:
         *,
         size: int | None = None,
         chunk: int = BATCH_CHUNK,
-        backend: Literal["numpy", "numba", "numba-soa", "native"] = "numpy",
+        backend: Literal["auto", "numpy", "numba", "numba-soa", "native"] = "auto",
     ) -> None:
-        self._kernel = _compiled_backend(backend)
-        self._soa = backend in ("numba-soa", "native")
+        #: The engine stepping the filters (what ``backend="auto"`` picked).
+        self.backend, self._kernel = _compiled_backend(backend)
+        self._soa = self.backend in ("numba-soa", "native")
         xs = _as_state(x, "x")
         Ps = _as_covariance(P, "P", STATE_SIZE)
         if xs.ndim > 2 or Ps.ndim > 3:
