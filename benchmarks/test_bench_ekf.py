@@ -11,8 +11,10 @@ Groups:
   filterpy's ``ExtendedKalmanFilter`` with ``predict_x`` overridden by
   :func:`reference.ekf.transition` and ``F`` set from :func:`reference.ekf.transition_jacobian`
   every step (the same model, so the difference is the filter's own linear algebra).
+  Beside them, a :class:`reference.ekf.BatchFilter` of one filter on each engine that
+  ``backend="auto"`` chooses between (numpy, numba-soa, native).
 - ``ekf-batch``: 10,000 independent filters stepped once (a Monte Carlo step):
-  :class:`reference.ekf.BatchFilter` (the numpy fast path, fused predict + update in
+  ``BatchFilter(..., backend="numpy")`` (the numpy fast path, fused predict + update in
   cache-sized chunks), ``BatchFilter(..., backend="numba")`` (one compiled, fused kernel
   per filter, :mod:`reference.ekf_kernel`; serial and threaded; compiled before the timed
   rounds; skipped without numba), ``backend="numba-soa"`` (the struct-of-arrays kernels,
@@ -128,6 +130,24 @@ def test_single_step_reference_validated(benchmark: Any, measurement: np.ndarray
     assert np.all(np.isfinite(state["P"]))
 
 
+@pytest.mark.benchmark(group="ekf-single-step")
+@pytest.mark.parametrize("backend", ["numpy", "numba-soa", "native"])
+def test_single_step_batch_filter(benchmark: Any, measurement: np.ndarray, backend: str) -> None:
+    """A bank of one filter on each engine (what ``backend="auto"`` chooses between, for
+    the smallest batch): the per-call overhead of each."""
+    x, P = initial_state(np.random.default_rng(0))
+    if backend != "numpy":
+        _engine(backend)
+    bank = ekf.BatchFilter(x[None], P[None], backend=backend)  # type: ignore[arg-type]
+    bank.step(DT, Q, measurement, R_POSE, POSE, q_convention="rate")  # compiled, untimed
+
+    def step() -> ekf.BatchUpdate:
+        return bank.step(DT, Q, measurement, R_POSE, POSE, q_convention="rate", validate=False)
+
+    res = benchmark(step)
+    assert bool(res.accepted.all()) and np.all(np.isfinite(bank.P))
+
+
 def test_single_step_reference_equals_filterpy(measurement: np.ndarray) -> None:
     """The two sides of the single-step group compute the same numbers."""
     x, P = initial_state(np.random.default_rng(0))
@@ -172,7 +192,7 @@ def test_batch_step_reference(benchmark: Any) -> None:
 @pytest.mark.benchmark(group="ekf-batch")
 def test_batch_step_batch_filter(benchmark: Any) -> None:
     xs, Ps, zs = batch_inputs()
-    bank = ekf.BatchFilter(xs, Ps)
+    bank = ekf.BatchFilter(xs, Ps, backend="numpy")
 
     def step() -> ekf.BatchUpdate:
         return bank.step(DT, Q, zs, R_POSE, POSE, q_convention="rate", validate=False)
@@ -186,7 +206,7 @@ def test_batch_step_batch_filter(benchmark: Any) -> None:
 def test_batch_step_batch_filter_validated(benchmark: Any) -> None:
     """The fast path with its inputs checked (Q, z, R, indices; the state is its own)."""
     xs, Ps, zs = batch_inputs()
-    bank = ekf.BatchFilter(xs, Ps)
+    bank = ekf.BatchFilter(xs, Ps, backend="numpy")
 
     def step() -> ekf.BatchUpdate:
         return bank.step(DT, Q, zs, R_POSE, POSE, q_convention="rate")
@@ -199,7 +219,7 @@ def test_batch_step_batch_filter_validated(benchmark: Any) -> None:
 def test_batch_filter_equals_reference_on_the_benchmark_batch() -> None:
     """The fast and the plain sides of the batch group compute the same numbers."""
     xs, Ps, zs = batch_inputs()
-    bank = ekf.BatchFilter(xs, Ps)
+    bank = ekf.BatchFilter(xs, Ps, backend="numpy")
     bank.step(DT, Q, zs, R_POSE, POSE, q_convention="rate")
     xp, Pp = ekf.predict(xs, Ps, DT, Q, q_convention="rate")
     res = ekf.update(xp, Pp, zs, R_POSE, POSE)
