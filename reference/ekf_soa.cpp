@@ -463,13 +463,20 @@ vec load(const double* a, std::int64_t lanes, std::int64_t e, std::int64_t s, in
 // `pad(e)`.
 template <typename Block, typename Pad>
 void stage_in(const double* a, int entries, std::int64_t n, std::int64_t s0, int nt,
-              Block block, Pad pad) {
+              Block block, Pad pad, bool lower_only = false) {
+    int rows[N * N];  // the entries copied: all, or (for a covariance) the lower triangle
+    int count = 0;
+    for (int e = 0; e < entries; ++e)
+        if (!lower_only || e % N <= e / N) rows[count++] = e;
     const int full = nt / W;  // blocks without padding
-    for (int e = 0; e < entries; ++e) {
+    for (int r = 0; r < count; ++r) {
+        const int e = rows[r];
         const double* row = a + e * n + s0;
-        // the row a few ahead, requested now: its lines arrive while these are copied
-        if (e + AHEAD < entries)
-            for (int o = 0; o < nt; o += 8) __builtin_prefetch(row + AHEAD * n + o, 0, 0);
+        // a row a few ahead, requested now: its lines arrive while these are copied
+        if (r + AHEAD < count) {
+            const double* ahead = a + rows[r + AHEAD] * n + s0;
+            for (int o = 0; o < nt; o += 8) __builtin_prefetch(ahead + o, 0, 0);
+        }
         for (int k = 0; k < full; ++k) std::memcpy(&block(k)[e], row + k * W, sizeof(vec));
         for (int k = full; k < BLOCKS; ++k) {
             vec& v = block(k)[e];
@@ -522,8 +529,11 @@ void step_tiles(const Batch& a, Workspace& ws, std::int64_t first, std::int64_t 
         const int nt = static_cast<int>(std::min<std::int64_t>(TILE, n - s0));
         // lanes past nt (a last, partial tile) compute on x = 0, P = I: never stored
         stage_in(a.x, N, n, s0, nt, [&](int k) { return &t.x[k][0]; }, [](int) { return 0.0; });
+        // the prediction needs P exactly symmetric (run_soa's contract): then its upper
+        // triangle is a copy of the lower one, made in cache, and half the covariances'
+        // bytes come from memory
         stage_in(a.P, N * N, n, s0, nt, [&](int k) { return &t.P[k][0][0]; },
-                 [](int e) { return e / N == e % N ? 1.0 : 0.0; });
+                 [](int e) { return e / N == e % N ? 1.0 : 0.0; }, a.do_predict);
         for (int k = 0; k * W < nt; ++k) {
             const std::int64_t s = s0 + k * W;
             const int nb = std::min(W, nt - k * W);
@@ -540,6 +550,9 @@ void step_tiles(const Batch& a, Workspace& ws, std::int64_t first, std::int64_t 
                         w.R[r][c] = load(a.R, rn, r * m + c, s, nb, r == c);
                 }
             }
+            if (a.do_predict)
+                for (int i = 0; i < N; ++i)
+                    for (int j = i + 1; j < N; ++j) t.P[k][i][j] = t.P[k][j][i];
             mask gimbal{};
             const Vector* x = &t.x[k];
             const Matrix* P = &t.P[k];
