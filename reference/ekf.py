@@ -1417,10 +1417,10 @@ def _update_chunk(
     return x_new, innovation, S, nis, accepted
 
 
-#: The engines ``BatchFilter(backend="auto")`` tries, fastest first: on the machines
-#: measured (docs/performance.md) the C++ engine steps a large batch about 1.5x as fast as
-#: numba's struct-of-arrays kernel and 3-5x as fast as numpy, and is not slower on one
-#: filter; numba's kernel is 2-3x numpy's.
+#: The engines ``BatchFilter(backend="auto")`` tries, fastest first. Measured
+#: (docs/performance.md, a 2-core AVX2 AMD EPYC): on 1e4 filters the C++ engine steps about
+#: 1.5x as fast as numba's struct-of-arrays kernel and 5x as fast as numpy, and a bank of
+#: one filter 2.4x and 5x as fast; numba's kernel is 3-4x numpy on 1e4 filters.
 _AUTO_ORDER = ("native", "numba-soa", "numpy")
 _auto_choice: tuple[str, Any] | None = None
 _auto_lock = threading.Lock()

@@ -3,8 +3,9 @@ reference/ekf_soa.cpp): what is particular to it. What every compiled backend mu
 (against the reference, filterpy and hand-worked cases) is in tests/test_ekf_backends.py.
 
 Its results must equal the numba struct-of-arrays kernel's bit for bit (the same operations
-in the same order, no fused multiply-adds), at every batch size around its blocks of 8
-and tiles of 128 filters, and for every measurement size (one compiled update per size).
+in the same order, no fused multiply-adds), at every batch size around its blocks (of 2, 4
+or 8 filters: one vector register of the machine) and tiles of 128 filters, and for every
+measurement size (a general update, and unrolled ones for the sizes 3 and 6).
 """
 
 from __future__ import annotations
@@ -55,7 +56,7 @@ except ImportError:
 
 @needs_native
 @settings(max_examples=40, deadline=None)
-@given(case=batch_cases(), n_extra=st.sampled_from([0, 7, 8, 121, 127, 130, 300]))
+@given(case=batch_cases(), n_extra=st.sampled_from([0, 3, 5, 7, 8, 121, 127, 130, 300]))
 def test_native_step_matches_the_reference_and_numba_bit_for_bit(case, n_extra):
     case = grow_case(case, n_extra)
     x, P, dt, Q, q_convention, z, R, idx, gate = case
@@ -75,8 +76,8 @@ def test_native_step_matches_the_reference_and_numba_bit_for_bit(case, n_extra):
 @needs_native
 @pytest.mark.parametrize("m", range(1, 16))
 def test_every_measurement_size_matches_the_reference(m):
-    """The update is compiled once per measurement size 1..15: each one, on a batch with a
-    partial last block and tile, predict + update and update alone."""
+    """Every measurement size 1..15 (the general update, and the unrolled ones for 3 and
+    6), on a batch with a partial last block and tile, predict + update and update alone."""
     rng = np.random.default_rng(100 + m)
     n = 137
     x = random_state(rng, n)
