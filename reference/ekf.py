@@ -1179,15 +1179,15 @@ class Filter:
 #   (Cholesky, forward substitution, ``G^-T G^-1``) are written out over the entries, each
 #   a contiguous vector over the chunk (numpy's LAPACK calls would loop over the filters).
 #
-# Measured (benchmarks/test_bench_ekf.py, 2-core Xeon shared with other jobs): about 2x the
-# plain batched functions and 10x a Python loop of filterpy filters; 1.2-1.5e5 filter-steps
-# per second on the loaded machine. Where the time goes, per filter-step: the three
+# Measured speed: docs/performance.md (about 1.7x the plain batched functions and 13x a Python
+# loop of filterpy filters on the 2-core AMD machine of 2026-12-17). Where the time goes, per
+# filter-step: the three
 # 15 x 6 x 15 products of the Joseph form and the two 15 x 15 x 15 products of F P F^T
 # (BLAS called once per 15 x 15 matrix: its per-call overhead, not the arithmetic, is most
 # of it), the state model and Jacobian entries, S^-1, and the transposing additions that
 # symmetrize. Going further needs a fused per-filter kernel (numba or C), not numpy:
 # ``BatchFilter(..., backend="numba")`` and ``"numba-soa"`` (reference/ekf_kernel.py) and
-# ``"native"`` (C++, reference/ekf_native.py), each measured in its module.
+# ``"native"`` (C++, reference/ekf_native.py), all measured in docs/performance.md.
 #
 # The tests check the fast path against :func:`predict` and :func:`update` on random
 # batches (angle wrapping, gating, shared and per-filter Q and R included), against

@@ -661,12 +661,12 @@ def test_batch_filter_step_matches_predict_and_update(case):
     *step_case, chunk = case
     x, P, dt, Q, q_convention, z, R, idx, gate = step_case
     xp, Pp, expected = reference_step(tuple(step_case))
-    bank = ekf.BatchFilter(x, P, chunk=chunk)
+    bank = ekf.BatchFilter(x, P, chunk=chunk, backend="numpy")
     got = bank.step(dt, Q, z, R, idx, q_convention=q_convention, gate=gate)
     assert_step_matches(bank, got, expected, innovation_modulo_2pi=True)
 
     # the same through separate predict and update calls
-    bank = ekf.BatchFilter(x, P, chunk=chunk)
+    bank = ekf.BatchFilter(x, P, chunk=chunk, backend="numpy")
     bank.predict(dt, Q, q_convention=q_convention)
     assert_states_close(bank.x, xp)
     assert_covariances_close(bank.P, Pp)
@@ -685,7 +685,7 @@ def test_batch_filter_rejected_filters_keep_the_prediction():
     idx = ekf.MEASUREMENT_INDICES["wifi_position"]
     z = x[:, list(idx)].copy()
     z[::2] += 100.0  # every other measurement is far outside a 3-sigma gate
-    bank = ekf.BatchFilter(x, P, chunk=4)
+    bank = ekf.BatchFilter(x, P, chunk=4, backend="numpy")
     res = bank.step(0.1, ekf.ROBOT_LOCALIZATION_PROCESS_NOISE, z, 0.01 * np.eye(3), idx,
                     q_convention="rate", gate=3.0)
     np.testing.assert_array_equal(res.accepted, [False, True] * 3)
@@ -705,7 +705,7 @@ def test_batch_filter_chunking_does_not_change_results():
     R = 0.02 * np.eye(4)
     results = []
     for chunk in (1, 5, 36, 37, 1000):
-        bank = ekf.BatchFilter(x, P, chunk=chunk)
+        bank = ekf.BatchFilter(x, P, chunk=chunk, backend="numpy")
         bank.step(0.1, ekf.ROBOT_LOCALIZATION_PROCESS_NOISE, z, R, idx, q_convention="rate")
         results.append((bank.x.copy(), bank.P.copy()))
     for xs, Ps in results[1:]:
@@ -734,7 +734,7 @@ def test_batch_filter_errors_leave_the_filters_unchanged():
     n = 5
     x = random_state(rng, n, pitch_max=1.0)
     P = np.stack([random_covariance(rng) for _ in range(n)])
-    bank = ekf.BatchFilter(x, P, chunk=2)
+    bank = ekf.BatchFilter(x, P, chunk=2, backend="numpy")
     x0, P0 = bank.x.copy(), bank.P.copy()
     Q = ekf.ROBOT_LOCALIZATION_PROCESS_NOISE
     idx = (0, 1, 2)
@@ -763,7 +763,7 @@ def test_batch_filter_errors_leave_the_filters_unchanged():
     # a singular S in the last chunk: H P H^T + R = 0 for that filter
     P_bad = P.copy()
     P_bad[-1] = np.diag([0.0] * 3 + [1.0] * 12)
-    singular = ekf.BatchFilter(x, P_bad, chunk=2)
+    singular = ekf.BatchFilter(x, P_bad, chunk=2, backend="numpy")
     with pytest.raises(DegenerateGeometryError) as e7:
         singular.update(z, np.zeros((3, 3)), idx)
     assert e7.value.argument == "R"
@@ -772,7 +772,7 @@ def test_batch_filter_errors_leave_the_filters_unchanged():
     # gimbal lock in the last chunk
     x_lock = x.copy()
     x_lock[-1, 4] = np.pi / 2
-    locked = ekf.BatchFilter(x_lock, P, chunk=2)
+    locked = ekf.BatchFilter(x_lock, P, chunk=2, backend="numpy")
     with pytest.raises(DegenerateGeometryError) as e8:
         locked.step(0.1, Q, z, np.eye(3), idx, q_convention="rate")
     assert e8.value.argument == "x"
@@ -793,7 +793,7 @@ def test_batch_filter_bad_construction():
         ekf.BatchFilter(np.zeros((3, 15)), -np.eye(15))
     assert e10.value.argument == "P"
     with pytest.raises(InvalidArgumentError) as e11:
-        ekf.BatchFilter(np.zeros((3, 15)), np.eye(15), chunk=0)
+        ekf.BatchFilter(np.zeros((3, 15)), np.eye(15), chunk=0, backend="numpy")
     assert e11.value.argument == "chunk"
     with pytest.raises(NonFiniteError):
         ekf.BatchFilter(np.full((3, 15), np.nan), np.eye(15))

@@ -61,7 +61,7 @@ def simulate(
     truth[:, 3:6] = ekf.wrap_angle(truth[:, 3:6])
     x = np.broadcast_to(x0, (RUNS, 15)).copy()
     P = np.broadcast_to(P0, (RUNS, 15, 15)).copy()
-    bank = ekf.BatchFilter(x, P, chunk=64) if batch_filter else None
+    bank = ekf.BatchFilter(x, P, chunk=64, backend="numpy") if batch_filter else None
     out_t, out_x, out_p, out_nis = [], [], [], []
     for _ in range(STEPS):
         truth = ekf.transition(truth, DT) + rng.standard_normal((RUNS, 15)) @ chol_Q.T
