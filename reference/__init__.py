@@ -12,6 +12,8 @@ industry*, Padova 2020. One module per family:
 - :mod:`reference.trilateration` -- linearized least squares and
   maximum-likelihood trilateration, Cramer-Rao bound (5.2)
 - :mod:`reference.ekf` -- the 15-state extended Kalman filter (ch. 6)
+- :mod:`reference.wifi_ekf` -- RSSI links fused directly in the EKF (eq 5.4 as h(x);
+  not in the thesis), its 16-state common-mode extension and bounds
 - :mod:`reference.imu` -- the IMU measurement model (7.3.2)
 
 Errors raised on bad input are in :mod:`reference.errors`.

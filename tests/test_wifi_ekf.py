@@ -468,3 +468,14 @@ def test_bad_input_names_the_argument() -> None:
     with pytest.raises(InvalidArgumentError) as info:
         w.BiasModel(tau=2.0, sigma_db=6.0, diffusion_db2_per_s=1.0)
     assert info.value.argument == "diffusion_db2_per_s"
+
+
+# ------------------------------------------------------------ the broken corpus's control
+
+
+def test_broken_engine_without_a_bug_is_conformant(run_suite: Any) -> None:
+    """conformance.broken.wifi's engine with every switch right passes: the four broken
+    classes fail by their one bug, not by the engine (tests/test_broken_corpus.py runs them)."""
+    report = run_suite("--impl", "conformance.broken.wifi:_Engine", "--capability", "wifi_ekf")
+    assert report["verdict"] == "conformant", report["failures"][:3]
+    assert report["totals"]["passed"] > 50
