@@ -667,38 +667,47 @@ def posterior_crb(
 ) -> FloatArray:
     """Recursive posterior Cramer-Rao bound (Tichavsky et al. 1998). Not from the thesis.
 
-    For ``x_{k+1} = F x_k + w``, ``w ~ N(0, Q)`` (Q positive definite) and measurements of
-    information ``J_z,k+1`` (e.g. :func:`rssi_fisher_information` at the true position,
-    placed in the position block)::
+    For ``x_{k+1} = F_k x_k + w``, ``w ~ N(0, Q)`` (Q positive definite) and measurements
+    of information ``J_z,k+1`` (e.g. :func:`rssi_fisher_information` at the true position,
+    placed in the position block, or ``H^T R^-1 H`` of :func:`rssi_measurement_jacobian`
+    at the true state)::
 
         D11 = F^T Q^-1 F,  D12 = -F^T Q^-1 = D21^T,  D22 = Q^-1 + J_z,k+1
         J_{k+1} = D22 - D21 (J_k + D11)^-1 D12
 
-    ``J0`` (n, n) the prior information, ``F``, ``Q`` (n, n), ``measurement_information``
-    (K, n, n). Returns ``J_1 .. J_K`` (K, n, n); ``inv(J_k)`` bounds the covariance of any
-    estimator at step k. For this linear-Gaussian model it is the Kalman filter's own
-    information matrix evaluated along the true trajectory; with the RSSI links it is an
-    approximation (J_z at the true positions instead of its expectation, tight when the
-    posterior is concentrated), and it ignores the cut-off's censoring. Numerically the
-    recursion subtracts numbers of the size of ``Q^-1``: with ``Q`` many orders of
-    magnitude below the bound itself, digits are lost (a relative ``eps / (Q J)``).
+    ``J0`` (n, n) the prior information, ``F`` (n, n) or one per step (K, n, n) (for the
+    moving 15-state vehicle: :func:`reference.ekf.transition_jacobian` along the true
+    trajectory), ``Q`` (n, n), ``measurement_information`` (K, n, n). Returns ``J_1 ..
+    J_K`` (K, n, n); ``inv(J_k)`` bounds the covariance of any estimator at step k.
+
+    For a linear-Gaussian model it is the Kalman filter's own information matrix along the
+    true trajectory. With the RSSI links and the nonlinear motion model it is the usual
+    approximation: ``F_k`` and ``J_z`` at the true (or nominal) states instead of their
+    expectations over the states' distribution, tight when the posterior is concentrated;
+    it ignores the cut-off's censoring. Numerically the recursion subtracts numbers of the
+    size of ``Q^-1``: with ``Q`` many orders of magnitude below the bound itself, digits are
+    lost (a relative ``eps / (Q J)``).
     """
     J = as_array(J0, "J0", (None, None))
     n = J.shape[0]
     if J.shape != (n, n):
         raise ShapeError("J0", f"expected a square matrix, got {J.shape}")
-    Fm = as_array(F, "F", (n, n))
-    Qm = _covariance(Q, "Q", n)
     Jz = as_array(measurement_information, "measurement_information", (None, n, n))
+    Fm = as_array(F, "F", (..., n, n))
+    if Fm.ndim == 2:
+        Fm = np.broadcast_to(Fm, Jz.shape)
+    elif Fm.shape != Jz.shape:
+        raise ShapeError("F", f"expected ({n}, {n}) or {Jz.shape}, got {Fm.shape}")
+    Qm = _covariance(Q, "Q", n)
     try:
-        Qi = linalg.inv(Qm)
         np.linalg.cholesky(Qm)
-    except (linalg.LinAlgError, np.linalg.LinAlgError):
+    except np.linalg.LinAlgError:
         raise DegenerateGeometryError("Q", "not positive definite (use Q > 0)") from None
-    D11 = Fm.T @ Qi @ Fm
-    D12 = -Fm.T @ Qi
+    Qi = linalg.inv(Qm)
     out = np.empty_like(Jz)
     for k in range(Jz.shape[0]):
+        D11 = Fm[k].T @ Qi @ Fm[k]
+        D12 = -Fm[k].T @ Qi
         J = Qi + Jz[k] - D12.T @ np.linalg.solve(J + D11, D12)
         J = 0.5 * (J + J.T)
         out[k] = J

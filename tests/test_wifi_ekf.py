@@ -285,9 +285,9 @@ def _run(
     n = 16 if form == "common_mode" else 15
     bias = w.BiasModel(tau=1e-6, sigma_db=max(common_sigma, 1e-3))
     nees = np.zeros((runs, steps))
+    errors = np.zeros((runs, steps, 15))
     nis, dof = [], []
-    P0 = np.diag([4.0, 4.0, 0.01, 1e-4, 1e-4, 0.01, 0.1, 0.1, 0.01, 1e-4, 1e-4, 1e-3,
-                  1e-3, 1e-3, 1e-3])  # fmt: skip
+    P0 = P0_SIM
     tx_f = TX if tx_model is None else tx_model
     for r in range(runs):
         truth = np.zeros(15)
@@ -319,7 +319,12 @@ def _run(
             e = truth - x[:15]
             e[3:6] = ekf.wrap_angle(e[3:6])
             nees[r, k] = e @ np.linalg.solve(P[:15, :15], e)
-    return {"nees": nees, "nis": np.asarray(nis), "dof": np.asarray(dof)}
+            errors[r, k] = e
+    return {"nees": nees, "nis": np.asarray(nis), "dof": np.asarray(dof), "errors": errors}
+
+
+P0_SIM = np.diag([4.0, 4.0, 0.01, 1e-4, 1e-4, 0.01, 0.1, 0.1, 0.01, 1e-4, 1e-4, 1e-3,
+                  1e-3, 1e-3, 1e-3])  # fmt: skip
 
 
 def _nees_ok(nees: np.ndarray) -> None:
@@ -337,10 +342,27 @@ def _nis_ok(nis: np.ndarray, dof: np.ndarray) -> None:
     assert lo < nis.mean() < hi, (nis.mean(), lo, hi)
 
 
-def test_monte_carlo_per_link_shadowing_is_consistent() -> None:
+def _nominal_pcrb(steps: int, sigma: float) -> np.ndarray:
+    """The posterior bound along the noise-free trajectory of ``_run``'s start."""
+    x = np.zeros(15)
+    x[0:3], x[5], x[6] = [-20.0, -40.0, 0.35], 0.4, 1.0
+    F, Jz = np.zeros((steps, 15, 15)), np.zeros((steps, 15, 15))
+    for k in range(steps):
+        F[k] = ekf.transition_jacobian(x, DT)
+        x = ekf.transition(x, DT)
+        H = w.rssi_measurement_jacobian(x, TX, RADIO, EXPONENT, T_R_V)
+        Jz[k] = H.T @ H / sigma**2
+    return w.posterior_crb(np.linalg.inv(P0_SIM), F, DT * Q_SIM, Jz)
+
+
+def test_monte_carlo_per_link_shadowing_is_consistent_and_near_the_pcrb() -> None:
     out = _run("per_link", "per_link", runs=60, steps=15, seed=11, link_sigma=6.0, common_sigma=0.0)
     _nees_ok(out["nees"])
     _nis_ok(out["nis"], out["dof"])
+    # the EKF on a near-linear problem is nearly efficient: its horizontal MSE is the bound's
+    bound = np.linalg.inv(_nominal_pcrb(15, 6.0)[-1])[:2, :2]
+    mse = np.mean(np.sum(out["errors"][:, -1, :2] ** 2, axis=1))
+    assert 0.6 < mse / np.trace(bound) < 1.5, (mse, np.trace(bound))
 
 
 def test_monte_carlo_common_mode_bias_is_consistent_under_listing_b2() -> None:
