@@ -501,3 +501,26 @@ def test_broken_engine_without_a_bug_is_conformant(run_suite: Any) -> None:
     report = run_suite("--impl", "conformance.broken.wifi:_Engine", "--capability", "wifi_ekf")
     assert report["verdict"] == "conformant", report["failures"][:3]
     assert report["totals"]["passed"] > 50
+
+
+def test_bad_input_of_the_fix_and_the_bounds_names_the_argument() -> None:
+    p = np.array([-20.0, -40.0, 1.0])
+    checks: list[tuple[Any, type[LocalizationError], str]] = [
+        (lambda: w.posterior_crb(np.eye(2), np.eye(2), np.zeros((2, 2)), np.zeros((3, 2, 2))),
+         DegenerateGeometryError, "Q"),
+        (lambda: w.posterior_crb(np.eye(2), np.zeros((2, 2, 2)), np.eye(2), np.zeros((3, 2, 2))),
+         ShapeError, "F"),
+        (lambda: w.rssi_fisher_information(TX, TX[3], EXPONENT, 6.0), InvalidArgumentError,
+         "position"),
+        (lambda: w.rssi_fisher_information(TX, p, EXPONENT, 0.0), InvalidArgumentError,
+         "sigma_db"),
+        (lambda: w.constant_velocity_model(0.1, 1.0, dims=4), InvalidArgumentError, "dims"),
+        (lambda: w.rssi_position_fix(np.r_[-50.0, np.full(13, np.nan)], TX, RADIO,
+                                     EXPONENT, p, cutoff_dbm=CUTOFF, known_height=1.0),
+         DegenerateGeometryError, "transmitters"),
+        (lambda: w.augment(np.zeros(16), np.eye(15), w.BiasModel(1.0, 6.0)), ShapeError, "x"),
+    ]  # fmt: skip
+    for call, error, name in checks:
+        with pytest.raises(error) as info:
+            call()
+        assert info.value.argument == name, name
