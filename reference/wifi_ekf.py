@@ -346,7 +346,9 @@ def wifi_update(
 ) -> WifiUpdate:
     """EKF correction with every usable link's RSSI (eqs 6.7-6.9 with ``h`` of eq 5.4).
 
-    Not in the thesis (it fuses trilaterated positions). With ``x, P`` the a-priori
+    Not in the thesis (it fuses trilaterated positions). :func:`reference.ekf.update` needs
+    ``h`` to be a selection of state entries (a constant 0/1 ``H``); here ``H`` is dense
+    and changes with the state, so the same equations are written for it. With ``x, P`` the a-priori
     ``x(k|k-1), P(k|k-1)``, ``h, H`` at ``x(k|k-1)`` (errata E2) for the links above the
     cut-off (:func:`usable_links`), ``R = link_sigma_db^2 I``::
 
