@@ -4,6 +4,8 @@
     python -m conformance --impl mypkg.adapter:MyImpl
     python -m conformance --impl-cmd "./build/my_localizer --conformance"
     python -m conformance --capability camera --known-failures known.txt
+    python -m conformance --matrix                # every adapter of conformance.adapters
+    python -m conformance --impl scipy-frames --impl transforms3d   # a matrix of two
 
 The report is printed at the end and written as JSON to
 ``reports/conformance.json`` (``--report`` to change). Options after ``--``
@@ -12,17 +14,31 @@ not; 2 with a one-line message when an input of the run itself is wrong (an
 ``--impl`` that cannot be imported, an ``--impl-cmd`` program that does not
 exist, a known-failures file that is not a list of the suite's case ids, a
 report path that cannot be written), before any case runs.
+
+``--matrix`` (or ``--impl`` given more than once) runs several implementations --
+registry keys of :data:`conformance.adapters.REGISTRY` or ``module:object`` specs;
+all of the registry with ``--matrix`` alone -- each capability it claims in a
+pytest run of its own (a subprocess of this command writing its JSON report), and
+merges the reports into one matrix, ``matrix.json`` and ``matrix.md`` in
+``--matrix-dir`` (default ``reports/matrix``), with the diagnoses of
+``<matrix-dir>/diagnoses.json`` merged in when that file exists. Its exit code is 0
+when every implementation is conformant, 1 when one is not or when the diagnoses
+do not match the failing cells one to one (each problem listed), 2 as above.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import pkgutil
 import shlex
 import shutil
+import subprocess
 import sys
+import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -101,7 +117,12 @@ def main(argv: list[str] | None = None) -> int:
         extra = argv[argv.index("--") + 1 :]
         argv = argv[: argv.index("--")]
     parser = argparse.ArgumentParser(prog=PROG, description="Run the agvloc conformance suite.")
-    parser.add_argument("--impl", help="in-process implementation, module:object")
+    parser.add_argument(
+        "--impl",
+        action="append",
+        help="in-process implementation, module:object (repeatable: a matrix; also a "
+        "registry key of conformance.adapters)",
+    )
     parser.add_argument("--impl-cmd", help="separate program speaking the JSON-lines protocol")
     parser.add_argument("--impl-timeout", type=float, default=10.0)
     parser.add_argument("--capability", action="append", help="only this capability")
@@ -114,7 +135,15 @@ def main(argv: list[str] | None = None) -> int:
         help="hypothesis profile (default: ci)",
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="one line per case")
+    parser.add_argument(
+        "--matrix", action="store_true", help="run several implementations into one matrix"
+    )
+    parser.add_argument("--matrix-dir", default="reports/matrix", help="where the matrix goes")
     options = parser.parse_args(argv)
+    impls = options.impl or []
+    if options.matrix or len(impls) > 1:
+        return run_matrix(options, extra)
+    options.impl = impls[0] if impls else None
     problem = input_problem(options)
     if problem:
         print(f"{PROG}: error: {problem}", file=sys.stderr)
@@ -146,6 +175,123 @@ def main(argv: list[str] | None = None) -> int:
     if options.known_failures:
         args += ["--known-failures", options.known_failures]
     return int(pytest.main(args + extra))
+
+
+# --------------------------------------------------------------------------- the matrix
+
+
+def matrix_columns(impls: list[str]) -> tuple[list[tuple[str, str]], str | None]:
+    """(key, spec) per column, from registry keys or ``module:object`` specs (all: none)."""
+    from conformance.adapters import REGISTRY
+
+    columns = []
+    for item in impls or list(REGISTRY):
+        if item in REGISTRY:
+            columns.append((item, REGISTRY[item]))
+        elif ":" in item:
+            columns.append((item, item))
+        else:
+            return [], (f"--impl {item}: neither a key of conformance.adapters.REGISTRY "
+                        "nor module:object")
+        problem = _impl_problem(columns[-1][1], "--impl")
+        if problem:
+            return [], problem
+    return columns, None
+
+
+def _column_meta(key: str, spec: str) -> dict[str, Any]:
+    from conformance.implementation import load_python_implementation
+
+    impl = load_python_implementation(spec)
+    try:
+        return {
+            "key": key,
+            "spec": spec,
+            "name": impl.name,
+            "version": impl.version,
+            "variant": getattr(impl, "variant", "defaults"),
+            "library": getattr(impl, "library", "") or "agvloc",
+            "delegated": sorted(getattr(impl, "delegated", ())),
+            "model": getattr(impl, "model", ""),
+            "capabilities": sorted(impl.capabilities),
+        }
+    finally:
+        impl.close()
+
+
+def _run_one(spec: str, capability: str, report: Path, options: argparse.Namespace,
+             extra: list[str]) -> dict[str, Any]:
+    """One capability of one implementation: the usual run, in a subprocess, its report."""
+    report.parent.mkdir(parents=True, exist_ok=True)
+    report.unlink(missing_ok=True)
+    argv = [sys.executable, "-m", "conformance", "--impl", spec, "--capability", capability,
+            "--report", str(report), "--profile", options.profile,
+            "--impl-timeout", str(options.impl_timeout)]
+    log = report.with_suffix(".log")
+    with log.open("w") as out:
+        subprocess.run(argv + (["--", *extra] if extra else []), stdout=out,
+                       stderr=subprocess.STDOUT, check=False)
+    if report.exists():
+        return dict(json.loads(report.read_text()))
+    last = (log.read_text().strip().splitlines() or ["no output"])[-1]
+    return {"implementation": {"name": spec, "load_error": f"{last[:300]} (log: {log})"},
+            "cases": []}
+
+
+def run_matrix(options: argparse.Namespace, extra: list[str]) -> int:
+    """``--matrix``: every implementation, capability by capability, into one matrix."""
+    from conformance.report import (
+        Matrix,
+        diagnosis_problems,
+        load_diagnoses,
+        report_path_problem,
+        write_matrix,
+    )
+
+    if options.impl_cmd or options.known_failures:
+        print(f"{PROG}: error: --matrix runs in-process implementations (--impl) without "
+              "--impl-cmd or --known-failures", file=sys.stderr)
+        return 2
+    columns, problem = matrix_columns(options.impl or [])
+    folder = Path(options.matrix_dir)
+    problem = problem or report_path_problem(folder / "matrix.json")
+    if problem:
+        print(f"{PROG}: error: {problem}", file=sys.stderr)
+        return 2
+    metas = [_column_meta(key, spec) for key, spec in columns]
+    wanted = set(options.capability or [])
+    plan = [(meta, cap) for meta in metas for cap in meta["capabilities"]
+            if not wanted or cap in wanted]
+    matrix = Matrix()
+    reports: dict[str, list[dict[str, Any]]] = {meta["key"]: [] for meta in metas}
+    started = time.monotonic()
+    for number, (meta, cap) in enumerate(plan, 1):
+        print(f"[{number}/{len(plan)}] {meta['key']}: {cap} ...", end=" ", flush=True)
+        t0 = time.monotonic()
+        report = _run_one(meta["spec"], cap, folder / "runs" / meta["key"] / f"{cap}.json",
+                          options, extra)
+        reports[meta["key"]].append(report)
+        totals = report.get("totals") or {}
+        print(f"{totals.get('passed', 0)} passed, {totals.get('failed', 0)} failed, "
+              f"{totals.get('skipped', 0)} skipped ({time.monotonic() - t0:.0f} s)"
+              if "load_error" not in report["implementation"]
+              else f"not loaded: {report['implementation']['load_error']}", flush=True)
+    ran = {(meta["key"], cap) for meta, cap in plan}
+    for meta in metas:
+        matrix.add({k: v for k, v in meta.items() if k != "capabilities"}, reports[meta["key"]])
+    diagnoses_path = folder / "diagnoses.json"
+    diagnoses = [d for d in load_diagnoses(diagnoses_path)
+                 if (d.get("implementation"), d.get("capability")) in ran]
+    write_matrix(matrix, folder, diagnoses)
+    print(f"matrix of {len(metas)} implementations, {len(plan)} runs, "
+          f"{time.monotonic() - started:.0f} s: {folder / 'matrix.json'}, {folder / 'matrix.md'}")
+    for column in matrix.implementations:
+        print(f"  {column['key']:<34} {column['verdict']}")
+    problems = diagnosis_problems(matrix, diagnoses) if diagnoses_path.exists() else []
+    for line in problems:
+        print(f"diagnoses {diagnoses_path}: {line}")
+    conformant = all(c["verdict"].startswith("conformant") for c in matrix.implementations)
+    return 0 if conformant and not problems else 1
 
 
 if __name__ == "__main__":

@@ -1,0 +1,206 @@
+"""OpenCV (``cv2``): the ``camera`` and ``detector`` capabilities.
+
+camera
+    ``project_points``: ``cv2.Rodrigues`` (R to a rotation vector) and
+    ``cv2.projectPoints`` (depth is x3 of ``R X + T``, the adapter's one line);
+    ``frontal_project`` / ``pinhole_project``: ``cv2.projectPoints`` with
+    ``K = diag(f, f, 1)`` (pinhole negates, eq 3.1); ``back_project`` and
+    ``undistort_pixels``: ``cv2.undistortPoints``; ``distort_pixels``:
+    ``cv2.undistortPoints`` without distortion (K^-1) then ``cv2.projectPoints``.
+    Delegated (no OpenCV call builds them): ``intrinsic_matrix``,
+    ``intrinsics_from_fov``, ``camera_matrix``.
+    Defaults: ``undistortPoints`` runs its fixed 5 iterations (its documented
+    default); tuned: ``criteria = (COUNT + EPS, 100, 1e-12)``.
+    OpenCV's distortion vector (k1, k2, p1, p2, k3) is the protocol's.
+
+detector
+    ``cv2.aruco.ArucoDetector`` (``aruco_original``, ``apriltag_36h11``; ALVAR is
+    not an OpenCV dictionary: answered ``invalid_argument`` naming ``dictionary``,
+    which the suite skips), pose by ``cv2.solvePnP`` on the marker's corners
+    (TL, TR, BR, BL at (-s/2, s/2), (s/2, s/2), (s/2, -s/2), (-s/2, -s/2): OpenCV's
+    own corner order and marker frame, x right, y up, z out, are the protocol's).
+    Defaults: ``DetectorParameters()`` (no corner refinement) and
+    ``solvePnP``'s default flag ``SOLVEPNP_ITERATIVE``; tuned:
+    ``CORNER_REFINE_SUBPIX`` and ``SOLVEPNP_IPPE_SQUARE``; a third variant keeps
+    SUBPIX with ``SOLVEPNP_ITERATIVE``, to tell the two settings apart.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from conformance.adapters._base import LibraryAdapter
+from conformance.implementation import Rejected
+from conformance.reference_impl.detector import _ids, _pose_args, read_frame
+from reference.errors import LocalizationError
+
+__all__ = [
+    "OpenCVArucoDefaults",
+    "OpenCVArucoSubpixIterative",
+    "OpenCVArucoTuned",
+    "OpenCVCameraDefaults",
+    "OpenCVCameraTuned",
+]
+
+Array = NDArray[np.float64]
+
+
+def _f64(value: Any, cols: int) -> Array:
+    return np.asarray(value, dtype=np.float64).reshape(-1, cols)
+
+
+def _dist(distortion: Any) -> Array | None:
+    return None if distortion is None else np.asarray(distortion, dtype=np.float64)
+
+
+class OpenCVCameraDefaults(LibraryAdapter):
+    """``camera`` through cv2.projectPoints / cv2.undistortPoints, OpenCV's defaults."""
+
+    name = "opencv-camera"
+    library = "opencv-contrib-python-headless"
+    capabilities = frozenset({"camera"})
+    delegated = frozenset({"intrinsic_matrix", "intrinsics_from_fov", "camera_matrix"})
+    #: termination criteria of undistortPoints; None: OpenCV's default (5 iterations)
+    criteria: tuple[int, int, float] | None = None
+
+    def _project(self, points: Array, K: Any, rvec: Array, tvec: Array,
+                 distortion: Any) -> Array:
+        pixels, _ = cv2.projectPoints(points, rvec, tvec, np.asarray(K, dtype=np.float64),
+                                      _dist(distortion))
+        return np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
+
+    def _undistort(self, pixels: Array, K: Any, distortion: Any, P: Any) -> Array:
+        k = np.asarray(K, dtype=np.float64)
+        src = pixels.reshape(-1, 1, 2)
+        if self.criteria is None:
+            out = cv2.undistortPoints(src, k, _dist(distortion), P=P)
+        else:
+            out = cv2.undistortPoints(src, k, _dist(distortion), R=None, P=P,
+                                      criteria=self.criteria)
+        return np.asarray(out, dtype=np.float64).reshape(-1, 2)
+
+    def project_points(self, points: Any, K: Any, R: Any = None, T: Any = None,
+                       distortion: Any = None) -> dict:
+        p = _f64(points, 3)
+        r = np.eye(3) if R is None else np.asarray(R, dtype=np.float64)
+        t = np.zeros(3) if T is None else np.asarray(T, dtype=np.float64)
+        rvec = np.asarray(cv2.Rodrigues(r)[0], dtype=np.float64)
+        return {"pixels": self._project(p, K, rvec, t, distortion),
+                "depth": p @ r[2] + t[2]}
+
+    def _image_plane(self, points_camera: Any, f: Any, sign: float) -> Array:
+        k = np.diag([float(f), float(f), 1.0])
+        return sign * self._project(_f64(points_camera, 3), k, np.zeros(3), np.zeros(3), None)
+
+    def frontal_project(self, points_camera: Any, f: Any) -> dict:
+        return {"image_points": self._image_plane(points_camera, f, 1.0)}
+
+    def pinhole_project(self, points_camera: Any, f: Any) -> dict:
+        return {"image_points": self._image_plane(points_camera, f, -1.0)}
+
+    def back_project(self, pixels: Any, K: Any, distortion: Any = None) -> dict:
+        xy = self._undistort(_f64(pixels, 2), K, distortion, None)
+        return {"rays": np.column_stack([xy, np.ones(len(xy))])}
+
+    def back_project_to_depth(self, pixels: Any, depth: Any, K: Any,
+                              distortion: Any = None) -> dict:
+        rays = self.back_project(pixels, K, distortion)["rays"]
+        return {"points": rays * np.asarray(depth, dtype=np.float64).reshape(-1, 1)}
+
+    def distort_pixels(self, pixels: Any, K: Any, distortion: Any) -> dict:
+        xy = self._undistort(_f64(pixels, 2), K, None, None)  # K^-1, no distortion
+        rays = np.column_stack([xy, np.ones(len(xy))])
+        return {"pixels": self._project(rays, K, np.zeros(3), np.zeros(3), distortion)}
+
+    def undistort_pixels(self, pixels: Any, K: Any, distortion: Any) -> dict:
+        k = np.asarray(K, dtype=np.float64)
+        return {"pixels": self._undistort(_f64(pixels, 2), k, distortion, k)}
+
+
+class OpenCVCameraTuned(OpenCVCameraDefaults):
+    """As :class:`OpenCVCameraDefaults`, undistortPoints iterated to convergence."""
+
+    name = "opencv-camera-tuned"
+    variant = "tuned"
+    criteria = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 100, 1e-12)
+
+
+class OpenCVArucoDefaults(LibraryAdapter):
+    """``detector`` through cv2.aruco.ArucoDetector and cv2.solvePnP, OpenCV's defaults."""
+
+    name = "opencv-aruco"
+    library = "opencv-contrib-python-headless"
+    capabilities = frozenset({"detector"})
+    reference_checks = False  # the frame and arguments are checked below, not by detecting twice
+    dictionaries = ("aruco_original", "apriltag_36h11")
+    refinement = cv2.aruco.CORNER_REFINE_NONE
+    pnp_flag = cv2.SOLVEPNP_ITERATIVE
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._detectors: dict[str, Any] = {}
+
+    def _detector(self, dictionary: str) -> Any:
+        if dictionary not in self._detectors:
+            params = cv2.aruco.DetectorParameters()
+            params.cornerRefinementMethod = self.refinement
+            cv_dict = cv2.aruco.getPredefinedDictionary(
+                getattr(cv2.aruco, "DICT_" + dictionary.upper()))
+            self._detectors[dictionary] = cv2.aruco.ArucoDetector(cv_dict, params)
+        return self._detectors[dictionary]
+
+    def _pose(self, corners: Array, k: Array, size: float) -> tuple[Array, Array] | None:
+        h = size / 2
+        obj = np.array([[-h, h, 0], [h, h, 0], [h, -h, 0], [-h, -h, 0]], dtype=np.float64)
+        ok, rvec, tvec = cv2.solvePnP(obj, corners, k, None, flags=self.pnp_flag)
+        if not ok:
+            return None
+        R = np.asarray(cv2.Rodrigues(rvec)[0], dtype=np.float64)
+        return R, np.asarray(tvec, dtype=np.float64).reshape(3)
+
+    def detect_markers(self, image_path: Any, dictionary: Any, expected_ids: Any,
+                       camera_matrix: Any, marker_size: Any) -> dict:
+        try:  # reading the PNG and checking the arguments: the reference's file reader
+            img = read_frame(image_path)
+            ids = _ids(expected_ids)
+            k, size = _pose_args(camera_matrix, marker_size)
+        except LocalizationError as exc:
+            raise Rejected(exc.kind, exc.argument, str(exc)) from exc
+        if dictionary not in self.dictionaries:
+            raise Rejected("invalid_argument", "dictionary",
+                           f"{self.name} reads {', '.join(self.dictionaries)}, not {dictionary!r}")
+        grey = img if img.ndim == 2 else cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
+        corners, found, _ = self._detector(dictionary).detectMarkers(grey)
+        out: list[dict[str, Any]] = []
+        for c, i in zip(corners, [] if found is None else np.ravel(found), strict=True):
+            if ids is not None and int(i) not in ids:
+                continue  # what a user does with a list of installed ids
+            c4 = np.asarray(c, dtype=np.float64).reshape(4, 2)
+            item: dict[str, Any] = {"id": int(i), "corners": c4}
+            pose = None if k is None else self._pose(c4, k, size)
+            if pose is not None:
+                item["R_t_c"], item["t_t_c"] = pose
+            out.append(item)
+        out.sort(key=lambda d: (d["id"], float(d["corners"][0, 0]), float(d["corners"][0, 1])))
+        return {"detections": out}
+
+
+class OpenCVArucoTuned(OpenCVArucoDefaults):
+    """CORNER_REFINE_SUBPIX and SOLVEPNP_IPPE_SQUARE."""
+
+    name = "opencv-aruco-tuned"
+    variant = "tuned"
+    refinement = cv2.aruco.CORNER_REFINE_SUBPIX
+    pnp_flag = cv2.SOLVEPNP_IPPE_SQUARE
+
+
+class OpenCVArucoSubpixIterative(OpenCVArucoDefaults):
+    """CORNER_REFINE_SUBPIX with solvePnP's default SOLVEPNP_ITERATIVE."""
+
+    name = "opencv-aruco-subpix-iterative"
+    variant = "tuned"
+    refinement = cv2.aruco.CORNER_REFINE_SUBPIX
