@@ -2,9 +2,12 @@
 
 pyquaternion's quaternions are (w, x, y, z): reordered both ways. It has no
 roll-pitch-yaw constructor: ``rpy_to_matrix`` is the product of its axis-angle
-quaternions ``q(z, yaw) q(y, pitch) q(x, roll)`` (ROS's extrinsic x-y-z), and
-``matrix_to_rpy`` reads its ``yaw_pitch_roll`` (intrinsic z-y'-x'', the same
-rotation) and reorders it to (roll, pitch, yaw). Poses are (quaternion, t):
+quaternions ``q(z, yaw) q(y, pitch) q(x, roll)`` (ROS's extrinsic x-y-z). Its
+``yaw_pitch_roll`` is named "intrinsic z-y'-x''" but, as the same docstring's formula
+says, gives ``R = Rx(roll) Ry(pitch) Rz(yaw)`` (extrinsic z-y-x; pyquaternion issue
+#72): not ROS's ``Rz Ry Rx``. Since ``R^T = Rx(-roll) Ry(-pitch) Rz(-yaw)`` for ROS's
+angles, ``matrix_to_rpy`` reads ``yaw_pitch_roll`` of the *inverse* quaternion and
+negates it: ``(a, b, c) -> (roll, pitch, yaw) = (-c, -b, -a)``. Poses are (quaternion, t):
 compose ``q_b_c * q_a_b`` with ``t = q_b_c.rotate(t_a_b) + t_b_c``, invert with
 ``inverse``, apply with ``rotate``.
 
@@ -48,8 +51,8 @@ class PyquaternionFrames(FramesAdapter):
         return np.asarray(q.rotation_matrix)
 
     def _m2rpy(self, R: Array) -> Array:
-        yaw, pitch, roll = self._q(R).yaw_pitch_roll
-        return np.array([roll, pitch, yaw])
+        a, b, c = self._q(R).inverse.yaw_pitch_roll  # R^T = Rx(c) Ry(b) Rz(a)
+        return np.array([-c, -b, -a])
 
     def _compose(self, R_b_c: Array, t_b_c: Array, R_a_b: Array, t_a_b: Array) -> Pose:
         q_b_c, q_a_b = self._q(R_b_c), self._q(R_a_b)
