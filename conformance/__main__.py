@@ -19,7 +19,9 @@ report path that cannot be written), before any case runs.
 registry keys of :data:`conformance.adapters.REGISTRY` or ``module:object`` specs;
 all of the registry with ``--matrix`` alone -- each capability it claims in a
 pytest run of its own (a subprocess of this command writing its JSON report), and
-merges the reports into one matrix, ``matrix.json`` and ``matrix.md`` in
+merges the reports (kept in ``matrix-runs/<key>/<capability>.json`` beside
+``--report``, with each run's output as ``.log``) into one matrix, ``matrix.json``
+and ``matrix.md`` in
 ``--matrix-dir`` (default ``reports/matrix``), with the diagnoses of
 ``<matrix-dir>/diagnoses.json`` merged in when that file exists. Its exit code is 0
 when every implementation is conformant, 1 when one is not or when the diagnoses
@@ -143,6 +145,10 @@ def main(argv: list[str] | None = None) -> int:
     impls = options.impl or []
     if options.matrix or len(impls) > 1:
         return run_matrix(options, extra)
+    if impls:
+        from conformance.adapters import REGISTRY
+
+        impls[0] = REGISTRY.get(impls[0], impls[0])  # a registry key names its adapter
     options.impl = impls[0] if impls else None
     problem = input_problem(options)
     if problem:
@@ -268,8 +274,8 @@ def run_matrix(options: argparse.Namespace, extra: list[str]) -> int:
     for number, (meta, cap) in enumerate(plan, 1):
         print(f"[{number}/{len(plan)}] {meta['key']}: {cap} ...", end=" ", flush=True)
         t0 = time.monotonic()
-        report = _run_one(meta["spec"], cap, folder / "runs" / meta["key"] / f"{cap}.json",
-                          options, extra)
+        runs = Path(options.report).parent / "matrix-runs" / meta["key"]
+        report = _run_one(meta["spec"], cap, runs / f"{cap}.json", options, extra)
         reports[meta["key"]].append(report)
         totals = report.get("totals") or {}
         print(f"{totals.get('passed', 0)} passed, {totals.get('failed', 0)} failed, "

@@ -128,8 +128,8 @@ def _marker_png(tmp_path: Path, dictionary: int, marker_id: int) -> tuple[str, n
     return str(path), np.array([[69.5, 69.5], [229.5, 69.5], [229.5, 229.5], [69.5, 229.5]])
 
 
-@pytest.mark.parametrize("key", ["opencv-aruco", "opencv-aruco-tuned", "pupil-apriltags",
-                                 "pupil-apriltags-tuned"])
+@pytest.mark.parametrize("key", ["opencv-aruco", "opencv-aruco-tuned",
+                                 "opencv-aruco-ippe-square", "pupil-apriltags"])
 def test_detectors_read_apriltag_and_skip_alvar(tmp_path: Path, key: str) -> None:
     path, corners = _marker_png(tmp_path, cv2.aruco.DICT_APRILTAG_36h11, 7)
     impl = load(key)

@@ -14,14 +14,14 @@ converted (measured by the project, see ``simulation/peers.py``'s notes):
   (x right, y down, z into the tag, of its own orientation); the protocol's marker
   frame (x right, y up, z out, OpenCV's orientation) is ``pose_R diag(-1, 1, -1)``.
 
-Defaults: ``Detector(families="tag36h11")`` (``quad_decimate=2.0``, half resolution
-for speed); tuned: ``quad_decimate=1.0`` (full resolution, AprilTag's documented
-setting for small tags).
+One variant, its defaults: ``Detector(families="tag36h11")`` (``quad_decimate=2.0``,
+half resolution for speed) already meets the suite's bars, so ``quad_decimate=1.0``
+(full resolution, AprilTag's setting for small tags) is not needed.
 """
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
+from typing import Any
 
 import cv2
 import numpy as np
@@ -32,24 +32,23 @@ from conformance.implementation import Rejected
 from conformance.reference_impl.detector import _ids, _pose_args, read_frame
 from reference.errors import LocalizationError
 
-__all__ = ["PupilAprilTagDefaults", "PupilAprilTagTuned"]
+__all__ = ["PupilAprilTag"]
 
 ORDER = [1, 0, 3, 2]
 TO_MARKER = np.diag([-1.0, 1.0, -1.0])
 
 
-class PupilAprilTagDefaults(LibraryAdapter):
+class PupilAprilTag(LibraryAdapter):
     """``detector`` through pupil_apriltags.Detector with its defaults."""
 
     name = "pupil-apriltags"
     library = "pupil-apriltags"
     capabilities = frozenset({"detector"})
     reference_checks = False  # the frame and arguments are checked below
-    options: ClassVar[dict[str, Any]] = {}
 
     def __init__(self) -> None:
         super().__init__()
-        self._detector = pupil_apriltags.Detector(families="tag36h11", **self.options)
+        self._detector = pupil_apriltags.Detector(families="tag36h11")
 
     def detect_markers(self, image_path: Any, dictionary: Any, expected_ids: Any,
                        camera_matrix: Any, marker_size: Any) -> dict:
@@ -82,10 +81,3 @@ class PupilAprilTagDefaults(LibraryAdapter):
         out.sort(key=lambda d: (d["id"], float(d["corners"][0, 0]), float(d["corners"][0, 1])))
         return {"detections": out}
 
-
-class PupilAprilTagTuned(PupilAprilTagDefaults):
-    """As the defaults, with ``quad_decimate=1.0``."""
-
-    name = "pupil-apriltags-tuned"
-    variant = "tuned"
-    options: ClassVar[dict[str, Any]] = {"quad_decimate": 1.0}

@@ -21,8 +21,9 @@ detector
     own corner order and marker frame, x right, y up, z out, are the protocol's).
     Defaults: ``DetectorParameters()`` (no corner refinement) and
     ``solvePnP``'s default flag ``SOLVEPNP_ITERATIVE``; tuned:
-    ``CORNER_REFINE_SUBPIX`` and ``SOLVEPNP_IPPE_SQUARE``; a third variant keeps
-    SUBPIX with ``SOLVEPNP_ITERATIVE``, to tell the two settings apart.
+    ``CORNER_REFINE_SUBPIX`` with ``SOLVEPNP_ITERATIVE``; a third variant,
+    ``CORNER_REFINE_SUBPIX`` with ``SOLVEPNP_IPPE_SQUARE`` (OpenCV's analytic
+    solution for a square marker, not refined), tells the two pose flags apart.
 """
 
 from __future__ import annotations
@@ -40,7 +41,7 @@ from reference.errors import LocalizationError
 
 __all__ = [
     "OpenCVArucoDefaults",
-    "OpenCVArucoSubpixIterative",
+    "OpenCVArucoIppeSquare",
     "OpenCVArucoTuned",
     "OpenCVCameraDefaults",
     "OpenCVCameraTuned",
@@ -190,17 +191,17 @@ class OpenCVArucoDefaults(LibraryAdapter):
 
 
 class OpenCVArucoTuned(OpenCVArucoDefaults):
-    """CORNER_REFINE_SUBPIX and SOLVEPNP_IPPE_SQUARE."""
+    """CORNER_REFINE_SUBPIX, pose by solvePnP's default SOLVEPNP_ITERATIVE."""
 
     name = "opencv-aruco-tuned"
     variant = "tuned"
     refinement = cv2.aruco.CORNER_REFINE_SUBPIX
-    pnp_flag = cv2.SOLVEPNP_IPPE_SQUARE
 
 
-class OpenCVArucoSubpixIterative(OpenCVArucoDefaults):
-    """CORNER_REFINE_SUBPIX with solvePnP's default SOLVEPNP_ITERATIVE."""
+class OpenCVArucoIppeSquare(OpenCVArucoDefaults):
+    """CORNER_REFINE_SUBPIX, pose by SOLVEPNP_IPPE_SQUARE."""
 
-    name = "opencv-aruco-subpix-iterative"
+    name = "opencv-aruco-ippe-square"
     variant = "tuned"
     refinement = cv2.aruco.CORNER_REFINE_SUBPIX
+    pnp_flag = cv2.SOLVEPNP_IPPE_SQUARE
