@@ -63,6 +63,7 @@ for dictionary, marker_id, side, angle, skew in CASES:
     truth = corners(side, angle, skew)
     by_s = {S: rms_error(dictionary, marker_id, truth, S) for S in (4, 8, 16)}
     worst = max(worst, by_s[16])
-    print(f"  {dictionary} id {marker_id}: " + ", ".join(f"S={S}: {e:.3f}" for S, e in by_s.items()))
+    errors = ", ".join(f"S={S}: {e:.3f}" for S, e in by_s.items())
+    print(f"  {dictionary} id {marker_id}: {errors}")
 print("above the 0.3 px bar on near-ideal frames" if worst > 0.3 else "within 0.3 px")
 sys.exit(1 if worst > 0.3 else 0)
