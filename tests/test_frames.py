@@ -436,7 +436,12 @@ def test_printed_chain_is_wrong() -> None:
 def test_planar_angle_is_the_horizontal_angle_to_the_marker_normal() -> None:
     # Turn the vehicle by theta about z (vertical): the right camera's line of sight turns by
     # theta relative to tag 5's normal, and the planar angle is |theta|.
-    for theta in (-1.3, -0.43, 0.0, 0.2, 0.99, 1.0, 1.2):
+    # The 1 rad gate is probed at 1 -/+ 1e-9 rad, not at 1.0: the chain (4x4 inversion, asin)
+    # recovers the angle only to a few 1e-16 rad, so theta = 1.0 comes out on either side of the
+    # gate depending on the processor's rounding (0.9999999999999998 on AVX2). 1e-9 rad is far
+    # above that rounding and far below anything physical (1 nm at 1 m).
+    margin = 1e-9
+    for theta in (-1.3, -0.43, 0.0, 0.2, 0.99, 1.0 - margin, 1.0 + margin, -1.0 - margin, 1.2):
         R_t_c, t_t_c = observe("right", 5, rot_z(theta), T_V_W)
         angle = float(frames.camera_planar_angle(R_t_c))
         assert angle == pytest.approx(abs(theta), abs=1e-12)
@@ -446,7 +451,7 @@ def test_planar_angle_is_the_horizontal_angle_to_the_marker_normal() -> None:
         assert angle == pytest.approx(abs(pitch), abs=1e-12)
         out = frames.estimate_vehicle_pose(frames.MarkerObservation(5, "right", R_t_c, t_t_c),
                                            MOUNTS, MARKER_POSES)
-        if abs(theta) < 1.0 - 1e-9:
+        if abs(theta) < 1.0:
             assert isinstance(out, frames.VehiclePoseEstimate)
         else:
             assert isinstance(out, frames.GateRejection) and out.gate == "planar_angle"
@@ -465,8 +470,14 @@ def test_planar_angle_ignores_in_plane_marker_rotation() -> None:
 def test_gate_limits_are_strict_and_both_reported() -> None:
     R_t_c, t_t_c = observe("right", 5, rot_z(0.5), T_V_W)
     obs = frames.MarkerObservation(5, "right", R_t_c, t_t_c)
-    dist = float(np.linalg.norm(t_t_c))
-    angle = float(frames.camera_planar_angle(R_t_c))
+    # Strictness needs a limit exactly equal to the measured value: take the values the function
+    # itself reports for this observation (the same computation on the same input is
+    # deterministic), not a recomputation here that may round differently.
+    open_gates = frames.estimate_vehicle_pose(obs, MOUNTS, MARKER_POSES)
+    assert isinstance(open_gates, frames.VehiclePoseEstimate)
+    dist, angle = open_gates.distance, open_gates.planar_angle
+    assert dist == pytest.approx(float(np.linalg.norm(t_t_c)), rel=1e-15)
+    assert angle == pytest.approx(0.5, abs=1e-12)
     at_limit = frames.estimate_vehicle_pose(obs, MOUNTS, MARKER_POSES, max_distance=dist)
     assert isinstance(at_limit, frames.GateRejection) and at_limit.gate == "distance"
     both = frames.estimate_vehicle_pose(obs, MOUNTS, MARKER_POSES, max_planar_angle=angle,
