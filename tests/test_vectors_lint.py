@@ -2,11 +2,21 @@
 
 Every vector file is schema-valid, canonically formatted, has unique stable
 ids and correct counts, covers every operation with valid and invalid cases,
-and is exactly what its generator produces today.
+and is what its generator produces today: exactly for strings, integers,
+booleans and structure; up to rounding (``rtol`` 1e-9, ``atol`` 1e-12) for the
+arguments and for closed-form results, which another processor, BLAS or SIMD
+path reproduces to the last few bits; within the case's own tolerance for a
+result flagged ``iterative`` (:data:`conformance.vectors.ITERATIVE`), which the
+generator sets on every case whose result comes out of an iterative solver (a
+Gauss-Newton trilateration fix stops 1e-9 elsewhere on another processor).
+Results are compared as the suite compares them (:func:`conformance.compare.compare`,
+with the operation's quaternion / rpy / matrix-scale kinds), so a covariance
+entry that is zero in exact arithmetic is judged to the scale of its matrix.
 """
 
 from __future__ import annotations
 
+import copy
 import importlib
 import json
 import math
@@ -17,8 +27,9 @@ import jsonschema
 import pytest
 
 from conformance import codec
+from conformance.compare import Tolerance, compare
 from conformance.operations import SCHEMA_DIR, operations
-from conformance.vectors import file_errors, load_cases, vector_files
+from conformance.vectors import ITERATIVE, file_errors, load_cases, vector_files
 
 FILES = vector_files()
 OPS = operations()
@@ -95,29 +106,97 @@ def test_operation_schema(name: str) -> None:
     assert doc["summary"] and doc["version"]
 
 
+#: Agreement up to rounding, for closed-form values and arguments (BLAS and the CPU's SIMD
+#: path may change the last bits, never the 9th significant digit).
+ROUNDING = Tolerance(atol=1e-12, rtol=1e-9)
+
+
 @pytest.mark.parametrize("path", FILES, ids=lambda p: p.stem)
 def test_file_is_what_its_generator_makes(path: Path) -> None:
     """One command regenerates the vectors; the committed file is its output."""
     module = importlib.import_module(f"conformance.vectors.{path.stem}")
     fresh = module.generate().to_json()
-    # Equal up to float rounding (BLAS and CPU may differ in the last bits), exact otherwise.
-    differences = _differences(fresh, _content(path), "")
+    differences = _file_differences(fresh, _content(path))
     assert differences == [], (
         f"{path.name} is stale ({differences[:3]}): run python -m conformance.vectors {path.stem}"
     )
 
 
-def _differences(a: object, b: object, where: str) -> list[str]:
+def _file_differences(fresh: dict, committed: dict) -> list[str]:
+    """Everything but the expected results up to rounding; the results case by case."""
+    differences = _differences(_without_results(fresh), _without_results(committed), "")
+    if differences:
+        return differences
+    for g, (group, old_group) in enumerate(zip(fresh["testGroups"], committed["testGroups"],
+                                               strict=True)):
+        how = OPS[group["op"]].compare
+        for c, (case, old_case) in enumerate(zip(group["cases"], old_group["cases"],
+                                                 strict=True)):
+            if "result" not in case:
+                continue
+            where = f"/testGroups/{g}/cases/{c}/result"
+            # Structure, types and non-float values exactly; the floats below.
+            differences += _differences(case["result"], old_case["result"], where, floats=False)
+            tolerance = (Tolerance.from_json(group["tolerance"]) if ITERATIVE in case["flags"]
+                         else ROUNDING)
+            differences += compare(codec.decode(old_case["result"]),
+                                   codec.decode(case["result"]), tolerance, how, where)
+    return differences
+
+
+def _without_results(content: dict) -> dict:
+    groups = [{**g, "cases": [{k: v for k, v in c.items() if k != "result"} for c in g["cases"]]}
+              for g in content["testGroups"]]
+    return {**content, "testGroups": groups}
+
+
+def _differences(a: object, b: object, where: str, floats: bool = True) -> list[str]:
+    """Where a and b differ; floats up to rounding, or (``floats=False``) only in type."""
     if isinstance(a, dict) and isinstance(b, dict):
         if a.keys() != b.keys():
             return [f"{where}: keys {sorted(a.keys() ^ b.keys())}"]
-        return [d for k in a for d in _differences(a[k], b[k], f"{where}/{k}")]
+        return [d for k in a for d in _differences(a[k], b[k], f"{where}/{k}", floats)]
     if isinstance(a, list) and isinstance(b, list):
         if len(a) != len(b):
             return [f"{where}: length {len(a)} != {len(b)}"]
         pairs = zip(a, b, strict=True)
-        return [d for i, (x, y) in enumerate(pairs) for d in _differences(x, y, f"{where}/{i}")]
+        return [d for i, (x, y) in enumerate(pairs)
+                for d in _differences(x, y, f"{where}/{i}", floats)]
     if isinstance(a, float) and isinstance(b, float | int) and not isinstance(b, bool):
-        close = math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12)
+        close = not floats or math.isclose(a, b, rel_tol=ROUNDING.rtol, abs_tol=ROUNDING.atol)
         return [] if close else [f"{where}: {a} != {b}"]
     return [] if a == b and type(a) is type(b) else [f"{where}: {a!r} != {b!r}"]
+
+
+def _first_result(content: dict, op: str, iterative: bool) -> tuple[dict, str, float]:
+    """The first (case, key, atol) of ``op`` with a list result, flagged iterative or not."""
+    for group in content["testGroups"]:
+        for case in group["cases"] if group["op"] == op else []:
+            if "result" in case and (ITERATIVE in case["flags"]) == iterative:
+                key = next(k for k, v in case["result"].items() if isinstance(v, list))
+                return case, key, group["tolerance"]["atol"]
+    raise AssertionError(f"no {op} case with iterative={iterative}")
+
+
+def test_staleness_check_is_rounding_tight_for_closed_forms_and_tolerant_for_iterations() -> None:
+    committed = _content(next(p for p in FILES if p.stem == "trilateration"))
+    assert _file_differences(committed, committed) == []
+
+    def moved(op: str, iterative: bool, by: float) -> list[str]:
+        fresh = copy.deepcopy(committed)
+        case, key, _ = _first_result(fresh, op, iterative)
+        assert isinstance(case["result"][key][0], float)  # a position: a flat list
+        case["result"][key][0] += by
+        return _file_differences(fresh, committed)
+
+    # A closed-form LLS fix moved by 1e-7 m is stale: rounding never moves it that far.
+    assert moved("trilaterate_lls", False, 1e-7) != []
+    # An ML fix moved by 1e-9 m (what another processor gives) is not; by 2 atol it is.
+    _, _, atol = _first_result(committed, "trilaterate_ml", True)
+    assert moved("trilaterate_ml", True, 1e-9) == []
+    assert moved("trilaterate_ml", True, 2 * atol) != []
+    # Structure is still exact within a result.
+    fresh = copy.deepcopy(committed)
+    case, key, _ = _first_result(fresh, "trilaterate_ml", True)
+    case["result"][key] = case["result"][key][:-1]
+    assert _file_differences(fresh, committed) != []

@@ -7,6 +7,13 @@ with the reference, checks them against an independent oracle (OpenCV, scipy,
 hand-worked numbers) and fails loudly if they disagree.
 ``python -m conformance.vectors`` regenerates every file and the fixtures
 manifest.
+
+A case whose expected result comes out of an iterative solver (Newton,
+Gauss-Newton, Levenberg-Marquardt) carries the flag :data:`ITERATIVE`: its
+result is known only to the group's tolerance, since another processor's
+rounding stops the iteration at a slightly different point (1e-9 apart for a
+trilateration fix). Every other result is a closed form, reproducible up to
+rounding.
 """
 
 from __future__ import annotations
@@ -24,11 +31,27 @@ from conformance import codec
 from conformance.compare import Tolerance
 from conformance.operations import SCHEMA_DIR, operation, schema_registry
 
-__all__ = ["VECTOR_DIR", "Case", "Group", "VectorFile", "load_cases", "vector_files"]
+__all__ = [
+    "ITERATIVE",
+    "ITERATIVE_MEANING",
+    "VECTOR_DIR",
+    "Case",
+    "Group",
+    "VectorFile",
+    "load_cases",
+    "vector_files",
+]
 
 VECTOR_DIR = fixtures.ROOT / "vectors"
 SCHEMA_NAME = "agvloc-conformance-vectors"
 SCHEMA_VERSION = "1.0"
+
+#: The flag of a case whose result is an iterative solver's output (see the module docstring).
+ITERATIVE = "iterative"
+ITERATIVE_MEANING = (
+    "the result is an iterative solver's: known to the group's tolerance, not to the last bit "
+    "(processors round differently and the iteration stops a little elsewhere)"
+)
 
 
 @dataclass(frozen=True)

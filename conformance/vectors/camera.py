@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from conformance.vectors import VectorFile
+from conformance.vectors import ITERATIVE, ITERATIVE_MEANING, VectorFile
 from reference import camera
 
 FLAGS = {
@@ -35,6 +35,7 @@ FLAGS = {
     "non_positive": "a focal length, scale or size that is not positive",
     "out_of_range": "a value outside its domain",
     "not_a_rotation": "a rotation argument that is not orthonormal with det +1",
+    ITERATIVE: ITERATIVE_MEANING,
 }
 
 RNG_SEED = 20201  # the thesis year and chapter 1: any fixed seed would do
@@ -431,7 +432,7 @@ def _distortion(v: VectorFile, rng: np.random.Generator) -> None:
         g2.add(
             f"6 pixels, coefficients #{i}",
             {"pixels": got, "K": K, "distortion": dist},
-            flags=flags,
+            flags=[*flags, ITERATIVE],  # Newton inversion of the distortion
             result={"pixels": back},
         )
     g.add(

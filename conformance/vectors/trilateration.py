@@ -21,7 +21,7 @@ import scipy.linalg
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
-from conformance.vectors import VectorFile
+from conformance.vectors import ITERATIVE, ITERATIVE_MEANING, VectorFile
 from fixtures import thesis
 from reference import trilateration as tri
 
@@ -48,6 +48,7 @@ FLAGS = {
     "non_positive": "a range, exponent or sigma <= 0",
     "not_a_rotation": "a rotation argument that is not orthonormal with det +1",
     "unknown_option": "an option value outside its enumeration",
+    ITERATIVE: ITERATIVE_MEANING,
 }
 
 RNG_SEED = 52  # section 5.2
@@ -501,7 +502,7 @@ def _ml(v: VectorFile, layouts: dict[str, np.ndarray], rng: np.random.Generator)
             g.add(
                 f"{comment}, noise {noise}",
                 {"beacons": b, "ranges": r, "usable": None, "known_height": h, "noise": noise},
-                flags=[*flags, "noisy"],
+                flags=[*flags, "noisy", ITERATIVE],
                 result={"position": res.position},
             )
     b = layouts["stationary_4"]
