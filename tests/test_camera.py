@@ -385,7 +385,10 @@ def test_project_points_masked_flags_and_nans_behind() -> None:
     R, T = random_pose(rng)
     dist = random_distortion(rng)
     front = points_in_view(rng, R, T, 10)
-    behind_cam = np.array([[0.1, 0.2, -1.0], [0.0, 0.0, 0.0]])
+    # The second point sits 1e-9 m behind the camera plane, not on it: through the random pose
+    # and back its depth 0 comes out as +-4e-16 depending on the rounding (an FMA flips the
+    # sign). 1e-9 m is far above that rounding (|T| <= 9 m) and physically nothing.
+    behind_cam = np.array([[0.1, 0.2, -1.0], [0.0, 0.0, -1e-9]])
     behind = (behind_cam - T) @ R
     pts = np.vstack([front[:5], behind, front[5:]])
     pix, depth, ok = camera.project_points_masked(pts, K, R, T, dist)
