@@ -3,15 +3,15 @@
 Every vector file is schema-valid, canonically formatted, has unique stable
 ids and correct counts, covers every operation with valid and invalid cases,
 and is what its generator produces today: exactly for strings, integers,
-booleans and structure; up to rounding (``rtol`` 1e-9, ``atol`` 1e-12) for the
-arguments and for closed-form results, which another processor, BLAS or SIMD
-path reproduces to the last few bits; within the case's own tolerance for a
+booleans and structure; up to rounding (``rtol`` 1e-9, ``atol`` 1e-12; for a
+result, relative to its largest entry) for the arguments and for closed-form
+results, which another processor, BLAS or SIMD path reproduces to the last few
+bits; within the case's own tolerance for a
 result flagged ``iterative`` (:data:`conformance.vectors.ITERATIVE`), which the
 generator sets on every case whose result comes out of an iterative solver (a
 Gauss-Newton trilateration fix stops 1e-9 elsewhere on another processor).
 Results are compared as the suite compares them (:func:`conformance.compare.compare`,
-with the operation's quaternion / rpy / matrix-scale kinds), so a covariance
-entry that is zero in exact arithmetic is judged to the scale of its matrix.
+with the operation's quaternion / rpy kinds), so q and -q are one rotation.
 """
 
 from __future__ import annotations
@@ -107,7 +107,7 @@ def test_operation_schema(name: str) -> None:
 
 
 #: Agreement up to rounding, for closed-form values and arguments (BLAS and the CPU's SIMD
-#: path may change the last bits, never the 9th significant digit).
+#: path may change the last bits of the largest entry, never its 9th significant digit).
 ROUNDING = Tolerance(atol=1e-12, rtol=1e-9)
 
 
@@ -129,6 +129,11 @@ def _file_differences(fresh: dict, committed: dict) -> list[str]:
         return differences
     for g, (group, old_group) in enumerate(zip(fresh["testGroups"], committed["testGroups"],
                                                strict=True)):
+        # Rounding is relative to the size of the whole value, not of each entry: an entry that
+        # is zero in exact arithmetic comes out as noise of the largest ones (3e-12 in a state
+        # of 80 after a 1e12 variance update), different on another processor. So closed forms
+        # are compared to the scale of each result (kind "scaled") unless the operation
+        # compares them by meaning (quaternion, rpy).
         how = OPS[group["op"]].compare
         for c, (case, old_case) in enumerate(zip(group["cases"], old_group["cases"],
                                                  strict=True)):
@@ -137,11 +142,24 @@ def _file_differences(fresh: dict, committed: dict) -> list[str]:
             where = f"/testGroups/{g}/cases/{c}/result"
             # Structure, types and non-float values exactly; the floats below.
             differences += _differences(case["result"], old_case["result"], where, floats=False)
-            tolerance = (Tolerance.from_json(group["tolerance"]) if ITERATIVE in case["flags"]
-                         else ROUNDING)
-            differences += compare(codec.decode(old_case["result"]),
-                                   codec.decode(case["result"]), tolerance, how, where)
+            if ITERATIVE in case["flags"]:
+                tolerance, compared = Tolerance.from_json(group["tolerance"]), how
+            else:
+                tolerance = ROUNDING
+                compared = {key: how.get(key, "scaled") for key, value in old_case["result"].items()
+                            if _numbers(value)}
+            # path "result": compare() applies the kinds to the keys of a top-level result.
+            problems = compare(codec.decode(old_case["result"]), codec.decode(case["result"]),
+                               tolerance, compared, "result")
+            differences += [f"{where}{p.removeprefix('result')}" for p in problems]
     return differences
+
+
+def _numbers(value: object) -> bool:
+    """A number or a (nested) non-empty list of numbers, booleans excluded."""
+    if isinstance(value, list):
+        return bool(value) and all(_numbers(v) for v in value)
+    return isinstance(value, int | float) and not isinstance(value, bool)
 
 
 def _without_results(content: dict) -> dict:
@@ -189,8 +207,9 @@ def test_staleness_check_is_rounding_tight_for_closed_forms_and_tolerant_for_ite
         case["result"][key][0] += by
         return _file_differences(fresh, committed)
 
-    # A closed-form LLS fix moved by 1e-7 m is stale: rounding never moves it that far.
-    assert moved("trilaterate_lls", False, 1e-7) != []
+    # A closed-form LLS fix moved by 1 um is stale (rounding never moves it that far), though
+    # within the suite's tolerance for it.
+    assert moved("trilaterate_lls", False, 1e-6) != []
     # An ML fix moved by 1e-9 m (what another processor gives) is not; by 2 atol it is.
     _, _, atol = _first_result(committed, "trilaterate_ml", True)
     assert moved("trilaterate_ml", True, 1e-9) == []
