@@ -65,6 +65,9 @@ FLAGS = {
 RNG_SEED = 611  # chapter 6, eq 6.11
 DT = 1.0 / 15.0  # the thesis's sensor rate (Table 7.5, section 7.3.2)
 Q_RL = ekf.ROBOT_LOCALIZATION_PROCESS_NOISE
+#: How far (relative) a gated case's NIS must be from the gate^2: far above rounding (1e-15)
+#: and the group's tolerance (1e-9), so every conforming implementation gates it alike.
+GATE_MARGIN = 1e-6
 
 # ------------------------------------------------------------------------------- oracles
 
@@ -119,6 +122,10 @@ def _oracle_update(
     S = H @ P @ H.T + R
     S_inv = np.linalg.inv(S)
     nis = float(nu @ S_inv @ nu)
+    if gate is not None and abs(nis - gate * gate) <= GATE_MARGIN * gate * gate:
+        # Another implementation's NIS differs in the last bits: its gate decision would not be
+        # this one's, and the case would test rounding instead of gating.
+        raise AssertionError(f"NIS {nis} within {GATE_MARGIN:g} (relative) of the gate {gate}^2")
     if gate is not None and nis >= gate * gate:
         return {"x": x, "P": P, "innovation": nu, "S": S, "nis": nis, "accepted": False}
     K = P @ H.T @ S_inv

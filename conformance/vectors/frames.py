@@ -44,6 +44,9 @@ FLAGS = {
 }
 
 RNG_SEED = 413  # section 4.1.3
+#: How far a gated case must sit from a gate (rad, m): far above rounding (1e-15) and the
+#: group's tolerance on the gated values (1e-9), so every conforming implementation agrees.
+GATE_MARGIN = 1e-6
 
 
 def _h(R: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -494,7 +497,11 @@ def _gated(
     )
     if abs(est.planar_angle - angle) > 1e-9 or abs(est.distance - dist) > 1e-9:
         raise AssertionError("planar angle or distance disagrees with scipy")
-    accepted = angle <= max_angle and dist <= max_dist
+    if abs(angle - max_angle) < GATE_MARGIN or abs(dist - max_dist) < GATE_MARGIN:
+        # On the boundary the decision is the processor's rounding, not the gate's.
+        raise AssertionError(f"planar angle {angle} or distance {dist} within {GATE_MARGIN:g} "
+                             f"of its gate ({max_angle}, {max_dist})")
+    accepted = angle < max_angle and dist < max_dist  # strict, as Listing B.1
     if isinstance(est, frames.VehiclePoseEstimate) != accepted:
         raise AssertionError("gate decision disagrees")
     if isinstance(est, frames.VehiclePoseEstimate):
@@ -508,7 +515,7 @@ def _gated(
             "R_v_w": est.R_v_w,
             "t_v_w": est.t_v_w,
         }
-    gate = "planar_angle" if angle > max_angle else "distance"
+    gate = "planar_angle" if angle >= max_angle else "distance"
     if est.gate != gate:
         raise AssertionError("gate name disagrees")
     return {
