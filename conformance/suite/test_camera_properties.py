@@ -145,6 +145,8 @@ def test_undistort_matches_opencv(impl, K, dist, xy):
 @property_case(CAP, "3.6-3.8", "behind_camera_rejected")
 @given(K=sl.intrinsics(), front=sl.points_in_view(), z=st.floats(-50.0, 0.0))
 def test_points_behind_camera_rejected(impl, K, front, z):
+    # z = 0 (on the camera plane) is drawn on purpose and is portable: without a pose the depth
+    # is the input z itself, with no rounding.
     points = front.copy()
     points[0, 2] = z
     outcome = invoke(impl, "project_points", {"points": points, "K": K})

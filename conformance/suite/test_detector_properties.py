@@ -23,8 +23,8 @@ skipped for that dictionary), and why:
   the geometric sweeps (distance, view angle, rotation, size) with the
   thesis's noise (the domain of ``simulation.metrics``'s bars): at 30 px a
   1 m marker is 16 m away (Table 7.3 camera), the range the thesis relies
-  on (8.1: accuracy is lost beyond 10 m, gate 20 m), and 60 degrees stays
-  inside the chapter-8 planar-angle gate of 1 rad;
+  on (8.1: accuracy is lost beyond 10 m, gate 20 m), and 60 degrees reaches
+  just past the chapter-8 planar-angle gate of 1 rad (57.3 degrees);
   lighting, occlusion and blur are immunity metrics, not bars;
 - corner error at most 0.3 px RMS on noise-free frames: the error of
   cv2.aruco with sub-pixel refinement on such frames (project notes:

@@ -21,6 +21,11 @@ CAP = "rssi"
 C = 299_792_458.0
 
 distances = st.lists(st.floats(1.0, 1e4), min_size=1, max_size=6)
+#: Distances for the round trip through eq 5.5, which rejects an RSSI above the 1 m power: at
+#: exactly 1 m the RSSI *is* that power, and whether an implementation's received power comes
+#: out a bit above its own 1 m power is rounding (the order of the dB sum), not eq 5.5. 1e-9 m
+#: beyond 1 m puts it >= 6e-9 dB below (a >= 1.5), far above the 1e-14 dB rounding of the sum.
+distances_beyond_1m = st.lists(st.floats(1.0 + 1e-9, 1e4), min_size=1, max_size=6)
 exponents = st.floats(1.5, 6.0)
 frequencies = st.floats(1e8, 1e11)
 powers_dbm = st.floats(-10.0, 60.0)
@@ -32,7 +37,8 @@ def _radio(f: float, pt: float, gt: float, gr: float) -> dict:
 
 
 @property_case(CAP, "5.5", "distance_inverts_rssi")
-@given(d=distances, a=exponents, f=frequencies, pt=powers_dbm, gt=gains_dbi, gr=gains_dbi)
+@given(d=distances_beyond_1m, a=exponents, f=frequencies, pt=powers_dbm, gt=gains_dbi,
+       gr=gains_dbi)
 def test_distance_inverts_rssi(impl, d, a, f, pt, gt, gr):
     radio = _radio(f, pt, gt, gr)
     rssi = call_ok(impl, "received_power", {"distance": d, **radio, "exponent": a,
