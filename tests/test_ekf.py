@@ -318,6 +318,7 @@ def test_update_hand_worked_scalar():
     assert res.x[0] == pytest.approx(4.0)
     assert res.P[0, 0] == pytest.approx(0.8)
     assert res.nis == pytest.approx(25.0 / 5.0)
+    # Exactly zero on any processor: P is diagonal, so every other row of the gain is 0 * x.
     np.testing.assert_array_equal(res.x[1:], 0.0)
 
 
