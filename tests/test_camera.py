@@ -499,7 +499,11 @@ def test_back_projection_round_trips(seed: int, distorted: bool) -> None:
     rng = np.random.default_rng(seed)
     intr = random_intrinsics(rng)
     dist = random_distortion(rng) if distorted else None
-    cam_pts = points_in_view(rng, np.eye(3), np.zeros(3), 30)
+    # Within 0.5 rad (r^2 <= 2 tan(0.5)^2 = 0.6) every random_distortion is invertible: the
+    # radial map's slope 1 + 3 k1 r^2 + 5 k2 r^4 + 7 k3 r^6 stays >= 0.25. Out to the 0.6 rad
+    # corners (r^2 = 0.94) it can fold (slope -0.08 for seed 1779421), and a round trip then
+    # finds the other root 1.5 m away: the lens, not the code.
+    cam_pts = points_in_view(rng, np.eye(3), np.zeros(3), 30, half_angle=0.5)
     pix = camera.project_points(cam_pts, intr, distortion=dist)
     back = camera.back_project_to_depth(pix, cam_pts[:, 2], intr, dist)
     np.testing.assert_allclose(back, cam_pts, rtol=1e-9, atol=1e-9)
