@@ -6,12 +6,12 @@ and is what its generator produces today: exactly for strings, integers,
 booleans and structure; up to rounding (``rtol`` 1e-9, ``atol`` 1e-12; for a
 result, relative to its largest entry) for the arguments and for closed-form
 results, which another processor, BLAS or SIMD path reproduces to the last few
-bits; within the case's own tolerance for a
-result flagged ``iterative`` (:data:`conformance.vectors.ITERATIVE`), which the
-generator sets on every case whose result comes out of an iterative solver (a
-Gauss-Newton trilateration fix stops 1e-9 elsewhere on another processor).
-Results are compared as the suite compares them (:func:`conformance.compare.compare`,
-with the operation's quaternion / rpy kinds), so q and -q are one rotation.
+bits; within the case's own tolerance for a result flagged ``iterative``
+(:data:`conformance.vectors.ITERATIVE`), which the generator sets on every case
+whose result comes out of an iterative solver (a Gauss-Newton trilateration fix
+stops 1e-9 elsewhere on another processor). Results are compared as the suite
+compares them (:func:`conformance.compare.compare`, with the operation's
+quaternion / rpy kinds), so q and -q are one rotation.
 """
 
 from __future__ import annotations
