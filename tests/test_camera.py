@@ -385,7 +385,10 @@ def test_project_points_masked_flags_and_nans_behind() -> None:
     R, T = random_pose(rng)
     dist = random_distortion(rng)
     front = points_in_view(rng, R, T, 10)
-    behind_cam = np.array([[0.1, 0.2, -1.0], [0.0, 0.0, 0.0]])
+    # The second point sits 1e-9 m behind the camera plane, not on it: through the random pose
+    # and back its depth 0 comes out as +-4e-16 depending on the rounding (an FMA flips the
+    # sign). 1e-9 m is far above that rounding (|T| <= 9 m) and physically nothing.
+    behind_cam = np.array([[0.1, 0.2, -1.0], [0.0, 0.0, -1e-9]])
     behind = (behind_cam - T) @ R
     pts = np.vstack([front[:5], behind, front[5:]])
     pix, depth, ok = camera.project_points_masked(pts, K, R, T, dist)
@@ -496,7 +499,11 @@ def test_back_projection_round_trips(seed: int, distorted: bool) -> None:
     rng = np.random.default_rng(seed)
     intr = random_intrinsics(rng)
     dist = random_distortion(rng) if distorted else None
-    cam_pts = points_in_view(rng, np.eye(3), np.zeros(3), 30)
+    # Within 0.5 rad (r^2 <= 2 tan(0.5)^2 = 0.6) every random_distortion is invertible: the
+    # radial map's slope 1 + 3 k1 r^2 + 5 k2 r^4 + 7 k3 r^6 stays >= 0.25. Out to the 0.6 rad
+    # corners (r^2 = 0.94) it can fold (slope -0.08 for seed 1779421), and a round trip then
+    # finds the other root 1.5 m away: the lens, not the code.
+    cam_pts = points_in_view(rng, np.eye(3), np.zeros(3), 30, half_angle=0.5)
     pix = camera.project_points(cam_pts, intr, distortion=dist)
     back = camera.back_project_to_depth(pix, cam_pts[:, 2], intr, dist)
     np.testing.assert_allclose(back, cam_pts, rtol=1e-9, atol=1e-9)
