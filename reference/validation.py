@@ -24,12 +24,24 @@ from reference.errors import (
 )
 
 __all__ = [
+    "MAX_SIZE",
     "ROTATION_TOLERANCE",
     "as_array",
+    "as_bool",
+    "as_choice",
+    "as_int",
     "as_positive",
     "as_rotation",
     "as_scalar",
+    "finite_result",
 ]
+
+#: Largest count (array length, number of items, bits, iterations) a public function
+#: accepts from its caller: far above any real use, small enough to fail fast instead of
+#: allocating or looping for hours.
+MAX_SIZE = 10**7
+
+_FLOAT_MAX = float(np.finfo(np.float64).max)
 
 #: Largest accepted deviation of a rotation matrix: max |R^T R - I| and
 #: |det R - 1|. Loose enough for matrices printed to 4 decimals or chained a few
@@ -61,6 +73,36 @@ def _shape_text(expected: Shape) -> str:
     return "(" + ", ".join(parts) + ")"
 
 
+def _real_array(value: Any, name: str) -> NDArray[Any]:
+    """``value`` as a numpy array of real numbers (float, int or uint dtype), unconverted.
+
+    Refused: bools (``True`` is not a number here), complex numbers (their imaginary part
+    would be dropped), strings, datetimes, objects; Python ints beyond the float64 range
+    raise :class:`NonFiniteError` ("value too large") rather than an OverflowError.
+    """
+    if isinstance(value, bool | np.bool_):
+        raise InvalidArgumentError(name, "expected a real number, got a bool")
+    try:
+        arr = np.asarray(value)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise InvalidArgumentError(name, f"not an array of real numbers ({exc})") from None
+    kind = arr.dtype.kind
+    if kind in "fiu":
+        return arr
+    if kind == "O" and not isinstance(value, np.ndarray):
+        # Python ints beyond int64 (and lists mixing them with floats) land here; an
+        # object array handed in as such is refused below, as are lists of non-numbers.
+        flat = arr.reshape(-1)
+        if all(isinstance(e, int | float | np.integer | np.floating)
+               and not isinstance(e, bool | np.bool_) for e in flat):  # fmt: skip
+            if any(isinstance(e, int) and abs(e) > _FLOAT_MAX for e in flat):
+                raise NonFiniteError(name, "value too large: beyond the float64 range")
+            return np.array(flat.tolist(), dtype=np.float64).reshape(arr.shape)
+    what = {"b": "bools", "c": "complex numbers", "U": "strings", "S": "bytes",
+            "M": "datetimes", "m": "time deltas", "O": "objects"}.get(kind, str(arr.dtype))
+    raise InvalidArgumentError(name, f"expected real numbers, got {what} ({arr.dtype})")
+
+
 def as_array(
     value: ArrayLike,
     name: str,
@@ -70,6 +112,10 @@ def as_array(
 ) -> NDArray[np.float64]:
     """Return ``value`` as a float64 array, checking its shape and finiteness.
 
+    Only real numbers are accepted (float, int or uint arrays, Python numbers); bools,
+    complex numbers, strings, datetimes and objects are refused, and a Python int beyond
+    the float64 range is "too large" (a :class:`NonFiniteError`).
+
     Raises
     ------
     InvalidArgumentError
@@ -77,12 +123,12 @@ def as_array(
     ShapeError
         If the shape does not match ``shape``.
     NonFiniteError
-        If ``finite`` and any entry is NaN or infinite.
+        If ``finite`` and any entry is NaN or infinite (or too large for float64).
     """
-    try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise InvalidArgumentError(name, f"not an array of real numbers ({exc})") from None
+    if type(value) is np.ndarray and value.dtype == np.float64:
+        arr = value  # the hot path of the filters: nothing to convert
+    else:
+        arr = np.asarray(_real_array(value, name), dtype=np.float64)
     if shape is not None and not _shape_matches(arr.shape, shape):
         raise ShapeError(name, f"expected shape {_shape_text(shape)}, got {arr.shape}")
     if finite and not np.isfinite(arr).all():
@@ -118,6 +164,7 @@ def as_rotation(
     NotARotationError
         If a matrix is not orthonormal or is a reflection (det -1).
     """
+    tol = as_positive(tolerance, "tolerance")
     r = as_array(value, name, (..., 3, 3))
     if r.size == 0:
         return r
@@ -125,11 +172,64 @@ def as_rotation(
     orth_err = np.max(np.abs(gram - np.eye(3)), axis=(-2, -1))
     # det as the triple product of the rows: cheaper than LU for 3x3 batches.
     det = np.sum(r[..., 0, :] * np.cross(r[..., 1, :], r[..., 2, :]), axis=-1)
-    if np.any(orth_err > tolerance):
+    if np.any(orth_err > tol):
         worst = float(np.max(orth_err))
         raise NotARotationError(
-            name, f"not orthonormal: max |R^T R - I| = {worst:.3g} > {tolerance:g}"
+            name, f"not orthonormal: max |R^T R - I| = {worst:.3g} > {tol:g}"
         )
-    if np.any(np.abs(det - 1.0) > tolerance):
+    if np.any(np.abs(det - 1.0) > tol):
         raise NotARotationError(name, "determinant is not +1 (a reflection, not a rotation)")
     return r
+
+
+def as_int(
+    value: Any,
+    name: str,
+    *,
+    minimum: int | None = None,
+    maximum: int | None = None,
+) -> int:
+    """Return ``value`` as a Python int in ``[minimum, maximum]``.
+
+    Python and numpy integers are accepted, and floats holding an integer (``3.0``);
+    bools, fractions, NaN, strings are refused. ``maximum`` is the documented largest
+    size of the argument (see :data:`MAX_SIZE`).
+    """
+    if isinstance(value, bool | np.bool_):
+        raise InvalidArgumentError(name, "expected an integer, got a bool")
+    if isinstance(value, int | np.integer):
+        n = int(value)
+    elif isinstance(value, float | np.floating) and np.isfinite(value) and value == int(value):
+        n = int(value)
+    else:
+        raise InvalidArgumentError(name, f"expected an integer, got {value!r:.40}")
+    if minimum is not None and n < minimum:
+        raise InvalidArgumentError(name, f"must be >= {minimum}, got {n}")
+    if maximum is not None and n > maximum:
+        raise InvalidArgumentError(name, f"too large: must be <= {maximum}, got {n:.3g}")
+    return n
+
+
+def as_bool(value: Any, name: str) -> bool:
+    """Return ``value`` as a bool: only ``True``/``False`` (or numpy bools) are accepted,
+    so that the string ``"False"`` or the number 0.5 is not silently taken as true."""
+    if isinstance(value, bool | np.bool_):
+        return bool(value)
+    raise InvalidArgumentError(name, f"expected True or False, got {value!r:.40}")
+
+
+def as_choice(value: Any, name: str, choices: Sequence[str]) -> str:
+    """Return ``value`` if it is one of the strings ``choices``."""
+    if isinstance(value, str) and value in choices:
+        return value
+    listed = ", ".join(repr(c) for c in choices)
+    raise InvalidArgumentError(name, f"expected one of {listed}, got {value!r:.40}")
+
+
+def finite_result(value: NDArray[np.float64], name: str, what: str = "the result") -> None:
+    """Raise :class:`NonFiniteError` naming ``name`` when ``value`` (a result computed from
+    finite inputs) overflowed or lost its meaning: finite inputs too large for float64."""
+    if not np.isfinite(value).all():
+        raise NonFiniteError(
+            name, f"value too large: {what} is not finite in float64 for this input"
+        )
