@@ -47,7 +47,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from reference.errors import DegenerateGeometryError, InvalidArgumentError
-from reference.validation import as_array, as_positive, as_rotation, as_scalar
+from reference.validation import MAX_SIZE, as_array, as_positive, as_rotation, as_scalar
 
 __all__ = [
     "THESIS_HFOV",
@@ -130,6 +130,8 @@ def _as_image_size(value: Any, name: str) -> int:
         ) from None
     if size <= 0:
         raise InvalidArgumentError(name, f"must be a positive integer, got {size}")
+    if size > MAX_SIZE:  # no sensor has 10^7 pixels a side; larger ints overflow floats
+        raise InvalidArgumentError(name, f"too large: must be <= {MAX_SIZE}, got {size:.3g}")
     return int(size)
 
 
@@ -299,7 +301,11 @@ def intrinsics_from_fov(
     fov = as_scalar(hfov, "hfov")
     if not 0.0 < fov < math.pi:
         raise InvalidArgumentError("hfov", f"must be in (0, pi) radians, got {fov!r}")
-    f = w / (2.0 * math.tan(fov / 2.0))
+    half_tan = math.tan(fov / 2.0)
+    if not 0.0 < half_tan < math.inf or not math.isfinite(w / (2.0 * half_tan)):
+        # a subnormal field of view: the focal length would overflow float64
+        raise InvalidArgumentError("hfov", f"too small: the focal length overflows, got {fov!r}")
+    f = w / (2.0 * half_tan)
     if not isinstance(principal_point, str):
         raise InvalidArgumentError(
             "principal_point", f"must be 'pixel_center' or 'gazebo', got {principal_point!r}"
@@ -568,6 +574,8 @@ def _iteration_args(max_iterations: Any, tolerance: Any) -> tuple[int, float]:
         ) from None
     if n <= 0:
         raise InvalidArgumentError("max_iterations", f"must be a positive integer, got {n}")
+    if n > MAX_SIZE:
+        raise InvalidArgumentError("max_iterations", f"too large: must be <= {MAX_SIZE}")
     tol = as_positive(tolerance, "tolerance")
     return int(n), tol
 
