@@ -25,7 +25,7 @@ from scipy import stats
 
 from reference.ekf import ANGLE_INDICES, STATE_SIZE, wrap_angle
 from reference.errors import DegenerateGeometryError, InvalidArgumentError, ShapeError
-from reference.validation import as_array, as_positive
+from reference.validation import MAX_SIZE, as_array, as_int, as_positive, finite_result
 
 __all__ = [
     "average_nees",
@@ -51,7 +51,10 @@ def _normalized_square(e: FloatArray, P: FloatArray, name: str) -> FloatArray:
     chol = _cholesky(P, name)
     # e^T P^-1 e = |C^-1 e|^2 with P = C C^T.
     y = np.linalg.solve(chol, e[..., None])[..., 0]
-    return np.asarray(np.sum(y * y, axis=-1), dtype=np.float64)
+    out = np.asarray(np.sum(y * y, axis=-1), dtype=np.float64)
+    # Finite inputs can still overflow (an error of 1e300, a variance of 1e-320).
+    finite_result(out, name, "the normalized error squared")
+    return out
 
 
 def nees(
@@ -67,7 +70,9 @@ def nees(
 
     ``x_true`` and ``x_estimate`` are (..., n), ``P`` (..., n, n) positive definite. The
     error's angle entries are wrapped to (-pi, pi]; by default these are
-    :data:`reference.ekf.ANGLE_INDICES` when n = 15, none otherwise.
+    :data:`reference.ekf.ANGLE_INDICES` when n = 15, none otherwise. An error so large
+    (or a covariance so small, subnormal) that the result overflows float64 raises
+    ``NonFiniteError`` ("value too large") naming ``P``.
 
     Raises
     ------
@@ -82,11 +87,15 @@ def nees(
     cov = as_array(P, "P", (..., n, n))
     if angle_indices is None:
         angle_indices = ANGLE_INDICES if n == STATE_SIZE else ()
+    if isinstance(angle_indices, str | bytes) or not isinstance(angle_indices, Sequence):
+        raise InvalidArgumentError("angle_indices", "expected a sequence of indices")
+    angle_indices = [as_int(i, "angle_indices") for i in angle_indices]
     bad = [i for i in angle_indices if not 0 <= i < n]
     if bad:
         raise InvalidArgumentError("angle_indices", f"{bad} outside 0..{n - 1}")
     try:
         e = np.broadcast_to(xt - xe, np.broadcast_shapes(xt.shape, xe.shape)).copy()
+        finite_result(e, "x_estimate", "the estimation error")
     except ValueError:
         raise ShapeError(
             "x_estimate", f"shape {xe.shape} does not match x_true {xt.shape}"
@@ -118,10 +127,8 @@ def chi_square_bounds(dof: int, runs: int = 1, confidence: float = 0.95) -> tupl
     (Bar-Shalom et al. 2001, eq 5.4.2-8). For one run it is the interval of a single
     NEES or NIS value.
     """
-    if int(dof) != dof or dof < 1:
-        raise InvalidArgumentError("dof", f"must be a positive integer, got {dof!r}")
-    if int(runs) != runs or runs < 1:
-        raise InvalidArgumentError("runs", f"must be a positive integer, got {runs!r}")
+    dof = as_int(dof, "dof", minimum=1, maximum=MAX_SIZE)
+    runs = as_int(runs, "runs", minimum=1, maximum=MAX_SIZE)
     c = as_positive(confidence, "confidence")
     if c >= 1.0:
         raise InvalidArgumentError("confidence", f"must be in (0, 1), got {confidence!r}")
@@ -155,7 +162,8 @@ def fraction_inside(values: ArrayLike, bounds: tuple[float, float]) -> float:
     Not from the thesis: a summary of the consistency test.
     """
     v = as_array(values, "values")
-    lo, hi = bounds
+    b = as_array(bounds, "bounds", (2,))
+    lo, hi = float(b[0]), float(b[1])
     if not lo <= hi:
         raise InvalidArgumentError("bounds", f"lower {lo!r} above upper {hi!r}")
     if v.size == 0:
