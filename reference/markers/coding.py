@@ -15,15 +15,17 @@ first.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from reference.errors import InvalidArgumentError, ShapeError
+from reference.validation import as_int
 
 __all__ = [
     "CRC16_GENERATOR",
+    "MAX_DEGREE",
     "crc16",
     "crc_append",
     "crc_check",
@@ -39,13 +41,25 @@ __all__ = [
 CRC16_GENERATOR: tuple[int, ...] = tuple(int(c) for c in "10001000000100001")
 
 
+#: Highest accepted exponent of :func:`polynomial_bits` (the generator has degree + 1 bits);
+#: CRC generators in use have degree 64 at most.
+MAX_DEGREE = 4096
+
+
 def _bits(value: ArrayLike, name: str, *, allow_empty: bool = True) -> NDArray[np.uint8]:
-    arr = np.asarray(value)
+    """A 1-D sequence of the integers 0 and 1 (int or uint dtype; bools, floats, strings
+    refused: a bit is an integer here, as the thesis writes them)."""
+    if isinstance(value, str | bytes):
+        raise InvalidArgumentError(name, "expected a sequence of bits 0 and 1, got a string")
+    try:
+        arr = np.asarray(value)
+    except (TypeError, ValueError, OverflowError):
+        raise InvalidArgumentError(name, "not a sequence of bits 0 and 1") from None
     if arr.ndim != 1:
         raise ShapeError(name, f"expected a 1-D bit sequence, got shape {arr.shape}")
     if arr.size == 0 and not allow_empty:
         raise InvalidArgumentError(name, "must not be empty")
-    if arr.size and (arr.dtype.kind not in "biu" or not np.all((arr == 0) | (arr == 1))):
+    if arr.size and (arr.dtype.kind not in "iu" or not np.all((arr == 0) | (arr == 1))):
         raise InvalidArgumentError(name, "must hold only the integers 0 and 1")
     return arr.astype(np.uint8)
 
@@ -135,11 +149,14 @@ def polynomial_bits(exponents: Sequence[int]) -> tuple[int, ...]:
     """Generator bits (MSB first) of the polynomial with the given exponents.
     Thesis 4.1.2 (the CRC's generator polynomial).
 
-    ``polynomial_bits([16, 12, 5, 0]) == CRC16_GENERATOR``.
+    ``polynomial_bits([16, 12, 5, 0]) == CRC16_GENERATOR``. Exponents are integers in
+    ``0..MAX_DEGREE`` (4096).
     """
-    exps = [int(e) for e in exponents]
-    if not exps or min(exps) < 0:
-        raise InvalidArgumentError("exponents", "need non-negative exponents")
+    if isinstance(exponents, str | bytes) or not isinstance(exponents, Iterable):
+        raise InvalidArgumentError("exponents", "expected a sequence of integer exponents")
+    exps = {as_int(e, "exponents", minimum=0, maximum=MAX_DEGREE) for e in exponents}
+    if not exps:
+        raise InvalidArgumentError("exponents", "need at least one exponent")
     deg = max(exps)
     return tuple(1 if (deg - i) in exps else 0 for i in range(deg + 1))
 
@@ -193,8 +210,7 @@ def crc16(data: bytes, initial: int = 0) -> int:
     """
     if not isinstance(data, (bytes, bytearray, memoryview)):
         raise InvalidArgumentError("data", f"must be bytes, got {type(data).__name__}")
-    if not isinstance(initial, int) or not 0 <= initial <= 0xFFFF:
-        raise InvalidArgumentError("initial", f"must be an int in 0..65535, got {initial!r}")
+    initial = as_int(initial, "initial", minimum=0, maximum=0xFFFF)
     raw = np.unpackbits(np.frombuffer(bytes(data), dtype=np.uint8)) if len(data) else np.zeros(
         0, dtype=np.uint8)
     msg = np.concatenate([raw, np.zeros(16, dtype=np.uint8)])
