@@ -58,6 +58,14 @@ from numpy.typing import ArrayLike, NDArray
 
 from reference.errors import InvalidArgumentError, LocalizationError, ShapeError
 from reference.markers.dictionaries import MarkerDictionary, get_dictionary
+from reference.validation import (
+    MAX_SIZE,
+    as_array,
+    as_choice,
+    as_int,
+    as_positive,
+    as_scalar,
+)
 
 __all__ = [
     "Candidate",
@@ -111,15 +119,15 @@ class Detection:
     decode_error: float = 0.0
 
     def __post_init__(self) -> None:
-        c = np.array(self.corners, dtype=np.float64)
-        if c.shape != (4, 2):
-            raise ShapeError("corners", f"expected shape (4, 2), got {c.shape}")
-        if not np.all(np.isfinite(c)):
-            raise InvalidArgumentError("corners", "contains NaN or infinity")
+        c = as_array(self.corners, "corners", (4, 2)).copy()
         c.setflags(write=False)
         object.__setattr__(self, "corners", c)
-        object.__setattr__(self, "marker_id", int(self.marker_id))
-        object.__setattr__(self, "decode_error", float(self.decode_error))
+        object.__setattr__(self, "marker_id", as_int(self.marker_id, "marker_id", minimum=0))
+        if not isinstance(self.dictionary, str):
+            raise InvalidArgumentError("dictionary", f"not a name: {self.dictionary!r:.30}")
+        object.__setattr__(
+            self, "decode_error", as_positive(self.decode_error, "decode_error", allow_zero=True)
+        )
 
 
 @dataclass(frozen=True)
@@ -209,6 +217,40 @@ class DetectorParams:
     refine_passes: int = 1
     samples_per_axis: int = 3
     expected_ids: frozenset[int] | None = field(default=None)
+
+    def __post_init__(self) -> None:
+        # Every field checked here, once: a NaN or negative size would silently detect
+        # nothing and an unknown mode silently skip a stage.
+        def put(name: str, value: object) -> None:
+            object.__setattr__(self, name, value)
+
+        put("threshold", as_choice(self.threshold, "threshold", ("adaptive", "otsu", "both")))
+        block = as_int(self.adaptive_block, "adaptive_block", minimum=3, maximum=MAX_SIZE)
+        if block % 2 == 0:
+            raise InvalidArgumentError("adaptive_block", f"must be odd, got {block}")
+        put("adaptive_block", block)
+        put("adaptive_offset", as_scalar(self.adaptive_offset, "adaptive_offset"))
+        for name in ("noise_offset_factor", "min_side_px", "approx_rate", "min_contrast",
+                     "min_cell_margin", "max_border_error_rate", "refine_window_cells"):
+            put(name, as_positive(getattr(self, name), name, allow_zero=True))
+        if self.min_soft_gap is not None:
+            put("min_soft_gap", as_positive(self.min_soft_gap, "min_soft_gap", allow_zero=True))
+        if self.max_errors is not None:
+            put("max_errors", as_int(self.max_errors, "max_errors", minimum=0, maximum=MAX_SIZE))
+        put("refine", as_choice(self.refine, "refine", ("edges", "subpix", "none")))
+        put("refine_passes", as_int(self.refine_passes, "refine_passes", minimum=0,
+                                    maximum=100))
+        put("samples_per_axis", as_int(self.samples_per_axis, "samples_per_axis", minimum=1,
+                                       maximum=100))
+        if self.expected_ids is not None:
+            put("expected_ids", _as_ids(self.expected_ids, "expected_ids"))
+
+
+def _as_ids(value: Collection[int], name: str) -> frozenset[int]:
+    """A collection of non-negative integer marker ids as a frozenset."""
+    if isinstance(value, str | bytes) or not isinstance(value, Collection):
+        raise InvalidArgumentError(name, f"expected a collection of marker ids, got {value!r:.40}")
+    return frozenset(as_int(v, name, minimum=0, maximum=2**62) for v in value)
 
 
 # --------------------------------------------------------------------------- stage 1
