@@ -55,7 +55,7 @@ from reference.errors import (
     NonFiniteError,
     ShapeError,
 )
-from reference.validation import as_array, as_positive
+from reference.validation import as_array, as_bool, as_choice, as_positive, finite_result
 
 __all__ = [
     "ANGLE_INDICES",
@@ -156,8 +156,10 @@ def wrap_angle(angle: ArrayLike) -> FloatArray:
     """Wrap angles to the interval (-pi, pi] (robot_localization's ``angles::normalize``).
 
     ``pi`` stays ``pi`` and ``-pi`` maps to ``pi``. Works elementwise on any shape.
+    Finite angles only (NaN and infinity have no direction); any finite angle wraps, though
+    beyond about 1e16 rad float64 no longer resolves a turn.
     """
-    a = np.asarray(angle, dtype=np.float64)
+    a = as_array(angle, "angle")
     wrapped = np.pi - np.mod(np.pi - a, 2.0 * np.pi)
     # np.mod can round to exactly 2 pi for an argument just below a multiple of 2 pi.
     return np.where(wrapped <= -np.pi, wrapped + 2.0 * np.pi, wrapped)
@@ -170,7 +172,7 @@ def body_to_world_rotation(rpy: ArrayLike) -> FloatArray:
     ``R_{v,l}^w`` of eq 6.11 and ``R(alpha, beta, gamma)`` of eq 7.2. Equal to scipy's
     ``Rotation.from_euler("xyz", [roll, pitch, yaw]).as_matrix()``.
     """
-    rpy = np.asarray(rpy, dtype=np.float64)
+    rpy = as_array(rpy, "rpy", (..., 3))
     cr, cp, cy = np.cos(rpy[..., 0]), np.cos(rpy[..., 1]), np.cos(rpy[..., 2])
     sr, sp, sy = np.sin(rpy[..., 0]), np.sin(rpy[..., 1]), np.sin(rpy[..., 2])
     out = np.empty((*rpy.shape[:-1], 3, 3))
@@ -210,7 +212,7 @@ def euler_rate_matrix(rpy: ArrayLike) -> FloatArray:
     DegenerateGeometryError
         At pitch = +-pi/2 (``|cos(pitch)| < PITCH_SINGULARITY_TOLERANCE``).
     """
-    rpy = np.asarray(rpy, dtype=np.float64)
+    rpy = as_array(rpy, "rpy", (..., 3))
     cr, sr = np.cos(rpy[..., 0]), np.sin(rpy[..., 0])
     cp, sp = np.cos(rpy[..., 1]), np.sin(rpy[..., 1])
     _check_pitch(cp, "rpy")
@@ -277,6 +279,10 @@ def _as_covariance(
             ) from None
     _check_psd(arr, name)
     return arr
+
+
+def _as_q_convention(q_convention: Any) -> str:
+    return as_choice(q_convention, "q_convention", ("per_step", "rate"))
 
 
 def _as_dt(dt: ArrayLike) -> float:
@@ -438,7 +444,10 @@ def transition(x: ArrayLike, dt: float, *, validate: bool = True) -> FloatArray:
     else:
         x = np.asarray(x, dtype=np.float64)
     if x.ndim == 1:
-        return _single_model(x, dt, jacobian=False)[0]
+        out = _single_model(x, dt, jacobian=False)[0]
+        if validate:
+            finite_result(out, "x", "the predicted state")
+        return out
     rpy = x[..., ORIENTATION]
     R = body_to_world_rotation(rpy)
     E = euler_rate_matrix(rpy)
@@ -448,6 +457,8 @@ def transition(x: ArrayLike, dt: float, *, validate: bool = True) -> FloatArray:
     out[..., POSITION] += np.einsum("...ij,...j->...i", R, displacement)
     out[..., ORIENTATION] = wrap_angle(rpy + dt * np.einsum("...ij,...j->...i", E, w))
     out[..., LINEAR_VELOCITY] += dt * a
+    if validate:
+        finite_result(out, "x", "the predicted state")
     return out
 
 
@@ -523,6 +534,8 @@ def transition_jacobian(x: ArrayLike, dt: float, *, validate: bool = True) -> Fl
     if x.ndim == 1:
         F1 = _single_model(x, dt, jacobian=True)[1]
         assert F1 is not None
+        if validate:
+            finite_result(F1, "x", "the transition Jacobian")
         return F1
     blocks = _jacobian_blocks(x, dt)
     F = np.zeros((*x.shape[:-1], STATE_SIZE, STATE_SIZE))
@@ -533,6 +546,8 @@ def transition_jacobian(x: ArrayLike, dt: float, *, validate: bool = True) -> Fl
     F[..., ORIENTATION, ORIENTATION] = blocks.d_rpy_d_rpy
     F[..., ORIENTATION, ANGULAR_VELOCITY] = blocks.euler_rate_dt
     F[..., LINEAR_VELOCITY, LINEAR_ACCELERATION] = dt * np.eye(3)
+    if validate:
+        finite_result(F, "x", "the transition Jacobian")
     return F
 
 
@@ -580,10 +595,7 @@ def predict(
         The a-priori state ``x(k|k-1)`` (angles wrapped) and covariance ``P(k|k-1)``,
         symmetrized (``(P + P^T)/2``) so that round-off never makes it asymmetric.
     """
-    if q_convention not in ("per_step", "rate"):
-        raise InvalidArgumentError(
-            "q_convention", f"must be 'per_step' or 'rate', got {q_convention!r}"
-        )
+    q_convention = _as_q_convention(q_convention)  # type: ignore[assignment]
     if validate:
         x = _as_state(x)
         dt = _as_dt(dt)
@@ -608,6 +620,10 @@ def predict(
     P_pred = np.add(FPFt, np.swapaxes(FPFt, -1, -2), out=out)
     P_pred *= 0.5
     P_pred += Q_k
+    if validate:
+        # Finite but extreme inputs (1e300 m/s, dt = 1e300 s) overflow: raise, never inf.
+        finite_result(x_pred, "x", "the predicted state")
+        finite_result(P_pred, "P", "the predicted covariance")
     return x_pred, P_pred
 
 
@@ -803,7 +819,7 @@ def update(
         m = len(idx)
         x, P, z, R = (np.asarray(a, dtype=np.float64) for a in (x, P, z, R))
     if x.ndim == 1 and P.ndim == 2 and z.ndim == 1 and R.ndim == 2:
-        return _update_single(x, P, z, R, idx, gate)
+        return _checked_update(_update_single(x, P, z, R, idx, gate), validate)
     batch = np.broadcast_shapes(x.shape[:-1], P.shape[:-2], z.shape[:-1], R.shape[:-2])
     if x.shape[:-1] != batch:
         x = np.broadcast_to(x, (*batch, STATE_SIZE))
@@ -842,7 +858,17 @@ def update(
     if gate is not None and not accepted.all():
         x_new = np.where(accepted[..., None], x_new, x)
         P_new = np.where(accepted[..., None, None], P_new, P)
-    return UpdateResult(x_new, P_new, innovation, S, nis, accepted)
+    return _checked_update(UpdateResult(x_new, P_new, innovation, S, nis, accepted), validate)
+
+
+def _checked_update(result: UpdateResult, validate: bool) -> UpdateResult:
+    """``result``, unless finite but extreme inputs (1e300 m, a 1e-300 variance) made any of
+    it overflow: then the value-too-large error naming what the caller can change."""
+    if validate:
+        finite_result(result.x, "z", "the updated state")
+        finite_result(result.P, "R", "the updated covariance")
+        finite_result(result.nis, "R", "the normalized innovation squared")
+    return result
 
 
 # ------------------------------------------------------------- initialization, 2D mode
@@ -1036,10 +1062,12 @@ class Filter:
         self.Q = _as_covariance(self.Q, "Q", STATE_SIZE)
         if np.shape(self.Q) != (STATE_SIZE, STATE_SIZE):
             raise ShapeError("Q", f"expected shape (15, 15), got {np.shape(self.Q)}")
-        if self.q_convention not in ("per_step", "rate"):
-            raise InvalidArgumentError(
-                "q_convention", f"must be 'per_step' or 'rate', got {self.q_convention!r}"
-            )
+        self.q_convention = _as_q_convention(self.q_convention)  # type: ignore[assignment]
+        # Real bools only: the string "False" is truthy and would turn the mode on.
+        self.two_d_mode = as_bool(self.two_d_mode, "two_d_mode")
+        self.initialize_from_first_measurement = as_bool(
+            self.initialize_from_first_measurement, "initialize_from_first_measurement"
+        )
         if self.gate is not None:
             self.gate = as_positive(self.gate, "gate")
         self.settling_time = as_positive(self.settling_time, "settling_time", allow_zero=True)
@@ -1099,6 +1127,7 @@ class Filter:
         if self._first_time is None:
             self._first_time = t
         z, R, idx = self._prepare(measurement)
+        before = self.x, self.P, self.time
         accepted, nis = False, float("nan")
         if idx and not self._initialized:
             self.x, self.P = initialize_from_measurement(self.x, self.P, z, R, idx)
@@ -1115,6 +1144,11 @@ class Filter:
                 res = update(self.x, self.P, z, R, idx, gate=self.gate, validate=False)
                 self.x, self.P = res.x, res.P
                 accepted, nis = bool(res.accepted), float(res.nis)
+        # The steps ran unvalidated (the filter's own state is known valid): check that
+        # extreme but finite measurements did not overflow it.
+        if not (np.isfinite(self.x).all() and np.isfinite(self.P).all()):
+            self.x, self.P, self.time = before
+            finite_result(np.array(np.nan), "measurement", "the filter state")
         record = EstimateRecord(
             time=self.time,
             x=self.x.copy(),
