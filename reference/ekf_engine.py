@@ -35,6 +35,7 @@ from reference.ekf import (
     BatchUpdate,
 )
 from reference.errors import DegenerateGeometryError, InvalidArgumentError, ShapeError
+from reference.validation import as_array, as_bool, as_positive
 
 __all__ = [
     "GIMBAL_LOCK",
@@ -74,7 +75,7 @@ NO_IDX = np.zeros(0, dtype=np.int64)
 def stack(a: Any, name: str, shape: tuple[int, ...], n: int) -> FloatArray:
     """``a`` as a C-contiguous float64 stack (1 or n, *shape): one item shared by every
     filter, or one per filter. Not from the thesis: array plumbing of the engines."""
-    arr = np.ascontiguousarray(a, dtype=np.float64)
+    arr = np.ascontiguousarray(as_array(a, name))
     if arr.shape == shape:
         return arr.reshape((1, *shape))
     if arr.shape == (n, *shape):
@@ -94,14 +95,21 @@ def measurement_arrays(
     """``(z, R, indices, gate)`` checked and stacked with ``stacker`` (:func:`stack` or
     :func:`soa_stack`): ``(z, R, idx, has_gate, gate^2)``: the measurement of eqs 6.7-6.9
     (``h(x) = x[indices]``), checked for compiled code."""
+    if not isinstance(measurement, tuple | list) or len(measurement) != 4:
+        raise InvalidArgumentError("measurement", "expected a tuple (z, R, indices, gate)")
     z, R, indices, gate = measurement
-    idx = np.asarray(indices, dtype=np.int64)
-    m = idx.shape[0] if idx.ndim == 1 else 0
-    if m == 0 or m > _N or np.any((idx < 0) | (idx >= _N)):
+    try:
+        raw = np.asarray(indices)
+    except (TypeError, ValueError):
+        raw = np.asarray(None)
+    m = raw.shape[0] if raw.ndim == 1 else 0
+    if raw.dtype.kind not in "iu" or m == 0 or m > _N or np.any((raw < 0) | (raw >= _N)):
         raise InvalidArgumentError(
-            "indices", f"expected 1 to 15 state indices 0..14, got {indices}"
+            "indices", f"expected 1 to 15 integer state indices 0..14, got {indices!r:.60}"
         )
-    has_gate, gate2 = gate is not None, 0.0 if gate is None else float(gate) ** 2
+    idx = raw.astype(np.int64)
+    has_gate = gate is not None
+    gate2 = 0.0 if gate is None else as_positive(gate, "gate") ** 2
     return stacker(z, "z", (m,), n), stacker(R, "R", (m, m), n), idx, has_gate, gate2
 
 
@@ -118,6 +126,8 @@ def soa_layout(n: int) -> tuple[FloatArray, FloatArray]:
 def soa_internal(a: FloatArray, name: str) -> FloatArray:
     """The C-contiguous struct-of-arrays array behind the view ``a`` from :func:`soa_layout`.
     Not from the thesis: array plumbing."""
+    if not isinstance(a, np.ndarray) or a.ndim not in (2, 3):
+        raise ShapeError(name, "expected a float64 view from soa_layout (struct of arrays)")
     inner = a.T if a.ndim == 2 else a.transpose(1, 2, 0)
     if inner.dtype != np.float64 or not inner.flags.c_contiguous:
         raise ShapeError(name, "expected a float64 view from soa_layout (struct of arrays)")
@@ -163,25 +173,49 @@ class EngineCall:
         )  # fmt: skip
 
 
+def _as_buffer(arr: Any, name: str, shape: tuple[int, ...]) -> FloatArray:
+    """``arr`` checked as a state buffer compiled code may read or write without bounds
+    checks: a float64 numpy array of exactly ``shape`` (no conversion: the engine writes
+    into the caller's memory)."""
+    if not isinstance(arr, np.ndarray):
+        raise InvalidArgumentError(name, f"expected a numpy array, got {type(arr).__name__}")
+    if arr.dtype != np.float64:
+        raise InvalidArgumentError(name, f"expected float64, got {arr.dtype}")
+    if arr.shape != shape:
+        raise ShapeError(name, f"expected shape {shape}, got {arr.shape}")
+    return arr
+
+
 def _buffers(
     x: FloatArray, P: FloatArray, x_out: FloatArray, P_out: FloatArray, soa: bool
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    """The four state buffers as the compiled code reads them, checked."""
+    """The four state buffers as the compiled code reads them, checked: dtype, shape,
+    layout, outputs writable and overlapping neither the inputs nor each other (a read-only
+    or mis-laid-out buffer would be written through a raw pointer)."""
+    if not isinstance(x, np.ndarray) or x.ndim != 2:
+        raise ShapeError("x", f"expected (N, 15), got shape {np.shape(x)}")
     n = x.shape[0]
-    if x.shape != (n, _N) or P.shape != (n, _N, _N):
-        raise ShapeError("P", f"expected x (N, 15) and P (N, 15, 15), got {x.shape}, {P.shape}")
-    for arr, like in ((x_out, x), (P_out, P)):
-        if arr.shape != like.shape:
-            raise ShapeError("out", "output buffers must have the shapes of x and P")
-        if np.shares_memory(arr, like):
-            raise InvalidArgumentError("out", "output buffers must not overlap the inputs")
+    _as_buffer(x, "x", (n, _N))
+    _as_buffer(P, "P", (n, _N, _N))
+    _as_buffer(x_out, "x_out", (n, _N))
+    _as_buffer(P_out, "P_out", (n, _N, _N))
+    for arr, name in ((x_out, "x_out"), (P_out, "P_out")):
+        if not arr.flags.writeable:
+            raise InvalidArgumentError(name, "output buffer is read-only")
+        for other, other_name in ((x, "x"), (P, "P")):
+            if np.shares_memory(arr, other):
+                raise InvalidArgumentError(
+                    name, f"output buffers must not overlap the inputs ({other_name})"
+                )
+    if np.shares_memory(x_out, P_out):
+        raise InvalidArgumentError("P_out", "output buffers must not overlap each other")
     if soa:
         return (
             soa_internal(x, "x"), soa_internal(P, "P"),
-            soa_internal(x_out, "out"), soa_internal(P_out, "out"),
+            soa_internal(x_out, "x_out"), soa_internal(P_out, "P_out"),
         )  # fmt: skip
-    for arr, name in ((x, "x"), (P, "P"), (x_out, "out"), (P_out, "out")):
-        if arr.dtype != np.float64 or not arr.flags.c_contiguous:
+    for arr, name in ((x, "x"), (P, "P"), (x_out, "x_out"), (P_out, "P_out")):
+        if not arr.flags.c_contiguous:
             raise ShapeError(name, f"expected a C-contiguous float64 array of shape {arr.shape}")
     return x, P, x_out, P_out
 
@@ -202,8 +236,11 @@ def prepare(
     structs, or with ``soa`` the views of :func:`soa_layout`; outputs not overlapping
     inputs), stack ``Q`` and the measurement per filter or shared, and allocate the
     per-filter outputs, in the same layout: the arguments of one step of eqs 6.5-6.9."""
-    n = x.shape[0]
+    soa = as_bool(soa, "soa")
     xs, Ps, xo, Po = _buffers(x, P, x_out, P_out, soa)
+    n = x.shape[0]
+    step = 0.0 if dt is None else as_positive(dt, "dt", allow_zero=True)
+    scale = as_positive(q_scale, "q_scale", allow_zero=True)
     stacker = soa_stack if soa else stack
     do_predict = dt is not None
     if Q is None or not do_predict:
@@ -225,7 +262,7 @@ def prepare(
             nu, S = np.empty((n, m)), np.empty((n, m, m))
             result = BatchUpdate(nu, S, nis, acc)
     return EngineCall(
-        n, xs, Ps, xo, Po, do_predict, 0.0 if dt is None else float(dt), Q3, float(q_scale),
+        n, xs, Ps, xo, Po, do_predict, step, Q3, scale,
         measurement is not None, z2, R3, idx, has_gate, gate2, nu, S, nis, acc,
         np.zeros(n, dtype=np.int8), result,
     )  # fmt: skip

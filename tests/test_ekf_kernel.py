@@ -71,7 +71,7 @@ def test_kernel_refuses_overlapping_output_buffers():
     x, P = np.zeros((2, 15)), np.stack([np.eye(15)] * 2)
     with pytest.raises(InvalidArgumentError) as err:
         ekf_kernel.run(x, P, x, np.empty_like(P), 0.1, Q_RL, 1.0, None)
-    assert err.value.argument == "out"
+    assert err.value.argument == "x_out"
 
 
 def test_kernel_constants_are_the_reference_constants():
