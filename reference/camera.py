@@ -131,7 +131,7 @@ def _as_image_size(value: Any, name: str) -> int:
     if size <= 0:
         raise InvalidArgumentError(name, f"must be a positive integer, got {size}")
     if size > MAX_SIZE:  # no sensor has 10^7 pixels a side; larger ints overflow floats
-        raise InvalidArgumentError(name, f"too large: must be <= {MAX_SIZE}, got {size:.3g}")
+        raise InvalidArgumentError(name, f"too large: must be <= {MAX_SIZE}")
     return int(size)
 
 

@@ -81,10 +81,19 @@ def nees(
     DegenerateGeometryError
         ``P`` not positive definite.
     """
-    xt = as_array(x_true, "x_true", (..., None))
-    n = xt.shape[-1]
+    # The covariance fixes n (it must be square), so a mis-shaped state is named as such.
+    cov = as_array(P, "P", (..., None, None))
+    n = cov.shape[-1]
+    if cov.ndim < 2 or cov.shape[-2] != n:
+        raise ShapeError("P", f"expected square (..., n, n) matrices, got {cov.shape}")
+    xt = as_array(x_true, "x_true", (..., n))
     xe = as_array(x_estimate, "x_estimate", (..., n))
-    cov = as_array(P, "P", (..., n, n))
+    try:
+        np.broadcast_shapes(xt.shape[:-1], xe.shape[:-1], cov.shape[:-2])
+    except ValueError:
+        raise ShapeError(
+            "P", f"batch shape {cov.shape[:-2]} does not match the states' {xt.shape[:-1]}"
+        ) from None
     if angle_indices is None:
         angle_indices = ANGLE_INDICES if n == STATE_SIZE else ()
     if isinstance(angle_indices, str | bytes) or not isinstance(angle_indices, Sequence):
@@ -114,9 +123,17 @@ def nis(innovation: ArrayLike, S: ArrayLike) -> FloatArray:
     ``innovation`` (..., m) already wrapped (as :func:`reference.ekf.update` returns it),
     ``S`` (..., m, m) positive definite.
     """
-    nu = as_array(innovation, "innovation", (..., None))
-    m = nu.shape[-1]
-    cov = as_array(S, "S", (..., m, m))
+    cov = as_array(S, "S", (..., None, None))
+    m = cov.shape[-1]
+    if cov.shape[-2] != m:
+        raise ShapeError("S", f"expected square (..., m, m) matrices, got {cov.shape}")
+    nu = as_array(innovation, "innovation", (..., m))
+    try:
+        np.broadcast_shapes(nu.shape[:-1], cov.shape[:-2])
+    except ValueError:
+        raise ShapeError(
+            "S", f"batch shape {cov.shape[:-2]} does not match the innovations' {nu.shape[:-1]}"
+        ) from None
     return _normalized_square(nu, cov, "S")
 
 

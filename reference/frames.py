@@ -98,11 +98,9 @@ def validate_rotation(R: ArrayLike, name: str = "rotation") -> FloatArray:
     ------
     ShapeError, NonFiniteError, NotARotationError
     """
-    try:
-        r = np.asarray(R, dtype=np.float64)
-    except (TypeError, ValueError):
-        r = None
-    if r is not None and r.ndim >= 2 and r.shape[-2:] == (3, 3) and np.all(np.isfinite(r)):
+    # Real numbers only (a complex or object array must not slip through the fast path).
+    r = as_array(R, name, finite=False)
+    if r.ndim >= 2 and r.shape[-2:] == (3, 3) and np.all(np.isfinite(r)):
         if r.size == 0:
             return r
         if _orthonormality_error(r) <= ROTATION_TOLERANCE and (

@@ -206,7 +206,8 @@ def as_int(
     if minimum is not None and n < minimum:
         raise InvalidArgumentError(name, f"must be >= {minimum}, got {n}")
     if maximum is not None and n > maximum:
-        raise InvalidArgumentError(name, f"too large: must be <= {maximum}, got {n:.3g}")
+        shown = str(n) if n < 10**12 else f"an integer of {len(str(n))} digits"
+        raise InvalidArgumentError(name, f"too large: must be <= {maximum}, got {shown}")
     return n
 
 

@@ -253,6 +253,31 @@ def _as_ids(value: Collection[int], name: str) -> frozenset[int]:
     return frozenset(as_int(v, name, minimum=0, maximum=2**62) for v in value)
 
 
+def _as_gray(gray: object, name: str) -> NDArray[np.uint8]:
+    """``gray`` checked as the 8-bit single-channel image the OpenCV stages take (from
+    :func:`to_gray`), C-contiguous (OpenCV needs it)."""
+    if not isinstance(gray, np.ndarray) or gray.dtype != np.uint8:
+        raise InvalidArgumentError(name, "expected a uint8 grey image (see to_gray)")
+    if gray.ndim != 2:
+        raise ShapeError(name, f"expected a (H, W) grey image, got shape {gray.shape}")
+    return np.ascontiguousarray(gray)
+
+
+def _as_quads(quads: ArrayLike, name: str) -> NDArray[np.float64]:
+    """One quad (4, 2) or a batch (K, 4, 2) of pixel corners, finite."""
+    q = as_array(quads, name)
+    if q.shape[-2:] != (4, 2) or q.ndim not in (2, 3):
+        raise ShapeError(name, f"expected (4, 2) or (K, 4, 2) corners, got {q.shape}")
+    return q
+
+
+def _check_stage_objects(dictionary: object, params: object) -> None:
+    if not isinstance(dictionary, MarkerDictionary):
+        raise InvalidArgumentError("dictionary", "expected a MarkerDictionary (get_dictionary)")
+    if not isinstance(params, DetectorParams):
+        raise InvalidArgumentError("params", "expected a DetectorParams")
+
+
 # --------------------------------------------------------------------------- stage 1
 
 
@@ -308,6 +333,8 @@ def estimate_noise(gray: NDArray[np.uint8], *, band_step: int = 40) -> float:
     rows (a fraction of the cost of the whole frame). Used to raise the
     adaptive threshold's offset above the noise.
     """
+    gray = _as_gray(gray, "gray")
+    band_step = as_int(band_step, "band_step", minimum=1, maximum=MAX_SIZE)
     h, w = gray.shape
     if h < 3 or w < 3:
         return 0.0
@@ -337,6 +364,10 @@ def binarize(
     is what "guarantees marker detection even with different local
     illumination changes" (4.1.1) in practice; global Otsu does not.
     """
+    gray = _as_gray(gray, "gray")
+    method = as_choice(method, "method", ("adaptive", "otsu"))  # type: ignore[assignment]
+    block = as_int(block, "block", minimum=3, maximum=MAX_SIZE)
+    offset = as_scalar(offset, "offset")
     if method == "otsu":
         _, out = cv2.threshold(gray, 0, 255, cv2.THRESH_BINARY_INV | cv2.THRESH_OTSU)
         return np.asarray(out, dtype=np.uint8)
@@ -384,6 +415,9 @@ def find_quads(
     than ``min_side_px``, when the polygon is not convex, or when a corner lies
     on the outermost pixel row or column (the marker is cut by the frame).
     """
+    binary = _as_gray(binary, "binary")
+    min_side_px = as_positive(min_side_px, "min_side_px", allow_zero=True)
+    approx_rate = as_positive(approx_rate, "approx_rate", allow_zero=True)
     h, w = binary.shape
     contours, _ = cv2.findContours(binary, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
     min_len = 4.0 * min_side_px
@@ -414,6 +448,7 @@ def square_to_quad(quads: NDArray[np.float64]) -> NDArray[np.float64]:
     "Fundamentals of texture mapping", 2.2.3), vectorized over quads; equal to
     ``cv2.getPerspectiveTransform`` (tested).
     """
+    quads = as_array(quads, "quads", (None, 4, 2))
     x0, x1, x2, x3 = (quads[:, i, 0] for i in range(4))
     y0, y1, y2, y3 = (quads[:, i, 1] for i in range(4))
     dx1, dx2, dx3 = x1 - x2, x3 - x2, x0 - x1 + x2 - x3
@@ -467,6 +502,10 @@ def sample_cells(
     ``(K, 4, 2)`` a ``(K, G + 2, G + 2)`` one; index ``[r + 1, c + 1]`` is
     cell ``(r, c)`` of the square, the outer ring is the quiet zone.
     """
+    gray = _as_gray(gray, "gray")
+    quads = _as_quads(quads, "quads")
+    grid_size = as_int(grid_size, "grid_size", minimum=1, maximum=1000)
+    samples_per_axis = as_int(samples_per_axis, "samples_per_axis", minimum=1, maximum=100)
     q = np.asarray(quads, dtype=np.float64)
     single = q.ndim == 2
     q = q[None] if single else q
@@ -558,6 +597,15 @@ def classify_cells(
     level) for one quad; ``(K, n, n)``, ``(K, n, n)``, ``(K,)``, ``(K, n, n)``
     for a batch.
     """
+    means = as_array(means, "means")
+    if means.ndim not in (2, 3) or means.shape[-1] != means.shape[-2] or means.shape[-1] < 3:
+        raise ShapeError("means", f"expected (G+2, G+2) or (K, G+2, G+2), got {means.shape}")
+    border_cells = as_int(border_cells, "border_cells", minimum=1,
+                          maximum=(means.shape[-1] - 2) // 2)
+    min_contrast = as_positive(min_contrast, "min_contrast", allow_zero=True)
+    max_border_error_rate = as_positive(max_border_error_rate, "max_border_error_rate",
+                                        allow_zero=True)
+    min_cell_margin = as_positive(min_cell_margin, "min_cell_margin", allow_zero=True)
     m = np.asarray(means, dtype=np.float64)
     single = m.ndim == 2
     m = m[None] if single else m
@@ -617,6 +665,9 @@ def decode_quads(
     the dictionary's unique-decoding radius, orientation-ambiguous ids
     rejected); with ``params.expected_ids`` other ids are dropped.
     """
+    gray = _as_gray(gray, "gray")
+    quads = as_array(quads, "quads", (None, 4, 2))
+    _check_stage_objects(dictionary, params)
     if quads.shape[0] == 0:
         return []
     means = sample_cells(gray, quads, dictionary.grid_size,
@@ -649,6 +700,7 @@ def decode_candidate(
 ) -> Candidate | None:
     """Sample, classify and decode one quad; ``None`` when it is not a marker.
     Table 4.2, "Internal area sampling" and "Check marker's code"."""
+    quad = as_array(quad, "quad", (4, 2))
     found = decode_quads(gray, np.asarray(quad, dtype=np.float64)[None], dictionary, params)
     return found[0] if found else None
 
@@ -661,6 +713,8 @@ def order_corners(quad: NDArray[np.float64], orientation: int) -> NDArray[np.flo
     ``physical = rot90(canonical, o)`` has the canonical corner ``k`` at the
     physical corner ``(k - o) mod 4``.
     """
+    quad = as_array(quad, "quad", (4, 2))
+    orientation = as_int(orientation, "orientation", minimum=0, maximum=3)
     idx = [(k - orientation) % 4 for k in range(4)]
     return np.asarray(quad, dtype=np.float64)[idx]
 
@@ -679,6 +733,10 @@ def refine_corners(
     vertices sit on the dark boundary pixels, about half a pixel inside the
     true edge, which refinement removes.
     """
+    gray = _as_gray(gray, "gray")
+    corners = as_array(corners, "corners", (None, 2))
+    cell_px = as_positive(cell_px, "cell_px")
+    window_cells = as_positive(window_cells, "window_cells")
     half = int(np.clip(round(window_cells * cell_px), 2, 5))
     pts = np.ascontiguousarray(corners, dtype=np.float32).reshape(-1, 1, 2)
     criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 30, 0.01)
@@ -739,6 +797,12 @@ def refine_corners_edges(
     times over (see the tests). A quad keeps its input corners when a side
     has fewer than 4 edge points or a corner would move by more than a cell.
     """
+    gray = _as_gray(gray, "gray")
+    corners = _as_quads(corners, "corners")
+    cell_px = as_array(cell_px, "cell_px")
+    if np.any(cell_px <= 0):
+        raise InvalidArgumentError("cell_px", "cell sizes must be positive")
+    iterations = as_int(iterations, "iterations", minimum=0, maximum=100)
     start = np.asarray(corners, dtype=np.float64)
     single = start.ndim == 2
     quads = start[None] if single else start

@@ -26,7 +26,9 @@ Rng = np.random.Generator
 @dataclass(frozen=True)
 class Ex:
     """A valid example: ``make(rng)``; ``tags`` say which semantic mutations apply
-    (``rotation``, ``quaternion``, ``covariance``, ``size``, ``out``: an output buffer);
+    (``rotation``, ``quaternion``, ``covariance``, ``size``, ``out``: an output buffer;
+    ``any_shape``: an array of any shape is valid, so shape mutations are edges;
+    ``scalar_ok``: a scalar is documented valid for this array);
     ``strategy`` draws the value instead of ``make`` in the hypothesis phase."""
 
     make: Callable[[Rng], Any]
@@ -204,7 +206,7 @@ EXAMPLES: dict[str, Ex] = {
     "dist_coeffs": _ex(lambda r: np.zeros(5)),
     "xy": _ex(lambda rng: rng.uniform(-0.3, 0.3, size=(6, 2))),
     "pixels": _ex(lambda rng: rng.uniform(100, 400, size=(6, 2))),
-    "depth": _ex(lambda rng: rng.uniform(1, 5, size=6)),
+    "depth": _ex(lambda rng: rng.uniform(1, 5, size=6), "scalar_ok"),
     "min_depth": _ex(lambda r: 0.0),
     "camera_mounts": _ex(_mounts), "marker_poses": _ex(_marker_poses),
     "observation": _ex(_observation),
@@ -240,7 +242,7 @@ EXAMPLES: dict[str, Ex] = {
     "innovation": _ex(_vec(3)), "S": _ex(_spd(3), "covariance"),
     "dof": _ex(lambda r: 3, "size"), "runs": _ex(lambda r: 10, "size"),
     "confidence": _ex(lambda r: 0.95),
-    "values": _ex(lambda rng: rng.chisquare(3, size=20)),
+    "values": _ex(lambda rng: rng.chisquare(3, size=20), "any_shape"),
     "bounds": _ex(lambda r: (0.5, 9.0)),
     "two_d_mode": _ex(lambda r: False), "gate": _ex(lambda r: None),
     "measurement": _ex(_ekf_measurement),
@@ -602,6 +604,10 @@ def mutations_for(value: Any, tags: frozenset[str]) -> list[Mutation]:
         "bool": BOOL_MUTATIONS, "str": STR_MUTATIONS, "object": OBJECT_MUTATIONS,
     }[kind_of(value)]  # fmt: skip
     out = list(table)
+    if "scalar_ok" in tags:
+        out = [(n, EDGE if n == "scalar" else e, f) for n, e, f in out]
+    if "any_shape" in tags:
+        out = [(n, EDGE if n in ("wrong_shape", "scalar") else e, f) for n, e, f in out]
     for tag in sorted(tags):
         out += TAG_MUTATIONS.get(tag, [])
     return out

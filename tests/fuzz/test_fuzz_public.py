@@ -84,7 +84,20 @@ NATIVE = ("reference.ekf_native.build", "reference.ekf_native.library",
 FUZZ_NATIVE = os.environ.get("AGVLOC_FUZZ_NATIVE") == "1"
 
 
+# The checkers of reference.validation (and the engines' plumbing) take the caller's
+# argument name and a specification written in code by the package, not user data.
+for _checker in ("as_array", "as_positive", "as_rotation", "as_scalar"):
+    for _spec in ("shape", "finite", "allow_zero"):
+        ALLOWED[f"reference.validation.{_checker}", _spec, "*"] = (
+            "a specification written in the package's code, not user data")
+#: A parameter called ``name`` is the label errors carry (the caller's argument name):
+#: errors about the value are expected to name it, and any string is a valid label.
+LABEL = "name"
+
+
 def _allowed(target: str, param: str | None, mutation: str | None) -> str | None:
+    if param == LABEL:
+        return "a free-text label for messages"
     for key in ((target, param, mutation), (target, param, "*"), (target, "*", mutation),
                 (target, "*", "*")):  # fmt: skip
         if key in ALLOWED:
@@ -231,7 +244,9 @@ def _classify(case: Case, expect: str, names: set[str]) -> tuple[str, str]:
         out = _call(case.target, kwargs, case.seed)
     except LocalizationError as exc:
         named = getattr(exc, "argument", None)
-        if named == case.param or (expect == EDGE and named in names):
+        # Helpers with a ``name`` label name the caller's argument, as documented.
+        expected = {case.param, kwargs.get(LABEL)} if LABEL in kwargs else {case.param}
+        if named in expected or (expect == EDGE and named in names):
             return "ok-typed", ""
         return "wrong-argument", f"{type(exc).__name__} names {named!r}: {exc.problem}"
     except Exception as exc:
