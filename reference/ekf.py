@@ -966,18 +966,25 @@ class Measurement:
         kind: str = "custom",
     ) -> Measurement:
         """Validate and build a measurement (NaN allowed in ``z``; it is dropped later)."""
-        t = float(as_array(time, "time", ()))
-        idx = _as_indices(indices)
-        zz = as_array(z, "z", (len(idx),), finite=False)
+        return cls(time, z, R, indices, kind)  # type: ignore[arg-type]
+
+    def __post_init__(self) -> None:
+        # Validated however it is built (create, of_kind or the constructor itself).
+        t = float(as_array(self.time, "time", ()))
+        idx = _as_indices(self.indices)
+        zz = as_array(self.z, "z", (len(idx),), finite=False)
         if np.any(np.isinf(zz)):
             raise NonFiniteError("z", "contains infinity (NaN entries are dropped, inf is not)")
-        RR = as_array(R, "R", (len(idx), len(idx)), finite=False)
+        RR = as_array(self.R, "R", (len(idx), len(idx)), finite=False)
         finite = np.isfinite(zz)
         # Only the rows/columns of finite entries are fused, so only they must be valid.
         _check_finite_psd(RR[np.ix_(finite, finite)], "R")
-        return cls(
-            t, tuple(float(v) for v in zz), tuple(tuple(map(float, r)) for r in RR), idx, kind
-        )
+        if not isinstance(self.kind, str):
+            raise InvalidArgumentError("kind", f"expected a name, got {self.kind!r:.30}")
+        object.__setattr__(self, "time", t)
+        object.__setattr__(self, "z", tuple(float(v) for v in zz))
+        object.__setattr__(self, "R", tuple(tuple(map(float, r)) for r in RR))
+        object.__setattr__(self, "indices", idx)
 
 
 def _check_finite_psd(R: FloatArray, name: str) -> None:

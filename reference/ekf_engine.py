@@ -35,7 +35,7 @@ from reference.ekf import (
     BatchUpdate,
 )
 from reference.errors import DegenerateGeometryError, InvalidArgumentError, ShapeError
-from reference.validation import as_array, as_bool, as_positive
+from reference.validation import MAX_SIZE, as_array, as_bool, as_int, as_positive
 
 __all__ = [
     "GIMBAL_LOCK",
@@ -75,6 +75,8 @@ NO_IDX = np.zeros(0, dtype=np.int64)
 def stack(a: Any, name: str, shape: tuple[int, ...], n: int) -> FloatArray:
     """``a`` as a C-contiguous float64 stack (1 or n, *shape): one item shared by every
     filter, or one per filter. Not from the thesis: array plumbing of the engines."""
+    n = as_int(n, "n", minimum=1, maximum=MAX_SIZE)
+    shape = tuple(as_int(d, "shape", minimum=0, maximum=MAX_SIZE) for d in shape)
     arr = np.ascontiguousarray(as_array(a, name))
     if arr.shape == shape:
         return arr.reshape((1, *shape))
@@ -272,6 +274,8 @@ def raise_status(status: NDArray[np.int8]) -> None:
     """The typed error of the first failed filter, if any: a gimbal lock (``x`` named)
     before a ``S`` that is not positive definite (``R`` named): the degenerate cases of
     eq 6.11 (the Euler-rate matrix) and eq 6.9 (``S^-1``)."""
+    if not isinstance(status, np.ndarray) or status.dtype != np.int8 or status.ndim != 1:
+        raise InvalidArgumentError("status", "expected the (N,) int8 status array of an engine")
     if not status.any():
         return
     if np.any(status == GIMBAL_LOCK):

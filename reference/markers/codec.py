@@ -93,6 +93,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from reference.errors import InvalidArgumentError, ShapeError
+from reference.validation import as_array, as_int
 
 __all__ = [
     "ALVAR_CONTENT_SIZE",
@@ -309,7 +310,7 @@ def cells_to_image(
     """
     ppc = _check_count(pixels_per_cell, "pixels_per_cell", minimum=1)
     quiet = _check_count(quiet_zone_cells, "quiet_zone_cells", minimum=0)
-    padded = np.pad(np.asarray(cells, dtype=np.uint8), quiet, constant_values=0)
+    padded = np.pad(_as_grid(cells, "cells"), quiet, constant_values=0)
     big = np.kron(padded, np.ones((ppc, ppc), dtype=np.uint8))
     return np.where(big == 1, 0, 255).astype(np.uint8)
 
@@ -317,10 +318,8 @@ def cells_to_image(
 def _check_count(value: object, name: str, *, minimum: int) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
         raise InvalidArgumentError(name, f"must be an integer, got {type(value).__name__}")
-    v = int(value)
-    if v < minimum:
-        raise InvalidArgumentError(name, f"must be >= {minimum}, got {v}")
-    return v
+    # at most 10^4: an image of 10^4 px per cell is already 10^9 pixels
+    return as_int(value, name, minimum=minimum, maximum=10_000)
 
 
 def marker_image(
@@ -352,7 +351,24 @@ def marker_image(
 def rotate_content(grid: ArrayLike, orientation: int) -> NDArray[np.uint8]:
     """Physical grid of a canonical grid seen with ``orientation``: ``rot90(grid, o)``.
     Thesis 4.1.2 (the orientation read from the marker's fixed cells)."""
-    return np.ascontiguousarray(np.rot90(np.asarray(grid, dtype=np.uint8), orientation))
+    g = _as_grid(grid, "grid", binary=False)
+    o = as_int(orientation, "orientation", minimum=0, maximum=3)
+    return np.ascontiguousarray(np.rot90(g, o))
+
+
+def _as_grid(value: ArrayLike, name: str, *, binary: bool = True) -> NDArray[np.uint8]:
+    """A square 2-D grid of cells 0/1 (or, not ``binary``, of any uint8 value 0..255):
+    integers; bools, floats, NaN refused."""
+    arr = as_array(value, name)  # real, finite numbers
+    raw = np.asarray(value)
+    if raw.dtype.kind not in "iu" or arr.ndim != 2 or arr.shape[0] != arr.shape[1]:
+        raise ShapeError(name, f"expected a square integer grid of cells, got {raw.dtype} "
+                               f"{arr.shape}")
+    if binary and not np.all((arr == 0) | (arr == 1)):
+        raise InvalidArgumentError(name, "cells must be 0 or 1")
+    if not np.all((arr >= 0) & (arr <= 255)):
+        raise InvalidArgumentError(name, "cells must be in 0..255")
+    return arr.astype(np.uint8)
 
 
 def _pack(grid: NDArray[np.uint8]) -> int:

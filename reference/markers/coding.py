@@ -197,7 +197,7 @@ def crc_append(bits: ArrayLike, generator: Sequence[int] = CRC16_GENERATOR) -> N
 def crc_check(word: ArrayLike, generator: Sequence[int] = CRC16_GENERATOR) -> bool:
     """True when ``word`` (message + CRC) divides by ``generator`` with remainder 0
     ("the tag ... is labeled as valid", 4.1.2)."""
-    return not np.any(crc_remainder(word, generator, append_zeros=False))
+    return not np.any(crc_remainder(_bits(word, "word"), generator, append_zeros=False))
 
 
 def crc16(data: bytes, initial: int = 0) -> int:

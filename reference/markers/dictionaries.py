@@ -58,7 +58,10 @@ __all__ = [
 def popcount(values: NDArray[np.int64]) -> NDArray[np.int64]:
     """Number of one bits of each non-negative int64 (up to 63 bits).
     Not from the thesis: a helper of the nearest-code search."""
-    v = np.asarray(values, dtype=np.int64)
+    raw = np.asarray(values) if not isinstance(values, str | bytes) else np.asarray(None)
+    if raw.dtype.kind not in "iu" or np.any(raw < 0):
+        raise InvalidArgumentError("values", "expected non-negative integers (int64)")
+    v = raw.astype(np.int64)
     if hasattr(np, "bitwise_count"):
         return np.bitwise_count(v).astype(np.int64)
     total = np.zeros(v.shape, dtype=np.int64)  # pragma: no cover - numpy < 2
