@@ -100,6 +100,9 @@ def measurement_arrays(
     if not isinstance(measurement, tuple | list) or len(measurement) != 4:
         raise InvalidArgumentError("measurement", "expected a tuple (z, R, indices, gate)")
     z, R, indices, gate = measurement
+    n = as_int(n, "n", minimum=1, maximum=MAX_SIZE)
+    if not callable(stacker):
+        raise InvalidArgumentError("stacker", "expected stack or soa_stack")
     try:
         raw = np.asarray(indices)
     except (TypeError, ValueError):
@@ -120,6 +123,7 @@ def soa_layout(n: int) -> tuple[FloatArray, FloatArray]:
     seen as (n, 15) and (n, 15, 15): transposed views of C-contiguous (15, n) and
     (15, 15, n) arrays (``x[k, i]`` is stored at ``i * n + k``). Not from the thesis: the
     layout that vectorizes across filters."""
+    n = as_int(n, "n", minimum=0, maximum=MAX_SIZE)
     x = np.empty((_N, n)).T
     P = np.empty((_N, _N, n)).transpose(2, 0, 1)
     return x, P

@@ -83,6 +83,12 @@ _GIMBAL_EPS = 4.0 * np.finfo(np.float64).eps
 # ---------------------------------------------------------------------------
 
 
+def _check_mapping(value: object, name: str) -> None:
+    """``value`` must be a mapping (name or id -> pose pair)."""
+    if not isinstance(value, Mapping):
+        raise InvalidArgumentError(name, f"expected a mapping, got {type(value).__name__}")
+
+
 def validate_rotation(R: ArrayLike, name: str = "rotation") -> FloatArray:
     """Return ``R`` as a float64 ``(..., 3, 3)`` array of proper rotations.
 
@@ -799,6 +805,8 @@ def estimate_vehicle_pose(
         raise InvalidArgumentError("observation", "must be a MarkerObservation")
     max_angle = as_positive(max_planar_angle, "max_planar_angle")
     max_dist = as_positive(max_distance, "max_distance")
+    _check_mapping(camera_mounts, "camera_mounts")
+    _check_mapping(marker_poses, "marker_poses")
     if observation.camera not in camera_mounts:
         raise InvalidArgumentError(
             "observation",
@@ -974,6 +982,8 @@ def rig_frame_graph(
     edge vehicle -> world joining the two halves.
     """
     graph = FrameGraph()
+    _check_mapping(camera_mounts, "camera_mounts")
+    _check_mapping(marker_poses, "marker_poses")
     for cam_name, pair in camera_mounts.items():
         r, t = _pose_pair(pair, "camera_mounts")
         graph.add(f"camera/{cam_name}", "vehicle", r, t)

@@ -28,7 +28,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from reference.ekf import body_to_world_rotation, wrap_angle
 from reference.errors import InvalidArgumentError, ShapeError
-from reference.validation import as_array, as_positive
+from reference.validation import as_array, as_positive, as_rng
 
 __all__ = [
     "STANDARD_GRAVITY",
@@ -220,7 +220,7 @@ def simulate_imu(
     """
     if not isinstance(model, ImuModel):
         raise InvalidArgumentError("model", f"expected an ImuModel, got {type(model).__name__}")
-    gen = np.random.default_rng(rng)
+    gen = as_rng(rng)
     clean = imu_measurement(
         rpy,
         acceleration_world,

@@ -47,7 +47,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from reference.errors import InvalidArgumentError, ShapeError
-from reference.validation import as_array, as_positive, as_scalar
+from reference.validation import as_array, as_positive, as_rng, as_scalar
 
 __all__ = [
     "CUTOFF_MOVING_DBM",
@@ -373,7 +373,7 @@ def draw_shadowing(
         raise InvalidArgumentError("mode", f"must be 'per_link' or 'per_epoch', got {mode!r}")
     sigma = as_positive(sigma_db, "sigma_db", allow_zero=True)
     shp = _shape(shape)
-    gen = np.random.default_rng(rng)
+    gen = as_rng(rng)
     if mode == "per_link":
         return gen.normal(0.0, sigma, size=shp)
     per_epoch = gen.normal(0.0, sigma, size=(*shp[:-1], 1))

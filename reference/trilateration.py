@@ -62,7 +62,7 @@ from reference.errors import (
     NonFiniteError,
     ShapeError,
 )
-from reference.validation import as_array, as_positive, as_rotation, as_scalar
+from reference.validation import MAX_SIZE, as_array, as_int, as_positive, as_rotation, as_scalar
 
 __all__ = [
     "DUPLICATE_TOLERANCE",
@@ -1074,8 +1074,7 @@ def trilaterate_ml_batch(
     """
     if noise not in ("log_normal", "gaussian"):
         raise InvalidArgumentError("noise", f"must be 'log_normal' or 'gaussian', got {noise!r}")
-    if int(max_iterations) < 1:
-        raise InvalidArgumentError("max_iterations", f"must be >= 1, got {max_iterations!r}")
+    max_iterations = as_int(max_iterations, "max_iterations", minimum=1, maximum=MAX_SIZE)
     tol = as_positive(xtol, "xtol")
     p_world, r, w, h_world = _batch_inputs(beacons, ranges, usable, known_height)
     dims = _dims(h_world)

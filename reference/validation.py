@@ -31,6 +31,7 @@ __all__ = [
     "as_choice",
     "as_int",
     "as_positive",
+    "as_rng",
     "as_rotation",
     "as_scalar",
     "finite_result",
@@ -234,3 +235,14 @@ def finite_result(value: NDArray[np.float64], name: str, what: str = "the result
         raise NonFiniteError(
             name, f"value too large: {what} is not finite in float64 for this input"
         )
+
+
+def as_rng(value: Any, name: str = "rng") -> np.random.Generator:
+    """A ``numpy.random.Generator``: the one given, or seeded from a non-negative int, or a
+    fresh one for ``None``. Anything else (a string, a float, a bool) is refused."""
+    if isinstance(value, np.random.Generator):
+        return value
+    if value is None:
+        return np.random.default_rng()
+    seed = as_int(value, name, minimum=0)
+    return np.random.default_rng(seed)

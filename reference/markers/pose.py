@@ -24,7 +24,7 @@ The vehicle's world pose uses :func:`reference.frames.estimate_vehicle_pose`
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -209,6 +209,18 @@ def observations_from_detections(
     thesis's markers are all 1 m, Tables A.5-A.6). Detections whose corners
     give no pose (:class:`DegenerateGeometryError`) are skipped.
     """
+    if isinstance(detections, str | bytes) or not isinstance(detections, Iterable):
+        raise InvalidArgumentError("detections", "expected a sequence of Detection")
+    detections = list(detections)
+    if not all(isinstance(d, Detection) for d in detections):
+        raise InvalidArgumentError("detections", "expected a sequence of Detection")
+    if not isinstance(camera, str):
+        raise InvalidArgumentError("camera", f"expected a camera name, got {camera!r:.30}")
+    if isinstance(marker_sizes, Mapping):
+        for v in marker_sizes.values():
+            as_positive(v, "marker_sizes")
+    else:
+        as_positive(marker_sizes, "marker_sizes")
     out = []
     for det in detections:
         if isinstance(marker_sizes, Mapping):
@@ -245,9 +257,14 @@ def vehicle_poses_from_detections(
     chapter-8 gates. Detections of ids not in ``marker_poses`` are dropped
     (an unknown marker cannot localize the vehicle).
     """
+    for value, name in ((detections_by_camera, "detections_by_camera"),
+                        (camera_mounts, "camera_mounts"), (marker_poses, "marker_poses")):
+        if not isinstance(value, Mapping):
+            raise InvalidArgumentError(name, f"expected a mapping, got {type(value).__name__}")
     out: list[frames.VehiclePoseEstimate | frames.GateRejection] = []
     for cam, dets in detections_by_camera.items():
         k = camera_matrices[cam] if isinstance(camera_matrices, Mapping) else camera_matrices
+        as_array(k, "camera_matrices", (3, 3))
         known = [d for d in dets if d.marker_id in marker_poses]
         for obs in observations_from_detections(known, cam, marker_sizes, k):
             out.append(frames.estimate_vehicle_pose(

@@ -30,7 +30,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from reference.errors import InvalidArgumentError, ShapeError
 from reference.markers.dictionaries import get_dictionary
-from reference.validation import as_array, as_positive
+from reference.validation import as_array, as_int, as_positive, as_rng, as_scalar
 
 __all__ = [
     "THESIS_PIXEL_NOISE",
@@ -84,14 +84,17 @@ def draw_cells(
     ``(H, W)`` float64 image.
     """
     bg = as_array(canvas, "canvas", (None, None))
-    grid = np.asarray(cells)
+    grid = as_array(cells, "cells")
     if grid.ndim != 2 or grid.shape[0] != grid.shape[1] or grid.shape[0] == 0:
         raise ShapeError("cells", f"expected a square (G, G) grid, got {grid.shape}")
+    if not np.all((grid == 0) | (grid == 1)):
+        raise InvalidArgumentError("cells", "cells must be 0 (white) or 1 (black)")
     quad = as_array(corners, "corners", (4, 2))
-    if quiet_zone_cells < 0:
-        raise InvalidArgumentError("quiet_zone_cells", f"must be >= 0, got {quiet_zone_cells}")
-    if supersample < 1:
-        raise InvalidArgumentError("supersample", f"must be >= 1, got {supersample}")
+    quiet_zone_cells = as_int(quiet_zone_cells, "quiet_zone_cells", minimum=0, maximum=1000)
+    # supersample^2 samples per pixel: 64 is far past any anti-aliasing need
+    supersample = as_int(supersample, "supersample", minimum=1, maximum=64)
+    black = as_scalar(black, "black")
+    white = as_scalar(white, "white")
     g = grid.shape[0]
     q = quiet_zone_cells
     # Padded grid: value 1 black, 0 white, -1 outside the print.
@@ -167,7 +170,7 @@ def add_pixel_noise(
     """
     img = as_array(image, "image")
     sd = as_positive(sigma, "sigma", allow_zero=True)
-    gen = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+    gen = as_rng(rng)
     noisy = img + gen.normal(0.0, sd * 255.0, img.shape) if sd > 0 else img
     return np.clip(np.round(noisy), 0, 255).astype(np.uint8)
 

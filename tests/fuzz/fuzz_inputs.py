@@ -265,7 +265,7 @@ EXAMPLES: dict[str, Ex] = {
     "detections": _ex(_detections), "camera": _ex(lambda r: "front"),
     "detections_by_camera": _ex(lambda r: {"front": _detections(r)}),
     "camera_matrices": _ex(_K),
-    "path": _ex(_png), "paths": _ex(lambda r: [_png(r)]),
+    "path": _ex(_png, "path"), "paths": _ex(lambda r: [_png(r)], "path"),
     "pixels_per_cell": _ex(lambda r: 10, "size"), "quiet_zone_cells": _ex(lambda r: 1),
     "supersample": _ex(lambda r: 4, "size"),
 }
@@ -314,7 +314,9 @@ SPECIFIC: dict[str, Ex] = {
     "markers.synthetic.add_pixel_noise.sigma": _ex(lambda r: 0.007),
     "markers.synthetic.marker_corners_in_image.R_t_c": _ex(
         lambda r: np.array([[1.0, 0, 0], [0, -1, 0], [0, 0, -1]]), "rotation"),
-    "markers.dictionaries.write_marker_png.path": _ex(_tmp_png_target),
+    "markers.dictionaries.write_marker_png.path": _ex(_tmp_png_target, "path"),
+    "trilateration.trilaterate_lls_batch.usable": _ex(lambda r: np.ones((1, 5), dtype=bool)),
+    "trilateration.trilaterate_ml_batch.usable": _ex(lambda r: np.ones((1, 5), dtype=bool)),
     "markers.imaging.gaussian_kernel.size": _ex(lambda r: 7, "size"),
     "markers.imaging.gaussian_smooth.image": _ex(lambda r: _marker_frame(r).astype(float)),
     "markers.imaging.sobel_gradient.image": _ex(lambda r: _marker_frame(r).astype(float)),
@@ -604,6 +606,11 @@ def mutations_for(value: Any, tags: frozenset[str]) -> list[Mutation]:
         "bool": BOOL_MUTATIONS, "str": STR_MUTATIONS, "object": OBJECT_MUTATIONS,
     }[kind_of(value)]  # fmt: skip
     out = list(table)
+    if "path" in tags:  # any string is a path (a file would be written to the cwd)
+        out = [m for m in out if m[0] != "str"]
+    if "out" in tags:  # an output buffer's contents are overwritten: only its type matters
+        out = [(n, EDGE if n in ("nan", "inf", "-inf", "huge", "subnormal") else e, f)
+               for n, e, f in out]
     if "scalar_ok" in tags:
         out = [(n, EDGE if n == "scalar" else e, f) for n, e, f in out]
     if "any_shape" in tags:

@@ -90,6 +90,17 @@ for _checker in ("as_array", "as_positive", "as_rotation", "as_scalar"):
     for _spec in ("shape", "finite", "allow_zero"):
         ALLOWED[f"reference.validation.{_checker}", _spec, "*"] = (
             "a specification written in the package's code, not user data")
+# The compiled engines' entry points check what memory safety needs (dtypes, shapes,
+# layout, writability, overlap, indices) and leave the values (finite, PSD) to their caller,
+# BatchFilter, which validates them once per step (reference/ekf_engine.py's docstring):
+# a second finiteness pass over N x 240 values would cost the engines about 15 %.
+for _engine in ("ekf_kernel.run", "ekf_kernel.run_soa", "ekf_native.run_soa",
+                "ekf_engine.prepare"):
+    for _mutation in ("nan", "inf", "-inf", "non_psd"):
+        ALLOWED[f"reference.{_engine}", "*", _mutation] = "values are BatchFilter's to check"
+# A camera is named by its caller: any string is a valid name.
+ALLOWED["reference.markers.pose.observations_from_detections", "camera", "bogus"] = (
+    "a free camera name")
 #: A parameter called ``name`` is the label errors carry (the caller's argument name):
 #: errors about the value are expected to name it, and any string is a valid label.
 LABEL = "name"
