@@ -438,6 +438,7 @@ def transition(x: ArrayLike, dt: float, *, validate: bool = True) -> FloatArray:
     DegenerateGeometryError
         Pitch at +-pi/2, where the Euler-rate matrix is singular.
     """
+    validate = as_bool(validate, "validate")
     if validate:
         x = _as_state(x)
         dt = _as_dt(dt)
@@ -526,6 +527,7 @@ def transition_jacobian(x: ArrayLike, dt: float, *, validate: bool = True) -> Fl
     ------
     Same as :func:`transition`.
     """
+    validate = as_bool(validate, "validate")
     if validate:
         x = _as_state(x)
         dt = _as_dt(dt)
@@ -595,6 +597,7 @@ def predict(
         The a-priori state ``x(k|k-1)`` (angles wrapped) and covariance ``P(k|k-1)``,
         symmetrized (``(P + P^T)/2``) so that round-off never makes it asymmetric.
     """
+    validate = as_bool(validate, "validate")
     q_convention = _as_q_convention(q_convention)  # type: ignore[assignment]
     if validate:
         x = _as_state(x)
@@ -798,6 +801,7 @@ def update(
     DegenerateGeometryError
         ``H P H^T + R`` is singular (``R`` named).
     """
+    validate = as_bool(validate, "validate")
     if validate:
         idx = _as_indices(indices)
         m = len(idx)
@@ -1719,6 +1723,7 @@ class BatchFilter:
     ) -> None:
         """:func:`predict` every filter by ``dt`` (same arguments; ``Q`` (15, 15) shared or
         (N, 15, 15))."""
+        validate = as_bool(validate, "validate")
         step, Qa, q_scale = self._process_noise(dt, Q, q_convention, validate)
         self._run(step, Qa, q_scale, None)
 
@@ -1733,6 +1738,7 @@ class BatchFilter:
     ) -> BatchUpdate:
         """:func:`update` every filter (``z`` (N, m) or (m,) shared, ``R`` (m, m) or
         (N, m, m)); rejected filters (gate) keep their state."""
+        validate = as_bool(validate, "validate")
         res = self._run(None, None, None, self._measurement(z, R, indices, gate, validate))
         assert res is not None
         return res
@@ -1750,6 +1756,7 @@ class BatchFilter:
         validate: bool = True,
     ) -> BatchUpdate:
         """:meth:`predict` then :meth:`update`, fused chunk by chunk (one pass over memory)."""
+        validate = as_bool(validate, "validate")
         step, Qa, q_scale = self._process_noise(dt, Q, q_convention, validate)
         res = self._run(step, Qa, q_scale, self._measurement(z, R, indices, gate, validate))
         assert res is not None

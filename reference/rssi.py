@@ -47,7 +47,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from reference.errors import InvalidArgumentError, ShapeError
-from reference.validation import as_array, as_positive, as_rng, as_scalar
+from reference.validation import as_array, as_bool, as_positive, as_rng, as_scalar
 
 __all__ = [
     "CUTOFF_MOVING_DBM",
@@ -319,6 +319,7 @@ def distance_from_rssi(
     InvalidArgumentError
         Non-positive exponent, or an RSSI above the 1 m power (see above).
     """
+    allow_above_reference = as_bool(allow_above_reference, "allow_above_reference")
     rssi = as_array(rssi_dbm, "rssi_dbm")
     a = as_positive(exponent, "exponent")
     p0 = radio.reference_power_dbm

@@ -62,7 +62,15 @@ from reference.errors import (
     NonFiniteError,
     ShapeError,
 )
-from reference.validation import MAX_SIZE, as_array, as_int, as_positive, as_rotation, as_scalar
+from reference.validation import (
+    MAX_SIZE,
+    as_array,
+    as_bool,
+    as_int,
+    as_positive,
+    as_rotation,
+    as_scalar,
+)
 
 __all__ = [
     "DUPLICATE_TOLERANCE",
@@ -526,6 +534,7 @@ def crlb(
     InvalidArgumentError
         Non-positive exponent or sigma, ``position`` on a beacon.
     """
+    known_height = as_bool(known_height, "known_height")
     p = _beacons(beacons)
     x = _bounded(as_array(position, "position", (3,)), "position")
     a = as_positive(exponent, "exponent")
@@ -557,6 +566,7 @@ def crlb_rmse(
 
     Not from the thesis: Patwari et al. 2003, the bound trilateration is measured against.
     """
+    known_height = as_bool(known_height, "known_height")
     return float(math.sqrt(np.trace(crlb(beacons, position, exponent, sigma_db,
                                          known_height=known_height))))
 

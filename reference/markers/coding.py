@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from reference.errors import InvalidArgumentError, ShapeError
-from reference.validation import as_int
+from reference.validation import as_bool, as_int
 
 __all__ = [
     "CRC16_GENERATOR",
@@ -94,6 +94,7 @@ def hamming_encode(data: ArrayLike, *, extended: bool = False) -> NDArray[np.uin
     correction, double error detection), which is the Hamming(8,4) block of
     ALVAR for 4 data bits.
     """
+    extended = as_bool(extended, "extended")
     d = _bits(data, "data", allow_empty=False)
     k = d.size
     r = _n_parity(k)
@@ -122,6 +123,7 @@ def hamming_decode(
     error, reported as ``(None, -1)``; an odd overall parity with zero
     syndrome is an error in the overall parity bit itself (position n + 1).
     """
+    extended = as_bool(extended, "extended")
     w = _bits(word, "word", allow_empty=False).copy()
     n = w.size - 1 if extended else w.size
     if not any(k + _n_parity(k) == n for k in range(1, n)):
@@ -173,6 +175,7 @@ def crc_remainder(
     dividend is taken as is (to check a message that already carries its
     CRC: remainder zero means valid).
     """
+    append_zeros = as_bool(append_zeros, "append_zeros")
     gen = _bits(np.asarray(generator), "generator", allow_empty=False)
     if gen[0] != 1 or gen.size < 2:
         raise InvalidArgumentError("generator", "must start with a one and have degree >= 1")

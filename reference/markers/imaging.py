@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from reference.errors import InvalidArgumentError, ShapeError
-from reference.validation import as_array, as_positive
+from reference.validation import as_array, as_bool, as_positive
 
 __all__ = [
     "SOBEL_X",
@@ -132,6 +132,7 @@ def gaussian_kernel(
     InvalidArgumentError
         For a non-positive sigma or an even or non-positive size.
     """
+    normalize = as_bool(normalize, "normalize")
     s = as_positive(sigma, "sigma")
     n = 2 * math.ceil(3.0 * s) + 1 if size is None else size
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1 or n % 2 == 0:

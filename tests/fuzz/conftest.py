@@ -11,8 +11,9 @@ _TALLY = pytest.StashKey[Counter[tuple[str, str]]]()
 #: Outcome classes in the order the table prints them; the first two are fine.
 CLASSES = (
     "ok-typed", "ok-finite", "other-exception", "accepted-invalid", "wrong-argument",
-    "silent-non-finite", "crash", "hang", "no-example", "base-failed",
+    "silent-non-finite", "crash", "hang", "no-example", "base-failed", "allowed",
 )  # fmt: skip
+# "allowed": a bad outcome of the explicit allow-list (a documented decision).
 
 
 @pytest.fixture(scope="session")

@@ -378,7 +378,8 @@ def test_public_callable_keeps_the_promise(
 
     def record(case: Case, expect: str) -> None:
         outcome, detail = worker.run(case, expect, names)
-        fuzz_tally[module, outcome] += 1
+        allowed = outcome in BAD and _allowed(target, case.param, case.mutation)
+        fuzz_tally[module, "allowed" if allowed else outcome] += 1
         outcomes.append((outcome, case.param, case.mutation, detail, str(case.seed)))
 
     record(Case(target, 0), EDGE)  # the valid example itself
