@@ -55,7 +55,15 @@ from reference.errors import (
     NonFiniteError,
     ShapeError,
 )
-from reference.validation import as_array, as_bool, as_choice, as_positive, finite_result
+from reference.validation import (
+    MAX_SIZE,
+    as_array,
+    as_bool,
+    as_choice,
+    as_int,
+    as_positive,
+    finite_result,
+)
 
 __all__ = [
     "ANGLE_INDICES",
@@ -1573,7 +1581,7 @@ class BatchFilter:
             raise ShapeError("x", "the batch is empty")
         if isinstance(chunk, bool) or not isinstance(chunk, int | np.integer) or chunk < 1:
             raise InvalidArgumentError("chunk", f"must be a positive integer, got {chunk!r}")
-        self.chunk = int(chunk)
+        self.chunk = as_int(chunk, "chunk", minimum=1, maximum=MAX_SIZE)
         if self._soa:  # struct of arrays: (N, 15) views of (15, N) arrays, and so on
             self._x, self._P = self._kernel.soa_layout(n)
             self._x_next, self._P_next = self._kernel.soa_layout(n)

@@ -78,6 +78,8 @@ def stack(a: Any, name: str, shape: tuple[int, ...], n: int) -> FloatArray:
     n = as_int(n, "n", minimum=1, maximum=MAX_SIZE)
     shape = tuple(as_int(d, "shape", minimum=0, maximum=MAX_SIZE) for d in shape)
     arr = np.ascontiguousarray(as_array(a, name))
+    if not arr.flags.writeable:  # compiled code types read-only arrays differently
+        arr = arr.copy()
     if arr.shape == shape:
         return arr.reshape((1, *shape))
     if arr.shape == (n, *shape):
@@ -243,6 +245,9 @@ def prepare(
     inputs), stack ``Q`` and the measurement per filter or shared, and allocate the
     per-filter outputs, in the same layout: the arguments of one step of eqs 6.5-6.9."""
     soa = as_bool(soa, "soa")
+    # Read-only inputs are copied (layout kept): compiled code types them differently.
+    x = x if not isinstance(x, np.ndarray) or x.flags.writeable else x.copy(order="K")
+    P = P if not isinstance(P, np.ndarray) or P.flags.writeable else P.copy(order="K")
     xs, Ps, xo, Po = _buffers(x, P, x_out, P_out, soa)
     n = x.shape[0]
     step = 0.0 if dt is None else as_positive(dt, "dt", allow_zero=True)

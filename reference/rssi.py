@@ -47,7 +47,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from reference.errors import InvalidArgumentError, ShapeError
-from reference.validation import as_array, as_bool, as_positive, as_rng, as_scalar
+from reference.validation import MAX_SIZE, as_array, as_bool, as_positive, as_rng, as_scalar
 
 __all__ = [
     "CUTOFF_MOVING_DBM",
@@ -267,6 +267,11 @@ def thesis_radio() -> RadioSpec:
     return RadioSpec(frequency=2442e6, tx_power_dbm=50.0, tx_gain_dbi=2.5, rx_gain_dbi=2.5)
 
 
+def _check_radio(radio: object) -> None:
+    if not isinstance(radio, RadioSpec):
+        raise InvalidArgumentError("radio", f"expected a RadioSpec, got {type(radio).__name__}")
+
+
 def received_power_dbm(
     distance: ArrayLike,
     radio: RadioSpec,
@@ -281,6 +286,7 @@ def received_power_dbm(
     ``x`` (dB), broadcast against ``distance`` (see :func:`draw_shadowing`);
     ``exponent`` is the path loss exponent ``a > 0``.
     """
+    _check_radio(radio)
     d = _positive_array(distance, "distance")
     a = as_positive(exponent, "exponent")
     x = as_array(shadowing_db, "shadowing_db")
@@ -319,6 +325,7 @@ def distance_from_rssi(
     InvalidArgumentError
         Non-positive exponent, or an RSSI above the 1 m power (see above).
     """
+    _check_radio(radio)
     allow_above_reference = as_bool(allow_above_reference, "allow_above_reference")
     rssi = as_array(rssi_dbm, "rssi_dbm")
     a = as_positive(exponent, "exponent")
@@ -342,9 +349,15 @@ def _is_size(s: object) -> bool:
 def _shape(shape: object) -> tuple[int, ...]:
     """``shape`` as a non-empty tuple of sizes >= 0, or a typed error naming it."""
     if _is_size(shape):
-        return (int(shape),)  # type: ignore[call-overload]
-    if isinstance(shape, tuple | list) and len(shape) > 0 and all(_is_size(s) for s in shape):
-        return tuple(int(s) for s in shape)
+        out: tuple[int, ...] = (int(shape),)  # type: ignore[call-overload]
+    elif isinstance(shape, tuple | list) and len(shape) > 0 and all(_is_size(s) for s in shape):
+        out = tuple(int(s) for s in shape)
+    else:
+        out = ()
+    if out and int(np.prod([float(s) for s in out])) <= MAX_SIZE:
+        return out
+    if out:
+        raise InvalidArgumentError("shape", f"too large: at most {MAX_SIZE} draws")
     raise InvalidArgumentError("shape", f"must be a size or a non-empty tuple of sizes >= 0, "
                                f"got {shape!r}")
 
@@ -430,6 +443,7 @@ def ranges_from_rssi(
     sub-metre range (``"use"``) or left out of ``usable`` (``"exclude"``);
     either way it is flagged in :attr:`RangeReadings.above_reference`.
     """
+    _check_radio(radio)
     if above_reference not in ("use", "exclude"):
         raise InvalidArgumentError(
             "above_reference", f"must be 'use' or 'exclude', got {above_reference!r}"

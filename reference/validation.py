@@ -244,5 +244,5 @@ def as_rng(value: Any, name: str = "rng") -> np.random.Generator:
         return value
     if value is None:
         return np.random.default_rng()
-    seed = as_int(value, name, minimum=0)
+    seed = as_int(value, name, minimum=0, maximum=2**128)  # SeedSequence's entropy size
     return np.random.default_rng(seed)

@@ -999,6 +999,8 @@ def detect_markers(
     gray = to_gray(image)
     dct = get_dictionary(dictionary)
     p = params if params is not None else DetectorParams()
+    if not isinstance(p, DetectorParams):
+        raise InvalidArgumentError("params", f"expected DetectorParams, got {type(p).__name__}")
     if expected_ids is not None:
         ids = frozenset(dct.check_id(i, "expected_ids") for i in expected_ids)
         p = DetectorParams(**{**p.__dict__, "expected_ids": ids})

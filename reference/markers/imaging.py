@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from reference.errors import InvalidArgumentError, ShapeError
-from reference.validation import as_array, as_bool, as_positive
+from reference.validation import as_array, as_bool, as_int, as_positive
 
 __all__ = [
     "SOBEL_X",
@@ -98,6 +98,7 @@ def spatial_operation(image: ArrayLike, kernel: ArrayLike) -> NDArray[np.float64
 
 def sobel_kernel(axis: int = 1) -> NDArray[np.float64]:
     """Eq 4.2 (``axis=1``: derivative along columns, image x) or its transpose (``axis=0``)."""
+    axis = as_int(axis, "axis", minimum=0, maximum=1)
     if axis not in (0, 1):
         raise InvalidArgumentError("axis", f"must be 0 (rows, y) or 1 (columns, x), got {axis!r}")
     return SOBEL_X.copy() if axis == 1 else SOBEL_X.T.copy()
