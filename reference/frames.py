@@ -36,7 +36,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from reference.errors import InvalidArgumentError, ShapeError
-from reference.validation import ROTATION_TOLERANCE, as_array, as_positive, as_rotation
+from reference.validation import ROTATION_TOLERANCE, as_array, as_int, as_positive, as_rotation
 
 __all__ = [
     "QUATERNION_NORM_MINIMUM",
@@ -706,7 +706,9 @@ class MarkerObservation:
         r = validate_rotation(self.R_t_c, "R_t_c")
         if r.shape != (3, 3):
             raise ShapeError("R_t_c", f"expected shape (3, 3), got {r.shape}")
-        object.__setattr__(self, "marker_id", int(self.marker_id))
+        # ids are non-negative and fit in int64 (every dictionary has far fewer)
+        object.__setattr__(self, "marker_id", as_int(self.marker_id, "marker_id", minimum=0,
+                                                     maximum=2**63 - 1))
         object.__setattr__(self, "R_t_c", _readonly(r))
         object.__setattr__(self, "t_t_c", _readonly(as_array(self.t_t_c, "t_t_c", (3,))))
 

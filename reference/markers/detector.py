@@ -57,7 +57,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from reference.errors import InvalidArgumentError, LocalizationError, ShapeError
-from reference.markers.dictionaries import MarkerDictionary, get_dictionary
+from reference.markers.dictionaries import DICTIONARY_NAMES, MarkerDictionary, get_dictionary
 from reference.validation import (
     MAX_SIZE,
     as_array,
@@ -122,8 +122,10 @@ class Detection:
         c = as_array(self.corners, "corners", (4, 2)).copy()
         c.setflags(write=False)
         object.__setattr__(self, "corners", c)
-        object.__setattr__(self, "marker_id", as_int(self.marker_id, "marker_id", minimum=0))
-        if not isinstance(self.dictionary, str):
+        object.__setattr__(
+            self, "marker_id", as_int(self.marker_id, "marker_id", minimum=0, maximum=2**63 - 1)
+        )
+        if not isinstance(self.dictionary, str) or self.dictionary not in DICTIONARY_NAMES:
             raise InvalidArgumentError("dictionary", f"not a name: {self.dictionary!r:.30}")
         object.__setattr__(
             self, "decode_error", as_positive(self.decode_error, "decode_error", allow_zero=True)
@@ -1080,6 +1082,8 @@ def read_image_file(path: str | Path) -> NDArray[np.uint8]:
         Naming ``path`` when the file is missing, unreadable, not an image or
         not 8-bit.
     """
+    if not isinstance(path, str | Path):
+        raise InvalidArgumentError("path", f"expected a file path, got {type(path).__name__}")
     p = Path(path)
     try:
         data = p.read_bytes()
@@ -1116,6 +1120,8 @@ def detect_markers_in_files(
     if expected_ids is not None:
         dct = get_dictionary(dictionary)
         expected_ids = frozenset(dct.check_id(i, "expected_ids") for i in expected_ids)
+    if isinstance(paths, str | bytes | Path) or not isinstance(paths, Iterable):
+        raise InvalidArgumentError("paths", "expected an iterable of file paths")
     for path in paths:
         try:
             img = read_image_file(path)

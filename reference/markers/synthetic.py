@@ -30,7 +30,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from reference.errors import InvalidArgumentError, ShapeError
 from reference.markers.dictionaries import get_dictionary
-from reference.validation import as_array, as_int, as_positive, as_rng, as_scalar
+from reference.validation import as_array, as_int, as_positive, as_rng, as_rotation, as_scalar
 
 __all__ = [
     "THESIS_PIXEL_NOISE",
@@ -187,7 +187,7 @@ def marker_corners_in_image(
     division). Raises if a corner is not in front of the camera.
     """
     k = as_array(K, "K", (3, 3))
-    r = as_array(R_t_c, "R_t_c", (3, 3))
+    r = as_rotation(R_t_c, "R_t_c")
     t = as_array(t_t_c, "t_t_c", (3,))
     e = as_positive(marker_size, "marker_size")
     obj = 0.5 * e * np.array([[-1, 1, 0], [1, 1, 0], [1, -1, 0], [-1, -1, 0]], dtype=np.float64)

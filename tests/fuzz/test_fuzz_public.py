@@ -98,6 +98,17 @@ for _engine in ("ekf_kernel.run", "ekf_kernel.run_soa", "ekf_native.run_soa",
                 "ekf_engine.prepare"):
     for _mutation in ("nan", "inf", "-inf", "non_psd"):
         ALLOWED[f"reference.{_engine}", "*", _mutation] = "values are BatchFilter's to check"
+# Documented in the functions' docstrings:
+ALLOWED.update({
+    ("reference.ekf.Measurement", "z", "nan"): "NaN entries of z are dropped, by design",
+    ("reference.ekf.Measurement", "kind", "bogus"): "kind is a free label ('custom')",
+    ("reference.markers.codec.decode_cells", "cells", "bool"): "0/1 cells may be bools",
+    ("reference.markers.coding.polynomial_bits", "exponents", "object"):
+        "an object array of Python ints is a sequence of ints",
+    ("reference.trilateration.trilaterate_lls", "reference", "int"): "a beacon index",
+    ("reference.trilateration.trilaterate_lls_batch", "reference", "int"): "a beacon index",
+    ("reference.trilateration.linearize", "reference", "int"): "a beacon index",
+})
 # A camera is named by its caller: any string is a valid name.
 ALLOWED["reference.markers.pose.observations_from_detections", "camera", "bogus"] = (
     "a free camera name")
