@@ -245,7 +245,7 @@ def linearize(
         ref: int | None = None
         rows = tuple(range(n))
     else:
-        j = int(reference)
+        j = as_int(reference, "reference")
         if not 0 <= j < n:
             raise InvalidArgumentError("reference", f"index {j} is not a beacon (0..{n - 1})")
         rows = tuple(i for i in range(n) if i != j)

@@ -238,9 +238,12 @@ def hamming84_decode(word: ArrayLike) -> tuple[int | None, int]:
     corrected. Nonzero syndrome with even overall parity: a double error,
     returned as ``(None, 2)``.
     """
+    as_array(word, "word")  # real, finite numbers (bools, objects, strings refused)
     w = np.asarray(word)
     if w.shape != (8,):
         raise ShapeError("word", f"expected shape (8,), got {w.shape}")
+    if w.dtype.kind not in "iu":
+        raise InvalidArgumentError("word", f"expected integer bits 0/1, got {w.dtype}")
     if not np.all((w == 0) | (w == 1)):
         raise InvalidArgumentError("word", "must hold only 0 and 1")
     bits = [int(b) for b in w]

@@ -135,7 +135,13 @@ def gaussian_kernel(
     """
     normalize = as_bool(normalize, "normalize")
     s = as_positive(sigma, "sigma")
+    # Below 1e-3 px the kernel is a delta whose exponent underflows to 0/0; above 1e3 px
+    # it has over 10^7 entries.
+    if not 1e-3 <= s <= 1e3:
+        raise InvalidArgumentError("sigma", f"must be in [1e-3, 1e3] px, got {s!r}")
     n = 2 * math.ceil(3.0 * s) + 1 if size is None else size
+    if isinstance(n, int | np.integer) and not isinstance(n, bool) and n > 6001:
+        raise InvalidArgumentError("size", f"too large: must be <= 6001, got {n}")
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1 or n % 2 == 0:
         raise InvalidArgumentError("size", f"must be a positive odd integer, got {size!r}")
     r = int(n) // 2

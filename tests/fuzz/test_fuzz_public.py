@@ -110,8 +110,14 @@ ALLOWED.update({
     ("reference.trilateration.linearize", "reference", "int"): "a beacon index",
 })
 # A camera is named by its caller: any string is a valid name.
-ALLOWED["reference.markers.pose.observations_from_detections", "camera", "bogus"] = (
-    "a free camera name")
+for _target in ("markers.pose.observations_from_detections", "frames.MarkerObservation"):
+    ALLOWED[f"reference.{_target}", "camera", "bogus"] = "a free camera name"
+# Listing B.1 reproduced as printed (its docstring): it does not normalize, by design.
+ALLOWED["reference.frames.listing_b1_quaternion_matrix", "q", "zero_quaternion"] = (
+    "the printed listing, reproduced as is")
+for _plumbing in ("stack", "soa_stack"):
+    ALLOWED[f"reference.ekf_engine.{_plumbing}", "shape", "*"] = (
+        "a specification written in the package's code, not user data")
 #: A parameter called ``name`` is the label errors carry (the caller's argument name):
 #: errors about the value are expected to name it, and any string is a valid label.
 LABEL = "name"
