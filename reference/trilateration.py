@@ -70,6 +70,7 @@ from reference.validation import (
     as_positive,
     as_rotation,
     as_scalar,
+    finite_result,
 )
 
 __all__ = [
@@ -551,7 +552,13 @@ def crlb(
         raise DegenerateGeometryError(
             "beacons", f"Fisher information is singular (rank {rank} < {k}, cond {cond:.3g})"
         )
-    return np.asarray(np.linalg.inv(fisher), dtype=np.float64)
+    try:
+        bound = np.asarray(np.linalg.inv(fisher), dtype=np.float64)
+    except np.linalg.LinAlgError:
+        bound = np.full((k, k), np.nan)
+    # An extreme exponent or sigma (1e300, a subnormal) over- or underflows the information.
+    finite_result(bound, "sigma_db", "the Cramer-Rao bound")
+    return bound
 
 
 def crlb_rmse(

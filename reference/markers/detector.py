@@ -273,6 +273,18 @@ def _as_quads(quads: ArrayLike, name: str) -> NDArray[np.float64]:
     return q
 
 
+def _in_image(
+    corners: NDArray[np.float64], gray: NDArray[np.uint8], name: str
+) -> NDArray[np.float64]:
+    """``corners`` unchanged if every one lies within the image, one image size around it
+    (refinement samples the image there; far-off corners overflow pixel indices)."""
+    h, w = gray.shape
+    x, y = corners[..., 0], corners[..., 1]
+    if np.any((x < -w) | (x > 2 * w) | (y < -h) | (y > 2 * h)):
+        raise InvalidArgumentError(name, "corners far outside the image")
+    return corners
+
+
 def _check_stage_objects(dictionary: object, params: object) -> None:
     if not isinstance(dictionary, MarkerDictionary):
         raise InvalidArgumentError("dictionary", "expected a MarkerDictionary (get_dictionary)")
@@ -420,6 +432,8 @@ def find_quads(
     binary = _as_gray(binary, "binary")
     min_side_px = as_positive(min_side_px, "min_side_px", allow_zero=True)
     approx_rate = as_positive(approx_rate, "approx_rate", allow_zero=True)
+    if approx_rate > 1.0:  # a fraction of the contour length
+        raise InvalidArgumentError("approx_rate", f"must be in [0, 1], got {approx_rate!r}")
     h, w = binary.shape
     contours, _ = cv2.findContours(binary, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
     min_len = 4.0 * min_side_px
@@ -736,7 +750,7 @@ def refine_corners(
     true edge, which refinement removes.
     """
     gray = _as_gray(gray, "gray")
-    corners = as_array(corners, "corners", (None, 2))
+    corners = _in_image(as_array(corners, "corners", (None, 2)), gray, "corners")
     cell_px = as_positive(cell_px, "cell_px")
     window_cells = as_positive(window_cells, "window_cells")
     half = int(np.clip(round(window_cells * cell_px), 2, 5))
@@ -800,10 +814,12 @@ def refine_corners_edges(
     has fewer than 4 edge points or a corner would move by more than a cell.
     """
     gray = _as_gray(gray, "gray")
-    corners = _as_quads(corners, "corners")
+    corners = _in_image(_as_quads(corners, "corners"), gray, "corners")
     cell_px = as_array(cell_px, "cell_px")
     if np.any(cell_px <= 0):
         raise InvalidArgumentError("cell_px", "cell sizes must be positive")
+    if cell_px.shape not in ((), (1,), corners.shape[:1] if corners.ndim == 3 else (1,)):
+        raise ShapeError("cell_px", f"expected a scalar or one per quad, got {cell_px.shape}")
     iterations = as_int(iterations, "iterations", minimum=0, maximum=100)
     start = np.asarray(corners, dtype=np.float64)
     single = start.ndim == 2
@@ -1122,6 +1138,8 @@ def detect_markers_in_files(
         expected_ids = frozenset(dct.check_id(i, "expected_ids") for i in expected_ids)
     if isinstance(paths, str | bytes | Path) or not isinstance(paths, Iterable):
         raise InvalidArgumentError("paths", "expected an iterable of file paths")
+    if params is not None and not isinstance(params, DetectorParams):
+        raise InvalidArgumentError("params", f"not DetectorParams: {type(params).__name__}")
     for path in paths:
         try:
             img = read_image_file(path)

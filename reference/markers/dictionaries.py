@@ -432,6 +432,8 @@ def write_marker_png(
         For a non-positive size, an unknown dictionary or id, or bad cell counts.
     """
     size = as_positive(marker_size_m, "marker_size_m")
+    if not 1e-6 <= size <= 1e3:  # the DPI written must be a finite, positive integer
+        raise InvalidArgumentError("marker_size_m", f"must be in [1e-6, 1e3] m, got {size!r}")
     dct = get_dictionary(dictionary)
     img = marker_image_for(marker_id, dictionary, pixels_per_cell, quiet_zone_cells)
     px_per_m = round(dct.grid_size * pixels_per_cell / size)
