@@ -1208,7 +1208,10 @@ class Filter:
         dt = float(as_array(time, "time", ())) - self.time
         if dt < 0:
             raise InvalidArgumentError("time", f"{time!r} s is before the filter time")
-        return predict(self.x, self.P, dt, self.Q, q_convention=self.q_convention)
+        try:
+            return predict(self.x, self.P, dt, self.Q, q_convention=self.q_convention)
+        except NonFiniteError:  # the filter's own state is finite: the step is too long
+            raise NonFiniteError("time", "value too large: the prediction overflows") from None
 
 
 # ------------------------------------------------- many filters at once (the fast path)

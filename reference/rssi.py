@@ -354,7 +354,7 @@ def _shape(shape: object) -> tuple[int, ...]:
         out = tuple(int(s) for s in shape)
     else:
         out = ()
-    if out and int(np.prod([float(s) for s in out])) <= MAX_SIZE:
+    if out and math.prod(out) <= MAX_SIZE:
         return out
     if out:
         raise InvalidArgumentError("shape", f"too large: at most {MAX_SIZE} draws")

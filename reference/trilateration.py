@@ -371,7 +371,7 @@ def _pick_reference(
         raise InvalidArgumentError(
             "reference", f"must be 'first', 'nearest', 'mean' or an index, got {reference!r}"
         )
-    j = int(reference)
+    j = as_int(reference, "reference")
     if j not in used:
         raise InvalidArgumentError("reference", f"beacon {j} is not among the usable beacons")
     return j
@@ -546,7 +546,8 @@ def crlb(
         raise InvalidArgumentError("position", "coincides with a beacon (infinite information)")
     k = 2 if known_height else 3
     g = diff[:, :k] / d2[:, None]
-    fisher = (10.0 * a / (s * math.log(10.0))) ** 2 * (g.T @ g)
+    with np.errstate(over="ignore", invalid="ignore"):  # overflow is reported just below
+        fisher = np.float64(10.0 * a / (s * math.log(10.0))) ** 2 * (g.T @ g)
     rank, cond = rank_and_condition(g)
     if rank < k:
         raise DegenerateGeometryError(
@@ -781,7 +782,7 @@ def _reference_index(
         raise InvalidArgumentError(
             "reference", f"must be 'first', 'nearest', 'mean' or an index, got {reference!r}"
         )
-    j = int(reference)
+    j = as_int(reference, "reference")
     if not 0 <= j < n:
         raise InvalidArgumentError("reference", f"index {j} is not a beacon (0..{n - 1})")
     status[(status == Status.OK) & ~w[:, j]] = Status.REFERENCE_NOT_USABLE

@@ -231,7 +231,10 @@ def as_choice(value: Any, name: str, choices: Sequence[str]) -> str:
 def finite_result(value: NDArray[np.float64], name: str, what: str = "the result") -> None:
     """Raise :class:`NonFiniteError` naming ``name`` when ``value`` (a result computed from
     finite inputs) overflowed or lost its meaning: finite inputs too large for float64."""
-    if not np.isfinite(value).all():
+    arr = np.asarray(value)
+    if arr.dtype.kind not in "fiuc":
+        raise InvalidArgumentError(name, f"expected a numeric result, got {arr.dtype}")
+    if not np.isfinite(arr).all():
         raise NonFiniteError(
             name, f"value too large: {what} is not finite in float64 for this input"
         )

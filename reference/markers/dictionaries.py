@@ -431,6 +431,8 @@ def write_marker_png(
     InvalidArgumentError
         For a non-positive size, an unknown dictionary or id, or bad cell counts.
     """
+    if not isinstance(path, str | Path):
+        raise InvalidArgumentError("path", f"expected a file path, got {type(path).__name__}")
     size = as_positive(marker_size_m, "marker_size_m")
     if not 1e-6 <= size <= 1e3:  # the DPI written must be a finite, positive integer
         raise InvalidArgumentError("marker_size_m", f"must be in [1e-6, 1e3] m, got {size!r}")

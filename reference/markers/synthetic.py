@@ -90,6 +90,8 @@ def draw_cells(
     if not np.all((grid == 0) | (grid == 1)):
         raise InvalidArgumentError("cells", "cells must be 0 (white) or 1 (black)")
     quad = as_array(corners, "corners", (4, 2))
+    if np.abs(quad).max() > 1e7:  # pixel indices must fit; no image is 10^7 px wide
+        raise InvalidArgumentError("corners", "beyond 1e7 px")
     quiet_zone_cells = as_int(quiet_zone_cells, "quiet_zone_cells", minimum=0, maximum=1000)
     # supersample^2 samples per pixel: 64 is far past any anti-aliasing need
     supersample = as_int(supersample, "supersample", minimum=1, maximum=64)

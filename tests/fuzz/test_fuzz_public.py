@@ -96,7 +96,7 @@ for _checker in ("as_array", "as_positive", "as_rotation", "as_scalar"):
 # a second finiteness pass over N x 240 values would cost the engines about 15 %.
 for _engine in ("ekf_kernel.run", "ekf_kernel.run_soa", "ekf_native.run_soa",
                 "ekf_engine.prepare"):
-    for _mutation in ("nan", "inf", "-inf", "non_psd"):
+    for _mutation in ("nan", "inf", "-inf", "huge", "non_psd"):
         ALLOWED[f"reference.{_engine}", "*", _mutation] = "values are BatchFilter's to check"
 # Documented in the functions' docstrings:
 ALLOWED.update({
@@ -115,6 +115,9 @@ for _target in ("markers.pose.observations_from_detections", "frames.MarkerObser
 # Listing B.1 reproduced as printed (its docstring): it does not normalize, by design.
 ALLOWED["reference.frames.listing_b1_quaternion_matrix", "q", "zero_quaternion"] = (
     "the printed listing, reproduced as is")
+ALLOWED["reference.validation.as_int", "value", "bigint"] = "without a maximum any int is one"
+ALLOWED["reference.validation.as_choice", "choices", "*"] = "a specification written in code"
+ALLOWED["reference.validation.finite_result", "what", "*"] = "a free-text label for messages"
 for _plumbing in ("stack", "soa_stack"):
     ALLOWED[f"reference.ekf_engine.{_plumbing}", "shape", "*"] = (
         "a specification written in the package's code, not user data")
