@@ -1047,11 +1047,14 @@ def ml_start_weights(ranges: ArrayLike, usable: ArrayLike | None = None) -> Floa
     """
     r = as_array(ranges, "ranges", (None, None), finite=False)
     w = _mask(usable, r.shape)
-    rw = np.where(w & np.isfinite(r) & (r > 0), r, np.inf)
-    inv4 = 1.0 / (rw * rw) ** 2
+    if np.any(w & ~(np.isfinite(r) & (r > 0))):
+        raise InvalidArgumentError("ranges", "usable ranges must be finite and positive")
+    rw = np.where(w, r, np.inf)
+    # (r_min / r)^4 rather than r^-4 / r_min^-4: the same weights without overflowing
+    # for tiny (subnormal) ranges.
     with np.errstate(invalid="ignore", divide="ignore"):
-        top = np.max(inv4, axis=1, keepdims=True)
-        return np.where(top > 0, inv4 / top, 0.0)
+        rmin = np.min(rw, axis=1, keepdims=True)
+        return np.where(np.isfinite(rmin), (rmin / rw) ** 4, 0.0)
 
 
 def trilaterate_ml_batch(

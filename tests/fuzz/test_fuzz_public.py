@@ -115,6 +115,8 @@ for _target in ("markers.pose.observations_from_detections", "frames.MarkerObser
 # Listing B.1 reproduced as printed (its docstring): it does not normalize, by design.
 ALLOWED["reference.frames.listing_b1_quaternion_matrix", "q", "zero_quaternion"] = (
     "the printed listing, reproduced as is")
+ALLOWED["reference.trilateration.rank_and_condition", "A", "empty"] = (
+    "an empty or rank-deficient A has condition number inf: the exact answer")
 ALLOWED["reference.validation.as_int", "value", "bigint"] = "without a maximum any int is one"
 ALLOWED["reference.validation.as_choice", "choices", "*"] = "a specification written in code"
 ALLOWED["reference.validation.finite_result", "what", "*"] = "a free-text label for messages"
