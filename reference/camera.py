@@ -807,6 +807,9 @@ def project_points_masked(
     A single (3,) point gives shapes (2,), (), ().
     """
     pix, depth, in_front, single = _project_blocks(points, K, R, T, distortion, min_depth)
+    # The NaN of points not in front are the documented mask; any other must not be.
+    _check_output(pix[in_front], "points")
+    _check_output(depth, "points")
     if single:
         return pix[0], depth[0], in_front[0]
     return pix, depth, in_front

@@ -1752,6 +1752,9 @@ class BatchFilter:
         validate = as_bool(validate, "validate")
         res = self._run(None, None, None, self._measurement(z, R, indices, gate, validate))
         assert res is not None
+        if validate and not (np.isfinite(res.nis).all() and np.isfinite(self._x).all()):
+            # Finite but extreme z or R (1e300) overflowed the update.
+            raise NonFiniteError("z", "value too large: the update is not finite in float64")
         return res
 
     def step(

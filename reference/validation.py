@@ -232,7 +232,7 @@ def finite_result(value: NDArray[np.float64], name: str, what: str = "the result
     """Raise :class:`NonFiniteError` naming ``name`` when ``value`` (a result computed from
     finite inputs) overflowed or lost its meaning: finite inputs too large for float64."""
     arr = np.asarray(value)
-    if arr.dtype.kind not in "fiuc":
+    if arr.dtype.kind not in "fiu":
         raise InvalidArgumentError(name, f"expected a numeric result, got {arr.dtype}")
     if not np.isfinite(arr).all():
         raise NonFiniteError(

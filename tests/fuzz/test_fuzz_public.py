@@ -117,6 +117,8 @@ ALLOWED["reference.frames.listing_b1_quaternion_matrix", "q", "zero_quaternion"]
     "the printed listing, reproduced as is")
 ALLOWED["reference.trilateration.rank_and_condition", "A", "empty"] = (
     "an empty or rank-deficient A has condition number inf: the exact answer")
+ALLOWED["reference.camera.project_points_masked", "min_depth", "huge"] = (
+    "pixels of points not in front are NaN by design, flagged in in_front (docstring)")
 ALLOWED["reference.validation.as_int", "value", "bigint"] = "without a maximum any int is one"
 ALLOWED["reference.validation.as_choice", "choices", "*"] = "a specification written in code"
 ALLOWED["reference.validation.finite_result", "what", "*"] = "a free-text label for messages"
@@ -439,17 +441,13 @@ def test_the_fuzzer_walks_the_whole_package() -> None:
     assert len(TARGETS) > 150
 
 
-def test_the_classifier_catches_a_silent_nan_and_a_wrong_name() -> None:
-    # A stand-in for a broken function: it returns NaN for NaN input and names the wrong
-    # argument for inf. Classified in process (no worker needed).
-    def broken(a: float, b: float = 1.0) -> float:
-        if a == float("inf"):
-            raise LocalizationError("b", "wrong name")
-        return a * b
-
-    assert not _non_finite(np.array([1.0, 2.0]))
-    assert _non_finite(broken(float("nan")))
+def test_the_result_check_finds_non_finite_values_anywhere() -> None:
+    assert not _non_finite((np.array([1.0, 2.0]), {"k": 3.0}, [np.int64(4)]))
+    assert _non_finite(float("nan"))
     assert _non_finite({"k": (1.0, np.array([np.inf]))})
-    with pytest.raises(LocalizationError) as err:
-        broken(float("inf"))
-    assert err.value.argument != "a"
+    assert _non_finite([[1.0, [float("-inf")]]])
+
+
+def test_every_allow_list_entry_names_a_fuzzed_callable() -> None:
+    # An entry whose callable was renamed or removed would otherwise go stale silently.
+    assert {target for target, _, _ in ALLOWED} <= set(TARGETS)
