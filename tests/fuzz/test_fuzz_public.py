@@ -119,6 +119,8 @@ ALLOWED["reference.trilateration.rank_and_condition", "A", "empty"] = (
     "an empty or rank-deficient A has condition number inf: the exact answer")
 ALLOWED["reference.camera.project_points_masked", "min_depth", "huge"] = (
     "pixels of points not in front are NaN by design, flagged in in_front (docstring)")
+ALLOWED["reference.trilateration.trilaterate_ml_batch", "ranges", "subnormal"] = (
+    "a per-epoch failure: positions are NaN exactly where status flags it (BatchResult)")
 ALLOWED["reference.validation.as_int", "value", "bigint"] = "without a maximum any int is one"
 ALLOWED["reference.validation.as_choice", "choices", "*"] = "a specification written in code"
 ALLOWED["reference.validation.finite_result", "what", "*"] = "a free-text label for messages"
