@@ -57,7 +57,15 @@ from reference.errors import (
     NonFiniteError,
     ShapeError,
 )
-from reference.validation import as_array, as_positive
+from reference.validation import (
+    MAX_SIZE,
+    as_array,
+    as_bool,
+    as_choice,
+    as_int,
+    as_positive,
+    finite_result,
+)
 
 __all__ = [
     "ANGLE_INDICES",
@@ -158,8 +166,10 @@ def wrap_angle(angle: ArrayLike) -> FloatArray:
     """Wrap angles to the interval (-pi, pi] (robot_localization's ``angles::normalize``).
 
     ``pi`` stays ``pi`` and ``-pi`` maps to ``pi``. Works elementwise on any shape.
+    Finite angles only (NaN and infinity have no direction); any finite angle wraps, though
+    beyond about 1e16 rad float64 no longer resolves a turn.
     """
-    a = np.asarray(angle, dtype=np.float64)
+    a = as_array(angle, "angle")
     wrapped = np.pi - np.mod(np.pi - a, 2.0 * np.pi)
     # np.mod can round to exactly 2 pi for an argument just below a multiple of 2 pi.
     return np.where(wrapped <= -np.pi, wrapped + 2.0 * np.pi, wrapped)
@@ -172,7 +182,7 @@ def body_to_world_rotation(rpy: ArrayLike) -> FloatArray:
     ``R_{v,l}^w`` of eq 6.11 and ``R(alpha, beta, gamma)`` of eq 7.2. Equal to scipy's
     ``Rotation.from_euler("xyz", [roll, pitch, yaw]).as_matrix()``.
     """
-    rpy = np.asarray(rpy, dtype=np.float64)
+    rpy = as_array(rpy, "rpy", (..., 3))
     cr, cp, cy = np.cos(rpy[..., 0]), np.cos(rpy[..., 1]), np.cos(rpy[..., 2])
     sr, sp, sy = np.sin(rpy[..., 0]), np.sin(rpy[..., 1]), np.sin(rpy[..., 2])
     out = np.empty((*rpy.shape[:-1], 3, 3))
@@ -212,7 +222,7 @@ def euler_rate_matrix(rpy: ArrayLike) -> FloatArray:
     DegenerateGeometryError
         At pitch = +-pi/2 (``|cos(pitch)| < PITCH_SINGULARITY_TOLERANCE``).
     """
-    rpy = np.asarray(rpy, dtype=np.float64)
+    rpy = as_array(rpy, "rpy", (..., 3))
     cr, sr = np.cos(rpy[..., 0]), np.sin(rpy[..., 0])
     cp, sp = np.cos(rpy[..., 1]), np.sin(rpy[..., 1])
     _check_pitch(cp, "rpy")
@@ -279,6 +289,10 @@ def _as_covariance(
             ) from None
     _check_psd(arr, name)
     return arr
+
+
+def _as_q_convention(q_convention: Any) -> str:
+    return as_choice(q_convention, "q_convention", ("per_step", "rate"))
 
 
 def _as_dt(dt: ArrayLike) -> float:
@@ -434,13 +448,17 @@ def transition(x: ArrayLike, dt: float, *, validate: bool = True) -> FloatArray:
     DegenerateGeometryError
         Pitch at +-pi/2, where the Euler-rate matrix is singular.
     """
+    validate = as_bool(validate, "validate")
     if validate:
         x = _as_state(x)
         dt = _as_dt(dt)
     else:
         x = np.asarray(x, dtype=np.float64)
     if x.ndim == 1:
-        return _single_model(x, dt, jacobian=False)[0]
+        out = _single_model(x, dt, jacobian=False)[0]
+        if validate:
+            finite_result(out, "x", "the predicted state")
+        return out
     rpy = x[..., ORIENTATION]
     R = body_to_world_rotation(rpy)
     E = euler_rate_matrix(rpy)
@@ -450,6 +468,8 @@ def transition(x: ArrayLike, dt: float, *, validate: bool = True) -> FloatArray:
     out[..., POSITION] += np.einsum("...ij,...j->...i", R, displacement)
     out[..., ORIENTATION] = wrap_angle(rpy + dt * np.einsum("...ij,...j->...i", E, w))
     out[..., LINEAR_VELOCITY] += dt * a
+    if validate:
+        finite_result(out, "x", "the predicted state")
     return out
 
 
@@ -517,6 +537,7 @@ def transition_jacobian(x: ArrayLike, dt: float, *, validate: bool = True) -> Fl
     ------
     Same as :func:`transition`.
     """
+    validate = as_bool(validate, "validate")
     if validate:
         x = _as_state(x)
         dt = _as_dt(dt)
@@ -525,6 +546,8 @@ def transition_jacobian(x: ArrayLike, dt: float, *, validate: bool = True) -> Fl
     if x.ndim == 1:
         F1 = _single_model(x, dt, jacobian=True)[1]
         assert F1 is not None
+        if validate:
+            finite_result(F1, "x", "the transition Jacobian")
         return F1
     blocks = _jacobian_blocks(x, dt)
     F = np.zeros((*x.shape[:-1], STATE_SIZE, STATE_SIZE))
@@ -535,6 +558,8 @@ def transition_jacobian(x: ArrayLike, dt: float, *, validate: bool = True) -> Fl
     F[..., ORIENTATION, ORIENTATION] = blocks.d_rpy_d_rpy
     F[..., ORIENTATION, ANGULAR_VELOCITY] = blocks.euler_rate_dt
     F[..., LINEAR_VELOCITY, LINEAR_ACCELERATION] = dt * np.eye(3)
+    if validate:
+        finite_result(F, "x", "the transition Jacobian")
     return F
 
 
@@ -582,10 +607,8 @@ def predict(
         The a-priori state ``x(k|k-1)`` (angles wrapped) and covariance ``P(k|k-1)``,
         symmetrized (``(P + P^T)/2``) so that round-off never makes it asymmetric.
     """
-    if q_convention not in ("per_step", "rate"):
-        raise InvalidArgumentError(
-            "q_convention", f"must be 'per_step' or 'rate', got {q_convention!r}"
-        )
+    validate = as_bool(validate, "validate")
+    q_convention = _as_q_convention(q_convention)  # type: ignore[assignment]
     if validate:
         x = _as_state(x)
         dt = _as_dt(dt)
@@ -610,6 +633,10 @@ def predict(
     P_pred = np.add(FPFt, np.swapaxes(FPFt, -1, -2), out=out)
     P_pred *= 0.5
     P_pred += Q_k
+    if validate:
+        # Finite but extreme inputs (1e300 m/s, dt = 1e300 s) overflow: raise, never inf.
+        finite_result(x_pred, "x", "the predicted state")
+        finite_result(P_pred, "P", "the predicted covariance")
     return x_pred, P_pred
 
 
@@ -784,6 +811,7 @@ def update(
     DegenerateGeometryError
         ``H P H^T + R`` is singular (``R`` named).
     """
+    validate = as_bool(validate, "validate")
     if validate:
         idx = _as_indices(indices)
         m = len(idx)
@@ -805,7 +833,7 @@ def update(
         m = len(idx)
         x, P, z, R = (np.asarray(a, dtype=np.float64) for a in (x, P, z, R))
     if x.ndim == 1 and P.ndim == 2 and z.ndim == 1 and R.ndim == 2:
-        return _update_single(x, P, z, R, idx, gate)
+        return _checked_update(_update_single(x, P, z, R, idx, gate), validate)
     batch = np.broadcast_shapes(x.shape[:-1], P.shape[:-2], z.shape[:-1], R.shape[:-2])
     if x.shape[:-1] != batch:
         x = np.broadcast_to(x, (*batch, STATE_SIZE))
@@ -844,7 +872,17 @@ def update(
     if gate is not None and not accepted.all():
         x_new = np.where(accepted[..., None], x_new, x)
         P_new = np.where(accepted[..., None, None], P_new, P)
-    return UpdateResult(x_new, P_new, innovation, S, nis, accepted)
+    return _checked_update(UpdateResult(x_new, P_new, innovation, S, nis, accepted), validate)
+
+
+def _checked_update(result: UpdateResult, validate: bool) -> UpdateResult:
+    """``result``, unless finite but extreme inputs (1e300 m, a 1e-300 variance) made any of
+    it overflow: then the value-too-large error naming what the caller can change."""
+    if validate:
+        finite_result(result.x, "z", "the updated state")
+        finite_result(result.P, "R", "the updated covariance")
+        finite_result(result.nis, "R", "the normalized innovation squared")
+    return result
 
 
 # ------------------------------------------------------------- initialization, 2D mode
@@ -942,18 +980,25 @@ class Measurement:
         kind: str = "custom",
     ) -> Measurement:
         """Validate and build a measurement (NaN allowed in ``z``; it is dropped later)."""
-        t = float(as_array(time, "time", ()))
-        idx = _as_indices(indices)
-        zz = as_array(z, "z", (len(idx),), finite=False)
+        return cls(time, z, R, indices, kind)  # type: ignore[arg-type]
+
+    def __post_init__(self) -> None:
+        # Validated however it is built (create, of_kind or the constructor itself).
+        t = float(as_array(self.time, "time", ()))
+        idx = _as_indices(self.indices)
+        zz = as_array(self.z, "z", (len(idx),), finite=False)
         if np.any(np.isinf(zz)):
             raise NonFiniteError("z", "contains infinity (NaN entries are dropped, inf is not)")
-        RR = as_array(R, "R", (len(idx), len(idx)), finite=False)
+        RR = as_array(self.R, "R", (len(idx), len(idx)), finite=False)
         finite = np.isfinite(zz)
         # Only the rows/columns of finite entries are fused, so only they must be valid.
         _check_finite_psd(RR[np.ix_(finite, finite)], "R")
-        return cls(
-            t, tuple(float(v) for v in zz), tuple(tuple(map(float, r)) for r in RR), idx, kind
-        )
+        if not isinstance(self.kind, str):
+            raise InvalidArgumentError("kind", f"expected a name, got {self.kind!r:.30}")
+        object.__setattr__(self, "time", t)
+        object.__setattr__(self, "z", tuple(float(v) for v in zz))
+        object.__setattr__(self, "R", tuple(tuple(map(float, r)) for r in RR))
+        object.__setattr__(self, "indices", idx)
 
 
 def _check_finite_psd(R: FloatArray, name: str) -> None:
@@ -1038,10 +1083,12 @@ class Filter:
         self.Q = _as_covariance(self.Q, "Q", STATE_SIZE)
         if np.shape(self.Q) != (STATE_SIZE, STATE_SIZE):
             raise ShapeError("Q", f"expected shape (15, 15), got {np.shape(self.Q)}")
-        if self.q_convention not in ("per_step", "rate"):
-            raise InvalidArgumentError(
-                "q_convention", f"must be 'per_step' or 'rate', got {self.q_convention!r}"
-            )
+        self.q_convention = _as_q_convention(self.q_convention)  # type: ignore[assignment]
+        # Real bools only: the string "False" is truthy and would turn the mode on.
+        self.two_d_mode = as_bool(self.two_d_mode, "two_d_mode")
+        self.initialize_from_first_measurement = as_bool(
+            self.initialize_from_first_measurement, "initialize_from_first_measurement"
+        )
         if self.gate is not None:
             self.gate = as_positive(self.gate, "gate")
         self.settling_time = as_positive(self.settling_time, "settling_time", allow_zero=True)
@@ -1101,6 +1148,7 @@ class Filter:
         if self._first_time is None:
             self._first_time = t
         z, R, idx = self._prepare(measurement)
+        before = self.x, self.P, self.time
         accepted, nis = False, float("nan")
         if idx and not self._initialized:
             self.x, self.P = initialize_from_measurement(self.x, self.P, z, R, idx)
@@ -1117,6 +1165,11 @@ class Filter:
                 res = update(self.x, self.P, z, R, idx, gate=self.gate, validate=False)
                 self.x, self.P = res.x, res.P
                 accepted, nis = bool(res.accepted), float(res.nis)
+        # The steps ran unvalidated (the filter's own state is known valid): check that
+        # extreme but finite measurements did not overflow it.
+        if not (np.isfinite(self.x).all() and np.isfinite(self.P).all()):
+            self.x, self.P, self.time = before
+            finite_result(np.array(np.nan), "measurement", "the filter state")
         record = EstimateRecord(
             time=self.time,
             x=self.x.copy(),
@@ -1157,7 +1210,10 @@ class Filter:
         dt = float(as_array(time, "time", ())) - self.time
         if dt < 0:
             raise InvalidArgumentError("time", f"{time!r} s is before the filter time")
-        return predict(self.x, self.P, dt, self.Q, q_convention=self.q_convention)
+        try:
+            return predict(self.x, self.P, dt, self.Q, q_convention=self.q_convention)
+        except NonFiniteError:  # the filter's own state is finite: the step is too long
+            raise NonFiniteError("time", "value too large: the prediction overflows") from None
 
 
 # ------------------------------------------------- many filters at once (the fast path)
@@ -1583,7 +1639,7 @@ class BatchFilter:
             raise ShapeError("x", "the batch is empty")
         if isinstance(chunk, bool) or not isinstance(chunk, int | np.integer) or chunk < 1:
             raise InvalidArgumentError("chunk", f"must be a positive integer, got {chunk!r}")
-        self.chunk = int(chunk)
+        self.chunk = as_int(chunk, "chunk", minimum=1, maximum=MAX_SIZE)
         if self._soa:  # struct of arrays: (N, 15) views of (15, N) arrays, and so on
             self._x, self._P = self._kernel.soa_layout(n)
             self._x_next, self._P_next = self._kernel.soa_layout(n)
@@ -1733,6 +1789,7 @@ class BatchFilter:
     ) -> None:
         """:func:`predict` every filter by ``dt`` (same arguments; ``Q`` (15, 15) shared or
         (N, 15, 15))."""
+        validate = as_bool(validate, "validate")
         step, Qa, q_scale = self._process_noise(dt, Q, q_convention, validate)
         self._run(step, Qa, q_scale, None)
 
@@ -1747,8 +1804,12 @@ class BatchFilter:
     ) -> BatchUpdate:
         """:func:`update` every filter (``z`` (N, m) or (m,) shared, ``R`` (m, m) or
         (N, m, m)); rejected filters (gate) keep their state."""
+        validate = as_bool(validate, "validate")
         res = self._run(None, None, None, self._measurement(z, R, indices, gate, validate))
         assert res is not None
+        if validate and not (np.isfinite(res.nis).all() and np.isfinite(self._x).all()):
+            # Finite but extreme z or R (1e300) overflowed the update.
+            raise NonFiniteError("z", "value too large: the update is not finite in float64")
         return res
 
     def step(
@@ -1764,6 +1825,7 @@ class BatchFilter:
         validate: bool = True,
     ) -> BatchUpdate:
         """:meth:`predict` then :meth:`update`, fused chunk by chunk (one pass over memory)."""
+        validate = as_bool(validate, "validate")
         step, Qa, q_scale = self._process_noise(dt, Q, q_convention, validate)
         res = self._run(step, Qa, q_scale, self._measurement(z, R, indices, gate, validate))
         assert res is not None

@@ -36,7 +36,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from reference.errors import InvalidArgumentError, ShapeError
-from reference.validation import ROTATION_TOLERANCE, as_array, as_positive, as_rotation
+from reference.validation import ROTATION_TOLERANCE, as_array, as_int, as_positive, as_rotation
 
 __all__ = [
     "QUATERNION_NORM_MINIMUM",
@@ -83,6 +83,12 @@ _GIMBAL_EPS = 4.0 * np.finfo(np.float64).eps
 # ---------------------------------------------------------------------------
 
 
+def _check_mapping(value: object, name: str) -> None:
+    """``value`` must be a mapping (name or id -> pose pair)."""
+    if not isinstance(value, Mapping):
+        raise InvalidArgumentError(name, f"expected a mapping, got {type(value).__name__}")
+
+
 def validate_rotation(R: ArrayLike, name: str = "rotation") -> FloatArray:
     """Return ``R`` as a float64 ``(..., 3, 3)`` array of proper rotations.
 
@@ -98,11 +104,9 @@ def validate_rotation(R: ArrayLike, name: str = "rotation") -> FloatArray:
     ------
     ShapeError, NonFiniteError, NotARotationError
     """
-    try:
-        r = np.asarray(R, dtype=np.float64)
-    except (TypeError, ValueError):
-        r = None
-    if r is not None and r.ndim >= 2 and r.shape[-2:] == (3, 3) and np.all(np.isfinite(r)):
+    # Real numbers only (a complex or object array must not slip through the fast path).
+    r = as_array(R, name, finite=False)
+    if r.ndim >= 2 and r.shape[-2:] == (3, 3) and np.all(np.isfinite(r)):
         if r.size == 0:
             return r
         if _orthonormality_error(r) <= ROTATION_TOLERANCE and (
@@ -702,7 +706,9 @@ class MarkerObservation:
         r = validate_rotation(self.R_t_c, "R_t_c")
         if r.shape != (3, 3):
             raise ShapeError("R_t_c", f"expected shape (3, 3), got {r.shape}")
-        object.__setattr__(self, "marker_id", int(self.marker_id))
+        # ids are non-negative and fit in int64 (every dictionary has far fewer)
+        object.__setattr__(self, "marker_id", as_int(self.marker_id, "marker_id", minimum=0,
+                                                     maximum=2**63 - 1))
         object.__setattr__(self, "R_t_c", _readonly(r))
         object.__setattr__(self, "t_t_c", _readonly(as_array(self.t_t_c, "t_t_c", (3,))))
 
@@ -801,6 +807,8 @@ def estimate_vehicle_pose(
         raise InvalidArgumentError("observation", "must be a MarkerObservation")
     max_angle = as_positive(max_planar_angle, "max_planar_angle")
     max_dist = as_positive(max_distance, "max_distance")
+    _check_mapping(camera_mounts, "camera_mounts")
+    _check_mapping(marker_poses, "marker_poses")
     if observation.camera not in camera_mounts:
         raise InvalidArgumentError(
             "observation",
@@ -976,6 +984,8 @@ def rig_frame_graph(
     edge vehicle -> world joining the two halves.
     """
     graph = FrameGraph()
+    _check_mapping(camera_mounts, "camera_mounts")
+    _check_mapping(marker_poses, "marker_poses")
     for cam_name, pair in camera_mounts.items():
         r, t = _pose_pair(pair, "camera_mounts")
         graph.add(f"camera/{cam_name}", "vehicle", r, t)

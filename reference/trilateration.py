@@ -62,7 +62,16 @@ from reference.errors import (
     NonFiniteError,
     ShapeError,
 )
-from reference.validation import as_array, as_positive, as_rotation, as_scalar
+from reference.validation import (
+    MAX_SIZE,
+    as_array,
+    as_bool,
+    as_int,
+    as_positive,
+    as_rotation,
+    as_scalar,
+    finite_result,
+)
 
 __all__ = [
     "DUPLICATE_TOLERANCE",
@@ -237,7 +246,7 @@ def linearize(
         ref: int | None = None
         rows = tuple(range(n))
     else:
-        j = int(reference)
+        j = as_int(reference, "reference")
         if not 0 <= j < n:
             raise InvalidArgumentError("reference", f"index {j} is not a beacon (0..{n - 1})")
         rows = tuple(i for i in range(n) if i != j)
@@ -362,7 +371,7 @@ def _pick_reference(
         raise InvalidArgumentError(
             "reference", f"must be 'first', 'nearest', 'mean' or an index, got {reference!r}"
         )
-    j = int(reference)
+    j = as_int(reference, "reference")
     if j not in used:
         raise InvalidArgumentError("reference", f"beacon {j} is not among the usable beacons")
     return j
@@ -526,6 +535,7 @@ def crlb(
     InvalidArgumentError
         Non-positive exponent or sigma, ``position`` on a beacon.
     """
+    known_height = as_bool(known_height, "known_height")
     p = _beacons(beacons)
     x = _bounded(as_array(position, "position", (3,)), "position")
     a = as_positive(exponent, "exponent")
@@ -536,13 +546,20 @@ def crlb(
         raise InvalidArgumentError("position", "coincides with a beacon (infinite information)")
     k = 2 if known_height else 3
     g = diff[:, :k] / d2[:, None]
-    fisher = (10.0 * a / (s * math.log(10.0))) ** 2 * (g.T @ g)
+    with np.errstate(over="ignore", invalid="ignore"):  # overflow is reported just below
+        fisher = np.float64(10.0 * a / (s * math.log(10.0))) ** 2 * (g.T @ g)
     rank, cond = rank_and_condition(g)
     if rank < k:
         raise DegenerateGeometryError(
             "beacons", f"Fisher information is singular (rank {rank} < {k}, cond {cond:.3g})"
         )
-    return np.asarray(np.linalg.inv(fisher), dtype=np.float64)
+    try:
+        bound = np.asarray(np.linalg.inv(fisher), dtype=np.float64)
+    except np.linalg.LinAlgError:
+        bound = np.full((k, k), np.nan)
+    # An extreme exponent or sigma (1e300, a subnormal) over- or underflows the information.
+    finite_result(bound, "sigma_db", "the Cramer-Rao bound")
+    return bound
 
 
 def crlb_rmse(
@@ -557,6 +574,7 @@ def crlb_rmse(
 
     Not from the thesis: Patwari et al. 2003, the bound trilateration is measured against.
     """
+    known_height = as_bool(known_height, "known_height")
     return float(math.sqrt(np.trace(crlb(beacons, position, exponent, sigma_db,
                                          known_height=known_height))))
 
@@ -764,7 +782,7 @@ def _reference_index(
         raise InvalidArgumentError(
             "reference", f"must be 'first', 'nearest', 'mean' or an index, got {reference!r}"
         )
-    j = int(reference)
+    j = as_int(reference, "reference")
     if not 0 <= j < n:
         raise InvalidArgumentError("reference", f"index {j} is not a beacon (0..{n - 1})")
     status[(status == Status.OK) & ~w[:, j]] = Status.REFERENCE_NOT_USABLE
@@ -1029,11 +1047,14 @@ def ml_start_weights(ranges: ArrayLike, usable: ArrayLike | None = None) -> Floa
     """
     r = as_array(ranges, "ranges", (None, None), finite=False)
     w = _mask(usable, r.shape)
-    rw = np.where(w & np.isfinite(r) & (r > 0), r, np.inf)
-    inv4 = 1.0 / (rw * rw) ** 2
+    if np.any(w & ~(np.isfinite(r) & (r > 0))):
+        raise InvalidArgumentError("ranges", "usable ranges must be finite and positive")
+    rw = np.where(w, r, np.inf)
+    # (r_min / r)^4 rather than r^-4 / r_min^-4: the same weights without overflowing
+    # for tiny (subnormal) ranges.
     with np.errstate(invalid="ignore", divide="ignore"):
-        top = np.max(inv4, axis=1, keepdims=True)
-        return np.where(top > 0, inv4 / top, 0.0)
+        rmin = np.min(rw, axis=1, keepdims=True)
+        return np.where(np.isfinite(rmin), (rmin / rw) ** 4, 0.0)
 
 
 def trilaterate_ml_batch(
@@ -1074,8 +1095,7 @@ def trilaterate_ml_batch(
     """
     if noise not in ("log_normal", "gaussian"):
         raise InvalidArgumentError("noise", f"must be 'log_normal' or 'gaussian', got {noise!r}")
-    if int(max_iterations) < 1:
-        raise InvalidArgumentError("max_iterations", f"must be >= 1, got {max_iterations!r}")
+    max_iterations = as_int(max_iterations, "max_iterations", minimum=1, maximum=MAX_SIZE)
     tol = as_positive(xtol, "xtol")
     p_world, r, w, h_world = _batch_inputs(beacons, ranges, usable, known_height)
     dims = _dims(h_world)

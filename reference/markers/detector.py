@@ -57,7 +57,15 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from reference.errors import InvalidArgumentError, LocalizationError, ShapeError
-from reference.markers.dictionaries import MarkerDictionary, get_dictionary
+from reference.markers.dictionaries import DICTIONARY_NAMES, MarkerDictionary, get_dictionary
+from reference.validation import (
+    MAX_SIZE,
+    as_array,
+    as_choice,
+    as_int,
+    as_positive,
+    as_scalar,
+)
 
 __all__ = [
     "Candidate",
@@ -111,15 +119,17 @@ class Detection:
     decode_error: float = 0.0
 
     def __post_init__(self) -> None:
-        c = np.array(self.corners, dtype=np.float64)
-        if c.shape != (4, 2):
-            raise ShapeError("corners", f"expected shape (4, 2), got {c.shape}")
-        if not np.all(np.isfinite(c)):
-            raise InvalidArgumentError("corners", "contains NaN or infinity")
+        c = as_array(self.corners, "corners", (4, 2)).copy()
         c.setflags(write=False)
         object.__setattr__(self, "corners", c)
-        object.__setattr__(self, "marker_id", int(self.marker_id))
-        object.__setattr__(self, "decode_error", float(self.decode_error))
+        object.__setattr__(
+            self, "marker_id", as_int(self.marker_id, "marker_id", minimum=0, maximum=2**63 - 1)
+        )
+        if not isinstance(self.dictionary, str) or self.dictionary not in DICTIONARY_NAMES:
+            raise InvalidArgumentError("dictionary", f"not a name: {self.dictionary!r:.30}")
+        object.__setattr__(
+            self, "decode_error", as_positive(self.decode_error, "decode_error", allow_zero=True)
+        )
 
 
 @dataclass(frozen=True)
@@ -210,6 +220,77 @@ class DetectorParams:
     samples_per_axis: int = 3
     expected_ids: frozenset[int] | None = field(default=None)
 
+    def __post_init__(self) -> None:
+        # Every field checked here, once: a NaN or negative size would silently detect
+        # nothing and an unknown mode silently skip a stage.
+        def put(name: str, value: object) -> None:
+            object.__setattr__(self, name, value)
+
+        put("threshold", as_choice(self.threshold, "threshold", ("adaptive", "otsu", "both")))
+        block = as_int(self.adaptive_block, "adaptive_block", minimum=3, maximum=MAX_SIZE)
+        if block % 2 == 0:
+            raise InvalidArgumentError("adaptive_block", f"must be odd, got {block}")
+        put("adaptive_block", block)
+        put("adaptive_offset", as_scalar(self.adaptive_offset, "adaptive_offset"))
+        for name in ("noise_offset_factor", "min_side_px", "approx_rate", "min_contrast",
+                     "min_cell_margin", "max_border_error_rate", "refine_window_cells"):
+            put(name, as_positive(getattr(self, name), name, allow_zero=True))
+        if self.min_soft_gap is not None:
+            put("min_soft_gap", as_positive(self.min_soft_gap, "min_soft_gap", allow_zero=True))
+        if self.max_errors is not None:
+            put("max_errors", as_int(self.max_errors, "max_errors", minimum=0, maximum=MAX_SIZE))
+        put("refine", as_choice(self.refine, "refine", ("edges", "subpix", "none")))
+        put("refine_passes", as_int(self.refine_passes, "refine_passes", minimum=0,
+                                    maximum=100))
+        put("samples_per_axis", as_int(self.samples_per_axis, "samples_per_axis", minimum=1,
+                                       maximum=100))
+        if self.expected_ids is not None:
+            put("expected_ids", _as_ids(self.expected_ids, "expected_ids"))
+
+
+def _as_ids(value: Collection[int], name: str) -> frozenset[int]:
+    """A collection of non-negative integer marker ids as a frozenset."""
+    if isinstance(value, str | bytes) or not isinstance(value, Collection):
+        raise InvalidArgumentError(name, f"expected a collection of marker ids, got {value!r:.40}")
+    return frozenset(as_int(v, name, minimum=0, maximum=2**62) for v in value)
+
+
+def _as_gray(gray: object, name: str) -> NDArray[np.uint8]:
+    """``gray`` checked as the 8-bit single-channel image the OpenCV stages take (from
+    :func:`to_gray`), C-contiguous (OpenCV needs it)."""
+    if not isinstance(gray, np.ndarray) or gray.dtype != np.uint8:
+        raise InvalidArgumentError(name, "expected a uint8 grey image (see to_gray)")
+    if gray.ndim != 2:
+        raise ShapeError(name, f"expected a (H, W) grey image, got shape {gray.shape}")
+    return np.ascontiguousarray(gray)
+
+
+def _as_quads(quads: ArrayLike, name: str) -> NDArray[np.float64]:
+    """One quad (4, 2) or a batch (K, 4, 2) of pixel corners, finite."""
+    q = as_array(quads, name)
+    if q.shape[-2:] != (4, 2) or q.ndim not in (2, 3):
+        raise ShapeError(name, f"expected (4, 2) or (K, 4, 2) corners, got {q.shape}")
+    return q
+
+
+def _in_image(
+    corners: NDArray[np.float64], gray: NDArray[np.uint8], name: str
+) -> NDArray[np.float64]:
+    """``corners`` unchanged if every one lies within the image, one image size around it
+    (refinement samples the image there; far-off corners overflow pixel indices)."""
+    h, w = gray.shape
+    x, y = corners[..., 0], corners[..., 1]
+    if np.any((x < -w) | (x > 2 * w) | (y < -h) | (y > 2 * h)):
+        raise InvalidArgumentError(name, "corners far outside the image")
+    return corners
+
+
+def _check_stage_objects(dictionary: object, params: object) -> None:
+    if not isinstance(dictionary, MarkerDictionary):
+        raise InvalidArgumentError("dictionary", "expected a MarkerDictionary (get_dictionary)")
+    if not isinstance(params, DetectorParams):
+        raise InvalidArgumentError("params", "expected a DetectorParams")
+
 
 # --------------------------------------------------------------------------- stage 1
 
@@ -266,6 +347,8 @@ def estimate_noise(gray: NDArray[np.uint8], *, band_step: int = 40) -> float:
     rows (a fraction of the cost of the whole frame). Used to raise the
     adaptive threshold's offset above the noise.
     """
+    gray = _as_gray(gray, "gray")
+    band_step = as_int(band_step, "band_step", minimum=1, maximum=MAX_SIZE)
     h, w = gray.shape
     if h < 3 or w < 3:
         return 0.0
@@ -295,6 +378,10 @@ def binarize(
     is what "guarantees marker detection even with different local
     illumination changes" (4.1.1) in practice; global Otsu does not.
     """
+    gray = _as_gray(gray, "gray")
+    method = as_choice(method, "method", ("adaptive", "otsu"))  # type: ignore[assignment]
+    block = as_int(block, "block", minimum=3, maximum=MAX_SIZE)
+    offset = as_scalar(offset, "offset")
     if method == "otsu":
         _, out = cv2.threshold(gray, 0, 255, cv2.THRESH_BINARY_INV | cv2.THRESH_OTSU)
         return np.asarray(out, dtype=np.uint8)
@@ -342,6 +429,11 @@ def find_quads(
     than ``min_side_px``, when the polygon is not convex, or when a corner lies
     on the outermost pixel row or column (the marker is cut by the frame).
     """
+    binary = _as_gray(binary, "binary")
+    min_side_px = as_positive(min_side_px, "min_side_px", allow_zero=True)
+    approx_rate = as_positive(approx_rate, "approx_rate", allow_zero=True)
+    if approx_rate > 1.0:  # a fraction of the contour length
+        raise InvalidArgumentError("approx_rate", f"must be in [0, 1], got {approx_rate!r}")
     h, w = binary.shape
     contours, _ = cv2.findContours(binary, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
     min_len = 4.0 * min_side_px
@@ -372,6 +464,7 @@ def square_to_quad(quads: NDArray[np.float64]) -> NDArray[np.float64]:
     "Fundamentals of texture mapping", 2.2.3), vectorized over quads; equal to
     ``cv2.getPerspectiveTransform`` (tested).
     """
+    quads = as_array(quads, "quads", (None, 4, 2))
     x0, x1, x2, x3 = (quads[:, i, 0] for i in range(4))
     y0, y1, y2, y3 = (quads[:, i, 1] for i in range(4))
     dx1, dx2, dx3 = x1 - x2, x3 - x2, x0 - x1 + x2 - x3
@@ -425,6 +518,10 @@ def sample_cells(
     ``(K, 4, 2)`` a ``(K, G + 2, G + 2)`` one; index ``[r + 1, c + 1]`` is
     cell ``(r, c)`` of the square, the outer ring is the quiet zone.
     """
+    gray = _as_gray(gray, "gray")
+    quads = _as_quads(quads, "quads")
+    grid_size = as_int(grid_size, "grid_size", minimum=1, maximum=1000)
+    samples_per_axis = as_int(samples_per_axis, "samples_per_axis", minimum=1, maximum=100)
     q = np.asarray(quads, dtype=np.float64)
     single = q.ndim == 2
     q = q[None] if single else q
@@ -516,6 +613,15 @@ def classify_cells(
     level) for one quad; ``(K, n, n)``, ``(K, n, n)``, ``(K,)``, ``(K, n, n)``
     for a batch.
     """
+    means = as_array(means, "means")
+    if means.ndim not in (2, 3) or means.shape[-1] != means.shape[-2] or means.shape[-1] < 3:
+        raise ShapeError("means", f"expected (G+2, G+2) or (K, G+2, G+2), got {means.shape}")
+    border_cells = as_int(border_cells, "border_cells", minimum=1,
+                          maximum=(means.shape[-1] - 2) // 2)
+    min_contrast = as_positive(min_contrast, "min_contrast", allow_zero=True)
+    max_border_error_rate = as_positive(max_border_error_rate, "max_border_error_rate",
+                                        allow_zero=True)
+    min_cell_margin = as_positive(min_cell_margin, "min_cell_margin", allow_zero=True)
     m = np.asarray(means, dtype=np.float64)
     single = m.ndim == 2
     m = m[None] if single else m
@@ -575,6 +681,9 @@ def decode_quads(
     the dictionary's unique-decoding radius, orientation-ambiguous ids
     rejected); with ``params.expected_ids`` other ids are dropped.
     """
+    gray = _as_gray(gray, "gray")
+    quads = as_array(quads, "quads", (None, 4, 2))
+    _check_stage_objects(dictionary, params)
     if quads.shape[0] == 0:
         return []
     means = sample_cells(gray, quads, dictionary.grid_size,
@@ -607,6 +716,7 @@ def decode_candidate(
 ) -> Candidate | None:
     """Sample, classify and decode one quad; ``None`` when it is not a marker.
     Table 4.2, "Internal area sampling" and "Check marker's code"."""
+    quad = as_array(quad, "quad", (4, 2))
     found = decode_quads(gray, np.asarray(quad, dtype=np.float64)[None], dictionary, params)
     return found[0] if found else None
 
@@ -619,6 +729,8 @@ def order_corners(quad: NDArray[np.float64], orientation: int) -> NDArray[np.flo
     ``physical = rot90(canonical, o)`` has the canonical corner ``k`` at the
     physical corner ``(k - o) mod 4``.
     """
+    quad = as_array(quad, "quad", (4, 2))
+    orientation = as_int(orientation, "orientation", minimum=0, maximum=3)
     idx = [(k - orientation) % 4 for k in range(4)]
     return np.asarray(quad, dtype=np.float64)[idx]
 
@@ -637,6 +749,10 @@ def refine_corners(
     vertices sit on the dark boundary pixels, about half a pixel inside the
     true edge, which refinement removes.
     """
+    gray = _as_gray(gray, "gray")
+    corners = _in_image(as_array(corners, "corners", (None, 2)), gray, "corners")
+    cell_px = as_positive(cell_px, "cell_px")
+    window_cells = as_positive(window_cells, "window_cells")
     half = int(np.clip(round(window_cells * cell_px), 2, 5))
     pts = np.ascontiguousarray(corners, dtype=np.float32).reshape(-1, 1, 2)
     criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 30, 0.01)
@@ -697,6 +813,14 @@ def refine_corners_edges(
     times over (see the tests). A quad keeps its input corners when a side
     has fewer than 4 edge points or a corner would move by more than a cell.
     """
+    gray = _as_gray(gray, "gray")
+    corners = _in_image(_as_quads(corners, "corners"), gray, "corners")
+    cell_px = as_array(cell_px, "cell_px")
+    if np.any(cell_px <= 0):
+        raise InvalidArgumentError("cell_px", "cell sizes must be positive")
+    if cell_px.shape not in ((), (1,), corners.shape[:1] if corners.ndim == 3 else (1,)):
+        raise ShapeError("cell_px", f"expected a scalar or one per quad, got {cell_px.shape}")
+    iterations = as_int(iterations, "iterations", minimum=0, maximum=100)
     start = np.asarray(corners, dtype=np.float64)
     single = start.ndim == 2
     quads = start[None] if single else start
@@ -893,6 +1017,8 @@ def detect_markers(
     gray = to_gray(image)
     dct = get_dictionary(dictionary)
     p = params if params is not None else DetectorParams()
+    if not isinstance(p, DetectorParams):
+        raise InvalidArgumentError("params", f"expected DetectorParams, got {type(p).__name__}")
     if expected_ids is not None:
         ids = frozenset(dct.check_id(i, "expected_ids") for i in expected_ids)
         p = DetectorParams(**{**p.__dict__, "expected_ids": ids})
@@ -972,6 +1098,8 @@ def read_image_file(path: str | Path) -> NDArray[np.uint8]:
         Naming ``path`` when the file is missing, unreadable, not an image or
         not 8-bit.
     """
+    if not isinstance(path, str | Path):
+        raise InvalidArgumentError("path", f"expected a file path, got {type(path).__name__}")
     p = Path(path)
     try:
         data = p.read_bytes()
@@ -1008,6 +1136,10 @@ def detect_markers_in_files(
     if expected_ids is not None:
         dct = get_dictionary(dictionary)
         expected_ids = frozenset(dct.check_id(i, "expected_ids") for i in expected_ids)
+    if isinstance(paths, str | bytes | Path) or not isinstance(paths, Iterable):
+        raise InvalidArgumentError("paths", "expected an iterable of file paths")
+    if params is not None and not isinstance(params, DetectorParams):
+        raise InvalidArgumentError("params", f"not DetectorParams: {type(params).__name__}")
     for path in paths:
         try:
             img = read_image_file(path)

@@ -58,7 +58,10 @@ __all__ = [
 def popcount(values: NDArray[np.int64]) -> NDArray[np.int64]:
     """Number of one bits of each non-negative int64 (up to 63 bits).
     Not from the thesis: a helper of the nearest-code search."""
-    v = np.asarray(values, dtype=np.int64)
+    raw = np.asarray(values) if not isinstance(values, str | bytes) else np.asarray(None)
+    if raw.dtype.kind not in "iu" or np.any(raw < 0):
+        raise InvalidArgumentError("values", "expected non-negative integers (int64)")
+    v = raw.astype(np.int64)
     if hasattr(np, "bitwise_count"):
         return np.bitwise_count(v).astype(np.int64)
     total = np.zeros(v.shape, dtype=np.int64)  # pragma: no cover - numpy < 2
@@ -428,7 +431,11 @@ def write_marker_png(
     InvalidArgumentError
         For a non-positive size, an unknown dictionary or id, or bad cell counts.
     """
+    if not isinstance(path, str | Path):
+        raise InvalidArgumentError("path", f"expected a file path, got {type(path).__name__}")
     size = as_positive(marker_size_m, "marker_size_m")
+    if not 1e-6 <= size <= 1e3:  # the DPI written must be a finite, positive integer
+        raise InvalidArgumentError("marker_size_m", f"must be in [1e-6, 1e3] m, got {size!r}")
     dct = get_dictionary(dictionary)
     img = marker_image_for(marker_id, dictionary, pixels_per_cell, quiet_zone_cells)
     px_per_m = round(dct.grid_size * pixels_per_cell / size)

@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from reference.errors import InvalidArgumentError, ShapeError
-from reference.validation import as_array, as_positive
+from reference.validation import as_array, as_bool, as_int, as_positive
 
 __all__ = [
     "SOBEL_X",
@@ -98,6 +98,7 @@ def spatial_operation(image: ArrayLike, kernel: ArrayLike) -> NDArray[np.float64
 
 def sobel_kernel(axis: int = 1) -> NDArray[np.float64]:
     """Eq 4.2 (``axis=1``: derivative along columns, image x) or its transpose (``axis=0``)."""
+    axis = as_int(axis, "axis", minimum=0, maximum=1)
     if axis not in (0, 1):
         raise InvalidArgumentError("axis", f"must be 0 (rows, y) or 1 (columns, x), got {axis!r}")
     return SOBEL_X.copy() if axis == 1 else SOBEL_X.T.copy()
@@ -132,8 +133,15 @@ def gaussian_kernel(
     InvalidArgumentError
         For a non-positive sigma or an even or non-positive size.
     """
+    normalize = as_bool(normalize, "normalize")
     s = as_positive(sigma, "sigma")
+    # Below 1e-3 px the kernel is a delta whose exponent underflows to 0/0; above 1e3 px
+    # it has over 10^7 entries.
+    if not 1e-3 <= s <= 1e3:
+        raise InvalidArgumentError("sigma", f"must be in [1e-3, 1e3] px, got {s!r}")
     n = 2 * math.ceil(3.0 * s) + 1 if size is None else size
+    if isinstance(n, int | np.integer) and not isinstance(n, bool) and n > 6001:
+        raise InvalidArgumentError("size", f"too large: must be <= 6001, got {n}")
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1 or n % 2 == 0:
         raise InvalidArgumentError("size", f"must be a positive odd integer, got {size!r}")
     r = int(n) // 2
