@@ -26,10 +26,16 @@ skipped for that dictionary), and why:
   on (8.1: accuracy is lost beyond 10 m, gate 20 m), and 60 degrees reaches
   just past the chapter-8 planar-angle gate of 1 rad (57.3 degrees);
   lighting, occlusion and blur are immunity metrics, not bars;
-- corner error at most 0.3 px RMS on noise-free frames: the error of
-  cv2.aruco with sub-pixel refinement on such frames (project notes:
-  0.06-0.2 px), so a detector that skips refinement (0.6-0.8 px) or gets the
-  pixel convention wrong (0.5 px) fails;
+- corner error at most 0.3 px RMS on the noise-free golden sweeps (rendered by
+  pyrender), and at most 0.4 px RMS on the synthetic frames drawn here: on the
+  synthetic frames cv2.aruco with sub-pixel refinement, a correct detector at
+  its best setting, was measured at 0.16-0.34 px (docs/ecosystem: the 4 x 4
+  box filter of ``draw_cells`` leaves a staircase on edges a few degrees off
+  a pixel row that costs up to about 0.2 px, and OpenCV 5.1's refinement of
+  skewed AprilTag corners stays near 0.32 px however finely they are drawn),
+  so the bar sits above that, and a detector that skips refinement
+  (0.6-0.9 px) or gets the pixel convention wrong (0.71 px RMS for half a
+  pixel on both axes) still fails;
 - marker position error under 1 % of the distance: 1 cm at 1 m and 16 cm at
   16 m, below the thesis's reported localization errors (Tables 8.x).
 """
@@ -101,6 +107,8 @@ def frame_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 _COUNTER = iter(range(10**9))
+#: Corner error bar (px RMS) on the frames drawn by ``_frame`` (module docstring: why 0.4).
+SYNTHETIC_CORNER_BAR = 0.4
 
 
 def _png(folder: Path, img: np.ndarray) -> str:
@@ -153,7 +161,8 @@ def test_synthetic_marker(impl: Any, frame_dir: Path, dictionary: str, data: Any
     expect(order == [0, 1, 2, 3], EQ_DETECT,
            f"corners come in the order {order} of TL, TR, BR, BL, not 0, 1, 2, 3")
     err = _rms(got, corners)
-    expect(err <= 0.3, EQ_DETECT, f"corner error {err:.3f} px RMS on a noise-free frame > 0.3")
+    expect(err <= SYNTHETIC_CORNER_BAR, EQ_DETECT,
+           f"corner error {err:.3f} px RMS on a noise-free frame > {SYNTHETIC_CORNER_BAR}")
 
 
 @property_case(CAP, EQ_DETECT, "quarter_turns_keep_the_id")
@@ -169,7 +178,7 @@ def test_quarter_turns(impl: Any, frame_dir: Path, marker_id: int, base: float) 
     for d in dets:
         tl = np.asarray(d["corners"], dtype=float)[0]
         nearest = min(_rms(np.asarray(d["corners"], dtype=float), c) for _, c in draws)
-        expect(nearest <= 0.3, EQ_DETECT, f"corners starting at {tl.tolist()} are not TL first")
+        expect(nearest <= SYNTHETIC_CORNER_BAR, EQ_DETECT, f"corners starting at {tl.tolist()} are not TL first")
 
 
 @property_case(CAP, EQ_MIRROR, "mirror_image_rejected")

@@ -34,7 +34,7 @@ from numpy.typing import ArrayLike, NDArray
 from reference import frames
 from reference.errors import DegenerateGeometryError, InvalidArgumentError
 from reference.markers.detector import Detection
-from reference.validation import as_array, as_positive
+from reference.validation import as_array, as_positive, finite_result
 
 __all__ = [
     "MarkerPose",
@@ -180,7 +180,11 @@ def estimate_marker_pose(
         r = np.asarray(cv2.Rodrigues(np.asarray(rvecs[i], dtype=np.float64))[0], dtype=np.float64)
         t = np.asarray(tvecs[i], dtype=np.float64).reshape(3)
         proj, _ = cv2.projectPoints(obj, rvecs[i], tvecs[i], k, dist)
-        rms = float(np.sqrt(np.mean(np.sum((proj.reshape(4, 2) - img) ** 2, axis=1))))
+        # finite inputs can still overflow here (a focal length near 1e300)
+        finite_result(proj, "camera_matrix", "the reprojected corners")
+        with np.errstate(over="ignore"):
+            rms = float(np.sqrt(np.mean(np.sum((proj.reshape(4, 2) - img) ** 2, axis=1))))
+        finite_result(np.array(rms), "camera_matrix", "the reprojection error")
         sols.append((r, t, rms))
     # solvePnPGeneric sorts by its own error; sort again on the RMS computed
     # here so that the choice does not depend on that detail.

@@ -32,8 +32,9 @@ import multiprocessing as mp
 import os
 import pkgutil
 import resource
+import shutil
 from collections import Counter
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from multiprocessing.connection import Connection
 from typing import Any
 
@@ -76,12 +77,11 @@ ALLOWED: dict[tuple[str, str, str], str] = {
 }
 
 
-#: The C++ engine's entry points compile reference/ekf_soa.cpp on first use (minutes with
-#: -O3 on a busy machine, and a killed compiler leaves its temporary behind): fuzzed only on
-#: request. Its shared checks (reference.ekf_engine.prepare) are fuzzed in every run.
+#: The C++ engine's entry points compile reference/ekf_soa.cpp on first use (a few seconds,
+#: cached): fuzzed wherever a C++ compiler is found, like every other public name.
 NATIVE = ("reference.ekf_native.build", "reference.ekf_native.library",
           "reference.ekf_native.run_soa")  # fmt: skip
-FUZZ_NATIVE = os.environ.get("AGVLOC_FUZZ_NATIVE") == "1"
+FUZZ_NATIVE = bool(os.environ.get("CXX") or shutil.which("g++") or shutil.which("clang++"))
 
 
 # The checkers of reference.validation (and the engines' plumbing) take the caller's
@@ -117,8 +117,6 @@ ALLOWED["reference.frames.listing_b1_quaternion_matrix", "q", "zero_quaternion"]
     "the printed listing, reproduced as is")
 ALLOWED["reference.trilateration.rank_and_condition", "A", "empty"] = (
     "an empty or rank-deficient A has condition number inf: the exact answer")
-ALLOWED["reference.camera.project_points_masked", "min_depth", "huge"] = (
-    "pixels of points not in front are NaN by design, flagged in in_front (docstring)")
 ALLOWED["reference.trilateration.trilaterate_ml_batch", "ranges", "subnormal"] = (
     "a per-epoch failure: positions are NaN exactly where status flags it (BatchResult)")
 ALLOWED["reference.validation.as_int", "value", "bigint"] = "without a maximum any int is one"
@@ -127,6 +125,13 @@ ALLOWED["reference.validation.finite_result", "what", "*"] = "a free-text label 
 for _plumbing in ("stack", "soa_stack"):
     ALLOWED[f"reference.ekf_engine.{_plumbing}", "shape", "*"] = (
         "a specification written in the package's code, not user data")
+#: Results whose documented contract holds NaN on purpose: target -> the parts that must be
+#: finite. project_points_masked: pixels of points not in front are NaN, flagged False in
+#: ``in_front`` (its docstring); every other pixel and every depth must be finite.
+FINITE_PARTS: dict[str, Callable[[Any], Any]] = {
+    "reference.camera.project_points_masked": lambda out: (
+        np.asarray(out[0])[np.asarray(out[2], dtype=bool)], out[1]),
+}
 #: A parameter called ``name`` is the label errors carry (the caller's argument name):
 #: errors about the value are expected to name it, and any string is a valid label.
 LABEL = "name"
@@ -290,7 +295,7 @@ def _classify(case: Case, expect: str, names: set[str]) -> tuple[str, str]:
         return "other-exception", f"{type(exc).__name__}: {str(exc)[:160]}"
     if expect == INVALID:
         return "accepted-invalid", f"returned {type(out).__name__}"
-    if _non_finite(out):
+    if _non_finite(FINITE_PARTS.get(case.target, lambda o: o)(out)):
         return "silent-non-finite", "result holds NaN or infinity"
     return "ok-finite", ""
 
@@ -397,7 +402,7 @@ def test_public_callable_keeps_the_promise(
     target: str, worker: Worker, fuzz_tally: Counter[tuple[str, str]]
 ) -> None:
     if target in NATIVE and not FUZZ_NATIVE:
-        pytest.skip("builds the C++ engine: set AGVLOC_FUZZ_NATIVE=1 to fuzz it")
+        pytest.skip("no C++ compiler to build the native engine with")
     module = target.removeprefix("reference.").split(".")[0]
     cases, names = plan(target)
     outcomes: list[tuple[str, str | None, str | None, str, str]] = []
