@@ -44,13 +44,20 @@ from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
 
+from simulation import discrepancies as dz
 from simulation.indoor import IndoorParams, IndoorRun, refuse, run_indoor
-from simulation.outdoor import OutdoorParams, OutdoorRun, fit_path_loss_exponent, run_outdoor
+from simulation.outdoor import (
+    Estimator,
+    OutdoorParams,
+    OutdoorRun,
+    fit_path_loss_exponent,
+    run_outdoor,
+)
 from simulation.scenario import Scenario, load_scenarios
 
 __all__ = [
@@ -71,6 +78,9 @@ FloatArray = NDArray[np.float64]
 FIT_SEED_OFFSET = 10_000
 #: The table whose raw mean error fixes the path-loss exponent.
 FIT_TABLE = "8.6"
+#: Quick mode: the moving indoor run renders every 5th camera step, stationary runs last 5 s.
+QUICK_CAMERA_STRIDE = 5
+QUICK_STATIONARY_S = 5.0
 
 
 @dataclass(frozen=True)
@@ -131,7 +141,8 @@ def error_stats(errors: FloatArray) -> dict[str, Any]:
 
     Per seed: mean, variance (ddof 0) and standard deviation over its finite samples.
     Summary: the mean over seeds of each, and their standard deviation over seeds (the Monte
-    Carlo spread; 0 with one seed). ``samples`` counts the finite entries.
+    Carlo spread; 0 with one seed), and their range over seeds (``<key>_min``, ``<key>_max``).
+    ``samples`` counts the finite entries.
     """
     e = np.asarray(errors, dtype=np.float64)
     per: list[dict[str, float]] = []
@@ -145,6 +156,9 @@ def error_stats(errors: FloatArray) -> dict[str, Any]:
         vals = np.array([p[key] for p in per])
         out[key] = float(vals.mean()) if vals.size else None
         out[f"{key}_mc_std"] = float(vals.std()) if vals.size else None
+        # the per-seed range: whether any single run reaches the thesis's value
+        out[f"{key}_min"] = float(vals.min()) if vals.size else None
+        out[f"{key}_max"] = float(vals.max()) if vals.size else None
     return out
 
 
@@ -256,14 +270,16 @@ def reproduce(config: RunConfig, out_dir: Path, *, progress: bool = True) -> dic
             outdoor_runs[(name, est)] = run_outdoor(scenarios[name], outdoor_params, seeds, est)
             bar.update(1)
 
-    ablations = _ablations(scenarios, outdoor_params, seeds)
+    own_variance = {name: _raw_variance(outdoor_runs[(name, "lls")]) for name in outdoor_names}
+    bar.set_postfix_str("ablations")
+    ablations = _ablations(scenarios, outdoor_params, seeds, own_variance)
 
     base = IndoorParams()
     tasks = []
     for name in indoor_names:
         sc = scenarios[name]
-        stride = 5 if (config.quick and sc.motion == "moving") else 1
-        duration = 5.0 if (config.quick and sc.motion == "stationary") else None
+        stride = QUICK_CAMERA_STRIDE if (config.quick and sc.motion == "moving") else 1
+        duration = QUICK_STATIONARY_S if (config.quick and sc.motion == "stationary") else None
         p = replace(base, camera_stride=stride)
         for seed in range(config.indoor_seeds):
             tasks.append((name, (sc, p, seed, duration)))
@@ -309,6 +325,16 @@ def reproduce(config: RunConfig, out_dir: Path, *, progress: bool = True) -> dic
                      "cpus": os.cpu_count()},
     )
     doc["ablations"] = ablations
+    doc["parameters"]["wifi_variance_by_scenario"] = {
+        k: list(v) for k, v in own_variance.items()}
+    doc["scenarios"] = _scenario_facts(scenarios, outdoor_params.rate_hz)
+    doc["thesis_text"] = THESIS_TEXT
+    doc["quick_mode"] = {"moving_camera_fps": 15.0 / QUICK_CAMERA_STRIDE,
+                         "stationary_s": QUICK_STATIONARY_S}
+    doc["tails"] = {"indoor_moving": _tails(indoor_runs["indoor_moving"])}
+    doc["cameras"] = _camera_facts()
+    doc["discrepancies"] = dz.summarize(doc)
+    doc["derived"] = _derived(doc)
     steps = sum(k for _, k, _ in timing)
     seconds = sum(t for _, _, t in timing)
     doc["speed"] = {
@@ -324,25 +350,169 @@ def reproduce(config: RunConfig, out_dir: Path, *, progress: bool = True) -> dic
     return doc
 
 
-def _ablations(scenarios: dict[str, Scenario], params: OutdoorParams, seeds: Sequence[int]
-               ) -> list[dict[str, Any]]:
-    """Outdoor variants that explain the differences: one switch at a time, same seeds."""
+def _ablation_rows(run: OutdoorRun, variant: str, rows: Sequence[str],
+                   quantities: Sequence[str] = ("position", "orientation"), *,
+                   baseline: bool = False) -> list[dict[str, Any]]:
+    """One ablation row per table of ``run``'s scenario, row and quantity, with its statistics."""
     out = []
+    for c in CASES:
+        if c.scenario != run.scenario or c.quantity not in quantities:
+            continue
+        for row in rows:
+            if c.quantity == "position":
+                err = run.raw_error if row == "odometry" else run.ekf_error
+            elif row == "odometry":
+                continue  # outdoor yaw comes from the IMU only: no raw row (section 8.2.1)
+            else:
+                err = run.ekf_yaw_error
+            st = error_stats(err)
+            out.append({"scenario": run.scenario, "table": c.table, "quantity": c.quantity,
+                        "variant": variant, "row": row, "estimator": run.estimator,
+                        "baseline": baseline, "mean_error_m": st["mean"], "stats": st})
+    return out
+
+
+#: Wi-Fi R of the "R below the scatter" ablation [m^2 per axis].
+SMALL_WIFI_R_M2 = 0.1
+#: IMU noise stds of the "very small gyroscope noise" ablation (section 8.2.1).
+SMALL_IMU_NOISE = (0.01, 0.001)
+
+
+def _ablations(scenarios: dict[str, Scenario], params: OutdoorParams, seeds: Sequence[int],
+               own_variance: dict[str, tuple[float, float]]) -> list[dict[str, Any]]:
+    """Outdoor variants that test the explanations: one switch at a time, same seeds.
+
+    ``own_variance`` is each scenario's raw-fix variance (x, y) on the evaluation seeds.
+    """
+    out: list[dict[str, Any]] = []
+    moving = ("outdoor_moving_80", "outdoor_moving_75")
+    stationary = ("outdoor_stationary_4", "outdoor_stationary_8", "outdoor_stationary_14")
     sc = scenarios["outdoor_moving_80"]
-    for label, p in (("centripetal term removed (default)", params),
-                     ("accelerometer fused raw (robot_localization)",
-                      replace(params, compensate_centripetal=False))):
-        run = run_outdoor(sc, p, seeds, "lls")
-        out.append({"scenario": sc.name, "variant": label, "row": "odometry_imu",
-                    "estimator": "lls", "mean_error_m": error_stats(run.ekf_error)["mean"]})
-    for name in ("outdoor_stationary_8", "outdoor_stationary_14"):
+    out += _ablation_rows(run_outdoor(sc, params, seeds, "lls"),
+                          "centripetal term removed (default)", ["odometry_imu"], baseline=True)
+    out += _ablation_rows(run_outdoor(sc, replace(params, compensate_centripetal=False), seeds,
+                                      "lls"),
+                          "accelerometer fused raw (robot_localization)", ["odometry_imu"])
+    for name in stationary:
         for shadowing in ("per_epoch", "per_link"):
             p = replace(params, shadowing=shadowing)
             for est in ("lls", "ml"):
+                est = cast(Estimator, est)
                 run = run_outdoor(scenarios[name], p, seeds, est, ekf_enabled=False)
-                out.append({"scenario": name, "variant": f"shadowing {shadowing}",
-                            "row": "odometry", "estimator": est,
-                            "mean_error_m": error_stats(run.raw_error)["mean"]})
+                out += _ablation_rows(run, f"shadowing {shadowing}", ["odometry"], ["position"],
+                                      baseline=shadowing == params.shadowing)
+    for name in (*stationary, *moving):
+        small = replace(params, wifi_variance_m2=(SMALL_WIFI_R_M2, SMALL_WIFI_R_M2))
+        out += _ablation_rows(run_outdoor(scenarios[name], small, seeds, "lls"),
+                              f"Wi-Fi R = {SMALL_WIFI_R_M2:g} m^2", ["odometry_imu"],
+                              ["position"])
+        if name != "outdoor_stationary_8":  # there the default R is already its own
+            own = replace(params, wifi_variance_m2=own_variance[name])
+            out += _ablation_rows(run_outdoor(scenarios[name], own, seeds, "lls"),
+                                  "Wi-Fi R = this scenario's raw-fix variance",
+                                  ["odometry_imu"], ["position"])
+    for name in moving:
+        still = replace(scenarios[name], hold_s=0.0)
+        out += _ablation_rows(run_outdoor(still, params, seeds, "lls"),
+                              "no hold (drives from t = 0)", ["odometry", "odometry_imu"])
+    for std in SMALL_IMU_NOISE:
+        quiet = replace(params, imu_noise_std=std)
+        for name in ("outdoor_stationary_8", *moving):
+            out += _ablation_rows(run_outdoor(scenarios[name], quiet, seeds, "lls"),
+                                  f"IMU noise std {std:g}", ["odometry_imu"])
+    return out
+
+
+def _raw_variance(run: OutdoorRun) -> tuple[float, float]:
+    """Per-axis variance of a run's raw fix error (x, y) [m^2], all seeds pooled."""
+    d = run.raw[..., :2] - run.trajectory.positions[None, :, :2]
+    v = np.nanvar(d.reshape(-1, 2), axis=0)
+    return float(v[0]), float(v[1])
+
+
+def _turn_windows(times: FloatArray, yaw_rate: FloatArray) -> list[list[float]]:
+    """[first, last] sample time of each stretch with a non-zero yaw rate (the turns)."""
+    on = np.abs(yaw_rate) > 1e-9
+    edges = np.flatnonzero(np.diff(on.astype(np.int8)))
+    starts = [int(i) + 1 for i in edges if not on[i]]
+    ends = [int(i) for i in edges if on[i]]
+    if on[0]:
+        starts.insert(0, 0)
+    if on[-1]:
+        ends.append(on.size - 1)
+    return [[float(times[a]), float(times[b])] for a, b in zip(starts, ends, strict=True)]
+
+
+def _scenario_facts(scenarios: dict[str, Scenario], rate_hz: float) -> dict[str, Any]:
+    """What the prose quotes of each scenario file, and the timing of the trajectory it drives."""
+    out: dict[str, Any] = {}
+    for name, sc in scenarios.items():
+        f: dict[str, Any] = {
+            "start_position": sc.start_position.tolist(), "start_yaw_rad": sc.start_yaw,
+            "motion": sc.motion, "hold_s": sc.hold_s, "speed_m_s": sc.speed_m_s,
+            "duration_s": sc.duration_s, "rssi_cutoff_dbm": sc.rssi_cutoff_dbm,
+            "transmitters": None if sc.transmitters is None else int(sc.transmitters.shape[0]),
+            "max_tag_angle_rad": sc.max_tag_angle_rad,
+            "max_tag_distance_m": sc.max_tag_distance_m,
+            # only what the prose quotes: the moving files' hold_s provenance still carries
+            # the turn times of an earlier trajectory, which the report must not echo
+            "provenance": {k: v for k, v in sc.provenance.items() if k == "start_position"},
+        }
+        if sc.environment == "outdoor":
+            f["yaw_offset_from_half_pi_rad"] = abs(math.pi / 2 - sc.start_yaw)
+        if sc.motion == "moving":
+            tr = sc.trajectory(rate_hz)
+            length = float(sc.s_path().length)
+            cruise = np.flatnonzero(tr.speed >= sc.speed_m_s * (1 - 1e-9))
+            free = replace(sc, hold_s=0.0).trajectory(rate_hz)
+            f.update({
+                "path_length_m": length, "duration_s": tr.duration,
+                "drive_s": tr.duration - sc.hold_s,
+                "ramp_s": float(tr.times[cruise[0]]) - sc.hold_s,
+                "turns_s": _turn_windows(tr.times, tr.angular_velocity[:, 2]),
+                "turns_s_without_hold": _turn_windows(free.times, free.angular_velocity[:, 2]),
+                # eq 8.2's "5" read as km/h instead of m/s (the speed is flagged doubtful)
+                "drive_s_if_km_h": length / (sc.speed_m_s / 3.6),
+            })
+        out[name] = f
+    return out
+
+
+#: Numbers the report quotes from the thesis's text (not its tables), with where they stand.
+THESIS_TEXT: dict[str, dict[str, Any]] = {
+    "initialization_s": {"value": [2, 3], "source": "section 8.1.1 ('about 2-3 s')"},
+    "outdoor_turns_s": {"value": [[9, 13], [17, 22]],
+                        "source": "section 8.2.2 (orientation error rises in [9-13] and "
+                                  "[17-22] s, the turns)"},
+    "indoor_moving_run_s": {"value": [45, 52], "source": "the time axes of Figs. 8.6-8.7"},
+    "imu_noise": {"value": "N(0.0, 0.1)", "source": "section 7.3.2"},
+    "gyro_noise": {"value": "very small", "source": "sections 6.4.1 and 8.2.1"},
+    "tag_angle_x80_rad": {"value": 0.43,
+                          "source": "section 8.1.1 (two top tags at 0.43 rad in the left "
+                                    "camera)"},
+}
+
+
+def _camera_facts() -> dict[str, float]:
+    """The two principal points of the thesis's cameras (fixtures/thesis/cameras.json)."""
+    from fixtures.thesis import camera_spec
+
+    spec = camera_spec()
+    return {"cx_gazebo": spec.principal_point_px("gazebo")[0],
+            "cx_geometric": spec.principal_point_px("geometric")[0]}
+
+
+def _tails(run: IndoorRun) -> dict[str, Any]:
+    """Percentiles of the moving indoor errors, per chain, row and quantity, seeds pooled."""
+    out: dict[str, Any] = {}
+    for chain in ("listing_b1", "corrected"):
+        c: Any = chain
+        out[chain] = {
+            "position": {"odometry": dz.tail_stats(run.raw_position_error(c)),
+                         "odometry_imu": dz.tail_stats(run.ekf_position_error(c))},
+            "orientation": {"odometry": dz.tail_stats(run.raw_yaw_error(c)),
+                            "odometry_imu": dz.tail_stats(run.ekf_yaw_error(c))},
+        }
     return out
 
 
@@ -439,14 +609,7 @@ def build_report(
     }
 
 
-def _fmt(v: float | None, sig: int = 4) -> str:
-    if v is None or not math.isfinite(v):
-        return "n/a"
-    if v == 0:
-        return "0"
-    if abs(v) < 1e-3 or abs(v) >= 1e4:
-        return f"{v:.{sig - 1}e}"
-    return f"{v:.{sig}f}" if abs(v) < 1 else f"{v:.{max(sig - 1, 1)}f}"
+_fmt = dz.fmt
 
 
 def _cell(stats: dict[str, Any] | None, key: str) -> str:
@@ -474,7 +637,9 @@ def _plots(outdoor: dict[tuple[str, str], OutdoorRun], indoor: dict[str, IndoorR
     fit = doc["parameters"]["fit"]
     fig, ax = plt.subplots(figsize=(6, 3.5))
     ax.plot(fit["grid"], fit["grid_mean_error_m"], ".-", label="raw LLS mean error")
-    ax.axhline(2.8802, color="k", ls="--", label="Table 8.6 Odometry mean")
+    target = next(t for t in doc["tables"] if t["table"] == FIT_TABLE)
+    ax.axhline(target["rows"]["odometry"]["thesis"]["mean"], color="k", ls="--",
+               label=f"Table {FIT_TABLE} Odometry mean")
     ax.axvline(fit["path_loss_exponent"], color="r", ls=":", label="chosen exponent")
     ax.set_xlabel("path-loss exponent a")
     ax.set_ylabel("mean planar error [m]")
@@ -570,6 +735,9 @@ def _markdown(doc: dict[str, Any]) -> str:
     par = doc["parameters"]
     fit = par["fit"]
     o, i = par["outdoor"], par["indoor"]
+    tt = doc["thesis_text"]
+    sc = doc["scenarios"]
+    variant_name = next(t["simulated_scenario"] for t in doc["tables"] if t["table"] == "8.1")
     lines = [
         "# The thesis's chapter 8, reproduced",
         "",
@@ -577,8 +745,9 @@ def _markdown(doc: dict[str, Any]) -> str:
         + (" --quick" if cfg["quick"] else "") + f"` in {doc['elapsed_s']:.0f} s "
         f"({doc['environment']['cpus']} CPUs, Python {doc['environment']['python']}). "
         f"Monte Carlo: {cfg['indoor_seeds']} indoor seeds, {cfg['outdoor_seeds']} outdoor seeds "
-        f"(seeds 0..N-1); shadowing `{cfg['shadowing']}`."
-        + (" **Quick mode**: indoor moving cameras at 3 frames/s, stationary runs 5 s; "
+        f"(seeds counted from 0); shadowing `{cfg['shadowing']}`."
+        + (f" **Quick mode**: indoor moving cameras at {doc['quick_mode']['moving_camera_fps']:g}"
+           f" frames/s, stationary runs {doc['quick_mode']['stationary_s']:g} s; "
            "numbers are indicative only." if cfg["quick"] else ""),
         "",
         "Each cell is the mean over seeds of the per-seed statistic, ± its standard deviation "
@@ -605,21 +774,30 @@ def _markdown(doc: dict[str, Any]) -> str:
         f"| path-loss exponent a (eq 5.2) | {fit['path_loss_exponent']:.2f} | {fit['method']} "
         "(plot `fit_path_loss_exponent.png`); the other outdoor tables check it |",
         f"| EKF Wi-Fi R (x, y) | {_fmt(o['wifi_variance_m2'][0])}, {_fmt(o['wifi_variance_m2'][1])}"
-        f" m^2 | {fit['wifi_variance_method']} |",
+        f" m^2 | {fit['wifi_variance_method']}; used for every outdoor run, although the raw "
+        f"fixes' own variance differs per scenario: {_own_variances(doc)} |",
         f"| EKF marker R (x, y, yaw) | {', '.join(_fmt(v) for v in i['marker_variance'])} "
         f"(m^2, m^2, rad^2) | {par['indoor_marker_variance_method']} |",
         "| EKF Q | robot_localization default, diag "
-        f"{', '.join(_fmt(v, 2) for v in o['process_noise'])} per s | the node the thesis ran "
+        f"{', '.join(f'{v:g}' for v in o['process_noise'])} per s | the node the thesis ran "
         "(`ekf_localization_node`), configuration not printed |",
         f"| initialization time | {o['settling_s']:g} s | upper end of section 8.1.1's "
-        "\"about 2-3 s\"; moving runs stand still for it before driving |",
+        f"\"about {_span(tt['initialization_s']['value'])} s\"; EKF statistics start after it |",
+        f"| hold of the moving runs | {_hold(doc)} s | inferred (scenario files): the vehicle "
+        f"stands still before driving; this also shifts the turns and the statistics (see "
+        f"\"Timing\" below) |",
         f"| IMU noise | std {o['imu_noise_std']:g} on rates and accelerations, exact "
         f"orientation fused with variance {o['imu_yaw_variance']:g} | section 7.3.2's "
-        "N(0, 0.1) read as a std; ideal IMU (6.4.1) |",
-        "| receiver offset T_r^v | 0 | Listing B.2 computes the RSSI from the vehicle pose |",
-        "| indoor stationary pose | (80, 13) | see \"Differences\": at the printed (65, 13) no "
-        "marker passes the gates |",
+        f"{tt['imu_noise']['value']} read as a std, though sections 6.4.1 and 8.2.1 call the "
+        f"gyroscope noise \"{tt['gyro_noise']['value']}\" (its effect: \"Outdoor "
+        "orientation\" below) |",
+        f"| receiver offset T_r^v | {0:g} | Listing B.2 computes the RSSI from the vehicle pose |",
+        f"| indoor stationary pose | ({_xy(sc[variant_name]['start_position'])}) | see "
+        f"\"Differences\": at the printed ({_xy(sc['indoor_stationary']['start_position'])}) "
+        "no marker passes the gates |",
         "",
+        *_discrepancy_section(doc),
+        *_tail_section(doc),
         "## Results next to Tables 8.1-8.12",
         "",
     ]
@@ -648,7 +826,8 @@ def _markdown(doc: dict[str, Any]) -> str:
                              + (f" {_cell(e['printed_equations'], key)} |" if extra else ""))
         if "printed_pose" in rows["odometry"]:
             pp = rows["odometry"]["printed_pose"]
-            lines += ["", f"At the printed pose (65, 13): {pp['samples'] if pp else 0} raw "
+            printed_xy = _xy(sc["indoor_stationary"]["start_position"])
+            lines += ["", f"At the printed pose ({printed_xy}): {pp['samples'] if pp else 0} raw "
                       "estimates (every step is a localization failure, see below)."]
         lines.append("")
     lines += ["## Localization failures", "",
@@ -664,11 +843,16 @@ def _markdown(doc: dict[str, Any]) -> str:
                              f"{g['mean_heard']:.2f} transmitters |")
     if doc.get("ablations"):
         lines += ["", "## Ablations (outdoor, one switch at a time, same seeds)", "",
-                  "| scenario | variant | row | estimator | mean error [m] |",
-                  "|---|---|---|---|---|"]
+                  "Rows marked *baseline* are the default configuration (the tables above).",
+                  "",
+                  "| table | scenario | variant | row | estimator | mean | variance | std |",
+                  "|---|---|---|---|---|---|---|---|"]
         for a in doc["ablations"]:
-            lines.append(f"| {a['scenario']} | {a['variant']} | {a['row']} | {a['estimator']} "
-                         f"| {_fmt(a['mean_error_m'])} |")
+            st = a.get("stats") or {"mean": a.get("mean_error_m")}
+            label = a["variant"] + (" *(baseline)*" if a.get("baseline") else "")
+            lines.append(f"| {a.get('table', '')} | {a['scenario']} | {label} | {a['row']} | "
+                         f"{a['estimator']} | {_cell(st, 'mean')} | {_cell(st, 'variance')} | "
+                         f"{_cell(st, 'std')} |")
     sp = doc.get("speed")
     if sp and sp.get("simulated_steps_per_second_per_worker"):
         lines += ["", "## Speed", "",
@@ -702,78 +886,332 @@ def _glance(doc: dict[str, Any]) -> list[str]:
     return out
 
 
+ROW_LABELS = {"odometry": "Odometry", "odometry_imu": "Odometry and IMU"}
+
+
+def _z(z: float | None) -> str:
+    """A z-score to one decimal ("n/a" when undefined), never "-0.0"."""
+    if z is None:
+        return "n/a"
+    return f"{z:.1f}" if abs(z) >= 0.05 else "0.0"
+
+
+def _xy(p: Sequence[float]) -> str:
+    return f"{p[0]:g}, {p[1]:g}"
+
+
+def _span(v: Sequence[float]) -> str:
+    return f"{v[0]:g}-{v[1]:g}"
+
+
+def _hold(doc: dict[str, Any]) -> str:
+    holds = sorted({f["hold_s"] for f in doc["scenarios"].values() if f["motion"] == "moving"})
+    return ", ".join(f"{h:g}" for h in holds)
+
+
+def _own_variances(doc: dict[str, Any]) -> str:
+    v = doc["parameters"]["wifi_variance_by_scenario"]
+    return "; ".join(f"{name} {_fmt(x)}, {_fmt(y)}" for name, (x, y) in sorted(v.items()))
+
+
+def _ablation(doc: dict[str, Any], table: str, row: str, variant: str,
+              estimator: str = "lls") -> dict[str, Any] | None:
+    """The statistics of one ablation row (None if the run did not make it)."""
+    for a in doc.get("ablations") or []:
+        if (a.get("table"), a["row"], a["variant"], a["estimator"]) == (table, row, variant,
+                                                                        estimator):
+            return a.get("stats")
+    return None
+
+
+def _am(doc: dict[str, Any], table: str, row: str, variant: str) -> str:
+    st = _ablation(doc, table, row, variant)
+    return _fmt(st["mean"]) if st else "n/a"
+
+
+def _score(doc: dict[str, Any], table: str, row: str, stat: str) -> dict[str, Any] | None:
+    for c in doc["discrepancies"]["scores"]:
+        if (c["table"], c["row"], c["statistic"]) == (table, row, stat):
+            return dict(c)
+    return None
+
+
+def _rep_mean(table: dict[str, Any], row: str) -> float:
+    rep = table["rows"][row]["reproduction"]
+    return float(rep["mean"]) if rep else math.nan
+
+
+def _derived(doc: dict[str, Any]) -> dict[str, Any]:
+    """Ratios the prose quotes, computed from the document's own values."""
+    t = {x["table"]: x["rows"]["odometry_imu"] for x in doc["tables"]}
+    th = t["8.12"]["thesis"]["mean"] / t["8.11"]["thesis"]["mean"]
+    rep = t["8.12"]["reproduction"]["mean"] / t["8.11"]["reproduction"]["mean"]
+    return {"moving_yaw_mean_ratio_8_12_over_8_11": {"thesis": th, "reproduction": rep}}
+
+
+def _cause_sentence(c: dict[str, Any], doc: dict[str, Any]) -> str:
+    thr = doc["discrepancies"]["threshold"]
+    rep = next(x for x in doc["tables"] if x["table"] == c["table"])["rows"][c["row"]]
+    head = (f"**Table {c['table']}, {ROW_LABELS[c['row']]}, {c['statistic']}**: thesis "
+            f"{c['thesis_printed']}, reproduction {_cell(rep['reproduction'], c['statistic'])}"
+            f" (z = {_z(c['z'])}")
+    if c["outside"]:
+        head += (f"; no run of {c['seeds']} reaches it, per-seed range {_fmt(c['min'])} to "
+                 f"{_fmt(c['max'])}")
+    out = [head + ")."]
+    cause = c["cause"]
+    ab: dict[str, Any] = c.get("cause_ablation") or {}
+    if cause == "not_measured":
+        if c["ratio"] is not None and c["ratio"] > 1:
+            out.append(f"The thesis's value is {c['ratio']:.3g} times the reproduction's.")
+        elif c["inverse_ratio"] is not None:
+            out.append(f"The reproduction's value is {c['inverse_ratio']:.3g} times the "
+                       "thesis's.")
+        out.append("Cause not yet measured: no indoor ablation exists yet (renderer, detector, "
+                   "camera noise, chain); an ablation study is planned.")
+        if c["scenario"] == "indoor_moving" and c["statistic"] != "mean":
+            out.append("The moving errors are heavy-tailed (next section): a few large errors "
+                       "set the variance and std while the median is small.")
+    elif cause == "measured":
+        out.append(f"Measured cause: the ablation \"{ab['variant']}\" gives {_fmt(ab['mean'])} "
+                   f"± {ab['mc_std']:.2g} (z = {_z(ab['z'])}) and pushes none of the row's other "
+                   f"statistics that were within |z| <= {thr:g} beyond it.")
+    elif cause == "partial":
+        broken = ", ".join(f"{k} (z = {_z(ab['row_z'][k])})" for k in c.get("broken", []))
+        out.append(f"The ablation \"{ab['variant']}\" brings it within the spread "
+                   f"({_fmt(ab['mean'])} ± {ab['mc_std']:.2g}, z = {_z(ab['z'])}) but pushes "
+                   f"the row's {broken} beyond it: not a cause on its own, so unexplained.")
+    else:
+        out.append("Unexplained.")
+        if ab:
+            out.append(f"The nearest ablation, \"{ab['variant']}\", gives {_fmt(ab['mean'])} ± "
+                       f"{ab['mc_std']:.2g} (z = {_z(ab['z'])}).")
+    if c["table"] in ("8.11", "8.12"):
+        r = doc["derived"]["moving_yaw_mean_ratio_8_12_over_8_11"]
+        out.append(f"In the thesis Table 8.12's yaw mean is {r['thesis']:.2g} times 8.11's, "
+                   "although outdoor yaw comes from the IMU alone (section 8.2.1) and the two "
+                   f"runs differ only in the RSSI cut-off; in the reproduction the ratio is "
+                   f"{r['reproduction']:.2g}.")
+    if c["table"] == "8.8":
+        t = next(x for x in doc["tables"] if x["table"] == "8.8")["rows"]["odometry_imu"]
+        f = doc["scenarios"]["outdoor_stationary_8"]
+        out.append(f"The thesis's row is a nearly constant offset (std {t['thesis_printed']['std']}"
+                   f" rad against a mean of {t['thesis_printed']['mean']}), which zero-mean "
+                   f"noise does not produce; the printed start yaw {f['start_yaw_rad']:g} "
+                   f"differs from half pi by {_fmt(f['yaw_offset_from_half_pi_rad'])} rad, a "
+                   "plausible source if the IMU reported half pi.")
+    return " ".join(out)
+
+
+def _discrepancy_section(doc: dict[str, Any]) -> list[str]:
+    d = doc["discrepancies"]
+    cfg = doc["config"]
+    thr = d["threshold"]
+    flagged = [c for c in d["scores"] if c["flagged"]]
+    untestable = [c for c in d["scores"] if c["z"] is None]
+    lines = [
+        "## Discrepancies beyond the Monte Carlo spread",
+        "",
+        "For every cell of Tables 8.1-8.12 (mean, variance and std) the thesis's value is "
+        "scored against the reproduction's Monte Carlo spread (thesis method): z = (thesis - "
+        "mean over seeds) / (std over seeds) of the per-seed statistic; the thesis ran once, "
+        f"so its value is one draw of that statistic. A cell is flagged when |z| > {thr:g}: "
+        f"under a normal spread one run falls beyond {thr:g} standard deviations with "
+        f"probability {d['p_beyond_percent']:.2f} %, so over the {d['testable']} scored cells "
+        f"about {d['expected_false_flags']:.2f} false flags are expected and a flagged cell is "
+        "not the thesis's single run being unlucky. Caveats: the spread is estimated from "
+        f"{cfg['indoor_seeds']} seed(s) indoors and {cfg['outdoor_seeds']} outdoors (indoors a "
+        "rough estimate, so indoor z-scores are indicative), and variances and stds of "
+        "heavy-tailed errors are skewed, so the per-seed range is checked too.",
+        "",
+        f"**{d['flagged']} of {d['cells']} cells are flagged**"
+        + (f"; {len(untestable)} cannot be scored (one seed or no spread)." if untestable
+           else "."),
+        "",
+        "| table | row | statistic | thesis | reproduction | z | thesis outside every seed | "
+        "cause |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for c in d["scores"]:
+        z = "n/a" if c["z"] is None else f"{_z(c['z'])}"
+        mark = f"**{z}**" if c["flagged"] else z
+        outside = "" if c["outside"] is None else ("yes" if c["outside"] else "no")
+        rep = next(x for x in doc["tables"] if x["table"] == c["table"])["rows"][c["row"]]
+        lines.append(f"| {c['table']} | {ROW_LABELS[c['row']]} | {c['statistic']} | "
+                     f"{c['thesis_printed']} | {_cell(rep['reproduction'], c['statistic'])} | "
+                     f"{mark} | {outside} | {(c['cause'] or '').replace('_', ' ')} |")
+    lines += ["", "Every flagged cell, with its cause (an ablation of the same table and row "
+              "is a *measured* cause when it brings the cell within the threshold without "
+              "pushing another statistic of the row beyond it):", ""]
+    lines += [f"- {_cause_sentence(c, doc)}" for c in flagged]
+    return [*lines, ""]
+
+
+def _tail_section(doc: dict[str, Any]) -> list[str]:
+    tails = doc["tails"]["indoor_moving"]
+    lines = ["## Heavy tails of the moving indoor errors", "",
+             "Errors of `indoor_moving` pooled over seeds (raw: whole run; EKF: after the "
+             "initialization time).", "",
+             "| chain | row | quantity | mean | std | median | p90 | p99 | max |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for chain, by_q in tails.items():
+        for q, by_row in by_q.items():
+            for row, st in by_row.items():
+                if not st.get("samples"):
+                    continue
+                lines.append(f"| {chain} | {ROW_LABELS[row]} | {q} | {_fmt(st['mean'])} | "
+                             f"{_fmt(st['std'])} | {_fmt(st['p50'])} | {_fmt(st['p90'])} | "
+                             f"{_fmt(st['p99'])} | {_fmt(st['max'])} |")
+    b1 = tails["listing_b1"]["position"]["odometry"]
+    mean_c = _score(doc, "8.3", "odometry", "mean")
+    std_c = _score(doc, "8.3", "odometry", "std")
+    if b1.get("samples") and mean_c and std_c and mean_c["ratio"]:
+        lines += ["", f"With Listing B.1 the raw position error has median {_fmt(b1['p50'])} m "
+                  f"but p99 {_fmt(b1['p99'])} m and maximum {_fmt(b1['max'])} m: Table 8.3's "
+                  f"raw mean is {mean_c['ratio']:.3g} times smaller than the thesis's while its "
+                  f"std is {_fmt(std_c['mean'])} m against the thesis's "
+                  f"{std_c['thesis_printed']}, set by these few large errors."]
+    return [*lines, ""]
+
+
 def _differences(doc: dict[str, Any]) -> list[str]:
     t = {x["table"]: x for x in doc["tables"]}
+    sc = doc["scenarios"]
+    tt = doc["thesis_text"]
 
     def m(table: str, row: str, col: str = "reproduction") -> str:
         e = t[table]["rows"][row].get(col)
         return _fmt(e["mean"]) if e else "n/a"
 
+    def th(table: str, row: str) -> str:
+        return str(t[table]["rows"][row]["thesis_printed"]["mean"])
+
+    def ms(tables: Sequence[str], row: str, col: str = "reproduction") -> str:
+        return ", ".join(m(x, row, col) for x in tables)
+
+    def ths(tables: Sequence[str], row: str) -> str:
+        return ", ".join(th(x, row) for x in tables)
+
+    def n_tx(table: str) -> int:
+        return int(sc[t[table]["simulated_scenario"]]["transmitters"])
+
+    def turns(w: Sequence[Sequence[float]]) -> str:
+        return " and ".join(f"{a:.2f}-{b:.2f} s" for a, b in w)
+
+    stat = ("8.5", "8.6", "8.7")
+    mov = ("8.9", "8.10")
+    counts = ", ".join(str(n_tx(x)) for x in stat)
     a = doc["parameters"]["fit"]["path_loss_exponent"]
+    fit_var = doc["parameters"]["outdoor"]["wifi_variance_m2"]
+    small = f"Wi-Fi R = {SMALL_WIFI_R_M2:g} m^2"
+    own = "Wi-Fi R = this scenario's raw-fix variance"
+    small_means = [_ablation(doc, x, "odometry_imu", small) for x in stat]
+    larger = [s is not None and s["mean"] > _rep_mean(t[x], "odometry_imu")
+              for s, x in zip(small_means, stat, strict=True)]
+    small_word = ("larger in every stationary run" if all(larger) else
+                  "larger in some stationary runs only" if any(larger) else
+                  "not larger in any stationary run")
+    gyro = [f"IMU noise std {v:g}" for v in SMALL_IMU_NOISE]
+    om = sc["outdoor_moving_80"]
+    im = sc["indoor_moving"]
+    ist = sc["indoor_stationary"]
+    variant = t["8.1"]["simulated_scenario"]
+    fail = doc["failures"]["indoor_stationary"]
+    cams = doc["cameras"]
+    no_hold = "no hold (drives from t = 0)"
+    small_text = ", ".join(_fmt(x["mean"]) if x else "n/a" for x in small_means)
+    yaw_t = ("8.8", "8.11", "8.12")
+    raw_accel = _am(doc, "8.9", "odometry_imu", "accelerometer fused raw (robot_localization)")
+
+    def yaw_means(variant: str) -> str:
+        return ", ".join(_am(doc, x, "odometry_imu", variant) for x in yaw_t)
+
     return [
         "## Differences from the thesis, explained",
         "",
+        "Every flagged cell is discussed in \"Discrepancies beyond the Monte Carlo spread\" "
+        "above; this section gives the context.",
+        "",
         f"- **Outdoor, Wi-Fi alone** (Tables 8.5-8.7, 8.9, 8.10). With the exponent fitted on "
-        f"Table 8.6 (a = {a:.2f}), the LLS means are {m('8.5', 'odometry')}, "
-        f"{m('8.6', 'odometry')}, "
-        f"{m('8.7', 'odometry')} m for 4, 8, 14 transmitters (thesis 3.7041, 2.8802, 1.9768) and "
-        f"{m('8.9', 'odometry')}, {m('8.10', 'odometry')} m moving (thesis 4.7367, 3.3154): the "
-        "shared per-epoch shadowing of Listing B.2 and LLS explain the thesis's numbers and "
-        "their trend. The remaining gaps are the thesis's single run (its own Monte Carlo "
-        "spread is the ± here) and the unprinted path and timing.",
+        f"Table {FIT_TABLE} (a = {a:.2f}), the LLS means are {ms(stat, 'odometry')} m for "
+        f"{counts} transmitters (thesis {ths(stat, 'odometry')}) and {ms(mov, 'odometry')} m "
+        f"moving (thesis {ths(mov, 'odometry')}): the shared per-epoch shadowing of Listing "
+        "B.2 and LLS reproduce the thesis's means and their trend. Per-link shadowing raises "
+        f"them to {', '.join(_am(doc, x, 'odometry', 'shadowing per_link') for x in stat)} m "
+        "(ablations).",
         f"- **Maximum likelihood** lowers the raw error where enough transmitters are heard "
-        f"({m('8.6', 'odometry', 'better')} and {m('8.7', 'odometry', 'better')} m for 8 and 14). "
-        "With Listing B.2's shadowing every range is scaled by the same factor, a common-mode "
-        "error that ML (which assumes independent links) cannot average out with few links; "
-        "with 4 transmitters it can be worse than LLS. Rerun with `--shadowing per_link` for "
-        "the textbook model. An estimator that fits the common offset as a fourth unknown "
-        "(possible with 4 or more transmitters) would remove Listing B.2's shadowing entirely.",
-        f"- **Outdoor EKF** (rows \"Odometry and IMU\"): {m('8.5', 'odometry_imu')}, "
-        f"{m('8.6', 'odometry_imu')}, {m('8.7', 'odometry_imu')} m stationary (thesis 1.3491, "
-        f"0.9883, 0.8181), {m('8.9', 'odometry_imu')} and {m('8.10', 'odometry_imu')} m moving "
-        "(thesis 2.1041, 1.7739). The EKF's R is the raw fixes' own variance here; the "
-        "thesis's R is not printed, and an R below the fixes' real scatter (the filter then "
-        "averages over fewer epochs) gives a larger error. The accelerometer is fused with the "
-        "centripetal term removed (robot_localization fuses it raw, which integrates "
-        "v^2 kappa into a lateral velocity in every turn; see the ablations).",
-        f"- **Outdoor orientation** (Tables 8.8, 8.11, 8.12): {m('8.8', 'odometry_imu')}, "
-        f"{m('8.11', 'odometry_imu')}, {m('8.12', 'odometry_imu')} rad (thesis 7.4941e-4, 0.0028, "
-        "0.0059). The thesis's 8.8 row is a nearly constant offset (std 2.7e-5 rad against a "
-        "mean of 7.5e-4), which no zero-mean noise produces; the printed yaw 1.57 differs from "
-        "pi/2 by 7.96e-4 rad, a plausible source if the IMU reported pi/2.",
-        "- **Indoor stationary** (Tables 8.1, 8.2): at the printed pose (65, 13, yaw 0) the "
-        "printed marker map (Tables A.5-A.6) offers no marker that passes the 1 rad gate: the "
-        "right and left cameras see bare wall (tags 5 and 12 are just outside the 80 degree "
-        "field of view) and the front camera sees tag 6 edge-on (planar angle pi/2) and tags "
-        "0, 3, 9, 16 at 35-38 m (under 14 px, unreadable, and beyond 20 m). Every step is a "
-        "localization failure. Section 8.1.1's description (two top tags at 0.43 rad in the "
-        "left camera) matches the printed map at x = 80 m (tags 12 and 14 at +-5 m, "
-        "0.44 rad), so the tables are compared with that pose: "
-        f"{m('8.1', 'odometry')} m raw and {m('8.1', 'odometry_imu')} m EKF (thesis 0.3869, "
-        "0.2282).",
+        f"({m('8.6', 'odometry', 'better')} and {m('8.7', 'odometry', 'better')} m for "
+        f"{n_tx('8.6')} and {n_tx('8.7')}; {m('8.5', 'odometry', 'better')} m for "
+        f"{n_tx('8.5')}). With Listing B.2's shadowing every range is scaled by the same "
+        "factor, a common-mode error that ML (which assumes independent links) cannot average "
+        "out with few links. Rerun with `--shadowing per_link` for the textbook model.",
+        f"- **Outdoor EKF** (rows \"Odometry and IMU\"): {ms(stat, 'odometry_imu')} m "
+        f"stationary (thesis {ths(stat, 'odometry_imu')}), {ms(mov, 'odometry_imu')} m moving "
+        f"(thesis {ths(mov, 'odometry_imu')}). The EKF's Wi-Fi R ({_fmt(fit_var[0])}, "
+        f"{_fmt(fit_var[1])} m^2) is the raw fixes' own variance of the {n_tx('8.6')}-"
+        "transmitter fitting run only, and is used for every run; each scenario's own "
+        f"variance is: {_own_variances(doc)}. With its own R each run's EKF mean is "
+        f"{', '.join(_am(doc, x, 'odometry_imu', own) for x in ('8.5', '8.7', *mov))} m "
+        f"(Tables 8.5, 8.7, 8.9, 8.10). With R = {SMALL_WIFI_R_M2:g} m^2, below the fixes' "
+        f"scatter, the stationary EKF means are {small_text} m "
+        f"(thesis {ths(stat, 'odometry_imu')}; default R {ms(stat, 'odometry_imu')}): "
+        f"{small_word}. The accelerometer is fused with the centripetal term removed; fused "
+        "raw, as robot_localization does, it integrates v^2 kappa into a lateral velocity in "
+        f"every turn and Table 8.9's EKF mean becomes {raw_accel} m.",
+        f"- **Outdoor orientation** (Tables 8.8, 8.11, 8.12): {ms(yaw_t, 'odometry_imu')} "
+        f"rad (thesis {ths(yaw_t, 'odometry_imu')}). The IMU noise is "
+        f"section 7.3.2's {tt['imu_noise']['value']} read as a std of "
+        f"{doc['parameters']['outdoor']['imu_noise_std']:g} on rates and accelerations, while "
+        f"sections 6.4.1 and 8.2.1 call the gyroscope noise \"{tt['gyro_noise']['value']}\". "
+        "Its effect, measured: with "
+        + "; with ".join(f"{g} the yaw means are {yaw_means(g)} rad" for g in gyro)
+        + ". The thesis's Table 8.8 row is a nearly constant offset (std "
+        f"{t['8.8']['rows']['odometry_imu']['thesis_printed']['std']} rad against a mean of "
+        f"{th('8.8', 'odometry_imu')}), which zero-mean noise does not produce.",
+        f"- **Indoor stationary** (Tables 8.1, 8.2): at the printed pose "
+        f"({_xy(ist['start_position'])}, yaw {ist['start_yaw_rad']:g}) no marker of the printed "
+        f"map (Tables A.5-A.6) passes the gates ({ist['max_tag_angle_rad']:g} rad, "
+        f"{ist['max_tag_distance_m']:g} m): every one of the {fail['camera_steps']} camera "
+        f"steps fails ({fail['failed']}). The pose compared instead, as its scenario file "
+        f"says: {sc[variant]['provenance']['start_position']}. There the raw and EKF means are "
+        f"{m('8.1', 'odometry')} and {m('8.1', 'odometry_imu')} m (thesis {th('8.1', 'odometry')},"
+        f" {th('8.1', 'odometry_imu')}).",
         f"- **Indoor accuracy**: the raw marker errors ({m('8.3', 'odometry')} m moving, thesis "
-        "0.3748) are far below the thesis's: the renderer has no motion blur, no lens effects "
-        "and exact intrinsics, and the project's detector refines corners on the edges "
-        "(sub-pixel) where ar_track_alvar in Gazebo returned noisier poses. The thesis's own "
-        "analysis (errors grow with tag distance and off-axis angle, and in the hard turn) holds "
-        "qualitatively; see the error plots.",
+        f"{th('8.3', 'odometry')}) are far below the thesis's. The cause is not yet measured: "
+        "the candidates are the renderer (no motion blur, no lens effects, exact intrinsics) "
+        "and the project's detector (sub-pixel corner refinement) against ar_track_alvar in "
+        "Gazebo; an ablation study is planned. The thesis's own analysis (errors grow with tag "
+        "distance and off-axis angle, and in the hard turn) holds qualitatively; see the error "
+        "plots and the tails above.",
         "- **Listing B.1 vs the corrected chain vs the printed equations**: the thesis column "
-        "reads the corners with the K of Gazebo's `camera_info` (cx = cy = 400.5, while "
-        "Gazebo renders a centred frustum, 399.5: a 1 px shift, 2.5 cm at 12 m) and chains "
-        "them with Listing B.1, whose translation is right (its 4x4 inverse supplies eq 4.4's "
-        "missing minus) and whose `quaternion_matrix_function` sign error ([2, 1]) bends the "
-        "yaw of a level vehicle only to second order in the view angle (tests: nothing at "
-        "0.05 rad, over 1e-3 rad at 0.3 rad). The listing also keeps the *last* accepted "
-        "detection of a step (sometimes a far or ambiguous marker) where the corrected "
-        "pipeline averages the unambiguous ones. The third column, eqs 4.4-4.10 exactly as "
-        f"printed, is off by {m('8.1', 'odometry', 'printed_equations')} m standing and "
+        f"reads the corners with the K of Gazebo's `camera_info` (cx = cy = "
+        f"{cams['cx_gazebo']:g}, while Gazebo renders a centred frustum, {cams['cx_geometric']:g})"
+        " and chains them with Listing B.1, whose translation is right (its 4x4 inverse "
+        "supplies eq 4.4's missing minus) and whose `quaternion_matrix_function` sign error "
+        "bends the yaw of a level vehicle only to second order in the view angle. The listing "
+        "also keeps the *last* accepted detection of a step where the corrected pipeline "
+        "averages the unambiguous ones. The third column, eqs 4.4-4.10 exactly as printed, is "
+        f"off by {m('8.1', 'odometry', 'printed_equations')} m standing and "
         f"{m('8.3', 'odometry', 'printed_equations')} m moving (yaw "
         f"{m('8.4', 'odometry', 'printed_equations')} rad): the missing minus of 4.4, the sum "
         "of 4.6 and the product order of 4.8 are not cosmetic.",
-        "- **Timing**: at the printed 5 m/s the indoor S path (113 m) takes 23 s after the "
-        "3 s hold, against the 45-52 s of the thesis's figures; eq 8.2's speed is flagged "
-        "doubtful (5 km/h would take 82 s). The outdoor turns fall at 7.6-11.4 s and "
-        "16.5-20.3 s, near the thesis's 9-13 s and 17-22 s.",
+        f"- **Timing**: the moving runs stand still for {_hold(doc)} s (an inferred choice of "
+        "the scenario files, for the initialization), then accelerate over "
+        f"{om['ramp_s']:g} s to {om['speed_m_s']:g} m/s. Indoors the S path "
+        f"({im['path_length_m']:.0f} m) then takes {im['drive_s']:.1f} s, against the "
+        f"{_span(tt['indoor_moving_run_s']['value'])} s of the thesis's figures; eq 8.2's speed "
+        f"is flagged doubtful ({im['speed_m_s']:g} km/h would take "
+        f"{im['drive_s_if_km_h']:.0f} s). Outdoors the turns fall at {turns(om['turns_s'])} "
+        f"(thesis: {' and '.join(_span(w) + ' s' for w in tt['outdoor_turns_s']['value'])}); "
+        f"without the hold at {turns(om['turns_s_without_hold'])}. The hold is not neutral: "
+        f"without it (ablation) the EKF means of Tables 8.9 and 8.10 are "
+        f"{_am(doc, '8.9', 'odometry_imu', no_hold)} and "
+        f"{_am(doc, '8.10', 'odometry_imu', no_hold)} m (with it {ms(mov, 'odometry_imu')}), "
+        f"the raw means {_am(doc, '8.9', 'odometry', no_hold)} and "
+        f"{_am(doc, '8.10', 'odometry', no_hold)} m (with it {ms(mov, 'odometry')}), and the "
+        f"yaw means of 8.11 and 8.12 {_am(doc, '8.11', 'odometry_imu', no_hold)} and "
+        f"{_am(doc, '8.12', 'odometry_imu', no_hold)} rad (with it "
+        f"{ms(('8.11', '8.12'), 'odometry_imu')}).",
         "",
     ]
 

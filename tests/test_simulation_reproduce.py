@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from fixtures.thesis import result_tables
+from simulation.discrepancies import unsourced_numbers
 from simulation.reproduce import CASES, error_stats, main
 
 
@@ -96,3 +97,44 @@ def test_quick_run_counts_failures_and_writes_plots(
     assert 2.0 <= par["fit"]["path_loss_exponent"] <= 6.0
     assert all(v > 0 for v in par["outdoor"]["wifi_variance_m2"])
     assert doc["config"]["quick"] is True
+
+
+@pytest.mark.slow
+def test_quick_report_quotes_only_numbers_of_its_document(
+        quick_report: tuple[Path, dict[str, Any], str]) -> None:
+    _, doc, md = quick_report
+    assert unsourced_numbers(md, doc) == []
+    # the check bites: one hard-coded number in the prose is caught, and so are the turn
+    # times the report used to hard-code
+    differences = md.index("## Differences from the thesis, explained")
+    tampered = md[:differences] + "The EKF mean is 1.2345 m. " + md[differences:]
+    assert unsourced_numbers(tampered, doc) == ["1.2345"]
+    assert unsourced_numbers("the turns fall at 7.6-11.4 s and 16.5-20.3 s", doc) == [
+        "7.6", "11.4", "16.5", "20.3"]
+
+
+@pytest.mark.slow
+def test_quick_report_lists_every_flagged_cell_with_a_cause(
+        quick_report: tuple[Path, dict[str, Any], str]) -> None:
+    _, doc, md = quick_report
+    d = doc["discrepancies"]
+    labels = {"odometry": "Odometry", "odometry_imu": "Odometry and IMU"}
+    n_cells = sum(3 for t in result_tables().values() for r in t.rows.values() if r is not None)
+    assert d["cells"] == n_cells
+    flagged = [c for c in d["scores"] if c["flagged"]]
+    assert len(flagged) == d["flagged"] > 0
+    section = md[md.index("## Discrepancies beyond"):md.index("## Heavy tails")]
+    for c in flagged:
+        assert abs(c["z"]) > d["threshold"]
+        assert c["cause"] in ("measured", "partial", "not_measured", "unexplained")
+        bullet = f"- **Table {c['table']}, {labels[c['row']]}, {c['statistic']}**:"
+        assert bullet in section, bullet
+    for c in d["scores"]:
+        if c["flagged"] is False:
+            assert f"**Table {c['table']}, {labels[c['row']]}, {c['statistic']}**" not in section
+    # the prose states the trajectory's turn times and the exact Q
+    turns = doc["scenarios"]["outdoor_moving_80"]["turns_s"]
+    assert " and ".join(f"{a:.2f}-{b:.2f} s" for a, b in turns) in md
+    assert "0.025, 0.025" in md and "0.015 per s" in md
+    # the tails of the moving indoor errors are reported
+    assert "| listing_b1 | Odometry | position |" in md
