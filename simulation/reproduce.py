@@ -24,6 +24,14 @@ What runs (:mod:`simulation.outdoor`, :mod:`simulation.indoor`, scenarios in
 - **Initialization time** (8.1.1: "about 2-3 s"): 3 s; EKF statistics start after it, raw
   statistics cover the whole run; the moving runs stand still for it before driving.
 
+The report then scores every cell of the tables against the Monte Carlo spread
+(:mod:`simulation.discrepancies`: z-scores, |z| > 3 flagged, each flagged cell with a cause
+measured by an ablation of the same table and row, or stated as unexplained), gives the
+percentiles of the moving indoor errors, and runs outdoor ablations (one switch at a time, same
+seeds: per-link shadowing, the raw accelerometer, Wi-Fi R of 0.1 m^2 and each scenario's own,
+no hold before the moving runs, smaller IMU noise). Every number of its prose is rendered from
+``report.json`` (``tests/test_simulation_reproduce.py`` checks it).
+
 Statistics are those of the thesis: mean, variance and standard deviation over time of the
 planar position error ``sqrt(dx^2 + dy^2)`` [m] and of the absolute yaw error [rad], per seed;
 the report gives their mean over seeds and, as the Monte Carlo spread, the standard deviation
@@ -959,14 +967,13 @@ def _cause_sentence(c: dict[str, Any], doc: dict[str, Any]) -> str:
         head += (f"; no run of {c['seeds']} reaches it, per-seed range {_fmt(c['min'])} to "
                  f"{_fmt(c['max'])}")
     out = [head + ")."]
+    if c["ratio"] is not None and c["ratio"] > 1:
+        out.append(f"The thesis's value is {c['ratio']:.3g} times the reproduction's.")
+    elif c["inverse_ratio"] is not None:
+        out.append(f"The reproduction's value is {c['inverse_ratio']:.3g} times the thesis's.")
     cause = c["cause"]
     ab: dict[str, Any] = c.get("cause_ablation") or {}
     if cause == "not_measured":
-        if c["ratio"] is not None and c["ratio"] > 1:
-            out.append(f"The thesis's value is {c['ratio']:.3g} times the reproduction's.")
-        elif c["inverse_ratio"] is not None:
-            out.append(f"The reproduction's value is {c['inverse_ratio']:.3g} times the "
-                       "thesis's.")
         out.append("Cause not yet measured: no indoor ablation exists yet (renderer, detector, "
                    "camera noise, chain); an ablation study is planned.")
         if c["scenario"] == "indoor_moving" and c["statistic"] != "mean":
