@@ -10,7 +10,10 @@ small synthetic document:
 - :func:`tail_stats`: percentiles of an error array (the moving indoor errors are heavy-tailed).
 - :func:`unsourced_numbers`: every number of a text that is not one of the document's values
   (formatted as the report formats them) nor one of an explicit list of constants: the test
-  that the report's prose quotes only what the run produced.
+  that the report's prose quotes only what the run produced. Its limit: a short number (two or
+  three digits) can match an unrelated value of the document by chance (a default run's
+  document renders to about 5000 distinct tokens), so a hard-coded short number may slip
+  through; a number of four or more significant digits practically never does.
 """
 
 from __future__ import annotations
@@ -142,10 +145,15 @@ def number_tokens(text: str) -> list[str]:
     return _NUMBER.findall(_EXPONENT.sub("", text))
 
 
+#: Bulky arrays the prose never quotes: left out so that they cannot source a number by chance.
+_UNQUOTED_KEYS = frozenset({"grid", "grid_mean_error_m"})
+
+
 def _leaves(obj: Any) -> Iterator[Any]:
     if isinstance(obj, dict):
-        for v in obj.values():
-            yield from _leaves(v)
+        for k, v in obj.items():
+            if k not in _UNQUOTED_KEYS:
+                yield from _leaves(v)
     elif isinstance(obj, list | tuple):
         for v in obj:
             yield from _leaves(v)
