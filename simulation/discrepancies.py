@@ -42,7 +42,7 @@ __all__ = [
 ]
 
 #: |z| above this flags a cell. Under a normal spread one run lands beyond 3 standard
-#: deviations with probability 0.27 %: over the 60 cells of Tables 8.1-8.12 that is 0.16
+#: deviations with probability 0.27 %: over the 63 cells of Tables 8.1-8.12 that is 0.17
 #: expected false flags, so a flagged cell is not the thesis's single run being unlucky.
 Z_THRESHOLD = 3.0
 STATISTICS = ("mean", "variance", "std")
