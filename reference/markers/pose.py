@@ -32,7 +32,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from reference import frames
-from reference.errors import DegenerateGeometryError, InvalidArgumentError
+from reference.errors import DegenerateGeometryError, InvalidArgumentError, LocalizationError
 from reference.markers.detector import Detection
 from reference.validation import as_array, as_positive, finite_result
 
@@ -270,7 +270,14 @@ def vehicle_poses_from_detections(
         k = camera_matrices[cam] if isinstance(camera_matrices, Mapping) else camera_matrices
         as_array(k, "camera_matrices", (3, 3))
         known = [d for d in dets if d.marker_id in marker_poses]
-        for obs in observations_from_detections(known, cam, marker_sizes, k):
+        try:
+            observations = observations_from_detections(known, cam, marker_sizes, k)
+        except LocalizationError as exc:
+            if exc.argument != "camera_matrix":
+                raise
+            # the matrix is this function's camera_matrices: name the argument the caller passed
+            raise type(exc)("camera_matrices", f"camera {cam!r}: {exc.problem}") from exc
+        for obs in observations:
             out.append(frames.estimate_vehicle_pose(
                 obs, camera_mounts, marker_poses,
                 max_planar_angle=max_planar_angle, max_distance=max_distance,
