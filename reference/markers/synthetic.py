@@ -76,8 +76,12 @@ def draw_cells(
     quiet_zone_cells:
         White cells drawn around the grid (part of the marker's print).
     supersample:
-        Samples per pixel and axis (box filter); 4 gives edge positions exact
-        to about 1/16 px per pixel, far below the corner errors under test.
+        Samples per pixel and axis (box filter). 4 quantizes each pixel's coverage to
+        1/16, which leaves a staircase on edges a few degrees off a pixel row: a
+        sub-pixel corner refiner was measured up to about 0.2 px off on it (0.34 px at
+        4, 0.16 px at 16 for the same OpenCV-refined marker, docs/ecosystem). Raise it
+        where corners are compared tighter than about 0.4 px; the cost grows with its
+        square.
 
     Returns
     -------
