@@ -156,6 +156,39 @@ def _ekf_measurement(rng: Rng) -> Any:
     return Measurement(0.1, (1.0, 2.0, 0.1), ((0.1, 0, 0), (0, 0.1, 0), (0, 0, 0.1)), (0, 1, 5))
 
 
+def _wifi_tx(rng: Rng) -> np.ndarray:
+    """Five transmitters (N, 3) [m], not coplanar (z is observable), none at the origin."""
+    return np.array([[0.0, 0, 3], [30, 0, 2.5], [0, 30, 4], [30, 30, 1], [15, 40, 6]])
+
+
+def _wifi_rssi(rng: Rng) -> np.ndarray:
+    """Eq 5.4 at (12, 9, 1) m for :func:`_wifi_tx` (exponent 2.2), 2 dB of shadowing."""
+    d = np.linalg.norm(_wifi_tx(rng) - np.array([12.0, 9.0, 1.0]), axis=1)
+    return _radio(rng).reference_power_dbm - 22.0 * np.log10(d) + 2.0 * rng.normal(size=5)
+
+
+def _bias_model(rng: Rng) -> Any:
+    from reference.wifi_ekf import BiasModel
+
+    return BiasModel(tau=2.0, sigma_db=4.0)
+
+
+def _info_blocks(rng: Rng) -> np.ndarray:
+    """Three epochs of position information (K, 4, 4), PSD, for the (p, v) 2-D state."""
+    out = np.zeros((3, 4, 4))
+    out[:, :2, :2] = _spd(2, 0.5)(rng)
+    return out
+
+
+def _cv_model(which: int) -> Callable[[Rng], np.ndarray]:
+    def make(rng: Rng) -> np.ndarray:
+        from reference.wifi_ekf import constant_velocity_model
+
+        return constant_velocity_model(0.1, 0.5)[which]
+
+    return make
+
+
 def _png(rng: Rng) -> Path:
     import tempfile
 
@@ -227,6 +260,7 @@ EXAMPLES: dict[str, Ex] = {
         [12.0, 9.0, 1.0])),
     "A": _ex(lambda rng: rng.normal(size=(5, 3))), "b": _ex(lambda rng: rng.normal(size=5)),
     "usable": _ex(lambda r: np.ones(5, dtype=bool)),
+    "transmitters": _ex(_wifi_tx),
     "max_iterations": _ex(lambda r: 50, "size"),
     # imu
     "times": _ex(lambda r: np.arange(20) * 0.1),
@@ -338,6 +372,30 @@ SPECIFIC: dict[str, Ex] = {
     "validation.finite_result.value": _ex(lambda r: np.ones(3), "any_shape"),
     "markers.synthetic.add_pixel_noise.image": _ex(lambda r: _marker_frame(r), "any_shape"),
     "validation.finite_result.what": _ex(lambda r: "the result"),
+    # wifi_ekf (not in the thesis): transmitters (N, 3), rssi_dbm one per transmitter,
+    # links an int index array into them, tau > 0 s, J0 an SPD information matrix of the
+    # (p, v) state of constant_velocity_model.
+    "wifi_ekf.BiasModel.tau": _ex(lambda r: 2.0),
+    "wifi_ekf.augment.bias": _ex(_bias_model),
+    "wifi_ekf.predict_augmented.bias": _ex(_bias_model),
+    "wifi_ekf.predict_augmented.x": _ex(lambda r: np.append(_state(r), 1.5)),
+    "wifi_ekf.predict_augmented.P": _ex(_spd(16), "covariance"),
+    "wifi_ekf.wifi_update.rssi_dbm": _ex(_wifi_rssi),
+    "wifi_ekf.wifi_update.x": _ex(lambda r: _state(r) + np.r_[12.0, 9.0, 1.0, np.zeros(12)]),
+    "wifi_ekf.wifi_update.shadowing": _ex(lambda r: "per_link"),
+    "wifi_ekf.wifi_update.link_sigma_db": _ex(lambda r: 4.0),
+    "wifi_ekf.rssi_position_fix.rssi_dbm": _ex(_wifi_rssi),
+    "wifi_ekf.rssi_position_fix.initial": _ex(lambda r: np.array([10.0, 8.0, 1.5])),
+    "wifi_ekf.rssi_position_fix.tolerance": _ex(lambda r: 1e-10),
+    "wifi_ekf.rssi_measurement.links": _ex(lambda r: np.array([0, 2, 3])),
+    "wifi_ekf.rssi_measurement_jacobian.links": _ex(lambda r: np.array([0, 2, 3])),
+    "wifi_ekf.rssi_fisher_information.common_mode_sigma_db": _ex(lambda r: 2.0),
+    "wifi_ekf.constant_velocity_model.acceleration_psd": _ex(lambda r: 0.5),
+    "wifi_ekf.constant_velocity_model.dims": _ex(lambda r: 2),
+    "wifi_ekf.posterior_crb.J0": _ex(_spd(4, 0.1), "covariance"),
+    "wifi_ekf.posterior_crb.F": _ex(_cv_model(0)),
+    "wifi_ekf.posterior_crb.Q": _ex(_cv_model(1), "covariance"),
+    "wifi_ekf.posterior_crb.measurement_information": _ex(_info_blocks, "covariance"),
     "ekf_engine.soa_internal.a": _ex(lambda r: _soa(3)[0]),
     "ekf_engine.soa_internal.name": _ex(lambda r: "x"),
     "ekf_engine.stack.a": _ex(lambda r: np.eye(3)), "ekf_engine.stack.name": _ex(lambda r: "R"),
