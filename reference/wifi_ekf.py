@@ -60,8 +60,21 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import linalg
 
 from reference import ekf, rssi
-from reference.errors import DegenerateGeometryError, InvalidArgumentError, ShapeError
-from reference.validation import as_array, as_positive, as_scalar
+from reference.errors import (
+    DegenerateGeometryError,
+    InvalidArgumentError,
+    NonFiniteError,
+    ShapeError,
+)
+from reference.validation import (
+    MAX_SIZE,
+    as_array,
+    as_bool,
+    as_int,
+    as_positive,
+    as_scalar,
+    finite_result,
+)
 
 __all__ = [
     "AUGMENTED_STATE_SIZE",
@@ -134,16 +147,33 @@ def _transmitters(value: ArrayLike) -> FloatArray:
     return as_array(value, "transmitters", (None, 3))
 
 
+def _radio(value: object) -> rssi.RadioSpec:
+    if not isinstance(value, rssi.RadioSpec):
+        raise InvalidArgumentError(
+            "radio", f"expected a reference.rssi.RadioSpec, got {type(value).__name__}"
+        )
+    return value
+
+
+def _bias_model(value: object) -> BiasModel:
+    if not isinstance(value, BiasModel):
+        raise InvalidArgumentError(
+            "bias", f"expected a BiasModel, got {type(value).__name__}"
+        )
+    return value
+
+
 def _links(links: ArrayLike | None, n_tx: int) -> tuple[int, ...]:
     if links is None:
         return tuple(range(n_tx))
-    arr = np.asarray(links)
-    if arr.ndim != 1:
-        raise ShapeError("links", f"expected a 1-D list of transmitter indices, got {arr.shape}")
-    if arr.size and (arr.dtype == np.bool_ or not np.issubdtype(arr.dtype, np.integer)):
-        if not (np.issubdtype(arr.dtype, np.floating) and np.all(arr == np.round(arr))):
-            raise InvalidArgumentError("links", f"not integer indices (dtype {arr.dtype})")
-    out = tuple(int(i) for i in arr)
+    if isinstance(links, tuple) and all(type(i) is int for i in links):
+        out = links  # the validated indices of usable_links, passed on internally
+    else:
+        # real, finite numbers in a 1-D array (bools, NaN, strings refused, named links)
+        arr = as_array(links, "links", (None,))
+        if not np.all(arr == np.round(arr)):
+            raise InvalidArgumentError("links", "not integer transmitter indices")
+        out = tuple(int(i) for i in arr)
     if any(not 0 <= i < n_tx for i in out):
         raise InvalidArgumentError("links", f"{list(out)} outside the transmitters 0..{n_tx - 1}")
     if len(set(out)) != len(out):
@@ -175,7 +205,13 @@ def _geometry(
     """Receiver-minus-beacon vectors (m, 3), distances (m,), and ``R`` (3, 3)."""
     R = ekf.body_to_world_rotation(x[ekf.ORIENTATION])
     diff = x[ekf.POSITION] + R @ t - beacons
-    d = np.sqrt(np.sum(diff * diff, axis=1))
+    finite_result(diff, "x", "the receiver's offset from a transmitter")
+    with np.errstate(over="ignore"):  # an overflow is handled below
+        d = np.sqrt(np.sum(diff * diff, axis=1))
+    big = ~np.isfinite(d)
+    if big.any():  # |diff|^2 beyond float64 (its rows are far from 0): the norm, scaled
+        scale = np.max(np.abs(diff[big]), axis=1)
+        d[big] = scale * np.sqrt(np.sum((diff[big] / scale[:, None]) ** 2, axis=1))
     if np.any(d < _MIN_DISTANCE):
         raise DegenerateGeometryError("x", "the receiver is on a transmitter (log10(0) in eq 5.4)")
     return diff, d, R
@@ -216,9 +252,19 @@ def rssi_measurement(
         The receiver is on a transmitter (``x`` named).
     """
     s, tx, t, a, idx = _inputs(x, transmitters, t_r_v, exponent, links)
+    return _h(s, tx, _radio(radio), a, t, idx)
+
+
+def _h(
+    s: FloatArray, tx: FloatArray, radio: rssi.RadioSpec, a: float, t: FloatArray,
+    idx: tuple[int, ...],
+) -> FloatArray:  # fmt: skip
+    """:func:`rssi_measurement` on validated arguments."""
     _, d, _ = _geometry(s, tx[list(idx)], t)
     b = float(s[BIAS_INDEX]) if s.shape[0] == AUGMENTED_STATE_SIZE else 0.0
-    return np.asarray(radio.reference_power_dbm - 10.0 * a * np.log10(d) - b, dtype=np.float64)
+    h = np.asarray(radio.reference_power_dbm - 10.0 * a * np.log10(d) - b, dtype=np.float64)
+    finite_result(h, "exponent", "the RSSI of eq 5.4")
+    return h
 
 
 def _rotation_derivatives(rpy: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -269,15 +315,26 @@ def rssi_measurement_jacobian(
     :func:`rssi_measurement`.
     """
     s, tx, t, a, idx = _inputs(x, transmitters, t_r_v, exponent, links)
+    _radio(radio)
+    return _jacobian(s, tx, a, t, idx)
+
+
+def _jacobian(
+    s: FloatArray, tx: FloatArray, a: float, t: FloatArray, idx: tuple[int, ...]
+) -> FloatArray:
+    """:func:`rssi_measurement_jacobian` on validated arguments."""
     diff, d, _ = _geometry(s, tx[list(idx)], t)
     k = 10.0 * a / _LN10
-    g = diff / (d * d)[:, None]
+    with np.errstate(over="ignore"):  # an overflow takes the scaled path
+        dd = d * d
+    g = diff / dd[:, None] if np.isfinite(dd).all() else (diff / d[:, None]) / d[:, None]
     H = np.zeros((len(idx), s.shape[0]))
     H[:, ekf.POSITION] = -k * g
     for j, dR in enumerate(_rotation_derivatives(s[ekf.ORIENTATION])):
         H[:, 3 + j] = -k * (g @ (dR @ t))
     if s.shape[0] == AUGMENTED_STATE_SIZE:
         H[:, BIAS_INDEX] = -1.0
+    finite_result(H, "exponent", "the Jacobian of eq 5.4")
     return H
 
 
@@ -350,7 +407,8 @@ def wifi_update(
     ``h`` to be a selection of state entries (a constant 0/1 ``H``); here ``H`` is dense
     and changes with the state, so the same equations are written for it. With ``x, P`` the a-priori
     ``x(k|k-1), P(k|k-1)``, ``h, H`` at ``x(k|k-1)`` (errata E2) for the links above the
-    cut-off (:func:`usable_links`), ``R = link_sigma_db^2 I``::
+    cut-off (:func:`usable_links`; a NaN in ``rssi_dbm`` is a link not heard), ``R =
+    link_sigma_db^2 I``::
 
         nu = z - h(x),  S = H P H^T + R,  L = P H^T S^-1 (n x m, errata E3)
         x <- x + L nu (angles wrapped),   P <- (I - L H) P (I - L H)^T + L R L^T  (6.8)
@@ -373,6 +431,7 @@ def wifi_update(
         transmitter (``x``).
     """
     form = _shadowing(shadowing)
+    radio = _radio(radio)
     s = _state(x)
     n = _SHADOWING_SIZES[form]
     if s.shape[0] != n:
@@ -389,13 +448,17 @@ def wifi_update(
     m = len(idx)
     if m == 0:
         return WifiUpdate(s.copy(), cov.copy(), (), np.zeros(0), np.zeros((0, 0)), 0.0, False)
-    h = rssi_measurement(s, tx, radio, a, t, idx)
-    H = rssi_measurement_jacobian(s, tx, radio, a, t, idx)
+    h = _h(s, tx, radio, a, t, idx)
+    H = _jacobian(s, tx, a, t, idx)
     nu = r[list(idx)] - h
+    finite_result(nu, "rssi_dbm", "the innovation")
+    if not math.isfinite(sigma * sigma):
+        raise NonFiniteError("link_sigma_db", "value too large: its square overflows float64")
     Rm = sigma * sigma * np.eye(m)
     HP = H @ cov
     S = HP @ H.T + Rm
     S = 0.5 * (S + S.T)
+    finite_result(S, "P", "H P H^T + R")
     try:
         factor = linalg.cho_factor(S, lower=True)
     except linalg.LinAlgError:
@@ -405,6 +468,8 @@ def wifi_update(
     sol = linalg.cho_solve(factor, np.column_stack([HP, nu]))
     Lt, s_inv_nu = sol[:, :n], sol[:, n]  # L^T = S^-1 H P
     nis = float(nu @ s_inv_nu)
+    if not math.isfinite(nis):
+        raise NonFiniteError("rssi_dbm", "value too large: the NIS is not finite in float64")
     if gate is not None and nis >= gate * gate:
         return WifiUpdate(s.copy(), cov.copy(), idx, nu, S, nis, False)
     L = Lt.T
@@ -412,6 +477,8 @@ def wifi_update(
     x_new[ekf.ORIENTATION] = ekf.wrap_angle(x_new[ekf.ORIENTATION])
     A = np.eye(n) - L @ H
     P_new = A @ cov @ A.T + (L @ Rm) @ L.T  # Joseph form: PSD for any gain
+    finite_result(x_new, "rssi_dbm", "the updated state")
+    finite_result(P_new, "P", "the updated covariance")
     return WifiUpdate(x_new, 0.5 * (P_new + P_new.T), idx, nu, S, nis, True)
 
 
@@ -471,6 +538,7 @@ def augment(
     """
     s = as_array(x, "x", (ekf.STATE_SIZE,))
     cov = _covariance(P, "P", ekf.STATE_SIZE)
+    bias = _bias_model(bias)
     b = as_scalar(b0, "b0")
     xa = np.append(s, b)
     Pa = np.zeros((AUGMENTED_STATE_SIZE, AUGMENTED_STATE_SIZE))
@@ -498,7 +566,7 @@ def predict_augmented(
     """
     s = as_array(x, "x", (AUGMENTED_STATE_SIZE,))
     cov = _covariance(P, "P", AUGMENTED_STATE_SIZE)
-    phi, q = bias.transition(dt)
+    phi, q = _bias_model(bias).transition(dt)
     x15, P15 = ekf.predict(s[:15], cov[:15, :15], dt, Q, q_convention=q_convention)
     F = ekf.transition_jacobian(s[:15], dt)
     xa = np.append(x15, phi * s[BIAS_INDEX])
@@ -544,7 +612,8 @@ def rssi_position_fix(
     ``estimate_bias``): minimizes ``sum_i (z_i - h_i(p, b))^2`` over the usable links, the
     maximum-likelihood fix for equal per-link shadowing. ``known_height`` fixes z (every
     thesis layout is coplanar, errata T2: z is then unobservable to first order).
-    Steps are halved until the cost decreases (a damped Gauss-Newton).
+    Steps are halved until the cost decreases (a damped Gauss-Newton). ``rssi_dbm`` (N,)
+    in dBm, NaN for a link not heard (:func:`usable_links`).
 
     Raises
     ------
@@ -553,10 +622,14 @@ def rssi_position_fix(
     """
     tx = _transmitters(transmitters)
     r = as_array(rssi_dbm, "rssi_dbm", (tx.shape[0],), finite=False)
+    radio = _radio(radio)
     a = as_positive(exponent, "exponent")
     p = as_array(initial, "initial", (3,)).copy()
     if known_height is not None:
         p[2] = as_scalar(known_height, "known_height")
+    estimate_bias = as_bool(estimate_bias, "estimate_bias")
+    max_iterations = as_int(max_iterations, "max_iterations", minimum=0, maximum=MAX_SIZE)
+    tolerance = as_positive(tolerance, "tolerance", allow_zero=True)
     idx = usable_links(r, cutoff_dbm)
     cols = [0, 1] if known_height is not None else [0, 1, 2]
     unknowns = len(cols) + int(estimate_bias)
@@ -574,14 +647,17 @@ def rssi_position_fix(
         return s
 
     def residual(th: FloatArray) -> FloatArray:
-        return z - rssi_measurement(state(th), tx, radio, a, np.zeros(3), idx)
+        return z - _h(state(th), tx, radio, a, np.zeros(3), idx)
 
     res = residual(theta)
+    finite_result(res, "rssi_dbm", "the residual of eq 5.4")
     cost = float(res @ res)
+    if not math.isfinite(cost):
+        raise NonFiniteError("rssi_dbm", "value too large: the squared residual overflows")
     it = 0
-    while it < int(max_iterations):
+    while it < max_iterations:
         it += 1
-        J = rssi_measurement_jacobian(state(theta), tx, radio, a, np.zeros(3), idx)
+        J = _jacobian(state(theta), tx, a, np.zeros(3), idx)
         A = J[:, [0, 1, 2, BIAS_INDEX]][:, free]
         if np.linalg.matrix_rank(A) < len(free):
             raise DegenerateGeometryError("transmitters", "the RSSI Jacobian is rank deficient")
@@ -593,7 +669,9 @@ def rssi_position_fix(
             try:
                 new_res = residual(trial)
                 new_cost = float(new_res @ new_res)
-            except DegenerateGeometryError:  # stepped onto a transmitter
+            except (DegenerateGeometryError, NonFiniteError):  # onto a transmitter, or off
+                new_cost = math.inf
+            if math.isnan(new_cost):
                 new_cost = math.inf
             if new_cost <= cost or lam < 1e-6:
                 break
@@ -604,6 +682,7 @@ def rssi_position_fix(
         theta, res, cost = trial, new_res, new_cost
         if moved < tolerance * max(1.0, float(np.max(np.abs(theta)))):
             break
+    finite_result(theta, "initial", "the fix")
     return RssiFix(theta[:3].copy(), float(theta[3]), it, idx)
 
 
@@ -640,9 +719,23 @@ def rssi_fisher_information(
     if np.any(d2 < _MIN_DISTANCE**2):
         raise InvalidArgumentError("position", "coincides with a transmitter")
     G = -(10.0 * a / _LN10) * diff / d2[:, None]
+    finite_result(G, "exponent", "dh/dp")
+    if not math.isfinite(s * s):
+        raise NonFiniteError("sigma_db", "value too large: its square overflows float64")
+    if not math.isfinite(c * c):
+        raise NonFiniteError(
+            "common_mode_sigma_db", "value too large: its square overflows float64"
+        )
     m = tx.shape[0]
     C = s * s * np.eye(m) + c * c * np.ones((m, m))
-    return np.asarray(G.T @ np.linalg.solve(C, G), dtype=np.float64)
+    try:
+        J = np.asarray(G.T @ np.linalg.solve(C, G), dtype=np.float64)
+    except np.linalg.LinAlgError:  # sigma_db**2 underflows to 0
+        raise DegenerateGeometryError(
+            "sigma_db", "the reading covariance is singular in float64 (sigma_db too small)"
+        ) from None
+    finite_result(J, "sigma_db", "the Fisher information")
+    return J
 
 
 def constant_velocity_model(
@@ -656,11 +749,17 @@ def constant_velocity_model(
     """
     step = as_positive(dt, "dt")
     q = as_positive(acceleration_psd, "acceleration_psd")
+    dims = as_int(dims, "dims")
     if dims not in (2, 3):
         raise InvalidArgumentError("dims", f"must be 2 or 3, got {dims!r}")
+    try:
+        cubed = step**3
+    except OverflowError:  # a Python float raises instead of giving inf
+        raise NonFiniteError("dt", "value too large: dt**3 is beyond float64") from None
     eye = np.eye(dims)
     F = np.block([[eye, step * eye], [np.zeros((dims, dims)), eye]])
-    Q = q * np.block([[step**3 / 3 * eye, step**2 / 2 * eye], [step**2 / 2 * eye, step * eye]])
+    Q = q * np.block([[cubed / 3 * eye, step**2 / 2 * eye], [step**2 / 2 * eye, step * eye]])
+    finite_result(Q, "acceleration_psd", "Q")
     return F, Q
 
 
@@ -694,7 +793,10 @@ def posterior_crb(
     n = J.shape[0]
     if J.shape != (n, n):
         raise ShapeError("J0", f"expected a square matrix, got {J.shape}")
+    J = _covariance(J, "J0", n)  # information: symmetric PSD (0 is no prior information)
     Jz = as_array(measurement_information, "measurement_information", (None, n, n))
+    for Jk in Jz:
+        _covariance(Jk, "measurement_information", n)
     Fm = as_array(F, "F", (..., n, n))
     if Fm.ndim == 2:
         Fm = np.broadcast_to(Fm, Jz.shape)
@@ -713,4 +815,5 @@ def posterior_crb(
         J = Qi + Jz[k] - D12.T @ np.linalg.solve(J + D11, D12)
         J = 0.5 * (J + J.T)
         out[k] = J
+    finite_result(out, "Q", "the bound's information")
     return out
