@@ -70,7 +70,8 @@ ALLOWED: dict[tuple[str, str, str], str] = {
         "markers.detector.CellRead", "markers.detector.FrameResult",
         "markers.dictionaries.DictionaryMatch", "markers.pose.MarkerPose",
         "rssi.RangeReadings", "trilateration.BatchResult", "trilateration.LinearSystem",
-        "trilateration.TrilaterationResult", "trilateration.Status")},
+        "trilateration.TrilaterationResult", "trilateration.Status",
+        "wifi_ekf.RssiFix", "wifi_ekf.WifiUpdate")},
     # Built by get_dictionary from OpenCV's and ALVAR's tables (the way to get one);
     # its constructor takes precomputed templates and is not validated.
     ("reference.markers.dictionaries.MarkerDictionary", "*", "*"): "built by get_dictionary",
@@ -122,6 +123,12 @@ ALLOWED["reference.trilateration.trilaterate_ml_batch", "ranges", "subnormal"] =
 ALLOWED["reference.validation.as_int", "value", "bigint"] = "without a maximum any int is one"
 ALLOWED["reference.validation.as_choice", "choices", "*"] = "a specification written in code"
 ALLOWED["reference.validation.finite_result", "what", "*"] = "a free-text label for messages"
+# reference/wifi_ekf.py (module docstring, usable_links): a NaN reading is a link not
+# heard, dropped like one below the cut-off; infinity is refused.
+for _target in ("usable_links", "wifi_update", "rssi_position_fix"):
+    ALLOWED[f"reference.wifi_ekf.{_target}", "rssi_dbm", "nan"] = "NaN: a link not heard"
+ALLOWED["reference.wifi_ekf.BiasModel", "tau", "inf"] = (
+    "tau = inf is the documented random-walk (or random-constant) limit")
 for _plumbing in ("stack", "soa_stack"):
     ALLOWED[f"reference.ekf_engine.{_plumbing}", "shape", "*"] = (
         "a specification written in the package's code, not user data")
