@@ -178,7 +178,8 @@ def test_quarter_turns(impl: Any, frame_dir: Path, marker_id: int, base: float) 
     for d in dets:
         tl = np.asarray(d["corners"], dtype=float)[0]
         nearest = min(_rms(np.asarray(d["corners"], dtype=float), c) for _, c in draws)
-        expect(nearest <= SYNTHETIC_CORNER_BAR, EQ_DETECT, f"corners starting at {tl.tolist()} are not TL first")
+        expect(nearest <= SYNTHETIC_CORNER_BAR, EQ_DETECT,
+               f"corners starting at {tl.tolist()} are not TL first")
 
 
 @property_case(CAP, EQ_MIRROR, "mirror_image_rejected")

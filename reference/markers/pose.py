@@ -181,9 +181,10 @@ def estimate_marker_pose(
         t = np.asarray(tvecs[i], dtype=np.float64).reshape(3)
         proj, _ = cv2.projectPoints(obj, rvecs[i], tvecs[i], k, dist)
         # finite inputs can still overflow here (a focal length near 1e300)
-        finite_result(proj, "camera_matrix", "the reprojected corners")
+        projected = np.asarray(proj, dtype=np.float64).reshape(4, 2)
+        finite_result(projected, "camera_matrix", "the reprojected corners")
         with np.errstate(over="ignore"):
-            rms = float(np.sqrt(np.mean(np.sum((proj.reshape(4, 2) - img) ** 2, axis=1))))
+            rms = float(np.sqrt(np.mean(np.sum((projected - img) ** 2, axis=1))))
         finite_result(np.array(rms), "camera_matrix", "the reprojection error")
         sols.append((r, t, rms))
     # solvePnPGeneric sorts by its own error; sort again on the RMS computed
