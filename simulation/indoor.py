@@ -380,14 +380,14 @@ class IndoorRun:
         return np.asarray(np.hypot(d[..., 0], d[..., 1]))
 
     def raw_yaw_error(self, chain: Chain) -> FloatArray:
-        return np.abs(ekf.wrap_angle(self.raw[chain][..., 2] - self.trajectory.rpy[None, :, 2]))
+        return self.trajectory.yaw_error(self.raw[chain][..., 2])
 
     def ekf_position_error(self, chain: Chain) -> FloatArray:
         d = self.ekf[chain][..., :2] - self.trajectory.positions[None, :, :2]
         return np.where(self.settled, np.hypot(d[..., 0], d[..., 1]), np.nan)
 
     def ekf_yaw_error(self, chain: Chain) -> FloatArray:
-        e = np.abs(ekf.wrap_angle(self.ekf[chain][..., 2] - self.trajectory.rpy[None, :, 2]))
+        e = self.trajectory.yaw_error(self.ekf[chain][..., 2])
         return np.where(self.settled, e, np.nan)
 
 

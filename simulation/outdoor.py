@@ -158,7 +158,7 @@ class OutdoorRun:
     @property
     def ekf_yaw_error(self) -> FloatArray:
         """(S, E) absolute EKF yaw error [rad], NaN before settling."""
-        e = np.abs(ekf.wrap_angle(self.ekf_yaw - self.trajectory.rpy[None, :, 2]))
+        e = self.trajectory.yaw_error(self.ekf_yaw)
         return np.where(self.settled, e, np.nan)
 
     def failures(self) -> dict[str, int]:

@@ -32,6 +32,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from reference import ekf
 from reference.errors import InvalidArgumentError
 from reference.imu import ImuModel, ImuReadings, simulate_imu
 from reference.validation import as_array, as_positive, as_scalar
@@ -81,6 +82,16 @@ class Trajectory:
 
     def __len__(self) -> int:
         return int(self.times.size)
+
+    def yaw_error(self, yaw: FloatArray) -> FloatArray:
+        """``|wrap(yaw - true yaw)|`` [rad] of estimates ``(..., E)`` at this trajectory's
+        epochs; NaN where an estimate is NaN (an epoch without a fix, or before settling),
+        which :func:`reference.ekf.wrap_angle` rightly refuses."""
+        d = np.asarray(yaw, dtype=np.float64) - self.rpy[..., 2]
+        out = np.full(d.shape, np.nan)
+        known = np.isfinite(d)
+        out[known] = np.abs(ekf.wrap_angle(d[known]))
+        return out
 
 
 def _sample_times(duration: float, rate_hz: float) -> FloatArray:
