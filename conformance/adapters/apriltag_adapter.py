@@ -28,9 +28,7 @@ import numpy as np
 import pupil_apriltags
 
 from conformance.adapters._base import LibraryAdapter
-from conformance.implementation import Rejected
-from conformance.reference_impl.detector import _ids, _pose_args, read_frame
-from reference.errors import LocalizationError
+from conformance.reference_impl.detector import peer_inputs
 
 __all__ = ["PupilAprilTag"]
 
@@ -52,15 +50,9 @@ class PupilAprilTag(LibraryAdapter):
 
     def detect_markers(self, image_path: Any, dictionary: Any, expected_ids: Any,
                        camera_matrix: Any, marker_size: Any) -> dict:
-        try:  # reading the PNG and checking the arguments: the reference's file reader
-            img = read_frame(image_path)
-            ids = _ids(expected_ids)
-            k, size = _pose_args(camera_matrix, marker_size)
-        except LocalizationError as exc:
-            raise Rejected(exc.kind, exc.argument, str(exc)) from exc
-        if dictionary != "apriltag_36h11":
-            raise Rejected("invalid_argument", "dictionary",
-                           f"{self.name} reads apriltag_36h11 only, not {dictionary!r}")
+        # reading the PNG and checking the arguments: the reference's file reader and checks
+        img, ids, k, size = peer_inputs(self.name, ("apriltag_36h11",), image_path, dictionary,
+                                        expected_ids, camera_matrix, marker_size)  # fmt: skip
         grey = img if img.ndim == 2 else cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
         params = None if k is None else (k[0, 0], k[1, 1], k[0, 2] + 0.5, k[1, 2] + 0.5)
         found = self._detector.detect(np.ascontiguousarray(grey),

@@ -35,9 +35,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from conformance.adapters._base import LibraryAdapter
-from conformance.implementation import Rejected
-from conformance.reference_impl.detector import _ids, _pose_args, read_frame
-from reference.errors import LocalizationError
+from conformance.reference_impl.detector import peer_inputs
 
 __all__ = [
     "OpenCVArucoDefaults",
@@ -165,15 +163,9 @@ class OpenCVArucoDefaults(LibraryAdapter):
 
     def detect_markers(self, image_path: Any, dictionary: Any, expected_ids: Any,
                        camera_matrix: Any, marker_size: Any) -> dict:
-        try:  # reading the PNG and checking the arguments: the reference's file reader
-            img = read_frame(image_path)
-            ids = _ids(expected_ids)
-            k, size = _pose_args(camera_matrix, marker_size)
-        except LocalizationError as exc:
-            raise Rejected(exc.kind, exc.argument, str(exc)) from exc
-        if dictionary not in self.dictionaries:
-            raise Rejected("invalid_argument", "dictionary",
-                           f"{self.name} reads {', '.join(self.dictionaries)}, not {dictionary!r}")
+        # reading the PNG and checking the arguments: the reference's file reader and checks
+        img, ids, k, size = peer_inputs(self.name, self.dictionaries, image_path, dictionary,
+                                        expected_ids, camera_matrix, marker_size)  # fmt: skip
         grey = img if img.ndim == 2 else cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
         corners, found, _ = self._detector(dictionary).detectMarkers(grey)
         out: list[dict[str, Any]] = []

@@ -110,6 +110,26 @@ def detect_markers(image_path: Any, dictionary: Any, expected_ids: Any, camera_m
     return _result(dets, k, size)
 
 
+def peer_inputs(
+    name: str, readable: tuple[str, ...], image_path: Any, dictionary: Any, expected_ids: Any,
+    camera_matrix: Any, marker_size: Any,
+) -> tuple[NDArray[np.uint8], list[int] | None, NDArray[np.float64] | None, float]:
+    """The checked inputs of a peer library's ``detect_markers`` (not from the thesis):
+    the frame read with the reference's PNG reader, the installed ids, the pose arguments;
+    a bad one, or a dictionary the peer ``name`` does not read, is a :class:`Rejected`
+    naming it."""
+    try:
+        img = read_frame(image_path)
+        ids = _ids(expected_ids)
+        k, size = _pose_args(camera_matrix, marker_size)
+    except LocalizationError as exc:
+        raise Rejected(exc.kind, exc.argument, str(exc)) from exc
+    if dictionary not in readable:
+        raise Rejected("invalid_argument", "dictionary",
+                       f"{name} reads {', '.join(readable)}, not {dictionary!r}")  # fmt: skip
+    return img, ids, k, size
+
+
 class _Peer(Adapter):
     """A peer library behind the ``detect_markers`` operation."""
 
@@ -122,15 +142,8 @@ class _Peer(Adapter):
 
     def detect_markers(self, image_path: Any, dictionary: Any, expected_ids: Any,
                        camera_matrix: Any, marker_size: Any) -> dict:
-        try:
-            img = read_frame(image_path)
-            ids = _ids(expected_ids)
-            k, size = _pose_args(camera_matrix, marker_size)
-        except LocalizationError as exc:
-            raise Rejected(exc.kind, exc.argument, str(exc)) from exc
-        if dictionary not in self.dictionaries:
-            raise Rejected("invalid_argument", "dictionary",
-                           f"{self.name} reads {', '.join(self.dictionaries)}, not {dictionary!r}")
+        img, ids, k, size = peer_inputs(self.name, self.dictionaries, image_path, dictionary,
+                                        expected_ids, camera_matrix, marker_size)  # fmt: skip
         dets = self._detect(img, dictionary)
         if ids is not None:
             dets = [d for d in dets if d.marker_id in set(ids)]
