@@ -33,7 +33,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from reference import ekf
-from reference.errors import InvalidArgumentError
+from reference.errors import InvalidArgumentError, ShapeError
 from reference.imu import ImuModel, ImuReadings, simulate_imu
 from reference.validation import as_array, as_positive, as_scalar
 
@@ -85,9 +85,12 @@ class Trajectory:
 
     def yaw_error(self, yaw: FloatArray) -> FloatArray:
         """``|wrap(yaw - true yaw)|`` [rad] of estimates ``(..., E)`` at this trajectory's
-        epochs; NaN where an estimate is NaN (an epoch without a fix, or before settling),
+        epochs; NaN where an estimate is not finite (an epoch without a fix, or before settling),
         which :func:`reference.ekf.wrap_angle` rightly refuses."""
-        d = np.asarray(yaw, dtype=np.float64) - self.rpy[..., 2]
+        est = as_array(yaw, "yaw", finite=False)
+        if est.shape[-1:] != (len(self),):
+            raise ShapeError("yaw", f"expected (..., {len(self)}) estimates, got {est.shape}")
+        d = est - self.rpy[..., 2]
         out = np.full(d.shape, np.nan)
         known = np.isfinite(d)
         out[known] = np.abs(ekf.wrap_angle(d[known]))

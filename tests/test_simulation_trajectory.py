@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from reference.errors import InvalidArgumentError
+from reference.errors import InvalidArgumentError, ShapeError
 from reference.imu import ImuModel
 from simulation.scenario import Scenario, load_scenarios, region_of
 from simulation.trajectory import (
@@ -144,3 +144,19 @@ def test_bad_paths_name_the_argument() -> None:
     with pytest.raises(InvalidArgumentError) as e:
         stationary_trajectory((0, 0, 0), (0, 0, 0), -1.0)
     assert e.value.argument == "duration"
+
+
+def test_yaw_error_wraps_and_keeps_missing_estimates_missing() -> None:
+    # At rest with yaw 3.0 rad: an estimate of -3.0 is 2 pi - 6 = 0.283 rad off, not 6 rad;
+    # a NaN estimate (an epoch without a fix) stays NaN instead of being refused.
+    traj = stationary_trajectory([0.0, 0.0, 0.0], [0.0, 0.0, 3.0], duration=0.2, rate_hz=10.0)
+    est = np.full((2, len(traj)), 3.1)
+    est[0, 0] = -3.0
+    est[1, 1] = np.nan
+    err = traj.yaw_error(est)
+    assert err[0, 0] == pytest.approx(2 * math.pi - 6.0, abs=1e-12)
+    assert err[0, 1] == pytest.approx(0.1, abs=1e-12)
+    assert math.isnan(err[1, 1]) and np.isfinite(np.delete(err[1], 1)).all()
+    with pytest.raises(ShapeError) as exc:
+        traj.yaw_error(np.zeros(len(traj) + 1))
+    assert exc.value.argument == "yaw"
