@@ -154,7 +154,7 @@ def test_synthetic_half_pixel_edge_is_grey() -> None:
 def test_pixel_noise_is_seeded_and_scaled() -> None:
     base = np.full((200, 200), 128.0)
     a = add_pixel_noise(base, 0.007, rng=4)
-    b = add_pixel_noise(base, 0.007, np.random.default_rng(4))
+    b = add_pixel_noise(base, 0.007, rng=np.random.default_rng(4))
     assert np.array_equal(a, b)
     assert float(np.std(a.astype(float))) == pytest.approx(0.007 * 255, rel=0.05)
     assert np.array_equal(add_pixel_noise(base, 0.0), base.astype(np.uint8))

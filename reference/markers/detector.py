@@ -76,6 +76,7 @@ __all__ = [
     "binarize",
     "classify_cells",
     "decode_candidate",
+    "decode_image",
     "decode_quads",
     "detect_markers",
     "detect_markers_in_files",
@@ -1088,33 +1089,58 @@ class FrameResult:
         return self.error is None
 
 
-def read_image_file(path: str | Path) -> NDArray[np.uint8]:
-    """An 8-bit PNG/JPEG/... file as grey ``(H, W)`` or RGB ``(H, W, 3)`` uint8.
-    Not from the thesis: file input of Table 4.2's pipeline.
+def decode_image(data: bytes) -> NDArray[np.uint8]:
+    """Encoded 8-bit image bytes (PNG, JPEG, ... as ``cv2.imdecode`` reads them) as grey
+    ``(H, W)`` or RGB ``(H, W, 3)`` uint8; an alpha channel is dropped. Not from the thesis:
+    file input of Table 4.2's pipeline, the one image decoder of the project.
 
     Raises
     ------
     InvalidArgumentError
-        Naming ``path`` when the file is missing, unreadable, not an image or
-        not 8-bit.
+        Naming ``data`` when the bytes are not an image, not 8-bit, empty or of an
+        unexpected channel count.
     """
-    if not isinstance(path, str | Path):
-        raise InvalidArgumentError("path", f"expected a file path, got {type(path).__name__}")
+    if not isinstance(data, bytes | bytearray | memoryview):
+        raise InvalidArgumentError(
+            "data", f"expected encoded image bytes, got {type(data).__name__}"
+        )
+    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise InvalidArgumentError("data", "not a readable image")
+    if img.dtype != np.uint8:
+        raise InvalidArgumentError("data", f"not an 8-bit image ({img.dtype})")
+    if img.size == 0:
+        raise InvalidArgumentError("data", "an empty image")
+    if img.ndim == 3 and img.shape[2] == 3:
+        return np.ascontiguousarray(cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
+    if img.ndim == 3 and img.shape[2] == 4:
+        return np.ascontiguousarray(cv2.cvtColor(img, cv2.COLOR_BGRA2RGB))
+    if img.ndim == 2:
+        return np.asarray(img, dtype=np.uint8)
+    raise InvalidArgumentError("data", f"unexpected image shape {img.shape}")
+
+
+def read_image_file(path: str | Path) -> NDArray[np.uint8]:
+    """An 8-bit PNG/JPEG/... file as grey ``(H, W)`` or RGB ``(H, W, 3)`` uint8
+    (:func:`decode_image`). Not from the thesis: file input of Table 4.2's pipeline.
+
+    Raises
+    ------
+    InvalidArgumentError
+        Naming ``path`` when it is not a path, or the file is missing, unreadable, not
+        an image, not 8-bit or empty.
+    """
+    if not isinstance(path, str | Path) or (isinstance(path, str) and not path):
+        raise InvalidArgumentError("path", f"expected a file path, got {path!r:.40}")
     p = Path(path)
     try:
         data = p.read_bytes()
     except OSError as exc:
         raise InvalidArgumentError("path", f"{p}: cannot be read ({exc.strerror})") from None
-    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
-    if img is None:
-        raise InvalidArgumentError("path", f"{p}: not a readable image")
-    if img.dtype != np.uint8:
-        raise InvalidArgumentError("path", f"{p}: not an 8-bit image ({img.dtype})")
-    if img.ndim == 3 and img.shape[2] == 3:
-        return np.ascontiguousarray(cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
-    if img.ndim == 3 and img.shape[2] == 4:
-        return np.ascontiguousarray(cv2.cvtColor(img, cv2.COLOR_BGRA2RGB))
-    return np.asarray(img, dtype=np.uint8)
+    try:
+        return decode_image(data)
+    except InvalidArgumentError as exc:
+        raise InvalidArgumentError("path", f"{p}: {exc.problem}") from None
 
 
 def detect_markers_in_files(

@@ -167,18 +167,38 @@ def draw_marker(
 def add_pixel_noise(
     image: ArrayLike,
     sigma: float = THESIS_PIXEL_NOISE,
+    *,
     rng: np.random.Generator | int | None = None,
 ) -> NDArray[np.uint8]:
-    """Quantize to uint8 after adding N(0, sigma) noise on a 0..1 scale (sigma 0 allowed).
-    Thesis section 7.3.2 (camera noise N(0, 0.007)).
+    """The thesis's camera noise on an image of grey levels 0..255, quantized to uint8.
+    Thesis section 7.3.2, Table 7.3 (camera noise N(0, 0.007) on a 0..1 scale).
 
-    ``rng``: a ``numpy.random.Generator``, a seed, or None (fresh entropy).
+    ``out = rint(clip(image / 255 + n, 0, 1) * 255)`` with ``n = sigma z`` and ``z``
+    standard normal, drawn independently for every pixel and channel, in C order of
+    the image array. The arithmetic is float32 (the image and ``z`` as float32, ``z``
+    from ``Generator.standard_normal(..., dtype=float32)``) and ``rint`` rounds half to
+    even: the golden sets' noisy frames (``fixtures/golden``) are this function's output
+    for their seeds, bit for bit. ``sigma = 0`` returns ``rint(clip(image, 0, 255))``
+    (a copy of a uint8 image).
+
+    ``image``: any real array, uint8 or float (a synthetic frame of
+    :func:`draw_marker`); values outside 0..255 are clipped. ``rng``: a
+    ``numpy.random.Generator``, a non-negative seed, or None (fresh entropy); keyword
+    only, so that a seed is never taken for ``sigma``. The same seed gives the same
+    frame wherever numpy's ``standard_normal`` stream is the same (PCG64, ziggurat).
+    NumPy keeps bit generators stable but does not promise the distribution methods'
+    streams across releases (NEP 19): the committed noisy golden frames pin the stream,
+    and ``tests/test_golden.py`` fails if a numpy upgrade changes it.
     """
     img = as_array(image, "image")
     sd = as_positive(sigma, "sigma", allow_zero=True)
     gen = as_rng(rng)
-    noisy = img + gen.normal(0.0, sd * 255.0, img.shape) if sd > 0 else img
-    return np.clip(np.round(noisy), 0, 255).astype(np.uint8)
+    if sd == 0:
+        return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+    noise = gen.standard_normal(img.shape, dtype=np.float32)
+    out = img.astype(np.float32) * np.float32(1.0 / 255.0) + noise * np.float32(sd)
+    np.clip(out, 0.0, 1.0, out=out)
+    return np.rint(out * np.float32(255.0)).astype(np.uint8)
 
 
 def marker_corners_in_image(

@@ -352,6 +352,7 @@ SPECIFIC: dict[str, Ex] = {
     "markers.synthetic.marker_corners_in_image.R_t_c": _ex(
         lambda r: np.array([[1.0, 0, 0], [0, -1, 0], [0, 0, -1]]), "rotation"),
     "markers.dictionaries.write_marker_png.path": _ex(_tmp_png_target, "path"),
+    "markers.detector.decode_image.data": _ex(lambda r: _png(r).read_bytes()),
     "trilateration.trilaterate_lls_batch.usable": _ex(lambda r: np.ones((1, 5), dtype=bool)),
     "trilateration.trilaterate_ml_batch.usable": _ex(lambda r: np.ones((1, 5), dtype=bool)),
     "markers.imaging.gaussian_kernel.size": _ex(lambda r: 7, "size"),
