@@ -38,9 +38,9 @@ import cv2
 import numpy as np
 import pytest
 
+from fixtures import golden_sets as golden
+from peers.opencv_aruco import opencv_aruco
 from reference.markers.detector import detect_markers
-
-golden = pytest.importorskip("simulation.golden")
 
 BUDGET_MS = 1000.0 / (3 * 15)  # three cameras at 15 fps on one core
 FRAMES_PER_SET = 24
@@ -80,24 +80,21 @@ def _reference(dictionary: str) -> Callable[[np.ndarray], int]:
 
 
 def _aruco(dictionary: str) -> Callable[[np.ndarray], int]:
-    params = cv2.aruco.DetectorParameters()
-    params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
-    det = cv2.aruco.ArucoDetector(
-        cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, "DICT_" + dictionary.upper())),
-        params)
+    peer = opencv_aruco(dictionary, "subpix")  # the wrapper the metrics and the suite use
 
     def run(img: np.ndarray) -> int:
-        _, ids, _ = det.detectMarkers(img)
-        return 0 if ids is None else len(np.asarray(ids).reshape(-1))
+        return len(peer(img))
     return run
 
 
 def _apriltag() -> Callable[[np.ndarray], int]:
-    apriltags = pytest.importorskip("pupil_apriltags")
-    det = apriltags.Detector(families="tag36h11", nthreads=1)
+    pytest.importorskip("pupil_apriltags")
+    from peers.apriltag import apriltag_detector, detect_apriltags
+
+    det = apriltag_detector("tag36h11", quad_decimate=2.0, nthreads=1)  # the library's defaults
 
     def run(img: np.ndarray) -> int:
-        return len(det.detect(img))
+        return len(detect_apriltags(det, img))
     return run
 
 

@@ -44,12 +44,13 @@ import pytest
 os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")  # before pyrender loads OpenGL
 pytest.importorskip("pyrender")
 
+from peers.opencv_aruco import opencv_aruco, square_marker_pose
 from reference import ekf, frames
 from reference.markers.detector import Detection, detect_markers
 from reference.markers.pose import estimate_marker_pose
-from simulation.indoor import CAMERAS, IndoorWorld, step_estimates
-from simulation.render import add_pixel_noise
-from simulation.scenario import load_scenarios
+from reference.markers.synthetic import add_pixel_noise
+from simulation.chapter8.indoor import CAMERAS, IndoorWorld, step_estimates
+from simulation.data.scenario import load_scenarios
 
 RATE_HZ = 15.0
 BUDGET_MS = 1000.0 / RATE_HZ  # one step = three frames at 15 frames/s
@@ -85,18 +86,10 @@ def worlds() -> Iterator[dict[str, IndoorWorld]]:
 
 
 def _aruco_detect() -> Callable[[np.ndarray, Any], list[Detection]]:
-    params = cv2.aruco.DetectorParameters()
-    params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
-    det = cv2.aruco.ArucoDetector(
-        cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_ARUCO_ORIGINAL), params)
+    peer = opencv_aruco("aruco_original", "subpix")  # the wrapper the metrics and the suite use
 
     def run(img: np.ndarray, ids: Any) -> list[Detection]:
-        gray = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
-        corners, found, _ = det.detectMarkers(gray)
-        if found is None:
-            return []
-        return [Detection(int(i), np.asarray(c, np.float64).reshape(4, 2), "aruco_original")
-                for c, i in zip(corners, np.ravel(found), strict=True) if int(i) in ids]
+        return [d for d in peer(img) if d.marker_id in ids]
     return run
 
 
@@ -147,7 +140,7 @@ def _step_function(world: IndoorWorld, detect: Callable[[np.ndarray, Any], list[
             if not world.may_see_markers(r_cw, t_cw):
                 dets[cam] = []
                 continue
-            img = add_pixel_noise(world.render(r_cw, t_cw), rng)
+            img = add_pixel_noise(world.render(r_cw, t_cw), rng=rng)
             dets[cam] = detect(img, ids)
         res = step_estimates(world, dets, 1.0, 20.0, thesis_chain=False)
         fuser.step(res.xyyaw["corrected"])
@@ -197,7 +190,7 @@ def noisy_world_frames(worlds: dict[str, IndoorWorld],
             step: dict[str, np.ndarray | None] = {}
             for cam in CAMERAS:
                 r_cw, t_cw = w.camera_pose(cam, R_v_w, t_v_w)
-                step[cam] = (add_pixel_noise(w.render(r_cw, t_cw), rng)
+                step[cam] = (add_pixel_noise(w.render(r_cw, t_cw), rng=rng)
                              if w.may_see_markers(r_cw, t_cw) else None)
             steps.append(step)
         out[name] = steps
@@ -264,7 +257,7 @@ def test_stage_noise(benchmark: Any, clean_frames: list[list[np.ndarray]]) -> No
     rng = np.random.default_rng(1)
     benchmark.group = "pipeline-stage"
     benchmark.extra_info.update(budget_ms=BUDGET_MS)
-    benchmark.pedantic(lambda: [add_pixel_noise(f, rng) for f in next(cycle)],
+    benchmark.pedantic(lambda: [add_pixel_noise(f, rng=rng) for f in next(cycle)],
                        rounds=2 * len(clean_frames), iterations=1, warmup_rounds=1)
     _record(benchmark, "pipeline-stage:noise")
 
@@ -272,7 +265,7 @@ def test_stage_noise(benchmark: Any, clean_frames: list[list[np.ndarray]]) -> No
 @pytest.fixture(scope="module")
 def noisy_frames(clean_frames: list[list[np.ndarray]]) -> list[list[np.ndarray]]:
     rng = np.random.default_rng(2)
-    return [[add_pixel_noise(f, rng) for f in step] for step in clean_frames]
+    return [[add_pixel_noise(f, rng=rng) for f in step] for step in clean_frames]
 
 
 def test_stage_detect(benchmark: Any, worlds: dict[str, IndoorWorld],
@@ -343,15 +336,17 @@ def test_pose_opencv_iterative(benchmark: Any, worlds: dict[str, IndoorWorld],
     # the peer must solve the same problem: both explain the corners to within a pixel
     # (their poses may differ where IPPE reports the view as ambiguous)
     for c in corners:
-        ok, rvec, tvec = cv2.solvePnP(obj, c, K, None, flags=cv2.SOLVEPNP_ITERATIVE)
-        proj, _ = cv2.projectPoints(obj, rvec, tvec, K, None)
+        pose = square_marker_pose(c, K, 1.0, "iterative")
+        assert pose is not None
+        rvec = cv2.Rodrigues(pose[0])[0]
+        proj, _ = cv2.projectPoints(obj, rvec, pose[1], K, None)
         rms = float(np.sqrt(np.mean(np.sum((proj.reshape(4, 2) - c) ** 2, axis=1))))
-        assert ok and rms < 1.0
+        assert rms < 1.0
         assert estimate_marker_pose(c, 1.0, K).reprojection_error < 1.0
 
     def run() -> None:
         for c in corners:
-            cv2.solvePnP(obj, c, K, None, flags=cv2.SOLVEPNP_ITERATIVE)
+            square_marker_pose(c, K, 1.0, "iterative")
     benchmark.pedantic(run, rounds=20, iterations=1, warmup_rounds=1)
 
 

@@ -1,4 +1,4 @@
-"""Tests of the committed golden sets (fixtures/golden) and of simulation.golden.
+"""Tests of the committed golden sets (fixtures/golden) and of simulation.data.golden.
 
 Re-render tolerance (web-platform-tests style fuzzy limits,
 ``maxDifference=0-2;totalPixels=0-320`` for the pixels beyond 2): every pixel of
@@ -19,20 +19,18 @@ import cv2
 import numpy as np
 import pytest
 
-from reference.errors import InvalidArgumentError
-from simulation import golden
-from simulation.golden import (
+from fixtures.golden_sets import (
     GOLDEN_ROOT,
-    SET_NAMES,
-    SIZE_BUDGET_BYTES,
     CorruptFrameError,
     FrameError,
     iter_images,
     load_image,
     load_set,
-    s_path,
 )
-from simulation.render import MarkerRenderer, thesis_camera
+from reference.errors import InvalidArgumentError
+from simulation.data import golden
+from simulation.data.golden import SET_NAMES, SIZE_BUDGET_BYTES, s_path
+from simulation.data.render import MarkerRenderer, thesis_camera
 
 FUZZY_MAX_PIXELS = 320  # 0.05 % of 640 000
 FUZZY_MAX_DIFFERENCE = 2  # grey levels allowed on any pixel
@@ -199,7 +197,7 @@ def test_mirrored_distractor_twins_agree_with_opencv(sets):
 
 
 def test_library_sets_hold_every_id_once(sets):
-    from simulation.render import DICTIONARIES
+    from simulation.data.render import DICTIONARIES
 
     for dct, n in DICTIONARIES.items():
         ids = [m["id"] for f in sets[f"library_{dct}"].frames for m in f["markers"]]

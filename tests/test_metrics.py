@@ -1,5 +1,5 @@
-"""Tests of simulation.metrics (matching, IPPE, the nine metrics and their bars) and
-simulation.peers (corner order, pixel offset and pose-axis conversions).
+"""Tests of simulation.detection.metrics (matching, IPPE, the nine metrics and their bars) and
+peers (corner order, pixel offset and pose-axis conversions).
 
 The peers' conversions are checked against the golden ground truth (rendered
 poses, tests/test_render.py verifies the renderer); the metrics are shown able to
@@ -16,23 +16,24 @@ import cv2
 import numpy as np
 import pytest
 
+from fixtures.golden_sets import GOLDEN_ROOT, load_set
+from peers.apriltag import (
+    APRILTAG_CORNER_ORDER,
+    APRILTAG_TO_MARKER,
+    apriltag_camera_params,
+    apriltag_pose_to_marker,
+    pupil_apriltag,
+)
+from peers.opencv_aruco import opencv_aruco
+from peers.wrapper import PeerDetector
 from reference.errors import InvalidArgumentError
 from reference.markers.detector import Detection
-from simulation.golden import GOLDEN_ROOT, load_set
-from simulation.metrics import (
+from simulation.detection.metrics import (
     BARS,
     evaluate,
     markdown_table,
     match_detections,
     pose_ippe,
-)
-from simulation.peers import (
-    APRILTAG_CORNER_ORDER,
-    PeerDetector,
-    apriltag_camera_params,
-    apriltag_pose_to_marker,
-    opencv_aruco,
-    pupil_apriltag,
 )
 
 
@@ -177,8 +178,6 @@ def test_pupil_apriltag_pose_in_project_marker_frame(april_frames):
 
 def test_apriltag_conversion_constants_are_a_rotation_and_a_permutation():
     from scipy.spatial.transform import Rotation
-
-    from simulation.peers import APRILTAG_TO_MARKER
 
     assert sorted(APRILTAG_CORNER_ORDER) == [0, 1, 2, 3]
     # 180 degrees about y: AprilTag's z-into-tag frame turned about its normal

@@ -1,4 +1,4 @@
-"""Tests of simulation.render: the pyrender/OSMesa recipe, noise and lighting.
+"""Tests of simulation.data.render: the pyrender/OSMesa recipe, noise and lighting.
 
 The central check measures the rendered black square's corners *from the image*
 (rough quad from OpenCV's contour finder, then a least-squares line through
@@ -18,12 +18,11 @@ import pytest
 from scipy.ndimage import map_coordinates
 
 from reference.errors import InvalidArgumentError, NotARotationError, ShapeError
-from simulation.render import (
+from simulation.data.render import (
     MarkerQuad,
     MarkerRenderer,
     Panel,
     Scene,
-    add_pixel_noise,
     apply_illumination,
     black_square_cells,
     look_at,
@@ -245,44 +244,8 @@ def test_motion_blur_of_a_still_camera_is_the_still_frame(renderer):
     assert levels(blurred) > 3 * max(levels(still), 1)
 
 
-# --------------------------------------------------------------------------- noise
-
-
-def test_noise_has_the_thesis_standard_deviation():
-    img = np.full((400, 400, 3), 128, np.uint8)
-    noisy = add_pixel_noise(img, 3).astype(float)
-    # N(0, 0.007) on 0..1 is 1.785 grey levels; rounding adds variance 1/12.
-    expected = np.hypot(0.007 * 255, np.sqrt(1 / 12))
-    assert noisy.std() == pytest.approx(expected, rel=0.02)
-    assert noisy.mean() == pytest.approx(128.0, abs=0.02)
-    # independent per channel: correlation between channels ~ 0
-    corr = np.corrcoef(noisy[..., 0].ravel(), noisy[..., 1].ravel())[0, 1]
-    assert abs(corr) < 0.01
-
-
-def test_noise_is_seeded_and_clipped():
-    img = np.zeros((64, 64, 3), np.uint8)
-    img[:, 32:] = 255
-    a, b, c = add_pixel_noise(img, 1), add_pixel_noise(img, 1), add_pixel_noise(img, 2)
-    np.testing.assert_array_equal(a, b)
-    assert np.any(a != c)
-    assert a[:, :32].min() == 0 and a[:, 32:].max() == 255  # clipped, not wrapped
-    assert a[:, 32:].min() > 240
-    np.testing.assert_array_equal(add_pixel_noise(img, None, 0.0), img)
-    gen = np.random.default_rng(5)
-    np.testing.assert_array_equal(add_pixel_noise(img, gen), add_pixel_noise(img, 5))
-
-
-def test_noise_rejects_bad_input():
-    with pytest.raises(InvalidArgumentError) as exc:
-        add_pixel_noise(np.zeros((4, 4), float), 0)
-    assert exc.value.argument == "image"
-    with pytest.raises(InvalidArgumentError) as exc:
-        add_pixel_noise(np.zeros((4, 4), np.uint8), 0, -0.1)
-    assert exc.value.argument == "stddev"
-    with pytest.raises(InvalidArgumentError) as exc:
-        add_pixel_noise(np.zeros((4, 4), np.uint8), 0, float("nan"))
-    assert exc.value.argument == "stddev"
+# --------------------------------------------------------------------------- lighting
+# (the camera noise is reference.markers.synthetic.add_pixel_noise: tests/test_markers_synthetic.py)
 
 
 def test_illumination_hand_worked():

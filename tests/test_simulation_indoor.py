@@ -13,7 +13,7 @@ from scipy.spatial.transform import Rotation
 
 from fixtures.thesis import camera_rig, marker_map
 from reference.markers.detector import Detection
-from simulation.indoor import (
+from simulation.chapter8.indoor import (
     IndoorParams,
     IndoorWorld,
     listing_b1_vehicle_rotation,
@@ -21,7 +21,7 @@ from simulation.indoor import (
     run_indoor,
     step_estimates,
 )
-from simulation.scenario import load_scenarios
+from simulation.data.scenario import load_scenarios
 
 K = np.array([[476.7014, 0.0, 399.5], [0.0, 476.7014, 399.5], [0.0, 0.0, 1.0]])
 

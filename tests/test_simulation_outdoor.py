@@ -9,8 +9,13 @@ import numpy as np
 import pytest
 
 from reference.errors import InvalidArgumentError
-from simulation.outdoor import OutdoorParams, fit_path_loss_exponent, run_outdoor, wifi_fixes
-from simulation.scenario import Scenario, load_scenarios
+from simulation.chapter8.outdoor import (
+    OutdoorParams,
+    fit_path_loss_exponent,
+    run_outdoor,
+    wifi_fixes,
+)
+from simulation.data.scenario import Scenario, load_scenarios
 
 
 @pytest.fixture(scope="module")

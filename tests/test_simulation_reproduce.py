@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from fixtures.thesis import result_tables
-from simulation.discrepancies import unsourced_numbers
-from simulation.reproduce import CASES, error_stats, main
+from simulation.chapter8.discrepancies import unsourced_numbers
+from simulation.chapter8.reproduce import CASES, error_stats, main
 
 
 def test_error_stats_hand_worked() -> None:

@@ -12,7 +12,7 @@ import pytest
 
 from fixtures.thesis import result_tables, scenarios
 from reference.errors import InvalidArgumentError
-from simulation.scenario import (
+from simulation.data.scenario import (
     INDOOR_REGIONS,
     ROADS,
     SCENARIO_DIR,

@@ -9,8 +9,8 @@ import pytest
 
 from reference.errors import InvalidArgumentError, ShapeError
 from reference.imu import ImuModel
-from simulation.scenario import Scenario, load_scenarios, region_of
-from simulation.trajectory import (
+from simulation.data.scenario import Scenario, load_scenarios, region_of
+from simulation.data.trajectory import (
     SPath,
     imu_readings,
     s_path_trajectory,
@@ -46,8 +46,8 @@ def test_path_length_matches_a_dense_polyline(scen: dict[str, Scenario], name: s
 
 
 def test_indoor_path_is_the_golden_set_path(scen: dict[str, Scenario]) -> None:
-    # simulation.golden.s_path is another engineer's implementation of the same path
-    from simulation.golden import s_path
+    # simulation.data.golden.s_path is another engineer's implementation of the same path
+    from simulation.data.golden import s_path
 
     path = scen["indoor_moving"].s_path()
     ref = np.array(s_path(step_m=2.0))

@@ -2,7 +2,7 @@
 
 The other dictionaries are answered ``invalid_argument`` naming ``dictionary``, the
 protocol's way to say "not read here" (the suite then skips them). Conventions
-converted (measured by the project, see ``simulation/peers.py``'s notes):
+converted by :mod:`peers.apriltag` (measured by the project, see its notes):
 
 - corner order: AprilTag lists them counter-clockwise from its tag's bottom-left, and
   OpenCV (whose drawing the suite's frames use) draws tag36h11 turned 180 degrees:
@@ -23,21 +23,16 @@ from __future__ import annotations
 
 from typing import Any
 
-import cv2
-import numpy as np
-import pupil_apriltags
-
 from conformance.adapters._base import LibraryAdapter
 from conformance.reference_impl.detector import peer_inputs
+from peers.apriltag import apriltag_detector, detect_apriltags
 
 __all__ = ["PupilAprilTag"]
 
-ORDER = [1, 0, 3, 2]
-TO_MARKER = np.diag([-1.0, 1.0, -1.0])
-
 
 class PupilAprilTag(LibraryAdapter):
-    """``detector`` through pupil_apriltags.Detector with its defaults."""
+    """``detector`` through pupil_apriltags.Detector with its defaults (the library calls
+    and conversions are :mod:`peers.apriltag`'s; this class shapes the answer)."""
 
     name = "pupil-apriltags"
     library = "pupil-apriltags"
@@ -46,30 +41,21 @@ class PupilAprilTag(LibraryAdapter):
 
     def __init__(self) -> None:
         super().__init__()
-        self._detector = pupil_apriltags.Detector(families="tag36h11")
+        # the library's defaults: quad_decimate 2.0, one thread, refine_edges on
+        self._detector = apriltag_detector("tag36h11")
 
     def detect_markers(self, image_path: Any, dictionary: Any, expected_ids: Any,
                        camera_matrix: Any, marker_size: Any) -> dict:
         # reading the PNG and checking the arguments: the reference's file reader and checks
         img, ids, k, size = peer_inputs(self.name, ("apriltag_36h11",), image_path, dictionary,
                                         expected_ids, camera_matrix, marker_size)  # fmt: skip
-        grey = img if img.ndim == 2 else cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
-        params = None if k is None else (k[0, 0], k[1, 1], k[0, 2] + 0.5, k[1, 2] + 0.5)
-        found = self._detector.detect(np.ascontiguousarray(grey),
-                                      estimate_tag_pose=k is not None, camera_params=params,
-                                      tag_size=size if k is not None else None)
         out: list[dict[str, Any]] = []
-        for r in found:
-            if ids is not None and int(r.tag_id) not in ids:
+        for s in detect_apriltags(self._detector, img, k, size if k is not None else None):
+            if ids is not None and s.detection.marker_id not in ids:
                 continue
-            item: dict[str, Any] = {
-                "id": int(r.tag_id),
-                "corners": np.asarray(r.corners, dtype=np.float64)[ORDER] - 0.5,
-            }
-            if k is not None and r.pose_R is not None:
-                item["R_t_c"] = np.asarray(r.pose_R) @ TO_MARKER
-                item["t_t_c"] = np.asarray(r.pose_t).reshape(3)
+            item: dict[str, Any] = {"id": s.detection.marker_id, "corners": s.detection.corners}
+            if s.R_marker_cam is not None:
+                item["R_t_c"], item["t_t_c"] = s.R_marker_cam, s.t_marker_cam
             out.append(item)
         out.sort(key=lambda d: (d["id"], float(d["corners"][0, 0]), float(d["corners"][0, 1])))
         return {"detections": out}
-

@@ -36,6 +36,8 @@ from numpy.typing import NDArray
 
 from conformance.adapters._base import LibraryAdapter
 from conformance.reference_impl.detector import peer_inputs
+from peers.opencv_aruco import opencv_aruco, square_marker_pose
+from peers.wrapper import PeerDetector
 
 __all__ = [
     "OpenCVArucoDefaults",
@@ -129,52 +131,38 @@ class OpenCVCameraTuned(OpenCVCameraDefaults):
 
 
 class OpenCVArucoDefaults(LibraryAdapter):
-    """``detector`` through cv2.aruco.ArucoDetector and cv2.solvePnP, OpenCV's defaults."""
+    """``detector`` through cv2.aruco.ArucoDetector and cv2.solvePnP, OpenCV's defaults
+    (the library calls are :mod:`peers.opencv_aruco`'s; this class shapes the answer)."""
 
     name = "opencv-aruco"
     library = "opencv-contrib-python-headless"
     capabilities = frozenset({"detector"})
     reference_checks = False  # the frame and arguments are checked below, not by detecting twice
     dictionaries = ("aruco_original", "apriltag_36h11")
-    refinement = cv2.aruco.CORNER_REFINE_NONE
-    pnp_flag = cv2.SOLVEPNP_ITERATIVE
+    #: corner refinement and solvePnP flag, names of peers.opencv_aruco
+    refinement = "none"
+    pnp = "iterative"
 
     def __init__(self) -> None:
         super().__init__()
-        self._detectors: dict[str, Any] = {}
+        self._detectors: dict[str, PeerDetector] = {}
 
-    def _detector(self, dictionary: str) -> Any:
+    def _detector(self, dictionary: str) -> PeerDetector:
         if dictionary not in self._detectors:
-            params = cv2.aruco.DetectorParameters()
-            params.cornerRefinementMethod = self.refinement
-            cv_dict = cv2.aruco.getPredefinedDictionary(
-                getattr(cv2.aruco, "DICT_" + dictionary.upper()))
-            self._detectors[dictionary] = cv2.aruco.ArucoDetector(cv_dict, params)
+            self._detectors[dictionary] = opencv_aruco(dictionary, self.refinement)
         return self._detectors[dictionary]
-
-    def _pose(self, corners: Array, k: Array, size: float) -> tuple[Array, Array] | None:
-        h = size / 2
-        obj = np.array([[-h, h, 0], [h, h, 0], [h, -h, 0], [-h, -h, 0]], dtype=np.float64)
-        ok, rvec, tvec = cv2.solvePnP(obj, corners, k, None, flags=self.pnp_flag)
-        if not ok:
-            return None
-        R = np.asarray(cv2.Rodrigues(rvec)[0], dtype=np.float64)
-        return R, np.asarray(tvec, dtype=np.float64).reshape(3)
 
     def detect_markers(self, image_path: Any, dictionary: Any, expected_ids: Any,
                        camera_matrix: Any, marker_size: Any) -> dict:
         # reading the PNG and checking the arguments: the reference's file reader and checks
         img, ids, k, size = peer_inputs(self.name, self.dictionaries, image_path, dictionary,
                                         expected_ids, camera_matrix, marker_size)  # fmt: skip
-        grey = img if img.ndim == 2 else cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
-        corners, found, _ = self._detector(dictionary).detectMarkers(grey)
         out: list[dict[str, Any]] = []
-        for c, i in zip(corners, [] if found is None else np.ravel(found), strict=True):
-            if ids is not None and int(i) not in ids:
+        for det in self._detector(dictionary)(img):
+            if ids is not None and det.marker_id not in ids:
                 continue  # what a user does with a list of installed ids
-            c4 = np.asarray(c, dtype=np.float64).reshape(4, 2)
-            item: dict[str, Any] = {"id": int(i), "corners": c4}
-            pose = None if k is None else self._pose(c4, k, size)
+            item: dict[str, Any] = {"id": det.marker_id, "corners": det.corners}
+            pose = None if k is None else square_marker_pose(det.corners, k, size, self.pnp)
             if pose is not None:
                 item["R_t_c"], item["t_t_c"] = pose
             out.append(item)
@@ -187,7 +175,7 @@ class OpenCVArucoTuned(OpenCVArucoDefaults):
 
     name = "opencv-aruco-tuned"
     variant = "tuned"
-    refinement = cv2.aruco.CORNER_REFINE_SUBPIX
+    refinement = "subpix"
 
 
 class OpenCVArucoIppeSquare(OpenCVArucoDefaults):
@@ -195,5 +183,5 @@ class OpenCVArucoIppeSquare(OpenCVArucoDefaults):
 
     name = "opencv-aruco-ippe-square"
     variant = "tuned"
-    refinement = cv2.aruco.CORNER_REFINE_SUBPIX
-    pnp_flag = cv2.SOLVEPNP_IPPE_SQUARE
+    refinement = "subpix"
+    pnp = "ippe_square"

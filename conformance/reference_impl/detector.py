@@ -15,7 +15,10 @@ marker, in the optical frame), usable as implementations under test:
   ``--impl conformance.reference_impl.detector:OpenCVAruco``;
 - :class:`PupilAprilTag`: AprilTag 3 through pupil-apriltags (``apriltag_36h11``
   only), its corner order, +0.5 px offset and tag-frame axes converted by
-  :mod:`simulation.peers`: ``--impl conformance.reference_impl.detector:PupilAprilTag``.
+  :mod:`peers.apriltag`: ``--impl conformance.reference_impl.detector:PupilAprilTag``.
+
+The library calls are those of :mod:`peers` (one wrapper per library); these classes
+shape the protocol's answer.
 
 Both filter their detections by ``expected_ids`` after detecting (what a user
 of the library would do).
@@ -23,7 +26,6 @@ of the library would do).
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any
 
 import cv2
@@ -31,8 +33,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from conformance.implementation import Adapter, Rejected
+from peers.apriltag import pupil_apriltag
+from peers.opencv_aruco import opencv_aruco
+from peers.wrapper import PeerDetector
 from reference.errors import DegenerateGeometryError, InvalidArgumentError, LocalizationError
-from reference.markers.detector import Detection
+from reference.markers.detector import Detection, read_image_file
 from reference.markers.detector import detect_markers as reference_detect
 from reference.markers.pose import estimate_marker_pose
 from reference.validation import as_array, as_positive
@@ -41,28 +46,12 @@ CAPABILITY = "detector"
 
 
 def read_frame(image_path: Any) -> NDArray[np.uint8]:
-    """An 8-bit PNG (grey, RGB or RGBA) as grey or RGB uint8; errors name ``image_path``."""
-    if not isinstance(image_path, str) or not image_path:
-        raise InvalidArgumentError("image_path", "must be a non-empty path string")
-    path = Path(image_path)
+    """The protocol's frame file as grey or RGB uint8, read by the reference's reader
+    (:func:`reference.markers.detector.read_image_file`); its errors name ``image_path``."""
     try:
-        data = path.read_bytes()
-    except OSError as exc:
-        raise InvalidArgumentError("image_path", f"cannot be read ({exc.strerror})") from None
-    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
-    if img is None:
-        raise InvalidArgumentError("image_path", "is not a readable image")
-    if img.dtype != np.uint8:
-        raise InvalidArgumentError("image_path", f"must be an 8-bit image, got {img.dtype}")
-    if img.size == 0:
-        raise InvalidArgumentError("image_path", "is an empty image")
-    if img.ndim == 3 and img.shape[2] == 3:
-        return np.ascontiguousarray(cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
-    if img.ndim == 3 and img.shape[2] == 4:
-        return np.ascontiguousarray(cv2.cvtColor(img, cv2.COLOR_BGRA2RGB))
-    if img.ndim == 2:
-        return np.asarray(img, dtype=np.uint8)
-    raise InvalidArgumentError("image_path", f"unexpected image shape {img.shape}")
+        return read_image_file(image_path)
+    except InvalidArgumentError as exc:
+        raise InvalidArgumentError("image_path", exc.problem) from None
 
 
 def _ids(value: Any) -> list[int] | None:
@@ -152,39 +141,28 @@ class _Peer(Adapter):
 
 class OpenCVAruco(_Peer):
     """``cv2.aruco.ArucoDetector`` with ``CORNER_REFINE_SUBPIX`` (OpenCV's corner order
-    and pixel convention are this project's)."""
+    and pixel convention are this project's): :func:`peers.opencv_aruco.opencv_aruco`."""
 
     name = "opencv-aruco-subpix"
     dictionaries = ("aruco_original", "apriltag_36h11")
 
     def __init__(self) -> None:
-        self._detectors: dict[str, Any] = {}
+        self._detectors: dict[str, PeerDetector] = {}
 
     def _detect(self, image: NDArray[np.uint8], dictionary: str) -> list[Detection]:
         if dictionary not in self._detectors:
-            params = cv2.aruco.DetectorParameters()
-            params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
-            cv_dict = cv2.aruco.getPredefinedDictionary(
-                getattr(cv2.aruco, "DICT_" + dictionary.upper()))
-            self._detectors[dictionary] = cv2.aruco.ArucoDetector(cv_dict, params)
-        grey = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
-        corners, ids, _ = self._detectors[dictionary].detectMarkers(grey)
-        if ids is None:
-            return []
-        return [Detection(int(i), np.asarray(c, dtype=np.float64).reshape(4, 2), dictionary)
-                for i, c in zip(np.asarray(ids).reshape(-1), corners, strict=True)]
+            self._detectors[dictionary] = opencv_aruco(dictionary, "subpix")
+        return self._detectors[dictionary](image)
 
 
 class PupilAprilTag(_Peer):
-    """AprilTag 3 (pupil-apriltags), tag36h11, converted by :mod:`simulation.peers`."""
+    """AprilTag 3 (pupil-apriltags), tag36h11, converted by :mod:`peers.apriltag`."""
 
     name = "pupil-apriltags"
     version = "3"
     dictionaries = ("apriltag_36h11",)
 
     def __init__(self) -> None:
-        from simulation.peers import pupil_apriltag
-
         self._peer = pupil_apriltag()
 
     def _detect(self, image: NDArray[np.uint8], dictionary: str) -> list[Detection]:

@@ -21,7 +21,7 @@ skipped for that dictionary), and why:
 - every marker whose shortest projected edge is at least 30 px, seen within
   60 degrees, in the frame with its quiet zone and unoccluded, detected, on
   the geometric sweeps (distance, view angle, rotation, size) with the
-  thesis's noise (the domain of ``simulation.metrics``'s bars): at 30 px a
+  thesis's noise (the domain of ``simulation.detection.metrics``'s bars): at 30 px a
   1 m marker is 16 m away (Table 7.3 camera), the range the thesis relies
   on (8.1: accuracy is lost beyond 10 m, gate 20 m), and 60 degrees reaches
   just past the chapter-8 planar-angle gate of 1 rad (57.3 degrees);
@@ -55,6 +55,7 @@ from hypothesis import strategies as st
 from conformance.invoke import invoke
 from conformance.marks import expect, property_case
 from conformance.vectors.markers import _oracle_cells
+from fixtures.golden_sets import load_set
 
 CAP = "detector"
 EQ_DETECT = "Table 4.2"
@@ -248,9 +249,9 @@ def test_invalid_inputs(impl: Any, frame_dir: Path) -> None:
 
 
 def _golden(name: str) -> Any:
-    golden = pytest.importorskip("simulation.golden")
+    # the sets are data (fixtures/golden), read by the fixtures' loader: no simulation code
     try:
-        return golden.load_set(name)
+        return load_set(name)
     except ValueError:
         pytest.skip(f"golden set {name} not available")
 
@@ -276,12 +277,12 @@ N_IDS = {"alvar": 256, "aruco_original": 1024, "apriltag_36h11": 587}
 
 
 #: The sweeps whose frames make the "must detect" domain (normal lighting, no
-#: blur, no occlusion, the thesis's noise), as in ``simulation.metrics``.
+#: blur, no occlusion, the thesis's noise), as in ``simulation.detection.metrics``.
 GEOMETRIC_SWEEPS = ("distance", "view_angle", "rotation", "size_angle")
 
 
 def _bar_marker(m: dict, frame: dict, dictionary: str) -> bool:
-    """The bar's domain, the same as ``simulation.metrics``'s: a marker of a geometric
+    """The bar's domain, the same as ``simulation.detection.metrics``'s: a marker of a geometric
     sweep, in the frame with its quiet zone, unoccluded, shortest projected edge
     >= 30 px, view angle <= 60 degrees."""
     return bool(m["dictionary"] == dictionary and frame.get("sweep") in GEOMETRIC_SWEEPS

@@ -1,13 +1,13 @@
 """Indoor runs of chapter 8.1: render, detect, frame chain with the gates, then the EKF.
 
-Every camera step (15 frames/s, Table 7.3) of a scenario of :mod:`simulation.scenario`:
+Every camera step (15 frames/s, Table 7.3) of a scenario of :mod:`simulation.data.scenario`:
 
 1. **Render** the three cameras of Table 7.4 (800 x 800, hfov 1.3962634 rad) looking at the
    marker map of Tables A.5-A.6 (ALVAR markers, 1 m) and the walls, with
-   :class:`simulation.render.MarkerRenderer` (noise-free frames are rendered once per pose and
-   shared by the Monte Carlo seeds), then add the camera noise ``N(0, 0.007)`` of
-   section 7.3.2 per seed (:func:`simulation.render.add_pixel_noise`). A camera whose frustum
-   holds no marker corner is not rendered: nothing could be detected in it.
+   :class:`simulation.data.render.MarkerRenderer` (noise-free frames are rendered once per
+   pose and shared by the Monte Carlo seeds), then add the camera noise ``N(0, 0.007)`` of
+   section 7.3.2 per seed (:func:`reference.markers.synthetic.add_pixel_noise`). A camera
+   whose frustum holds no marker corner is not rendered: nothing could be detected in it.
 2. **Detect** the markers (:func:`reference.markers.detector.detect_markers`, ALVAR,
    installed ids only) and estimate each marker's pose (IPPE,
    :func:`reference.markers.pose.estimate_marker_pose`) with the camera's K.
@@ -34,7 +34,7 @@ Every camera step (15 frames/s, Table 7.3) of a scenario of :mod:`simulation.sce
    detected, or every detection gated out (by which gate).
 4. **EKF** (:mod:`reference.ekf`, ``two_d_mode``): the marker pose (x, y, yaw), and the IMU's
    yaw rate and planar accelerations (centripetal term removed, see
-   :mod:`simulation.outdoor`); the IMU's orientation is ignored, as section 8.1 says.
+   :mod:`simulation.chapter8.outdoor`); the IMU's orientation is ignored, as section 8.1 says.
 
 Errors are planar: position ``sqrt(dx^2 + dy^2)`` [m], orientation ``|wrap(yaw_hat - yaw)|``.
 """
@@ -54,8 +54,8 @@ from reference.errors import DegenerateGeometryError, InvalidArgumentError
 from reference.imu import ImuModel, remove_gravity
 from reference.markers.detector import Detection, detect_markers
 from reference.markers.pose import estimate_marker_pose
-from simulation.scenario import Scenario
-from simulation.trajectory import Trajectory, imu_readings
+from simulation.data.scenario import Scenario
+from simulation.data.trajectory import Trajectory, imu_readings
 
 __all__ = [
     "IndoorParams",
@@ -86,7 +86,7 @@ class IndoorParams:
         printed** (Listing B.1's ``odom_covariance`` is defined outside the listing): set
         to the variance of the raw estimate's error on the stationary run.
     imu_noise_std:
-        0.1 (section 7.3.2, read as a standard deviation, as :mod:`simulation.outdoor`).
+        0.1 (section 7.3.2, read as a standard deviation, as :mod:`simulation.chapter8.outdoor`).
     process_noise:
         EKF Q (rate). **Not printed**: robot_localization's default.
     settling_s:
@@ -128,8 +128,8 @@ class IndoorWorld:
 
     def __init__(self, marker_ids: Sequence[int], dictionary: str = "alvar") -> None:
         from fixtures.thesis import camera_rig, marker_map
-        from simulation.golden import wall_panels
-        from simulation.render import (
+        from simulation.data.golden import wall_panels
+        from simulation.data.render import (
             MarkerQuad,
             MarkerRenderer,
             Scene,
@@ -150,7 +150,7 @@ class IndoorWorld:
             seen.append(m.t_t_w)
             quads.append(MarkerQuad(marker_cells(dictionary, mid), m.size, m.R_t_w, m.t_t_w))
             self.rendered_ids.append(mid)
-        # walls of the golden-set world (simulation.golden): they occlude markers behind them
+        # walls of the golden-set world (simulation.data.golden): they occlude markers behind them
         self.scene = Scene(quads, wall_panels(), background=0.8)
         self.corners = np.stack([q.corners_world() for q in quads])  # (M, 4, 3)
         self.camera = thesis_camera("pixel_center")
@@ -451,7 +451,7 @@ def run_indoor(
     noise of every rendered frame in step order (right, front, left). ``progress(n)`` is
     called after each rendered camera step with the number of frames processed.
     """
-    from simulation.render import add_pixel_noise
+    from reference.markers.synthetic import add_pixel_noise
 
     if scenario.environment != "indoor":
         raise InvalidArgumentError("scenario", f"{scenario.name!r} is not an indoor scenario")
@@ -500,7 +500,7 @@ def run_indoor(
                     if img is None:
                         dets[cam] = []
                         continue
-                    noisy = add_pixel_noise(img, gen, params.pixel_noise_std)
+                    noisy = add_pixel_noise(img, params.pixel_noise_std, rng=gen)
                     dets[cam] = detect_markers(noisy, expected_ids=scenario.marker_ids)
                 res = step_estimates(world, dets, max_angle, max_dist)
                 detections[i, k] = res.detected

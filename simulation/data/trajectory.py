@@ -12,7 +12,7 @@ Two kinds of motion (Giacomazzo 2020, chapter 8):
   joined by two quarter circles (:class:`SPath`). The middle leg runs on the corridor's
   (indoors) or road's (outdoors) centre line; the radii are chosen so that the path stays in
   the corridor / on the road (``tests/test_simulation_trajectory.py`` checks it against the
-  regions of :mod:`simulation.scenario`).
+  regions of :mod:`simulation.data.scenario`).
 
 Every sample carries its exact kinematics (speed, tangential acceleration, curvature), so the
 IMU readings (:func:`imu_readings`) come from analytic accelerations and body rates, not
@@ -276,7 +276,7 @@ def s_path_trajectory(
     """The vehicle driving ``path`` at ``speed`` [m/s] (5 m/s in eqs 8.2 and 8.4).
 
     The vehicle stands still for ``hold_s`` seconds (the EKF initialization, see
-    :mod:`simulation.reproduce`), then accelerates uniformly to ``speed`` over ``ramp_s``
+    :mod:`simulation.chapter8.reproduce`), then accelerates uniformly to ``speed`` over ``ramp_s``
     seconds (0 for a velocity step) and keeps it to the end of the path, where the run ends.
     ``height`` is the constant z of the vehicle origin (0.35 m in chapter 8).
     """

@@ -1,6 +1,6 @@
 """Scenario files of the chapter-8 reproduction: loading, validation, the thesis world.
 
-A scenario (``simulation/scenarios/<name>.json``, schema ``agvloc.simulation.scenario``
+A scenario (``simulation/data/scenarios/<name>.json``, schema ``agvloc.simulation.scenario``
 version 1) says everything a run needs that is not a tuned parameter: where the vehicle is or
 how it moves, which markers or transmitters exist, the RSSI cut-off and the marker gates, and
 which of the thesis's Tables 8.1-8.12 it reproduces. Each value carries its provenance in the
@@ -91,7 +91,7 @@ class Region:
 
 
 #: The buildings' floor, inferred from the marker walls of Tables A.5-A.6 (each wall is the
-#: plane of a row of markers; the same walls as the golden-set world of simulation.golden).
+#: plane of a row of markers; the same walls as the golden-set world of simulation.data.golden).
 INDOOR_REGIONS: tuple[Region, ...] = (
     Region(
         "potroom 1",
@@ -169,8 +169,8 @@ class Scenario:
     source: str = ""
 
     def s_path(self) -> Any:
-        """The :class:`simulation.trajectory.SPath` of a moving scenario."""
-        from simulation.trajectory import SPath
+        """The :class:`simulation.data.trajectory.SPath` of a moving scenario."""
+        from simulation.data.trajectory import SPath
 
         if self.motion != "moving":
             raise InvalidArgumentError("motion", f"scenario {self.name!r} is stationary")
@@ -186,12 +186,12 @@ class Scenario:
         )
 
     def trajectory(self, rate_hz: float = 15.0, *, duration_s: float | None = None) -> Any:
-        """The sampled :class:`simulation.trajectory.Trajectory` of the run at ``rate_hz``.
+        """The sampled :class:`simulation.data.trajectory.Trajectory` of the run at ``rate_hz``.
 
         ``duration_s`` shortens a stationary run (quick mode); moving runs always drive the
         whole path.
         """
-        from simulation.trajectory import s_path_trajectory, stationary_trajectory
+        from simulation.data.trajectory import s_path_trajectory, stationary_trajectory
 
         if self.motion == "stationary":
             assert self.duration_s is not None

@@ -1,8 +1,9 @@
-"""Golden image sets: generation (``python -m simulation.golden``) and loading.
+"""Golden image sets: their generation (``python -m simulation.data.golden``).
 
-Every set is a folder ``fixtures/golden/<set>/`` holding ``truth.json`` (schema
+They are read by :mod:`fixtures.golden_sets` (``load_set``, ``load_image``), which needs
+no simulation code. Every set is a folder ``fixtures/golden/<set>/`` holding ``truth.json`` (schema
 ``agvloc.golden.truth``, version 1) and the frames it lists, rendered by
-:mod:`simulation.render` for the thesis camera (Table 7.3: 800 x 800, hfov
+:mod:`simulation.data.render` for the thesis camera (Table 7.3: 800 x 800, hfov
 1.3962634 rad, pixel-centre principal point 399.5).
 
 Noise-free frames, seeded noise at load time
@@ -10,12 +11,12 @@ Noise-free frames, seeded noise at load time
 Noisy PNGs do not compress (a thesis-noise 800 x 800 RGB frame is ~1.4 MB), so
 the committed frames are noise-free and each frame records ``noise.seed`` and
 ``noise.stddev`` (the thesis's ``N(0, 0.007)`` on the 0..1 scale, section
-7.3.2). :func:`load_image` applies the noise through the one documented
-function :func:`simulation.render.add_pixel_noise`. A few noisy frames are
+7.3.2). :func:`fixtures.golden_sets.load_image` applies the noise through the one
+documented function :func:`reference.markers.synthetic.add_pixel_noise`. A few noisy frames are
 committed too (``noisy/``) and :mod:`tests.test_golden` checks that loading
 reproduces them bit for bit, which pins the noise function and its stream.
 Noise-free frames whose three channels are equal are stored as 8-bit grey PNG
-(lossless; :func:`load_image` expands them to RGB before adding noise).
+(lossless; ``load_image`` expands them to RGB before adding noise).
 
 Ground truth of a frame
 -----------------------
@@ -33,7 +34,7 @@ sweep parameters.
 
 Command line::
 
-    python -m simulation.golden [--out DIR] [--only SET ...] [--no-manifest]
+    python -m simulation.data.golden [--out DIR] [--only SET ...] [--no-manifest]
 
 renders every set with a progress display, reports the rendering speed in
 frames per second, keeps going when one frame fails (and lists it at the end,
@@ -50,7 +51,7 @@ import math
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -59,17 +60,17 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from fixtures.golden_sets import GOLDEN_ROOT, SCHEMA, VERSION, FrameError, load_image
 from reference.errors import InvalidArgumentError
-from simulation.render import (
+from reference.markers.synthetic import THESIS_PIXEL_NOISE, add_pixel_noise
+from simulation.data.render import (
     ALVAR,
     DICTIONARIES,
-    THESIS_NOISE_STDDEV,
     CameraModel,
     MarkerQuad,
     MarkerRenderer,
     Panel,
     Scene,
-    add_pixel_noise,
     apply_illumination,
     black_square_cells,
     marker_cells,
@@ -79,26 +80,14 @@ from simulation.render import (
 )
 
 __all__ = [
-    "GOLDEN_ROOT",
-    "SCHEMA",
     "SET_NAMES",
     "SIZE_BUDGET_BYTES",
-    "VERSION",
-    "CorruptFrameError",
-    "FrameError",
-    "GoldenSet",
     "generate",
-    "iter_images",
-    "load_image",
-    "load_set",
     "main",
+    "s_path",
     "wall_panels",
 ]
 
-SCHEMA = "agvloc.golden.truth"
-VERSION = 1
-#: Folder of the committed golden sets.
-GOLDEN_ROOT = Path(__file__).resolve().parent.parent / "fixtures" / "golden"
 #: The whole of ``fixtures/golden`` must stay below this (checked by the tests).
 SIZE_BUDGET_BYTES = 40 * 1024 * 1024
 
@@ -111,24 +100,6 @@ SWEEP_DICTIONARIES = (ALVAR, "aruco_original", "apriltag_36h11")
 _PINNED_NOISY: dict[str, int] = {"sweeps_alvar": 2, "thesis_world": 1}
 
 _R_FACING = np.diag([1.0, -1.0, -1.0])  # marker z towards a camera at the identity pose
-
-
-class CorruptFrameError(ValueError):
-    """A golden frame is missing, unreadable, or differs from its recorded SHA-256."""
-
-    def __init__(self, path: Path, problem: str) -> None:
-        self.path = path
-        self.problem = problem
-        super().__init__(f"{path}: {problem}")
-
-
-@dataclass(frozen=True)
-class FrameError:
-    """A frame that could not be produced or read; a long run reports it and goes on."""
-
-    set_name: str
-    index: int
-    problem: str
 
 
 # --------------------------------------------------------------------------- geometry helpers
@@ -231,7 +202,7 @@ class FrameSpec:
     truth_markers: list[tuple[int, str, int, float]]  # (scene index, dictionary, id, occluded)
     params: dict[str, Any]
     sweep: str
-    noise_stddev: float = THESIS_NOISE_STDDEV
+    noise_stddev: float = THESIS_PIXEL_NOISE
     distractors: list[dict[str, Any]] = field(default_factory=list)
     lighting: dict[str, Any] | None = None
     blur_poses: list[tuple[NDArray[np.float64], NDArray[np.float64]]] | None = None
@@ -1051,7 +1022,7 @@ def generate(
                     and spec.noise_stddev > 0
                     and entry["markers"]
                 ):
-                    noisy = add_pixel_noise(img, entry["noise"]["seed"], spec.noise_stddev)
+                    noisy = add_pixel_noise(img, spec.noise_stddev, rng=entry["noise"]["seed"])
                     nrel = f"noisy/{i:04d}.png"
                     _write_png(folder / nrel, noisy)
                     entry["noisy_image"] = nrel
@@ -1070,12 +1041,12 @@ def generate(
         "version": VERSION,
         "set": set_name,
         "description": description,
-        "generator": "python -m simulation.golden",
+        "generator": "python -m simulation.data.golden",
         "camera": r.camera.to_json(),
         "camera_source": "thesis Table 7.3 (800 x 800, hfov 1.3962634 rad, 8-bit RGB); "
         "f = width / (2 tan(hfov/2)); pixel-centre principal point",
         "noise": {
-            "function": "simulation.render.add_pixel_noise(image, seed, stddev)",
+            "function": "reference.markers.synthetic.add_pixel_noise(image, stddev, rng=seed)",
             "model": "AWGN N(0, stddev) on 0..1 per pixel and channel, clipped, rounded "
             "(thesis section 7.3.2, Table 7.3: stddev 0.007)",
         },
@@ -1098,126 +1069,6 @@ def generate(
     return stats, errors
 
 
-# --------------------------------------------------------------------------- loading
-
-
-@dataclass(frozen=True)
-class GoldenSet:
-    """A loaded ``truth.json``: the document, its frames and its folder."""
-
-    name: str
-    folder: Path
-    doc: dict[str, Any]
-
-    @property
-    def frames(self) -> list[dict[str, Any]]:
-        frames: list[dict[str, Any]] = self.doc["frames"]
-        return frames
-
-    @property
-    def camera_matrix(self) -> NDArray[np.float64]:
-        return np.asarray(self.doc["camera"]["K"], dtype=np.float64)
-
-    def image(
-        self,
-        frame: dict[str, Any],
-        *,
-        noisy: bool = True,
-        seed: int | None = None,
-        stddev: float | None = None,
-        verify: bool = True,
-    ) -> NDArray[np.uint8]:
-        """The frame's image; see :func:`load_image`."""
-        noise = frame["noise"]
-        return load_image(
-            self.folder / frame["image"],
-            noisy=noisy,
-            seed=noise["seed"] if seed is None else seed,
-            stddev=noise["stddev"] if stddev is None else stddev,
-            sha256=frame["sha256"] if verify else None,
-        )
-
-
-def load_set(name: str, root: str | Path | None = None) -> GoldenSet:
-    """Read ``<root>/<name>/truth.json`` (default root: ``fixtures/golden``).
-
-    Raises ``InvalidArgumentError`` for a missing set or a foreign schema/version.
-    """
-    folder = Path(root if root is not None else GOLDEN_ROOT) / name
-    path = folder / "truth.json"
-    if not path.is_file():
-        raise InvalidArgumentError("name", f"no golden set {name!r} under {folder.parent}")
-    doc = json.loads(path.read_text())
-    if doc.get("schema") != SCHEMA or doc.get("version") != VERSION:
-        raise InvalidArgumentError(
-            "name",
-            f"{path}: schema {doc.get('schema')!r} v{doc.get('version')!r}, "
-            f"expected {SCHEMA!r} v{VERSION}",
-        )
-    return GoldenSet(name, folder, doc)
-
-
-def load_image(
-    path: str | Path,
-    *,
-    noisy: bool = True,
-    seed: int | None = None,
-    stddev: float = THESIS_NOISE_STDDEV,
-    sha256: str | None = None,
-) -> NDArray[np.uint8]:
-    """Read a committed frame as (H, W, 3) uint8 RGB, adding the seeded thesis noise.
-
-    With ``noisy`` the image is ``add_pixel_noise(frame, seed, stddev)``
-    (:func:`simulation.render.add_pixel_noise`); ``seed`` is the frame's
-    ``noise.seed``. ``sha256`` if given is checked first.
-
-    Raises
-    ------
-    CorruptFrameError
-        If the file is missing, is not a PNG, or its SHA-256 differs.
-    """
-    p = Path(path)
-    try:
-        data = p.read_bytes()
-    except OSError as exc:
-        raise CorruptFrameError(p, f"cannot be read ({exc})") from None
-    if sha256 is not None and hashlib.sha256(data).hexdigest() != sha256:
-        raise CorruptFrameError(p, "SHA-256 differs from the ground truth's")
-    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
-    if img is None or img.dtype != np.uint8:
-        raise CorruptFrameError(p, "is not an 8-bit PNG")
-    if img.ndim == 2:
-        rgb = np.repeat(img[:, :, None], 3, axis=2)
-    elif img.shape[2] == 3:
-        rgb = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
-    else:
-        raise CorruptFrameError(p, f"unexpected channel count {img.shape[2]}")
-    if not noisy:
-        return np.ascontiguousarray(rgb)
-    return add_pixel_noise(rgb, seed, stddev)
-
-
-def iter_images(
-    golden: GoldenSet,
-    frames: Sequence[dict[str, Any]] | None = None,
-    *,
-    noisy: bool = True,
-    errors: list[FrameError] | None = None,
-    seed: int | None = None,
-) -> Iterator[tuple[dict[str, Any], NDArray[np.uint8]]]:
-    """Yield ``(frame, image)`` for the frames of a set; a corrupt frame is appended
-    to ``errors`` (when given; else re-raised) and the iteration goes on."""
-    for frame in golden.frames if frames is None else frames:
-        try:
-            img = golden.image(frame, noisy=noisy, seed=seed)
-        except CorruptFrameError as exc:
-            if errors is None:
-                raise
-            errors.append(FrameError(golden.name, int(frame["index"]), str(exc)))
-            continue
-        yield frame, img
-
-
 # --------------------------------------------------------------------------- command line
 
 
@@ -1227,7 +1078,7 @@ def _folder_size(folder: Path) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
-        prog="python -m simulation.golden", description="Regenerate the golden image sets."
+        prog="python -m simulation.data.golden", description="Regenerate the golden image sets."
     )
     parser.add_argument("--out", default=str(GOLDEN_ROOT), help="output folder (%(default)s)")
     parser.add_argument("--only", nargs="*", choices=SET_NAMES, help="render only these sets")

@@ -81,14 +81,12 @@ __all__ = [
     "ALVAR",
     "DICTIONARIES",
     "THESIS_HFOV",
-    "THESIS_NOISE_STDDEV",
     "THESIS_RESOLUTION",
     "CameraModel",
     "MarkerQuad",
     "MarkerRenderer",
     "Panel",
     "Scene",
-    "add_pixel_noise",
     "apply_illumination",
     "black_square_cells",
     "dictionary_name",
@@ -104,9 +102,6 @@ __all__ = [
 THESIS_RESOLUTION: tuple[int, int] = (800, 800)
 #: Thesis Table 7.3: horizontal field of view in radians.
 THESIS_HFOV: float = 1.3962634
-#: Thesis section 7.3.2 / Table 7.3: AWGN standard deviation on a 0..1 scale.
-THESIS_NOISE_STDDEV: float = 0.007
-
 #: Name of the ALVAR dictionary (resolution 5, margin 2; ids 0..255).
 ALVAR = "alvar"
 #: The dictionaries of the golden sets, with their number of ids. Names follow
@@ -431,37 +426,6 @@ def marker_pose_in_camera(
 # --------------------------------------------------------------------------- image effects
 
 
-def add_pixel_noise(
-    image: ArrayLike,
-    rng: np.random.Generator | int | None,
-    stddev: float = THESIS_NOISE_STDDEV,
-) -> NDArray[np.uint8]:
-    """Add the thesis's camera noise to an 8-bit image (section 7.3.2, Table 7.3).
-
-    ``out = round(clip(image / 255 + n, 0, 1) * 255)`` with ``n ~ N(0, stddev)``
-    drawn independently for every pixel and channel (float32 standard normals
-    from ``numpy.random.default_rng(rng)``, in C order of the image array).
-    This is *the* function that turns a committed noise-free golden frame into
-    the noisy frame of its seed; the same seed gives the same frame wherever
-    numpy's ``Generator.standard_normal`` stream is the same (PCG64, ziggurat).
-    NumPy keeps bit generators stable but does not promise the distribution
-    methods' streams across releases (NEP 19): the committed noisy golden frames
-    pin the stream, and ``tests/test_golden.py`` fails if a numpy upgrade changes it.
-    ``stddev = 0`` returns a copy.
-    """
-    img = np.asarray(image)
-    if img.dtype != np.uint8:
-        raise InvalidArgumentError("image", f"must be uint8, got {img.dtype}")
-    s = as_positive(stddev, "stddev", allow_zero=True)
-    if s == 0:
-        return img.copy()
-    gen = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
-    noise = gen.standard_normal(img.shape, dtype=np.float32)
-    out = img.astype(np.float32) * np.float32(1.0 / 255.0) + noise * np.float32(s)
-    np.clip(out, 0.0, 1.0, out=out)
-    return np.rint(out * np.float32(255.0)).astype(np.uint8)
-
-
 def apply_illumination(
     image: ArrayLike,
     gain: float = 1.0,
@@ -590,7 +554,7 @@ class MarkerRenderer:
     context: ``OffscreenRenderer.delete()``). Meshes and textures are cached
     between frames, so rendering the same markers from many poses costs one
     upload. Returns (H, W, 3) uint8 RGB images, noise-free; add the thesis noise
-    with :func:`add_pixel_noise`.
+    with :func:`reference.markers.synthetic.add_pixel_noise`.
 
     OSMesa has no anti-aliasing: with ``supersample=1`` each pixel shows the
     texel under its centre (an edge's position is quantised to the pixel grid

@@ -5,8 +5,8 @@ false positive rate, false negative rate, inter-marker confusion rate, vertex
 jitter, marker library size, minimal marker detection size, immunity to
 lighting variation, immunity to occlusion, and speed. :func:`evaluate` measures
 all nine for any detector callable ``image -> list[Detection]`` (the reference,
-the OpenCV ArucoDetector peer, the AprilTag peer: :mod:`simulation.peers`) on the
-golden sets of the detector's dictionary (:mod:`simulation.golden`), plus the
+the OpenCV ArucoDetector peer, the AprilTag peer: :mod:`peers`) on the
+golden sets of the detector's dictionary (:mod:`fixtures.golden_sets`), plus the
 pose error of IPPE (``cv2.solvePnP(..., flags=cv2.SOLVEPNP_IPPE_SQUARE)``) on
 the detected corners.
 
@@ -52,7 +52,7 @@ Pass bars (:data:`BARS`), stated and justified
 
 Command line::
 
-    python -m simulation.metrics [--json PATH] [--detectors NAME ...] [--seeds N]
+    python -m simulation.detection.metrics [--json PATH] [--detectors NAME ...] [--seeds N]
 
 prints one markdown table per dictionary with the detectors side by side and
 writes every number to JSON.
@@ -74,16 +74,13 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from fixtures.golden_sets import FrameError, GoldenSet, load_set
+from peers.apriltag import pupil_apriltag
+from peers.opencv_aruco import opencv_aruco, square_marker_pose
+from peers.wrapper import PeerDetector, reference_detector
 from reference.errors import DegenerateGeometryError, InvalidArgumentError
 from reference.markers.detector import Detection
 from reference.validation import as_array, as_positive
-from simulation.golden import FrameError, GoldenSet, load_set
-from simulation.peers import (
-    PeerDetector,
-    opencv_aruco,
-    pupil_apriltag,
-    reference_detector,
-)
 
 __all__ = [
     "BARS",
@@ -185,14 +182,12 @@ def pose_ippe(
         If neither IPPE variant returns a finite pose (never a silent NaN).
     """
     c = as_array(corners, "corners", (4, 2))
-    e = as_positive(side, "side") / 2.0
+    e = as_positive(side, "side")
     k = as_array(K, "K", (3, 3))
-    obj = np.array([[-e, e, 0.0], [e, e, 0.0], [e, -e, 0.0], [-e, -e, 0.0]])
-    for flag in (cv2.SOLVEPNP_IPPE_SQUARE, cv2.SOLVEPNP_IPPE):
-        ok, rvec, tvec = cv2.solvePnP(obj, c, k, None, flags=flag)
-        if ok and np.all(np.isfinite(rvec)) and np.all(np.isfinite(tvec)):
-            r = np.asarray(cv2.Rodrigues(rvec)[0], np.float64)
-            return r, np.asarray(tvec, np.float64).reshape(3)
+    for pnp in ("ippe_square", "ippe"):
+        pose = square_marker_pose(c, k, e, pnp)
+        if pose is not None and np.all(np.isfinite(pose[0])) and np.all(np.isfinite(pose[1])):
+            return pose
     raise DegenerateGeometryError("corners", "IPPE found no finite pose")
 
 
@@ -733,7 +728,8 @@ def default_detectors() -> dict[str, PeerDetector]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
-        prog="python -m simulation.metrics", description="Detector metrics over the golden sets."
+        prog="python -m simulation.detection.metrics",
+        description="Detector metrics over the golden sets.",
     )
     parser.add_argument("--json", default="detector_metrics.json", help="output (%(default)s)")
     parser.add_argument("--detectors", nargs="*", help="short names (default: all)")

@@ -1,6 +1,6 @@
 """Outdoor runs of chapter 8.2: RSSI, cut-off, trilateration, then the EKF with the IMU.
 
-One run (:func:`run_outdoor`) simulates a scenario of :mod:`simulation.scenario` for several
+One run (:func:`run_outdoor`) simulates a scenario of :mod:`simulation.data.scenario` for several
 Monte Carlo seeds at once (arrays carry a leading seed axis ``S``), at the 15 Hz of the
 Wi-Fi receiver and the IMU (Table 7.5, section 7.3.2):
 
@@ -43,8 +43,8 @@ from numpy.typing import NDArray
 from reference import ekf, rssi, trilateration
 from reference.errors import InvalidArgumentError
 from reference.imu import ImuModel, remove_gravity
-from simulation.scenario import MIN_TRANSMITTERS, Scenario
-from simulation.trajectory import Trajectory, imu_readings
+from simulation.data.scenario import MIN_TRANSMITTERS, Scenario
+from simulation.data.trajectory import Trajectory, imu_readings
 
 __all__ = [
     "OutdoorParams",

@@ -1,0 +1,1 @@
+"""Evaluating detectors: the chapter-4 metrics on the golden sets (:mod:`.metrics`)."""
