@@ -87,11 +87,22 @@ __all__ = [
     "DetectorReport",
     "FrameMatch",
     "default_detectors",
+    "detection_rates",
     "evaluate",
+    "false_negatives",
+    "false_positives",
+    "immunity",
+    "inter_marker_confusion",
+    "library_size",
     "main",
     "markdown_table",
     "match_detections",
+    "minimal_size",
+    "pose_errors",
     "pose_ippe",
+    "speed",
+    "thesis_world",
+    "vertex_error",
 ]
 
 SCHEMA = "agvloc.detector_metrics"
@@ -272,6 +283,401 @@ def _run(
     return out
 
 
+Matched = list[tuple[dict[str, Any], FrameMatch]]
+Runs = list[tuple[dict[str, Any], list[Detection]]]
+
+
+@dataclass(frozen=True)
+class _Sets:
+    """The golden sets one dictionary is measured on (``world`` for ALVAR only)."""
+
+    sweeps: GoldenSet
+    library: GoldenSet
+    negatives: GoldenSet
+    world: GoldenSet | None
+
+
+def _load_sets(dictionary: str, root: str | Path | None) -> _Sets:
+    world = load_set("thesis_world", root) if dictionary == "alvar" else None
+    return _Sets(
+        load_set(f"sweeps_{dictionary}", root),
+        load_set(f"library_{dictionary}", root),
+        load_set("negatives", root),
+        world,
+    )
+
+
+@dataclass
+class _Runs:
+    """The detector's output on every frame :func:`evaluate` reads (jitter apart)."""
+
+    noisy_sweeps: Runs
+    clean_sweeps: Runs
+    library: Runs
+    negatives: Runs
+    world: Runs
+    times: list[float]
+
+
+def _run_sets(
+    detector: PeerDetector, sets: _Sets, subsample: int, errors: list[FrameError]
+) -> _Runs:
+    """Run the detector over the sets, in the order whose timings make the speed metric:
+    the sweeps with the thesis noise (timed), the geometric sweeps noise-free, the id
+    library (every ``subsample // 4``-th frame), the negatives and the thesis world."""
+    times: list[float] = []
+    sweep_frames = sets.sweeps.frames[::subsample]
+    noisy = _run(detector, sets.sweeps, sweep_frames, noisy=True, errors=errors, times=times)
+    geometric = [f for f in sweep_frames if f["sweep"] in _GEOMETRIC_SWEEPS]
+    clean = _run(detector, sets.sweeps, geometric, noisy=False, errors=errors)
+    library_frames = sets.library.frames[:: max(1, subsample // 4)]
+    library = _run(detector, sets.library, library_frames, noisy=True, errors=errors, times=times)
+    negatives = _run(
+        detector, sets.negatives, sets.negatives.frames, noisy=True, errors=errors, times=times
+    )
+    world: Runs = []
+    if sets.world is not None:
+        world_frames = sets.world.frames[::subsample]
+        world = _run(detector, sets.world, world_frames, noisy=True, errors=errors, times=times)
+    return _Runs(noisy, clean, library, negatives, world, times)
+
+
+def _matched(runs: Runs, dictionary: str) -> Matched:
+    return [(frame, match_detections(frame["markers"], dets, dictionary)) for frame, dets in runs]
+
+
+def _by_sweep(matched: Matched) -> dict[str, Matched]:
+    out: dict[str, Matched] = {}
+    for frame, fm in matched:
+        out.setdefault(frame["sweep"], []).append((frame, fm))
+    return out
+
+
+def _geometric(by_sweep: dict[str, Matched]) -> Matched:
+    """The matched frames of the geometric sweeps, in :data:`_GEOMETRIC_SWEEPS` order."""
+    return [pair for sweep in _GEOMETRIC_SWEEPS for pair in by_sweep.get(sweep, [])]
+
+
+def _detected(fm: FrameMatch) -> bool:
+    return bool(fm.true_positives)
+
+
+def _is_found(m: dict[str, Any], fm: FrameMatch) -> bool:
+    """Whether the truth marker ``m`` (by identity) is among the frame's true positives."""
+    return any(t is m for t, _ in fm.true_positives)
+
+
+def _tally(matched: Matched) -> tuple[int, int, int]:
+    """``(matched, confusions, unmatched)`` detections over the frames: matched counts
+    true positives and confusions (a detection on a truth marker)."""
+    tp = sum(len(fm.true_positives) for _, fm in matched)
+    conf = sum(len(fm.confusions) for _, fm in matched)
+    fp = sum(len(fm.false_positives) for _, fm in matched)
+    return tp + conf, conf, fp
+
+
+def false_positives(
+    negatives: Runs, dictionary: str, unmatched_in_positive_sets: int
+) -> dict[str, Any]:
+    """Metric 1 (chapter 4): false positives on the negatives.
+
+    A frame with no marker of this dictionary counts every detection; a frame with one
+    counts the detections that match nothing. A distractor whose cells *are* another
+    valid marker (its ``reads_as``: a mirrored ALVAR marker) is counted apart as a
+    ``mirror_read`` (module docstring, ``no_false_positive``).
+    """
+    by_kind: dict[str, int] = {}
+    total = mirror_reads = 0
+    for frame, dets in negatives:
+        twins = {
+            x.get("reads_as")
+            for x in frame["distractors"]
+            if x.get("dictionary") == dictionary and x.get("reads_as") is not None
+        }
+        if twins:
+            mirror_reads += sum(1 for det in dets if det.marker_id in twins)
+            dets = [det for det in dets if det.marker_id not in twins]
+        fm = match_detections(frame["markers"], dets, dictionary)
+        kind = frame["sweep"]
+        if frame["sweep"] == "distractor":
+            kind = "distractor: " + frame["params"]["distractor"]
+        wrong = len(fm.false_positives) + len(fm.confusions)
+        by_kind[kind] = by_kind.get(kind, 0) + wrong
+        total += wrong
+    return {
+        "count": total,
+        "frames": len(negatives),
+        "per_frame": _rate(total, len(negatives)),
+        "by_kind": by_kind,
+        "mirror_reads": mirror_reads,
+        "unmatched_detections_in_positive_sets": unmatched_in_positive_sets,
+    }
+
+
+def _missed_example(frame: dict[str, Any], sweep: str, m: dict[str, Any]) -> dict[str, Any]:
+    return {
+        "index": frame["index"],
+        "sweep": sweep,
+        "min_side_px": m["min_side_px"],
+        "view_angle_deg": round(math.degrees(m["view_angle_rad"]), 2),
+    }
+
+
+def false_negatives(by_sweep: dict[str, Matched]) -> dict[str, Any]:
+    """Metric 2 (chapter 4): false negatives over the geometric sweeps (thesis noise): the
+    rate over every marker, the misses inside the "must detect" domain, the miss table by
+    size and view angle (``size_angle`` sweep) and the farthest detection (``distance``)."""
+    table: dict[str, dict[str, float | None]] = {}
+    for frame, fm in by_sweep.get("size_angle", []):
+        size = str(frame["params"]["frontal_side_px"])
+        ang = str(frame["params"]["view_angle_deg"])
+        table.setdefault(size, {})[ang] = 0.0 if _detected(fm) else 1.0
+    domain_total = domain_missed = 0
+    examples: list[dict[str, Any]] = []
+    for frame, fm in _geometric(by_sweep):
+        for m in frame["markers"]:
+            if _in_domain(frame, m):
+                domain_total += 1
+                if not _is_found(m, fm):
+                    domain_missed += 1
+                    examples.append(_missed_example(frame, frame["sweep"], m))
+    markers = [(m, fm) for f, fm in _geometric(by_sweep) for m in f["markers"]]
+    missed_all = sum(1 for m, fm in markers if not _is_found(m, fm))
+    max_distance = max(
+        (f["params"]["distance_m"] for f, fm in by_sweep.get("distance", []) if _detected(fm)),
+        default=None,
+    )
+    return {
+        "rate_all_geometric": _rate(missed_all, len(markers)),
+        "missed_in_domain": domain_missed,
+        "domain_markers": domain_total,
+        "missed_in_domain_examples": examples[:10],
+        "by_size_px_and_angle_deg": table,
+        "max_distance_detected_m": max_distance,
+    }
+
+
+def inter_marker_confusion(*matched_sets: Matched) -> dict[str, Any]:
+    """Metric 3 (chapter 4): wrong ids among the detections on a truth marker, over the
+    sweeps, the id library and the thesis world."""
+    tallies = [_tally(m) for m in matched_sets]
+    matched = sum(t[0] for t in tallies)
+    wrong = sum(t[1] for t in tallies)
+    return {"wrong_ids": wrong, "matched": matched, "rate": _rate(wrong, matched)}
+
+
+def _jitter_pool(sweeps: GoldenSet, jitter_frames: int) -> list[dict[str, Any]]:
+    """The first ``jitter_frames`` frames of the distance and view-angle sweeps whose
+    marker is in the domain (all frames, not subsampled)."""
+    return [
+        f
+        for f in sweeps.frames
+        if f["sweep"] in ("distance", "view_angle")
+        and f["markers"]
+        and _in_domain(f, f["markers"][0])
+    ][:jitter_frames]
+
+
+def _jitter(
+    detector: PeerDetector,
+    sweeps: GoldenSet,
+    pool: Sequence[dict[str, Any]],
+    seeds: int,
+    errors: list[FrameError],
+) -> tuple[list[float], list[float]]:
+    """Vertex jitter: each pool frame detected under ``seeds`` noise seeds (10000, ...);
+    returns the per-corner standard deviations over the seeds (px, the norm of the x and
+    y deviations) and every corner error."""
+    std: list[float] = []
+    err: list[float] = []
+    for frame in pool:
+        per_seed = []
+        for s in range(seeds):
+            runs = _run(detector, sweeps, [frame], noisy=True, errors=errors, seed=10_000 + s)
+            if not runs:
+                continue
+            fm = match_detections(frame["markers"], runs[0][1], detector.dictionary)
+            if fm.true_positives:
+                truth, det = fm.true_positives[0]
+                per_seed.append(np.asarray(det.corners))
+                err.extend(corner_errors(truth, det).tolist())
+        if len(per_seed) >= 2:
+            stack = np.stack(per_seed)  # seeds x 4 x 2
+            std.extend(np.linalg.norm(stack.std(axis=0, ddof=1), axis=1).tolist())
+    return std, err
+
+
+def vertex_error(
+    clean: Matched,
+    noisy_geometric: Matched,
+    jitter_std: Sequence[float],
+    jitter_err: Sequence[float],
+    jitter_frames: int,
+    jitter_seeds: int,
+) -> dict[str, Any]:
+    """Metric 4 (chapter 4): vertex jitter and corner error (px): the RMS corner error on
+    noise-free frames (in the domain and overall) and with the thesis noise (domain), and
+    the spread of each corner over noise seeds (:func:`_jitter`)."""
+    clean_domain: list[float] = []
+    clean_all: list[float] = []
+    for frame, fm in clean:
+        for m, det in fm.true_positives:
+            e = corner_errors(m, det)
+            clean_all.extend(e.tolist())
+            if _in_domain(frame, m):
+                clean_domain.extend(e.tolist())
+    noisy_domain = [
+        float(e)
+        for frame, fm in noisy_geometric
+        for m, det in fm.true_positives
+        if _in_domain(frame, m)
+        for e in corner_errors(m, det)
+    ]
+    return {
+        "rms_noise_free_domain": _rms(clean_domain),
+        "rms_noise_free_all": _rms(clean_all),
+        "rms_thesis_noise_domain": _rms(noisy_domain),
+        "jitter_std_rms": _rms(jitter_std),
+        "jitter_std_max": max(jitter_std) if jitter_std else None,
+        "jitter_error_rms": _rms(jitter_err),
+        "jitter_frames": jitter_frames,
+        "jitter_seeds": jitter_seeds,
+    }
+
+
+def library_size(library: Matched, declared: int) -> dict[str, Any]:
+    """Metric 5 (chapter 4): the ids the detector reads correctly in the id library, next
+    to the size it declares."""
+    ids = {m["id"] for _, fm in library for m, _ in fm.true_positives}
+    return {
+        "declared": declared,
+        "decoded_correctly": len(ids),
+        "library_markers": sum(len(frame["markers"]) for frame, _ in library),
+    }
+
+
+def minimal_size(by_sweep: dict[str, Matched]) -> dict[str, Any]:
+    """Metric 6 (chapter 4): the smallest frontal size (px) from which every frontal
+    marker (view angle 0) of that size and larger is detected."""
+    frontal = {
+        int(f["params"]["frontal_side_px"]): _detected(fm)
+        for f, fm in by_sweep.get("size_angle", [])
+        if f["params"]["view_angle_deg"] == 0
+    }
+    sizes = sorted(frontal)
+    smallest = next((s for s in sizes if all(frontal[t] for t in sizes if t >= s)), None)
+    return {
+        "frontal_side_px": smallest,
+        "sizes_tried": sizes,
+        "at_smallest_tried": bool(sizes) and smallest == sizes[0],
+    }
+
+
+def detection_rates(
+    by_sweep: dict[str, Matched], sweep: str, condition: Callable[[dict[str, Any]], str]
+) -> dict[str, float]:
+    """The detection rate of a sweep's frames by condition (metrics 7 and 8, and the noise
+    and motion-blur sweeps)."""
+    acc: dict[str, list[int]] = {}
+    for frame, fm in by_sweep.get(sweep, []):
+        acc.setdefault(condition(frame), []).append(1 if _detected(fm) else 0)
+    return {key: float(np.mean(v)) for key, v in acc.items()}
+
+
+def _lighting_condition(f: dict[str, Any]) -> str:
+    return ",".join(f"{k}={v}" for k, v in sorted(f["params"].items()))
+
+
+def _occlusion_condition(f: dict[str, Any]) -> str:
+    return f"{f['params']['kind']} {int(100 * f['params']['fraction'])}%"
+
+
+def _noise_condition(f: dict[str, Any]) -> str:
+    return str(f["params"]["noise_stddev"])
+
+
+def _blur_condition(f: dict[str, Any]) -> str:
+    return f"{f['params']['motion']} {f['params']['blur_px']}px"
+
+
+def immunity(rates: dict[str, float]) -> dict[str, Any]:
+    """Metrics 7 and 8 (chapter 4), lighting and occlusion immunity: the mean detection
+    rate over the sweep's conditions, and each condition's."""
+    return {
+        "detection_rate": float(np.mean(list(rates.values()))) if rates else None,
+        "by_condition": rates,
+    }
+
+
+def speed(times_s: Sequence[float]) -> dict[str, Any]:
+    """Metric 9 (chapter 4): detection time per 800 x 800 frame (ms)."""
+    t_ms = np.asarray(times_s) * 1e3
+    return {
+        "median": float(np.median(t_ms)) if t_ms.size else None,
+        "p90": float(np.percentile(t_ms, 90)) if t_ms.size else None,
+        "frames": int(t_ms.size),
+        "image": "800 x 800 RGB",
+    }
+
+
+def _relative_position_error(det: Detection, m: dict[str, Any], K: NDArray[np.float64]) -> float:
+    """|t_IPPE - t_true| / distance; no pose is infinity (fails the bar, never NaN)."""
+    try:
+        _, t = pose_ippe(det.corners, m["side_m"], K)
+    except (InvalidArgumentError, DegenerateGeometryError):
+        return float("inf")
+    return float(np.linalg.norm(t - np.asarray(m["t_marker_cam"])) / m["distance_m"])
+
+
+def pose_errors(noisy_geometric: Matched, K: NDArray[np.float64]) -> dict[str, Any]:
+    """IPPE position error relative to the distance (not one of the nine: the bar
+    ``position_1pct``), for every detected marker in the domain, thesis noise."""
+    rel = [
+        _relative_position_error(det, m, K)
+        for frame, fm in noisy_geometric
+        for m, det in fm.true_positives
+        if _in_domain(frame, m)
+    ]
+    return {
+        "position_error_rel_max": max(rel) if rel else None,
+        "position_error_rel_median": float(np.median(rel)) if rel else None,
+        "markers": len(rel),
+    }
+
+
+def thesis_world(world: Matched) -> dict[str, Any]:
+    """Detections in the thesis world (ALVAR): true positives, confusions, markers in
+    view, and how many of the markers in the visible domain were detected."""
+    domain = domain_hit = 0
+    for frame, fm in world:
+        hits = {id(m) for m, _ in fm.true_positives}
+        for m in frame["markers"]:
+            if _visible_domain(m):
+                domain += 1
+                domain_hit += id(m) in hits
+    return {
+        "true_positives": sum(len(fm.true_positives) for _, fm in world),
+        "confusions": sum(len(fm.confusions) for _, fm in world),
+        "markers_in_view": sum(len(frame["markers"]) for frame, _ in world),
+        "domain_detected": domain_hit,
+        "domain_markers": domain,
+    }
+
+
+def _bars(metrics: dict[str, Any]) -> dict[str, bool | None]:
+    """The pass bars of :data:`BARS` (module docstring: why)."""
+    fn = metrics["false_negative"]
+    corner_rms = metrics["corner_error_px"]["rms_noise_free_domain"]
+    pmax = metrics["pose_ippe"]["position_error_rel_max"]
+    return {
+        "no_confusion": metrics["inter_marker_confusion"]["wrong_ids"] == 0,
+        "no_false_positive": metrics["false_positive"]["count"] == 0,
+        "detects_30px_within_60deg": fn["missed_in_domain"] == 0 if fn["domain_markers"] else None,
+        "corner_rms_0p3px": None if corner_rms is None else corner_rms <= 0.3,
+        "position_1pct": None if pmax is None else pmax < 0.01,
+    }
+
+
 def evaluate(
     detector: PeerDetector,
     *,
@@ -280,7 +686,8 @@ def evaluate(
     jitter_frames: int = 12,
     subsample: int = 1,
 ) -> DetectorReport:
-    """Measure the nine chapter-4 metrics (and IPPE pose error) for ``detector``.
+    """Measure the nine chapter-4 metrics (and IPPE pose error) for ``detector``, one
+    function per metric (:func:`false_positives` ... :func:`speed`).
 
     Uses ``sweeps_<dict>``, ``library_<dict>``, ``negatives`` and, for ALVAR,
     ``thesis_world``. ``subsample`` keeps every n-th frame (quick runs, tests).
@@ -289,302 +696,44 @@ def evaluate(
     if jitter_seeds < 2:
         raise InvalidArgumentError("jitter_seeds", "needs at least 2 seeds")
     errors: list[FrameError] = []
-    sweeps = load_set(f"sweeps_{d}", root)
-    library = load_set(f"library_{d}", root)
-    negatives = load_set("negatives", root)
-    world = load_set("thesis_world", root) if d == "alvar" else None
-    k = gs_k = sweeps.camera_matrix
-    del gs_k
-    sweep_frames = sweeps.frames[::subsample]
-
-    times: list[float] = []
-    noisy_runs = _run(detector, sweeps, sweep_frames, noisy=True, errors=errors, times=times)
-    clean_runs = _run(
-        detector,
-        sweeps,
-        [f for f in sweep_frames if f["sweep"] in _GEOMETRIC_SWEEPS],
-        noisy=False,
-        errors=errors,
-    )
-    lib_runs = _run(
-        detector,
-        library,
-        library.frames[:: max(1, subsample // 4)],
-        noisy=True,
-        errors=errors,
-        times=times,
-    )
-    neg_runs = _run(detector, negatives, negatives.frames, noisy=True, errors=errors, times=times)
-    world_runs = (
-        _run(detector, world, world.frames[::subsample], noisy=True, errors=errors, times=times)
-        if world is not None
-        else []
-    )
-
-    # 1. false positives on the negatives (frames with no marker of this dictionary count
-    #    every detection; frames with one count detections that match nothing)
-    fp_by_kind: dict[str, int] = {}
-    neg_frames = 0
-    fp_total = 0
-    mirror_reads = 0
-    for frame, dets in neg_runs:
-        twins = {
-            x.get("reads_as")
-            for x in frame["distractors"]
-            if x.get("dictionary") == d and x.get("reads_as") is not None
-        }
-        if twins:
-            mirror_reads += sum(1 for det in dets if det.marker_id in twins)
-            dets = [det for det in dets if det.marker_id not in twins]
-        fm = match_detections(frame["markers"], dets, d)
-        kind = frame["sweep"]
-        if frame["sweep"] == "distractor":
-            kind = "distractor: " + frame["params"]["distractor"]
-        fp_by_kind[kind] = fp_by_kind.get(kind, 0) + len(fm.false_positives) + len(fm.confusions)
-        fp_total += len(fm.false_positives) + len(fm.confusions)
-        neg_frames += 1
-    fp_in_positives = 0
-
-    # 2, 6, 7, 8: detection rates by sweep
-    def detected(fm: FrameMatch) -> bool:
-        return bool(fm.true_positives)
-
-    by_sweep: dict[str, list[tuple[dict[str, Any], FrameMatch]]] = {}
-    confusions = 0
-    matched = 0
-    for frame, dets in noisy_runs:
-        fm = match_detections(frame["markers"], dets, d)
-        by_sweep.setdefault(frame["sweep"], []).append((frame, fm))
-        confusions += len(fm.confusions)
-        matched += len(fm.true_positives) + len(fm.confusions)
-        fp_in_positives += len(fm.false_positives)
-
-    size_angle = by_sweep.get("size_angle", [])
-    fnr_table: dict[str, dict[str, float | None]] = {}
-    for frame, fm in size_angle:
-        size = str(frame["params"]["frontal_side_px"])
-        ang = str(frame["params"]["view_angle_deg"])
-        fnr_table.setdefault(size, {})[ang] = 0.0 if detected(fm) else 1.0
-    domain_total = domain_missed = 0
-    missed_examples: list[dict[str, Any]] = []
-    for sweep in _GEOMETRIC_SWEEPS:
-        for frame, fm in by_sweep.get(sweep, []):
-            for m in frame["markers"]:
-                if _in_domain(frame, m):
-                    domain_total += 1
-                    if any(t is m for t, _ in fm.true_positives) is False:
-                        domain_missed += 1
-                        missed_examples.append(
-                            {
-                                "index": frame["index"],
-                                "sweep": sweep,
-                                "min_side_px": m["min_side_px"],
-                                "view_angle_deg": round(math.degrees(m["view_angle_rad"]), 2),
-                            }
-                        )
-    all_markers = [
-        (f, m, fm) for s in _GEOMETRIC_SWEEPS for f, fm in by_sweep.get(s, []) for m in f["markers"]
-    ]
-    fn_all = sum(1 for f, m, fm in all_markers if not any(t is m for t, _ in fm.true_positives))
-
-    # minimal detectable size: smallest frontal size from which every frontal marker
-    # (view angle 0) of that size and larger is detected
-    frontal = {
-        int(f["params"]["frontal_side_px"]): detected(fm)
-        for f, fm in size_angle
-        if f["params"]["view_angle_deg"] == 0
-    }
-    sizes = sorted(frontal)
-    min_size = None
-    for s in sizes:
-        if all(frontal[t] for t in sizes if t >= s):
-            min_size = s
-            break
-    distance_frames = by_sweep.get("distance", [])
-    max_distance = max(
-        (f["params"]["distance_m"] for f, fm in distance_frames if detected(fm)), default=None
-    )
-
-    def sweep_rates(name: str, key: Callable[[dict[str, Any]], str]) -> dict[str, float]:
-        acc: dict[str, list[int]] = {}
-        for frame, fm in by_sweep.get(name, []):
-            acc.setdefault(key(frame), []).append(1 if detected(fm) else 0)
-        return {k2: float(np.mean(v)) for k2, v in acc.items()}
-
-    def light_key(f: dict[str, Any]) -> str:
-        return ",".join(f"{k2}={v}" for k2, v in sorted(f["params"].items()))
-
-    lighting = sweep_rates("lighting", light_key)
-    occlusion = sweep_rates(
-        "occlusion", lambda f: f"{f['params']['kind']} {int(100 * f['params']['fraction'])}%"
-    )
-    noise = sweep_rates("noise", lambda f: str(f["params"]["noise_stddev"]))
-    blur = sweep_rates(
-        "motion_blur", lambda f: f"{f['params']['motion']} {f['params']['blur_px']}px"
-    )
-
-    # 4. corner error: noise-free RMS over the domain; jitter over noise seeds
-    clean_err: list[float] = []
-    clean_all: list[float] = []
-    for frame, dets in clean_runs:
-        fm = match_detections(frame["markers"], dets, d)
-        for m, det in fm.true_positives:
-            e = corner_errors(m, det)
-            clean_all.extend(e.tolist())
-            if _in_domain(frame, m):
-                clean_err.extend(e.tolist())
-    noisy_err: list[float] = []
-    pos_rel: list[float] = []
-    for sweep in _GEOMETRIC_SWEEPS:
-        for frame, fm in by_sweep.get(sweep, []):
-            for m, det in fm.true_positives:
-                if _in_domain(frame, m):
-                    noisy_err.extend(corner_errors(m, det).tolist())
-                    try:
-                        _, t = pose_ippe(det.corners, m["side_m"], k)
-                    except (InvalidArgumentError, DegenerateGeometryError):
-                        pos_rel.append(float("inf"))  # no pose fails the bar, never NaN
-                        continue
-                    pos_rel.append(
-                        float(np.linalg.norm(t - np.asarray(m["t_marker_cam"])) / m["distance_m"])
-                    )
-    jitter_pool = [
-        f
-        for f in sweeps.frames
-        if f["sweep"] in ("distance", "view_angle")
-        and f["markers"]
-        and _in_domain(f, f["markers"][0])
-    ][:jitter_frames]
-    jitter_std: list[float] = []
-    jitter_err: list[float] = []
-    for frame in jitter_pool:
-        per_seed = []
-        for s in range(jitter_seeds):
-            runs = _run(detector, sweeps, [frame], noisy=True, errors=errors, seed=10_000 + s)
-            if not runs:
-                continue
-            fm = match_detections(frame["markers"], runs[0][1], d)
-            if fm.true_positives:
-                per_seed.append(np.asarray(fm.true_positives[0][1].corners))
-                jitter_err.extend(
-                    corner_errors(fm.true_positives[0][0], fm.true_positives[0][1]).tolist()
-                )
-        if len(per_seed) >= 2:
-            stack = np.stack(per_seed)  # seeds x 4 x 2
-            jitter_std.extend(np.linalg.norm(stack.std(axis=0, ddof=1), axis=1).tolist())
-
-    # 3. confusion also over the id library and the thesis world; 5. library size
-    lib_ids: set[int] = set()
-    lib_conf = 0
-    lib_truth = 0
-    for frame, dets in lib_runs:
-        fm = match_detections(frame["markers"], dets, d)
-        lib_ids.update(m["id"] for m, _ in fm.true_positives)
-        lib_conf += len(fm.confusions)
-        matched += len(fm.true_positives) + len(fm.confusions)
-        lib_truth += len(frame["markers"])
-        fp_in_positives += len(fm.false_positives)
-    world_tp = world_conf = world_truth = world_domain = world_domain_hit = 0
-    for frame, dets in world_runs:
-        fm = match_detections(frame["markers"], dets, d)
-        world_tp += len(fm.true_positives)
-        world_conf += len(fm.confusions)
-        matched += len(fm.true_positives) + len(fm.confusions)
-        world_truth += len(frame["markers"])
-        hits = {id(m) for m, _ in fm.true_positives}
-        for m in frame["markers"]:
-            if _visible_domain(m):
-                world_domain += 1
-                world_domain_hit += id(m) in hits
-        fp_in_positives += len(fm.false_positives)
-    confusions += lib_conf + world_conf
-
-    t_ms = np.asarray(times) * 1e3
+    sets = _load_sets(d, root)
+    runs = _run_sets(detector, sets, subsample, errors)
+    by_sweep = _by_sweep(_matched(runs.noisy_sweeps, d))
+    library = _matched(runs.library, d)
+    world = _matched(runs.world, d)
+    pool = _jitter_pool(sets.sweeps, jitter_frames)
+    jitter_std, jitter_err = _jitter(detector, sets.sweeps, pool, jitter_seeds, errors)
+    positives = [m for sweep in by_sweep.values() for m in sweep] + library + world
     metrics: dict[str, Any] = {
-        "false_positive": {
-            "count": fp_total,
-            "frames": neg_frames,
-            "per_frame": _rate(fp_total, neg_frames),
-            "by_kind": fp_by_kind,
-            "mirror_reads": mirror_reads,
-            "unmatched_detections_in_positive_sets": fp_in_positives,
-        },
-        "false_negative": {
-            "rate_all_geometric": _rate(fn_all, len(all_markers)),
-            "missed_in_domain": domain_missed,
-            "domain_markers": domain_total,
-            "missed_in_domain_examples": missed_examples[:10],
-            "by_size_px_and_angle_deg": fnr_table,
-            "max_distance_detected_m": max_distance,
-        },
-        "inter_marker_confusion": {
-            "wrong_ids": confusions,
-            "matched": matched,
-            "rate": _rate(confusions, matched),
-        },
-        "corner_error_px": {
-            "rms_noise_free_domain": _rms(clean_err),
-            "rms_noise_free_all": _rms(clean_all),
-            "rms_thesis_noise_domain": _rms(noisy_err),
-            "jitter_std_rms": _rms(jitter_std),
-            "jitter_std_max": max(jitter_std) if jitter_std else None,
-            "jitter_error_rms": _rms(jitter_err),
-            "jitter_frames": len(jitter_pool),
-            "jitter_seeds": jitter_seeds,
-        },
-        "library_size": {
-            "declared": detector.library_size,
-            "decoded_correctly": len(lib_ids),
-            "library_markers": lib_truth,
-        },
-        "minimal_size_px": {
-            "frontal_side_px": min_size,
-            "sizes_tried": sizes,
-            "at_smallest_tried": bool(sizes) and min_size == sizes[0],
-        },
-        "lighting_immunity": {
-            "detection_rate": float(np.mean(list(lighting.values()))) if lighting else None,
-            "by_condition": lighting,
-        },
-        "occlusion_immunity": {
-            "detection_rate": float(np.mean(list(occlusion.values()))) if occlusion else None,
-            "by_condition": occlusion,
-        },
-        "noise_immunity": noise,
-        "motion_blur_immunity": blur,
-        "speed_ms": {
-            "median": float(np.median(t_ms)) if t_ms.size else None,
-            "p90": float(np.percentile(t_ms, 90)) if t_ms.size else None,
-            "frames": int(t_ms.size),
-            "image": "800 x 800 RGB",
-        },
-        "pose_ippe": {
-            "position_error_rel_max": max(pos_rel) if pos_rel else None,
-            "position_error_rel_median": float(np.median(pos_rel)) if pos_rel else None,
-            "markers": len(pos_rel),
-        },
-        "thesis_world": {
-            "true_positives": world_tp,
-            "confusions": world_conf,
-            "markers_in_view": world_truth,
-            "domain_detected": world_domain_hit,
-            "domain_markers": world_domain,
-        }
-        if world is not None
-        else None,
-    }
-    corner_rms = metrics["corner_error_px"]["rms_noise_free_domain"]
-    pmax = metrics["pose_ippe"]["position_error_rel_max"]
-    bars: dict[str, bool | None] = {
-        "no_confusion": confusions == 0,
-        "no_false_positive": fp_total == 0,
-        "detects_30px_within_60deg": domain_missed == 0 if domain_total else None,
-        "corner_rms_0p3px": None if corner_rms is None else corner_rms <= 0.3,
-        "position_1pct": None if pmax is None else pmax < 0.01,
+        "false_positive": false_positives(runs.negatives, d, _tally(positives)[2]),
+        "false_negative": false_negatives(by_sweep),
+        "inter_marker_confusion": inter_marker_confusion(
+            [m for sweep in by_sweep.values() for m in sweep], library, world
+        ),
+        "corner_error_px": vertex_error(
+            _matched(runs.clean_sweeps, d),
+            _geometric(by_sweep),
+            jitter_std,
+            jitter_err,
+            len(pool),
+            jitter_seeds,
+        ),
+        "library_size": library_size(library, detector.library_size),
+        "minimal_size_px": minimal_size(by_sweep),
+        "lighting_immunity": immunity(detection_rates(by_sweep, "lighting", _lighting_condition)),
+        "occlusion_immunity": immunity(
+            detection_rates(by_sweep, "occlusion", _occlusion_condition)
+        ),
+        "noise_immunity": detection_rates(by_sweep, "noise", _noise_condition),
+        "motion_blur_immunity": detection_rates(by_sweep, "motion_blur", _blur_condition),
+        "speed_ms": speed(runs.times),
+        "pose_ippe": pose_errors(_geometric(by_sweep), sets.sweeps.camera_matrix),
+        "thesis_world": thesis_world(world) if sets.world is not None else None,
     }
     return DetectorReport(
-        detector.name, d, metrics, bars, [f"{e.set_name}[{e.index}]: {e.problem}" for e in errors]
-    )
+        detector.name, d, metrics, _bars(metrics),
+        [f"{e.set_name}[{e.index}]: {e.problem}" for e in errors],
+    )  # fmt: skip
 
 
 # --------------------------------------------------------------------------- report
