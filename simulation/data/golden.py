@@ -292,112 +292,132 @@ def _oriented_marker(
     return MarkerQuad(cells, side, r, t)
 
 
-def _sweep_specs(dictionary: str, seed: int) -> list[FrameSpec]:
-    cam = thesis_camera()
-    rng = np.random.default_rng(seed)
-    n_ids = DICTIONARIES[dictionary]
-    specs: list[FrameSpec] = []
-    eye, zero = np.eye(3), np.zeros(3)
+class _Sweep:
+    """The frames of one dictionary's sweeps as they are built: the camera, the one seeded
+    generator every sweep draws from in turn (the order of the draws fixes the committed
+    frames), and the spec list. One marker per frame, the camera at the identity pose."""
 
-    def add(marker: MarkerQuad, mid: int, sweep: str, params: dict[str, Any], **kw: Any) -> None:
+    def __init__(self, dictionary: str, seed: int) -> None:
+        from reference.markers.dictionaries import get_dictionary
+
+        self.dictionary = dictionary
+        self.cam = thesis_camera()
+        self.rng = np.random.default_rng(seed)
+        self.n_ids = DICTIONARIES[dictionary]
+        # ids whose rotations read alike (ARUCO_ORIGINAL's 1023) have no defined first
+        # corner: no corner order or pose can be checked on them, so sweeps skip them
+        self.ambiguous = get_dictionary(dictionary).orientation_ambiguous_ids
+        self.specs: list[FrameSpec] = []
+
+    def cells(self) -> tuple[NDArray[np.uint8], int]:
+        """A random id of the dictionary (not an ambiguous one) and its cells."""
+        mid = int(self.rng.integers(self.n_ids))
+        while mid in self.ambiguous:
+            mid = int(self.rng.integers(self.n_ids))
+        return marker_cells(self.dictionary, mid), mid
+
+    def roll(self) -> float:
+        return float(self.rng.uniform(-np.pi, np.pi))
+
+    def add(
+        self, marker: MarkerQuad, mid: int, sweep: str, params: dict[str, Any], **kw: Any
+    ) -> None:
         panels = kw.pop("panels", [])
         occluded = kw.pop("occluded", 0.0)
-        specs.append(
-            FrameSpec(
-                Scene([marker], panels),
-                eye,
-                zero,
-                [(0, dictionary, mid, occluded)],
-                params,
-                sweep,
-                **kw,
-            )
+        truth = [(0, self.dictionary, mid, occluded)]
+        self.specs.append(
+            FrameSpec(Scene([marker], panels), np.eye(3), np.zeros(3), truth, params, sweep, **kw)
         )
 
-    from reference.markers.dictionaries import get_dictionary
 
-    # ids whose rotations read alike (ARUCO_ORIGINAL's 1023) have no defined first
-    # corner: no corner order or pose can be checked on them, so sweeps skip them
-    ambiguous = get_dictionary(dictionary).orientation_ambiguous_ids
-
-    def cells() -> tuple[NDArray[np.uint8], int]:
-        mid = int(rng.integers(n_ids))
-        while mid in ambiguous:
-            mid = int(rng.integers(n_ids))
-        return marker_cells(dictionary, mid), mid
-
-    def roll() -> float:
-        return float(rng.uniform(-np.pi, np.pi))
-
-    # distance 1..25 m, frontal (thesis world: markers 1 m, up to 20 m gate)
+def _distance_sweep(b: _Sweep) -> None:
+    """Distance 1..25 m, frontal (thesis world: markers 1 m, up to the 20 m gate)."""
     for dist in range(1, 26):
-        c, mid = cells()
-        m = _placed_marker(cam, c, float(dist), 0.0, roll(), rng)
-        add(m, mid, "distance", {"distance_m": dist})
-    # view angle 0..80 degrees at 3 m and 8 m
+        c, mid = b.cells()
+        m = _placed_marker(b.cam, c, float(dist), 0.0, b.roll(), b.rng)
+        b.add(m, mid, "distance", {"distance_m": dist})
+
+
+def _view_angle_sweep(b: _Sweep) -> None:
+    """View angle 0..80 degrees at 3 m and 8 m."""
     for d in (3.0, 8.0):
         for deg in range(0, 81, 10):
-            c, mid = cells()
-            m = _placed_marker(cam, c, d, math.radians(deg), roll(), rng)
-            add(m, mid, "view_angle", {"distance_m": d, "view_angle_deg": deg})
-    # in-plane rotation 0..345 degrees, 4 m, 20 degrees off-axis
+            c, mid = b.cells()
+            m = _placed_marker(b.cam, c, d, math.radians(deg), b.roll(), b.rng)
+            b.add(m, mid, "view_angle", {"distance_m": d, "view_angle_deg": deg})
+
+
+def _rotation_sweep(b: _Sweep) -> None:
+    """In-plane rotation 0..345 degrees, 4 m, 20 degrees off-axis."""
     for deg in range(0, 360, 15):
-        c, mid = cells()
+        c, mid = b.cells()
         m = _placed_marker(
-            cam, c, 4.0, math.radians(20), math.radians(deg), rng, tilt_axis_angle=0.0
+            b.cam, c, 4.0, math.radians(20), math.radians(deg), b.rng, tilt_axis_angle=0.0
         )
-        add(m, mid, "rotation", {"roll_deg": deg, "view_angle_deg": 20})
-    # marker size in pixels x view angle (false negative rate, minimal size)
+        b.add(m, mid, "rotation", {"roll_deg": deg, "view_angle_deg": 20})
+
+
+def _size_angle_sweep(b: _Sweep) -> None:
+    """Marker size in pixels x view angle (the false negative rate, the minimal size)."""
     for size_px in (7, 8, 10, 12, 14, 16, 18, 20, 24, 30, 40, 60):
         for deg in (0, 20, 40, 60, 70):
-            c, mid = cells()
-            d = cam.fx * 1.0 / size_px
-            m = _placed_marker(cam, c, d, math.radians(deg), roll(), rng)
-            add(
-                m,
-                mid,
-                "size_angle",
-                {"frontal_side_px": size_px, "view_angle_deg": deg, "distance_m": round(d, 6)},
-            )
-    # lighting: dim, veiled (low contrast), uneven, shadow edge
-    lights: list[dict[str, Any]] = [
-        {"gain": 0.5},
-        {"gain": 0.25},
-        {"gain": 0.12},
-        {"gain": 0.06},
-        {"gain": 0.4, "offset": 0.3},
-        {"gain": 0.25, "offset": 0.5},
-        {"gain": 0.15, "offset": 0.7},
-        {"gain": 0.6, "gradient": [0.9, 0.0]},
-        {"gain": 0.6, "gradient": [0.0, -0.9]},
-        {"gain": 1.0, "vignette": 0.9},
-        {"gain": 1.0, "shadow": [1.0, 0.0, 399.5, 0.25]},
-        {"gain": 0.8, "shadow": [0.7071, 0.7071, 565.0, 0.15]},
-    ]
-    for light in lights:
-        c, mid = cells()
-        m = _placed_marker(cam, c, 4.0, math.radians(25), roll(), rng, centre_px=(399.5, 399.5))
-        add(m, mid, "lighting", dict(light), lighting=light)
-    # noise level: one image, several noise levels
-    c, mid = cells()
-    m_noise = _placed_marker(cam, c, 8.0, math.radians(30), roll(), rng)
-    first = len(specs)
-    for k, std in enumerate((0.0, 0.007, 0.014, 0.028, 0.056, 0.1)):
-        add(
-            m_noise,
-            mid,
-            "noise",
-            {"noise_stddev": std},
-            noise_stddev=std,
-            share_image_with=None if k == 0 else first,
+            c, mid = b.cells()
+            d = b.cam.fx * 1.0 / size_px
+            m = _placed_marker(b.cam, c, d, math.radians(deg), b.roll(), b.rng)
+            params = {"frontal_side_px": size_px, "view_angle_deg": deg, "distance_m": round(d, 6)}
+            b.add(m, mid, "size_angle", params)
+
+
+#: The lighting sweep's conditions (:func:`simulation.data.render.apply_illumination`):
+#: dim, veiled (low contrast), uneven, shadow edge.
+_LIGHTS: tuple[dict[str, Any], ...] = (
+    {"gain": 0.5},
+    {"gain": 0.25},
+    {"gain": 0.12},
+    {"gain": 0.06},
+    {"gain": 0.4, "offset": 0.3},
+    {"gain": 0.25, "offset": 0.5},
+    {"gain": 0.15, "offset": 0.7},
+    {"gain": 0.6, "gradient": [0.9, 0.0]},
+    {"gain": 0.6, "gradient": [0.0, -0.9]},
+    {"gain": 1.0, "vignette": 0.9},
+    {"gain": 1.0, "shadow": [1.0, 0.0, 399.5, 0.25]},
+    {"gain": 0.8, "shadow": [0.7071, 0.7071, 565.0, 0.15]},
+)
+
+
+def _lighting_sweep(b: _Sweep) -> None:
+    """One marker at 4 m, 25 degrees, in the image centre, per lighting condition."""
+    for light in _LIGHTS:
+        c, mid = b.cells()
+        m = _placed_marker(
+            b.cam, c, 4.0, math.radians(25), b.roll(), b.rng, centre_px=(399.5, 399.5)
         )
-    # partial occlusion: an occluder 1 cm in front of the marker
+        b.add(m, mid, "lighting", dict(light), lighting=light)
+
+
+def _noise_sweep(b: _Sweep) -> None:
+    """One image at several noise levels (section 7.3.2's 0.007 among them): the frames
+    after the first share its image."""
+    c, mid = b.cells()
+    m_noise = _placed_marker(b.cam, c, 8.0, math.radians(30), b.roll(), b.rng)
+    first = len(b.specs)
+    for k, std in enumerate((0.0, 0.007, 0.014, 0.028, 0.056, 0.1)):
+        share = None if k == 0 else first
+        b.add(
+            m_noise, mid, "noise", {"noise_stddev": std}, noise_stddev=std, share_image_with=share
+        )
+
+
+def _occlusion_sweep(b: _Sweep) -> None:
+    """Partial occlusion: an occluder 1 cm in front of the marker, over an edge, a corner
+    or the centre."""
     for kind in ("edge", "corner", "centre"):
         for frac in (0.05, 0.1, 0.2, 0.3, 0.5):
-            c, mid = cells()
-            m = _placed_marker(cam, c, 4.0, math.radians(15), 0.0, rng)
-            panel, covered = _occluder(m, kind, frac, rng)
-            add(
+            c, mid = b.cells()
+            m = _placed_marker(b.cam, c, 4.0, math.radians(15), 0.0, b.rng)
+            panel, covered = _occluder(m, kind, frac, b.rng)
+            b.add(
                 m,
                 mid,
                 "occlusion",
@@ -405,15 +425,35 @@ def _sweep_specs(dictionary: str, seed: int) -> list[FrameSpec]:
                 panels=[panel],
                 occluded=covered,
             )
-    # motion blur: a pan or a tilt during the exposure, 9 sub-frames
+
+
+def _motion_blur_sweep(b: _Sweep) -> None:
+    """Motion blur: a pan or a tilt during the exposure, 9 sub-frames."""
     for axis_name, axis in (("pan", (0.0, 1.0, 0.0)), ("tilt", (1.0, 0.0, 0.0))):
         for blur_px in (1, 2, 4, 8, 16):
-            c, mid = cells()
-            m = _placed_marker(cam, c, 4.0, math.radians(10), roll(), rng)
-            half = blur_px / cam.fx / 2.0
-            poses = [(_rot(axis, a), zero) for a in np.linspace(-half, half, 9)]
-            add(m, mid, "motion_blur", {"motion": axis_name, "blur_px": blur_px}, blur_poses=poses)
-    return specs
+            c, mid = b.cells()
+            m = _placed_marker(b.cam, c, 4.0, math.radians(10), b.roll(), b.rng)
+            half = blur_px / b.cam.fx / 2.0
+            poses = [(_rot(axis, a), np.zeros(3)) for a in np.linspace(-half, half, 9)]
+            params = {"motion": axis_name, "blur_px": blur_px}
+            b.add(m, mid, "motion_blur", params, blur_poses=poses)
+
+
+def _sweep_specs(dictionary: str, seed: int) -> list[FrameSpec]:
+    """The sweeps of one dictionary, in this order (each draws from the same generator)."""
+    b = _Sweep(dictionary, seed)
+    for sweep in (
+        _distance_sweep,
+        _view_angle_sweep,
+        _rotation_sweep,
+        _size_angle_sweep,
+        _lighting_sweep,
+        _noise_sweep,
+        _occlusion_sweep,
+        _motion_blur_sweep,
+    ):
+        sweep(b)
+    return b.specs
 
 
 def _occluder(
@@ -501,36 +541,47 @@ def _exact_twin(dictionary: str, cells: NDArray[np.uint8]) -> int | None:
     return None
 
 
-def _negative_specs(seed: int) -> list[FrameSpec]:
-    from reference.markers.codec import MIRROR_SAFE_IDS, mirror_id
+class _Negatives:
+    """The negative frames as they are built: the camera, the one seeded generator every
+    group draws from in turn (the order of the draws fixes the committed frames), the
+    spec list. The camera is at the identity pose."""
 
-    cam = thesis_camera()
-    rng = np.random.default_rng(seed)
-    eye, zero = np.eye(3), np.zeros(3)
-    specs: list[FrameSpec] = []
+    def __init__(self, seed: int) -> None:
+        self.cam = thesis_camera()
+        self.rng = np.random.default_rng(seed)
+        self.specs: list[FrameSpec] = []
 
     def add(
+        self,
         scene: Scene,
         kind: str,
         params: dict[str, Any],
         distractors: list[dict[str, Any]],
         truth: list[tuple[int, str, int, float]] | None = None,
     ) -> None:
-        specs.append(
-            FrameSpec(scene, eye, zero, truth or [], params, kind, distractors=distractors)
+        self.specs.append(
+            FrameSpec(
+                scene, np.eye(3), np.zeros(3), truth or [], params, kind, distractors=distractors
+            )
         )
 
-    # empty frames: background only, and grey walls of a corridor
-    add(Scene([], [], background=0.5), "empty", {"what": "uniform background"}, [])
+    def random_pose_marker(
+        self, cells: NDArray[np.uint8], d: float, max_angle: float
+    ) -> MarkerQuad:
+        """``cells`` at ``d`` m, a random view angle up to ``max_angle`` and roll."""
+        view = float(self.rng.uniform(0, max_angle))
+        roll = float(self.rng.uniform(-np.pi, np.pi))
+        return _placed_marker(self.cam, cells, d, view, roll, self.rng)
+
+
+def _empty_frames(b: _Negatives) -> None:
+    """Background only, and grey walls of a corridor with a floor."""
+    b.add(Scene([], [], background=0.5), "empty", {"what": "uniform background"}, [])
     for k in range(3):
-        shade = float(rng.uniform(0.3, 0.8))
-        wall = Panel(
-            20.0,
-            12.0,
-            _R_FACING @ _rot([0, 1, 0], float(rng.uniform(-0.8, 0.8))),
-            np.array([0.0, 0.0, float(rng.uniform(4, 12))]),
-            color=(shade,) * 3,
-        )
+        shade = float(b.rng.uniform(0.3, 0.8))
+        tilt = _rot([0, 1, 0], float(b.rng.uniform(-0.8, 0.8)))
+        depth = float(b.rng.uniform(4, 12))
+        wall = Panel(20.0, 12.0, _R_FACING @ tilt, np.array([0.0, 0.0, depth]), color=(shade,) * 3)
         floor = Panel(
             40.0,
             40.0,
@@ -538,101 +589,98 @@ def _negative_specs(seed: int) -> list[FrameSpec]:
             np.array([0.0, 2.5, 10.0]),
             color=(0.3, 0.3, 0.3),
         )
-        add(Scene([], [wall, floor], background=0.7), "empty", {"what": "walls", "k": k}, [])
-    # clutter walls, seen at several angles and distances
+        b.add(Scene([], [wall, floor], background=0.7), "empty", {"what": "walls", "k": k}, [])
+
+
+def _clutter_frames(b: _Negatives) -> None:
+    """Clutter walls, seen at several angles and distances."""
     for k in range(12):
-        tex = _clutter_texture(rng)
+        tex = _clutter_texture(b.rng)
         r = (
             _R_FACING
-            @ _rot([0, 1, 0], float(rng.uniform(-0.7, 0.7)))
-            @ _rot([1, 0, 0], float(rng.uniform(-0.4, 0.4)))
+            @ _rot([0, 1, 0], float(b.rng.uniform(-0.7, 0.7)))
+            @ _rot([1, 0, 0], float(b.rng.uniform(-0.4, 0.4)))
         )
-        d = float(rng.uniform(1.5, 6.0))
+        d = float(b.rng.uniform(1.5, 6.0))
         panel = Panel(3.0, 3.0, r, np.array([0.0, 0.0, d]), texture=tex)
-        add(
-            Scene([], [panel], background=float(rng.uniform(0.2, 0.8))),
+        background = float(b.rng.uniform(0.2, 0.8))
+        b.add(
+            Scene([], [panel], background=background),
             "clutter",
             {"k": k, "distance_m": round(d, 3)},
             [],
         )
-    # marker-like distractors, each at three poses
-    frame_cells: list[tuple[str, NDArray[np.uint8], dict[str, Any]]] = []
+
+
+def _distractor_cells() -> list[tuple[str, NDArray[np.uint8], dict[str, Any]]]:
+    """Marker-like things that are not markers, with what a decoder reads them as: black
+    frames, an all-black square, mirrored markers (an ALVAR mirror *is* another id)."""
+    from reference.markers.codec import MIRROR_SAFE_IDS, mirror_id
+
+    out: list[tuple[str, NDArray[np.uint8], dict[str, Any]]] = []
     for n, border in ((9, 2), (7, 1), (8, 1)):
-        frame_cells.append(
-            (
-                "white_inside",
-                black_square_cells(n, "white", border),
-                {
-                    "kind": "black frame, white inside",
-                    "cells": n,
-                    "border": border,
-                    "alvar_reads_as": 0 if n == 9 else None,
-                },
-            )
-        )
-    frame_cells.append(
-        (
-            "all_black",
-            black_square_cells(9, "black"),
-            {"kind": "all-black square", "cells": 9, "alvar_reads_as": 255},
-        )
-    )
+        info = {
+            "kind": "black frame, white inside",
+            "cells": n,
+            "border": border,
+            "alvar_reads_as": 0 if n == 9 else None,
+        }
+        out.append(("white_inside", black_square_cells(n, "white", border), info))
+    info = {"kind": "all-black square", "cells": 9, "alvar_reads_as": 255}
+    out.append(("all_black", black_square_cells(9, "black"), info))
     safe = [i for i in MIRROR_SAFE_IDS if mirror_id(i) != i]
     for i in (safe[3], safe[40]):
-        frame_cells.append(
-            (
-                "mirrored",
-                marker_cells(ALVAR, i, mirrored=True),
-                {"kind": "mirrored marker", "dictionary": ALVAR, "id": i, "reads_as": mirror_id(i)},
-            )
-        )
+        info = {"kind": "mirrored marker", "dictionary": ALVAR, "id": i, "reads_as": mirror_id(i)}
+        out.append(("mirrored", marker_cells(ALVAR, i, mirrored=True), info))
     for dct, i in (("aruco_original", 12), ("apriltag_36h11", 5)):
-        frame_cells.append(
-            (
-                "mirrored",
-                marker_cells(dct, i, mirrored=True),
-                {
-                    "kind": "mirrored marker",
-                    "dictionary": dct,
-                    "id": i,
-                    "reads_as": _exact_twin(dct, marker_cells(dct, i, mirrored=True)),
-                },
-            )
-        )
-    for label, cells, info in frame_cells:
+        cells = marker_cells(dct, i, mirrored=True)
+        info = {
+            "kind": "mirrored marker",
+            "dictionary": dct,
+            "id": i,
+            "reads_as": _exact_twin(dct, cells),
+        }
+        out.append(("mirrored", marker_cells(dct, i, mirrored=True), info))
+    return out
+
+
+def _distractor_frames(b: _Negatives) -> None:
+    """Each distractor at three random poses, 2-6 m."""
+    for label, cells, info in _distractor_cells():
         for _ in range(3):
-            d = float(rng.uniform(2.0, 6.0))
-            m = _placed_marker(
-                cam, cells, d, float(rng.uniform(0, 0.8)), float(rng.uniform(-np.pi, np.pi)), rng
-            )
-            add(
+            d = float(b.rng.uniform(2.0, 6.0))
+            m = b.random_pose_marker(cells, d, 0.8)
+            b.add(
                 Scene([m]),
                 "distractor",
                 {"distractor": label, "distance_m": round(d, 3)},
                 [dict(info)],
             )
-    # a marker of another dictionary: a positive for its own, a negative for the others
+
+
+def _other_dictionary_frames(b: _Negatives) -> None:
+    """A marker of another dictionary: a positive for its own, a negative for the others."""
     for dct in ("alvar", "aruco_original", "apriltag_36h11", "DICT_4X4_50", "DICT_6X6_250"):
         name = dct.lower().removeprefix("dict_")
         for _ in range(2):
-            mid = int(rng.integers(50))
-            d = float(rng.uniform(2.0, 6.0))
-            m = _placed_marker(
-                cam,
-                marker_cells(name, mid),
-                d,
-                float(rng.uniform(0, 0.7)),
-                float(rng.uniform(-np.pi, np.pi)),
-                rng,
-            )
-            add(
+            mid = int(b.rng.integers(50))
+            d = float(b.rng.uniform(2.0, 6.0))
+            m = b.random_pose_marker(marker_cells(name, mid), d, 0.7)
+            b.add(
                 Scene([m]),
                 "other_dictionary",
                 {"dictionary": name, "distance_m": round(d, 3)},
                 [],
                 truth=[(0, name, mid, 0.0)],
             )
-    return specs
+
+
+def _negative_specs(seed: int) -> list[FrameSpec]:
+    """The negatives, in this order (each group draws from the same generator)."""
+    b = _Negatives(seed)
+    for group in (_empty_frames, _clutter_frames, _distractor_frames, _other_dictionary_frames):
+        group(b)
+    return b.specs
 
 
 def _library_specs(dictionary: str) -> list[FrameSpec]:

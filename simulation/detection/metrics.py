@@ -730,10 +730,8 @@ def evaluate(
         "pose_ippe": pose_errors(_geometric(by_sweep), sets.sweeps.camera_matrix),
         "thesis_world": thesis_world(world) if sets.world is not None else None,
     }
-    return DetectorReport(
-        detector.name, d, metrics, _bars(metrics),
-        [f"{e.set_name}[{e.index}]: {e.problem}" for e in errors],
-    )  # fmt: skip
+    problems = [f"{e.set_name}[{e.index}]: {e.problem}" for e in errors]
+    return DetectorReport(detector.name, d, metrics, _bars(metrics), problems)
 
 
 # --------------------------------------------------------------------------- report
