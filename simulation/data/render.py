@@ -271,7 +271,7 @@ def _opencv_cells(dictionary: str, marker_id: int) -> NDArray[np.uint8]:
     # AprilTag families are drawn as OpenCV draws them, which is rotation 0 of
     # reference.markers.dictionaries; OpenCV 5.1's images are the AprilTag
     # library's tags turned 180 degrees (project marker notes), which the
-    # pupil-apriltags peer converts (simulation.peers).
+    # pupil-apriltags peer converts (peers.apriltag).
     cells = (img < 128).astype(np.uint8)
     cells.setflags(write=False)
     return cells
