@@ -253,8 +253,140 @@ def _marker_variance(run: IndoorRun) -> tuple[float, float, float]:
 # --------------------------------------------------------------------------- the run
 
 
+IndoorTask = tuple[str, tuple[Scenario, IndoorParams, int, float | None]]
+
+
+@dataclass
+class _OutdoorResults:
+    """The outdoor half of chapter 8 (Tables 8.5-8.12): the fitted parameters, one run
+    per scenario and estimator, each scenario's own Wi-Fi variance and the ablations."""
+
+    params: OutdoorParams
+    fit: dict[str, Any]
+    runs: dict[tuple[str, str], OutdoorRun]
+    own_variance: dict[str, tuple[float, float]]
+    ablations: list[dict[str, Any]]
+
+
+def _run_outdoor_cases(
+    scenarios: dict[str, Scenario], config: RunConfig, names: Sequence[str], bar: Any
+) -> _OutdoorResults:
+    """Fit the path-loss exponent, run every outdoor scenario with both estimators
+    (``lls``, ``ml``: eqs 5.10-5.14) over the outdoor seeds, then the ablations."""
+    bar.set_postfix_str("fitting the path-loss exponent")
+    params, fit = fit_parameters(scenarios, config)
+    bar.update(1)
+    runs: dict[tuple[str, str], OutdoorRun] = {}
+    seeds = list(range(config.outdoor_seeds))
+    for name in names:
+        for est in ("lls", "ml"):
+            bar.set_postfix_str(f"{name} {est}")
+            runs[(name, est)] = run_outdoor(scenarios[name], params, seeds, est)
+            bar.update(1)
+    own_variance = {name: _raw_variance(runs[(name, "lls")]) for name in names}
+    bar.set_postfix_str("ablations")
+    ablations = _ablations(scenarios, params, seeds, own_variance)
+    return _OutdoorResults(params, fit, runs, own_variance, ablations)
+
+
+def _indoor_tasks(
+    scenarios: dict[str, Scenario], config: RunConfig, names: Sequence[str], base: IndoorParams
+) -> list[IndoorTask]:
+    """One task per indoor scenario and seed; quick mode thins the moving run's cameras
+    and shortens the stationary runs."""
+    tasks: list[IndoorTask] = []
+    for name in names:
+        sc = scenarios[name]
+        stride = QUICK_CAMERA_STRIDE if (config.quick and sc.motion == "moving") else 1
+        duration = QUICK_STATIONARY_S if (config.quick and sc.motion == "stationary") else None
+        p = replace(base, camera_stride=stride)
+        for seed in range(config.indoor_seeds):
+            tasks.append((name, (sc, p, seed, duration)))
+    return tasks
+
+
+def _run_indoor_tasks(
+    tasks: Sequence[IndoorTask], names: Sequence[str], workers: int, bar: Any
+) -> tuple[dict[str, list[IndoorRun]], list[tuple[str, int, float]]]:
+    """Run the indoor tasks (in ``workers`` processes when > 1); returns the runs by
+    scenario in task order and ``(scenario, camera steps, seconds)`` per task."""
+    results: dict[str, list[IndoorRun]] = {n: [] for n in names}
+    timing: list[tuple[str, int, float]] = []
+    bar.set_postfix_str("indoor: render, detect, chain")
+
+    def collect(n: str, run: IndoorRun, seconds: float) -> None:
+        results[n].append(run)
+        timing.append((n, int(run.camera_step.sum()), seconds))
+        bar.update(1)
+
+    if workers > 1:
+        # spawn, not fork: a forked child inherits the parent's OSMesa/pyrender state (any
+        # renderer the caller used before) and can deadlock in it
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+            futures = [(n, pool.submit(_indoor_task, a)) for n, a in tasks]
+            for n, fut in futures:
+                collect(n, *fut.result())
+    else:
+        for n, a in tasks:
+            collect(n, *_indoor_task(a))
+    return results, timing
+
+
+def _fuse_indoor(
+    results: dict[str, list[IndoorRun]], base: IndoorParams
+) -> tuple[dict[str, IndoorRun], IndoorParams]:
+    """Merge each scenario's seeds, take the marker-pose variance of the EKF from the
+    stationary variant's own fixes, and run the fusion (eq 6.12's R) on every scenario."""
+    merged = {n: _merge_indoor(r) for n, r in results.items()}
+    marker_var = _marker_variance(merged[INDOOR_STATIONARY_VARIANT])
+    params = replace(base, marker_variance=marker_var)
+    return {n: refuse(r, params) for n, r in merged.items()}, params
+
+
+def _speed_facts(timing: Sequence[tuple[str, int, float]]) -> dict[str, Any]:
+    steps = sum(k for _, k, _ in timing)
+    seconds = sum(t for _, _, t in timing)
+    return {
+        "indoor_camera_steps": steps,
+        "indoor_worker_seconds": seconds,
+        "simulated_steps_per_second_per_worker": steps / seconds if seconds > 0 else None,
+        "note": ("each step renders the three cameras, adds the noise, detects and runs the "
+                 "three chains (the Listing B.1 column estimates every pose twice); the "
+                 "vehicle-side cost against the 15 steps/s budget is measured by "
+                 "benchmarks/test_bench_pipeline.py"),
+    }
+
+
+def _add_context(
+    doc: dict[str, Any],
+    scenarios: dict[str, Scenario],
+    outdoor: _OutdoorResults,
+    indoor_runs: dict[str, IndoorRun],
+    timing: Sequence[tuple[str, int, float]],
+) -> None:
+    """Complete the report document: ablations, the inputs' facts, the discrepancies
+    against the thesis (:mod:`simulation.chapter8.discrepancies`) and the speed."""
+    doc["ablations"] = outdoor.ablations
+    doc["parameters"]["wifi_variance_by_scenario"] = {
+        k: list(v) for k, v in outdoor.own_variance.items()}
+    doc["scenarios"] = _scenario_facts(scenarios, outdoor.params.rate_hz)
+    doc["thesis_text"] = THESIS_TEXT
+    doc["quick_mode"] = {"moving_camera_fps": 15.0 / QUICK_CAMERA_STRIDE,
+                         "stationary_s": QUICK_STATIONARY_S}
+    doc["tails"] = {"indoor_moving": _tails(indoor_runs["indoor_moving"])}
+    doc["cameras"] = _camera_facts()
+    doc["discrepancies"] = dz.summarize(doc)
+    doc["derived"] = _derived(doc)
+    doc["speed"] = _speed_facts(timing)
+
+
 def reproduce(config: RunConfig, out_dir: Path, *, progress: bool = True) -> dict[str, Any]:
-    """Run every case, write the report, JSON and plots into ``out_dir``; return the JSON."""
+    """Run every case, write the report, JSON and plots into ``out_dir``; return the JSON.
+
+    Outdoor first (:func:`_run_outdoor_cases`), then indoor (:func:`_indoor_tasks`,
+    :func:`_run_indoor_tasks`, :func:`_fuse_indoor`), then the report
+    (:func:`build_report`, :func:`_add_context`, :func:`write_report`)."""
     from tqdm import tqdm
 
     t_start = time.perf_counter()
@@ -265,96 +397,29 @@ def reproduce(config: RunConfig, out_dir: Path, *, progress: bool = True) -> dic
     n_tasks = 1 + 2 * len(outdoor_names) + len(indoor_names) * config.indoor_seeds
     bar = tqdm(total=n_tasks, desc="chapter 8", unit="run", disable=not progress,
                file=sys.stderr)
-
-    bar.set_postfix_str("fitting the path-loss exponent")
-    outdoor_params, fit = fit_parameters(scenarios, config)
-    bar.update(1)
-
-    outdoor_runs: dict[tuple[str, str], OutdoorRun] = {}
-    seeds = list(range(config.outdoor_seeds))
-    for name in outdoor_names:
-        for est in ("lls", "ml"):
-            bar.set_postfix_str(f"{name} {est}")
-            outdoor_runs[(name, est)] = run_outdoor(scenarios[name], outdoor_params, seeds, est)
-            bar.update(1)
-
-    own_variance = {name: _raw_variance(outdoor_runs[(name, "lls")]) for name in outdoor_names}
-    bar.set_postfix_str("ablations")
-    ablations = _ablations(scenarios, outdoor_params, seeds, own_variance)
-
+    outdoor = _run_outdoor_cases(scenarios, config, outdoor_names, bar)
     base = IndoorParams()
-    tasks = []
-    for name in indoor_names:
-        sc = scenarios[name]
-        stride = QUICK_CAMERA_STRIDE if (config.quick and sc.motion == "moving") else 1
-        duration = QUICK_STATIONARY_S if (config.quick and sc.motion == "stationary") else None
-        p = replace(base, camera_stride=stride)
-        for seed in range(config.indoor_seeds):
-            tasks.append((name, (sc, p, seed, duration)))
-    results: dict[str, list[IndoorRun]] = {n: [] for n in indoor_names}
-    timing: list[tuple[str, int, float]] = []
-    bar.set_postfix_str("indoor: render, detect, chain")
-    if config.workers > 1:
-        # spawn, not fork: a forked child inherits the parent's OSMesa/pyrender state (any
-        # renderer the caller used before) and can deadlock in it
-        ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=config.workers, mp_context=ctx) as pool:
-            futures = [(n, pool.submit(_indoor_task, a)) for n, a in tasks]
-            for n, fut in futures:
-                run, seconds = fut.result()
-                results[n].append(run)
-                timing.append((n, int(run.camera_step.sum()), seconds))
-                bar.update(1)
-    else:
-        for n, a in tasks:
-            run, seconds = _indoor_task(a)
-            results[n].append(run)
-            timing.append((n, int(run.camera_step.sum()), seconds))
-            bar.update(1)
-    indoor_runs = {n: _merge_indoor(r) for n, r in results.items()}
-    marker_var = _marker_variance(indoor_runs[INDOOR_STATIONARY_VARIANT])
-    indoor_params = replace(base, marker_variance=marker_var)
-    indoor_runs = {n: refuse(r, indoor_params) for n, r in indoor_runs.items()}
+    tasks = _indoor_tasks(scenarios, config, indoor_names, base)
+    results, timing = _run_indoor_tasks(tasks, indoor_names, config.workers, bar)
+    indoor_runs, indoor_params = _fuse_indoor(results, base)
     bar.set_postfix_str("report")
     bar.close()
 
-    elapsed = time.perf_counter() - t_start
     doc = build_report(
         config=asdict(config),
-        outdoor_params=outdoor_params,
+        outdoor_params=outdoor.params,
         indoor_params=indoor_params,
-        fit=fit,
-        outdoor_runs=outdoor_runs,
+        fit=outdoor.fit,
+        outdoor_runs=outdoor.runs,
         indoor_runs=indoor_runs,
         cases=CASES,
         variant=INDOOR_STATIONARY_VARIANT,
-        elapsed_s=elapsed,
+        elapsed_s=time.perf_counter() - t_start,
         environment={"python": platform.python_version(), "machine": platform.machine(),
                      "cpus": os.cpu_count()},
     )
-    doc["ablations"] = ablations
-    doc["parameters"]["wifi_variance_by_scenario"] = {
-        k: list(v) for k, v in own_variance.items()}
-    doc["scenarios"] = _scenario_facts(scenarios, outdoor_params.rate_hz)
-    doc["thesis_text"] = THESIS_TEXT
-    doc["quick_mode"] = {"moving_camera_fps": 15.0 / QUICK_CAMERA_STRIDE,
-                         "stationary_s": QUICK_STATIONARY_S}
-    doc["tails"] = {"indoor_moving": _tails(indoor_runs["indoor_moving"])}
-    doc["cameras"] = _camera_facts()
-    doc["discrepancies"] = dz.summarize(doc)
-    doc["derived"] = _derived(doc)
-    steps = sum(k for _, k, _ in timing)
-    seconds = sum(t for _, _, t in timing)
-    doc["speed"] = {
-        "indoor_camera_steps": steps,
-        "indoor_worker_seconds": seconds,
-        "simulated_steps_per_second_per_worker": steps / seconds if seconds > 0 else None,
-        "note": ("each step renders the three cameras, adds the noise, detects and runs the "
-                 "three chains (the Listing B.1 column estimates every pose twice); the "
-                 "vehicle-side cost against the 15 steps/s budget is measured by "
-                 "benchmarks/test_bench_pipeline.py"),
-    }
-    write_report(doc, outdoor_runs, indoor_runs, out_dir)
+    _add_context(doc, scenarios, outdoor, indoor_runs, timing)
+    write_report(doc, outdoor.runs, indoor_runs, out_dir)
     return doc
 
 
@@ -738,15 +803,10 @@ def write_report(doc: dict[str, Any], outdoor: dict[tuple[str, str], OutdoorRun]
     (out / "report.md").write_text(_markdown(doc), encoding="utf-8")
 
 
-def _markdown(doc: dict[str, Any]) -> str:
+def _header_lines(doc: dict[str, Any]) -> list[str]:
+    """The title, how the report was made, how to read a cell, how to rerun it."""
     cfg = doc["config"]
-    par = doc["parameters"]
-    fit = par["fit"]
-    o, i = par["outdoor"], par["indoor"]
-    tt = doc["thesis_text"]
-    sc = doc["scenarios"]
-    variant_name = next(t["simulated_scenario"] for t in doc["tables"] if t["table"] == "8.1")
-    lines = [
+    return [
         "# The thesis's chapter 8, reproduced",
         "",
         "Generated by `python -m simulation.chapter8.reproduce"
@@ -768,13 +828,18 @@ def _markdown(doc: dict[str, Any]) -> str:
         "Rerun: `python -m simulation.chapter8.reproduce [--quick] [--seeds N] [--out DIR] "
         "[--shadowing per_epoch|per_link]`; scenarios in `simulation/data/scenarios/*.json`.",
         "",
-        "## At a glance: mean errors",
-        "",
-        "| table | scenario | quantity | row | thesis | reproduction (thesis method) | "
-        "better method |",
-        "|---|---|---|---|---|---|---|",
-        *_glance(doc),
-        "",
+    ]
+
+
+def _parameter_lines(doc: dict[str, Any]) -> list[str]:
+    """The table of the parameters the thesis does not print, and how each was chosen."""
+    par = doc["parameters"]
+    fit = par["fit"]
+    o, i = par["outdoor"], par["indoor"]
+    tt = doc["thesis_text"]
+    sc = doc["scenarios"]
+    variant_name = next(t["simulated_scenario"] for t in doc["tables"] if t["table"] == "8.1")
+    return [
         "## Parameters the thesis does not print",
         "",
         "| parameter | value | how it was chosen |",
@@ -804,40 +869,46 @@ def _markdown(doc: dict[str, Any]) -> str:
         f"\"Differences\": at the printed ({_xy(sc['indoor_stationary']['start_position'])}) "
         "no marker passes the gates |",
         "",
-        *_discrepancy_section(doc),
-        *_tail_section(doc),
-        "## Results next to Tables 8.1-8.12",
-        "",
     ]
-    for t in doc["tables"]:
-        rows = t["rows"]
-        rep = rows["odometry_imu"]["reproduction"]
-        better = rows["odometry_imu"]["better"]
-        m_rep = rep["method"] if rep else ""
-        m_bet = better["method"] if better else ""
-        names = {"lls": "LLS (thesis)", "ml": "ML", "listing_b1": "Listing B.1, Gazebo K (thesis)",
-                 "corrected": "corrected chain"}
-        extra = "printed_equations" in rows["odometry"]
-        lines += [f"### Table {t['table']}: {t['title']}", "",
-                  f"Scenario `{t['simulated_scenario']}`, {t['quantity']} [{t['unit']}].", "",
-                  f"| row | statistic | thesis | {names.get(m_rep, m_rep)} | "
-                  f"{names.get(m_bet, m_bet)} |" + (" eqs 4.4-4.10 as printed |" if extra else ""),
-                  "|---|---|---|---|---|" + ("---|" if extra else "")]
-        for row, label in (("odometry", "Odometry"), ("odometry_imu", "Odometry and IMU")):
-            e = rows[row]
-            if e["thesis"] is None and e["reproduction"] is None:
-                continue
-            for key in ("mean", "variance", "std"):
-                th = "not printed" if e["thesis"] is None else e["thesis_printed"][key]
-                lines.append(f"| {label} | {key} | {th} | {_cell(e['reproduction'], key)} | "
-                             f"{_cell(e['better'], key)} |"
-                             + (f" {_cell(e['printed_equations'], key)} |" if extra else ""))
-        if "printed_pose" in rows["odometry"]:
-            pp = rows["odometry"]["printed_pose"]
-            printed_xy = _xy(sc["indoor_stationary"]["start_position"])
-            lines += ["", f"At the printed pose ({printed_xy}): {pp['samples'] if pp else 0} raw "
-                      "estimates (every step is a localization failure, see below)."]
-        lines.append("")
+
+
+def _result_table_lines(t: dict[str, Any], sc: dict[str, Any]) -> list[str]:
+    """One of Tables 8.1-8.12: the thesis's statistics next to the reproduction's."""
+    lines: list[str] = []
+    rows = t["rows"]
+    rep = rows["odometry_imu"]["reproduction"]
+    better = rows["odometry_imu"]["better"]
+    m_rep = rep["method"] if rep else ""
+    m_bet = better["method"] if better else ""
+    names = {"lls": "LLS (thesis)", "ml": "ML", "listing_b1": "Listing B.1, Gazebo K (thesis)",
+             "corrected": "corrected chain"}
+    extra = "printed_equations" in rows["odometry"]
+    lines += [f"### Table {t['table']}: {t['title']}", "",
+              f"Scenario `{t['simulated_scenario']}`, {t['quantity']} [{t['unit']}].", "",
+              f"| row | statistic | thesis | {names.get(m_rep, m_rep)} | "
+              f"{names.get(m_bet, m_bet)} |" + (" eqs 4.4-4.10 as printed |" if extra else ""),
+              "|---|---|---|---|---|" + ("---|" if extra else "")]
+    for row, label in (("odometry", "Odometry"), ("odometry_imu", "Odometry and IMU")):
+        e = rows[row]
+        if e["thesis"] is None and e["reproduction"] is None:
+            continue
+        for key in ("mean", "variance", "std"):
+            th = "not printed" if e["thesis"] is None else e["thesis_printed"][key]
+            lines.append(f"| {label} | {key} | {th} | {_cell(e['reproduction'], key)} | "
+                         f"{_cell(e['better'], key)} |"
+                         + (f" {_cell(e['printed_equations'], key)} |" if extra else ""))
+    if "printed_pose" in rows["odometry"]:
+        pp = rows["odometry"]["printed_pose"]
+        printed_xy = _xy(sc["indoor_stationary"]["start_position"])
+        lines += ["", f"At the printed pose ({printed_xy}): {pp['samples'] if pp else 0} raw "
+                  "estimates (every step is a localization failure, see below)."]
+    lines.append("")
+    return lines
+
+
+def _failure_lines(doc: dict[str, Any]) -> list[str]:
+    """Localization failures by scenario and method."""
+    lines: list[str] = []
     lines += ["## Localization failures", "",
               "| scenario | method | epochs / camera steps | failed (by cause) | mean heard / "
               "detected |", "|---|---|---|---|---|"]
@@ -849,6 +920,12 @@ def _markdown(doc: dict[str, Any]) -> str:
             for est, g in f.items():
                 lines.append(f"| {name} | {est} | {g['epochs']} | {g['failed'] or 'none'} | "
                              f"{g['mean_heard']:.2f} transmitters |")
+    return lines
+
+
+def _ablation_lines(doc: dict[str, Any]) -> list[str]:
+    """The outdoor ablations, one switch at a time."""
+    lines: list[str] = []
     if doc.get("ablations"):
         lines += ["", "## Ablations (outdoor, one switch at a time, same seeds)", "",
                   "Rows marked *baseline* are the default configuration (the tables above).",
@@ -861,6 +938,12 @@ def _markdown(doc: dict[str, Any]) -> str:
             lines.append(f"| {a.get('table', '')} | {a['scenario']} | {label} | {a['row']} | "
                          f"{a['estimator']} | {_cell(st, 'mean')} | {_cell(st, 'variance')} | "
                          f"{_cell(st, 'std')} |")
+    return lines
+
+
+def _speed_lines(doc: dict[str, Any]) -> list[str]:
+    """How fast the indoor runs were simulated."""
+    lines: list[str] = []
     sp = doc.get("speed")
     if sp and sp.get("simulated_steps_per_second_per_worker"):
         lines += ["", "## Speed", "",
@@ -871,9 +954,40 @@ def _markdown(doc: dict[str, Any]) -> str:
                   "Table 7.3). Run `pytest benchmarks/test_bench_pipeline.py "
                   "--benchmark-group-by=group -s` for the per-stage and vehicle-side costs "
                   "beside OpenCV's ArucoDetector."]
+    return lines
+
+
+def _plot_lines(doc: dict[str, Any]) -> list[str]:
+    lines: list[str] = []
     lines += ["", "## Plots", ""]
     for p in doc.get("plots", []):
         lines += [f"![{p}]({p})", ""]
+    return lines
+
+
+def _markdown(doc: dict[str, Any]) -> str:
+    """The report: its sections in order (each built by one function)."""
+    lines = [
+        *_header_lines(doc),
+        "## At a glance: mean errors",
+        "",
+        "| table | scenario | quantity | row | thesis | reproduction (thesis method) | "
+        "better method |",
+        "|---|---|---|---|---|---|---|",
+        *_glance(doc),
+        "",
+        *_parameter_lines(doc),
+        *_discrepancy_section(doc),
+        *_tail_section(doc),
+        "## Results next to Tables 8.1-8.12",
+        "",
+    ]
+    for t in doc["tables"]:
+        lines += _result_table_lines(t, doc["scenarios"])
+    lines += _failure_lines(doc)
+    lines += _ablation_lines(doc)
+    lines += _speed_lines(doc)
+    lines += _plot_lines(doc)
     lines += _differences(doc)
     return "\n".join(lines) + "\n"
 
@@ -1081,92 +1195,114 @@ def _tail_section(doc: dict[str, Any]) -> list[str]:
     return [*lines, ""]
 
 
-def _differences(doc: dict[str, Any]) -> list[str]:
-    t = {x["table"]: x for x in doc["tables"]}
-    sc = doc["scenarios"]
-    tt = doc["thesis_text"]
+_STATIONARY_TABLES = ("8.5", "8.6", "8.7")
+_MOVING_TABLES = ("8.9", "8.10")
+_YAW_TABLES = ("8.8", "8.11", "8.12")
 
-    def m(table: str, row: str, col: str = "reproduction") -> str:
-        e = t[table]["rows"][row].get(col)
+
+class _Facts:
+    """What the "Differences" bullets quote: the report's tables by number, the scenario
+    facts and the thesis's own words, with the lookups the bullets share."""
+
+    def __init__(self, doc: dict[str, Any]) -> None:
+        self.doc = doc
+        self.t = {x["table"]: x for x in doc["tables"]}
+        self.sc = doc["scenarios"]
+        self.tt = doc["thesis_text"]
+
+    def m(self, table: str, row: str, col: str = "reproduction") -> str:
+        """A reproduced mean (or another column's), formatted."""
+        e = self.t[table]["rows"][row].get(col)
         return _fmt(e["mean"]) if e else "n/a"
 
-    def th(table: str, row: str) -> str:
-        return str(t[table]["rows"][row]["thesis_printed"]["mean"])
+    def th(self, table: str, row: str) -> str:
+        """The thesis's printed mean."""
+        return str(self.t[table]["rows"][row]["thesis_printed"]["mean"])
 
-    def ms(tables: Sequence[str], row: str, col: str = "reproduction") -> str:
-        return ", ".join(m(x, row, col) for x in tables)
+    def ms(self, tables: Sequence[str], row: str, col: str = "reproduction") -> str:
+        return ", ".join(self.m(x, row, col) for x in tables)
 
-    def ths(tables: Sequence[str], row: str) -> str:
-        return ", ".join(th(x, row) for x in tables)
+    def ths(self, tables: Sequence[str], row: str) -> str:
+        return ", ".join(self.th(x, row) for x in tables)
 
-    def n_tx(table: str) -> int:
-        return int(sc[t[table]["simulated_scenario"]]["transmitters"])
+    def n_tx(self, table: str) -> int:
+        """Transmitters of the table's scenario."""
+        return int(self.sc[self.t[table]["simulated_scenario"]]["transmitters"])
 
-    def turns(w: Sequence[Sequence[float]]) -> str:
-        return " and ".join(f"{a:.2f}-{b:.2f} s" for a, b in w)
 
-    stat = ("8.5", "8.6", "8.7")
-    mov = ("8.9", "8.10")
-    counts = ", ".join(str(n_tx(x)) for x in stat)
-    a = doc["parameters"]["fit"]["path_loss_exponent"]
+def _wifi_alone(f: _Facts) -> str:
+    """Outdoor, Wi-Fi alone (Tables 8.5-8.7, 8.9, 8.10): LLS with the fitted exponent."""
+    stat, mov = _STATIONARY_TABLES, _MOVING_TABLES
+    counts = ", ".join(str(f.n_tx(x)) for x in stat)
+    a = f.doc["parameters"]["fit"]["path_loss_exponent"]
+    doc = f.doc
+    return (
+        f"- **Outdoor, Wi-Fi alone** (Tables 8.5-8.7, 8.9, 8.10). With the exponent fitted on "
+        f"Table {FIT_TABLE} (a = {a:.2f}), the LLS means are {f.ms(stat, 'odometry')} m for "
+        f"{counts} transmitters (thesis {f.ths(stat, 'odometry')}) and {f.ms(mov, 'odometry')} m "
+        f"moving (thesis {f.ths(mov, 'odometry')}): the shared per-epoch shadowing of Listing "
+        "B.2 and LLS reproduce the thesis's means and their trend. Per-link shadowing raises "
+        f"them to {', '.join(_am(doc, x, 'odometry', 'shadowing per_link') for x in stat)} m "
+        "(ablations)."
+    )
+
+
+def _maximum_likelihood(f: _Facts) -> str:
+    """Maximum likelihood against LLS, and why common-mode shadowing limits it."""
+    return (
+        f"- **Maximum likelihood** lowers the raw error where enough transmitters are heard "
+        f"({f.m('8.6', 'odometry', 'better')} and {f.m('8.7', 'odometry', 'better')} m for "
+        f"{f.n_tx('8.6')} and {f.n_tx('8.7')}; {f.m('8.5', 'odometry', 'better')} m for "
+        f"{f.n_tx('8.5')}). With Listing B.2's shadowing every range is scaled by the same "
+        "factor, a common-mode error that ML (which assumes independent links) cannot average "
+        "out with few links. Rerun with `--shadowing per_link` for the textbook model."
+    )
+
+
+def _outdoor_ekf(f: _Facts) -> str:
+    """The outdoor EKF rows, and the Wi-Fi R it is given."""
+    stat, mov = _STATIONARY_TABLES, _MOVING_TABLES
+    doc = f.doc
     fit_var = doc["parameters"]["outdoor"]["wifi_variance_m2"]
     small = f"Wi-Fi R = {SMALL_WIFI_R_M2:g} m^2"
     own = "Wi-Fi R = this scenario's raw-fix variance"
     small_means = [_ablation(doc, x, "odometry_imu", small) for x in stat]
-    larger = [s is not None and s["mean"] > _rep_mean(t[x], "odometry_imu")
+    larger = [s is not None and s["mean"] > _rep_mean(f.t[x], "odometry_imu")
               for s, x in zip(small_means, stat, strict=True)]
     small_word = ("larger in every stationary run" if all(larger) else
                   "larger in some stationary runs only" if any(larger) else
                   "not larger in any stationary run")
-    gyro = [f"IMU noise std {v:g}" for v in SMALL_IMU_NOISE]
-    om = sc["outdoor_moving_80"]
-    im = sc["indoor_moving"]
-    ist = sc["indoor_stationary"]
-    variant = t["8.1"]["simulated_scenario"]
-    fail = doc["failures"]["indoor_stationary"]
-    cams = doc["cameras"]
-    no_hold = "no hold (drives from t = 0)"
     small_text = ", ".join(_fmt(x["mean"]) if x else "n/a" for x in small_means)
-    yaw_t = ("8.8", "8.11", "8.12")
     raw_accel = _am(doc, "8.9", "odometry_imu", "accelerometer fused raw (robot_localization)")
-
-    def yaw_means(variant: str) -> str:
-        return ", ".join(_am(doc, x, "odometry_imu", variant) for x in yaw_t)
-
-    return [
-        "## Differences from the thesis, explained",
-        "",
-        "Every flagged cell is discussed in \"Discrepancies beyond the Monte Carlo spread\" "
-        "above; this section gives the context.",
-        "",
-        f"- **Outdoor, Wi-Fi alone** (Tables 8.5-8.7, 8.9, 8.10). With the exponent fitted on "
-        f"Table {FIT_TABLE} (a = {a:.2f}), the LLS means are {ms(stat, 'odometry')} m for "
-        f"{counts} transmitters (thesis {ths(stat, 'odometry')}) and {ms(mov, 'odometry')} m "
-        f"moving (thesis {ths(mov, 'odometry')}): the shared per-epoch shadowing of Listing "
-        "B.2 and LLS reproduce the thesis's means and their trend. Per-link shadowing raises "
-        f"them to {', '.join(_am(doc, x, 'odometry', 'shadowing per_link') for x in stat)} m "
-        "(ablations).",
-        f"- **Maximum likelihood** lowers the raw error where enough transmitters are heard "
-        f"({m('8.6', 'odometry', 'better')} and {m('8.7', 'odometry', 'better')} m for "
-        f"{n_tx('8.6')} and {n_tx('8.7')}; {m('8.5', 'odometry', 'better')} m for "
-        f"{n_tx('8.5')}). With Listing B.2's shadowing every range is scaled by the same "
-        "factor, a common-mode error that ML (which assumes independent links) cannot average "
-        "out with few links. Rerun with `--shadowing per_link` for the textbook model.",
-        f"- **Outdoor EKF** (rows \"Odometry and IMU\"): {ms(stat, 'odometry_imu')} m "
-        f"stationary (thesis {ths(stat, 'odometry_imu')}), {ms(mov, 'odometry_imu')} m moving "
-        f"(thesis {ths(mov, 'odometry_imu')}). The EKF's Wi-Fi R ({_fmt(fit_var[0])}, "
-        f"{_fmt(fit_var[1])} m^2) is the raw fixes' own variance of the {n_tx('8.6')}-"
+    return (
+        f"- **Outdoor EKF** (rows \"Odometry and IMU\"): {f.ms(stat, 'odometry_imu')} m "
+        f"stationary (thesis {f.ths(stat, 'odometry_imu')}), {f.ms(mov, 'odometry_imu')} m moving "
+        f"(thesis {f.ths(mov, 'odometry_imu')}). The EKF's Wi-Fi R ({_fmt(fit_var[0])}, "
+        f"{_fmt(fit_var[1])} m^2) is the raw fixes' own variance of the {f.n_tx('8.6')}-"
         "transmitter fitting run only, and is used for every run; each scenario's own "
         f"variance is: {_own_variances(doc)}. With its own R each run's EKF mean is "
         f"{', '.join(_am(doc, x, 'odometry_imu', own) for x in ('8.5', '8.7', *mov))} m "
         f"(Tables 8.5, 8.7, 8.9, 8.10). With R = {SMALL_WIFI_R_M2:g} m^2, below the fixes' "
         f"scatter, the stationary EKF means are {small_text} m "
-        f"(thesis {ths(stat, 'odometry_imu')}; default R {ms(stat, 'odometry_imu')}): "
+        f"(thesis {f.ths(stat, 'odometry_imu')}; default R {f.ms(stat, 'odometry_imu')}): "
         f"{small_word}. The accelerometer is fused with the centripetal term removed; fused "
         "raw, as robot_localization does, it integrates v^2 kappa into a lateral velocity in "
-        f"every turn and Table 8.9's EKF mean becomes {raw_accel} m.",
-        f"- **Outdoor orientation** (Tables 8.8, 8.11, 8.12): {ms(yaw_t, 'odometry_imu')} "
-        f"rad (thesis {ths(yaw_t, 'odometry_imu')}). The IMU noise is "
+        f"every turn and Table 8.9's EKF mean becomes {raw_accel} m."
+    )
+
+
+def _outdoor_orientation(f: _Facts) -> str:
+    """Outdoor orientation (Tables 8.8, 8.11, 8.12) and the IMU noise reading."""
+    doc, t, tt = f.doc, f.t, f.tt
+    yaw_t = _YAW_TABLES
+    gyro = [f"IMU noise std {v:g}" for v in SMALL_IMU_NOISE]
+
+    def yaw_means(variant: str) -> str:
+        return ", ".join(_am(doc, x, "odometry_imu", variant) for x in yaw_t)
+
+    return (
+        f"- **Outdoor orientation** (Tables 8.8, 8.11, 8.12): {f.ms(yaw_t, 'odometry_imu')} "
+        f"rad (thesis {f.ths(yaw_t, 'odometry_imu')}). The IMU noise is "
         f"section 7.3.2's {tt['imu_noise']['value']} read as a std of "
         f"{doc['parameters']['outdoor']['imu_noise_std']:g} on rates and accelerations, while "
         f"sections 6.4.1 and 8.2.1 call the gyroscope noise \"{tt['gyro_noise']['value']}\". "
@@ -1174,22 +1310,45 @@ def _differences(doc: dict[str, Any]) -> list[str]:
         + "; with ".join(f"{g} the yaw means are {yaw_means(g)} rad" for g in gyro)
         + ". The thesis's Table 8.8 row is a nearly constant offset (std "
         f"{t['8.8']['rows']['odometry_imu']['thesis_printed']['std']} rad against a mean of "
-        f"{th('8.8', 'odometry_imu')}), which zero-mean noise does not produce.",
+        f"{f.th('8.8', 'odometry_imu')}), which zero-mean noise does not produce."
+    )
+
+
+def _indoor_stationary(f: _Facts) -> str:
+    """Indoor stationary (Tables 8.1, 8.2): the printed pose fails the gates."""
+    sc = f.sc
+    ist = sc["indoor_stationary"]
+    variant = f.t["8.1"]["simulated_scenario"]
+    fail = f.doc["failures"]["indoor_stationary"]
+    return (
         f"- **Indoor stationary** (Tables 8.1, 8.2): at the printed pose "
         f"({_xy(ist['start_position'])}, yaw {ist['start_yaw_rad']:g}) no marker of the printed "
         f"map (Tables A.5-A.6) passes the gates ({ist['max_tag_angle_rad']:g} rad, "
         f"{ist['max_tag_distance_m']:g} m): every one of the {fail['camera_steps']} camera "
         f"steps fails ({fail['failed']}). The pose compared instead, as its scenario file "
         f"says: {sc[variant]['provenance']['start_position']}. There the raw and EKF means are "
-        f"{m('8.1', 'odometry')} and {m('8.1', 'odometry_imu')} m (thesis {th('8.1', 'odometry')},"
-        f" {th('8.1', 'odometry_imu')}).",
-        f"- **Indoor accuracy**: the raw marker errors ({m('8.3', 'odometry')} m moving, thesis "
-        f"{th('8.3', 'odometry')}) are far below the thesis's. The cause is not yet measured: "
+        f"{f.m('8.1', 'odometry')} and {f.m('8.1', 'odometry_imu')} m (thesis "
+        f"{f.th('8.1', 'odometry')}, {f.th('8.1', 'odometry_imu')})."
+    )
+
+
+def _indoor_accuracy(f: _Facts) -> str:
+    """Indoor accuracy: the raw marker errors against the thesis."""
+    return (
+        f"- **Indoor accuracy**: the raw marker errors ({f.m('8.3', 'odometry')} m moving, thesis "
+        f"{f.th('8.3', 'odometry')}) are far below the thesis's. The cause is not yet measured: "
         "the candidates are the renderer (no motion blur, no lens effects, exact intrinsics) "
         "and the project's detector (sub-pixel corner refinement) against ar_track_alvar in "
         "Gazebo; an ablation study is planned. The thesis's own analysis (errors grow with tag "
         "distance and off-axis angle, and in the hard turn) holds qualitatively; see the error "
-        "plots and the tails above.",
+        "plots and the tails above."
+    )
+
+
+def _chains(f: _Facts) -> str:
+    """Listing B.1 vs the corrected chain vs the printed equations 4.4-4.10."""
+    cams = f.doc["cameras"]
+    return (
         "- **Listing B.1 vs the corrected chain vs the printed equations**: the thesis column "
         f"reads the corners with the K of Gazebo's `camera_info` (cx = cy = "
         f"{cams['cx_gazebo']:g}, while Gazebo renders a centred frustum, {cams['cx_geometric']:g})"
@@ -1198,10 +1357,25 @@ def _differences(doc: dict[str, Any]) -> list[str]:
         "bends the yaw of a level vehicle only to second order in the view angle. The listing "
         "also keeps the *last* accepted detection of a step where the corrected pipeline "
         "averages the unambiguous ones. The third column, eqs 4.4-4.10 exactly as printed, is "
-        f"off by {m('8.1', 'odometry', 'printed_equations')} m standing and "
-        f"{m('8.3', 'odometry', 'printed_equations')} m moving (yaw "
-        f"{m('8.4', 'odometry', 'printed_equations')} rad): the missing minus of 4.4, the sum "
-        "of 4.6 and the product order of 4.8 are not cosmetic.",
+        f"off by {f.m('8.1', 'odometry', 'printed_equations')} m standing and "
+        f"{f.m('8.3', 'odometry', 'printed_equations')} m moving (yaw "
+        f"{f.m('8.4', 'odometry', 'printed_equations')} rad): the missing minus of 4.4, the sum "
+        "of 4.6 and the product order of 4.8 are not cosmetic."
+    )
+
+
+def _timing(f: _Facts) -> str:
+    """Timing: the hold, the ramp, the turns, and what the hold changes."""
+    doc, tt = f.doc, f.tt
+    mov = _MOVING_TABLES
+    om = f.sc["outdoor_moving_80"]
+    im = f.sc["indoor_moving"]
+    no_hold = "no hold (drives from t = 0)"
+
+    def turns(w: Sequence[Sequence[float]]) -> str:
+        return " and ".join(f"{a:.2f}-{b:.2f} s" for a, b in w)
+
+    return (
         f"- **Timing**: the moving runs stand still for {_hold(doc)} s (an inferred choice of "
         "the scenario files, for the initialization), then accelerate over "
         f"{om['ramp_s']:g} s to {om['speed_m_s']:g} m/s. Indoors the S path "
@@ -1213,12 +1387,27 @@ def _differences(doc: dict[str, Any]) -> list[str]:
         f"without the hold at {turns(om['turns_s_without_hold'])}. The hold is not neutral: "
         f"without it (ablation) the EKF means of Tables 8.9 and 8.10 are "
         f"{_am(doc, '8.9', 'odometry_imu', no_hold)} and "
-        f"{_am(doc, '8.10', 'odometry_imu', no_hold)} m (with it {ms(mov, 'odometry_imu')}), "
+        f"{_am(doc, '8.10', 'odometry_imu', no_hold)} m (with it {f.ms(mov, 'odometry_imu')}), "
         f"the raw means {_am(doc, '8.9', 'odometry', no_hold)} and "
-        f"{_am(doc, '8.10', 'odometry', no_hold)} m (with it {ms(mov, 'odometry')}), and the "
+        f"{_am(doc, '8.10', 'odometry', no_hold)} m (with it {f.ms(mov, 'odometry')}), and the "
         f"yaw means of 8.11 and 8.12 {_am(doc, '8.11', 'odometry_imu', no_hold)} and "
         f"{_am(doc, '8.12', 'odometry_imu', no_hold)} rad (with it "
-        f"{ms(('8.11', '8.12'), 'odometry_imu')}).",
+        f"{f.ms(('8.11', '8.12'), 'odometry_imu')})."
+    )
+
+
+def _differences(doc: dict[str, Any]) -> list[str]:
+    """The report's "Differences from the thesis, explained": one bullet per function."""
+    f = _Facts(doc)
+    bullets = (_wifi_alone, _maximum_likelihood, _outdoor_ekf, _outdoor_orientation,
+               _indoor_stationary, _indoor_accuracy, _chains, _timing)
+    return [
+        "## Differences from the thesis, explained",
+        "",
+        "Every flagged cell is discussed in \"Discrepancies beyond the Monte Carlo spread\" "
+        "above; this section gives the context.",
+        "",
+        *(bullet(f) for bullet in bullets),
         "",
     ]
 
