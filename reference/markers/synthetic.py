@@ -196,8 +196,8 @@ def add_pixel_noise(
     if sd == 0:
         return np.clip(np.rint(img), 0, 255).astype(np.uint8)
     noise = gen.standard_normal(img.shape, dtype=np.float32)
-    out = img.astype(np.float32) * np.float32(1.0 / 255.0) + noise * np.float32(sd)
-    np.clip(out, 0.0, 1.0, out=out)
+    out = np.clip(img.astype(np.float32) * np.float32(1.0 / 255.0) + noise * np.float32(sd),
+                  np.float32(0.0), np.float32(1.0))  # fmt: skip
     return np.rint(out * np.float32(255.0)).astype(np.uint8)
 
 
