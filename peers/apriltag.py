@@ -117,9 +117,19 @@ def detect_apriltags(
     for r in results:
         R = t = None
         if with_pose and r.pose_R is not None:
-            R, t = apriltag_pose_to_marker(r.pose_R, r.pose_t)
+            R, t = _marker_pose(r.pose_R, r.pose_t)
         sightings.append(AprilTagSighting(_detection(r), R, t))
     return sightings
+
+
+def _marker_pose(
+    pose_R: ArrayLike, pose_t: ArrayLike
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The library's pose in the marker frame, as the library gave it: not checked, since
+    pupil-apriltags sometimes returns a reflection (det -1) for a valid frame; that is its
+    answer, for the suite or the metrics to judge, not an input error."""
+    R = np.asarray(pose_R, np.float64) @ APRILTAG_TO_MARKER
+    return R, np.asarray(pose_t, np.float64).reshape(3)
 
 
 def pupil_apriltag(
@@ -147,7 +157,8 @@ def apriltag_camera_params(K: ArrayLike) -> tuple[float, float, float, float]:
 def apriltag_pose_to_marker(
     pose_R: ArrayLike, pose_t: ArrayLike
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """pupil-apriltags ``(pose_R, pose_t)`` to ``(R_marker_cam, t_marker_cam)``.
+    """pupil-apriltags ``(pose_R, pose_t)`` to ``(R_marker_cam, t_marker_cam)``, checked:
+    ``pose_R`` must be a rotation (to 1e-4) and ``pose_t`` three values.
 
     Same origin (the tag centre); ``R_marker_cam = pose_R @ APRILTAG_TO_MARKER``.
     """
@@ -155,4 +166,4 @@ def apriltag_pose_to_marker(
     t = as_array(pose_t, "pose_t").reshape(-1)
     if t.shape != (3,):
         raise InvalidArgumentError("pose_t", f"expected 3 values, got {t.shape}")
-    return r @ APRILTAG_TO_MARKER, t
+    return _marker_pose(r, t)
