@@ -1,0 +1,86 @@
+"""Tests of peers/: the one wrapper per marker library (its conversions against the golden
+ground truth are in tests/test_metrics.py). Here: the OpenCV wrapper against a synthetic
+frame with exactly known corners, the square-marker pose against the reference's IPPE, the
+pupil-apriltags pose with a pose, and the typed errors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from peers.opencv_aruco import opencv_aruco, square_marker_pose
+from peers.wrapper import grey_image, reference_detector
+from reference.errors import InvalidArgumentError
+from reference.markers.pose import estimate_marker_pose
+from reference.markers.synthetic import add_pixel_noise, draw_marker, marker_corners_in_image
+
+K = np.array([[476.7014, 0.0, 399.5], [0.0, 476.7014, 399.5], [0.0, 0.0, 1.0]])
+# a marker 2 m in front of the camera, turned 20 degrees about its vertical axis
+_A = np.radians(20.0)
+R_T_C = np.array([[np.cos(_A), 0.0, np.sin(_A)], [0.0, -1.0, 0.0], [np.sin(_A), 0.0, -np.cos(_A)]])
+T_T_C = np.array([0.1, -0.05, 2.0])
+
+
+def _frame(dictionary: str, marker_id: int) -> tuple[np.ndarray, np.ndarray]:
+    corners = marker_corners_in_image(K, R_T_C, T_T_C, 0.5)
+    img = draw_marker(np.full((800, 800), 200.0), marker_id, corners, dictionary=dictionary,
+                      supersample=8)  # fmt: skip
+    return add_pixel_noise(img, rng=3), corners
+
+
+def test_opencv_wrapper_reads_the_id_and_corners_in_the_project_convention():
+    img, corners = _frame("aruco_original", 17)
+    dets = opencv_aruco("aruco_original", "subpix")(img)
+    assert [d.marker_id for d in dets] == [17]
+    # SUBPIX on a ~180 px marker with the thesis noise: well under 0.3 px (module doc of
+    # peers.opencv_aruco: 0.06-0.2 px); a wrong corner order would be ~180 px off
+    assert np.abs(dets[0].corners - corners).max() < 0.3
+
+
+def test_the_reference_in_the_wrapper_agrees_with_opencv():
+    img, corners = _frame("aruco_original", 17)
+    ref = reference_detector("aruco_original")(img)
+    assert [d.marker_id for d in ref] == [17]
+    assert np.abs(ref[0].corners - corners).max() < 0.3
+
+
+def test_square_marker_pose_matches_the_reference_ippe():
+    corners = marker_corners_in_image(K, R_T_C, T_T_C, 0.5)
+    expected = estimate_marker_pose(corners, 0.5, K)
+    for pnp in ("ippe_square", "ippe", "iterative"):
+        pose = square_marker_pose(corners, K, 0.5, pnp)
+        assert pose is not None
+        # exact corners: both solvers recover the pose far below a micrometre / microradian
+        np.testing.assert_allclose(pose[0], expected.R_t_c, atol=1e-6)
+        np.testing.assert_allclose(pose[1], T_T_C, atol=1e-6)
+
+
+def test_pupil_apriltag_pose_is_the_marker_pose():
+    pytest.importorskip("pupil_apriltags")
+    from peers.apriltag import apriltag_detector, detect_apriltags
+
+    img, corners = _frame("apriltag_36h11", 5)
+    sightings = detect_apriltags(apriltag_detector(quad_decimate=1.0), img, K, 0.5)
+    assert [s.detection.marker_id for s in sightings] == [5]
+    s = sightings[0]
+    assert np.abs(s.detection.corners - corners).max() < 0.5
+    assert s.R_marker_cam is not None and s.t_marker_cam is not None
+    # pose from noisy corners at 2 m: centimetres and a few degrees, against a sign or axis
+    # error that would be metres or 180 degrees off
+    assert np.linalg.norm(s.t_marker_cam - T_T_C) < 0.05
+    assert np.degrees(np.arccos((np.trace(s.R_marker_cam.T @ R_T_C) - 1) / 2)) < 5.0
+    assert detect_apriltags(apriltag_detector(), img)[0].R_marker_cam is None  # no K, no pose
+
+
+def test_typed_errors_name_the_argument():
+    for bad, argument in ((np.zeros((4, 4), np.float32), "image"),
+                          (np.zeros((4, 4, 2), np.uint8), "image")):  # fmt: skip
+        with pytest.raises(InvalidArgumentError) as exc:
+            grey_image(bad)
+        assert exc.value.argument == argument
+    with pytest.raises(InvalidArgumentError) as exc:
+        opencv_aruco("alvar")
+    assert exc.value.argument == "dictionary"
+    with pytest.raises(InvalidArgumentError) as exc:
+        square_marker_pose(np.zeros((4, 2)), K, 0.5, "p3p")
+    assert exc.value.argument == "pnp"
