@@ -1022,6 +1022,71 @@ class _Progress:
         }
 
 
+def _frame_image(
+    r: MarkerRenderer, spec: FrameSpec, i: int, folder: Path, images: dict[int, str]
+) -> tuple[NDArray[np.uint8], str, float]:
+    """Frame ``i``'s noise-free image, its path relative to ``folder`` and the rendering
+    time: an earlier frame's (``share_image_with``) read back, else rendered and written."""
+    if spec.share_image_with is not None and spec.share_image_with in images:
+        rel = images[spec.share_image_with]
+        return load_image(folder / rel, noisy=False), rel, 0.0
+    t0 = time.perf_counter()
+    img = _render_frame(r, spec)
+    render_s = time.perf_counter() - t0
+    rel = f"frames/{i:04d}.png"
+    _write_png(folder / rel, img)
+    return img, rel, render_s
+
+
+def _write_noisy(
+    entry: dict[str, Any], img: NDArray[np.uint8], spec: FrameSpec, i: int, folder: Path
+) -> None:
+    """Commit the frame's noisy version too (``noisy/``), pinning the noise function and
+    its random stream (:data:`_PINNED_NOISY`)."""
+    noisy = add_pixel_noise(img, spec.noise_stddev, rng=entry["noise"]["seed"])
+    nrel = f"noisy/{i:04d}.png"
+    _write_png(folder / nrel, noisy)
+    entry["noisy_image"] = nrel
+
+
+def _truth_document(
+    set_name: str,
+    description: str,
+    camera: dict[str, Any],
+    errors: Sequence[FrameError],
+    frames: list[dict[str, Any]],
+) -> dict[str, Any]:
+    """A set's ``truth.json``: its provenance, conventions, failed frames and frames."""
+    return {
+        "schema": SCHEMA,
+        "version": VERSION,
+        "set": set_name,
+        "description": description,
+        "generator": "python -m simulation.data.golden",
+        "camera": camera,
+        "camera_source": "thesis Table 7.3 (800 x 800, hfov 1.3962634 rad, 8-bit RGB); "
+        "f = width / (2 tan(hfov/2)); pixel-centre principal point",
+        "noise": {
+            "function": "reference.markers.synthetic.add_pixel_noise(image, stddev, rng=seed)",
+            "model": "AWGN N(0, stddev) on 0..1 per pixel and channel, clipped, rounded "
+            "(thesis section 7.3.2, Table 7.3: stddev 0.007)",
+        },
+        "conventions": {
+            "pixels": "pixel-centre: the centre of the top-left pixel is (0, 0)",
+            "corners": "TL, TR, BR, BL of the marker frame: (-e/2,+e/2), (+e/2,+e/2), "
+            "(+e/2,-e/2), (-e/2,-e/2)",
+            "marker_frame": "x right, y up, z out of the marker towards the viewer (ALVAR)",
+            "camera_frame": "optical: z forward, x right, y down",
+            "poses": "R_a_b, t_a_b map frame a to frame b: p_b = R_a_b p_a + t_a_b",
+            "quaternions": "(x, y, z, w)",
+            "dictionaries": "names of reference.markers.dictionaries; apriltag_36h11 drawn as "
+            "OpenCV 5 draws it (the AprilTag library's tag turned 180 degrees)",
+        },
+        "errors": [e.__dict__ for e in errors],
+        "frames": frames,
+    }
+
+
 def generate(
     set_name: str,
     out: Path = GOLDEN_ROOT,
@@ -1051,29 +1116,15 @@ def generate(
         for i, spec in enumerate(specs):
             render_s = 0.0
             try:
-                if spec.share_image_with is not None and spec.share_image_with in images:
-                    rel = images[spec.share_image_with]
-                    img = load_image(folder / rel, noisy=False)
-                else:
-                    t0 = time.perf_counter()
-                    img = _render_frame(r, spec)
-                    render_s = time.perf_counter() - t0
-                    rel = f"frames/{i:04d}.png"
-                    _write_png(folder / rel, img)
+                img, rel, render_s = _frame_image(r, spec, i, folder, images)
                 images[i] = rel
                 entry = _frame_truth(r, spec, i, set_name)
                 entry["image"] = rel
                 entry["sha256"] = hashlib.sha256((folder / rel).read_bytes()).hexdigest()
                 entry["noisy_image"] = None
-                if (
-                    pinned < _PINNED_NOISY.get(set_name, 0)
-                    and spec.noise_stddev > 0
-                    and entry["markers"]
-                ):
-                    noisy = add_pixel_noise(img, spec.noise_stddev, rng=entry["noise"]["seed"])
-                    nrel = f"noisy/{i:04d}.png"
-                    _write_png(folder / nrel, noisy)
-                    entry["noisy_image"] = nrel
+                wanted = pinned < _PINNED_NOISY.get(set_name, 0)
+                if wanted and spec.noise_stddev > 0 and entry["markers"]:
+                    _write_noisy(entry, img, spec, i, folder)
                     pinned += 1
                 frames.append(entry)
             except Exception as exc:  # a long run reports a bad frame and goes on
@@ -1084,34 +1135,7 @@ def generate(
         if own:
             r.close()
     stats = bar.close() if bar is not None else {"frames": float(len(frames))}
-    doc = {
-        "schema": SCHEMA,
-        "version": VERSION,
-        "set": set_name,
-        "description": description,
-        "generator": "python -m simulation.data.golden",
-        "camera": r.camera.to_json(),
-        "camera_source": "thesis Table 7.3 (800 x 800, hfov 1.3962634 rad, 8-bit RGB); "
-        "f = width / (2 tan(hfov/2)); pixel-centre principal point",
-        "noise": {
-            "function": "reference.markers.synthetic.add_pixel_noise(image, stddev, rng=seed)",
-            "model": "AWGN N(0, stddev) on 0..1 per pixel and channel, clipped, rounded "
-            "(thesis section 7.3.2, Table 7.3: stddev 0.007)",
-        },
-        "conventions": {
-            "pixels": "pixel-centre: the centre of the top-left pixel is (0, 0)",
-            "corners": "TL, TR, BR, BL of the marker frame: (-e/2,+e/2), (+e/2,+e/2), "
-            "(+e/2,-e/2), (-e/2,-e/2)",
-            "marker_frame": "x right, y up, z out of the marker towards the viewer (ALVAR)",
-            "camera_frame": "optical: z forward, x right, y down",
-            "poses": "R_a_b, t_a_b map frame a to frame b: p_b = R_a_b p_a + t_a_b",
-            "quaternions": "(x, y, z, w)",
-            "dictionaries": "names of reference.markers.dictionaries; apriltag_36h11 drawn as "
-            "OpenCV 5 draws it (the AprilTag library's tag turned 180 degrees)",
-        },
-        "errors": [e.__dict__ for e in errors],
-        "frames": frames,
-    }
+    doc = _truth_document(set_name, description, r.camera.to_json(), errors, frames)
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "truth.json").write_text(json.dumps(doc, indent=1, sort_keys=True) + "\n")
     return stats, errors
