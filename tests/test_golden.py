@@ -30,7 +30,7 @@ from fixtures.golden_sets import (
 from reference.errors import InvalidArgumentError
 from simulation.data import golden
 from simulation.data.golden import SET_NAMES, SIZE_BUDGET_BYTES, s_path
-from simulation.data.render import MarkerRenderer, thesis_camera
+from simulation.data.render import MarkerRenderer, thesis_camera_model
 
 FUZZY_MAX_PIXELS = 320  # 0.05 % of 640 000
 FUZZY_MAX_DIFFERENCE = 2  # grey levels allowed on any pixel
@@ -54,7 +54,7 @@ def test_every_set_is_present_with_schema_and_version(sets):
         assert gs.doc["set"] == name
         assert gs.doc["errors"] == [], name
         assert len(gs.frames) > 0
-        np.testing.assert_allclose(gs.camera_matrix, thesis_camera().K)
+        np.testing.assert_allclose(gs.camera_matrix, thesis_camera_model().K)
 
 
 def test_size_budget():
@@ -73,7 +73,7 @@ def test_frames_match_their_recorded_sha256(sets):
 
 def test_truth_corners_are_the_projection_of_the_truth_pose(sets):
     """corners_px recomputed with OpenCV's projectPoints from R_marker_cam, t_marker_cam."""
-    k = thesis_camera().K
+    k = thesis_camera_model().K
     for gs in sets.values():
         for frame in gs.frames[::7]:
             for m in frame["markers"]:
@@ -221,7 +221,7 @@ def test_rerendered_sample_matches_committed_frames(sets, set_name, indices):
     specs = make_specs()
     gs = sets[set_name]
     by_index = {f["index"]: f for f in gs.frames}
-    with MarkerRenderer(thesis_camera()) as r:
+    with MarkerRenderer(thesis_camera_model()) as r:
         for i in indices:
             fresh = golden._render_frame(r, specs[i])
             committed = gs.image(by_index[i], noisy=False)
@@ -234,7 +234,7 @@ def test_fuzzy_comparison_catches_a_one_pixel_shift(sets):
     _, make_specs = golden._SETS["sweeps_alvar"]
     spec = make_specs()[60]
     committed = sets["sweeps_alvar"].image(sets["sweeps_alvar"].frames[60], noisy=False)
-    with MarkerRenderer(thesis_camera("gazebo")) as r:
+    with MarkerRenderer(thesis_camera_model("gazebo")) as r:
         shifted = golden._render_frame(r, spec)
     assert _differing(shifted, committed) > FUZZY_MAX_PIXELS
 

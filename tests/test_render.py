@@ -26,10 +26,10 @@ from simulation.data.render import (
     apply_illumination,
     black_square_cells,
     look_at,
-    marker_cells,
     marker_pose_in_camera,
     project,
-    thesis_camera,
+    sheet_cells,
+    thesis_camera_model,
 )
 
 CORNER_TOLERANCE_PX = 0.1
@@ -90,7 +90,7 @@ def _match(measured: np.ndarray, truth: np.ndarray) -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def renderer():
-    with MarkerRenderer(thesis_camera()) as r:
+    with MarkerRenderer(thesis_camera_model()) as r:
         yield r
 
 
@@ -103,7 +103,7 @@ def _random_marker(rng: np.random.Generator, dictionary: str = "aruco_original")
     )
     r = R_FACING @ _rot((0, 1, 0), yaw) @ _rot((1, 0, 0), pitch) @ _rot((0, 0, 1), roll)
     t = np.array([rng.uniform(-0.6, 0.6), rng.uniform(-0.6, 0.6), rng.uniform(2.0, 6.0)])
-    return MarkerQuad(marker_cells(dictionary, int(rng.integers(50))), 1.0, r, t)
+    return MarkerQuad(sheet_cells(dictionary, int(rng.integers(50))), 1.0, r, t)
 
 
 @pytest.mark.parametrize("seed", range(6))
@@ -122,7 +122,7 @@ def test_gazebo_principal_point_shifts_the_image_by_one_pixel():
     marker = _random_marker(rng)
     measured = {}
     for convention in ("pixel_center", "gazebo"):
-        cam = thesis_camera(convention)
+        cam = thesis_camera_model(convention)
         with MarkerRenderer(cam) as r:
             img = r.render(Scene([marker]), np.eye(3), np.zeros(3))
         measured[convention] = _measure_corners(cv2.cvtColor(img, cv2.COLOR_RGB2GRAY))
@@ -134,12 +134,12 @@ def test_gazebo_principal_point_shifts_the_image_by_one_pixel():
 
 def test_thesis_camera_intrinsics_hand_worked():
     # f = 800 / (2 tan(1.3962634 / 2)) = 476.7014 px (errata, "Camera").
-    cam = thesis_camera()
+    cam = thesis_camera_model()
     assert cam.fx == pytest.approx(476.7014, abs=1e-4)
     assert (cam.cx, cam.cy) == (399.5, 399.5)
-    assert thesis_camera("gazebo").cx == 400.5
+    assert thesis_camera_model("gazebo").cx == 400.5
     with pytest.raises(InvalidArgumentError) as exc:
-        thesis_camera("centre")
+        thesis_camera_model("centre")
     assert exc.value.argument == "principal_point"
 
 
@@ -158,7 +158,7 @@ def test_opencv_reads_the_rendered_id_in_the_project_corner_order(renderer, dict
     for marker_id in (0, 3, 17, 42):
         m = _random_marker(rng, dictionary)
         m = MarkerQuad(
-            marker_cells(dictionary, marker_id), m.side, m.R_marker_world, m.t_marker_world
+            sheet_cells(dictionary, marker_id), m.side, m.R_marker_world, m.t_marker_world
         )
         img = renderer.render(Scene([m]), np.eye(3), np.zeros(3))
         corners, ids, _ = det.detectMarkers(cv2.cvtColor(img, cv2.COLOR_RGB2GRAY))
@@ -176,7 +176,7 @@ def test_mirrored_marker_is_read_as_a_different_id(renderer):
         cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_ARUCO_ORIGINAL), params
     )
     m = MarkerQuad(
-        marker_cells("aruco_original", 3, mirrored=True),
+        sheet_cells("aruco_original", 3, mirrored=True),
         1.0,
         R_FACING @ _rot((0, 0, 1), 0.2),
         np.array([0.0, 0.0, 3.0]),
@@ -193,7 +193,7 @@ def test_alvar_texture_decodes_with_the_codec(renderer):
 
     for marker_id in (1, 5, 200):
         m = MarkerQuad(
-            marker_cells("alvar", marker_id),
+            sheet_cells("alvar", marker_id),
             1.0,
             R_FACING @ _rot((0, 1, 0), 0.4) @ _rot((0, 0, 1), 0.25),
             np.array([0.2, -0.1, 3.5]),
@@ -227,7 +227,7 @@ def test_panels_render_their_flat_colour_and_occlude(renderer):
 
 def test_motion_blur_of_a_still_camera_is_the_still_frame(renderer):
     m = MarkerQuad(
-        marker_cells("alvar", 9), 1.0, R_FACING @ _rot((0, 0, 1), 0.3), np.array([0, 0, 3.0])
+        sheet_cells("alvar", 9), 1.0, R_FACING @ _rot((0, 0, 1), 0.3), np.array([0, 0, 3.0])
     )
     scene = Scene([m], background=1.0)
     still = renderer.render(scene, np.eye(3), np.zeros(3))
@@ -268,7 +268,7 @@ def test_illumination_hand_worked():
 
 
 def test_bad_poses_and_shapes_are_named():
-    cells = marker_cells("alvar", 0)
+    cells = sheet_cells("alvar", 0)
     with pytest.raises(NotARotationError) as rot_exc:
         MarkerQuad(cells, 1.0, np.diag([1.0, 1.0, -1.0]), np.zeros(3))
     assert rot_exc.value.argument == "R_marker_world"
@@ -282,13 +282,13 @@ def test_bad_poses_and_shapes_are_named():
         MarkerQuad(np.ones((3, 4), np.uint8), 1.0, np.eye(3), np.zeros(3))
     assert exc.value.argument == "cells"
     with pytest.raises(InvalidArgumentError) as exc:
-        marker_cells("aruco_original", 1024)
+        sheet_cells("aruco_original", 1024)
     assert exc.value.argument == "marker_id"
     with pytest.raises(InvalidArgumentError) as exc:
-        marker_cells("nope", 1)
+        sheet_cells("nope", 1)
     assert exc.value.argument == "dictionary"
     with pytest.raises(InvalidArgumentError) as exc:
-        project(thesis_camera(), [[0.0, 0.0, -1.0]], np.eye(3), np.zeros(3))
+        project(thesis_camera_model(), [[0.0, 0.0, -1.0]], np.eye(3), np.zeros(3))
     assert exc.value.argument == "points_world"
     with pytest.raises(InvalidArgumentError) as exc:
         look_at([0, 0, 0], [0, 0, 5], up=[0, 0, 1])
@@ -300,16 +300,17 @@ def test_marker_pose_in_camera_against_projection():
     rng = np.random.default_rng(11)
     r_cam, t_cam = look_at([1.0, 2.0, 1.5], [4.0, 6.0, 2.0])
     m = MarkerQuad(
-        marker_cells("alvar", 3), 0.7, _rot((0.3, 0.5, 0.8), 1.1), np.array([4.0, 6.0, 2.0])
+        sheet_cells("alvar", 3), 0.7, _rot((0.3, 0.5, 0.8), 1.1), np.array([4.0, 6.0, 2.0])
     )
     r_mc, t_mc = marker_pose_in_camera(m, r_cam, t_cam)
     p_marker = rng.uniform(-0.3, 0.3, (5, 3))
-    uv_chain = (p_marker @ r_mc.T + t_mc) @ thesis_camera().K.T
+    uv_chain = (p_marker @ r_mc.T + t_mc) @ thesis_camera_model().K.T
     uv_chain = uv_chain[:, :2] / uv_chain[:, 2:]
     uv_world = project(
-        thesis_camera(), p_marker @ m.R_marker_world.T + m.t_marker_world, r_cam, t_cam
+        thesis_camera_model(), p_marker @ m.R_marker_world.T + m.t_marker_world, r_cam, t_cam
     )
     np.testing.assert_allclose(uv_chain, uv_world, atol=1e-9)
     # independent check against OpenCV's projectPoints
-    uv_cv, _ = cv2.projectPoints(p_marker, cv2.Rodrigues(r_mc)[0], t_mc, thesis_camera().K, None)
+    K = thesis_camera_model().K
+    uv_cv, _ = cv2.projectPoints(p_marker, cv2.Rodrigues(r_mc)[0], t_mc, K, None)
     np.testing.assert_allclose(uv_cv.reshape(-1, 2), uv_world, atol=1e-6)

@@ -133,8 +133,8 @@ class IndoorWorld:
             MarkerQuad,
             MarkerRenderer,
             Scene,
-            marker_cells,
-            thesis_camera,
+            sheet_cells,
+            thesis_camera_model,
         )
 
         mmap = marker_map()
@@ -148,16 +148,16 @@ class IndoorWorld:
             if any(np.allclose(m.t_t_w, t) for t in seen):
                 continue
             seen.append(m.t_t_w)
-            quads.append(MarkerQuad(marker_cells(dictionary, mid), m.size, m.R_t_w, m.t_t_w))
+            quads.append(MarkerQuad(sheet_cells(dictionary, mid), m.size, m.R_t_w, m.t_t_w))
             self.rendered_ids.append(mid)
         # walls of the golden-set world (simulation.data.golden): they occlude markers behind them
         self.scene = Scene(quads, wall_panels(), background=0.8)
         self.corners = np.stack([q.corners_world() for q in quads])  # (M, 4, 3)
-        self.camera = thesis_camera("pixel_center")
+        self.camera = thesis_camera_model("pixel_center")
         #: K of the rendered frames (pixel-centre convention, cx = cy = 399.5)
         self.K = np.asarray(self.camera.K)
         #: K Gazebo's camera_info reports (cx = cy = 400.5), what the thesis's detector used
-        self.K_thesis = np.asarray(thesis_camera("gazebo").K)
+        self.K_thesis = np.asarray(thesis_camera_model("gazebo").K)
         self.mounts = {k: v.pose for k, v in camera_rig().items()}
         self._renderer: Any = MarkerRenderer(self.camera)
 

@@ -73,10 +73,10 @@ from simulation.data.render import (
     Scene,
     apply_illumination,
     black_square_cells,
-    marker_cells,
     marker_corners_3d,
     marker_pose_in_camera,
-    thesis_camera,
+    sheet_cells,
+    thesis_camera_model,
 )
 
 __all__ = [
@@ -301,7 +301,7 @@ class _Sweep:
         from reference.markers.dictionaries import get_dictionary
 
         self.dictionary = dictionary
-        self.cam = thesis_camera()
+        self.cam = thesis_camera_model()
         self.rng = np.random.default_rng(seed)
         self.n_ids = DICTIONARIES[dictionary]
         # ids whose rotations read alike (ARUCO_ORIGINAL's 1023) have no defined first
@@ -314,7 +314,7 @@ class _Sweep:
         mid = int(self.rng.integers(self.n_ids))
         while mid in self.ambiguous:
             mid = int(self.rng.integers(self.n_ids))
-        return marker_cells(self.dictionary, mid), mid
+        return sheet_cells(self.dictionary, mid), mid
 
     def roll(self) -> float:
         return float(self.rng.uniform(-np.pi, np.pi))
@@ -535,7 +535,7 @@ def _exact_twin(dictionary: str, cells: NDArray[np.uint8]) -> int | None:
     ARUCO_ORIGINAL id 12 is, cell for cell, id 192: no detector can tell them
     apart without a list of installed ids."""
     for mid in range(DICTIONARIES.get(dictionary, 0)):
-        ref = marker_cells(dictionary, mid)
+        ref = sheet_cells(dictionary, mid)
         if any(np.array_equal(np.rot90(ref, o), cells) for o in range(4)):
             return mid
     return None
@@ -547,7 +547,7 @@ class _Negatives:
     spec list. The camera is at the identity pose."""
 
     def __init__(self, seed: int) -> None:
-        self.cam = thesis_camera()
+        self.cam = thesis_camera_model()
         self.rng = np.random.default_rng(seed)
         self.specs: list[FrameSpec] = []
 
@@ -631,16 +631,16 @@ def _distractor_cells() -> list[tuple[str, NDArray[np.uint8], dict[str, Any]]]:
     safe = [i for i in MIRROR_SAFE_IDS if mirror_id(i) != i]
     for i in (safe[3], safe[40]):
         info = {"kind": "mirrored marker", "dictionary": ALVAR, "id": i, "reads_as": mirror_id(i)}
-        out.append(("mirrored", marker_cells(ALVAR, i, mirrored=True), info))
+        out.append(("mirrored", sheet_cells(ALVAR, i, mirrored=True), info))
     for dct, i in (("aruco_original", 12), ("apriltag_36h11", 5)):
-        cells = marker_cells(dct, i, mirrored=True)
+        cells = sheet_cells(dct, i, mirrored=True)
         info = {
             "kind": "mirrored marker",
             "dictionary": dct,
             "id": i,
             "reads_as": _exact_twin(dct, cells),
         }
-        out.append(("mirrored", marker_cells(dct, i, mirrored=True), info))
+        out.append(("mirrored", sheet_cells(dct, i, mirrored=True), info))
     return out
 
 
@@ -665,7 +665,7 @@ def _other_dictionary_frames(b: _Negatives) -> None:
         for _ in range(2):
             mid = int(b.rng.integers(50))
             d = float(b.rng.uniform(2.0, 6.0))
-            m = b.random_pose_marker(marker_cells(name, mid), d, 0.7)
+            m = b.random_pose_marker(sheet_cells(name, mid), d, 0.7)
             b.add(
                 Scene([m]),
                 "other_dictionary",
@@ -699,7 +699,7 @@ def _library_specs(dictionary: str) -> list[FrameSpec]:
             i, j = divmod(k, 7)
             t = np.array([(j - 3) * pitch, (i - 3) * pitch, 2.5])
             r = _R_FACING @ _rot([0, 0, 1], math.radians(7 + 11 * (k % 5)))
-            markers.append(MarkerQuad(marker_cells(dictionary, mid), side, r, t))
+            markers.append(MarkerQuad(sheet_cells(dictionary, mid), side, r, t))
             truth.append((k, dictionary, mid, 0.0))
         specs.append(
             FrameSpec(
@@ -822,7 +822,7 @@ def _thesis_world_specs() -> list[FrameSpec]:
             skipped.append(mid)  # tag 17 duplicates tag 15's pose (Table A.6)
             continue
         seen_poses.append((mp.R_t_w, mp.t_t_w))
-        markers.append(MarkerQuad(marker_cells(ALVAR, mid), mp.size, mp.R_t_w, mp.t_t_w))
+        markers.append(MarkerQuad(sheet_cells(ALVAR, mid), mp.size, mp.R_t_w, mp.t_t_w))
         ids.append(mid)
     scene = Scene(markers, wall_panels(), background=0.8)
     rig = camera_rig()
@@ -1106,7 +1106,7 @@ def generate(
     for old in list(folder.glob("frames/*.png")) + list(folder.glob("noisy/*.png")):
         old.unlink()
     own = renderer is None
-    r = renderer if renderer is not None else MarkerRenderer(thesis_camera())
+    r = renderer if renderer is not None else MarkerRenderer(thesis_camera_model())
     frames: list[dict[str, Any]] = []
     errors: list[FrameError] = []
     bar = _Progress(set_name, len(specs)) if progress else None
@@ -1164,7 +1164,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     names = args.only or list(SET_NAMES)
     all_errors: list[FrameError] = []
     total_frames, total_s = 0.0, 0.0
-    with MarkerRenderer(thesis_camera()) as renderer:
+    with MarkerRenderer(thesis_camera_model()) as renderer:
         for name in names:
             stats, errors = generate(name, out, renderer)
             all_errors += errors

@@ -30,7 +30,7 @@ Principal point: two conventions
 formula of Gazebo's camera plugin). Gazebo publishes ``cx = (width + 1) / 2 =
 400.5`` in its ``camera_info``; the geometric image centre in the pixel-centre
 convention is ``(width - 1) / 2 = 399.5`` (project errata, "Camera" section).
-:func:`thesis_camera` offers both (``principal_point="pixel_center"`` or
+:func:`thesis_camera_model` offers both (``principal_point="pixel_center"`` or
 ``"gazebo"``, the names of :func:`reference.camera.intrinsics_from_fov`); the
 renderer renders *exactly* the K it is given, so the corners
 land where the pinhole model with that K puts them. (Gazebo itself rendered a
@@ -67,20 +67,20 @@ os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from functools import lru_cache
 from typing import Any
 
 import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from reference.camera import THESIS_HFOV, intrinsics_from_fov
 from reference.errors import InvalidArgumentError, ShapeError
+from reference.markers.dictionaries import marker_cells
 from reference.validation import as_array, as_positive, as_rotation
 
 __all__ = [
     "ALVAR",
     "DICTIONARIES",
-    "THESIS_HFOV",
     "THESIS_RESOLUTION",
     "CameraModel",
     "MarkerQuad",
@@ -91,17 +91,16 @@ __all__ = [
     "black_square_cells",
     "dictionary_name",
     "look_at",
-    "marker_cells",
     "marker_corners_3d",
     "marker_pose_in_camera",
     "project",
-    "thesis_camera",
+    "sheet_cells",
+    "thesis_camera_model",
 ]
 
 #: Thesis Table 7.3: frame resolution (width, height) in pixels.
 THESIS_RESOLUTION: tuple[int, int] = (800, 800)
 #: Thesis Table 7.3: horizontal field of view in radians.
-THESIS_HFOV: float = 1.3962634
 #: Name of the ALVAR dictionary (resolution 5, margin 2; ids 0..255).
 ALVAR = "alvar"
 #: The dictionaries of the golden sets, with their number of ids. Names follow
@@ -179,8 +178,9 @@ class CameraModel:
         }
 
 
-def thesis_camera(principal_point: str = "pixel_center") -> CameraModel:
-    """The camera of thesis Table 7.3 (800 x 800, hfov 1.3962634 rad).
+def thesis_camera_model(principal_point: str = "pixel_center") -> CameraModel:
+    """The renderer's model of the thesis camera, Table 7.3 (800 x 800, hfov
+    :data:`reference.camera.THESIS_HFOV` = 1.3962634 rad).
 
     ``f = width / (2 tan(hfov/2)) = 476.7014 px`` (Gazebo's camera plugin
     formula). ``principal_point="pixel_center"`` gives ``cx = cy = 399.5`` (the
@@ -192,8 +192,6 @@ def thesis_camera(principal_point: str = "pixel_center") -> CameraModel:
         raise InvalidArgumentError(
             "principal_point", f"must be one of {_PRINCIPAL_POINTS}, got {principal_point!r}"
         )
-    from reference.camera import intrinsics_from_fov
-
     w, h = THESIS_RESOLUTION
     intr = intrinsics_from_fov(w, h, THESIS_HFOV, principal_point)  # type: ignore[arg-type]
     return CameraModel(w, h, np.asarray(intr.matrix, dtype=np.float64), principal_point)
@@ -259,44 +257,19 @@ def dictionary_name(dictionary: str) -> str:
     return name
 
 
-@lru_cache(maxsize=4096)
-def _opencv_cells(dictionary: str, marker_id: int) -> NDArray[np.uint8]:
-    dict_id = getattr(cv2.aruco, "DICT_" + dictionary.upper())
-    d = cv2.aruco.getPredefinedDictionary(dict_id)
-    n_ids = int(d.bytesList.shape[0])
-    if not 0 <= marker_id < n_ids:
-        raise InvalidArgumentError("marker_id", f"must be in 0..{n_ids - 1} for {dictionary}")
-    n = int(d.markerSize) + 2
-    img = cv2.aruco.generateImageMarker(d, int(marker_id), n, borderBits=1)
-    # AprilTag families are drawn as OpenCV draws them, which is rotation 0 of
-    # reference.markers.dictionaries; OpenCV 5.1's images are the AprilTag
-    # library's tags turned 180 degrees (project marker notes), which the
-    # pupil-apriltags peer converts (peers.apriltag).
-    cells = (img < 128).astype(np.uint8)
-    cells.setflags(write=False)
-    return cells
+def sheet_cells(dictionary: str, marker_id: int, *, mirrored: bool = False) -> NDArray[np.uint8]:
+    """Cell grid of a marker's printed sheet, ``1`` = black, row 0 = top (marker +y), with its
+    black border: :func:`reference.markers.dictionaries.marker_cells` (thesis 4.1, Fig. 4.2),
+    seen from the front or, ``mirrored``, through the back of the sheet (left and right
+    flipped).
 
-
-def marker_cells(dictionary: str, marker_id: int, *, mirrored: bool = False) -> NDArray[np.uint8]:
-    """Cell grid of a marker, ``1`` = black, row 0 = top (marker +y), including its black border.
-
-    ``"alvar"`` comes from :func:`reference.markers.codec.alvar_cells` (9 x 9);
-    other names are OpenCV's predefined dictionaries (see
-    :func:`dictionary_name`), drawn by ``cv2.aruco.generateImageMarker`` with a
-    one-cell border (AprilTag families in OpenCV's orientation, the AprilTag
-    library's turned 180 degrees). ``mirrored`` flips left and right (a marker
-    seen through the back of its sheet).
+    ``dictionary`` is a project name or an OpenCV ``DICT_*`` name (:func:`dictionary_name`);
+    AprilTag families are in OpenCV's orientation (the AprilTag library's tags turned 180
+    degrees, which the pupil-apriltags peer converts).
     """
     if isinstance(marker_id, bool) or not isinstance(marker_id, int | np.integer):
         raise InvalidArgumentError("marker_id", f"must be an integer, got {marker_id!r}")
-    name = dictionary_name(dictionary)
-    if name == ALVAR:
-        from reference.markers.codec import alvar_cells
-
-        cells = alvar_cells(int(marker_id))
-    else:
-        cells = _opencv_cells(name, int(marker_id))
-    cells = np.array(cells, dtype=np.uint8)
+    cells = np.array(marker_cells(int(marker_id), dictionary_name(dictionary)), dtype=np.uint8)
     return np.ascontiguousarray(cells[:, ::-1]) if mirrored else cells
 
 
