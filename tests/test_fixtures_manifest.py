@@ -58,7 +58,7 @@ def tree(tmp_path: Path) -> Path:
     (root / "vectors" / "gen.py").write_text("# generator, not data\n", encoding="utf-8")
     (root / "vectors" / "__pycache__").mkdir()
     (root / "vectors" / "__pycache__" / "gen.cpython-311.pyc").write_bytes(b"\0")
-    manifest.update(root)
+    manifest.write_manifests(root)
     assert manifest.verify(root=root).ok
     return root
 
@@ -94,7 +94,7 @@ def test_python_files_caches_and_hidden_files_are_not_data(tree: Path) -> None:
 
 def test_update_is_deterministic(tree: Path) -> None:
     first = (tree / "manifest.json").read_bytes()
-    manifest.update(tree)
+    manifest.write_manifests(tree)
     assert (tree / "manifest.json").read_bytes() == first
 
 
@@ -103,7 +103,7 @@ def test_sub_manifest_is_covered_by_one_check(tree: Path) -> None:
     golden.mkdir()
     for i in range(30):
         (golden / f"img_{i:03d}.png").write_bytes(bytes([i]) * (100 + i))
-    manifest.update(tree, split=["golden"])
+    manifest.write_manifests(tree, split=["golden"])
     root_listing = json.loads((tree / "manifest.json").read_text())["files"]
     assert "golden/manifest.json" in root_listing
     assert not any(k.startswith("golden/img_") for k in root_listing)
@@ -115,7 +115,7 @@ def test_sub_manifest_is_covered_by_one_check(tree: Path) -> None:
     report = manifest.verify(root=tree)
     assert report.changed == ["golden/img_007.png"]
     # ...and so does a hand-edited sub-manifest (its own hash is in the root).
-    manifest.update(tree)
+    manifest.write_manifests(tree)
     assert manifest.verify(root=tree).ok
     (golden / "manifest.json").write_text(
         (golden / "manifest.json").read_text().replace('"size": 100', '"size": 101'),

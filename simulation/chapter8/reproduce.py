@@ -70,14 +70,14 @@ from simulation.data.scenario import Scenario, load_scenarios
 
 __all__ = [
     "CASES",
-    "Case",
     "RunConfig",
+    "TableCase",
     "build_report",
     "error_stats",
     "fit_parameters",
     "main",
     "reproduce",
-    "write_report",
+    "write_reproduction",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -92,7 +92,7 @@ QUICK_STATIONARY_S = 5.0
 
 
 @dataclass(frozen=True)
-class Case:
+class TableCase:
     """One thesis table and where its numbers come from in the reproduction."""
 
     table: str
@@ -102,19 +102,19 @@ class Case:
     better_method: str  # "ml" / "corrected"
 
 
-CASES: tuple[Case, ...] = (
-    Case("8.1", "indoor_stationary", "position", "listing_b1", "corrected"),
-    Case("8.2", "indoor_stationary", "orientation", "listing_b1", "corrected"),
-    Case("8.3", "indoor_moving", "position", "listing_b1", "corrected"),
-    Case("8.4", "indoor_moving", "orientation", "listing_b1", "corrected"),
-    Case("8.5", "outdoor_stationary_4", "position", "lls", "ml"),
-    Case("8.6", "outdoor_stationary_8", "position", "lls", "ml"),
-    Case("8.7", "outdoor_stationary_14", "position", "lls", "ml"),
-    Case("8.8", "outdoor_stationary_8", "orientation", "lls", "ml"),
-    Case("8.9", "outdoor_moving_80", "position", "lls", "ml"),
-    Case("8.10", "outdoor_moving_75", "position", "lls", "ml"),
-    Case("8.11", "outdoor_moving_80", "orientation", "lls", "ml"),
-    Case("8.12", "outdoor_moving_75", "orientation", "lls", "ml"),
+CASES: tuple[TableCase, ...] = (
+    TableCase("8.1", "indoor_stationary", "position", "listing_b1", "corrected"),
+    TableCase("8.2", "indoor_stationary", "orientation", "listing_b1", "corrected"),
+    TableCase("8.3", "indoor_moving", "position", "listing_b1", "corrected"),
+    TableCase("8.4", "indoor_moving", "orientation", "listing_b1", "corrected"),
+    TableCase("8.5", "outdoor_stationary_4", "position", "lls", "ml"),
+    TableCase("8.6", "outdoor_stationary_8", "position", "lls", "ml"),
+    TableCase("8.7", "outdoor_stationary_14", "position", "lls", "ml"),
+    TableCase("8.8", "outdoor_stationary_8", "orientation", "lls", "ml"),
+    TableCase("8.9", "outdoor_moving_80", "position", "lls", "ml"),
+    TableCase("8.10", "outdoor_moving_75", "position", "lls", "ml"),
+    TableCase("8.11", "outdoor_moving_80", "orientation", "lls", "ml"),
+    TableCase("8.12", "outdoor_moving_75", "orientation", "lls", "ml"),
 )
 
 #: The indoor stationary pose whose view matches section 8.1.1 (see its scenario file).
@@ -386,7 +386,7 @@ def reproduce(config: RunConfig, out_dir: Path, *, progress: bool = True) -> dic
 
     Outdoor first (:func:`_run_outdoor_cases`), then indoor (:func:`_indoor_tasks`,
     :func:`_run_indoor_tasks`, :func:`_fuse_indoor`), then the report
-    (:func:`build_report`, :func:`_add_context`, :func:`write_report`)."""
+    (:func:`build_report`, :func:`_add_context`, :func:`write_reproduction`)."""
     from tqdm import tqdm
 
     t_start = time.perf_counter()
@@ -419,7 +419,7 @@ def reproduce(config: RunConfig, out_dir: Path, *, progress: bool = True) -> dic
                      "cpus": os.cpu_count()},
     )
     _add_context(doc, scenarios, outdoor, indoor_runs, timing)
-    write_report(doc, outdoor.runs, indoor_runs, out_dir)
+    write_reproduction(doc, outdoor.runs, indoor_runs, out_dir)
     return doc
 
 
@@ -592,8 +592,10 @@ def _tails(run: IndoorRun) -> dict[str, Any]:
 # --------------------------------------------------------------------------- report
 
 
-def _method_errors(case: Case, method: str, row: str, outdoor: dict[tuple[str, str], OutdoorRun],
-                   indoor: dict[str, IndoorRun], scenario: str) -> FloatArray | None:
+def _method_errors(
+    case: TableCase, method: str, row: str, outdoor: dict[tuple[str, str], OutdoorRun],
+    indoor: dict[str, IndoorRun], scenario: str,
+) -> FloatArray | None:
     """The (S, E) error array of a table row ("odometry" raw, "odometry_imu" EKF)."""
     if scenario.startswith("outdoor"):
         run = outdoor[(scenario, method)]
@@ -624,7 +626,7 @@ def build_report(
     fit: dict[str, Any],
     outdoor_runs: dict[tuple[str, str], OutdoorRun],
     indoor_runs: dict[str, IndoorRun],
-    cases: Sequence[Case],
+    cases: Sequence[TableCase],
     variant: str,
     elapsed_s: float,
     environment: dict[str, Any],
@@ -795,7 +797,7 @@ def _plots(outdoor: dict[tuple[str, str], OutdoorRun], indoor: dict[str, IndoorR
     return names
 
 
-def write_report(doc: dict[str, Any], outdoor: dict[tuple[str, str], OutdoorRun],
+def write_reproduction(doc: dict[str, Any], outdoor: dict[tuple[str, str], OutdoorRun],
                  indoor: dict[str, IndoorRun], out: Path) -> None:
     """Write ``report.md``, ``report.json`` and the PNG plots into ``out``."""
     doc["plots"] = _plots(outdoor, indoor, doc, out)
