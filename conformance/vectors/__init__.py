@@ -18,8 +18,9 @@ rounding.
 
 from __future__ import annotations
 
+import functools
 import json
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -28,8 +29,10 @@ import jsonschema
 
 import fixtures
 from conformance import codec
-from conformance.compare import Tolerance
+from conformance.compare import Tolerance, compare
+from conformance.invoke import Outcome, check_outcome, invoke
 from conformance.operations import SCHEMA_DIR, operation, schema_registry
+from conformance.reference_impl import ReferenceImplementation
 
 __all__ = [
     "ITERATIVE",
@@ -39,6 +42,7 @@ __all__ = [
     "Group",
     "VectorFile",
     "load_cases",
+    "reference_outcome",
     "vector_files",
 ]
 
@@ -83,12 +87,84 @@ class Group:
     shared: dict[str, Any] = field(default_factory=dict)
     cases: list[dict[str, Any]] = field(default_factory=list)
 
+    def expect(
+        self,
+        comment: str,
+        args: dict[str, Any],
+        *,
+        flags: Sequence[str] = (),
+        keys: Sequence[str] | None = None,
+        result: dict[str, Any] | None = None,
+    ) -> dict[str, Any]:
+        """Add a valid case whose expected result is the reference adapter's; return it.
+
+        The result is what the harness gets from the reference for these arguments (the
+        same adapter, codec and schema check), so a vector can never expect something the
+        reference does not compute. ``keys`` keeps only the properties the case compares.
+        ``result`` is for a value known independently (the true pose a detection was built
+        from, a published figure): it is written instead, once the reference's result is
+        within the group's tolerance of it.
+        """
+        outcome = self._reference_outcome(args)
+        if not outcome.ok:
+            raise AssertionError(f"{self.op} {comment!r}: valid input {outcome.describe()}")
+        got: dict[str, Any] = outcome.result
+        if keys is not None:
+            got = {key: got[key] for key in keys}
+        if result is not None:
+            tolerance = Tolerance.from_json(self.tolerance)
+            how = operation(self.op).compare
+            problems = compare(codec.decode(codec.to_json(result)), got, tolerance, how)
+            if problems:
+                raise AssertionError(
+                    f"{self.op} {comment!r}: the reference disagrees with "
+                    f"the known result: {problems[:3]}"
+                )
+            got = result
+        self._append(comment, args, flags, result=got)
+        return got
+
+    def reject(
+        self,
+        comment: str,
+        args: dict[str, Any],
+        *,
+        argument: str,
+        flags: Sequence[str] = (),
+        kind: str = "invalid_argument",
+    ) -> None:
+        """Add an invalid-input case, once the reference rejects it as the case says.
+
+        The reference is called through the harness's adapter; it must raise the typed
+        error of ``kind`` naming ``argument``, so a vector cannot claim a rejection the
+        reference does not make.
+        """
+        error = {"kind": kind, "argument": argument}
+        problems = check_outcome(self._reference_outcome(args), expected_error=error)
+        if problems:
+            raise AssertionError(f"{self.op} {comment!r}: {problems[0]}")
+        self._append(comment, args, flags, error=error)
+
     def add(
         self,
         comment: str,
         args: dict[str, Any],
         *,
-        flags: list[str] | tuple[str, ...] = (),
+        flags: Sequence[str] = (),
+        result: Any = None,
+    ) -> None:
+        """Add a valid case with a result given as is (not checked against the reference)."""
+        self._append(comment, args, flags, result=result)
+
+    def _reference_outcome(self, args: dict[str, Any]) -> Outcome:
+        return reference_outcome(self.op, {**self.shared, **args})
+
+    def _append(
+        self,
+        comment: str,
+        args: dict[str, Any],
+        flags: Sequence[str],
+        *,
         result: Any = None,
         error: dict[str, Any] | None = None,
     ) -> None:
@@ -100,6 +176,16 @@ class Group:
         else:
             case["error"] = error
         self.cases.append(case)
+
+
+@functools.cache
+def _reference() -> ReferenceImplementation:
+    return ReferenceImplementation()
+
+
+def reference_outcome(op: str, args: dict[str, Any]) -> Outcome:
+    """The reference's answer to one call, exactly as the harness gets it (:func:`invoke`)."""
+    return invoke(_reference(), op, args)
 
 
 @dataclass

@@ -117,11 +117,11 @@ def _intrinsics(v: VectorFile) -> None:
         ("o_x", math.nan, "non_finite"),
         ("s_theta", math.inf, "non_finite"),
     ]:
-        g.add(
+        g.reject(
             f"{arg} = {value}",
             {**base, arg: value},
             flags=[flag],
-            error={"kind": "invalid_argument", "argument": arg},
+            argument=arg,
         )
 
     g = v.group(
@@ -166,11 +166,11 @@ def _intrinsics(v: VectorFile) -> None:
         ("principal_point", "centre", "out_of_range"),
     ]
     for arg, value, flag in bad_fov:
-        g.add(
+        g.reject(
             f"{arg} = {value}",
             {**good, arg: value},
             flags=[flag],
-            error={"kind": "invalid_argument", "argument": arg},
+            argument=arg,
         )
 
 
@@ -184,11 +184,11 @@ def _projection(v: VectorFile, rng: np.random.Generator) -> None:
         g.add(
             f"random K and pose #{i}", {"K": K, "R": R, "T": T}, flags=["random"], result={"P": got}
         )
-    g.add(
+    g.reject(
         "R not orthonormal",
         {"K": _random_K(rng), "R": np.eye(3) * 1.1, "T": np.zeros(3)},
         flags=["not_a_rotation"],
-        error={"kind": "invalid_argument", "argument": "R"},
+        argument="R",
     )
 
     g = v.group(
@@ -272,20 +272,20 @@ def _projection(v: VectorFile, rng: np.random.Generator) -> None:
         ),
     ]
     for pts, comment, flag, kind, arg in bad_points:
-        g.add(comment, {"points": pts, "K": K}, flags=[flag], error={"kind": kind, "argument": arg})
-    g.add(
+        g.reject(comment, {"points": pts, "K": K}, flags=[flag], argument=arg, kind=kind)
+    g.reject(
         "K of shape (2, 3)",
         {"points": [[0.0, 0.0, 5.0]], "K": K[:2]},
         flags=["invalid_shape"],
-        error={"kind": "invalid_argument", "argument": "K"},
+        argument="K",
     )
-    g.add(
+    g.reject(
         "K with a negative focal length",
         {"points": [[0.0, 0.0, 5.0]], "K": np.diag([-500.0, 500.0, 1.0])},
         flags=["non_positive"],
-        error={"kind": "invalid_argument", "argument": "K"},
+        argument="K",
     )
-    g.add(
+    g.reject(
         "R a reflection",
         {
             "points": [[0.0, 0.0, 5.0]],
@@ -294,13 +294,13 @@ def _projection(v: VectorFile, rng: np.random.Generator) -> None:
             "T": [0.0, 0.0, 10.0],
         },
         flags=["not_a_rotation"],
-        error={"kind": "invalid_argument", "argument": "R"},
+        argument="R",
     )
-    g.add(
+    g.reject(
         "distortion of length 4",
         {"points": [[0.0, 0.0, 5.0]], "K": K, "distortion": [0.1, 0.0, 0.0, 0.0]},
         flags=["invalid_shape"],
-        error={"kind": "invalid_argument", "argument": "distortion"},
+        argument="distortion",
     )
 
     for op, sign, eq in [("pinhole_project", -1.0, "3.1"), ("frontal_project", 1.0, "3.2")]:
@@ -320,17 +320,18 @@ def _projection(v: VectorFile, rng: np.random.Generator) -> None:
             flags=["hand_worked", "depth_division"],
             result={"image_points": got},
         )
-        g.add(
+        g.reject(
             "point on the camera plane",
             {"points_camera": [[1.0, 1.0, 0.0]], "f": 0.05},
             flags=["behind_camera"],
-            error={"kind": "degenerate_geometry", "argument": "points_camera"},
+            argument="points_camera",
+            kind="degenerate_geometry",
         )
-        g.add(
+        g.reject(
             "f = 0",
             {"points_camera": pts, "f": 0.0},
             flags=["non_positive"],
-            error={"kind": "invalid_argument", "argument": "f"},
+            argument="f",
         )
 
 
@@ -368,23 +369,23 @@ def _back_projection(v: VectorFile, rng: np.random.Generator) -> None:
             flags=flags,
             result={"points": pts},
         )
-    g.add(
+    g.reject(
         "NaN pixel",
         {"pixels": [[math.nan, 1.0]], "K": np.eye(3)},
         flags=["non_finite"],
-        error={"kind": "invalid_argument", "argument": "pixels"},
+        argument="pixels",
     )
-    g2.add(
+    g2.reject(
         "negative depth",
         {"pixels": [[1.0, 1.0]], "depth": [-1.0], "K": np.eye(3)},
         flags=["out_of_range"],
-        error={"kind": "invalid_argument", "argument": "depth"},
+        argument="depth",
     )
-    g2.add(
+    g2.reject(
         "depth count differs from pixel count",
         {"pixels": [[1.0, 1.0], [2.0, 2.0]], "depth": [1.0, 2.0, 3.0], "K": np.eye(3)},
         flags=["invalid_shape"],
-        error={"kind": "invalid_argument", "argument": "depth"},
+        argument="depth",
     )
 
 
@@ -435,17 +436,17 @@ def _distortion(v: VectorFile, rng: np.random.Generator) -> None:
             flags=[*flags, ITERATIVE],  # Newton inversion of the distortion
             result={"pixels": back},
         )
-    g.add(
+    g.reject(
         "coefficients with NaN",
         {"pixels": [[1.0, 1.0]], "K": np.eye(3), "distortion": [math.nan, 0, 0, 0, 0]},
         flags=["non_finite"],
-        error={"kind": "invalid_argument", "argument": "distortion"},
+        argument="distortion",
     )
-    g2.add(
+    g2.reject(
         "pixels of shape (2,)",
         {"pixels": [1.0, 1.0], "K": np.eye(3), "distortion": [0.1, 0, 0, 0, 0]},
         flags=["invalid_shape"],
-        error={"kind": "invalid_argument", "argument": "pixels"},
+        argument="pixels",
     )
 
 

@@ -282,7 +282,7 @@ def _transition(v: VectorFile, rng: np.random.Generator) -> None:
         ("pitch exactly pi/2", {"x": _state(rpy=(0, math.pi / 2, 0)), "dt": 0.1},
          "gimbal_lock", "degenerate_geometry", "x"),
     ]:  # fmt: skip
-        g.add(comment, args, flags=[flag], error={"kind": kind, "argument": arg})
+        g.reject(comment, args, flags=[flag], argument=arg, kind=kind)
 
 
 def _jacobian(v: VectorFile, rng: np.random.Generator) -> None:
@@ -311,10 +311,10 @@ def _jacobian(v: VectorFile, rng: np.random.Generator) -> None:
         fd = _fd_jacobian(x, dt)
         _close(F, fd, 1e-6 * max(1.0, float(np.max(np.abs(F)))), 0.0, comment)
         g.add(comment, {"x": x, "dt": dt}, flags=flags, result={"F": F})
-    g.add("negative dt", {"x": _state(), "dt": -1.0}, flags=["negative"],
-          error={"kind": "invalid_argument", "argument": "dt"})  # fmt: skip
-    g.add("3-entry state", {"x": [0.0, 0.0, 0.0], "dt": 0.1}, flags=["invalid_shape"],
-          error={"kind": "invalid_argument", "argument": "x"})  # fmt: skip
+    g.reject("negative dt", {"x": _state(), "dt": -1.0}, flags=["negative"],
+             argument="dt")  # fmt: skip
+    g.reject("3-entry state", {"x": [0.0, 0.0, 0.0], "dt": 0.1}, flags=["invalid_shape"],
+             argument="x")  # fmt: skip
 
 
 def _predict(v: VectorFile, rng: np.random.Generator) -> None:
@@ -398,7 +398,7 @@ def _predict(v: VectorFile, rng: np.random.Generator) -> None:
          "degenerate_geometry", "x"),
     ]  # fmt: skip
     for comment, change, flag, kind, arg in bad:
-        g.add(comment, {**base, **change}, flags=[flag], error={"kind": kind, "argument": arg})
+        g.reject(comment, {**base, **change}, flags=[flag], argument=arg, kind=kind)
 
 
 def _update_cases(rng: np.random.Generator) -> list[tuple[str, dict[str, Any], list[str]]]:
@@ -531,7 +531,7 @@ def _update(v: VectorFile, rng: np.random.Generator) -> None:
          "degenerate_geometry", "R"),
     ]  # fmt: skip
     for comment, change, flag, kind, arg in bad:
-        g.add(comment, {**base, **change}, flags=[flag], error={"kind": kind, "argument": arg})
+        g.reject(comment, {**base, **change}, flags=[flag], argument=arg, kind=kind)
 
 
 def _step(v: VectorFile, rng: np.random.Generator) -> None:
@@ -595,12 +595,12 @@ def _step(v: VectorFile, rng: np.random.Generator) -> None:
             if np.allclose(wrong["x"], res.x, atol=1e-6):
                 raise AssertionError(f"{comment}: does not catch the printed eq 6.7")
         g.add(comment, args, flags=flags, result=_update_result(res))
-    g.add(
+    g.reject(
         "negative dt",
         {"x": x_out, "P": P0, "dt": -0.1, "Q": Q_RL, "q_convention": "rate",
          "z": [0.0, 0.0, 0.0], "R": np.eye(3), "indices": [0, 1, 2], "gate": None},
         flags=["negative"],
-        error={"kind": "invalid_argument", "argument": "dt"},
+        argument="dt",
     )  # fmt: skip
 
 

@@ -126,7 +126,7 @@ def _conversions(v: VectorFile, rng: np.random.Generator) -> None:
         ("NaN component", [math.nan, 0.0, 0.0, 1.0], "non_finite"),
         ("three components", [0.0, 0.0, 1.0], "invalid_shape"),
     ]:
-        g.add(comment, {"q": q}, flags=[flag], error={"kind": "invalid_argument", "argument": "q"})
+        g.reject(comment, {"q": q}, flags=[flag], argument="q")
 
     g = v.group(
         "matrix_to_quaternion",
@@ -154,7 +154,7 @@ def _conversions(v: VectorFile, rng: np.random.Generator) -> None:
         ("NaN entry", [[1, 0, 0], [0, math.nan, 0], [0, 0, 1]], "non_finite"),
         ("3 x 4", np.eye(3, 4), "invalid_shape"),
     ]:
-        g.add(comment, {"R": R}, flags=[flag], error={"kind": "invalid_argument", "argument": "R"})
+        g.reject(comment, {"R": R}, flags=[flag], argument="R")
 
     g = v.group(
         "rpy_to_matrix",
@@ -190,23 +190,23 @@ def _conversions(v: VectorFile, rng: np.random.Generator) -> None:
         back = frames.matrix_to_rpy(R)
         _check(Rotation.from_euler("xyz", back).as_matrix(), R, 1e-9, comment)
         g2.add(comment, {"R": R}, flags=flags, result={"rpy": back})
-    g.add(
+    g.reject(
         "two angles",
         {"rpy": [0.0, 0.0]},
         flags=["invalid_shape"],
-        error={"kind": "invalid_argument", "argument": "rpy"},
+        argument="rpy",
     )
-    g.add(
+    g.reject(
         "infinite yaw",
         {"rpy": [0.0, 0.0, math.inf]},
         flags=["non_finite"],
-        error={"kind": "invalid_argument", "argument": "rpy"},
+        argument="rpy",
     )
-    g2.add(
+    g2.reject(
         "not a rotation",
         {"R": np.ones((3, 3))},
         flags=["not_a_rotation"],
-        error={"kind": "invalid_argument", "argument": "R"},
+        argument="R",
     )
 
 
@@ -265,23 +265,23 @@ def _transforms(v: VectorFile, rng: np.random.Generator) -> None:
         ga.add(
             comment, {"R_a_b": R, "t_a_b": t, "points_a": pts}, flags=flags, result={"points_b": pb}
         )
-    g.add(
+    g.reject(
         "R_b_c not orthonormal",
         {"R_b_c": np.eye(3) * 2, "t_b_c": np.zeros(3), "R_a_b": np.eye(3), "t_a_b": np.zeros(3)},
         flags=["not_a_rotation"],
-        error={"kind": "invalid_argument", "argument": "R_b_c"},
+        argument="R_b_c",
     )
-    gi.add(
+    gi.reject(
         "t_a_b of length 2",
         {"R_a_b": np.eye(3), "t_a_b": [1.0, 2.0]},
         flags=["invalid_shape"],
-        error={"kind": "invalid_argument", "argument": "t_a_b"},
+        argument="t_a_b",
     )
-    ga.add(
+    ga.reject(
         "points of shape (3,)",
         {"R_a_b": np.eye(3), "t_a_b": np.zeros(3), "points_a": [1.0, 2.0, 3.0]},
         flags=["invalid_shape"],
-        error={"kind": "invalid_argument", "argument": "points_a"},
+        argument="points_a",
     )
 
 
@@ -347,11 +347,11 @@ def _chain(v: VectorFile, rng: np.random.Generator) -> None:
             flags=["thesis_world", "eq44_sign"],
             result={"R_v_c": r, "t_v_c": t},
         )
-    g.add(
+    g.reject(
         "R_c_v a reflection",
         {"R_c_v": np.diag([-1.0, 1.0, 1.0]), "t_c_v": np.zeros(3)},
         flags=["not_a_rotation"],
-        error={"kind": "invalid_argument", "argument": "R_c_v"},
+        argument="R_c_v",
     )
 
     sightings = _thesis_sightings()
@@ -407,32 +407,32 @@ def _chain(v: VectorFile, rng: np.random.Generator) -> None:
             result={"R_v_w": s["R_v_w"], "t_v_w": s["t_v_w"]},
         )
     first = sightings[0][1]
-    gm.add(
+    gm.reject(
         "R_t_c a reflection",
         {"R_t_c": np.diag([1.0, 1.0, -1.0]), "t_t_c": first["t_t_c"], "R_v_c": np.eye(3),
          "t_v_c": np.zeros(3)},
         flags=["not_a_rotation"],
-        error={"kind": "invalid_argument", "argument": "R_t_c"},
+        argument="R_t_c",
     )  # fmt: skip
-    gw.add(
+    gw.reject(
         "t_v_t with infinity",
         {"R_t_w": first["R_t_w"], "t_t_w": first["t_t_w"], "R_v_t": np.eye(3),
          "t_v_t": [0.0, math.inf, 0.0]},
         flags=["non_finite"],
-        error={"kind": "invalid_argument", "argument": "t_v_t"},
+        argument="t_v_t",
     )  # fmt: skip
     bad = {k: first[k] for k in ("R_t_c", "t_t_c", "R_c_v", "t_c_v", "R_t_w", "t_t_w")}
-    gc.add(
+    gc.reject(
         "R_t_c with NaN",
         {**bad, "R_t_c": np.full((3, 3), math.nan)},
         flags=["non_finite"],
-        error={"kind": "invalid_argument", "argument": "R_t_c"},
+        argument="R_t_c",
     )
-    gc.add(
+    gc.reject(
         "R_t_w not orthonormal",
         {**bad, "R_t_w": np.eye(3) + 0.01},
         flags=["not_a_rotation"],
-        error={"kind": "invalid_argument", "argument": "R_t_w"},
+        argument="R_t_w",
     )
 
     gg = v.group(
@@ -460,17 +460,17 @@ def _chain(v: VectorFile, rng: np.random.Generator) -> None:
         R_t_c, t_t_c = frames.invert(R_c_t, t_c_t)
         args = {"R_t_c": R_t_c, "t_t_c": t_t_c, **base}
         gg.add(comment, args, flags=[flag], result=_gated(args, 1.0, 20.0, None))
-    gg.add(
+    gg.reject(
         "negative distance gate",
         {**bad, "max_distance": -1.0},
         flags=["out_of_range"],
-        error={"kind": "invalid_argument", "argument": "max_distance"},
+        argument="max_distance",
     )
-    gg.add(
+    gg.reject(
         "NaN angle gate",
         {**bad, "max_planar_angle": math.nan},
         flags=["non_finite"],
-        error={"kind": "invalid_argument", "argument": "max_planar_angle"},
+        argument="max_planar_angle",
     )
 
 

@@ -113,6 +113,6 @@ def generate() -> VectorFile:
         ("zero gravity", {"gravity": 0.0}, "negative", "gravity"),
     ]  # fmt: skip
     for comment, change, flag, arg in bad:
-        g.add(comment, {**base, **change}, flags=[flag],
-              error={"kind": "invalid_argument", "argument": arg})  # fmt: skip
+        g.reject(comment, {**base, **change}, flags=[flag],
+                 argument=arg)  # fmt: skip
     return v

@@ -92,8 +92,8 @@ def _cells(v: VectorFile, rng: np.random.Generator) -> None:
         g.add(f"id {mid}", {"marker_id": mid}, flags=flags, result={"cells": got.tolist()})
     for value, flag in [(256, "out_of_range"), (-1, "out_of_range"), ("7", "invalid_type"),
                         (2.5, "invalid_type"), (None, "invalid_type")]:
-        g.add(f"marker_id = {value!r}", {"marker_id": value}, flags=[flag],
-              error={"kind": "invalid_argument", "argument": "marker_id"})
+        g.reject(f"marker_id = {value!r}", {"marker_id": value}, flags=[flag],
+              argument="marker_id")
 
 
 def _decode(v: VectorFile, rng: np.random.Generator) -> None:
@@ -156,8 +156,8 @@ def _decode(v: VectorFile, rng: np.random.Generator) -> None:
         (np.full((5, 5), 2).tolist(), "out_of_range", "a cell holding 2"),
         ("cells", "invalid_type", "a string"),
     ]:
-        g.add(f"cells: {what}", {"cells": cells, "expected_ids": None}, flags=[flag],
-              error={"kind": "invalid_argument", "argument": "cells"})
+        g.reject(f"cells: {what}", {"cells": cells, "expected_ids": None}, flags=[flag],
+              argument="cells")
 
 
 def _crc(v: VectorFile, rng: np.random.Generator) -> None:
@@ -178,8 +178,8 @@ def _crc(v: VectorFile, rng: np.random.Generator) -> None:
     for args, arg, flag in [({"data": [1, 256], "initial": 0}, "data", "out_of_range"),
                             ({"data": "abc", "initial": 0}, "data", "invalid_type"),
                             ({"data": [1], "initial": 70000}, "initial", "out_of_range")]:
-        g.add(f"{arg} invalid", args, flags=[flag],
-              error={"kind": "invalid_argument", "argument": arg})
+        g.reject(f"{arg} invalid", args, flags=[flag],
+              argument=arg)
 
 
 def generate() -> VectorFile:

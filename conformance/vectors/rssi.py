@@ -115,11 +115,11 @@ def _conversions(v: VectorFile) -> None:
         ("negative", -2.4e9, "non_positive"),
         ("NaN", math.nan, "non_finite"),
     ]:
-        g.add(
+        g.reject(
             f"{comment} frequency",
             {"frequency": f},
             flags=[flag],
-            error={"kind": "invalid_argument", "argument": "frequency"},
+            argument="frequency",
         )
 
     g = v.group(
@@ -137,17 +137,17 @@ def _conversions(v: VectorFile) -> None:
         flags=["thesis_radio", "dbw_for_dbm", "ns3"],
         result={"power_dbm": got},
     )
-    g.add(
+    g.reject(
         "zero power",
         {"power": [1.0, 0.0]},
         flags=["non_positive"],
-        error={"kind": "invalid_argument", "argument": "power"},
+        argument="power",
     )
-    g.add(
+    g.reject(
         "NaN power",
         {"power": [math.nan]},
         flags=["non_finite"],
-        error={"kind": "invalid_argument", "argument": "power"},
+        argument="power",
     )
     g = v.group(
         "dbm_to_watts",
@@ -164,11 +164,11 @@ def _conversions(v: VectorFile) -> None:
         flags=["thesis_radio", "dbw_for_dbm"],
         result={"power": got},
     )
-    g.add(
+    g.reject(
         "infinite dBm",
         {"power_dbm": [math.inf]},
         flags=["non_finite"],
-        error={"kind": "invalid_argument", "argument": "power_dbm"},
+        argument="power_dbm",
     )
     g = v.group("gain_to_dbi", "G_dBi = 10 log10 G", "closed form", atol=1e-12)
     gains = [1.0, 10.0, 10**0.25, 2.5]
@@ -180,11 +180,11 @@ def _conversions(v: VectorFile) -> None:
         flags=["db_linear_mixup", "thesis_radio"],
         result={"gain_dbi": got},
     )
-    g.add(
+    g.reject(
         "negative gain",
         {"gain": [-1.0]},
         flags=["non_positive"],
-        error={"kind": "invalid_argument", "argument": "gain"},
+        argument="gain",
     )
     g = v.group("dbi_to_gain", "G = 10^(G_dBi / 10)", "closed form", atol=0.0, rtol=1e-12)
     got = rssi.dbi_to_gain(np.array([0.0, 2.5, -3.0]))
@@ -195,11 +195,11 @@ def _conversions(v: VectorFile) -> None:
         flags=["db_linear_mixup", "thesis_radio"],
         result={"gain": got},
     )
-    g.add(
+    g.reject(
         "a NaN gain",
         {"gain_dbi": [2.5, math.nan]},
         flags=["non_finite"],
-        error={"kind": "invalid_argument", "argument": "gain_dbi"},
+        argument="gain_dbi",
     )
 
 
@@ -242,11 +242,11 @@ def _friis(v: VectorFile) -> None:
         ("distance matrix", {"distance": [[1.0, 2.0]]}, "invalid_shape", "distance"),
     ]:
         base = {"distance": [10.0], "frequency": 2442e6, "gain_tx": 1.0, "gain_rx": 1.0}
-        g2.add(
+        g2.reject(
             comment,
             _merge(base, args),
             flags=[flag],
-            error={"kind": "invalid_argument", "argument": name},
+            argument=name,
         )
 
     g = v.group(
@@ -266,11 +266,11 @@ def _friis(v: VectorFile) -> None:
         flags=["ns3", "exponent", "natural_log"],
         result={"ratio": got},
     )
-    g.add(
+    g.reject(
         "zero exponent",
         {"distance": d, "frequency": f_ns3, "exponent": 0.0, "gain_tx": 1.0, "gain_rx": 1.0},
         flags=["non_positive"],
-        error={"kind": "invalid_argument", "argument": "exponent"},
+        argument="exponent",
     )
 
 
@@ -335,11 +335,11 @@ def _rssi(v: VectorFile, rng: np.random.Generator) -> None:
         ),
     ]:
         base = {"distance": [5.0, 30.0], **radio, "exponent": 3.0, "shadowing_db": [0.0, 0.0]}
-        g.add(
+        g.reject(
             comment,
             _merge(base, args),
             flags=[flag],
-            error={"kind": "invalid_argument", "argument": name},
+            argument=name,
         )
 
     g = v.group(
@@ -376,11 +376,11 @@ def _rssi(v: VectorFile, rng: np.random.Generator) -> None:
         ("negative frequency", {"frequency": -1.0}, "non_positive", "frequency"),
         ("RSSI matrix", {"rssi_dbm": [[-60.0], [-70.0]]}, "invalid_shape", "rssi_dbm"),
     ]:
-        g.add(
+        g.reject(
             comment,
             _merge(base, args),
             flags=[flag],
-            error={"kind": "invalid_argument", "argument": name},
+            argument=name,
         )
 
     g = v.group(
@@ -397,17 +397,17 @@ def _rssi(v: VectorFile, rng: np.random.Generator) -> None:
             flags=["cutoff_equality", "thesis_cutoff"],
             result={"usable": got},
         )
-    g.add(
+    g.reject(
         "NaN reading",
         {"rssi_dbm": [-60.0, math.nan], "cutoff_dbm": -85.0},
         flags=["non_finite"],
-        error={"kind": "invalid_argument", "argument": "rssi_dbm"},
+        argument="rssi_dbm",
     )
-    g.add(
+    g.reject(
         "NaN cut-off",
         {"rssi_dbm": [-60.0], "cutoff_dbm": math.nan},
         flags=["non_finite"],
-        error={"kind": "invalid_argument", "argument": "cutoff_dbm"},
+        argument="cutoff_dbm",
     )
 
 

@@ -178,11 +178,11 @@ def _linearize(v: VectorFile, layouts: dict[str, np.ndarray]) -> None:
         ("negative range", {"ranges": [10.0, -20.0, 30.0, 40.0]}, "non_positive", "ranges"),
     ]:
         base = {"beacons": axes, "ranges": _ranges(axes, p), "reference": 0, "known_height": None}
-        g.add(
+        g.reject(
             comment,
             _merge(base, args),
             flags=[flag],
-            error={"kind": "invalid_argument", "argument": name},
+            argument=name,
         )
 
 
@@ -285,11 +285,11 @@ def _lls(v: VectorFile, layouts: dict[str, np.ndarray], rng: np.random.Generator
         if np.linalg.matrix_rank(_rows_eq_5_11(b, _ranges(b, VEHICLE), 0)[0]) != 2:
             raise AssertionError("thesis layouts are coplanar")
         for solver in ("pinv", "normal"):
-            g.add(
+            g.reject(
                 f"{name} without a known height, solver {solver}",
                 _lls_args(b, _ranges(b, VEHICLE), solver=solver),
                 flags=["thesis_layout", "coplanar", "noise_free"],
-                error={"kind": "degenerate_geometry", "argument": "beacons"},
+                argument="beacons", kind="degenerate_geometry",
             )
 
     g = v.group(
@@ -328,11 +328,11 @@ def _lls(v: VectorFile, layouts: dict[str, np.ndarray], rng: np.random.Generator
             "duplicate",
         ),
     ]:
-        g.add(
+        g.reject(
             comment,
             args,
             flags=[flag, "thesis_layout"] if "Table" in comment else [flag],
-            error={"kind": "degenerate_geometry", "argument": "beacons"},
+            argument="beacons", kind="degenerate_geometry",
         )
     b8 = layouts["stationary_8"]
     r8 = _ranges(b8, VEHICLE)
@@ -360,11 +360,11 @@ def _lls(v: VectorFile, layouts: dict[str, np.ndarray], rng: np.random.Generator
     ]
     for comment, args, flag, name in bad:
         base = _lls_args(b8, r8, known_height=0.35)
-        g.add(
+        g.reject(
             comment,
             _merge(base, args),
             flags=[flag],
-            error={"kind": "invalid_argument", "argument": name},
+            argument=name,
         )
 
 
@@ -439,13 +439,13 @@ def _batch(v: VectorFile, layouts: dict[str, np.ndarray], rng: np.random.Generat
         flags=["thesis_layout", "duplicate", "mixed_status", "known_height"],
         result=_batch_result(res),
     )
-    g.add(
+    g.reject(
         "usable of shape (2, 14) for 3 epochs",
         {"beacons": b4, "ranges": r4, "usable": u4[:2], "reference": "first", "known_height": 0.35},
         flags=["invalid_shape"],
-        error={"kind": "invalid_argument", "argument": "usable"},
+        argument="usable",
     )
-    g.add(
+    g.reject(
         "ranges of shape (3, 13) for 14 beacons",
         {
             "beacons": b4,
@@ -455,7 +455,7 @@ def _batch(v: VectorFile, layouts: dict[str, np.ndarray], rng: np.random.Generat
             "known_height": 0.35,
         },
         flags=["invalid_shape"],
-        error={"kind": "invalid_argument", "argument": "ranges"},
+        argument="ranges",
     )
 
 
@@ -506,7 +506,7 @@ def _ml(v: VectorFile, layouts: dict[str, np.ndarray], rng: np.random.Generator)
                 result={"position": res.position},
             )
     b = layouts["stationary_4"]
-    g.add(
+    g.reject(
         "Table A.1 in 3D: coplanar",
         {
             "beacons": b,
@@ -516,9 +516,9 @@ def _ml(v: VectorFile, layouts: dict[str, np.ndarray], rng: np.random.Generator)
             "noise": "log_normal",
         },
         flags=["thesis_layout", "coplanar"],
-        error={"kind": "degenerate_geometry", "argument": "beacons"},
+        argument="beacons", kind="degenerate_geometry",
     )
-    g.add(
+    g.reject(
         "noise model 'cauchy'",
         {
             "beacons": b,
@@ -528,7 +528,7 @@ def _ml(v: VectorFile, layouts: dict[str, np.ndarray], rng: np.random.Generator)
             "noise": "cauchy",
         },
         flags=["unknown_option"],
-        error={"kind": "invalid_argument", "argument": "noise"},
+        argument="noise",
     )
 
 
@@ -575,11 +575,11 @@ def _vehicle(v: VectorFile, rng: np.random.Generator) -> None:
         ("t_r_v of length 2", {"t_r_v": [0.0, 1.0]}, "invalid_shape", "t_r_v"),
         ("NaN receiver", {"p_receiver": [math.nan, 0.0, 0.0]}, "non_finite", "p_receiver"),
     ]:
-        g.add(
+        g.reject(
             comment,
             _merge(base, args),
             flags=[flag],
-            error={"kind": "invalid_argument", "argument": name},
+            argument=name,
         )
 
 
@@ -642,7 +642,7 @@ def _crlb(v: VectorFile, layouts: dict[str, np.ndarray]) -> None:
                     result={"covariance": got},
                 )
     line = np.array([[0.0, 0, 0], [10, 0, 0], [20, 0, 0]])
-    g.add(
+    g.reject(
         "receiver on the line of the beacons",
         {
             "beacons": line,
@@ -652,7 +652,7 @@ def _crlb(v: VectorFile, layouts: dict[str, np.ndarray]) -> None:
             "known_height": False,
         },
         flags=["collinear"],
-        error={"kind": "degenerate_geometry", "argument": "beacons"},
+        argument="beacons", kind="degenerate_geometry",
     )
     for comment, args, flag, name in [
         ("position on a beacon", {"position": [20.0, 0.0, 0.0]}, "non_positive", "position"),
@@ -667,11 +667,11 @@ def _crlb(v: VectorFile, layouts: dict[str, np.ndarray]) -> None:
             "sigma_db": 6.0,
             "known_height": False,
         }
-        g.add(
+        g.reject(
             comment,
             _merge(base, args),
             flags=[flag],
-            error={"kind": "invalid_argument", "argument": name},
+            argument=name,
         )
 
 

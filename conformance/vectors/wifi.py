@@ -222,8 +222,8 @@ def _measurement(v: VectorFile, rng: np.random.Generator) -> None:
                 _agree(got, _oracle_H(args, x), 1e-7, comment)
             groups[eq].add(comment, args, flags=flags, result={key: got})
         for comment, args, flags, kind, name in _invalid_geometry():
-            groups["5.4"].add(comment, args, flags=flags,
-                              error={"kind": kind, "argument": name})  # fmt: skip
+            groups["5.4"].reject(comment, args, flags=flags,
+                                 argument=name, kind=kind)  # fmt: skip
 
 
 def _readings(x: np.ndarray, tx: np.ndarray, shade: np.ndarray) -> np.ndarray:
@@ -313,8 +313,8 @@ def _update(v: VectorFile, rng: np.random.Generator) -> None:
         ("a negative gate", {"gate": -1.0}, ["non_positive"], "gate"),
         ("a NaN cut-off", {"cutoff_dbm": math.nan}, ["non_finite"], "cutoff_dbm"),
     ]:
-        g.add(comment, {**pl, "rssi_dbm": per_link, **change}, flags=flags,
-              error={"kind": "invalid_argument", "argument": name})  # fmt: skip
+        g.reject(comment, {**pl, "rssi_dbm": per_link, **change}, flags=flags,
+                 argument=name)  # fmt: skip
 
 
 def generate() -> VectorFile:
