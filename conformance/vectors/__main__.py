@@ -15,10 +15,15 @@ import sys
 
 import conformance.vectors as package
 
+#: Modules of the package that are not families (they make no vector file).
+NOT_FAMILIES = {"oracles"}
+
 
 def families() -> list[str]:
     return sorted(
-        m.name for m in pkgutil.iter_modules(package.__path__) if not m.name.startswith("_")
+        m.name
+        for m in pkgutil.iter_modules(package.__path__)
+        if not m.name.startswith("_") and m.name not in NOT_FAMILIES
     )
 
 

@@ -10,11 +10,10 @@ from __future__ import annotations
 import math
 from typing import Any
 
-import cv2
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from conformance.vectors import ITERATIVE, ITERATIVE_MEANING, VectorFile
+from conformance.vectors import ITERATIVE, ITERATIVE_MEANING, VectorFile, oracles
 from reference import camera
 
 FLAGS = {
@@ -41,17 +40,8 @@ FLAGS = {
 RNG_SEED = 20201  # the thesis year and chapter 1: any fixed seed would do
 
 
-def _cv_project(
-    points: np.ndarray, K: np.ndarray, R: np.ndarray, T: np.ndarray, dist: np.ndarray | None
-) -> np.ndarray:
-    rvec = Rotation.from_matrix(R).as_rotvec()  # exact, unlike cv2.Rodrigues near 180 deg
-    pix, _ = cv2.projectPoints(
-        points.reshape(-1, 1, 3), rvec, T.reshape(3, 1), K, np.zeros(5) if dist is None else dist
-    )
-    return pix.reshape(-1, 2)
-
-
-def _check(got: np.ndarray, want: np.ndarray, atol: float, what: str) -> None:
+def _check(got: Any, want: np.ndarray, atol: float, what: str) -> None:
+    got = np.asarray(got, dtype=float)
     if not np.allclose(got, want, atol=atol, rtol=0):
         raise AssertionError(
             f"reference disagrees with the oracle on {what}: {np.max(np.abs(got - want))}"
@@ -99,15 +89,12 @@ def _intrinsics(v: VectorFile) -> None:
         (0.0035, 140000.0, 150000.0, 2000.0, 320.0, 240.0, ["hand_worked", "skew"]),
         (1.0, 476.7014, 476.7014, 0.0, 400.5, 400.5, ["hand_worked", "thesis_camera"]),
     ]:
-        want = np.array([[f * sx, f * st, ox], [0, f * sy, oy], [0, 0, 1]])
-        got = camera.intrinsic_matrix(f, sx, sy, st, ox, oy)
-        _check(got, want, 1e-9, "eq 3.4")
-        g.add(
+        got = g.expect(
             f"f={f}, S=({sx}, {sy}), S_theta={st}",
             {"f": f, "s_x": sx, "s_y": sy, "s_theta": st, "o_x": ox, "o_y": oy},
             flags=flags,
-            result={"K": got},
         )
+        _check(got["K"], oracles.intrinsic_matrix(f, sx, sy, st, ox, oy), 1e-9, "eq 3.4")
     base = {"f": 0.004, "s_x": 125000.0, "s_y": 125000.0, "s_theta": 0.0, "o_x": 1.0, "o_y": 1.0}
     for arg, value, flag in [
         ("f", 0.0, "non_positive"),
@@ -138,22 +125,18 @@ def _intrinsics(v: VectorFile) -> None:
         (1920, 1080, 2.0, "gazebo"),
         (1, 1, 0.5, "pixel_center"),
     ]:
-        f = w / (2 * math.tan(hfov / 2))
-        c = -0.5 if conv == "pixel_center" else 0.5
-        want = np.array([[f, 0, w / 2 + c], [0, f, h / 2 + c], [0, 0, 1]])
-        got = camera.intrinsics_from_fov(w, h, hfov, conv).matrix  # type: ignore[arg-type]
-        _check(got, want, 1e-9, "intrinsics_from_fov")
+        want = oracles.intrinsics_from_fov(w, h, hfov, conv)
         flags = ["hand_worked", f"{conv}_convention"]
         if (w, h, hfov) == (800, 800, 1.3962634):
             flags.append("thesis_camera")
-            if abs(f - 476.7014) > 1e-4:  # the errata's printed value
-                raise AssertionError(f"thesis focal length {f}")
-        g.add(
+            if abs(want[0, 0] - 476.7014) > 1e-4:  # the errata's printed value
+                raise AssertionError(f"thesis focal length {want[0, 0]}")
+        got = g.expect(
             f"{w}x{h}, hfov {hfov} rad, {conv}",
             {"width": w, "height": h, "hfov": hfov, "principal_point": conv},
             flags=flags,
-            result={"K": got},
         )
+        _check(got["K"], want, 1e-9, "intrinsics_from_fov")
     good = {"width": 800, "height": 800, "hfov": 1.3962634, "principal_point": "gazebo"}
     bad_fov: list[tuple[str, Any, str]] = [
         ("hfov", 0.0, "out_of_range"),
@@ -179,11 +162,8 @@ def _projection(v: VectorFile, rng: np.random.Generator) -> None:
     for i in range(3):
         K = _random_K(rng)
         R, T = _random_pose(rng)
-        got = camera.camera_matrix(K, R, T)
-        _check(got, K @ np.c_[R, T], 1e-9, "camera matrix")
-        g.add(
-            f"random K and pose #{i}", {"K": K, "R": R, "T": T}, flags=["random"], result={"P": got}
-        )
+        got = g.expect(f"random K and pose #{i}", {"K": K, "R": R, "T": T}, flags=["random"])
+        _check(got["P"], oracles.camera_matrix(K, R, T), 1e-9, "camera matrix")
     g.reject(
         "R not orthonormal",
         {"K": _random_K(rng), "R": np.eye(3) * 1.1, "T": np.zeros(3)},
@@ -204,16 +184,13 @@ def _projection(v: VectorFile, rng: np.random.Generator) -> None:
         (np.array([[0.0, 0.0, 5.0]]), "point on the optical axis -> (cx, cy)"),
         (np.array([[0.5, -0.5, 5.0]]), "marker corner at 5 m: u = cx + f/10"),
     ]:
-        got = camera.project_points(pts, thesis)
-        f = 800 / (2 * math.tan(1.3962634 / 2))
-        want = np.array([[399.5 + f * pts[0, 0] / 5, 399.5 + f * pts[0, 1] / 5]])
-        _check(got, want, 1e-9, comment)
-        g.add(
+        got = g.expect(
             comment,
             {"points": pts, "K": thesis},
             flags=["hand_worked", "thesis_camera", "pixel_center_convention", "depth_division"],
-            result={"pixels": got, "depth": pts[:, 2]},
         )
+        _check(got["pixels"], oracles.thesis_camera_pixels(pts), 1e-9, comment)
+        _check(got["depth"], pts[:, 2], 0.0, comment)
     cases: list[tuple[str, dict[str, Any], list[str]]] = [
         ("random pose, 6 points", {}, ["random", "depth_division"]),
         ("random pose, distortion", {"dist": True}, ["random", "distortion"]),
@@ -232,14 +209,13 @@ def _projection(v: VectorFile, rng: np.random.Generator) -> None:
             rng, R, T, 6, opts.get("zmin", 1.0), opts.get("zmax", 30.0), opts.get("spread", 0.5)
         )
         dist = np.array([-0.2, 0.05, 0.001, -0.002, 0.01]) if opts.get("dist") else None
-        got = camera.project_points(pts, K, R, T, dist)
-        _check(got, _cv_project(pts, K, R, T, dist), 1e-6 * max(1.0, np.abs(got).max()), comment)
-        g.add(
-            comment,
-            {"points": pts, "K": K, "R": R, "T": T, "distortion": dist},
-            flags=flags,
-            result={"pixels": got, "depth": camera.point_depth(pts, R, T)},
+        got = g.expect(
+            comment, {"points": pts, "K": K, "R": R, "T": T, "distortion": dist}, flags=flags
         )
+        pixels = np.asarray(got["pixels"])
+        want = oracles.project_points(pts, K, R, T, dist)
+        _check(pixels, want, 1e-6 * max(1.0, np.abs(pixels).max()), comment)
+        _check(got["depth"], oracles.point_depth(pts, R, T), 1e-9, comment)
     K = thesis
     bad_points = [
         (
@@ -312,14 +288,12 @@ def _projection(v: VectorFile, rng: np.random.Generator) -> None:
             rtol=1e-12,
         )
         pts = np.array([[0.2, -0.1, 2.0], [0.0, 0.0, 1.0], [-3.0, 4.0, 10.0]])
-        got = (camera.pinhole_project if sign < 0 else camera.frontal_project)(pts, 0.05)
-        _check(got, sign * 0.05 * pts[:, :2] / pts[:, 2:], 1e-12, op)
-        g.add(
+        got = g.expect(
             "three points, f = 5 cm",
             {"points_camera": pts, "f": 0.05},
             flags=["hand_worked", "depth_division"],
-            result={"image_points": got},
         )
+        _check(got["image_points"], oracles.image_plane(pts, 0.05, sign), 1e-12, op)
         g.reject(
             "point on the camera plane",
             {"points_camera": [[1.0, 1.0, 0.0]], "f": 0.05},
@@ -351,24 +325,17 @@ def _back_projection(v: VectorFile, rng: np.random.Generator) -> None:
     for i, dist in enumerate([None, np.array([-0.25, 0.08, -0.001, 0.0015, -0.01])]):
         K = _random_K(rng)
         cam = _points_in_front(rng, np.eye(3), np.zeros(3), 5, 1.0, 20.0, 0.5)
-        pix = _cv_project(cam, K, np.eye(3), np.zeros(3), dist)
-        rays = camera.back_project(pix, K, dist)
-        _check(rays, cam / cam[:, 2:], 1e-8, "back_project")
+        pix = oracles.project_points(cam, K, np.eye(3), np.zeros(3), dist)
         flags = ["random"] + (["distortion"] if dist is not None else [])
-        g.add(
-            f"5 pixels #{i}",
-            {"pixels": pix, "K": K, "distortion": dist},
-            flags=flags,
-            result={"rays": rays},
-        )
-        pts = camera.back_project_to_depth(pix, cam[:, 2], K, dist)
-        _check(pts, cam, 1e-7, "back_project_to_depth")
-        g2.add(
+        got = g.expect(f"5 pixels #{i}", {"pixels": pix, "K": K, "distortion": dist}, flags=flags)
+        # The oracle is the points the pixels were projected from.
+        _check(got["rays"], cam / cam[:, 2:], 1e-8, "back_project")
+        got = g2.expect(
             f"5 pixels #{i}",
             {"pixels": pix, "depth": cam[:, 2], "K": K, "distortion": dist},
             flags=flags,
-            result={"points": pts},
         )
+        _check(got["points"], cam, 1e-7, "back_project_to_depth")
     g.reject(
         "NaN pixel",
         {"pixels": [[math.nan, 1.0]], "K": np.eye(3)},
@@ -399,7 +366,6 @@ def _distortion(v: VectorFile, rng: np.random.Generator) -> None:
         "cv2.undistortPoints (200 iterations, eps 1e-14)",
         atol=1e-6,
     )
-    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-14)
     for i, dist in enumerate(
         [
             np.array([-0.28, 0.07, 0.0, 0.0, 0.0]),
@@ -410,32 +376,21 @@ def _distortion(v: VectorFile, rng: np.random.Generator) -> None:
         K = _random_K(rng)
         xy = rng.uniform(-0.5, 0.5, (6, 2))
         ideal = xy * [K[0, 0], K[1, 1]] + K[:2, 2]
-        got = camera.distort_pixels(ideal, K, dist)
-        _check(
-            got,
-            _cv_project(np.c_[xy, np.ones(6)], K, np.eye(3), np.zeros(3), dist),
-            1e-6,
-            "distort",
-        )
         flags = ["random", "distortion"]
-        g.add(
+        distorted = g.expect(
             f"6 pixels, coefficients #{i}",
             {"pixels": ideal, "K": K, "distortion": dist},
             flags=flags,
-            result={"pixels": got},
-        )
-        back = camera.undistort_pixels(got, K, dist)
-        cv_back = cv2.undistortPoints(
-            got.reshape(-1, 1, 2), K, dist, None, np.eye(3), K, crit
-        ).reshape(-1, 2)
-        _check(back, cv_back, 1e-5, "undistort vs OpenCV")
-        _check(back, ideal, 1e-6, "undistort round trip")
-        g2.add(
+        )["pixels"]
+        want = oracles.project_points(np.c_[xy, np.ones(6)], K, np.eye(3), np.zeros(3), dist)
+        _check(distorted, want, 1e-6, "distort")
+        back = g2.expect(
             f"6 pixels, coefficients #{i}",
-            {"pixels": got, "K": K, "distortion": dist},
+            {"pixels": distorted, "K": K, "distortion": dist},
             flags=[*flags, ITERATIVE],  # Newton inversion of the distortion
-            result={"pixels": back},
-        )
+        )["pixels"]
+        _check(back, oracles.undistort_pixels(distorted, K, dist), 1e-5, "undistort vs OpenCV")
+        _check(back, ideal, 1e-6, "undistort round trip")
     g.reject(
         "coefficients with NaN",
         {"pixels": [[1.0, 1.0]], "K": np.eye(3), "distortion": [math.nan, 0, 0, 0, 0]},

@@ -11,11 +11,9 @@ import math
 from typing import Any
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
-from conformance.vectors import VectorFile
+from conformance.vectors import VectorFile, oracles
 from fixtures import thesis
-from reference import imu
 
 FLAGS = {
     "at_rest": "a vehicle at rest: catches the printed eq 7.2 sign (-g on the up axis)",
@@ -31,11 +29,6 @@ FLAGS = {
 }
 
 RNG_SEED = 732  # eqs 7.2-7.3
-
-
-def _oracle(rpy, acc, omega, b_a, b_w, g):
-    f = Rotation.from_euler("xyz", rpy).inv().apply(np.asarray(acc) + np.array([0.0, 0.0, g]))
-    return f + np.asarray(b_a), np.asarray(omega) + np.asarray(b_w)
 
 
 def generate() -> VectorFile:
@@ -84,19 +77,15 @@ def generate() -> VectorFile:
                       .tolist(), rng.normal(0, 1, 3).tolist(), rng.normal(0, 0.1, 3).tolist(),
                       rng.normal(0, 0.01, 3).tolist(), 9.80665, ["random"]))  # fmt: skip
     for comment, rpy, acc, omega, b_a, b_w, grav, flags in cases:
-        out = imu.imu_measurement(
-            rpy, acc, omega, accelerometer_bias=b_a, gyroscope_bias=b_w, gravity=grav
-        )
-        wa, ww = _oracle(rpy, acc, omega, b_a, b_w, grav)
-        if not (
-            np.allclose(out.accelerometer, wa, atol=1e-12)
-            and np.allclose(out.gyroscope, ww, atol=1e-15)
-        ):
-            raise AssertionError(f"reference disagrees with scipy on {comment}")
         args = {"rpy": rpy, "acceleration_world": acc, "angular_velocity": omega,
                 "accelerometer_bias": b_a, "gyroscope_bias": b_w, "gravity": grav}  # fmt: skip
-        g.add(comment, args, flags=flags,
-              result={"accelerometer": out.accelerometer, "gyroscope": out.gyroscope})  # fmt: skip
+        out = g.expect(comment, args, flags=flags)
+        wa, ww = oracles.imu_reading(rpy, acc, omega, b_a, b_w, grav)
+        if not (
+            np.allclose(out["accelerometer"], wa, atol=1e-12)
+            and np.allclose(out["gyroscope"], ww, atol=1e-15)
+        ):
+            raise AssertionError(f"reference disagrees with scipy on {comment}")
     base = {"rpy": zero, "acceleration_world": zero, "angular_velocity": zero,
             "accelerometer_bias": zero, "gyroscope_bias": zero, "gravity": 9.8}  # fmt: skip
     bad: list[tuple[str, dict[str, Any], str, str]] = [

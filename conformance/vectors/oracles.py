@@ -1,0 +1,112 @@
+"""The independent oracles the vector generators check the reference against.
+
+Each function computes an expected value without :mod:`reference` (scipy, OpenCV,
+numpy written from the equation, or a format's own description) and says what it
+checks. A generator takes its expected results from the reference adapter
+(:meth:`conformance.vectors.Group.expect`) and fails if one of these disagrees.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import cv2
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+__all__ = ["imu_reading"]
+
+Vector = Sequence[float] | np.ndarray
+
+
+# --------------------------------------------------------------------------------- imu
+
+
+def imu_reading(
+    rpy: Vector, acc: Vector, omega: Vector, b_a: Vector, b_w: Vector, gravity: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Accelerometer and gyroscope of eqs 7.2-7.3 in a z-up world, through scipy.
+
+    Checks ``imu_measurement``: ``R^T (p_ddot + g e3) + b_a`` with R from
+    ``Rotation.from_euler("xyz", rpy)`` (the z-up sign, not the printed eq 7.2's), and
+    ``omega + b_w``.
+    """
+    specific_force = np.asarray(acc) + np.array([0.0, 0.0, gravity])
+    f = Rotation.from_euler("xyz", rpy).inv().apply(specific_force)
+    return f + np.asarray(b_a), np.asarray(omega) + np.asarray(b_w)
+
+
+# ------------------------------------------------------------------------------ camera
+
+
+def intrinsic_matrix(f: float, sx: float, sy: float, st: float, ox: float, oy: float) -> np.ndarray:
+    """K of eq 3.4 from the hand-worked products f S_x, f S_theta, f S_y.
+
+    Checks ``intrinsic_matrix``, with the skew where the print puts S_y.
+    """
+    return np.array([[f * sx, f * st, ox], [0, f * sy, oy], [0, 0, 1]])
+
+
+def intrinsics_from_fov(width: int, height: int, hfov: float, convention: str) -> np.ndarray:
+    """K of a square-pixel camera: f = w / (2 tan(hfov / 2)), principal point by hand.
+
+    Checks ``intrinsics_from_fov``: Gazebo's (w + 1) / 2 or pixel centres' (w - 1) / 2.
+    """
+    f = width / (2 * math.tan(hfov / 2))
+    c = -0.5 if convention == "pixel_center" else 0.5
+    return np.array([[f, 0, width / 2 + c], [0, f, height / 2 + c], [0, 0, 1]])
+
+
+def camera_matrix(K: np.ndarray, R: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """P = K [R | T] in numpy; checks ``camera_matrix`` (K Pi0 G)."""
+    return np.asarray(K @ np.c_[R, T])
+
+
+def thesis_camera_pixels(points: np.ndarray) -> np.ndarray:
+    """Pixels of camera-frame points 5 m ahead through the thesis camera, by hand.
+
+    Checks ``project_points``'s division by depth: u = 399.5 + f x / 5 with the Table 7.3
+    focal length f = 800 / (2 tan(1.3962634 / 2)).
+    """
+    f = 800 / (2 * math.tan(1.3962634 / 2))
+    return np.array([[399.5 + f * p[0] / 5, 399.5 + f * p[1] / 5] for p in points])
+
+
+def project_points(
+    points: np.ndarray, K: np.ndarray, R: np.ndarray, T: np.ndarray, dist: np.ndarray | None
+) -> np.ndarray:
+    """Pixels of world points by ``cv2.projectPoints`` (pinhole and plumb_bob distortion).
+
+    Checks ``project_points`` and ``distort_pixels``, and makes the pixels the
+    back-projection cases start from.
+    """
+    rvec = Rotation.from_matrix(R).as_rotvec()  # exact, unlike cv2.Rodrigues near 180 deg
+    pix, _ = cv2.projectPoints(
+        points.reshape(-1, 1, 3), rvec, T.reshape(3, 1), K, np.zeros(5) if dist is None else dist
+    )
+    return np.asarray(pix).reshape(-1, 2)
+
+
+def point_depth(points: np.ndarray, R: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """The camera-frame z of world points, x = R X + T; checks ``project_points``'s depth."""
+    return np.asarray((points @ R.T + T)[:, 2])
+
+
+def image_plane(points_camera: np.ndarray, f: float, sign: float) -> np.ndarray:
+    """sign f x / x3: checks ``pinhole_project`` (eq 3.1, sign -1) and ``frontal_project``
+    (eq 3.2, sign +1)."""
+    return np.asarray(sign * f * points_camera[:, :2] / points_camera[:, 2:])
+
+
+def undistort_pixels(pixels: Any, K: np.ndarray, dist: np.ndarray) -> np.ndarray:
+    """``cv2.undistortPoints`` to convergence (200 iterations, eps 1e-14), back in pixels.
+
+    Checks ``undistort_pixels`` (the inverse of plumb_bob distortion).
+    """
+    criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-14)
+    pts = np.asarray(pixels, dtype=float).reshape(-1, 1, 2)
+    return np.asarray(cv2.undistortPoints(pts, K, dist, None, np.eye(3), K, criteria)).reshape(
+        -1, 2
+    )
