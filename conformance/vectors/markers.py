@@ -12,12 +12,10 @@ cases are checked against ``binascii.crc_hqx``.
 
 from __future__ import annotations
 
-import binascii
-
 import numpy as np
 
-from conformance.vectors import VectorFile
-from reference.markers import codec, coding
+from conformance.vectors import VectorFile, oracles
+from reference.markers import codec
 
 FLAGS = {
     "worked_example": "an example worked out in the marker notes",
@@ -41,35 +39,9 @@ FLAGS = {
 }
 
 RNG_SEED = 412  # section 4.1.2
-
-
-def _hamming_word(nibble: int) -> list[int]:
-    """Extended Hamming(8,4), independent of the codec: data at positions 3, 5, 6, 7;
-    parity p at 1, 2, 4 is the XOR of the data positions whose index has that bit;
-    position 8 is the overall parity."""
-    word = [0] * 9  # 1-based
-    for pos, bit in zip((3, 5, 6, 7), ((nibble >> 3) & 1, (nibble >> 2) & 1,
-                                       (nibble >> 1) & 1, nibble & 1), strict=True):
-        word[pos] = bit
-    for p in (1, 2, 4):
-        word[p] = sum(word[q] for q in (3, 5, 6, 7) if q & p) % 2
-    word[8] = sum(word[1:8]) % 2
-    return word[1:]
-
-
-def _oracle_cells(marker_id: int) -> np.ndarray:
-    """The 9 x 9 grid built from the format's description alone."""
-    grid = np.ones((9, 9), dtype=int)
-    content = np.zeros((5, 5), dtype=int)
-    content[2] = [0, 1, 0, 1, 0]
-    content[0, 2] = content[1, 2] = 1
-    content[3, 2] = content[4, 2] = 0
-    bits = _hamming_word(marker_id >> 4) + _hamming_word(marker_id & 15)
-    free = [(j, i) for j in range(5) for i in range(5) if i != 2 and j != 2]
-    for (j, i), b in zip(free, bits, strict=True):
-        content[j, i] = b
-    grid[2:7, 2:7] = content
-    return grid
+#: The expected result of a grid that must be rejected: no id (its orientation and status
+#: are not compared; a rejection's orientation is -1 by the protocol).
+REJECTED = {"marker_id": None}
 
 
 def _check(ok: bool, what: str) -> None:
@@ -81,15 +53,14 @@ def _cells(v: VectorFile, rng: np.random.Generator) -> None:
     g = v.group("alvar_cells", "9 x 9 ALVAR grid of an id (1 = black, row 0 on top)",
                 "encoder written from the format description; the notes' worked examples",
                 atol=0.0)
-    _check(_hamming_word(1) == [1, 1, 0, 1, 0, 0, 1, 0], "nibble 0001 -> 11010010")
-    _check(_hamming_word(5) == [0, 1, 0, 0, 1, 0, 1, 1], "nibble 0101 -> 01001011")
+    _check(oracles.hamming_word(1) == [1, 1, 0, 1, 0, 0, 1, 0], "nibble 0001 -> 11010010")
+    _check(oracles.hamming_word(5) == [0, 1, 0, 0, 1, 0, 1, 1], "nibble 0101 -> 01001011")
     ids = [(0, ["worked_example"]), (1, ["worked_example"]), (5, ["mirror"]),
            (14, ["mirror"]), (16, ["nibble_order"]), (255, ["worked_example"])]
     ids += [(int(i), ["random"]) for i in rng.choice(np.arange(17, 255), 6, replace=False)]
     for mid, flags in ids:
-        got = codec.alvar_cells(mid)
-        _check(np.array_equal(got, _oracle_cells(mid)), f"cells of id {mid}")
-        g.add(f"id {mid}", {"marker_id": mid}, flags=flags, result={"cells": got.tolist()})
+        got = g.expect(f"id {mid}", {"marker_id": mid}, flags=flags)
+        _check(np.array_equal(got["cells"], oracles.alvar_cells(mid)), f"cells of id {mid}")
     for value, flag in [(256, "out_of_range"), (-1, "out_of_range"), ("7", "invalid_type"),
                         (2.5, "invalid_type"), (None, "invalid_type")]:
         g.reject(f"marker_id = {value!r}", {"marker_id": value}, flags=[flag],
@@ -103,54 +74,48 @@ def _decode(v: VectorFile, rng: np.random.Generator) -> None:
                 "flipped by hand; expected ids known by construction", atol=0.0)
     for mid in (1, 77, 200):
         for o in range(4):
-            full = np.rot90(_oracle_cells(mid), o)
-            res = codec.decode_cells(full)
-            _check((res.marker_id, res.orientation) == (mid, o), f"id {mid} rotation {o}")
-            g.add(f"id {mid} turned {90 * o} deg", {"cells": full.tolist(), "expected_ids": None},
-                  flags=["every_rotation"], result={"marker_id": mid, "orientation": o})
+            full = np.rot90(oracles.alvar_cells(mid), o)
+            g.expect(f"id {mid} turned {90 * o} deg",
+                     {"cells": full.tolist(), "expected_ids": None}, flags=["every_rotation"],
+                     result={"marker_id": mid, "orientation": o})
     for mid in rng.choice(256, 4, replace=False):
         mid = int(mid)
         o = int(rng.integers(4))
-        content = np.rot90(_oracle_cells(mid)[2:7, 2:7], o).copy()
+        content = np.rot90(oracles.alvar_cells(mid)[2:7, 2:7], o).copy()
         for cell, flag in [(int(rng.integers(25)), "single_error"), (12, "fixed_cell_error")]:
             bad = content.copy()
             bad.reshape(-1)[cell] ^= 1
-            res = codec.decode_cells(bad)
-            _check((res.marker_id, res.orientation) == (mid, o), f"single error on {mid}")
-            g.add(f"id {mid} turned {90 * o} deg, cell {cell} flipped",
-                  {"cells": bad.tolist(), "expected_ids": None}, flags=[flag],
-                  result={"marker_id": mid, "orientation": o})
+            g.expect(f"id {mid} turned {90 * o} deg, cell {cell} flipped",
+                     {"cells": bad.tolist(), "expected_ids": None}, flags=[flag],
+                     result={"marker_id": mid, "orientation": o})
         a, b = rng.choice(25, 2, replace=False)
         bad = content.copy()
         bad.reshape(-1)[[a, b]] ^= 1
-        _check(codec.decode_cells(bad).marker_id is None, f"double error on {mid}")
-        g.add(f"id {mid}, cells {int(a)} and {int(b)} flipped",
-              {"cells": bad.tolist(), "expected_ids": None}, flags=["double_error"],
-              result={"marker_id": None})
+        g.expect(f"id {mid}, cells {int(a)} and {int(b)} flipped",
+                 {"cells": bad.tolist(), "expected_ids": None}, flags=["double_error"],
+                 result=REJECTED)
     for value, flag in [(0, "all_white"), (1, "all_black")]:
         content = np.full((5, 5), value)
         full = np.ones((9, 9), dtype=int)
         full[2:7, 2:7] = value
         for grid, what in [(content, "5 x 5"), (full, "9 x 9")]:
-            _check(codec.decode_cells(grid).marker_id is None, flag)
-            g.add(f"{flag.replace('_', '-')} interior ({what})",
-                  {"cells": grid.tolist(), "expected_ids": None}, flags=[flag],
-                  result={"marker_id": None})
+            g.expect(f"{flag.replace('_', '-')} interior ({what})",
+                     {"cells": grid.tolist(), "expected_ids": None}, flags=[flag],
+                     result=REJECTED)
     for mid in (5, 1, 3):
-        mirrored = _oracle_cells(mid)[:, ::-1]
+        mirrored = oracles.alvar_cells(mid)[:, ::-1]
         partner = codec.mirror_id(mid)
-        _check(partner != mid and codec.decode_cells(mirrored).marker_id == partner, "mirror")
-        g.add(f"mirror image of id {mid} (reads as {partner}), only {mid} installed",
-              {"cells": mirrored.tolist(), "expected_ids": [mid]}, flags=["mirror"],
-              result={"marker_id": None})
-        g.add(f"mirror image of id {mid}, every id installed: it is marker {partner}",
-              {"cells": mirrored.tolist(), "expected_ids": None}, flags=["mirror"],
-              result={"marker_id": partner, "orientation": 0})
-    broken = _oracle_cells(9)
+        _check(partner != mid, "mirror")
+        g.expect(f"mirror image of id {mid} (reads as {partner}), only {mid} installed",
+                 {"cells": mirrored.tolist(), "expected_ids": [mid]}, flags=["mirror"],
+                 result=REJECTED)
+        g.expect(f"mirror image of id {mid}, every id installed: it is marker {partner}",
+                 {"cells": mirrored.tolist(), "expected_ids": None}, flags=["mirror"],
+                 result={"marker_id": partner, "orientation": 0})
+    broken = oracles.alvar_cells(9)
     broken[0, 3] = broken[8, 5] = 0
-    _check(codec.decode_cells(broken).marker_id is None, "broken border")
-    g.add("id 9 with two white border cells", {"cells": broken.tolist(), "expected_ids": None},
-          flags=["broken_border"], result={"marker_id": None})
+    g.expect("id 9 with two white border cells", {"cells": broken.tolist(), "expected_ids": None},
+             flags=["broken_border"], result=REJECTED)
     for cells, flag, what in [
         (np.zeros((7, 7), dtype=int).tolist(), "invalid_shape", "7 x 7"),
         (np.full((5, 5), 2).tolist(), "out_of_range", "a cell holding 2"),
@@ -171,10 +136,8 @@ def _crc(v: VectorFile, rng: np.random.Generator) -> None:
     cases += [(bytes(rng.integers(0, 256, int(n)).astype(np.uint8).tolist()), 0, ["random"])
               for n in (1, 2, 7, 33)]
     for data, init, flags in cases:
-        want = binascii.crc_hqx(data, init)
-        _check(coding.crc16(data, init) == want, f"crc of {data!r}")
-        g.add(f"{len(data)} bytes, initial 0x{init:04X}", {"data": list(data), "initial": init},
-              flags=flags, result={"crc": want})
+        g.expect(f"{len(data)} bytes, initial 0x{init:04X}", {"data": list(data), "initial": init},
+                 flags=flags, result={"crc": oracles.crc16(data, init)})
     for args, arg, flag in [({"data": [1, 256], "initial": 0}, "data", "out_of_range"),
                             ({"data": "abc", "initial": 0}, "data", "invalid_type"),
                             ({"data": [1], "initial": 70000}, "initial", "out_of_range")]:

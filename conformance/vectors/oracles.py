@@ -8,6 +8,7 @@ checks. A generator takes its expected results from the reference adapter
 
 from __future__ import annotations
 
+import binascii
 import math
 from collections.abc import Sequence
 from typing import Any
@@ -110,3 +111,51 @@ def undistort_pixels(pixels: Any, K: np.ndarray, dist: np.ndarray) -> np.ndarray
     return np.asarray(cv2.undistortPoints(pts, K, dist, None, np.eye(3), K, criteria)).reshape(
         -1, 2
     )
+
+
+# ----------------------------------------------------------------------------- markers
+
+
+def hamming_word(nibble: int) -> list[int]:
+    """Extended Hamming(8,4) of a nibble, from its definition rather than the codec's
+    unrolled formulas: data at positions 3, 5, 6, 7; parity p at 1, 2, 4 is the XOR of the
+    data positions whose index has that bit; position 8 is the overall parity.
+
+    Checks the code cells of ``alvar_cells`` (through :func:`alvar_cells`).
+    """
+    word = [0] * 9  # 1-based
+    data = ((nibble >> 3) & 1, (nibble >> 2) & 1, (nibble >> 1) & 1, nibble & 1)
+    for pos, bit in zip((3, 5, 6, 7), data, strict=True):
+        word[pos] = bit
+    for p in (1, 2, 4):
+        word[p] = sum(word[q] for q in (3, 5, 6, 7) if q & p) % 2
+    word[8] = sum(word[1:8]) % 2
+    return word[1:]
+
+
+def alvar_cells(marker_id: int) -> np.ndarray:
+    """The 9 x 9 ALVAR grid of an id from the format's description alone (the project's
+    marker notes, read from ALVAR's ``Marker.cpp`` / ``Bitset.cpp``): the fixed cells, the
+    raster order of the 16 code cells, high nibble first.
+
+    Checks ``alvar_cells``, and makes the grids the ``decode_alvar_cells`` cases read.
+    """
+    grid = np.ones((9, 9), dtype=int)
+    content = np.zeros((5, 5), dtype=int)
+    content[2] = [0, 1, 0, 1, 0]
+    content[0, 2] = content[1, 2] = 1
+    content[3, 2] = content[4, 2] = 0
+    bits = hamming_word(marker_id >> 4) + hamming_word(marker_id & 15)
+    free = [(j, i) for j in range(5) for i in range(5) if i != 2 and j != 2]
+    for (j, i), b in zip(free, bits, strict=True):
+        content[j, i] = b
+    grid[2:7, 2:7] = content
+    return grid
+
+
+def crc16(data: bytes, initial: int) -> int:
+    """``binascii.crc_hqx``: CRC-16/XMODEM (x^16 + x^12 + x^5 + 1) from an initial register.
+
+    Checks ``crc16``.
+    """
+    return binascii.crc_hqx(data, initial)
