@@ -159,3 +159,63 @@ def crc16(data: bytes, initial: int) -> int:
     Checks ``crc16``.
     """
     return binascii.crc_hqx(data, initial)
+
+
+# -------------------------------------------------------------------------------- rssi
+
+#: The speed of light [m/s], exact by the SI definition of the metre.
+SPEED_OF_LIGHT = 299_792_458.0
+
+
+def ns3_power(table: Sequence[tuple[float, float]]) -> np.ndarray:
+    """The received powers [W] of an ns-3 published (distance, power) table, as printed in
+    ``src/propagation/test/propagation-loss-model-test-suite.cc``.
+
+    Checks ``friis_ratio``, ``log_distance_ratio`` and ``received_power`` against ns-3.
+    """
+    return np.array([p for _, p in table])
+
+
+def watts_to_dbm(power: np.ndarray) -> np.ndarray:
+    """10 log10(P) + 30, the milliwatt reference (Table 7.5: 100 W = 50 dBm)."""
+    return np.asarray(10.0 * np.log10(power) + 30.0)
+
+
+def friis_ratio(distance: np.ndarray, frequency: float, gain_tx: float, gain_rx: float) -> Any:
+    """Pr/Pt = Gt Gr (lambda / (4 pi d))^2 written out (eq 5.1); checks ``friis_ratio``."""
+    return gain_tx * gain_rx * (SPEED_OF_LIGHT / frequency / (4 * math.pi * distance)) ** 2
+
+
+def listing_b2_rssi(
+    d: float, noise: float, a: float, pt: float, gt: float, gr: float, f: float
+) -> float:
+    """RSSI [dBm] as Listing B.2 lines 58-59 compute it, re-typed with ``math.log10``.
+
+    Checks ``received_power`` (eq 5.4 with the shadowing draw entering with a minus sign).
+    """
+    wave = SPEED_OF_LIGHT / f
+    return (
+        pt
+        + gt
+        + gr
+        - noise
+        + 20 * math.log10(wave)
+        - 20 * math.log10(4 * math.pi)
+        - 10 * a * math.log10(d)
+    )
+
+
+def listing_b2_distance(r: float, a: float, pt: float, gt: float, gr: float, f: float) -> float:
+    """Distance [m] as Listing B.2 lines 22-23 compute it, with ``math.pow`` / ``math.log10``.
+
+    Checks ``distance_from_rssi`` (eq 5.5).
+    """
+    wave = SPEED_OF_LIGHT / f
+    return math.pow(
+        10, (r - pt - gt - gr - 20 * math.log10(wave) + 20 * math.log10(4 * math.pi)) / (-10 * a)
+    )
+
+
+def listing_b2_usable(readings: Sequence[float], cutoff: float) -> list[bool]:
+    """Listing B.2 line 61's test ``r > cutoff``, strict; checks ``usable_transmitters``."""
+    return [r > cutoff for r in readings]

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from conformance.vectors import VectorFile
+from conformance.vectors import VectorFile, oracles
 from fixtures import thesis
 from reference import rssi
 
@@ -39,7 +39,7 @@ FLAGS = {
 }
 
 RNG_SEED = 51  # section 5.1
-C = 299_792_458.0
+C = oracles.SPEED_OF_LIGHT
 
 # ns-3 src/propagation/test/propagation-loss-model-test-suite.cc
 NS3_LAMBDA = 0.125
@@ -57,31 +57,9 @@ def _merge(base: dict[str, Any], extra: Any) -> dict[str, Any]:
     return {**base, **extra}
 
 
-def _check(got: np.ndarray, want: np.ndarray, rtol: float, what: str) -> None:
-    if not np.allclose(got, want, rtol=rtol, atol=0.0):
+def _check(got: Any, want: np.ndarray, rtol: float, what: str) -> None:
+    if not np.allclose(np.asarray(got, dtype=float), want, rtol=rtol, atol=0.0):
         raise AssertionError(f"reference disagrees with the oracle on {what}: {got} vs {want}")
-
-
-def _listing_b2_rssi(
-    d: float, noise: float, a: float, pt: float, gt: float, gr: float, f: float
-) -> float:
-    wave = C / f
-    return (
-        pt
-        + gt
-        + gr
-        - noise
-        + 20 * math.log10(wave)
-        - 20 * math.log10(4 * math.pi)
-        - 10 * a * math.log10(d)
-    )
-
-
-def _listing_b2_distance(r: float, a: float, pt: float, gt: float, gr: float, f: float) -> float:
-    wave = C / f
-    return math.pow(
-        10, (r - pt - gt - gr - 20 * math.log10(wave) + 20 * math.log10(4 * math.pi)) / (-10 * a)
-    )
 
 
 def _thesis() -> dict[str, float]:
@@ -107,9 +85,8 @@ def _conversions(v: VectorFile) -> None:
         ("ns-3's 0.125 m", C / NS3_LAMBDA, ["ns3"]),
         ("5 GHz", 5e9, []),
     ]:
-        got = float(rssi.wavelength(f))
-        _check(np.array(got), np.array(C / f), 1e-15, comment)
-        g.add(comment, {"frequency": f}, flags=flags, result={"wavelength": got})
+        got = g.expect(comment, {"frequency": f}, flags=flags)["wavelength"]
+        _check(got, np.array(C / f), 1e-15, comment)
     for comment, f, flag in [
         ("zero", 0.0, "non_positive"),
         ("negative", -2.4e9, "non_positive"),
@@ -129,14 +106,12 @@ def _conversions(v: VectorFile) -> None:
         atol=1e-12,
     )
     powers = [100.0, 1e-3, 1.0, NS3_PT_W]
-    got = rssi.watts_to_dbm(np.array(powers))
-    _check(got[:3], np.array([50.0, 0.0, 30.0]), 1e-15, "Table 7.5")
-    g.add(
+    got = g.expect(
         "100 W (Table 7.5), 1 mW, 1 W, ns-3's 0.05035702 W",
         {"power": powers},
         flags=["thesis_radio", "dbw_for_dbm", "ns3"],
-        result={"power_dbm": got},
-    )
+    )["power_dbm"]
+    _check(got[:3], np.array([50.0, 0.0, 30.0]), 1e-15, "Table 7.5")
     g.reject(
         "zero power",
         {"power": [1.0, 0.0]},
@@ -156,14 +131,12 @@ def _conversions(v: VectorFile) -> None:
         atol=0.0,
         rtol=1e-12,
     )
-    got = rssi.dbm_to_watts(np.array([50.0, 0.0, -85.0]))
-    _check(got, np.array([100.0, 1e-3, 10 ** (-8.5) * 1e-3]), 1e-12, "dbm_to_watts")
-    g.add(
+    got = g.expect(
         "50 dBm (Table 7.5), 0 dBm, -85 dBm (the cut-off)",
         {"power_dbm": [50.0, 0.0, -85.0]},
         flags=["thesis_radio", "dbw_for_dbm"],
-        result={"power": got},
-    )
+    )["power"]
+    _check(got, np.array([100.0, 1e-3, 10 ** (-8.5) * 1e-3]), 1e-12, "dbm_to_watts")
     g.reject(
         "infinite dBm",
         {"power_dbm": [math.inf]},
@@ -172,14 +145,12 @@ def _conversions(v: VectorFile) -> None:
     )
     g = v.group("gain_to_dbi", "G_dBi = 10 log10 G", "closed form", atol=1e-12)
     gains = [1.0, 10.0, 10**0.25, 2.5]
-    got = rssi.gain_to_dbi(np.array(gains))
-    _check(got[:3], np.array([0.0, 10.0, 2.5]), 1e-12, "gain_to_dbi")
-    g.add(
+    got = g.expect(
         "1, 10, 10^0.25 (2.5 dBi, Table 7.5) and 2.5 (not 2.5 dBi)",
         {"gain": gains},
         flags=["db_linear_mixup", "thesis_radio"],
-        result={"gain_dbi": got},
-    )
+    )["gain_dbi"]
+    _check(got[:3], np.array([0.0, 10.0, 2.5]), 1e-12, "gain_to_dbi")
     g.reject(
         "negative gain",
         {"gain": [-1.0]},
@@ -187,14 +158,12 @@ def _conversions(v: VectorFile) -> None:
         argument="gain",
     )
     g = v.group("dbi_to_gain", "G = 10^(G_dBi / 10)", "closed form", atol=0.0, rtol=1e-12)
-    got = rssi.dbi_to_gain(np.array([0.0, 2.5, -3.0]))
-    _check(got, np.array([1.0, 10**0.25, 10**-0.3]), 1e-12, "dbi_to_gain")
-    g.add(
+    got = g.expect(
         "0, 2.5 (Table 7.5) and -3 dBi",
         {"gain_dbi": [0.0, 2.5, -3.0]},
         flags=["db_linear_mixup", "thesis_radio"],
-        result={"gain": got},
-    )
+    )["gain"]
+    _check(got, np.array([1.0, 10**0.25, 10**-0.3]), 1e-12, "dbi_to_gain")
     g.reject(
         "a NaN gain",
         {"gain_dbi": [2.5, math.nan]},
@@ -213,28 +182,23 @@ def _friis(v: VectorFile) -> None:
         rtol=5e-6,
     )
     d = [x for x, _ in NS3_FRIIS]
-    got = rssi.friis_received_power_ratio(np.array(d), f_ns3)
-    _check(got * NS3_PT_W, np.array([p for _, p in NS3_FRIIS]), 5e-6, "ns-3 Friis")
-    g.add(
+    got = g.expect(
         "ns-3: lambda 0.125 m, unit gains, 100-2000 m",
         {"distance": d, "frequency": f_ns3, "gain_tx": 1.0, "gain_rx": 1.0},
         flags=["ns3", "natural_log"],
-        result={"ratio": got},
-    )
+    )["ratio"]
+    _check(np.asarray(got) * NS3_PT_W, oracles.ns3_power(NS3_FRIIS), 5e-6, "ns-3 Friis")
     g2 = v.group(
         "friis_ratio", "Pr/Pt = Gt Gr (lambda / (4 pi d))^2", "closed form", atol=0.0, rtol=1e-12
     )
     gt = gr = 10**0.25
     d2 = [1.0, 13.0, 250.0]
-    got = rssi.friis_received_power_ratio(np.array(d2), 2442e6, gt, gr)
-    want = gt * gr * (C / 2442e6 / (4 * math.pi * np.array(d2))) ** 2
-    _check(got, want, 1e-12, "Friis closed form")
-    g2.add(
+    got = g2.expect(
         "thesis radio, linear gains 10^0.25 (2.5 dBi)",
         {"distance": d2, "frequency": 2442e6, "gain_tx": gt, "gain_rx": gr},
         flags=["thesis_radio", "db_linear_mixup"],
-        result={"ratio": got},
-    )
+    )["ratio"]
+    _check(got, oracles.friis_ratio(np.array(d2), 2442e6, gt, gr), 1e-12, "Friis closed form")
     for comment, args, flag, name in [
         ("zero distance", {"distance": [1.0, 0.0]}, "non_positive", "distance"),
         ("zero frequency", {"frequency": 0.0}, "non_positive", "frequency"),
@@ -258,14 +222,13 @@ def _friis(v: VectorFile) -> None:
         rtol=5e-6,
     )
     d = [x for x, _ in NS3_LOGDIST]
-    got = rssi.log_distance_received_power_ratio(np.array(d), f_ns3, 3.0)
-    _check(got * NS3_PT_W, np.array([p for _, p in NS3_LOGDIST]), 5e-6, "ns-3 log-distance")
-    g.add(
+    got = g.expect(
         "ns-3: exponent 3, 10-80 m",
         {"distance": d, "frequency": f_ns3, "exponent": 3.0, "gain_tx": 1.0, "gain_rx": 1.0},
         flags=["ns3", "exponent", "natural_log"],
-        result={"ratio": got},
-    )
+    )["ratio"]
+    want = oracles.ns3_power(NS3_LOGDIST)
+    _check(np.asarray(got) * NS3_PT_W, want, 5e-6, "ns-3 log-distance")
     g.reject(
         "zero exponent",
         {"distance": d, "frequency": f_ns3, "exponent": 0.0, "gain_tx": 1.0, "gain_rx": 1.0},
@@ -298,29 +261,25 @@ def _rssi(v: VectorFile, rng: np.random.Generator) -> None:
         "tx_gain_dbi": 0.0,
         "rx_gain_dbi": 0.0,
     }
-    got = rssi.received_power_dbm(np.array(d), rssi.RadioSpec(**ns3_radio), 3.0)
-    _check(rssi.dbm_to_watts(got), np.array([p for _, p in NS3_LOGDIST]), 5e-6, "ns-3 dBm")
-    g_ns3.add(
+    # The expected value is ns-3's published one in dBm (the reference agrees to 5e-6).
+    g_ns3.expect(
         "ns-3 log-distance as dBm (10 log10 of 4.98265e-9 W + 30 ...)",
         {"distance": d, **ns3_radio, "exponent": 3.0, "shadowing_db": [0.0] * 4},
         flags=["ns3", "natural_log", "dbw_for_dbm"],
-        result={"rssi_dbm": rssi.watts_to_dbm(np.array([p for _, p in NS3_LOGDIST]))},
+        result={"rssi_dbm": oracles.watts_to_dbm(oracles.ns3_power(NS3_LOGDIST))},
     )
     for a in (2.0, 3.0, 4.5, 6.0):
         dist = [2.0, 13.7, 60.0, 250.0]
         x = [0.0, 1.7, -6.0, 12.0]
-        got = rssi.received_power_dbm(np.array(dist), spec, a, np.array(x))
-        want = np.array(
-            [_listing_b2_rssi(di, xi, a, pt, gt, gr, f) for di, xi in zip(dist, x, strict=True)]
-        )
-        _check(got, want, 1e-12, "Listing B.2 RSSI")
-        g.add(
+        got = g.expect(
             f"thesis radio, a = {a:g}, with shadowing",
             {"distance": dist, **radio, "exponent": a, "shadowing_db": x},
             flags=["thesis_radio", "listing_b2", "shadowing", "db_linear_mixup", "natural_log"]
             + (["exponent"] if a != 2 else []),
-            result={"rssi_dbm": got},
-        )
+        )["rssi_dbm"]
+        pairs = zip(dist, x, strict=True)
+        want = np.array([oracles.listing_b2_rssi(di, xi, a, pt, gt, gr, f) for di, xi in pairs])
+        _check(got, want, 1e-12, "Listing B.2 RSSI")
     for comment, args, flag, name in [
         ("zero distance", {"distance": [5.0, 0.0]}, "non_positive", "distance"),
         ("negative exponent", {"exponent": -2.0}, "non_positive", "exponent"),
@@ -352,16 +311,14 @@ def _rssi(v: VectorFile, rng: np.random.Generator) -> None:
     p0 = spec.reference_power_dbm
     for a in (2.0, 3.5, 6.0):
         readings = [p0 - 0.5, 0.0, -40.0, -85.0, *rng.uniform(-90.0, -20.0, 3).tolist()]
-        got = rssi.distance_from_rssi(np.array(readings), spec, a)
-        want = np.array([_listing_b2_distance(r, a, pt, gt, gr, f) for r in readings])
-        _check(got, want, 1e-12, "Listing B.2 distance")
-        g.add(
+        got = g.expect(
             f"thesis radio, a = {a:g}: just below the 1 m power, 0, -40, -85 dBm and random",
             {"rssi_dbm": readings, **radio, "exponent": a},
             flags=["thesis_radio", "listing_b2", "natural_log", "sign_flip", "random"]
             + (["exponent"] if a != 2 else []),
-            result={"distance": got},
-        )
+        )["distance"]
+        want = np.array([oracles.listing_b2_distance(r, a, pt, gt, gr, f) for r in readings])
+        _check(got, want, 1e-12, "Listing B.2 distance")
     base = {"rssi_dbm": [-60.0, -70.0], **radio, "exponent": 3.0}
     for comment, args, flag, name in [
         (
@@ -388,14 +345,11 @@ def _rssi(v: VectorFile, rng: np.random.Generator) -> None:
     )
     for cut in (-85.0, -80.0, -75.0):
         readings = [-70.0, cut, cut + 1e-9, cut - 1e-9, -90.0, -60.0]
-        got = rssi.usable_transmitters(np.array(readings), cut)
-        if got.tolist() != [r > cut for r in readings]:
-            raise AssertionError("usable_transmitters")
-        g.add(
+        g.expect(
             f"cut-off {cut:g} dBm with a reading exactly at it",
             {"rssi_dbm": readings, "cutoff_dbm": cut},
             flags=["cutoff_equality", "thesis_cutoff"],
-            result={"usable": got},
+            result={"usable": oracles.listing_b2_usable(readings, cut)},
         )
     g.reject(
         "NaN reading",
