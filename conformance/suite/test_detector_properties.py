@@ -4,7 +4,7 @@ Frames reach the implementation as PNG files (``detect_markers`` takes an
 ``image_path``), so a separate program is tested exactly like a Python one.
 
 Synthetic frames (hypothesis) are drawn here with known corners: ALVAR cells
-by the independent encoder of ``conformance.vectors.markers``, ArUco and
+by the independent encoder of ``conformance.vectors.oracles``, ArUco and
 AprilTag cells by ``cv2.aruco.generateImageMarker``, composited by inverse
 mapping with a box filter (``reference.markers.synthetic.draw_cells``, a
 renderer of known geometry, checked pixel for pixel against the texture by
@@ -54,7 +54,7 @@ from hypothesis import strategies as st
 
 from conformance.invoke import invoke
 from conformance.marks import expect, property_case
-from conformance.vectors.markers import _oracle_cells
+from conformance.vectors.oracles import alvar_cells as _oracle_cells
 
 CAP = "detector"
 EQ_DETECT = "Table 4.2"

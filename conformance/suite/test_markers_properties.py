@@ -1,7 +1,7 @@
 """Properties of the ``markers`` capability (thesis 4.1.2): the ALVAR codec and the CRC-16.
 
 The oracle is independent of the implementation: cells built by the encoder of
-``conformance.vectors.markers`` (written from the format description),
+``conformance.vectors.oracles`` (written from the format description),
 rotations by ``numpy.rot90``, CRCs by ``binascii.crc_hqx``.
 """
 
@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 
 from conformance.invoke import call_ok
 from conformance.marks import expect, property_case
-from conformance.vectors.markers import _oracle_cells
+from conformance.vectors.oracles import alvar_cells as _oracle_cells
 
 CAP = "markers"
 EQ = "4.1.2 ALVAR"
