@@ -10,12 +10,12 @@ vehicle at the chapter-8 poses, and expect the true vehicle pose back.
 from __future__ import annotations
 
 import math
-import warnings
+from typing import Any
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from conformance.vectors import VectorFile
+from conformance.vectors import VectorFile, oracles
 from fixtures import thesis
 from reference import frames
 
@@ -49,14 +49,8 @@ RNG_SEED = 413  # section 4.1.3
 GATE_MARGIN = 1e-6
 
 
-def _h(R: np.ndarray, t: np.ndarray) -> np.ndarray:
-    m = np.eye(4)
-    m[:3, :3], m[:3, 3] = R, t
-    return m
-
-
-def _check(got: np.ndarray, want: np.ndarray, atol: float, what: str) -> None:
-    if not np.allclose(got, want, atol=atol, rtol=0):
+def _check(got: Any, want: Any, atol: float, what: str) -> None:
+    if not np.allclose(np.asarray(got, dtype=float), want, atol=atol, rtol=0):
         raise AssertionError(f"reference disagrees with the oracle on {what}")
 
 
@@ -118,9 +112,8 @@ def _conversions(v: VectorFile, rng: np.random.Generator) -> None:
             )
         )
     for comment, q, flags in qs:
-        got = frames.quaternion_to_matrix(np.array(q))
-        _check(got, Rotation.from_quat(q).as_matrix(), 1e-12, comment)
-        g.add(comment, {"q": q}, flags=flags, result={"R": got})
+        got = g.expect(comment, {"q": q}, flags=flags)["R"]
+        _check(got, oracles.quaternion_matrix(q), 1e-12, comment)
     for comment, q, flag in [
         ("zero quaternion", [0.0, 0.0, 0.0, 0.0], "zero_norm"),
         ("NaN component", [math.nan, 0.0, 0.0, 1.0], "non_finite"),
@@ -138,11 +131,10 @@ def _conversions(v: VectorFile, rng: np.random.Generator) -> None:
         (f"random #{i}", Rotation.random(random_state=rng).as_matrix(), ["random"])
         for i in range(4)
     ]:
-        got = frames.matrix_to_quaternion(R)
-        want = Rotation.from_matrix(R).as_quat()
+        got = g.expect(comment, {"R": R}, flags=flags)["q"]
+        want = oracles.matrix_quaternion(R)
         if not (np.allclose(got, want, atol=1e-9) or np.allclose(got, -want, atol=1e-9)):
             raise AssertionError(comment)
-        g.add(comment, {"R": R}, flags=flags, result={"q": got})
     for comment, R, flag in [
         ("a reflection (det -1)", np.diag([1.0, -1.0, 1.0]), "not_a_rotation"),
         ("scaled rotation (x 1.001)", np.eye(3) * 1.001, "not_a_rotation"),
@@ -184,12 +176,10 @@ def _conversions(v: VectorFile, rng: np.random.Generator) -> None:
             )
         )
     for comment, rpy, flags in triples:
-        R = frames.rpy_to_matrix(np.array(rpy))
-        _check(R, Rotation.from_euler("xyz", rpy).as_matrix(), 1e-12, comment)
-        g.add(comment, {"rpy": rpy}, flags=flags, result={"R": R})
-        back = frames.matrix_to_rpy(R)
-        _check(Rotation.from_euler("xyz", back).as_matrix(), R, 1e-9, comment)
-        g2.add(comment, {"R": R}, flags=flags, result={"rpy": back})
+        R = g.expect(comment, {"rpy": rpy}, flags=flags)["R"]
+        _check(R, oracles.rpy_matrix(rpy), 1e-12, comment)
+        back = g2.expect(comment, {"R": R}, flags=flags)["rpy"]
+        _check(oracles.rpy_matrix(back), R, 1e-9, comment)
     g.reject(
         "two angles",
         {"rpy": [0.0, 0.0]},
@@ -244,27 +234,21 @@ def _transforms(v: VectorFile, rng: np.random.Generator) -> None:
         )
     for i, (comment, R, t, flags) in enumerate(poses):
         R2, t2 = Rotation.random(random_state=rng).as_matrix(), rng.uniform(-50, 50, 3)
-        rc, tc = frames.compose(R2, t2, R, t)
-        m = _h(R2, t2) @ _h(R, t)
-        _check(rc, m[:3, :3], 1e-9, "compose")
-        _check(tc, m[:3, 3], 1e-9, "compose")
-        g.add(
+        got = g.expect(
             f"random b->c after {comment}",
             {"R_b_c": R2, "t_b_c": t2, "R_a_b": R, "t_a_b": t},
             flags=flags + ["random"] * (i == 0),
-            result={"R_a_c": rc, "t_a_c": tc},
         )
-        ri, ti = frames.invert(R, t)
-        m = np.linalg.inv(_h(R, t))
-        _check(ri, m[:3, :3], 1e-9, "invert")
-        _check(ti, m[:3, 3], 1e-9, "invert")
-        gi.add(comment, {"R_a_b": R, "t_a_b": t}, flags=flags, result={"R_b_a": ri, "t_b_a": ti})
+        m = oracles.homogeneous(R2, t2) @ oracles.homogeneous(R, t)
+        _check(got["R_a_c"], m[:3, :3], 1e-9, "compose")
+        _check(got["t_a_c"], m[:3, 3], 1e-9, "compose")
+        got = gi.expect(comment, {"R_a_b": R, "t_a_b": t}, flags=flags)
+        m = np.linalg.inv(oracles.homogeneous(R, t))
+        _check(got["R_b_a"], m[:3, :3], 1e-9, "invert")
+        _check(got["t_b_a"], m[:3, 3], 1e-9, "invert")
         pts = rng.uniform(-10, 10, (4, 3))
-        pb = frames.apply(R, t, pts)
-        _check(pb, pts @ R.T + t, 1e-9, "apply")
-        ga.add(
-            comment, {"R_a_b": R, "t_a_b": t, "points_a": pts}, flags=flags, result={"points_b": pb}
-        )
+        got = ga.expect(comment, {"R_a_b": R, "t_a_b": t, "points_a": pts}, flags=flags)
+        _check(got["points_b"], pts @ R.T + t, 1e-9, "apply")
     g.reject(
         "R_b_c not orthonormal",
         {"R_b_c": np.eye(3) * 2, "t_b_c": np.zeros(3), "R_a_b": np.eye(3), "t_a_b": np.zeros(3)},
@@ -301,11 +285,11 @@ def _thesis_sightings() -> list[tuple[str, dict[str, np.ndarray]]]:
     out = []
     for where, t_v_w, yaw in vehicle_poses:
         R_v_w = Rotation.from_euler("z", yaw).as_matrix()
-        m_v_w = _h(R_v_w, np.array(t_v_w))
+        m_v_w = oracles.homogeneous(R_v_w, np.array(t_v_w))
         for cam_name, mount in rig.items():
-            m_c_w = m_v_w @ _h(mount.R_c_v, mount.t_c_v)
+            m_c_w = m_v_w @ oracles.homogeneous(mount.R_c_v, mount.t_c_v)
             for marker_id, marker in sorted(markers.items()):
-                m_t_c = np.linalg.inv(m_c_w) @ _h(marker.R_t_w, marker.t_t_w)
+                m_t_c = np.linalg.inv(m_c_w) @ oracles.homogeneous(marker.R_t_w, marker.t_t_w)
                 z_axis_in_cam = m_t_c[:3, 2]
                 t = m_t_c[:3, 3]
                 if t[2] <= 0 or np.linalg.norm(t) > 20 or z_axis_in_cam @ t >= 0:
@@ -337,16 +321,14 @@ def _chain(v: VectorFile, rng: np.random.Generator) -> None:
         atol=1e-12,
     )
     for name, mount in rig.items():
-        r, t = frames.vehicle_in_camera(mount.R_c_v, mount.t_c_v)
-        m = np.linalg.inv(_h(mount.R_c_v, mount.t_c_v))
-        _check(r, m[:3, :3], 1e-12, name)
-        _check(t, m[:3, 3], 1e-12, name)
-        g.add(
+        got = g.expect(
             f"Table 7.4 {name} camera",
             {"R_c_v": mount.R_c_v, "t_c_v": mount.t_c_v},
             flags=["thesis_world", "eq44_sign"],
-            result={"R_v_c": r, "t_v_c": t},
         )
+        m = np.linalg.inv(oracles.homogeneous(mount.R_c_v, mount.t_c_v))
+        _check(got["R_v_c"], m[:3, :3], 1e-12, name)
+        _check(got["t_v_c"], m[:3, 3], 1e-12, name)
     g.reject(
         "R_c_v a reflection",
         {"R_c_v": np.diag([-1.0, 1.0, 1.0]), "t_c_v": np.zeros(3)},
@@ -376,33 +358,30 @@ def _chain(v: VectorFile, rng: np.random.Generator) -> None:
         atol=1e-9,
     )
     for comment, s in sightings:
+        # Each step's input is the reference's output of the step before, as a client chains them.
         r_v_c, t_v_c = frames.vehicle_in_camera(s["R_c_v"], s["t_c_v"])
-        r_v_t, t_v_t = frames.vehicle_in_marker(s["R_t_c"], s["t_t_c"], r_v_c, t_v_c)
-        m_v_t = np.linalg.inv(_h(s["R_t_c"], s["t_t_c"])) @ _h(r_v_c, t_v_c)
-        _check(r_v_t, m_v_t[:3, :3], 1e-9, comment)
-        _check(t_v_t, m_v_t[:3, 3], 1e-9, comment)
-        gm.add(
+        vehicle_in_marker = gm.expect(
             comment,
             {"R_t_c": s["R_t_c"], "t_t_c": s["t_t_c"], "R_v_c": r_v_c, "t_v_c": t_v_c},
             flags=["thesis_world", "eq47_sum", "eq48_order"],
-            result={"R_v_t": r_v_t, "t_v_t": t_v_t},
         )
-        r_v_w, t_v_w = frames.vehicle_in_world(s["R_t_w"], s["t_t_w"], r_v_t, t_v_t)
-        _check(r_v_w, s["R_v_w"], 1e-9, comment)
-        _check(t_v_w, s["t_v_w"], 1e-9, comment)
-        gw.add(
+        r_v_t, t_v_t = vehicle_in_marker["R_v_t"], vehicle_in_marker["t_v_t"]
+        m_v_t = np.linalg.inv(oracles.homogeneous(s["R_t_c"], s["t_t_c"])) @ oracles.homogeneous(
+            r_v_c, t_v_c
+        )
+        _check(r_v_t, m_v_t[:3, :3], 1e-9, comment)
+        _check(t_v_t, m_v_t[:3, 3], 1e-9, comment)
+        got = gw.expect(
             comment,
             {"R_t_w": s["R_t_w"], "t_t_w": s["t_t_w"], "R_v_t": r_v_t, "t_v_t": t_v_t},
             flags=["thesis_world"],
-            result={"R_v_w": r_v_w, "t_v_w": t_v_w},
         )
-        args = {k: s[k] for k in ("R_t_c", "t_t_c", "R_c_v", "t_c_v", "R_t_w", "t_t_w")}
-        r, t = frames.vehicle_pose_from_marker(*args.values())
-        _check(r, s["R_v_w"], 1e-9, comment)
-        _check(t, s["t_v_w"], 1e-9, comment)
-        gc.add(
+        _check(got["R_v_w"], s["R_v_w"], 1e-9, comment)
+        _check(got["t_v_w"], s["t_v_w"], 1e-9, comment)
+        # The whole chain expects the true pose the sighting was built from, not its rounding.
+        gc.expect(
             comment,
-            args,
+            {k: s[k] for k in ("R_t_c", "t_t_c", "R_c_v", "t_c_v", "R_t_w", "t_t_w")},
             flags=["thesis_world", "eq44_sign", "eq47_sum", "eq48_order"],
             result={"R_v_w": s["R_v_w"], "t_v_w": s["t_v_w"]},
         )
@@ -445,7 +424,7 @@ def _chain(v: VectorFile, rng: np.random.Generator) -> None:
     )
     for comment, s in sightings[:4]:
         args = {k: s[k] for k in ("R_t_c", "t_t_c", "R_c_v", "t_c_v", "R_t_w", "t_t_w")}
-        gg.add(comment, args, flags=["thesis_world"], result=_gated(args, 1.0, 20.0, s))
+        _check_gated(gg.expect(comment, args, flags=["thesis_world"]), args, 1.0, 20.0, s)
     s = sightings[0][1]
     base = {k: s[k] for k in ("R_c_v", "t_c_v", "R_t_w", "t_t_w")}
     facing = Rotation.from_euler("x", np.pi)
@@ -459,7 +438,7 @@ def _chain(v: VectorFile, rng: np.random.Generator) -> None:
         t_c_t = R_c_t @ np.array([0.0, 0.0, -dist])  # the marker centre straight ahead
         R_t_c, t_t_c = frames.invert(R_c_t, t_c_t)
         args = {"R_t_c": R_t_c, "t_t_c": t_t_c, **base}
-        gg.add(comment, args, flags=[flag], result=_gated(args, 1.0, 20.0, None))
+        _check_gated(gg.expect(comment, args, flags=[flag]), args, 1.0, 20.0, None)
     gg.reject(
         "negative distance gate",
         {**bad, "max_distance": -1.0},
@@ -474,58 +453,30 @@ def _chain(v: VectorFile, rng: np.random.Generator) -> None:
     )
 
 
-def _gated(
+def _check_gated(
+    got: dict[str, Any],
     args: dict[str, np.ndarray],
     max_angle: float,
     max_dist: float,
     truth: dict[str, np.ndarray] | None,
-) -> dict:
-    m_c_t = np.linalg.inv(_h(args["R_t_c"], args["t_t_c"]))
-    with warnings.catch_warnings():  # gimbal lock: roll/yaw ambiguous, pitch is not
-        warnings.simplefilter("ignore", UserWarning)
-        angle = abs(Rotation.from_matrix(m_c_t[:3, :3]).as_euler("xyz")[1])
-    dist = float(np.linalg.norm(m_c_t[:3, 3]))
-    obs = frames.MarkerObservation(
-        marker_id=0, camera="c", R_t_c=args["R_t_c"], t_t_c=args["t_t_c"]
-    )
-    est = frames.estimate_vehicle_pose(
-        obs,
-        {"c": (args["R_c_v"], args["t_c_v"])},
-        {0: (args["R_t_w"], args["t_t_w"])},
-        max_planar_angle=max_angle,
-        max_distance=max_dist,
-    )
-    if abs(est.planar_angle - angle) > 1e-9 or abs(est.distance - dist) > 1e-9:
+) -> None:
+    """The reference's gated pose against scipy's planar angle and distance."""
+    angle, dist = oracles.planar_angle_and_distance(args["R_t_c"], args["t_t_c"])
+    if abs(got["planar_angle"] - angle) > 1e-9 or abs(got["distance"] - dist) > 1e-9:
         raise AssertionError("planar angle or distance disagrees with scipy")
     if abs(angle - max_angle) < GATE_MARGIN or abs(dist - max_dist) < GATE_MARGIN:
         # On the boundary the decision is the processor's rounding, not the gate's.
         raise AssertionError(f"planar angle {angle} or distance {dist} within {GATE_MARGIN:g} "
                              f"of its gate ({max_angle}, {max_dist})")
     accepted = angle < max_angle and dist < max_dist  # strict, as Listing B.1
-    if isinstance(est, frames.VehiclePoseEstimate) != accepted:
+    if got["accepted"] != accepted:
         raise AssertionError("gate decision disagrees")
-    if isinstance(est, frames.VehiclePoseEstimate):
+    if accepted:
         if truth is not None:
-            _check(est.t_v_w, truth["t_v_w"], 1e-9, "gated chain")
-        return {
-            "accepted": True,
-            "gate": None,
-            "planar_angle": angle,
-            "distance": dist,
-            "R_v_w": est.R_v_w,
-            "t_v_w": est.t_v_w,
-        }
-    gate = "planar_angle" if angle >= max_angle else "distance"
-    if est.gate != gate:
+            _check(got["t_v_w"], truth["t_v_w"], 1e-9, "gated chain")
+        return
+    if got["gate"] != ("planar_angle" if angle >= max_angle else "distance"):
         raise AssertionError("gate name disagrees")
-    return {
-        "accepted": False,
-        "gate": gate,
-        "planar_angle": angle,
-        "distance": dist,
-        "R_v_w": None,
-        "t_v_w": None,
-    }
 
 
 def generate() -> VectorFile:

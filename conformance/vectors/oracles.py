@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import binascii
 import math
+import warnings
 from collections.abc import Sequence
 from typing import Any
 
@@ -219,3 +220,46 @@ def listing_b2_distance(r: float, a: float, pt: float, gt: float, gr: float, f: 
 def listing_b2_usable(readings: Sequence[float], cutoff: float) -> list[bool]:
     """Listing B.2 line 61's test ``r > cutoff``, strict; checks ``usable_transmitters``."""
     return [r > cutoff for r in readings]
+
+
+# ------------------------------------------------------------------------------ frames
+
+
+def homogeneous(R: Any, t: Any) -> np.ndarray:
+    """The 4x4 matrix [[R, t], [0, 1]]: rigid transforms composed and inverted as numpy
+    matrix products, to check ``compose``, ``invert``, ``vehicle_in_camera``,
+    ``vehicle_in_marker`` and to build the thesis-world sightings."""
+    m = np.eye(4)
+    m[:3, :3], m[:3, 3] = R, t
+    return m
+
+
+def quaternion_matrix(q: Vector) -> np.ndarray:
+    """``Rotation.from_quat(q).as_matrix()`` (x, y, z, w; normalized); checks
+    ``quaternion_to_matrix``."""
+    return np.asarray(Rotation.from_quat(q).as_matrix())
+
+
+def matrix_quaternion(R: Any) -> np.ndarray:
+    """``Rotation.from_matrix(R).as_quat()`` (x, y, z, w), up to sign; checks
+    ``matrix_to_quaternion``."""
+    return np.asarray(Rotation.from_matrix(R).as_quat())
+
+
+def rpy_matrix(rpy: Vector) -> np.ndarray:
+    """``Rotation.from_euler("xyz", rpy).as_matrix()`` = Rz(yaw) Ry(pitch) Rx(roll); checks
+    ``rpy_to_matrix``, and ``matrix_to_rpy`` by rebuilding the matrix from its angles."""
+    return np.asarray(Rotation.from_euler("xyz", rpy).as_matrix())
+
+
+def planar_angle_and_distance(R_t_c: Any, t_t_c: Any) -> tuple[float, float]:
+    """The chapter-8 gate quantities of a detection: |pitch| of scipy's "xyz" angles of the
+    camera in the marker frame, and the norm of the camera's position there.
+
+    Checks ``gated_vehicle_pose``'s planar angle, distance and gate decision.
+    """
+    m_c_t = np.linalg.inv(homogeneous(R_t_c, t_t_c))
+    with warnings.catch_warnings():  # gimbal lock: roll/yaw ambiguous, pitch is not
+        warnings.simplefilter("ignore", UserWarning)
+        angle = abs(Rotation.from_matrix(m_c_t[:3, :3]).as_euler("xyz")[1])
+    return float(angle), float(np.linalg.norm(m_c_t[:3, 3]))
