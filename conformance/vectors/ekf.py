@@ -18,13 +18,11 @@ measurement variances of Tables 8.1-8.5 and the IMU noise of section 7.3.2.
 from __future__ import annotations
 
 import math
-import warnings
 from typing import Any
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
-from conformance.vectors import VectorFile
+from conformance.vectors import VectorFile, oracles
 from fixtures import thesis
 from reference import ekf
 
@@ -69,71 +67,7 @@ Q_RL = ekf.ROBOT_LOCALIZATION_PROCESS_NOISE
 #: and the group's tolerance (1e-9), so every conforming implementation gates it alike.
 GATE_MARGIN = 1e-6
 
-# ------------------------------------------------------------------------------- oracles
-
-
-def _wrap(a: Any) -> np.ndarray:
-    """(-pi, pi] through the complex exponential (independent of the reference's wrap)."""
-    w = np.angle(np.exp(1j * np.asarray(a, dtype=float)))
-    return np.where(w <= -np.pi, w + 2 * np.pi, w)
-
-
-def _euler_rates_scipy(rpy: np.ndarray, omega: np.ndarray, h: float = 1e-6) -> np.ndarray:
-    """d(rpy)/dt for body rate omega, from scipy's rotation kinematics."""
-    if not np.any(omega):
-        return np.zeros(3)
-    r0 = Rotation.from_euler("xyz", rpy)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # gimbal-lock warnings near pitch +-pi/2
-        plus = (r0 * Rotation.from_rotvec(h * omega)).as_euler("xyz")
-        minus = (r0 * Rotation.from_rotvec(-h * omega)).as_euler("xyz")
-    return np.asarray(_wrap(plus - minus) / (2 * h))
-
-
-def _oracle_transition(x: np.ndarray, dt: float) -> np.ndarray:
-    out = x.copy()
-    rpy, v, w, a = x[3:6], x[6:9], x[9:12], x[12:15]
-    out[0:3] = x[0:3] + Rotation.from_euler("xyz", rpy).apply(v * dt + 0.5 * dt * dt * a)
-    out[3:6] = _wrap(rpy + _euler_rates_scipy(rpy, w) * dt)
-    out[6:9] = v + a * dt
-    return out
-
-
-def _fd_jacobian(x: np.ndarray, dt: float, eps: float = 1e-6) -> np.ndarray:
-    J = np.zeros((15, 15))
-    for j in range(15):
-        e = np.zeros(15)
-        e[j] = eps
-        d = ekf.transition(x + e, dt) - ekf.transition(x - e, dt)
-        d[3:6] = _wrap(d[3:6])
-        J[:, j] = d / (2 * eps)
-    return J
-
-
-def _oracle_update(
-    x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray, idx: list[int], gate: float | None
-) -> dict[str, Any]:
-    H = np.zeros((len(idx), 15))
-    H[np.arange(len(idx)), idx] = 1.0
-    nu = z - H @ x
-    for j, i in enumerate(idx):
-        if i in (3, 4, 5):
-            nu[j] = _wrap(nu[j])
-    S = H @ P @ H.T + R
-    S_inv = np.linalg.inv(S)
-    nis = float(nu @ S_inv @ nu)
-    if gate is not None and abs(nis - gate * gate) <= GATE_MARGIN * gate * gate:
-        # Another implementation's NIS differs in the last bits: its gate decision would not be
-        # this one's, and the case would test rounding instead of gating.
-        raise AssertionError(f"NIS {nis} within {GATE_MARGIN:g} (relative) of the gate {gate}^2")
-    if gate is not None and nis >= gate * gate:
-        return {"x": x, "P": P, "innovation": nu, "S": S, "nis": nis, "accepted": False}
-    K = P @ H.T @ S_inv
-    xn = x + K @ nu
-    xn[3:6] = _wrap(xn[3:6])
-    A = np.eye(15) - K @ H
-    Pn = A @ P @ A.T + K @ R @ K.T
-    return {"x": xn, "P": Pn, "innovation": nu, "S": S, "nis": nis, "accepted": True}
+# ------------------------------------------------------------------------------- checks
 
 
 def _close(got: Any, want: Any, atol: float, rtol: float, what: str) -> None:
@@ -143,24 +77,30 @@ def _close(got: Any, want: Any, atol: float, rtol: float, what: str) -> None:
         raise AssertionError(f"reference disagrees with the oracle on {what} (max diff {worst})")
 
 
-def _check_update(res: ekf.UpdateResult, want: dict[str, Any], scale: float, what: str) -> None:
+def _check_update(res: dict[str, Any], want: dict[str, Any], scale: float, what: str) -> None:
     for key in ("x", "P", "innovation", "S"):
-        _close(getattr(res, key), want[key], 1e-9 * scale, 1e-7, f"{what}: {key}")
-    if abs(float(res.nis) - want["nis"]) > 1e-7 * max(1.0, want["nis"]):
+        _close(res[key], want[key], 1e-9 * scale, 1e-7, f"{what}: {key}")
+    if abs(res["nis"] - want["nis"]) > 1e-7 * max(1.0, want["nis"]):
         raise AssertionError(f"reference disagrees with the oracle on {what}: nis")
-    if bool(res.accepted) != want["accepted"]:
+    if res["accepted"] != want["accepted"]:
         raise AssertionError(f"reference disagrees with the oracle on {what}: accepted")
 
 
-def _update_result(res: ekf.UpdateResult) -> dict[str, Any]:
-    return {
-        "x": res.x,
-        "P": res.P,
-        "innovation": res.innovation,
-        "S": res.S,
-        "nis": float(res.nis),
-        "accepted": bool(res.accepted),
-    }
+def _oracle_update(
+    x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray, idx: list[int], gate: float | None
+) -> dict[str, Any]:
+    """The textbook update, refusing a case whose NIS is too near its gate to decide."""
+    want = oracles.ekf_update(x, P, z, R, idx, gate)
+    if gate is not None and abs(want["nis"] - gate * gate) <= GATE_MARGIN * gate * gate:
+        # Another implementation's NIS differs in the last bits: its gate decision would not be
+        # this one's, and the case would test rounding instead of gating.
+        raise AssertionError(f"NIS {want['nis']} within {GATE_MARGIN:g} (relative) of the "
+                             f"gate {gate}^2")
+    return want
+
+
+def _fd_jacobian(x: np.ndarray, dt: float) -> np.ndarray:
+    return oracles.fd_jacobian(ekf.transition, x, dt)
 
 
 # -------------------------------------------------------------------------- states
@@ -264,11 +204,10 @@ def _transition(v: VectorFile, rng: np.random.Generator) -> None:
         cases.append((f"random #{i}", _random_state(rng), float(rng.uniform(0.01, 0.5)),
                       ["random", "euler_rates"]))  # fmt: skip
     for comment, x, dt, flags in cases:
-        got = ekf.transition(x, dt)
-        _close(got, _oracle_transition(x, dt), 1e-6, 1e-7, comment)
+        got = np.asarray(g.expect(comment, {"x": x, "dt": dt}, flags=flags)["x"])
+        _close(got, oracles.ekf_transition(x, dt), 1e-6, 1e-7, comment)
         if np.any(np.abs(np.abs(got[3:6]) - math.pi) < 1e-6):
             raise AssertionError(f"{comment}: an angle within 1e-6 of +-pi is ambiguous")
-        g.add(comment, {"x": x, "dt": dt}, flags=flags, result={"x": got})
     invalid = "invalid_argument"
     for comment, args, flag, kind, arg in [
         ("negative dt", {"x": _state(), "dt": -0.1}, "negative", invalid, "dt"),
@@ -307,10 +246,9 @@ def _jacobian(v: VectorFile, rng: np.random.Generator) -> None:
         cases.append((f"random #{i}", _random_state(rng), float(rng.uniform(0.01, 0.5)),
                       ["random"]))  # fmt: skip
     for comment, x, dt, flags in cases:
-        F = ekf.transition_jacobian(x, dt)
+        F = np.asarray(g.expect(comment, {"x": x, "dt": dt}, flags=flags)["F"])
         fd = _fd_jacobian(x, dt)
         _close(F, fd, 1e-6 * max(1.0, float(np.max(np.abs(F)))), 0.0, comment)
-        g.add(comment, {"x": x, "dt": dt}, flags=flags, result={"F": F})
     g.reject("negative dt", {"x": _state(), "dt": -1.0}, flags=["negative"],
              argument="dt")  # fmt: skip
     g.reject("3-entry state", {"x": [0.0, 0.0, 0.0], "dt": 0.1}, flags=["invalid_shape"],
@@ -365,18 +303,18 @@ def _predict(v: VectorFile, rng: np.random.Generator) -> None:
                       float(rng.uniform(0.02, 0.5)), _random_cov(rng, 15, 0.01), conv,
                       ["random", "q_convention"]))  # fmt: skip
     for comment, x, P, dt, Q, conv, flags in cases:
-        xp, Pp = ekf.predict(x, P, dt, Q, q_convention=conv)  # type: ignore[arg-type]
+        args = {"x": x, "P": P, "dt": dt, "Q": Q, "q_convention": conv}
+        got = g.expect(comment, args, flags=flags)
+        xp, Pp = np.asarray(got["x"]), np.asarray(got["P"])
         F = _fd_jacobian(x, dt)
         Q_k = Q if conv == "per_step" else dt * Q
         want = F @ P @ F.T + Q_k
         _close(Pp, want, 1e-6 * float(np.max(np.abs(want))), 1e-6, comment)
-        _close(xp, _oracle_transition(x, dt), 1e-6, 1e-7, comment)
+        _close(xp, oracles.ekf_transition(x, dt), 1e-6, 1e-7, comment)
         if "q_convention" in flags:
             other = F @ P @ F.T + (dt * Q if conv == "per_step" else Q)
             if np.allclose(other, Pp, atol=1e-9, rtol=1e-9):
                 raise AssertionError(f"{comment}: does not separate the conventions")
-        args = {"x": x, "P": P, "dt": dt, "Q": Q, "q_convention": conv}
-        g.add(comment, args, flags=flags, result={"x": xp, "P": Pp})
     asym = np.eye(15)
     asym[0, 1] = 0.5
     neg = np.eye(15)
@@ -481,10 +419,9 @@ def _update(v: VectorFile, rng: np.random.Generator) -> None:
             k: (np.asarray(val, dtype=float) if k not in ("indices", "gate") else val)
             for k, val in args.items()
         }
-        res = ekf.update(a["x"], a["P"], a["z"], a["R"], a["indices"], gate=a["gate"])
+        res = g.expect(comment, args, flags=flags)
         want = _oracle_update(a["x"], a["P"], a["z"], a["R"], a["indices"], a["gate"])
         _check_update(res, want, max(1.0, float(np.max(np.abs(a["P"])))), comment)
-        g.add(comment, args, flags=flags, result=_update_result(res))
 
     big = v.group(
         "ekf_update",
@@ -496,13 +433,12 @@ def _update(v: VectorFile, rng: np.random.Generator) -> None:
     x = _state(position=(65.0, 13.0, 0.35))
     args = {"x": x, "P": 1e10 * np.eye(15), "z": [65.2, 13.3, 0.35], "R": 0.05 * np.eye(3),
             "indices": [0, 1, 2], "gate": None}  # fmt: skip
-    res = ekf.update(x, 1e10 * np.eye(15), np.array(args["z"]), 0.05 * np.eye(3), [0, 1, 2])
+    res = big.expect("huge prior (1e10 I): the state jumps to the measurement", args,
+                     flags=["huge_covariance"])  # fmt: skip
     want = _oracle_update(x, 1e10 * np.eye(15), np.array(args["z"]), 0.05 * np.eye(3),
                           [0, 1, 2], None)  # fmt: skip
-    _close(res.x, want["x"], 1e-6, 1e-9, "huge prior x")
-    _close(res.P, want["P"], 1e-6, 1e-4, "huge prior P")
-    big.add("huge prior (1e10 I): the state jumps to the measurement", args,
-            flags=["huge_covariance"], result=_update_result(res))  # fmt: skip
+    _close(res["x"], want["x"], 1e-6, 1e-9, "huge prior x")
+    _close(res["P"], want["P"], 1e-6, 1e-4, "huge prior P")
 
     base = {"x": _state(), "P": np.eye(15), "z": [1.0, 2.0, 3.0], "R": np.eye(3),
             "indices": [0, 1, 2], "gate": None}  # fmt: skip
@@ -582,19 +518,17 @@ def _step(v: VectorFile, rng: np.random.Generator) -> None:
             for k, val in args.items()
         }  # fmt: skip
         dt = float(a["dt"])
-        xp, Pp = ekf.predict(a["x"], a["P"], dt, a["Q"], q_convention=a["q_convention"])
-        res = ekf.update(xp, Pp, a["z"], a["R"], a["indices"], gate=a["gate"])
+        res = g.expect(comment, args, flags=flags)
         F = _fd_jacobian(a["x"], dt)
         Q_k = a["Q"] if a["q_convention"] == "per_step" else dt * a["Q"]
-        x_o, P_o = _oracle_transition(a["x"], dt), F @ a["P"] @ F.T + Q_k
+        x_o, P_o = oracles.ekf_transition(a["x"], dt), F @ a["P"] @ F.T + Q_k
         want = _oracle_update(x_o, P_o, a["z"], a["R"], a["indices"], a["gate"])
         for key in ("x", "P"):
-            _close(getattr(res, key), want[key], 1e-6, 1e-6, f"{comment}: {key}")
+            _close(res[key], want[key], 1e-6, 1e-6, f"{comment}: {key}")
         if "eq67_previous_state" in flags:
             wrong = _oracle_update(a["x"], P_o, a["z"], a["R"], a["indices"], a["gate"])
-            if np.allclose(wrong["x"], res.x, atol=1e-6):
+            if np.allclose(wrong["x"], res["x"], atol=1e-6):
                 raise AssertionError(f"{comment}: does not catch the printed eq 6.7")
-        g.add(comment, args, flags=flags, result=_update_result(res))
     g.reject(
         "negative dt",
         {"x": x_out, "P": P0, "dt": -0.1, "Q": Q_RL, "q_convention": "rate",

@@ -11,7 +11,7 @@ from __future__ import annotations
 import binascii
 import math
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import cv2
@@ -263,3 +263,90 @@ def planar_angle_and_distance(R_t_c: Any, t_t_c: Any) -> tuple[float, float]:
         warnings.simplefilter("ignore", UserWarning)
         angle = abs(Rotation.from_matrix(m_c_t[:3, :3]).as_euler("xyz")[1])
     return float(angle), float(np.linalg.norm(m_c_t[:3, 3]))
+
+
+# --------------------------------------------------------------------------------- ekf
+
+
+def wrap_angle(a: Any) -> np.ndarray:
+    """(-pi, pi] through the complex exponential, independent of the reference's wrap."""
+    w = np.angle(np.exp(1j * np.asarray(a, dtype=float)))
+    return np.asarray(np.where(w <= -np.pi, w + 2 * np.pi, w))
+
+
+def euler_rates(rpy: np.ndarray, omega: np.ndarray, h: float = 1e-6) -> np.ndarray:
+    """d(rpy)/dt for the body rate omega from scipy's rotation kinematics: a central
+    difference of ``R(t + h) = R(t) exp(h [omega]x)`` read back as "xyz" angles.
+
+    Checks the Euler-rate matrix of eq 6.11 inside ``ekf_transition``.
+    """
+    if not np.any(omega):
+        return np.zeros(3)
+    r0 = Rotation.from_euler("xyz", rpy)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # gimbal-lock warnings near pitch +-pi/2
+        plus = (r0 * Rotation.from_rotvec(h * omega)).as_euler("xyz")
+        minus = (r0 * Rotation.from_rotvec(-h * omega)).as_euler("xyz")
+    return np.asarray(wrap_angle(plus - minus) / (2 * h))
+
+
+def ekf_transition(x: np.ndarray, dt: float) -> np.ndarray:
+    """robot_localization's discrete map of eq 6.11 for the 15-state layout, with positions
+    through ``Rotation.from_euler("xyz")`` and angles through :func:`euler_rates`.
+
+    Checks ``ekf_transition`` and the state of ``ekf_predict``.
+    """
+    out = x.copy()
+    rpy, v, w, a = x[3:6], x[6:9], x[9:12], x[12:15]
+    out[0:3] = x[0:3] + Rotation.from_euler("xyz", rpy).apply(v * dt + 0.5 * dt * dt * a)
+    out[3:6] = wrap_angle(rpy + euler_rates(rpy, w) * dt)
+    out[6:9] = v + a * dt
+    return out
+
+
+def fd_jacobian(
+    transition: Callable[[np.ndarray, float], np.ndarray],
+    x: np.ndarray,
+    dt: float,
+    eps: float = 1e-6,
+) -> np.ndarray:
+    """Central finite differences (step eps) of a transition, angle differences wrapped.
+
+    Checks ``ekf_transition_jacobian`` (the exact F) and the F P F^T of ``ekf_predict``;
+    given the reference's transition, itself checked against :func:`ekf_transition`.
+    """
+    J = np.zeros((15, 15))
+    for j in range(15):
+        e = np.zeros(15)
+        e[j] = eps
+        d = transition(x + e, dt) - transition(x - e, dt)
+        d[3:6] = wrap_angle(d[3:6])
+        J[:, j] = d / (2 * eps)
+    return J
+
+
+def ekf_update(
+    x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray, idx: list[int], gate: float | None
+) -> dict[str, Any]:
+    """The textbook EKF correction with a dense selection matrix H, ``numpy.linalg.inv`` and
+    the Joseph form, angle innovations wrapped, gated when ``nis >= gate^2``.
+
+    Checks ``ekf_update`` and the correction of ``ekf_step``.
+    """
+    H = np.zeros((len(idx), 15))
+    H[np.arange(len(idx)), idx] = 1.0
+    nu = z - H @ x
+    for j, i in enumerate(idx):
+        if i in (3, 4, 5):
+            nu[j] = wrap_angle(nu[j])
+    S = H @ P @ H.T + R
+    S_inv = np.linalg.inv(S)
+    nis = float(nu @ S_inv @ nu)
+    if gate is not None and nis >= gate * gate:
+        return {"x": x, "P": P, "innovation": nu, "S": S, "nis": nis, "accepted": False}
+    K = P @ H.T @ S_inv
+    xn = x + K @ nu
+    xn[3:6] = wrap_angle(xn[3:6])
+    A = np.eye(15) - K @ H
+    Pn = A @ P @ A.T + K @ R @ K.T
+    return {"x": xn, "P": Pn, "innovation": nu, "S": S, "nis": nis, "accepted": True}
