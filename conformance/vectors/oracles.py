@@ -16,6 +16,8 @@ from typing import Any
 
 import cv2
 import numpy as np
+import scipy.linalg
+from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 __all__ = ["imu_reading"]
@@ -350,3 +352,83 @@ def ekf_update(
     A = np.eye(15) - K @ H
     Pn = A @ P @ A.T + K @ R @ K.T
     return {"x": xn, "P": Pn, "innovation": nu, "S": S, "nis": nis, "accepted": True}
+
+
+# ----------------------------------------------------------------------- trilateration
+
+
+def eq_5_11_rows(beacons: np.ndarray, r: np.ndarray, j: int) -> tuple[np.ndarray, np.ndarray]:
+    """A and b of eqs 5.11-5.15 written out row by row against reference beacon j (n - 1
+    rows): ``(B_i - B_j) . rho = (r_j^2 - r_i^2 + d_ij^2) / 2``.
+
+    Checks ``linearize``, and the rank of ``trilaterate_lls``'s system.
+    """
+    rows, rhs = [], []
+    for i in range(len(beacons)):
+        if i == j:
+            continue
+        rows.append([beacons[i][c] - beacons[j][c] for c in range(3)])
+        d_ij2 = sum((beacons[i][c] - beacons[j][c]) ** 2 for c in range(3))
+        rhs.append(0.5 * (r[j] ** 2 - r[i] ** 2 + d_ij2))
+    return np.array(rows), np.array(rhs)
+
+
+def lstsq_fix(beacons: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """``scipy.linalg.lstsq`` on the eq 5.11 rows against the first beacon, offset back
+    (eq 5.20); checks a 3D ``trilaterate_lls`` fix from noisy ranges."""
+    A, rhs = eq_5_11_rows(beacons, r, 0)
+    return np.asarray(scipy.linalg.lstsq(A, rhs)[0] + beacons[0])
+
+
+def lstsq_fix_known_height(
+    beacons: np.ndarray, r: np.ndarray, j: int, height: float
+) -> np.ndarray:
+    """The horizontal ``scipy.linalg.lstsq`` fix of the eq 5.11 rows against beacon j with
+    the receiver height known (its column moved to the right-hand side); checks a 2D
+    ``trilaterate_lls`` fix from noisy ranges."""
+    A, rhs = eq_5_11_rows(beacons, r, j)
+    rhs = rhs - A[:, 2] * (height - beacons[j, 2])
+    return np.asarray(scipy.linalg.lstsq(A[:, :2], rhs)[0] + beacons[j, :2])
+
+
+def ml_fix(
+    b: np.ndarray, r: np.ndarray, x0: np.ndarray, h: float | None, noise: str
+) -> np.ndarray:
+    """The maximum-likelihood fix by ``scipy.optimize.least_squares`` (method "lm",
+    tolerances 1e-15) from x0: residuals log r - log d (log-normal noise) or r - d
+    (Gaussian), the height fixed when known.
+
+    Checks ``trilaterate_ml`` (started from the LLS fix and from the truth).
+    """
+    k = 2 if h is not None else 3
+
+    def residual(q: np.ndarray) -> np.ndarray:
+        p = np.append(q, h) if h is not None else q
+        d = np.linalg.norm(b - p, axis=1)
+        return np.log(r) - np.log(d) if noise == "log_normal" else r - d
+
+    sol = least_squares(residual, x0[:k], method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    return np.append(sol.x, h) if h is not None else np.asarray(sol.x)
+
+
+def fd_fisher(b: np.ndarray, p: np.ndarray, a: float, sigma: float, k: int) -> np.ndarray:
+    """Fisher information of eq 5.4's RSSI about the first k coordinates of p, by central
+    differences (any radio: its constant cancels), J^T J / sigma^2.
+
+    Checks ``crlb`` (its inverse).
+    """
+
+    def rssi(q: np.ndarray) -> np.ndarray:
+        x = p.copy()
+        x[:k] = q
+        return np.array([-10.0 * a * math.log10(math.dist(x, bi)) for bi in b])
+
+    h = 1e-5
+    J = np.column_stack([(rssi(p[:k] + h * e) - rssi(p[:k] - h * e)) / (2 * h) for e in np.eye(k)])
+    return np.asarray(J.T @ J / sigma**2)
+
+
+def orthogonal_crlb(d: float, exponent: float, sigma: float) -> np.ndarray:
+    """(d ln10 / 10 sigma / n)^2 I, the hand-worked bound of three beacons at distance d
+    along the axes; checks ``crlb``."""
+    return np.asarray((d * math.log(10) / 10 * sigma / exponent) ** 2 * np.eye(3))

@@ -17,11 +17,9 @@ import math
 from typing import Any
 
 import numpy as np
-import scipy.linalg
-from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
-from conformance.vectors import ITERATIVE, ITERATIVE_MEANING, VectorFile
+from conformance.vectors import ITERATIVE, ITERATIVE_MEANING, VectorFile, oracles
 from fixtures import thesis
 from reference import trilateration as tri
 
@@ -68,21 +66,9 @@ def _ranges(beacons: np.ndarray, x: np.ndarray) -> np.ndarray:
     return np.linalg.norm(beacons - x, axis=-1)
 
 
-def _close(got: np.ndarray, want: np.ndarray, atol: float, what: str) -> None:
-    if not np.allclose(got, want, atol=atol, rtol=0.0):
+def _close(got: Any, want: Any, atol: float, what: str) -> None:
+    if not np.allclose(np.asarray(got, dtype=float), want, atol=atol, rtol=0.0):
         raise AssertionError(f"reference disagrees with the oracle on {what}: {got} vs {want}")
-
-
-def _rows_eq_5_11(beacons: np.ndarray, r: np.ndarray, j: int) -> tuple[np.ndarray, np.ndarray]:
-    """Eqs 5.11-5.15 written out row by row (independent of the reference's code)."""
-    rows, rhs = [], []
-    for i in range(len(beacons)):
-        if i == j:
-            continue
-        rows.append([beacons[i][c] - beacons[j][c] for c in range(3)])
-        d_ij2 = sum((beacons[i][c] - beacons[j][c]) ** 2 for c in range(3))
-        rhs.append(0.5 * (r[j] ** 2 - r[i] ** 2 + d_ij2))
-    return np.array(rows), np.array(rhs)
 
 
 def _lls_args(
@@ -104,15 +90,9 @@ def _lls_args(
     }
 
 
-def _lls_result(res: tri.TrilaterationResult) -> dict:
-    return {
-        "position": res.position,
-        "used": list(res.used),
-        "reference": res.reference,
-        "rank": res.rank,
-        "condition_number": res.condition_number,
-        "dims": res.dims,
-    }
+def _system(result: dict[str, Any]) -> dict[str, np.ndarray]:
+    """A linearized system's A, b and origin as arrays, for the oracle checks."""
+    return {key: np.asarray(value, dtype=float) for key, value in result.items()}
 
 
 def _linearize(v: VectorFile, layouts: dict[str, np.ndarray]) -> None:
@@ -124,47 +104,39 @@ def _linearize(v: VectorFile, layouts: dict[str, np.ndarray]) -> None:
     )
     axes = np.array([[0.0, 0, 0], [10, 0, 0], [0, 10, 0], [0, 0, 10]])
     p = np.array([1.0, 2.0, 3.0])
-    sys_ = tri.linearize(axes, _ranges(axes, p), 0)
-    _close(sys_.A, 10 * np.eye(3), 1e-12, "hand-worked A")
-    _close(sys_.b, np.array([10.0, 20.0, 30.0]), 1e-12, "hand-worked b")
-    g.add(
+    sys_ = g.expect(
         "beacons on the axes, P = (1, 2, 3): r0^2 = 14, r1^2 = 94, b_1 = (14 - 94 + 100)/2 = 10",
         {"beacons": axes, "ranges": _ranges(axes, p), "reference": 0, "known_height": None},
         flags=["hand_worked", "n_minus_2", "noise_free"],
-        result={"A": sys_.A, "b": sys_.b, "origin": sys_.origin},
     )
+    _close(sys_["A"], 10 * np.eye(3), 1e-12, "hand-worked A")
+    _close(sys_["b"], np.array([10.0, 20.0, 30.0]), 1e-12, "hand-worked b")
     for name in ("stationary_4", "stationary_14"):
         b = layouts[name]
         r = _ranges(b, VEHICLE)
         for j in (0, 2):
-            s = tri.linearize(b, r, j)
-            A, rhs = _rows_eq_5_11(b, r, j)
-            _close(s.A, A, 1e-12, "rows of A")
-            _close(s.b, rhs, 1e-9, "b")
-            _close(s.A @ (VEHICLE - s.origin), s.b, 1e-8, "A rho = b at the truth")
-            g.add(
+            s = _system(g.expect(
                 f"{name} (Table {thesis.transmitter_layouts()[name].table}), reference {j}",
                 {"beacons": b, "ranges": r, "reference": j, "known_height": None},
                 flags=["thesis_layout", "n_minus_2", "noise_free"]
                 + (["reference_choice"] if j else []),
-                result={"A": s.A, "b": s.b, "origin": s.origin},
-            )
-        s = tri.linearize(b, r, "mean")
-        _close(s.A @ (VEHICLE - s.origin), s.b, 1e-8, "centroid system at the truth")
-        g.add(
+            ))
+            A, rhs = oracles.eq_5_11_rows(b, r, j)
+            _close(s["A"], A, 1e-12, "rows of A")
+            _close(s["b"], rhs, 1e-9, "b")
+            _close(s["A"] @ (VEHICLE - s["origin"]), s["b"], 1e-8, "A rho = b at the truth")
+        s = _system(g.expect(
             f"{name}, centroid ('mean')",
             {"beacons": b, "ranges": r, "reference": "mean", "known_height": None},
             flags=["thesis_layout", "reference_choice", "noise_free"],
-            result={"A": s.A, "b": s.b, "origin": s.origin},
-        )
-        s = tri.linearize(b, r, 0, known_height=VEHICLE[2])
-        _close(s.A @ (VEHICLE[:2] - s.origin[:2]), s.b, 1e-8, "2D system at the truth")
-        g.add(
+        ))
+        _close(s["A"] @ (VEHICLE - s["origin"]), s["b"], 1e-8, "centroid system at the truth")
+        s = _system(g.expect(
             f"{name}, reference 0, known height 0.35 m (2 columns)",
             {"beacons": b, "ranges": r, "reference": 0, "known_height": VEHICLE[2]},
             flags=["thesis_layout", "known_height", "noise_free"],
-            result={"A": s.A, "b": s.b, "origin": s.origin},
-        )
+        ))
+        _close(s["A"] @ (VEHICLE[:2] - s["origin"][:2]), s["b"], 1e-8, "2D system at the truth")
     for comment, args, flag, name in [
         ("reference index 4 of 4 beacons", {"reference": 4}, "unknown_option", "reference"),
         (
@@ -199,38 +171,34 @@ def _lls(v: VectorFile, layouts: dict[str, np.ndarray], rng: np.random.Generator
         x = VEHICLE if name != "moving" else np.array([-36.0, -70.0, 0.35])
         r = _ranges(b, x)
         for ref in ("first", "nearest", "mean"):
-            res = tri.trilaterate_lls(b, r, reference=ref, known_height=x[2])
-            _close(res.position, x, 1e-8, f"{name} exact")
-            j = res.reference
-            A = (b - (b[j] if j is not None else b.mean(axis=0)))[:, :2]
-            if j is not None:
-                A = np.delete(A, j, axis=0)
-            if not math.isclose(res.condition_number, np.linalg.cond(A), rel_tol=1e-8):
-                raise AssertionError("condition number")
             flags = ["thesis_layout", "noise_free", "known_height"]
             flags += ["reference_choice"] if ref != "first" else []
             flags += ["duplicate"] if name == "moving" else []
-            g.add(
+            res = g.expect(
                 f"{name}, reference {ref}, known height",
                 _lls_args(b, r, reference=ref, known_height=x[2]),
                 flags=flags,
-                result=_lls_result(res),
             )
+            _close(res["position"], x, 1e-8, f"{name} exact")
+            j = res["reference"]
+            A = (b - (b[j] if j is not None else b.mean(axis=0)))[:, :2]
+            if j is not None:
+                A = np.delete(A, j, axis=0)
+            if not math.isclose(res["condition_number"], np.linalg.cond(A), rel_tol=1e-8):
+                raise AssertionError("condition number")
     for i, n in enumerate((4, 4, 6, 10)):
         b = rng.uniform(-50.0, 50.0, (n, 3))
         x = rng.uniform(-30.0, 30.0, 3)
         r = _ranges(b, x)
         for solver in ("normal", "pinv"):
-            res = tri.trilaterate_lls(b, r, solver=solver)
-            _close(res.position, x, 1e-7, "3D exact")
-            if res.rank != np.linalg.matrix_rank(_rows_eq_5_11(b, r, 0)[0]):
-                raise AssertionError("rank")
-            g.add(
+            res = g.expect(
                 f"random 3D layout #{i}, {n} beacons, solver {solver}",
                 _lls_args(b, r, solver=solver),
-                result=_lls_result(res),
                 flags=["random", "noise_free"] + (["minimal", "n_minus_2"] if n == 4 else []),
             )
+            _close(res["position"], x, 1e-7, "3D exact")
+            if res["rank"] != np.linalg.matrix_rank(oracles.eq_5_11_rows(b, r, 0)[0]):
+                raise AssertionError("rank")
 
     g = v.group(
         "trilaterate_lls",
@@ -244,34 +212,27 @@ def _lls(v: VectorFile, layouts: dict[str, np.ndarray], rng: np.random.Generator
         r = _ranges(b, VEHICLE) * np.exp(rng.normal(0.0, 0.3, len(b)))
         refs: tuple[Any, ...] = ("first", 3)
         for ref in refs:
-            res = tri.trilaterate_lls(b, r, reference=ref, known_height=VEHICLE[2])
-            j = 0 if ref == "first" else 3
-            A, rhs = _rows_eq_5_11(b, r, j)
-            rhs = rhs - A[:, 2] * (VEHICLE[2] - b[j, 2])
-            want = scipy.linalg.lstsq(A[:, :2], rhs)[0] + b[j, :2]
-            _close(res.position[:2], want, 1e-8, "noisy 2D lstsq")
-            g.add(
+            res = g.expect(
                 f"{name}, 30% log-normal range noise, reference {ref}",
                 _lls_args(b, r, reference=ref, known_height=VEHICLE[2]),
                 flags=["thesis_layout", "noisy", "known_height", "n_minus_2"]
                 + (["reference_choice"] if ref != "first" else []),
-                result=_lls_result(res),
             )
+            j = 0 if ref == "first" else 3
+            want = oracles.lstsq_fix_known_height(b, r, j, VEHICLE[2])
+            _close(res["position"][:2], want, 1e-8, "noisy 2D lstsq")
     b = rng.uniform(-50.0, 50.0, (8, 3))
     r = _ranges(b, rng.uniform(-30, 30, 3)) * np.exp(rng.normal(0.0, 0.1, 8))
     usable = [True, False, True, True, True, False, True, True]
-    res = tri.trilaterate_lls(b, r, usable=np.array(usable), reference="first")
-    idx = [i for i, u in enumerate(usable) if u]
-    A, rhs = _rows_eq_5_11(b[idx], r[idx], 0)
-    _close(res.position, scipy.linalg.lstsq(A, rhs)[0] + b[idx[0]], 1e-8, "masked 3D")
-    if res.used != tuple(idx):
-        raise AssertionError("used")
-    g.add(
+    res = g.expect(
         "random 3D layout, 10% noise, beacons 1 and 5 not usable",
         _lls_args(b, r, usable=usable),
         flags=["random", "noisy", "cutoff_mask", "n_minus_2"],
-        result=_lls_result(res),
     )
+    idx = [i for i, u in enumerate(usable) if u]
+    _close(res["position"], oracles.lstsq_fix(b[idx], r[idx]), 1e-8, "masked 3D")
+    if res["used"] != idx:
+        raise AssertionError("used")
 
     g = v.group(
         "trilaterate_lls",
@@ -282,7 +243,7 @@ def _lls(v: VectorFile, layouts: dict[str, np.ndarray], rng: np.random.Generator
     )
     for name in ("stationary_4", "stationary_8", "stationary_14", "moving"):
         b = layouts[name]
-        if np.linalg.matrix_rank(_rows_eq_5_11(b, _ranges(b, VEHICLE), 0)[0]) != 2:
+        if np.linalg.matrix_rank(oracles.eq_5_11_rows(b, _ranges(b, VEHICLE), 0)[0]) != 2:
             raise AssertionError("thesis layouts are coplanar")
         for solver in ("pinv", "normal"):
             g.reject(
@@ -368,10 +329,13 @@ def _lls(v: VectorFile, layouts: dict[str, np.ndarray], rng: np.random.Generator
         )
 
 
-def _batch_result(res: tri.BatchResult) -> dict:
-    """Wire form: status codes per epoch, positions of the ok epochs only (no NaN)."""
-    return {"status": res.status.astype(int), "rank": res.rank,
-            "positions": res.positions[res.ok]}
+def _single_fix(b: np.ndarray, r: np.ndarray, usable: np.ndarray, ref: Any) -> Any:
+    """One epoch solved alone by the reference, or None where it refuses the geometry."""
+    try:
+        fix = tri.trilaterate_lls(b, r, usable=usable, reference=ref, known_height=0.35)
+    except (tri.DegenerateGeometryError, tri.InvalidArgumentError):
+        return None
+    return fix.position
 
 
 def _batch(v: VectorFile, layouts: dict[str, np.ndarray], rng: np.random.Generator) -> None:
@@ -394,51 +358,40 @@ def _batch(v: VectorFile, layouts: dict[str, np.ndarray], rng: np.random.Generat
     usable[7, :] = False
     usable[7, [0, 6, 10]] = True  # (-45,-90), (-37,-70), (-37,-110): not collinear
     for ref in ("first", "mean", 0):
-        res = tri.trilaterate_lls_batch(b, r, usable, reference=ref, known_height=0.35)
-        ok = res.status == tri.Status.OK
-        _close(res.positions[ok], x[ok], 1e-7, "batch exact")
-        for e in range(epochs):
-            try:
-                one = tri.trilaterate_lls(
-                    b,
-                    r[e],
-                    usable=usable[e],
-                    reference=ref,
-                    known_height=0.35,
-                )
-                _close(res.positions[e], one.position, 1e-9, "batch vs single")
-            except (tri.DegenerateGeometryError, tri.InvalidArgumentError):
-                if ok[e]:
-                    raise AssertionError("batch solved an epoch the single solve refused") from None
-        if ok.all() or not ok.any():
-            raise AssertionError("the batch must mix statuses")
-        g.add(
+        res = g.expect(
             f"Table A.3, 12 epochs, random usable sets, reference {ref!r}",
             {"beacons": b, "ranges": r, "usable": usable, "reference": ref, "known_height": 0.35},
             flags=["thesis_layout", "noise_free", "cutoff_mask", "mixed_status", "known_height"]
             + (["reference_choice"] if ref != "first" else []),
-            result=_batch_result(res),
         )
+        # The wire result lists the positions of the solved epochs only.
+        ok = np.asarray(res["status"]) == tri.Status.OK
+        positions = np.asarray(res["positions"], dtype=float).reshape(-1, 3)
+        _close(positions, x[ok], 1e-7, "batch exact")
+        single = [_single_fix(b, r[e], usable[e], ref) for e in range(epochs)]
+        if [fix is not None for fix in single] != ok.tolist():
+            raise AssertionError("batch and single solves disagree on which epochs solve")
+        _close(positions, [fix for fix in single if fix is not None], 1e-9, "batch vs single")
+        if ok.all() or not ok.any():
+            raise AssertionError("the batch must mix statuses")
     b4 = layouts["moving"]
     r4 = np.tile(_ranges(b4, VEHICLE), (3, 1))
     u4 = np.ones((3, 14), dtype=bool)
     u4[1] = [i in (0, 1, 7) for i in range(14)]
-    res = tri.trilaterate_lls_batch(b4, r4, u4, reference="first", known_height=None)
-    if res.status_names() != ["COPLANAR", "TOO_FEW_BEACONS", "COPLANAR"]:
-        raise AssertionError(res.status_names())
-    g.add(
+    res = g.expect(
         "Table A.4 in 3D: coplanar, too few, coplanar",
         {"beacons": b4, "ranges": r4, "usable": u4, "reference": "first", "known_height": None},
         flags=["thesis_layout", "coplanar", "too_few", "mixed_status"],
-        result=_batch_result(res),
     )
-    res = tri.trilaterate_lls_batch(b4, r4, u4, reference="first", known_height=0.35)
-    g.add(
+    if [tri.Status(s).name for s in res["status"]] != ["COPLANAR", "TOO_FEW_BEACONS", "COPLANAR"]:
+        raise AssertionError(res["status"])
+    res = g.expect(
         "Table A.4 with a known height: ok, duplicate_beacons, ok",
         {"beacons": b4, "ranges": r4, "usable": u4, "reference": "first", "known_height": 0.35},
         flags=["thesis_layout", "duplicate", "mixed_status", "known_height"],
-        result=_batch_result(res),
     )
+    if [tri.Status(s).name for s in res["status"]] != ["OK", "DUPLICATE_BEACONS", "OK"]:
+        raise AssertionError(res["status"])
     g.reject(
         "usable of shape (2, 14) for 3 epochs",
         {"beacons": b4, "ranges": r4, "usable": u4[:2], "reference": "first", "known_height": 0.35},
@@ -457,20 +410,6 @@ def _batch(v: VectorFile, layouts: dict[str, np.ndarray], rng: np.random.Generat
         flags=["invalid_shape"],
         argument="ranges",
     )
-
-
-def _scipy_ml(
-    b: np.ndarray, r: np.ndarray, x0: np.ndarray, h: float | None, noise: str
-) -> np.ndarray:
-    k = 2 if h is not None else 3
-
-    def residual(q: np.ndarray) -> np.ndarray:
-        p = np.append(q, h) if h is not None else q
-        d = np.linalg.norm(b - p, axis=1)
-        return np.log(r) - np.log(d) if noise == "log_normal" else r - d
-
-    sol = least_squares(residual, x0[:k], method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15)
-    return np.append(sol.x, h) if h is not None else np.asarray(sol.x)
 
 
 def _ml(v: VectorFile, layouts: dict[str, np.ndarray], rng: np.random.Generator) -> None:
@@ -494,17 +433,16 @@ def _ml(v: VectorFile, layouts: dict[str, np.ndarray], rng: np.random.Generator)
     cases.append(("random 3D layout, 5% noise", b3, r3, None, ["random"]))
     for comment, b, r, h, flags in cases:
         for noise in ("log_normal", "gaussian"):
-            res = tri.trilaterate_ml(b, r, known_height=h, noise=noise)
-            lls = tri.trilaterate_lls(b, r, reference="mean", known_height=h).position
-            truth = VEHICLE if h is not None else np.array([3.0, -4.0, 10.0])
-            for start in (lls, truth):
-                _close(res.position, _scipy_ml(b, r, start, h, noise), 1e-6, "ML vs scipy")
-            g.add(
+            res = g.expect(
                 f"{comment}, noise {noise}",
                 {"beacons": b, "ranges": r, "usable": None, "known_height": h, "noise": noise},
                 flags=[*flags, "noisy", ITERATIVE],
-                result={"position": res.position},
             )
+            lls = tri.trilaterate_lls(b, r, reference="mean", known_height=h).position
+            truth = VEHICLE if h is not None else np.array([3.0, -4.0, 10.0])
+            for start in (lls, truth):
+                want = oracles.ml_fix(b, r, start, h, noise)
+                _close(res["position"], want, 1e-6, "ML vs scipy")
     b = layouts["stationary_4"]
     g.reject(
         "Table A.1 in 3D: coplanar",
@@ -560,14 +498,10 @@ def _vehicle(v: VectorFile, rng: np.random.Generator) -> None:
         )
     for comment, rot, t, flags in poses:
         p_r = rng.uniform(-100, 100, 3)
-        got = tri.receiver_to_vehicle(p_r, rot.as_matrix(), t)
-        _close(got, p_r - rot.apply(t), 1e-12, comment)
-        g.add(
-            comment,
-            {"p_receiver": p_r, "R_v_w": rot.as_matrix(), "t_r_v": t},
-            flags=flags,
-            result={"p_vehicle": got},
+        got = g.expect(
+            comment, {"p_receiver": p_r, "R_v_w": rot.as_matrix(), "t_r_v": t}, flags=flags
         )
+        _close(got["p_vehicle"], p_r - rot.apply(t), 1e-12, comment)
     base = {"p_receiver": [1.0, 2.0, 3.0], "R_v_w": np.eye(3), "t_r_v": [0.0, 0.0, 2.0]}
     for comment, args, flag, name in [
         ("a reflection", {"R_v_w": np.diag([1.0, 1.0, -1.0])}, "not_a_rotation", "R_v_w"),
@@ -583,19 +517,6 @@ def _vehicle(v: VectorFile, rng: np.random.Generator) -> None:
         )
 
 
-def _fd_fisher(b: np.ndarray, p: np.ndarray, a: float, sigma: float, k: int) -> np.ndarray:
-    """Fisher information of eq 5.4's RSSI (any radio: the constant cancels), by differences."""
-
-    def rssi(q: np.ndarray) -> np.ndarray:
-        x = p.copy()
-        x[:k] = q
-        return np.array([-10.0 * a * math.log10(math.dist(x, bi)) for bi in b])
-
-    h = 1e-5
-    J = np.column_stack([(rssi(p[:k] + h * e) - rssi(p[:k] - h * e)) / (2 * h) for e in np.eye(k)])
-    return J.T @ J / sigma**2
-
-
 def _crlb(v: VectorFile, layouts: dict[str, np.ndarray]) -> None:
     g = v.group(
         "crlb",
@@ -606,9 +527,7 @@ def _crlb(v: VectorFile, layouts: dict[str, np.ndarray]) -> None:
     )
     d, n, s = 20.0, 3.0, 6.0
     ortho = np.array([[d, 0, 0], [0, d, 0], [0, 0, d]])
-    got = tri.crlb(ortho, np.zeros(3), n, s)
-    _close(got, (d * math.log(10) / 10 * s / n) ** 2 * np.eye(3), 1e-12, "orthogonal")
-    g.add(
+    got = g.expect(
         "three beacons 20 m along the axes: (d ln10/10 sigma/n)^2 I = 4.2414 m^2 I",
         {
             "beacons": ortho,
@@ -618,18 +537,14 @@ def _crlb(v: VectorFile, layouts: dict[str, np.ndarray]) -> None:
             "known_height": False,
         },
         flags=["hand_worked"],
-        result={"covariance": got},
     )
+    _close(got["covariance"], oracles.orthogonal_crlb(d, n, s), 1e-12, "orthogonal")
     for name in ("stationary_4", "stationary_8", "stationary_14"):
         b = layouts[name]
         for a in (2.0, 4.0, 6.0):
             for kh in (True, False):
                 k = 2 if kh else 3
-                got = tri.crlb(b, VEHICLE, a, 6.0, known_height=kh)
-                want = np.linalg.inv(_fd_fisher(b, VEHICLE, a, 6.0, k))
-                if not np.allclose(got, want, rtol=1e-6, atol=0):
-                    raise AssertionError("crlb vs finite differences")
-                g.add(
+                got = g.expect(
                     f"{name}, a = {a:g}, sigma 6 dB, known height {kh}",
                     {
                         "beacons": b,
@@ -639,8 +554,10 @@ def _crlb(v: VectorFile, layouts: dict[str, np.ndarray]) -> None:
                         "known_height": kh,
                     },
                     flags=["thesis_layout"] + (["known_height"] if kh else []),
-                    result={"covariance": got},
                 )
+                want = np.linalg.inv(oracles.fd_fisher(b, VEHICLE, a, 6.0, k))
+                if not np.allclose(got["covariance"], want, rtol=1e-6, atol=0):
+                    raise AssertionError("crlb vs finite differences")
     line = np.array([[0.0, 0, 0], [10, 0, 0], [20, 0, 0]])
     g.reject(
         "receiver on the line of the beacons",
