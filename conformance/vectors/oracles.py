@@ -20,6 +20,8 @@ import scipy.linalg
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
+from reference import rssi
+
 __all__ = ["imu_reading"]
 
 Vector = Sequence[float] | np.ndarray
@@ -432,3 +434,67 @@ def orthogonal_crlb(d: float, exponent: float, sigma: float) -> np.ndarray:
     """(d ln10 / 10 sigma / n)^2 I, the hand-worked bound of three beacons at distance d
     along the axes; checks ``crlb``."""
     return np.asarray((d * math.log(10) / 10 * sigma / exponent) ** 2 * np.eye(3))
+
+
+# -------------------------------------------------------------------------------- wifi
+
+
+def rssi_links(args: dict[str, Any], x: np.ndarray) -> np.ndarray:
+    """h of the Wi-Fi EKF: eq 5.4 (:func:`reference.rssi.received_power_dbm`, itself checked
+    against ns-3 and Listing B.2 by the rssi vectors) at the distances from the transmitters
+    of ``args["links"]`` to the receiver, whose offset ``t_r_v`` is turned by scipy's
+    ``Rotation.from_euler("xyz")`` of the attitude (eq 5.21 corrected); a 16th state entry
+    is the shared shadowing b.
+
+    Checks ``rssi_measurement``; shares no code with :mod:`reference.wifi_ekf`.
+    """
+    tx = np.asarray(args["transmitters"], dtype=float)[list(args["links"])]
+    p_r = x[0:3] + Rotation.from_euler("xyz", x[3:6]).apply(np.asarray(args["t_r_v"], float))
+    d = np.linalg.norm(p_r - tx, axis=1)
+    radio = rssi.RadioSpec(
+        args["frequency"], args["tx_power_dbm"], args["tx_gain_dbi"], args["rx_gain_dbi"]
+    )
+    b = x[15] if x.shape[0] == 16 else 0.0
+    return np.asarray(rssi.received_power_dbm(d, radio, args["exponent"], np.full(d.shape, b)))
+
+
+def rssi_links_jacobian(args: dict[str, Any], x: np.ndarray, eps: float = 1e-6) -> np.ndarray:
+    """Central differences (step eps) of :func:`rssi_links`; checks
+    ``rssi_measurement_jacobian``."""
+    n = x.shape[0]
+    cols = []
+    for j in range(n):
+        e = np.zeros(n)
+        e[j] = eps
+        cols.append((rssi_links(args, x + e) - rssi_links(args, x - e)) / (2 * eps))
+    return np.column_stack(cols)
+
+
+def wifi_ekf_update(a: dict[str, Any]) -> dict[str, Any]:
+    """A dense textbook EKF correction (numpy inverse, Joseph form) on :func:`rssi_links`
+    and :func:`rssi_links_jacobian`, the usable links (heard and above the cut-off, strict)
+    picked by an explicit loop, gated when ``nis >= gate^2``.
+
+    Checks ``wifi_ekf_update``.
+    """
+    x, P = np.asarray(a["x"], float), np.asarray(a["P"], float)
+    r = np.asarray(a["rssi_dbm"], float)
+    links = [i for i in range(len(r)) if not math.isnan(r[i]) and r[i] > a["cutoff_dbm"]]
+    if not links:
+        return {"x": x, "P": P, "links": [], "nis": 0.0, "accepted": False}
+    geo = {**a, "links": links}
+    h, H = rssi_links(geo, x), rssi_links_jacobian(geo, x)
+    R = a["link_sigma_db"] ** 2 * np.eye(len(links))
+    nu = r[links] - h
+    S = H @ P @ H.T + R
+    nis = float(nu @ np.linalg.inv(S) @ nu)
+    if a["gate"] is not None and nis >= a["gate"] ** 2:
+        return {"x": x, "P": P, "links": links, "innovation": nu, "S": S, "nis": nis,
+                "accepted": False}  # fmt: skip
+    K = P @ H.T @ np.linalg.inv(S)
+    xn = x + K @ nu
+    xn[3:6] = np.angle(np.exp(1j * xn[3:6]))
+    A = np.eye(len(x)) - K @ H
+    Pn = A @ P @ A.T + K @ R @ K.T
+    return {"x": xn, "P": Pn, "links": links, "innovation": nu, "S": S, "nis": nis,
+            "accepted": True}  # fmt: skip

@@ -18,9 +18,9 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from conformance.vectors import VectorFile
+from conformance.vectors import VectorFile, oracles
 from fixtures import thesis
-from reference import rssi, wifi_ekf
+from reference import rssi
 
 FLAGS = {
     "thesis_layout": "a transmitter layout of Appendix A (Tables A.2, A.4) and the Table 7.5 radio",
@@ -57,53 +57,6 @@ def _radio() -> dict[str, float]:
 
 def _layout(name: str) -> np.ndarray:
     return np.asarray(thesis.transmitter_layouts()[name].positions, dtype=float)
-
-
-# ---------------------------------------------------------------- the oracle
-
-
-def _oracle_h(args: dict[str, Any], x: np.ndarray) -> np.ndarray:
-    tx = np.asarray(args["transmitters"], dtype=float)[list(args["links"])]
-    p_r = x[0:3] + Rotation.from_euler("xyz", x[3:6]).apply(np.asarray(args["t_r_v"], float))
-    d = np.linalg.norm(p_r - tx, axis=1)
-    radio = rssi.RadioSpec(args["frequency"], args["tx_power_dbm"], args["tx_gain_dbi"],
-                           args["rx_gain_dbi"])  # fmt: skip
-    b = x[15] if x.shape[0] == 16 else 0.0
-    return np.asarray(rssi.received_power_dbm(d, radio, args["exponent"], np.full(d.shape, b)))
-
-
-def _oracle_H(args: dict[str, Any], x: np.ndarray) -> np.ndarray:
-    n, eps = x.shape[0], 1e-6
-    cols = []
-    for j in range(n):
-        e = np.zeros(n)
-        e[j] = eps
-        cols.append((_oracle_h(args, x + e) - _oracle_h(args, x - e)) / (2 * eps))
-    return np.column_stack(cols)
-
-
-def _oracle_update(a: dict[str, Any]) -> dict[str, Any]:
-    x, P = np.asarray(a["x"], float), np.asarray(a["P"], float)
-    r = np.asarray(a["rssi_dbm"], float)
-    links = [i for i in range(len(r)) if not math.isnan(r[i]) and r[i] > a["cutoff_dbm"]]
-    if not links:
-        return {"x": x, "P": P, "links": [], "nis": 0.0, "accepted": False}
-    geo = {**a, "links": links}
-    h, H = _oracle_h(geo, x), _oracle_H(geo, x)
-    R = a["link_sigma_db"] ** 2 * np.eye(len(links))
-    nu = r[links] - h
-    S = H @ P @ H.T + R
-    nis = float(nu @ np.linalg.inv(S) @ nu)
-    if a["gate"] is not None and nis >= a["gate"] ** 2:
-        return {"x": x, "P": P, "links": links, "innovation": nu, "S": S, "nis": nis,
-                "accepted": False}  # fmt: skip
-    K = P @ H.T @ np.linalg.inv(S)
-    xn = x + K @ nu
-    xn[3:6] = np.angle(np.exp(1j * xn[3:6]))
-    A = np.eye(len(x)) - K @ H
-    Pn = A @ P @ A.T + K @ R @ K.T
-    return {"x": xn, "P": Pn, "links": links, "innovation": nu, "S": S, "nis": nis,
-            "accepted": True}  # fmt: skip
 
 
 def _agree(got: Any, want: Any, atol: float, what: str) -> None:
@@ -208,19 +161,11 @@ def _measurement(v: VectorFile, rng: np.random.Generator) -> None:
             groups[eq] = v.group(op, what, oracle, atol=tol, rtol=1e-9, equation=label)
         for eq, comment, args, flags in cases:
             x = np.asarray(args["x"], float)
+            got = groups[eq].expect(comment, args, flags=flags)[key]
             if op == "rssi_measurement":
-                got: Any = wifi_ekf.rssi_measurement(
-                    x, args["transmitters"], rssi.RadioSpec(args["frequency"],
-                    args["tx_power_dbm"], args["tx_gain_dbi"], args["rx_gain_dbi"]),
-                    args["exponent"], args["t_r_v"], args["links"])  # fmt: skip
-                _agree(got, _oracle_h(args, x), 1e-11, comment)
+                _agree(got, oracles.rssi_links(args, x), 1e-11, comment)
             else:
-                got = wifi_ekf.rssi_measurement_jacobian(
-                    x, args["transmitters"], rssi.RadioSpec(args["frequency"],
-                    args["tx_power_dbm"], args["tx_gain_dbi"], args["rx_gain_dbi"]),
-                    args["exponent"], args["t_r_v"], args["links"])  # fmt: skip
-                _agree(got, _oracle_H(args, x), 1e-7, comment)
-            groups[eq].add(comment, args, flags=flags, result={key: got})
+                _agree(got, oracles.rssi_links_jacobian(args, x), 1e-7, comment)
         for comment, args, flags, kind, name in _invalid_geometry():
             groups["5.4"].reject(comment, args, flags=flags,
                                  argument=name, kind=kind)  # fmt: skip
@@ -282,22 +227,14 @@ def _update(v: VectorFile, rng: np.random.Generator) -> None:
          {**pl, "rssi_dbm": np.full(14, -90.0)}, ["no_link"]),
     ]
     for eq, comment, args, flags in cases:
-        res = wifi_ekf.wifi_update(
-            args["x"], args["P"], args["rssi_dbm"], moving,
-            rssi.RadioSpec(args["frequency"], args["tx_power_dbm"], args["tx_gain_dbi"],
-                           args["rx_gain_dbi"]), EXPONENT, T_R_V, cutoff_dbm=CUTOFF,
-            link_sigma_db=args["link_sigma_db"], shadowing=args["shadowing"],
-            gate=args["gate"])  # fmt: skip
-        want = _oracle_update(args)
-        got = {"x": res.x, "P": res.P, "links": list(res.links), "innovation": res.innovation,
-               "S": res.S, "nis": res.nis, "accepted": res.accepted}  # fmt: skip
+        got = groups[eq].expect(comment, args, flags=flags)
+        want = oracles.wifi_ekf_update(args)
         for key, value in want.items():
             if key == "accepted" or key == "links":
                 if value != got[key]:
                     raise AssertionError(f"{comment}: {key} {got[key]} vs the oracle's {value}")
             else:
                 _agree(got[key], value, 1e-6, f"{comment}: {key}")
-        groups[eq].add(comment, args, flags=flags, result=got)
     g = groups["6.7-6.9, 5.4"]
     for comment, change, flags, name in [
         ("shadowing 'per_epoch' (not a form of this filter)", {"shadowing": "per_epoch"},
