@@ -2,9 +2,12 @@
 
 A vector file (format: ``schemas/vector-file.json``) holds groups of cases for
 one family. Each module of this package whose name is a family (``camera``,
-``frames``, ...) has a ``generate() -> VectorFile`` that computes the cases
-with the reference, checks them against an independent oracle (OpenCV, scipy,
-hand-worked numbers) and fails loudly if they disagree.
+``frames``, ...) has a ``generate() -> VectorFile`` that builds the cases. A
+valid case's expected result is what the reference returns through the adapter
+the harness calls (:meth:`Group.expect`); an invalid-input case is added only
+once the reference rejects it as the case says (:meth:`Group.reject`). Every
+result is checked against an independent oracle of :mod:`.oracles` (OpenCV,
+scipy, hand-worked numbers) and generation fails loudly if they disagree.
 ``python -m conformance.vectors`` regenerates every file and the fixtures
 manifest.
 
@@ -144,17 +147,6 @@ class Group:
         if problems:
             raise AssertionError(f"{self.op} {comment!r}: {problems[0]}")
         self._append(comment, args, flags, error=error)
-
-    def add(
-        self,
-        comment: str,
-        args: dict[str, Any],
-        *,
-        flags: Sequence[str] = (),
-        result: Any = None,
-    ) -> None:
-        """Add a valid case with a result given as is (not checked against the reference)."""
-        self._append(comment, args, flags, result=result)
 
     def _reference_outcome(self, args: dict[str, Any]) -> Outcome:
         return reference_outcome(self.op, {**self.shared, **args})

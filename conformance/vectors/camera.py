@@ -1,6 +1,6 @@
 """Vectors of the ``camera`` capability (thesis ch. 3).
 
-Expected values are computed with :mod:`reference.camera` and checked here
+Expected values come from the reference adapter of :mod:`reference.camera`, checked
 against OpenCV (``projectPoints``, ``undistortPoints``) or hand-worked numbers
 before they are written; generation fails if they disagree.
 """

@@ -1,6 +1,6 @@
 """Vectors of the ``ekf`` capability (thesis ch. 6, robot_localization's 15-state model).
 
-Expected values are computed with :mod:`reference.ekf` and checked here against oracles
+Expected values come from the reference adapter of :mod:`reference.ekf`, checked against oracles
 that do not use it:
 
 - transition: positions through scipy's ``Rotation.from_euler("xyz")``, Euler-angle rates
@@ -8,7 +8,7 @@ that do not use it:
   difference), angles wrapped with ``angle(exp(i a))``;
 - Jacobian: central finite differences of the (scipy-checked) transition;
 - predict: ``F P F^T + Q_k`` with the finite-difference F, in plain numpy;
-- update / step: the textbook EKF correction written here with a dense selection matrix,
+- update / step: the textbook EKF correction of :mod:`.oracles`, with a dense selection matrix,
   ``numpy.linalg.inv`` and the Joseph form.
 
 The thesis-shaped cases use the chapter-8 scenarios (``fixtures.thesis``: eqs 8.1-8.4),

@@ -1,6 +1,6 @@
 """Vectors of the ``frames`` capability (thesis 4.1.3, Listing B.1).
 
-Expected values are computed with :mod:`reference.frames` and checked here
+Expected values come from the reference adapter of :mod:`reference.frames`, checked
 against ``scipy.spatial.transform.Rotation`` and against 4x4 homogeneous
 matrices composed with numpy; the thesis-world cases use the camera rig of
 Table 7.4 and the marker map of Tables A.5-A.6 (``fixtures.thesis``), with the

@@ -1,6 +1,6 @@
 """Vectors of the ``imu`` capability (thesis 7.3.2, eqs 7.2-7.3 with the z-up sign).
 
-Expected values are computed with :mod:`reference.imu` and checked against scipy
+Expected values come from the reference adapter of :mod:`reference.imu`, checked against scipy
 (``Rotation.from_euler("xyz", rpy).inv().apply(p_ddot + g e3)`` plus the biases) and
 hand-worked attitudes (level: +g on z, REP-145; rolled 90 deg: +g on y).
 """

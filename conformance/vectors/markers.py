@@ -1,7 +1,7 @@
 """Vectors of the ``markers`` capability: the ALVAR codec and the CRC-16 of thesis 4.1.2.
 
-Expected cells are computed with :mod:`reference.markers.codec` and checked
-inside :func:`generate` against an independent encoder written here from the
+Expected cells come from the reference adapter of :mod:`reference.markers.codec`, checked
+against an independent encoder (:mod:`.oracles`) written from the
 format's description (the project's marker notes, read from ALVAR's
 ``Marker.cpp`` / ``Bitset.cpp``): the fixed cells, the raster order of the 16
 code cells, and the extended Hamming word computed from parity sums over bit

@@ -1,9 +1,13 @@
 """The independent oracles the vector generators check the reference against.
 
-Each function computes an expected value without :mod:`reference` (scipy, OpenCV,
-numpy written from the equation, or a format's own description) and says what it
-checks. A generator takes its expected results from the reference adapter
-(:meth:`conformance.vectors.Group.expect`) and fails if one of these disagrees.
+One function per oracle, by family; each says which operation it checks. They
+compute without the code under check: scipy, OpenCV, numpy written out from the
+equation, a format's own description, or a published table. (Two build on a
+reference piece checked elsewhere, and say so: the finite-difference Jacobian of
+the EKF differentiates the transition it is given, and the Wi-Fi link model uses
+the eq 5.4 RSSI that the rssi vectors check against ns-3.) A generator takes its
+expected results from the reference adapter (:meth:`conformance.vectors.Group.expect`)
+and fails if one of these disagrees.
 """
 
 from __future__ import annotations
@@ -22,7 +26,46 @@ from scipy.spatial.transform import Rotation
 
 from reference import rssi
 
-__all__ = ["imu_reading"]
+__all__ = [
+    "SPEED_OF_LIGHT",
+    "alvar_cells",
+    "camera_matrix",
+    "crc16",
+    "ekf_transition",
+    "ekf_update",
+    "eq_5_11_rows",
+    "euler_rates",
+    "fd_fisher",
+    "fd_jacobian",
+    "friis_ratio",
+    "hamming_word",
+    "homogeneous",
+    "image_plane",
+    "imu_reading",
+    "intrinsic_matrix",
+    "intrinsics_from_fov",
+    "listing_b2_distance",
+    "listing_b2_rssi",
+    "listing_b2_usable",
+    "lstsq_fix",
+    "lstsq_fix_known_height",
+    "matrix_quaternion",
+    "ml_fix",
+    "ns3_power",
+    "orthogonal_crlb",
+    "planar_angle_and_distance",
+    "point_depth",
+    "project_points",
+    "quaternion_matrix",
+    "rpy_matrix",
+    "rssi_links",
+    "rssi_links_jacobian",
+    "thesis_camera_pixels",
+    "undistort_pixels",
+    "watts_to_dbm",
+    "wifi_ekf_update",
+    "wrap_angle",
+]
 
 Vector = Sequence[float] | np.ndarray
 

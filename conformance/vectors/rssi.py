@@ -1,6 +1,6 @@
 """Vectors of the ``rssi`` capability (thesis 5.1, eqs 5.1-5.5).
 
-Expected values are computed with :mod:`reference.rssi` and checked here
+Expected values come from the reference adapter of :mod:`reference.rssi`, checked
 against independent sources: the published values of the ns-3 network
 simulator's own propagation-loss tests (Friis at 100-2000 m, log-distance with
 exponent 3 at 10-80 m), the thesis's Table 7.5 (50 dBm = 100 W), the thesis's

@@ -1,6 +1,6 @@
 """Vectors of the ``trilateration`` capability (thesis 5.2, eqs 5.9-5.21, and the CRLB).
 
-Expected values are computed with :mod:`reference.trilateration` and checked
+Expected values come from the reference adapter of :mod:`reference.trilateration`, checked
 here against independent oracles: the true position for noise-free ranges
 (exact recovery), ``scipy.linalg.lstsq`` on linear systems written out row by
 row from eq 5.11, ``numpy.linalg.cond`` / ``matrix_rank``,

@@ -1,7 +1,7 @@
 """Vectors of the ``wifi_ekf`` capability: RSSI links fused directly in the EKF.
 
-Not in the thesis (issue 14; :mod:`reference.wifi_ekf`). Expected values are computed
-with the reference and checked here against an oracle written in this file that shares
+Not in the thesis (issue 14; :mod:`reference.wifi_ekf`). Expected values come
+from the reference adapter, checked against an oracle (:mod:`.oracles`) that shares
 no code with it: ``h`` is :func:`reference.rssi.received_power_dbm` (eq 5.4) at distances
 from scipy's rotations (the receiver offset turned by the attitude, eq 5.21 corrected);
 ``H`` is the central difference of that oracle; the update is a dense textbook EKF (numpy
