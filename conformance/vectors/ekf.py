@@ -94,8 +94,9 @@ def _oracle_update(
     if gate is not None and abs(want["nis"] - gate * gate) <= GATE_MARGIN * gate * gate:
         # Another implementation's NIS differs in the last bits: its gate decision would not be
         # this one's, and the case would test rounding instead of gating.
-        raise AssertionError(f"NIS {want['nis']} within {GATE_MARGIN:g} (relative) of the "
-                             f"gate {gate}^2")
+        raise AssertionError(
+            f"NIS {want['nis']} within {GATE_MARGIN:g} (relative) of the gate {gate}^2"
+        )
     return want
 
 

@@ -425,9 +425,7 @@ def lstsq_fix(beacons: np.ndarray, r: np.ndarray) -> np.ndarray:
     return np.asarray(scipy.linalg.lstsq(A, rhs)[0] + beacons[0])
 
 
-def lstsq_fix_known_height(
-    beacons: np.ndarray, r: np.ndarray, j: int, height: float
-) -> np.ndarray:
+def lstsq_fix_known_height(beacons: np.ndarray, r: np.ndarray, j: int, height: float) -> np.ndarray:
     """The horizontal ``scipy.linalg.lstsq`` fix of the eq 5.11 rows against beacon j with
     the receiver height known (its column moved to the right-hand side); checks a 2D
     ``trilaterate_lls`` fix from noisy ranges."""
@@ -436,9 +434,7 @@ def lstsq_fix_known_height(
     return np.asarray(scipy.linalg.lstsq(A[:, :2], rhs)[0] + beacons[j, :2])
 
 
-def ml_fix(
-    b: np.ndarray, r: np.ndarray, x0: np.ndarray, h: float | None, noise: str
-) -> np.ndarray:
+def ml_fix(b: np.ndarray, r: np.ndarray, x0: np.ndarray, h: float | None, noise: str) -> np.ndarray:
     """The maximum-likelihood fix by ``scipy.optimize.least_squares`` (method "lm",
     tolerances 1e-15) from x0: residuals log r - log d (log-normal noise) or r - d
     (Gaussian), the height fixed when known.
