@@ -29,7 +29,7 @@ import pytest
 from conformance import codec
 from conformance.compare import Tolerance, compare
 from conformance.operations import SCHEMA_DIR, operations
-from conformance.vectors import ITERATIVE, file_errors, load_cases, vector_files
+from conformance.vectors import ITERATIVE, VectorFile, file_errors, load_cases, vector_files
 
 FILES = vector_files()
 OPS = operations()
@@ -219,3 +219,31 @@ def test_staleness_check_is_rounding_tight_for_closed_forms_and_tolerant_for_ite
     case, key, _ = _first_result(fresh, "trilaterate_ml", True)
     case["result"][key] = case["result"][key][:-1]
     assert _file_differences(fresh, committed) != []
+
+
+def test_a_rejection_case_needs_the_reference_to_make_that_rejection() -> None:
+    """Group.reject calls the reference: a case cannot claim a rejection it does not make."""
+    group = VectorFile("markers", "markers", {}).group("crc16", "", "", atol=0.0)
+    group.reject("initial too large", {"data": [1], "initial": 70000}, argument="initial")
+    assert group.cases[-1]["error"] == {"kind": "invalid_argument", "argument": "initial"}
+    with pytest.raises(AssertionError, match="expected rejection"):  # the reference accepts it
+        group.reject("valid", {"data": [1], "initial": 0}, argument="data")
+    with pytest.raises(AssertionError, match="must name argument 'data'"):
+        group.reject("names initial", {"data": [1], "initial": 70000}, argument="data")
+    with pytest.raises(AssertionError, match="error kind"):
+        group.reject("wrong kind", {"data": [1], "initial": 70000}, argument="initial",
+                     kind="degenerate_geometry")  # fmt: skip
+    assert len(group.cases) == 1
+
+
+def test_an_expected_result_is_the_reference_adapters() -> None:
+    """Group.expect writes the adapter's result, or a known one only if the adapter agrees."""
+    group = VectorFile("markers", "markers", {}).group("crc16", "", "", atol=0.0)
+    assert group.expect("check value", {"data": list(b"123456789"), "initial": 0}) == {
+        "crc": 0x31C3
+    }
+    with pytest.raises(AssertionError, match="disagrees with the known result"):
+        group.expect("wrong", {"data": [1], "initial": 0}, result={"crc": 0})
+    with pytest.raises(AssertionError, match="valid input rejected"):
+        group.expect("invalid", {"data": [1], "initial": 70000})
+    assert [c["result"] for c in group.cases] == [{"crc": 0x31C3}]
