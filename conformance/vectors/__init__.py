@@ -2,9 +2,12 @@
 
 A vector file (format: ``schemas/vector-file.json``) holds groups of cases for
 one family. Each module of this package whose name is a family (``camera``,
-``frames``, ...) has a ``generate() -> VectorFile`` that computes the cases
-with the reference, checks them against an independent oracle (OpenCV, scipy,
-hand-worked numbers) and fails loudly if they disagree.
+``frames``, ...) has a ``generate() -> VectorFile`` that builds the cases. A
+valid case's expected result is what the reference returns through the adapter
+the harness calls (:meth:`Group.expect`); an invalid-input case is added only
+once the reference rejects it as the case says (:meth:`Group.reject`). Every
+result is checked against an independent oracle of :mod:`.oracles` (OpenCV,
+scipy, hand-worked numbers) and generation fails loudly if they disagree.
 ``python -m conformance.vectors`` regenerates every file and the fixtures
 manifest.
 
@@ -18,8 +21,9 @@ rounding.
 
 from __future__ import annotations
 
+import functools
 import json
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -28,8 +32,10 @@ import jsonschema
 
 import fixtures
 from conformance import codec
-from conformance.compare import Tolerance
+from conformance.compare import Tolerance, compare
+from conformance.invoke import Outcome, check_outcome, invoke
 from conformance.operations import SCHEMA_DIR, operation, schema_registry
+from conformance.reference_impl import ReferenceImplementation
 
 __all__ = [
     "ITERATIVE",
@@ -39,6 +45,7 @@ __all__ = [
     "Group",
     "VectorFile",
     "load_cases",
+    "reference_outcome",
     "vector_files",
 ]
 
@@ -83,12 +90,73 @@ class Group:
     shared: dict[str, Any] = field(default_factory=dict)
     cases: list[dict[str, Any]] = field(default_factory=list)
 
-    def add(
+    def expect(
         self,
         comment: str,
         args: dict[str, Any],
         *,
-        flags: list[str] | tuple[str, ...] = (),
+        flags: Sequence[str] = (),
+        keys: Sequence[str] | None = None,
+        result: dict[str, Any] | None = None,
+    ) -> dict[str, Any]:
+        """Add a valid case whose expected result is the reference adapter's; return it.
+
+        The result is what the harness gets from the reference for these arguments (the
+        same adapter, codec and schema check), so a vector can never expect something the
+        reference does not compute. ``keys`` keeps only the properties the case compares.
+        ``result`` is for a value known independently (the true pose a detection was built
+        from, a published figure): it is written instead, once the reference's result is
+        within the group's tolerance of it.
+        """
+        outcome = self._reference_outcome(args)
+        if not outcome.ok:
+            raise AssertionError(f"{self.op} {comment!r}: valid input {outcome.describe()}")
+        got: dict[str, Any] = outcome.result
+        if keys is not None:
+            got = {key: got[key] for key in keys}
+        if result is not None:
+            tolerance = Tolerance.from_json(self.tolerance)
+            how = operation(self.op).compare
+            problems = compare(codec.decode(codec.to_json(result)), got, tolerance, how)
+            if problems:
+                raise AssertionError(
+                    f"{self.op} {comment!r}: the reference disagrees with "
+                    f"the known result: {problems[:3]}"
+                )
+            got = result
+        self._append(comment, args, flags, result=got)
+        return got
+
+    def reject(
+        self,
+        comment: str,
+        args: dict[str, Any],
+        *,
+        argument: str,
+        flags: Sequence[str] = (),
+        kind: str = "invalid_argument",
+    ) -> None:
+        """Add an invalid-input case, once the reference rejects it as the case says.
+
+        The reference is called through the harness's adapter; it must raise the typed
+        error of ``kind`` naming ``argument``, so a vector cannot claim a rejection the
+        reference does not make.
+        """
+        error = {"kind": kind, "argument": argument}
+        problems = check_outcome(self._reference_outcome(args), expected_error=error)
+        if problems:
+            raise AssertionError(f"{self.op} {comment!r}: {problems[0]}")
+        self._append(comment, args, flags, error=error)
+
+    def _reference_outcome(self, args: dict[str, Any]) -> Outcome:
+        return reference_outcome(self.op, {**self.shared, **args})
+
+    def _append(
+        self,
+        comment: str,
+        args: dict[str, Any],
+        flags: Sequence[str],
+        *,
         result: Any = None,
         error: dict[str, Any] | None = None,
     ) -> None:
@@ -100,6 +168,16 @@ class Group:
         else:
             case["error"] = error
         self.cases.append(case)
+
+
+@functools.cache
+def _reference() -> ReferenceImplementation:
+    return ReferenceImplementation()
+
+
+def reference_outcome(op: str, args: dict[str, Any]) -> Outcome:
+    """The reference's answer to one call, exactly as the harness gets it (:func:`invoke`)."""
+    return invoke(_reference(), op, args)
 
 
 @dataclass
