@@ -52,6 +52,7 @@ positions [m]. RSSI and ``P0`` in dBm, shadowing in dB, exponent ``a`` dimension
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal, NamedTuple
 
@@ -661,22 +662,10 @@ def rssi_position_fix(
         A = J[:, [0, 1, 2, BIAS_INDEX]][:, free]
         if np.linalg.matrix_rank(A) < len(free):
             raise DegenerateGeometryError("transmitters", "the RSSI Jacobian is rank deficient")
-        step = np.linalg.lstsq(A, res, rcond=None)[0]  # z - h ~ A dtheta
-        lam = 1.0
-        while True:
-            trial = theta.copy()
-            trial[free] += lam * step
-            try:
-                new_res = residual(trial)
-                new_cost = float(new_res @ new_res)
-            except (DegenerateGeometryError, NonFiniteError):  # onto a transmitter, or off
-                new_cost = math.inf
-            if math.isnan(new_cost):
-                new_cost = math.inf
-            if new_cost <= cost or lam < 1e-6:
-                break
-            lam *= 0.5
-        if new_cost > cost:
+        # z - h ~ A dtheta
+        step = np.asarray(np.linalg.lstsq(A, res, rcond=None)[0], dtype=np.float64)
+        trial, new_res, new_cost = _damped_step(theta, free, step, cost, residual)
+        if new_cost > cost or new_res is None:
             break
         moved = float(np.max(np.abs(trial - theta)))
         theta, res, cost = trial, new_res, new_cost
@@ -684,6 +673,34 @@ def rssi_position_fix(
             break
     finite_result(theta, "initial", "the fix")
     return RssiFix(theta[:3].copy(), float(theta[3]), it, idx)
+
+
+def _damped_step(
+    theta: FloatArray,
+    free: list[int],
+    step: FloatArray,
+    cost: float,
+    residual: Callable[[FloatArray], FloatArray],
+) -> tuple[FloatArray, FloatArray | None, float]:
+    """One damped Gauss-Newton step: ``step`` halved until the cost does not increase, or
+    until it is below 1e-6 of the full step. Returns the trial point, its residual and cost;
+    the cost is infinite (and the residual ``None``) where the step leaves the model's
+    domain (onto a transmitter, or to an overflow)."""
+    lam = 1.0
+    while True:
+        trial = theta.copy()
+        trial[free] += lam * step
+        new_res: FloatArray | None
+        try:
+            new_res = residual(trial)
+        except (DegenerateGeometryError, NonFiniteError):  # onto a transmitter, or off
+            new_res = None
+        new_cost = math.inf if new_res is None else float(new_res @ new_res)
+        if math.isnan(new_cost):
+            new_res, new_cost = None, math.inf
+        if new_cost <= cost or lam < 1e-6:
+            return trial, new_res, new_cost
+        lam *= 0.5
 
 
 # ------------------------------------------------------------- bounds (not in the thesis)
