@@ -159,6 +159,16 @@ def _linearize(v: VectorFile, layouts: dict[str, np.ndarray]) -> None:
 
 
 def _lls(v: VectorFile, layouts: dict[str, np.ndarray], rng: np.random.Generator) -> None:
+    """Eq 5.11-5.19, one group each, in this order (the draws from ``rng`` follow it)."""
+    _lls_noise_free(v, layouts, rng)
+    _lls_noisy(v, layouts, rng)
+    _lls_coplanar(v, layouts)
+    _lls_invalid(v, layouts)
+
+
+def _lls_noise_free(
+    v: VectorFile, layouts: dict[str, np.ndarray], rng: np.random.Generator
+) -> None:
     g = v.group(
         "trilaterate_lls",
         "noise-free ranges: exact recovery",
@@ -200,6 +210,8 @@ def _lls(v: VectorFile, layouts: dict[str, np.ndarray], rng: np.random.Generator
             if res["rank"] != np.linalg.matrix_rank(oracles.eq_5_11_rows(b, r, 0)[0]):
                 raise AssertionError("rank")
 
+
+def _lls_noisy(v: VectorFile, layouts: dict[str, np.ndarray], rng: np.random.Generator) -> None:
     g = v.group(
         "trilaterate_lls",
         "noisy ranges: the least-squares solution",
@@ -234,6 +246,8 @@ def _lls(v: VectorFile, layouts: dict[str, np.ndarray], rng: np.random.Generator
     if res["used"] != idx:
         raise AssertionError("used")
 
+
+def _lls_coplanar(v: VectorFile, layouts: dict[str, np.ndarray]) -> None:
     g = v.group(
         "trilaterate_lls",
         "coplanar beacons in 3D are degenerate, never z = z_0",
@@ -253,6 +267,8 @@ def _lls(v: VectorFile, layouts: dict[str, np.ndarray], rng: np.random.Generator
                 argument="beacons", kind="degenerate_geometry",
             )
 
+
+def _lls_invalid(v: VectorFile, layouts: dict[str, np.ndarray]) -> None:
     g = v.group(
         "trilaterate_lls", "degenerate geometry and invalid input", "hand-worked geometry", atol=0.0
     )
