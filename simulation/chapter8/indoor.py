@@ -54,6 +54,7 @@ from reference.errors import DegenerateGeometryError, InvalidArgumentError
 from reference.imu import ImuModel, remove_gravity
 from reference.markers.detector import Detection, detect_markers
 from reference.markers.pose import estimate_marker_pose
+from reference.markers.synthetic import add_pixel_noise
 from simulation.data.scenario import Scenario
 from simulation.data.trajectory import Trajectory, imu_readings
 
@@ -333,24 +334,35 @@ def step_estimates(
             printed = printed_chain_pose(np.asarray(pose.R_t_c), np.asarray(pose.t_t_c),
                                          r_cv, t_cv, r_tw, t_tw)
     out: dict[str, tuple[float, float, float] | None] = {
-        "listing_b1": b1, "corrected": None, "printed": printed}
-    failure = ""
-    if accepted:
-        # the corrected estimate leaves out poses IPPE flags as ambiguous (two solutions
-        # within the corner noise: a far or square-on marker), unless nothing else is left
-        sure = [e for e, amb in accepted if not amb] or [e for e, _ in accepted]
-        pos = np.array([e.t_v_w for e in sure])
-        yaws = np.array([float(frames.matrix_to_rpy(e.R_v_w)[2]) for e in sure])
-        mean_yaw = float(np.arctan2(np.sin(yaws).mean(), np.cos(yaws).mean()))
-        out["corrected"] = (float(pos[:, 0].mean()), float(pos[:, 1].mean()), mean_yaw)
-    else:
-        if n_det == 0:
-            failure = "nothing_detected"
-        elif gates:
-            failure = f"gated_{gates[0]}"
-        else:
-            failure = "pose_failed"
+        "listing_b1": b1, "corrected": _corrected_mean(accepted), "printed": printed}
+    failure = "" if accepted else _step_failure(n_det, gates)
     return StepResult(out, failure, n_det, len(accepted))
+
+
+def _corrected_mean(
+    accepted: list[tuple[frames.VehiclePoseEstimate, bool]],
+) -> tuple[float, float, float] | None:
+    """The corrected chain's ``(x, y, yaw)``: the mean over the accepted estimates (the yaw's
+    circular mean), ``None`` without one."""
+    if not accepted:
+        return None
+    # leaves out poses IPPE flags as ambiguous (two solutions within the corner noise: a
+    # far or square-on marker), unless nothing else is left
+    sure = [e for e, amb in accepted if not amb] or [e for e, _ in accepted]
+    pos = np.array([e.t_v_w for e in sure])
+    yaws = np.array([float(frames.matrix_to_rpy(e.R_v_w)[2]) for e in sure])
+    mean_yaw = float(np.arctan2(np.sin(yaws).mean(), np.cos(yaws).mean()))
+    return (float(pos[:, 0].mean()), float(pos[:, 1].mean()), mean_yaw)
+
+
+def _step_failure(detected: int, gates: list[str]) -> str:
+    """Why a camera step gave no corrected estimate: nothing seen, the first gate that
+    rejected, or every marker pose failing."""
+    if detected == 0:
+        return "nothing_detected"
+    if gates:
+        return f"gated_{gates[0]}"
+    return "pose_failed"
 
 
 @dataclass(frozen=True)
@@ -451,8 +463,6 @@ def run_indoor(
     noise of every rendered frame in step order (right, front, left). ``progress(n)`` is
     called after each rendered camera step with the number of frames processed.
     """
-    from reference.markers.synthetic import add_pixel_noise
-
     if scenario.environment != "indoor":
         raise InvalidArgumentError("scenario", f"{scenario.name!r} is not an indoor scenario")
     if len(seeds) == 0:
@@ -463,12 +473,7 @@ def run_indoor(
                      gyroscope_noise_std=params.imu_noise_std, gravity=GAZEBO_GRAVITY,
                      rate_hz=params.rate_hz)
     gens = [np.random.default_rng(s) for s in seeds]
-    gyro = np.empty((n_seeds, n_epochs, 3))
-    accel = np.empty((n_seeds, n_epochs, 3))
-    for i, gen in enumerate(gens):
-        imu = imu_readings(traj, model, gen)
-        gyro[i] = imu.gyroscope
-        accel[i] = remove_gravity(imu.accelerometer, traj.rpy, gravity=GAZEBO_GRAVITY)
+    gyro, accel = _imu_streams(traj, model, gens)
     camera_step = np.zeros(n_epochs, dtype=bool)
     camera_step[:: int(params.camera_stride)] = True
     raw = {c: np.full((n_seeds, n_epochs, 3), np.nan)
@@ -482,42 +487,82 @@ def run_indoor(
     with IndoorWorld(scenario.marker_ids) as world:
         for k in np.flatnonzero(camera_step):
             R_v_w = frames.rpy_to_matrix(traj.rpy[k])
-            t_v_w = traj.positions[k]
-            clean: dict[str, NDArray[np.uint8] | None] = {}
-            for cam in CAMERAS:
-                if stationary and cam in cache:
-                    clean[cam] = cache[cam]
-                    continue
-                r_cw, t_cw = world.camera_pose(cam, R_v_w, t_v_w)
-                clean[cam] = world.render(r_cw, t_cw) if world.may_see_markers(r_cw, t_cw) \
-                    else None
-                if stationary:
-                    cache[cam] = clean[cam]
+            clean = _clean_frames(world, R_v_w, traj.positions[k], cache if stationary else None)
             for i, gen in enumerate(gens):
-                dets: dict[str, list[Detection]] = {}
-                for cam in CAMERAS:
-                    img = clean[cam]
-                    if img is None:
-                        dets[cam] = []
-                        continue
-                    noisy = add_pixel_noise(img, params.pixel_noise_std, rng=gen)
-                    dets[cam] = detect_markers(noisy, expected_ids=scenario.marker_ids)
+                dets = _noisy_detections(clean, params.pixel_noise_std, gen, scenario.marker_ids)
                 res = step_estimates(world, dets, max_angle, max_dist)
                 detections[i, k] = res.detected
                 for chain, v in res.xyyaw.items():
                     if v is not None:
                         raw[chain][i, k] = v
-                if res.failure:
-                    failures[res.failure] = failures.get(res.failure, 0) + 1
-                elif res.xyyaw["listing_b1"] is None:
-                    # the corrected chain localized, the thesis's (other K, B.1) did not
-                    failures["listing_b1_only"] = failures.get("listing_b1_only", 0) + 1
+                _count_failure(failures, res)
             if progress is not None:
                 progress(1)
     est = {c: _ekf_indoor(raw[c], gyro, accel, params) for c in raw}
     settled = np.broadcast_to(traj.times >= params.settling_s, (n_seeds, n_epochs)).copy()
     return IndoorRun(scenario.name, tuple(int(s) for s in seeds), traj, camera_step, raw, est,
                      settled, failures, detections, gyro, accel)
+
+
+def _imu_streams(
+    traj: Trajectory, model: ImuModel, gens: Sequence[np.random.Generator]
+) -> tuple[FloatArray, FloatArray]:
+    """Each seed's gyroscope and gravity-free accelerometer readings (S, E, 3): the first
+    draws of every generator (eq 7.1-7.2)."""
+    gyro = np.empty((len(gens), len(traj), 3))
+    accel = np.empty((len(gens), len(traj), 3))
+    for i, gen in enumerate(gens):
+        imu = imu_readings(traj, model, gen)
+        gyro[i] = imu.gyroscope
+        accel[i] = remove_gravity(imu.accelerometer, traj.rpy, gravity=GAZEBO_GRAVITY)
+    return gyro, accel
+
+
+def _clean_frames(
+    world: IndoorWorld,
+    R_v_w: FloatArray,
+    t_v_w: FloatArray,
+    cache: dict[str, NDArray[np.uint8] | None] | None,
+) -> dict[str, NDArray[np.uint8] | None]:
+    """The noise-free frame of each camera at one vehicle pose, ``None`` where no marker can
+    be in view; a stationary vehicle passes ``cache`` and renders each camera once."""
+    clean: dict[str, NDArray[np.uint8] | None] = {}
+    for cam in CAMERAS:
+        if cache is not None and cam in cache:
+            clean[cam] = cache[cam]
+            continue
+        r_cw, t_cw = world.camera_pose(cam, R_v_w, t_v_w)
+        clean[cam] = world.render(r_cw, t_cw) if world.may_see_markers(r_cw, t_cw) else None
+        if cache is not None:
+            cache[cam] = clean[cam]
+    return clean
+
+
+def _noisy_detections(
+    clean: dict[str, NDArray[np.uint8] | None],
+    pixel_noise_std: float,
+    gen: np.random.Generator,
+    marker_ids: Sequence[int],
+) -> dict[str, list[Detection]]:
+    """Each camera's detections in its frame with fresh pixel noise (Table 7.3), drawn in
+    camera order from ``gen``."""
+    dets: dict[str, list[Detection]] = {}
+    for cam in CAMERAS:
+        img = clean[cam]
+        if img is None:
+            dets[cam] = []
+            continue
+        noisy = add_pixel_noise(img, pixel_noise_std, rng=gen)
+        dets[cam] = detect_markers(noisy, expected_ids=marker_ids)
+    return dets
+
+
+def _count_failure(failures: dict[str, int], res: StepResult) -> None:
+    if res.failure:
+        failures[res.failure] = failures.get(res.failure, 0) + 1
+    elif res.xyyaw["listing_b1"] is None:
+        # the corrected chain localized, the thesis's (other K, B.1) did not
+        failures["listing_b1_only"] = failures.get("listing_b1_only", 0) + 1
 
 
 def refuse(run: IndoorRun, params: IndoorParams) -> IndoorRun:
