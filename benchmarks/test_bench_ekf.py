@@ -16,10 +16,10 @@ Groups:
 - ``ekf-batch``: 10,000 independent filters stepped once (a Monte Carlo step):
   ``BatchFilter(..., backend="numpy")`` (the numpy fast path, fused predict + update in
   cache-sized chunks), ``BatchFilter(..., backend="numba")`` (one compiled, fused kernel
-  per filter, :mod:`reference.ekf_kernel`; serial and threaded; compiled before the timed
+  per filter, :mod:`reference.ekf.batch.numba_engine`; serial and threaded; compiled before the timed
   rounds; skipped without numba), ``backend="numba-soa"`` (the struct-of-arrays kernels,
   vectorized across filters; serial and threaded), ``backend="native"`` (the same
-  struct-of-arrays filter in C++, :mod:`reference.ekf_native`; serial and threaded over
+  struct-of-arrays filter in C++, :mod:`reference.ekf.batch.native_engine`; serial and threaded over
   every core; skipped without a C++ compiler), the plain batched
   :func:`reference.ekf.predict` and :func:`reference.ekf.update` (the reference form), and
   the same filterpy filter stepped once per Monte Carlo run in a Python loop (what one
@@ -44,10 +44,10 @@ from filterpy.kalman import ExtendedKalmanFilter
 from reference import ekf
 
 try:
-    from reference import ekf_kernel
+    from reference.ekf.batch import numba_engine as ekf_kernel
 except ImportError:  # numba is optional
     ekf_kernel = None  # type: ignore[assignment]
-from reference import ekf_native  # imports without a compiler; building needs one
+from reference.ekf.batch import native_engine as ekf_native  # builds only when used
 
 DT = 1.0 / 15.0
 POSE = ekf.MEASUREMENT_INDICES["marker_pose"]

@@ -23,8 +23,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import stats
 
-from reference.ekf import ANGLE_INDICES, STATE_SIZE, wrap_angle
+from reference.ekf.state import ANGLE_INDICES, STATE_SIZE
 from reference.errors import DegenerateGeometryError, InvalidArgumentError, ShapeError
+from reference.frames import wrap_angle
 from reference.validation import MAX_SIZE, as_array, as_int, as_positive, finite_result
 
 __all__ = [

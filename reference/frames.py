@@ -336,16 +336,24 @@ def rpy_to_matrix(rpy: ArrayLike) -> FloatArray:
     cp, sp = np.cos(angles[..., 1]), np.sin(angles[..., 1])
     cy, sy = np.cos(angles[..., 2]), np.sin(angles[..., 2])
     out = np.empty((*angles.shape[:-1], 3, 3))
-    out[..., 0, 0] = cy * cp
-    out[..., 0, 1] = cy * sp * sr - sy * cr
-    out[..., 0, 2] = cy * sp * cr + sy * sr
-    out[..., 1, 0] = sy * cp
-    out[..., 1, 1] = sy * sp * sr + cy * cr
-    out[..., 1, 2] = sy * sp * cr - cy * sr
-    out[..., 2, 0] = -sp
-    out[..., 2, 1] = cp * sr
-    out[..., 2, 2] = cp * cr
+    for i, row in enumerate(rpy_matrix_entries(cr, sr, cp, sp, cy, sy)):
+        for j, entry in enumerate(row):
+            out[..., i, j] = entry
     return out
+
+
+def rpy_matrix_entries(cr: Any, sr: Any, cp: Any, sp: Any, cy: Any, sy: Any) -> Any:
+    """The rows of :func:`rpy_to_matrix` from the cosines and sines of roll, pitch, yaw.
+
+    ``Rz(yaw) Ry(pitch) Rx(roll)`` multiplied out, entry by entry; each argument a number
+    or an array (the EKF's model evaluates it on one filter's floats, or on arrays over
+    filters, :mod:`reference.ekf.model`). Returns a 3-tuple of 3-tuples.
+    """
+    return (
+        (cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr),
+        (sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr),
+        (-sp, cp * sr, cp * cr),
+    )
 
 
 def matrix_to_rpy(R: ArrayLike) -> FloatArray:

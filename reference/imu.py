@@ -21,13 +21,13 @@ The IMU sits at the vehicle origin with its axes along the vehicle's (section 7.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import NamedTuple, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from reference.ekf import body_to_world_rotation, wrap_angle
 from reference.errors import InvalidArgumentError, ShapeError
+from reference.frames import rpy_to_matrix, wrap_angle
 from reference.validation import as_array, as_positive, as_rng
 
 __all__ = [
@@ -81,7 +81,7 @@ def specific_force(
     rpy = _vec3(rpy, "rpy")
     acc = _vec3(acceleration_world, "acceleration_world")
     g = as_positive(gravity, "gravity")
-    R = body_to_world_rotation(rpy)
+    R = rpy_to_matrix(rpy)
     f_world = acc + np.array([0.0, 0.0, g])
     return np.einsum("...ji,...j->...i", R, f_world)  # R^T f
 
@@ -127,7 +127,7 @@ def remove_gravity(
     acc = _vec3(accelerometer, "accelerometer")
     rpy = _vec3(rpy, "rpy")
     g = as_positive(gravity, "gravity")
-    R = body_to_world_rotation(rpy)
+    R = rpy_to_matrix(rpy)
     return acc - g * R[..., 2, :]  # R^T e3 is the last row of R
 
 
@@ -182,8 +182,10 @@ class ImuModel:
         as_positive(self.rate_hz, "rate_hz")
 
     @classmethod
-    def thesis(cls, *, gravity: float = 9.8) -> ImuModel:
-        """The IMU of section 7.3.2, from ``fixtures/thesis/sensors.json``.
+    def thesis(cls, spec: ImuSpecLike, *, gravity: float = 9.8) -> ImuModel:
+        """The IMU of section 7.3.2 from its specification ``spec``: the thesis's is
+        ``fixtures.thesis.imu_spec()`` (``fixtures/thesis/sensors.json``), passed in by the
+        caller (the reference depends on no data of the project).
 
         15 Hz, no accelerometer bias ("ideal, pre-initialized IMU", 6.4.1), additive white
         noise ``N(0.0, 0.1)`` on the measurements. The thesis does not say whether 0.1 is a
@@ -191,17 +193,27 @@ class ImuModel:
         is what Gazebo's ``<noise><stddev>`` (the simulator it ran) takes, and applied to
         both the accelerometer and the gyroscope. Gravity defaults to Gazebo's 9.8 m/s^2.
         """
-        from fixtures.thesis import imu_spec  # the fixtures ship with the package
-
-        spec = imu_spec()
-        bias = tuple(float(b) for b in spec.accelerometer_bias)
+        for name in ("rate_hz", "noise_parameter", "accelerometer_bias"):
+            if not hasattr(spec, name):
+                raise InvalidArgumentError("spec", f"expected an IMU specification with {name}")
+        bias = as_array(spec.accelerometer_bias, "spec.accelerometer_bias", (3,))
+        noise = as_positive(spec.noise_parameter, "spec.noise_parameter", allow_zero=True)
         return cls(
-            accelerometer_noise_std=float(spec.noise_parameter),
-            gyroscope_noise_std=float(spec.noise_parameter),
-            accelerometer_bias=(bias[0], bias[1], bias[2]),
+            accelerometer_noise_std=noise,
+            gyroscope_noise_std=noise,
+            accelerometer_bias=(float(bias[0]), float(bias[1]), float(bias[2])),
             gravity=gravity,
-            rate_hz=float(spec.rate_hz),
+            rate_hz=as_positive(spec.rate_hz, "spec.rate_hz"),
         )
+
+
+class ImuSpecLike(Protocol):
+    """What :meth:`ImuModel.thesis` reads of an IMU specification
+    (``fixtures.thesis.ImuSpec`` has it)."""
+
+    rate_hz: float
+    noise_parameter: float
+    accelerometer_bias: ArrayLike
 
 
 def simulate_imu(

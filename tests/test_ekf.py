@@ -23,7 +23,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from reference import ekf
+from reference import ekf, frames
 from reference.errors import (
     DegenerateGeometryError,
     InvalidArgumentError,
@@ -75,11 +75,18 @@ def test_wrap_angle_interval_and_endpoints():
     np.testing.assert_allclose(np.sin(wb), np.sin(b), atol=1e-12)
 
 
-def test_body_to_world_rotation_matches_scipy():
+def test_the_ekf_rotation_and_wrap_are_the_frames_ones():
+    """One owner each: the names reference.ekf re-exports are reference.frames' functions,
+    and the rotation of eq 6.11 is body to world, Rz(yaw) Ry(pitch) Rx(roll)."""
+    assert ekf.body_to_world_rotation is frames.rpy_to_matrix
+    assert ekf.wrap_angle is frames.wrap_angle
     rng = np.random.default_rng(RNG_SEED)
     rpy = rng.uniform(-np.pi, np.pi, (50, 3))
     expected = Rotation.from_euler("xyz", rpy).as_matrix()  # extrinsic x, y, z = Rz Ry Rx
-    np.testing.assert_allclose(ekf.body_to_world_rotation(rpy), expected, atol=1e-14)
+    np.testing.assert_allclose(frames.rpy_to_matrix(rpy), expected, atol=1e-14)
+    # body x axis of a vehicle yawed +90 deg points along world +y (REP-103)
+    np.testing.assert_allclose(frames.rpy_to_matrix([0.0, 0.0, np.pi / 2]) @ [1, 0, 0],
+                               [0, 1, 0], atol=1e-15)  # fmt: skip
 
 
 def test_euler_rate_matrix_matches_scipy_kinematics():
@@ -193,7 +200,7 @@ def test_jacobian_structure_pins_euler_rate_block():
     dt = 0.1
     F = ekf.transition_jacobian(x, dt)
     np.testing.assert_allclose(F[3:6, 9:12], ekf.euler_rate_matrix(x[3:6]) * dt, atol=1e-15)
-    R = ekf.body_to_world_rotation(x[3:6])
+    R = frames.rpy_to_matrix(x[3:6])
     assert np.max(np.abs(F[3:6, 9:12] - R * dt)) > 1e-2
 
 

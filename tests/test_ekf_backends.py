@@ -29,6 +29,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from reference import ekf
+from reference.ekf.batch.interface import PredictInputs, StateBuffers, UpdateInputs
 from reference.errors import DegenerateGeometryError, InvalidArgumentError, ShapeError
 
 Q_RL = ekf.ROBOT_LOCALIZATION_PROCESS_NOISE
@@ -62,10 +63,10 @@ def any_backend(request: pytest.FixtureRequest) -> str:
 def _engine(backend: str) -> tuple[Any, Any]:
     """The engine function behind a compiled backend and the layout of its buffers."""
     if backend == "native":
-        from reference import ekf_native
+        from reference.ekf.batch import native_engine
 
-        return ekf_native.run_soa, ekf_native.soa_layout
-    from reference import ekf_kernel
+        return native_engine.run_soa, native_engine.soa_layout
+    from reference.ekf.batch import numba_engine as ekf_kernel
 
     if backend == "numba-soa":
         return ekf_kernel.run_soa, ekf_kernel.soa_layout
@@ -291,8 +292,8 @@ def test_threaded_step_equals_the_serial_step_bit_for_bit(backend, seed, n):
         xi, Pi = layout(n)
         xi[:], Pi[:] = x, P
         x_out, P_out = layout(n)
-        res = run(xi, Pi, x_out, P_out, 0.1, Q_RL, 0.1, (z, 0.02 * np.eye(4), idx, 3.0),
-                  parallel=parallel)  # fmt: skip
+        res = run(StateBuffers(xi, Pi, x_out, P_out), PredictInputs(0.1, Q_RL, 0.1),
+                  UpdateInputs(z, 0.02 * np.eye(4), idx, 3.0), parallel=parallel)  # fmt: skip
         assert res is not None
         outs.append((x_out, P_out, res))
     np.testing.assert_array_equal(outs[0][0], outs[1][0])

@@ -1,5 +1,5 @@
 """The numba kernels (``BatchFilter(..., backend="numba")`` and ``"numba-soa"``,
-reference/ekf_kernel.py): what is particular to them. What every compiled backend must do
+reference/ekf/batch/numba_engine.py): what is particular to them. What every compiled backend must do
 (against the reference, filterpy and hand-worked cases) is in tests/test_ekf_backends.py.
 Skipped when numba is not installed, except the tests that the package works without it.
 """
@@ -25,6 +25,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from reference import ekf
+from reference.ekf.batch.interface import PredictInputs, StateBuffers
 from reference.errors import InvalidArgumentError, ShapeError
 
 Q_RL = ekf.ROBOT_LOCALIZATION_PROCESS_NOISE
@@ -63,14 +64,14 @@ def test_unknown_backend_is_a_typed_error():
 # ------------------------------------------------------------------ compiled backend
 
 numba = pytest.importorskip("numba")
-ekf_kernel = pytest.importorskip("reference.ekf_kernel")
+ekf_kernel = pytest.importorskip("reference.ekf.batch.numba_engine")
 
 
 
 def test_kernel_refuses_overlapping_output_buffers():
     x, P = np.zeros((2, 15)), np.stack([np.eye(15)] * 2)
     with pytest.raises(InvalidArgumentError) as err:
-        ekf_kernel.run(x, P, x, np.empty_like(P), 0.1, Q_RL, 1.0, None)
+        ekf_kernel.run(StateBuffers(x, P, x, np.empty_like(P)), PredictInputs(0.1, Q_RL), None)
     assert err.value.argument == "x_out"
 
 
@@ -133,13 +134,15 @@ def test_soa_layout_is_struct_of_arrays_with_read_only_views():
     res = bank.update(x[:, :3], np.eye(3), (0, 1, 2))
     assert res.innovation.shape == (n, 3) and res.S.shape == (n, 3, 3)
     with pytest.raises(ShapeError) as err:  # the engine takes only struct-of-arrays views
-        ekf_kernel.run_soa(x, P, *ekf_kernel.soa_layout(n), 0.1, Q_RL, 1.0, None)
+        buffers = StateBuffers(x, P, *ekf_kernel.soa_layout(n))
+        ekf_kernel.run_soa(buffers, PredictInputs(0.1, Q_RL), None)
     assert err.value.argument == "x"
 
 
 _ASM_SCRIPT = """
 import re, numpy as np
-from reference import ekf, ekf_kernel as k
+from reference import ekf
+from reference.ekf.batch import numba_engine as k
 rng = np.random.default_rng(0)
 bank = ekf.BatchFilter(np.zeros((70, 15)), np.eye(15), backend="numba-soa")
 bank.step(0.1, np.eye(15), np.zeros(6), np.eye(6), (0, 1, 2, 3, 4, 5), q_convention="rate")

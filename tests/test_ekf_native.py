@@ -1,5 +1,5 @@
-"""The C++ engine (``BatchFilter(..., backend="native")``, reference/ekf_native.py and
-reference/ekf_soa.cpp): what is particular to it. What every compiled backend must do
+"""The C++ engine (``BatchFilter(..., backend="native")``, native_engine.py and
+ekf_soa.cpp in reference/ekf/batch/): what is particular to it. What every compiled backend must do
 (against the reference, filterpy and hand-worked cases) is in tests/test_ekf_backends.py.
 
 Its results must equal the numba struct-of-arrays kernel's bit for bit (the same operations
@@ -34,7 +34,9 @@ from ekf_cases import (
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from reference import ekf, ekf_native
+from reference import ekf
+from reference.ekf.batch import native_engine as ekf_native
+from reference.ekf.batch import registry
 from reference.errors import InvalidArgumentError
 
 Q_RL = ekf.ROBOT_LOCALIZATION_PROCESS_NOISE
@@ -252,7 +254,7 @@ def test_auto_falls_back_with_a_warning_when_the_build_fails(monkeypatch):
     def failing_build(*args, **kwargs):
         raise ImportError("building ekf_soa.cpp with fake-c++ failed:\nekf_soa.cpp:1: error: nope")
 
-    monkeypatch.setattr(ekf, "_auto_choice", None)
+    monkeypatch.setattr(registry, "_auto_choice", None)
     monkeypatch.setattr(ekf_native, "_library", None)
     monkeypatch.setattr(ekf_native, "build", failing_build)
     rng = np.random.default_rng(6)

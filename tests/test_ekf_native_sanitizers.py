@@ -1,13 +1,13 @@
 """The C++ engine under AddressSanitizer and UndefinedBehaviorSanitizer.
 
-reference/ekf_soa.cpp is compiled with ``-fsanitize=address,undefined`` and stepped, in a child
+reference/ekf/batch/ekf_soa.cpp is compiled with ``-fsanitize=address,undefined`` and stepped, in a
 Python process that preloads the sanitizer runtimes, over the inputs where an engine of blocks,
-tiles and threads goes wrong: batch sizes around its vector blocks, its tiles of 128 filters,
-its threshold for non-temporal stores and its threshold for threads; every measurement size
-1..15 with shared and per-filter z, R and Q; gates; huge and tiny priors; gimbal lock. Any
-out-of-bounds access, use after free or undefined operation aborts the child with the
-sanitizer's report, which fails the test. The child also checks every result against the numpy
-engine, so the sanitized build computes what the optimized one does.
+tiles and threads goes wrong: batch sizes around its vector blocks, its tiles of 128 filters, its
+threshold for non-temporal stores and its threshold for threads; every measurement size 1..15 with
+shared and per-filter z, R and Q; gates; huge and tiny priors; gimbal lock. Any out-of-bounds
+access, use after free or undefined operation aborts the child with the sanitizer's report, which
+fails the test. The child also checks every result against the numpy engine, so the sanitized build
+computes what the optimized one does.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from pathlib import Path
 
 import pytest
 
-from reference import ekf_native
+from reference.ekf.batch import native_engine as ekf_native
 
 CXX = shutil.which("g++")
 pytestmark = [
@@ -38,7 +38,8 @@ SANITIZER_FLAGS = [
 CHILD = r"""
 import ctypes, sys
 import numpy as np
-from reference import ekf, ekf_native
+from reference import ekf
+from reference.ekf.batch import native_engine as ekf_native
 from reference.errors import DegenerateGeometryError
 
 lib = ctypes.CDLL(sys.argv[1])

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from fixtures.thesis import imu_spec
 from reference import ekf, imu
 from reference.errors import InvalidArgumentError, NonFiniteError, ShapeError
 
@@ -112,7 +113,7 @@ def test_simulate_imu_is_seeded_and_has_the_model_statistics():
 
 
 def test_thesis_imu_model_from_fixtures():
-    m = imu.ImuModel.thesis()
+    m = imu.ImuModel.thesis(imu_spec())
     assert m.rate_hz == 15.0  # section 7.3.2
     assert m.accelerometer_noise_std == 0.1 and m.gyroscope_noise_std == 0.1
     assert m.accelerometer_bias == (0.0, 0.0, 0.0)  # "no accelerometer bias" (6.4.1)

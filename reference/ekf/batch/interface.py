@@ -1,21 +1,28 @@
-"""What the compiled engines of :class:`reference.ekf.BatchFilter` share: the layouts of a
-bank of filters, the checks of the arrays handed to compiled code, and the status codes
-that compiled code returns instead of raising.
+"""The contract between :class:`reference.ekf.BatchFilter` and its engines.
 
-The engines are :mod:`reference.ekf_kernel` (numba: ``backend="numba"`` and
-``"numba-soa"``) and :mod:`reference.ekf_native` (C++: ``backend="native"``). Compiled
-loops do not bounds-check, so every shape and index is checked here, even when the caller
-skipped validation; values (finite, symmetric positive semi-definite, ``dt >= 0``) are
-validated by :class:`reference.ekf.BatchFilter`.
+An engine steps N independent filters at once: :meth:`Engine.step` takes the state
+buffers (:class:`StateBuffers`), what to predict (:class:`PredictInputs`, eqs 6.5-6.6)
+and what to fuse (:class:`UpdateInputs`, eqs 6.7-6.9), and returns the
+:class:`BatchUpdate` of the measurement. The engines are registered by name in
+:mod:`reference.ekf.batch.registry`: ``numpy`` (:mod:`~reference.ekf.batch.numpy_engine`),
+``numba`` and ``numba-soa`` (:mod:`~reference.ekf.batch.numba_engine`) and ``native``
+(C++, :mod:`~reference.ekf.batch.native_engine`).
+
+This module also holds what the compiled engines share: the layouts of a bank of filters,
+the checks of the arrays handed to compiled code, and the status codes that compiled code
+returns instead of raising. Compiled loops do not bounds-check, so every shape and index is
+checked here (:func:`prepare`), even when the caller skipped validation; values (finite,
+symmetric positive semi-definite, ``dt >= 0``) are validated by
+:class:`reference.ekf.BatchFilter`.
 
 Layouts of N filters:
 
-- array of structs: ``x`` (N, 15), ``P`` (N, 15, 15), C-contiguous (``backend="numba"``);
+- array of structs: ``x`` (N, 15), ``P`` (N, 15, 15), C-contiguous (``numpy``, ``numba``);
 - struct of arrays: each entry of ``x`` and ``P`` stored as an array over the filters,
   ``x[i, n]`` and ``P[i, j, n]`` in C-contiguous (15, N) and (15, 15, N) arrays, handed
   around as their (N, 15) and (N, 15, 15) transposed views (:func:`soa_layout`;
-  ``backend="numba-soa"`` and ``"native"``): compiled code loops over the filters
-  innermost, which vectorizes across filters.
+  ``numba-soa`` and ``native``): compiled code loops over the filters innermost, which
+  vectorizes across filters.
 
 This module needs numpy only.
 """
@@ -23,17 +30,13 @@ This module needs numpy only.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
-from reference.ekf import (
-    _NOT_POSITIVE_DEFINITE_S,
-    PITCH_SINGULARITY_TOLERANCE,
-    STATE_SIZE,
-    BatchUpdate,
-)
+from reference.ekf.linalg import NOT_POSITIVE_DEFINITE_S
+from reference.ekf.state import PITCH_SINGULARITY_TOLERANCE, STATE_SIZE
 from reference.errors import DegenerateGeometryError, InvalidArgumentError, ShapeError
 from reference.validation import MAX_SIZE, as_array, as_bool, as_int, as_positive
 
@@ -41,8 +44,12 @@ __all__ = [
     "GIMBAL_LOCK",
     "NOT_POSITIVE_DEFINITE",
     "OK",
+    "BatchUpdate",
+    "Engine",
     "EngineCall",
-    "Measurement",
+    "PredictInputs",
+    "StateBuffers",
+    "UpdateInputs",
     "measurement_arrays",
     "prepare",
     "raise_status",
@@ -53,8 +60,81 @@ __all__ = [
 ]
 
 FloatArray = NDArray[np.float64]
-#: ``(z, R, indices, gate)`` of :meth:`reference.ekf.BatchFilter.update`.
-Measurement = tuple[Any, Any, Any, Any]
+
+
+class BatchUpdate(NamedTuple):
+    """What :meth:`reference.ekf.BatchFilter.update` and ``step`` return, per filter.
+
+    The fields of :class:`reference.ekf.UpdateResult` other than the state and covariance
+    (read those from :attr:`reference.ekf.BatchFilter.x` and ``P``): ``innovation`` (N, m)
+    with angles wrapped, ``S`` (N, m, m), ``nis`` (N,) and ``accepted`` (N,).
+    """
+
+    innovation: FloatArray
+    S: FloatArray
+    nis: FloatArray
+    accepted: NDArray[np.bool_]
+
+
+@dataclass(frozen=True)
+class StateBuffers:
+    """The states and covariances of N filters, in an engine's layout (:meth:`Engine.layout`):
+    ``x`` (N, 15) and ``P`` (N, 15, 15) are read, ``x_out`` and ``P_out`` (same shapes, not
+    overlapping them) receive the step."""
+
+    x: FloatArray
+    P: FloatArray
+    x_out: FloatArray
+    P_out: FloatArray
+
+
+@dataclass(frozen=True)
+class PredictInputs:
+    """The prediction of a step (eqs 6.5-6.6): ``dt`` [s] and the process noise added as
+    ``Q_k = q_scale * Q``, ``Q`` (15, 15) shared or (N, 15, 15); ``q_scale`` is 1 for the
+    thesis's per-step ``Q``, ``dt`` for robot_localization's rate."""
+
+    dt: float
+    Q: FloatArray
+    q_scale: float = 1.0
+
+
+@dataclass(frozen=True)
+class UpdateInputs:
+    """The measurement of a step (eqs 6.7-6.9), ``h(x) = x[indices]``: ``z`` (m,) shared or
+    (N, m), ``R`` (m, m) or (N, m, m), the m measured ``indices``, and the Mahalanobis
+    ``gate`` (``None``: none)."""
+
+    z: FloatArray
+    R: FloatArray
+    indices: tuple[int, ...]
+    gate: float | None = None
+
+
+class Engine(Protocol):
+    """What :class:`reference.ekf.BatchFilter` needs of an engine."""
+
+    #: The name it is registered under (:mod:`reference.ekf.batch.registry`).
+    name: str
+
+    def layout(self, n: int) -> tuple[FloatArray, FloatArray]:
+        """Empty state (n, 15) and covariance (n, 15, 15) buffers in the engine's layout."""
+        ...
+
+    def step(
+        self,
+        buffers: StateBuffers,
+        predict: PredictInputs | None,
+        update: UpdateInputs | None,
+    ) -> BatchUpdate | None:
+        """Predict (when ``predict`` is given) and/or update (when ``update`` is given) the
+        filters of ``buffers`` into its outputs; the :class:`BatchUpdate` of the
+        measurement, ``None`` without one. Each ``P[n]`` is exactly symmetric (the compiled
+        predictions compute one triangle). Raises
+        :class:`~reference.errors.DegenerateGeometryError` for a gimbal lock (``x``) or a
+        ``S`` that is not positive definite (``R``); the outputs may then be partly
+        written."""
+        ...
 
 _N = STATE_SIZE
 
@@ -94,14 +174,14 @@ def soa_stack(a: Any, name: str, shape: tuple[int, ...], n: int) -> FloatArray:
 
 
 def measurement_arrays(
-    measurement: Measurement, n: int, stacker: Any
+    measurement: UpdateInputs, n: int, stacker: Any
 ) -> tuple[FloatArray, FloatArray, NDArray[np.int64], bool, float]:
-    """``(z, R, indices, gate)`` checked and stacked with ``stacker`` (:func:`stack` or
-    :func:`soa_stack`): ``(z, R, idx, has_gate, gate^2)``: the measurement of eqs 6.7-6.9
-    (``h(x) = x[indices]``), checked for compiled code."""
-    if not isinstance(measurement, tuple | list) or len(measurement) != 4:
-        raise InvalidArgumentError("measurement", "expected a tuple (z, R, indices, gate)")
-    z, R, indices, gate = measurement
+    """The measurement of eqs 6.7-6.9 (``h(x) = x[indices]``) checked for compiled code and
+    stacked with ``stacker`` (:func:`stack` or :func:`soa_stack`):
+    ``(z, R, idx, has_gate, gate^2)``."""
+    if not isinstance(measurement, UpdateInputs):
+        raise InvalidArgumentError("measurement", "expected UpdateInputs")
+    z, R, indices, gate = measurement.z, measurement.R, measurement.indices, measurement.gate
     n = as_int(n, "n", minimum=1, maximum=MAX_SIZE)
     if not callable(stacker):
         raise InvalidArgumentError("stacker", "expected stack or soa_stack")
@@ -229,21 +309,25 @@ def _buffers(
 
 
 def prepare(
-    x: FloatArray,
-    P: FloatArray,
-    x_out: FloatArray,
-    P_out: FloatArray,
-    dt: float | None,
-    Q: FloatArray | None,
-    q_scale: float,
-    measurement: Measurement | None,
+    buffers: StateBuffers,
+    predict: PredictInputs | None,
+    update: UpdateInputs | None,
     *,
     soa: bool,
 ) -> EngineCall:
-    """Check the state buffers ``x``, ``P``, ``x_out``, ``P_out`` (C-contiguous arrays of
-    structs, or with ``soa`` the views of :func:`soa_layout`; outputs not overlapping
-    inputs), stack ``Q`` and the measurement per filter or shared, and allocate the
-    per-filter outputs, in the same layout: the arguments of one step of eqs 6.5-6.9."""
+    """Check the state buffers (C-contiguous arrays of structs, or with ``soa`` the views of
+    :func:`soa_layout`; outputs not overlapping inputs), stack ``Q`` and the measurement per
+    filter or shared, and allocate the per-filter outputs, in the same layout: the
+    arguments of one compiled step of eqs 6.5-6.9."""
+    if not isinstance(buffers, StateBuffers):
+        raise InvalidArgumentError("buffers", "expected StateBuffers")
+    if predict is not None and not isinstance(predict, PredictInputs):
+        raise InvalidArgumentError("predict", "expected PredictInputs or None")
+    x, P, x_out, P_out = buffers.x, buffers.P, buffers.x_out, buffers.P_out
+    dt = None if predict is None else predict.dt
+    Q = None if predict is None else predict.Q
+    q_scale = 1.0 if predict is None else predict.q_scale
+    measurement = update
     soa = as_bool(soa, "soa")
     # Read-only inputs are copied (layout kept): compiled code types them differently.
     x = x if not isinstance(x, np.ndarray) or x.flags.writeable else x.copy(order="K")
@@ -295,5 +379,5 @@ def raise_status(status: NDArray[np.int8]) -> None:
             f"(gimbal lock), filter {int(np.argmax(status == GIMBAL_LOCK))}",
         )
     raise DegenerateGeometryError(
-        "R", f"{_NOT_POSITIVE_DEFINITE_S} (filter {int(np.argmax(status != OK))})"
+        "R", f"{NOT_POSITIVE_DEFINITE_S} (filter {int(np.argmax(status != OK))})"
     )

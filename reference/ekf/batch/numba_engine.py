@@ -1,7 +1,8 @@
 """Compiled (numba) EKF step of N independent filters: ``BatchFilter(..., backend="numba")``.
 
 The same filter as :func:`reference.ekf.predict` and :func:`reference.ekf.update` (thesis
-ch. 6, eqs 6.5-6.11, with the departures documented in :mod:`reference.ekf`), computed one
+ch. 6, eqs 6.5-6.11, with the departures documented in :mod:`reference.ekf.filter` and
+:mod:`reference.ekf.model`), computed one
 filter at a time in a fused kernel: the 15 x 15 covariance and every intermediate stay in
 L1 cache, and the zero entries of the Jacobian and of ``H`` are skipped instead of
 multiplied. Per filter-step that is about 2 kflop for the prediction (``F`` has 56 non-zero
@@ -9,7 +10,7 @@ entries out of 225) and ``~4 m 15^2`` for a measurement of ``m`` entries, with n
 call in between: the numpy fast path spends most of its time on per-call overhead, this
 kernel on arithmetic.
 
-What each kernel computes, per filter (equations of :mod:`reference.ekf`):
+What each kernel computes, per filter (equations of :mod:`reference.ekf.filter`):
 
 - **Transition** (eq 6.11 as robot_localization's discrete map, see
   :func:`reference.ekf.transition`): ``p += R (v dt + a dt^2/2)``,
@@ -34,23 +35,11 @@ always checks shapes and indices (cheap, and a compiled loop does not bounds-che
 
 Compiled with ``fastmath=False`` (IEEE arithmetic, so results match the numpy reference to
 rounding) and ``cache=True`` (compiled once per machine, into ``__pycache__``; the first
-compilation takes about 10 s). This module imports numba; :mod:`reference.ekf` imports it
-only when the backend is asked for.
+compilation takes about 10 s). This module imports numba; the registry
+(:mod:`reference.ekf.batch.registry`) imports it only when the backend is asked for.
 
-Measured (benchmarks/test_bench_ekf.py, group ``ekf-batch``: 10,000 filters, one step with
-a marker pose, m = 6; 2-core Xeon VM shared with other jobs, ``OPENBLAS_NUM_THREADS=1``,
-numba 0.68): serial 25-30 ms per step (3.4-4.0e5 filter-steps/s, 1.5-1.6x the numpy
-:class:`reference.ekf.BatchFilter` at 40-42 ms), threaded over both cores 12.4-13 ms when
-the other core is idle (7.7-8.1e5 filter-steps/s, 3.2-3.4x the numpy path, 32-36x a
-Python loop of filterpy filters) and no faster than serial when it is busy. That is about
-2.2 us of arithmetic per filter-step with the data in cache, plus about 0.3 us of memory
-traffic. Where it stops: the code is scalar. With
-``fastmath=False`` LLVM may not reassociate sums, numba's SLP vectorizer is off by default
-(``NUMBA_SLP_VECTORIZE``; it was switched off for miscompilations) and the loop vectorizer
-does not pay on rows of 15; measured on this machine, a scalar multiply-add costs
-0.25-0.35 ns, so the ~4,000 multiply-adds of a step (``F P F^T`` with the zeros skipped,
-``L``, the Joseph form) take ~1.5 us at best. 1e6 filter-steps/s per core needs SIMD
-across filters (a structure-of-arrays kernel in C++ or explicit vector intrinsics).
+Why it is scalar, what it costs and where it stops: ``docs/performance.md`` (numba
+kernels).
 
 **Struct of arrays** (``BatchFilter(..., backend="numba-soa")``, :func:`run_soa`, the
 second half of this module): the same filter with each entry of ``x`` and ``P`` stored as
@@ -62,21 +51,10 @@ into packed instructions (``vmulpd``/``vaddpd`` on ``ymm`` registers; checked by
 ``tests/test_ekf_kernel.py::test_soa_kernels_are_vectorized``) with ``fastmath=False``:
 nothing is reassociated and no multiply-add is contracted (there is no ``vfmadd``; IEEE
 rounding of each operation), so every lane does exactly the scalar kernel's operations in
-its order and the results equal it bit for bit (tested). Measured as above (group
-``ekf-batch``, N = 10,000, m = 6, one core, machine busy with other jobs, so absolute
-times vary 2x between runs): 20-23 ms per step serial (4.3-5.0e5 filter-steps/s),
-1.7-3x the scalar kernel measured in the same run; block sizes 32, 64, 128, 256 gave
-31, 23, 20, 24 ms (128 kept: shorter lane loops pay their set-up, longer ones leave L2).
-Still short of 1e6 per core on this machine: every term of every sum is a loop over the
-lanes that loads its operands and the running sum from memory and stores the sum back, and
-at B = 128 a 15 x 15 matrix of lanes is 230 KiB, so those loads come from L2 (an
-exploratory timing, not a benchmark: the final Joseph product alone, 1,440 multiply-adds
-per filter, takes 0.37 ns each). Keeping
-the sums in registers needs the lane loop outermost with short constant-length loops inside
-it, which numba's vectorizer does not manage for these loops (tried: tiles of 3 x 5 entries
-ran 3x slower, unvectorized). :mod:`reference.ekf_native` is this kernel written in C++ with
-explicit vectors of 8 filters: the same operations in the same order (bit for bit the same
-results), 2-2.5x faster.
+its order and the results equal it bit for bit (tested). Block size, speed and why it
+stays short of 1e6 filter-steps/s per core: ``docs/performance.md``.
+:mod:`reference.ekf.batch.native_engine` is this kernel written in C++ with explicit
+vectors of filters: the same operations in the same order (bit for bit the same results).
 """
 
 from __future__ import annotations
@@ -88,22 +66,26 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from reference.ekf import PITCH_SINGULARITY_TOLERANCE, STATE_SIZE, BatchUpdate
-from reference.ekf_engine import (
+from reference.ekf.batch.interface import (
     GIMBAL_LOCK,
     NOT_POSITIVE_DEFINITE,
     OK,
-    Measurement,
+    BatchUpdate,
+    PredictInputs,
+    StateBuffers,
+    UpdateInputs,
     prepare,
     raise_status,
     soa_layout,
 )
+from reference.ekf.state import PITCH_SINGULARITY_TOLERANCE, STATE_SIZE
 
 __all__ = [
     "GIMBAL_LOCK",
     "NOT_POSITIVE_DEFINITE",
     "OK",
     "PARALLEL_MINIMUM",
+    "NumbaEngine",
     "run",
     "run_soa",
     "soa_layout",
@@ -123,7 +105,7 @@ _PITCH_TOLERANCE = PITCH_SINGULARITY_TOLERANCE
 _TWO_PI = 2.0 * math.pi
 
 # Columns of the possibly non-zero entries of each row of the transition Jacobian F
-# (reference.ekf.transition_jacobian), padded with -1; _F_COUNT[i] of them are used.
+# (reference.ekf.model.transition_jacobian), padded with -1; _F_COUNT[i] of them are used.
 #   rows 0-2 (position):    own, d/d(roll, pitch, yaw), d/dv = R dt, d/da = R dt^2/2
 #   row 3 (roll):           d/d(roll, pitch), d/d(vroll, vpitch, vyaw) = E's first row dt
 #   row 4 (pitch):          d/d(roll, pitch), d/d(vpitch, vyaw)  (E's second row is (0, c, -s))
@@ -150,7 +132,9 @@ _jit = numba.njit(cache=True, fastmath=False)
 
 @_jit
 def _wrap(a: float) -> float:
-    """An angle wrapped to (-pi, pi], as ``reference.ekf.wrap_angle`` (floored modulo)."""
+    """An angle wrapped to (-pi, pi] by the floored modulo, applied to every angle (not
+    exact in range as :func:`reference.frames.wrap_angle` is, which is 1 ulp away at most):
+    the arithmetic the C++ engine repeats, so that both engines agree bit for bit."""
     w = math.pi - (math.pi - a) % _TWO_PI
     return w + _TWO_PI if w <= -math.pi else w
 
@@ -161,7 +145,7 @@ def _transition_and_jacobian(x: Any, n: int, dt: float, x_out: Any, F: Any) -> b
 
     ``F`` must already hold the identity and ``dv/da = dt I`` (:func:`_constant_jacobian`);
     only the state-dependent entries are written, the same expressions, in the same order
-    of operations, as ``reference.ekf._single_model``. Returns false at gimbal lock
+    of operations, as :func:`reference.ekf.model.motion_entries`. Returns false at gimbal lock
     (nothing written).
     """
     r, p, y = x[n, 3], x[n, 4], x[n, 5]
@@ -226,7 +210,7 @@ def _transition_and_jacobian(x: Any, n: int, dt: float, x_out: Any, F: Any) -> b
 @_jit
 def _constant_jacobian(F: Any, dt: float) -> None:
     """The state-independent part of the Jacobian: identity, ``dv/da = dt I``,
-    ``d roll / d vroll = dt`` (``reference.ekf._constant_jacobian``)."""
+    ``d roll / d vroll = dt`` (:func:`reference.ekf.model.constant_jacobian`)."""
     F[:, :] = 0.0
     for i in range(_N):
         F[i, i] = 1.0
@@ -503,24 +487,17 @@ def _step_parallel(
 
 
 def run(
-    x: FloatArray,
-    P: FloatArray,
-    x_out: FloatArray,
-    P_out: FloatArray,
-    dt: float | None,
-    Q: FloatArray | None,
-    q_scale: float,
-    measurement: Measurement | None,
+    buffers: StateBuffers,
+    predict: PredictInputs | None,
+    update: UpdateInputs | None,
     *,
     parallel: bool | None = None,
 ) -> BatchUpdate | None:
-    """Eqs 6.5-6.11: predict (when ``dt`` is given) and/or update (when ``measurement`` is
-    given) the N filters ``x`` (N, 15), ``P`` (N, 15, 15) into ``x_out``, ``P_out``
-    (preallocated, same shapes, C-contiguous float64, not the inputs).
-
-    ``Q`` (15, 15) or (N, 15, 15) is added as ``q_scale * Q`` (``1`` for the per-step
-    convention, ``dt`` for the rate). ``measurement`` is ``(z, R, indices, gate)`` with
-    ``z`` (m,) or (N, m), ``R`` (m, m) or (N, m, m), as :meth:`reference.ekf.BatchFilter.update`.
+    """Eqs 6.5-6.11: predict (when ``predict`` is given) and/or update (when ``update`` is
+    given) the N filters ``buffers.x`` (N, 15), ``buffers.P`` (N, 15, 15) into
+    ``buffers.x_out``, ``buffers.P_out`` (preallocated, same shapes, C-contiguous float64,
+    not the inputs); the arguments are those of
+    :meth:`reference.ekf.batch.interface.Engine.step`.
     Each ``P[n]`` must be exactly symmetric (``P == P^T``) for the prediction, which
     computes one triangle.
     ``parallel`` picks the threaded kernel (default: when N >= :data:`PARALLEL_MINIMUM` and
@@ -531,7 +508,8 @@ def run(
 
     Returns
     -------
-    The :class:`reference.ekf.BatchUpdate` of the measurement, or ``None`` without one.
+    The :class:`reference.ekf.batch.interface.BatchUpdate` of the measurement, or ``None``
+    without one.
 
     Raises
     ------
@@ -541,7 +519,7 @@ def run(
         Some filter at pitch +-pi/2 (``x`` named) or with ``H P H^T + R`` not positive
         definite (``R`` named); ``x_out, P_out`` are then partly written.
     """
-    call = prepare(x, P, x_out, P_out, dt, Q, q_scale, measurement, soa=False)
+    call = prepare(buffers, predict, update, soa=False)
     if parallel is None:
         parallel = call.n >= PARALLEL_MINIMUM and numba.get_num_threads() > 1
     kernel = _step_parallel if parallel else _step_serial
@@ -967,14 +945,9 @@ def _soa_step_parallel(
 
 
 def run_soa(
-    x: FloatArray,
-    P: FloatArray,
-    x_out: FloatArray,
-    P_out: FloatArray,
-    dt: float | None,
-    Q: FloatArray | None,
-    q_scale: float,
-    measurement: Measurement | None,
+    buffers: StateBuffers,
+    predict: PredictInputs | None,
+    update: UpdateInputs | None,
     *,
     parallel: bool | None = None,
 ) -> BatchUpdate | None:
@@ -983,7 +956,7 @@ def run_soa(
     ``BatchFilter(..., backend="numba-soa")``). Same arguments, results (bit for bit)
     and errors as :func:`run`; the returned ``innovation`` and ``S`` are likewise
     transposed views of struct-of-arrays buffers."""
-    call = prepare(x, P, x_out, P_out, dt, Q, q_scale, measurement, soa=True)
+    call = prepare(buffers, predict, update, soa=True)
     if parallel is None:
         parallel = call.n >= PARALLEL_MINIMUM and numba.get_num_threads() > 1
     if parallel:
@@ -993,3 +966,27 @@ def run_soa(
         _soa_step_serial(*call.kernel_arguments())
     raise_status(call.status)
     return call.result
+
+
+class NumbaEngine:
+    """The numba kernels as a :class:`reference.ekf.batch.interface.Engine`: ``"numba"``
+    (array of structs, :func:`run`) or ``"numba-soa"`` (struct of arrays, :func:`run_soa`)."""
+
+    def __init__(self, *, soa: bool) -> None:
+        self.soa = bool(soa)
+        self.name = "numba-soa" if self.soa else "numba"
+
+    def layout(self, n: int) -> tuple[FloatArray, FloatArray]:
+        """Empty buffers of ``n`` filters: :func:`soa_layout`, or C-contiguous arrays."""
+        if self.soa:
+            return soa_layout(n)
+        return np.empty((n, STATE_SIZE)), np.empty((n, STATE_SIZE, STATE_SIZE))
+
+    def step(
+        self,
+        buffers: StateBuffers,
+        predict: PredictInputs | None,
+        update: UpdateInputs | None,
+    ) -> BatchUpdate | None:
+        """:func:`run_soa` or :func:`run`."""
+        return (run_soa if self.soa else run)(buffers, predict, update)

@@ -2,10 +2,11 @@
 engine that ``backend="auto"`` (the default) picks when a C++ compiler works.
 
 The same filter as :func:`reference.ekf.predict` and :func:`reference.ekf.update` (thesis
-ch. 6, eqs 6.5-6.11, with the departures documented in :mod:`reference.ekf`), in the
-struct-of-arrays layout of :mod:`reference.ekf_engine`, from the C++17 source
-``reference/ekf_soa.cpp`` beside this module. It is the numba struct-of-arrays kernel of
-:mod:`reference.ekf_kernel` (``backend="numba-soa"``) written with explicit vectors of
+ch. 6, eqs 6.5-6.11, with the departures documented in :mod:`reference.ekf.filter` and
+:mod:`reference.ekf.model`), in the struct-of-arrays layout of
+:mod:`reference.ekf.batch.interface`, from the C++17 source ``ekf_soa.cpp`` beside this
+module. It is the numba struct-of-arrays kernel of
+:mod:`reference.ekf.batch.numba_engine` (``backend="numba-soa"``) written with explicit vectors of
 filters (GCC/Clang vector extensions; as many filters per vector as one register of the
 target holds: 8 with AVX-512, 4 with AVX2, 2 otherwise): the same operations in the same
 order per filter, no fused multiply-adds, so the results equal the numba kernels' bit for
@@ -34,16 +35,19 @@ from pathlib import Path
 
 import numpy as np
 
-from reference.ekf import PITCH_SINGULARITY_TOLERANCE, BatchUpdate
-from reference.ekf_engine import (
+from reference.ekf.batch.interface import (
     GIMBAL_LOCK,
     NOT_POSITIVE_DEFINITE,
     OK,
-    Measurement,
+    BatchUpdate,
+    PredictInputs,
+    StateBuffers,
+    UpdateInputs,
     prepare,
     raise_status,
     soa_layout,
 )
+from reference.ekf.state import PITCH_SINGULARITY_TOLERANCE
 
 __all__ = [
     "GIMBAL_LOCK",
@@ -51,6 +55,7 @@ __all__ = [
     "OK",
     "PARALLEL_MINIMUM",
     "SOURCE",
+    "NativeEngine",
     "available_threads",
     "build",
     "library",
@@ -82,7 +87,7 @@ def _compiler() -> str:
     if not cxx:
         raise ImportError(
             "BatchFilter(backend='native') needs a C++17 compiler (g++ or clang++, or $CXX) "
-            "to build reference/ekf_soa.cpp; backend='numpy' works without one"
+            "to build reference/ekf/batch/ekf_soa.cpp; backend='numpy' works without one"
         )
     return cxx
 
@@ -206,30 +211,25 @@ def _workspace(lib: ctypes.CDLL, threads: int) -> int:
 
 
 def run_soa(
-    x: np.ndarray,
-    P: np.ndarray,
-    x_out: np.ndarray,
-    P_out: np.ndarray,
-    dt: float | None,
-    Q: np.ndarray | None,
-    q_scale: float,
-    measurement: Measurement | None,
+    buffers: StateBuffers,
+    predict: PredictInputs | None,
+    update: UpdateInputs | None,
     *,
     parallel: bool | None = None,
 ) -> BatchUpdate | None:
-    """:func:`reference.ekf_kernel.run_soa` in C++, eqs 6.5-6.11: predict (when ``dt`` is
-    given) and/or update (when ``measurement`` ``(z, R, indices, gate)`` is given) the N
-    filters of the struct-of-arrays views ``x`` (N, 15), ``P`` (N, 15, 15) into ``x_out``, ``P_out``
-    (from :func:`reference.ekf_engine.soa_layout`, not overlapping the inputs).
-
-    ``Q`` (15, 15) or (N, 15, 15) is added as ``q_scale * Q``; ``z`` is (m,) or (N, m),
-    ``R`` (m, m) or (N, m, m). Each ``P[n]`` must be exactly symmetric for the prediction
+    """:func:`reference.ekf.batch.numba_engine.run_soa` in C++, eqs 6.5-6.11: predict (when
+    ``predict`` is given) and/or update (when ``update`` is given) the N filters of the
+    struct-of-arrays views ``buffers.x`` (N, 15), ``buffers.P`` (N, 15, 15) into
+    ``buffers.x_out``, ``buffers.P_out`` (from
+    :func:`reference.ekf.batch.interface.soa_layout`, not overlapping the inputs); the
+    arguments of :meth:`reference.ekf.batch.interface.Engine.step`.
+    Each ``P[n]`` must be exactly symmetric for the prediction
     (it computes one triangle). ``parallel`` splits the filters over one thread per
     available core (default: when N >= :data:`PARALLEL_MINIMUM`); the filters are
     independent, so the result is the same bit for bit.
 
-    Returns the :class:`reference.ekf.BatchUpdate` of the measurement (transposed views
-    of struct-of-arrays buffers), or ``None`` without one.
+    Returns the :class:`reference.ekf.batch.interface.BatchUpdate` of the measurement
+    (transposed views of struct-of-arrays buffers), or ``None`` without one.
 
     Raises
     ------
@@ -239,7 +239,7 @@ def run_soa(
         Some filter at pitch +-pi/2 (``x`` named) or with ``H P H^T + R`` not positive
         definite (``R`` named); ``x_out, P_out`` are then partly written.
     """
-    call = prepare(x, P, x_out, P_out, dt, Q, q_scale, measurement, soa=True)
+    call = prepare(buffers, predict, update, soa=True)
     lib = library()
     if parallel is None:
         parallel = call.n >= PARALLEL_MINIMUM
@@ -262,3 +262,27 @@ def run_soa(
     )  # fmt: skip
     raise_status(call.status)
     return call.result
+
+
+class NativeEngine:
+    """The C++ kernel as a :class:`reference.ekf.batch.interface.Engine` (``"native"``,
+    struct of arrays). Building it (:func:`library`) is what constructing it does, so that
+    a missing compiler is reported when the backend is chosen."""
+
+    name = "native"
+
+    def __init__(self) -> None:
+        library()
+
+    def layout(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """Empty struct-of-arrays buffers of ``n`` filters (:func:`soa_layout`)."""
+        return soa_layout(n)
+
+    def step(
+        self,
+        buffers: StateBuffers,
+        predict: PredictInputs | None,
+        update: UpdateInputs | None,
+    ) -> BatchUpdate | None:
+        """:func:`run_soa`."""
+        return run_soa(buffers, predict, update)

@@ -1,0 +1,88 @@
+"""The 15-state extended Kalman filter of thesis chapter 6, as robot_localization runs it.
+
+The thesis (Giacomazzo 2020, ch. 6) fuses marker poses (indoor), Wi-Fi positions (outdoor)
+and IMU rates and accelerations in an EKF; the node it actually ran is ROS
+``robot_localization``'s ``ekf_localization_node``, whose maths this package follows
+(``src/ekf.cpp``, ``src/filter_base.cpp``). Read in this order:
+
+- :mod:`~reference.ekf.state`: the state of eq 6.10, its conventions (REP-103, SI units,
+  angle order and wrapping) and robot_localization's constants;
+- :mod:`~reference.ekf.model`: the motion model of eq 6.11 and its exact Jacobian;
+- :mod:`~reference.ekf.filter`: the filter equations 6.5-6.9 (predict, update in Joseph
+  form, gating), the normative reference;
+- :mod:`~reference.ekf.stream`: the filter over time (:class:`Filter`,
+  :class:`Measurement`, :class:`EstimateRecord`);
+- :mod:`~reference.ekf.batch`: N filters stepped together (:class:`BatchFilter`) by one of
+  its engines (numpy, numba, C++), tested against :mod:`~reference.ekf.filter`.
+
+Helpers: :mod:`~reference.ekf.checks` (argument checks), :mod:`~reference.ekf.linalg`
+(``S^-1``, ``F P F^T``). Angles are wrapped by :func:`reference.frames.wrap_angle` and
+rotations built by :func:`reference.frames.rpy_to_matrix`, re-exported here under the
+names this package had (``wrap_angle``, ``body_to_world_rotation``).
+"""
+
+from reference.ekf.batch import BATCH_CHUNK, BatchFilter, BatchUpdate
+from reference.ekf.filter import (
+    UpdateResult,
+    initialize_from_measurement,
+    predict,
+    two_d_pseudo_measurement,
+    update,
+)
+from reference.ekf.model import euler_rate_matrix, transition, transition_jacobian
+from reference.ekf.state import (
+    ANGLE_INDICES,
+    ANGULAR_VELOCITY,
+    DEFAULT_INITIAL_COVARIANCE,
+    LINEAR_ACCELERATION,
+    LINEAR_VELOCITY,
+    MEASUREMENT_INDICES,
+    MINIMUM_MEASUREMENT_VARIANCE,
+    ORIENTATION,
+    PITCH_SINGULARITY_TOLERANCE,
+    POSITION,
+    ROBOT_LOCALIZATION_PROCESS_NOISE,
+    STATE_NAMES,
+    STATE_SIZE,
+    TWO_D_INDICES,
+    TWO_D_VARIANCE,
+    QConvention,
+)
+from reference.ekf.stream import EstimateRecord, Filter, Measurement
+from reference.frames import rpy_to_matrix as body_to_world_rotation
+from reference.frames import wrap_angle
+
+__all__ = [
+    "ANGLE_INDICES",
+    "ANGULAR_VELOCITY",
+    "BATCH_CHUNK",
+    "DEFAULT_INITIAL_COVARIANCE",
+    "LINEAR_ACCELERATION",
+    "LINEAR_VELOCITY",
+    "MEASUREMENT_INDICES",
+    "MINIMUM_MEASUREMENT_VARIANCE",
+    "ORIENTATION",
+    "PITCH_SINGULARITY_TOLERANCE",
+    "POSITION",
+    "ROBOT_LOCALIZATION_PROCESS_NOISE",
+    "STATE_NAMES",
+    "STATE_SIZE",
+    "TWO_D_INDICES",
+    "TWO_D_VARIANCE",
+    "BatchFilter",
+    "BatchUpdate",
+    "EstimateRecord",
+    "Filter",
+    "Measurement",
+    "QConvention",
+    "UpdateResult",
+    "body_to_world_rotation",
+    "euler_rate_matrix",
+    "initialize_from_measurement",
+    "predict",
+    "transition",
+    "transition_jacobian",
+    "two_d_pseudo_measurement",
+    "update",
+    "wrap_angle",
+]

@@ -1,0 +1,243 @@
+"""Many independent 15-state filters stepped together: the fast path for Monte Carlo runs.
+
+:class:`BatchFilter` holds N filters in an engine's layout and steps them with the engine
+it is given by name (:mod:`reference.ekf.batch.registry`), through one typed interface
+(:mod:`reference.ekf.batch.interface`). It validates every value once per step; the
+engines check only what memory safety needs.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from reference.ekf.batch.interface import BatchUpdate, PredictInputs, StateBuffers, UpdateInputs
+from reference.ekf.batch.numpy_engine import BATCH_CHUNK
+from reference.ekf.batch.registry import ENGINES, engine
+from reference.ekf.checks import as_covariance, as_dt, as_indices, as_state
+from reference.ekf.linalg import symmetrize
+from reference.ekf.state import ORIENTATION, STATE_SIZE, QConvention
+from reference.errors import InvalidArgumentError, NonFiniteError, ShapeError
+from reference.frames import wrap_angle
+from reference.validation import MAX_SIZE, as_array, as_bool, as_int, as_positive
+
+__all__ = ["BatchFilter"]
+
+FloatArray = NDArray[np.float64]
+
+
+class BatchFilter:
+    """N independent 15-state filters stepped together: the fast path for Monte Carlo runs.
+
+    The same filter as :func:`reference.ekf.predict` and :func:`reference.ekf.update` (thesis eqs
+    6.5-6.9, with the departures documented there), computed in cache-sized chunks with preallocated
+    buffers (:mod:`reference.ekf.batch.numpy_engine`); results equal those functions' up to
+    floating-point rounding (the tests hold them to ``1e-12`` relative).
+
+    Parameters
+    ----------
+    x:
+        States (N, 15), or one state (15,) copied to every filter of ``size``.
+    P:
+        Covariances (N, 15, 15) or one (15, 15) for every filter, symmetric positive
+        semi-definite.
+    size:
+        N, needed only when both ``x`` and ``P`` are single.
+    chunk:
+        Filters per chunk (default :data:`BATCH_CHUNK`) of the numpy backend.
+    backend:
+        The engine. ``"auto"`` (default): the fastest engine this machine has: ``"native"`` when a
+        C++ compiler builds it, else ``"numba-soa"`` when numba is installed, else ``"numpy"``
+        (chosen once per process; an engine that fails is skipped with a ``RuntimeWarning`` naming
+        why; :attr:`backend` says which one runs; speeds in ``docs/performance.md``). ``"numpy"``:
+        chunked numpy (:mod:`reference.ekf.batch.numpy_engine`). ``"numba"``: one compiled, fused
+        kernel per filter (:mod:`reference.ekf.batch.numba_engine`; needs the optional ``numba``
+        package, imported only here; ``ImportError`` if it is missing), threaded over large batches.
+        Same results to rounding. ``"numba-soa"``: the same filter compiled as a struct of arrays
+        (each entry of ``x`` and ``P`` stored as an array over the filters, looped over innermost,
+        so the compiler vectorizes across filters; same results as ``"numba"`` bit for bit);
+        :attr:`x` and :attr:`P` are then transposed (non-contiguous) views of (15, N) and (15, 15,
+        N) arrays. ``"native"``: the struct-of-arrays filter in C++
+        (:mod:`reference.ekf.batch.native_engine`, built on first use with the machine's C++
+        compiler; ``ImportError`` without one), the fastest; same layout, and the same results as
+        ``"numba"`` bit for bit.
+
+    :attr:`x` and :attr:`P` are read-only views of the current buffers, valid until the
+    next :meth:`predict`, :meth:`update` or :meth:`step` (copy them to keep them). A step
+    that raises (bad input, pitch at +-pi/2, a singular ``S``) leaves the filters
+    unchanged.
+
+    Example: a Monte Carlo step of every filter with a marker pose::
+
+        bank = BatchFilter(x0, P0)
+        res = bank.step(dt, Q, z, R, MEASUREMENT_INDICES["marker_pose"], q_convention="rate")
+    """
+
+    def __init__(
+        self,
+        x: ArrayLike,
+        P: ArrayLike,
+        *,
+        size: int | None = None,
+        chunk: int = BATCH_CHUNK,
+        backend: Literal["auto", "numpy", "numba", "numba-soa", "native"] = "auto",
+    ) -> None:
+        if backend != "auto" and backend not in ENGINES:
+            raise InvalidArgumentError(
+                "backend",
+                f"must be 'auto', 'numpy', 'numba', 'numba-soa' or 'native', got {backend!r}",
+            )
+        xs = as_state(x, "x")
+        Ps = as_covariance(P, "P", STATE_SIZE)
+        if xs.ndim > 2 or Ps.ndim > 3:
+            raise ShapeError("x", "expected one batch axis: x (N, 15), P (N, 15, 15)")
+        sizes = {a.shape[0] for a in (xs, Ps) if a.ndim == (2 if a is xs else 3)}
+        if size is not None:
+            if isinstance(size, bool) or not isinstance(size, int | np.integer) or size < 1:
+                raise InvalidArgumentError("size", f"must be a positive integer, got {size!r}")
+            sizes.add(int(size))
+        if len(sizes) != 1:
+            raise ShapeError(
+                "P", f"the batch sizes of x, P and size disagree or are missing: {sorted(sizes)}"
+            )
+        n = sizes.pop()
+        if n < 1:
+            raise ShapeError("x", "the batch is empty")
+        if isinstance(chunk, bool) or not isinstance(chunk, int | np.integer) or chunk < 1:
+            raise InvalidArgumentError("chunk", f"must be a positive integer, got {chunk!r}")
+        self.chunk = as_int(chunk, "chunk", minimum=1, maximum=MAX_SIZE)
+        self._engine = engine(backend, n, self.chunk)
+        #: The engine stepping the filters (what ``backend="auto"`` picked).
+        self.backend = self._engine.name
+        # The buffers in the engine's layout (struct of arrays: (N, 15) views of (15, N)
+        # arrays, and so on); a step writes the spare pair, then they swap.
+        self._x, self._P = self._engine.layout(n)
+        self._x_next, self._P_next = self._engine.layout(n)
+        self._x[:] = xs
+        self._x[:, ORIENTATION] = wrap_angle(self._x[:, ORIENTATION])
+        self._P[:] = Ps
+        if self.backend != "numpy":  # a compiled prediction computes one triangle of F P F^T
+            self._P[:] = symmetrize(self._P)
+
+    @property
+    def size(self) -> int:
+        """The number of filters N."""
+        return int(self._x.shape[0])
+
+    @property
+    def x(self) -> FloatArray:
+        """The states (N, 15), a read-only view valid until the next step."""
+        view = self._x.view()
+        view.flags.writeable = False
+        return view
+
+    @property
+    def P(self) -> FloatArray:
+        """The covariances (N, 15, 15), a read-only view valid until the next step."""
+        view = self._P.view()
+        view.flags.writeable = False
+        return view
+
+    def _process_noise(
+        self, dt: ArrayLike, Q: ArrayLike, q_convention: QConvention, validate: bool
+    ) -> PredictInputs:
+        """The prediction's inputs, ``Q_k = q_scale * Q`` (eq 6.6's convention)."""
+        if q_convention not in ("per_step", "rate"):
+            raise InvalidArgumentError(
+                "q_convention", f"must be 'per_step' or 'rate', got {q_convention!r}"
+            )
+        if validate:
+            step = as_dt(dt)
+            Qa = as_covariance(Q, "Q", STATE_SIZE, (self.size,))
+            if Qa.ndim > 3:
+                raise ShapeError("Q", f"expected (15, 15) or (N, 15, 15), got {Qa.shape}")
+        else:
+            step, Qa = float(dt), np.asarray(Q, dtype=np.float64)  # type: ignore[arg-type]
+        return PredictInputs(step, Qa, 1.0 if q_convention == "per_step" else step)
+
+    def _measurement(
+        self,
+        z: ArrayLike,
+        R: ArrayLike,
+        indices: Sequence[int],
+        gate: float | None,
+        validate: bool,
+    ) -> UpdateInputs:
+        """The update's inputs (eqs 6.7-6.9), checked unless ``validate`` is false."""
+        if not validate:
+            return UpdateInputs(
+                np.asarray(z, dtype=np.float64),
+                np.asarray(R, dtype=np.float64),
+                tuple(int(i) for i in indices),
+                gate,
+            )
+        idx = as_indices(indices)
+        m = len(idx)
+        za = as_array(z, "z", (..., m))
+        if za.shape[:-1] not in ((), (self.size,)):
+            raise ShapeError("z", f"expected ({m},) or ({self.size}, {m}), got {za.shape}")
+        Ra = as_covariance(R, "R", m, (self.size,))
+        if Ra.ndim > 3:
+            raise ShapeError("R", f"expected ({m}, {m}) or ({self.size}, {m}, {m})")
+        g = None if gate is None else as_positive(gate, "gate")
+        return UpdateInputs(za, Ra, idx, g)
+
+    def _run(
+        self, predict: PredictInputs | None, update: UpdateInputs | None
+    ) -> BatchUpdate | None:
+        """Step every filter into the spare buffers, then swap them in: nothing changes if
+        the engine raises."""
+        buffers = StateBuffers(self._x, self._P, self._x_next, self._P_next)
+        out = self._engine.step(buffers, predict, update)
+        self._x, self._x_next = self._x_next, self._x
+        self._P, self._P_next = self._P_next, self._P
+        return out
+
+    def predict(
+        self, dt: float, Q: ArrayLike, *, q_convention: QConvention, validate: bool = True
+    ) -> None:
+        """:func:`reference.ekf.predict` every filter by ``dt`` (same arguments; ``Q``
+        (15, 15) shared or (N, 15, 15))."""
+        validate = as_bool(validate, "validate")
+        self._run(self._process_noise(dt, Q, q_convention, validate), None)
+
+    def update(
+        self,
+        z: ArrayLike,
+        R: ArrayLike,
+        indices: Sequence[int],
+        *,
+        gate: float | None = None,
+        validate: bool = True,
+    ) -> BatchUpdate:
+        """:func:`reference.ekf.update` every filter (``z`` (N, m) or (m,) shared, ``R`` (m, m) or
+        (N, m, m)); rejected filters (gate) keep their state."""
+        validate = as_bool(validate, "validate")
+        res = self._run(None, self._measurement(z, R, indices, gate, validate))
+        assert res is not None
+        if validate and not (np.isfinite(res.nis).all() and np.isfinite(self._x).all()):
+            # Finite but extreme z or R (1e300) overflowed the update.
+            raise NonFiniteError("z", "value too large: the update is not finite in float64")
+        return res
+
+    def step(
+        self,
+        dt: float,
+        Q: ArrayLike,
+        z: ArrayLike,
+        R: ArrayLike,
+        indices: Sequence[int],
+        *,
+        q_convention: QConvention,
+        gate: float | None = None,
+        validate: bool = True,
+    ) -> BatchUpdate:
+        """:meth:`predict` then :meth:`update`, fused chunk by chunk (one pass over memory)."""
+        validate = as_bool(validate, "validate")
+        predict = self._process_noise(dt, Q, q_convention, validate)
+        res = self._run(predict, self._measurement(z, R, indices, gate, validate))
+        assert res is not None
+        return res

@@ -1,0 +1,257 @@
+"""The motion model of thesis eq 6.11 (robot_localization's) and its exact Jacobian.
+
+State layout and conventions: :mod:`reference.ekf.state`. With ``R = R_v^w(rpy)`` the
+body-to-world rotation (:func:`reference.frames.rpy_to_matrix`) and ``E`` the Euler-rate
+matrix (:func:`euler_rate_matrix`), both taken at the start of the step, one step of
+``dt`` is::
+
+    p     <- p + R u,   u = v dt + a dt^2 / 2
+    rpy   <- wrap(rpy + E(roll, pitch) omega dt)
+    v     <- v + a dt
+    omega <- omega,  a <- a
+
+Departures from the print (errata E4): eq 6.11 is printed as a derivative; it is the
+discrete map ``x_k = f(x_{k-1}, dt)`` (``omega_dot = omega_dot`` means
+``omega_k = omega_{k-1}``), and ``R_{v,a}^w`` is not a rotation matrix but the Euler-rate
+matrix, singular at pitch = +-pi/2.
+
+The model is written once, entry by entry (:func:`motion_entries`), on arguments that are
+either one filter's floats or arrays over filters: the public :func:`transition` and
+:func:`transition_jacobian` evaluate it on either, and so does the numpy batch engine
+(:mod:`reference.ekf.batch.numpy_engine`). The compiled engines (numba, C++) carry their
+own transcription of the same expressions, checked against these functions by the tests.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any, NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from reference.ekf.checks import as_dt, as_state
+from reference.ekf.state import ORIENTATION, PITCH_SINGULARITY_TOLERANCE, STATE_SIZE
+from reference.errors import DegenerateGeometryError
+from reference.frames import rpy_matrix_entries, wrap_angle
+from reference.validation import as_array, as_bool, finite_result
+
+__all__ = ["euler_rate_matrix", "transition", "transition_and_jacobian", "transition_jacobian"]
+
+FloatArray = NDArray[np.float64]
+#: One entry of the state: a float (one filter) or an array over filters.
+Entry = Any
+
+
+def check_pitch(cos_pitch: ArrayLike, name: str) -> None:
+    """Raise at gimbal lock: ``|cos(pitch)| < PITCH_SINGULARITY_TOLERANCE``, where the
+    Euler-rate matrix (eq 6.11's ``R_{v,a}^w``) is singular."""
+    if np.any(np.abs(cos_pitch) < PITCH_SINGULARITY_TOLERANCE):
+        raise DegenerateGeometryError(
+            name,
+            "pitch is at +-pi/2 (|cos(pitch)| < "
+            f"{PITCH_SINGULARITY_TOLERANCE:g}): the Euler-rate matrix is singular (gimbal lock)",
+        )
+
+
+def euler_rate_matrix(rpy: ArrayLike) -> FloatArray:
+    """The Euler-rate matrix ``E`` with ``d(rpy)/dt = E(roll, pitch) omega_body``, (..., 3, 3).
+
+    This is what eq 6.11 prints as the "rotation matrix" ``R_{v,a}^w``; it is not a
+    rotation (errata E4)::
+
+        E = [[1, sin(r) tan(p), cos(r) tan(p)],
+             [0, cos(r),        -sin(r)      ],
+             [0, sin(r)/cos(p), cos(r)/cos(p)]]
+
+    Raises
+    ------
+    DegenerateGeometryError
+        At pitch = +-pi/2 (``|cos(pitch)| < PITCH_SINGULARITY_TOLERANCE``).
+    """
+    rpy = as_array(rpy, "rpy", (..., 3))
+    cr, sr = np.cos(rpy[..., 0]), np.sin(rpy[..., 0])
+    cp, sp = np.cos(rpy[..., 1]), np.sin(rpy[..., 1])
+    check_pitch(cp, "rpy")
+    out = np.zeros((*rpy.shape[:-1], 3, 3))
+    out[..., 0, 0] = 1.0
+    out[..., 0, 1] = sr * sp / cp
+    out[..., 0, 2] = cr * sp / cp
+    out[..., 1, 1] = cr
+    out[..., 1, 2] = -sr
+    out[..., 2, 1] = sr / cp
+    out[..., 2, 2] = cr / cp
+    return out
+
+
+class Motion(NamedTuple):
+    """One step of eq 6.11, entry by entry (floats, or arrays over filters).
+
+    ``state``: the 15 entries of ``f(x, dt)`` with the angles *not yet wrapped* (the caller
+    wraps them, :func:`reference.frames.wrap_angle`); ``jacobian``: the entries of
+    ``F = df/dx`` that depend on the state, keyed ``(row, column)``; every other entry of
+    ``F`` is that of :func:`constant_jacobian`.
+    """
+
+    state: list[Entry]
+    jacobian: dict[tuple[int, int], Entry]
+
+
+def motion_entries(x: Sequence[Entry], dt: float, *, jacobian: bool = True) -> Motion:
+    """Eq 6.11 and its exact Jacobian, written out over the entries of ``x`` (15 floats,
+    or 15 arrays over filters). Raises at gimbal lock (``x`` named).
+
+    The Jacobian's blocks (robot_localization's analytic ``transferFunctionJacobian``)::
+
+        dp/drpy   = d(R u)/drpy                              dp/dv = R dt    dp/da = R dt^2/2
+        drpy/drpy = I + dt d(E omega)/d(roll, pitch)         drpy/domega = E dt
+        dv/da     = I dt
+
+    The angle wrap has derivative 1 wherever it is differentiable and is ignored.
+    """
+    px, py, pz, r, p, y, vx, vy, vz, wr, wp, wy, ax, ay, az = x
+    trig: Any = math if isinstance(r, float) else np
+    cr, sr, cp, sp = trig.cos(r), trig.sin(r), trig.cos(p), trig.sin(p)
+    cy, sy = trig.cos(y), trig.sin(y)
+    check_pitch(cp, "x")
+    tp = sp / cp
+    rot = rpy_matrix_entries(cr, sr, cp, sp, cy, sy)  # R = Rz(yaw) Ry(pitch) Rx(roll)
+    h = 0.5 * dt * dt
+    ux, uy, uz = vx * dt + h * ax, vy * dt + h * ay, vz * dt + h * az  # u = v dt + a dt^2/2
+    # E(roll, pitch) omega = (wr + tp a, b, a / cp): a and b recur in its derivatives
+    a = sr * wp + cr * wy
+    b = cr * wp - sr * wy
+    state = [
+        px + rot[0][0] * ux + rot[0][1] * uy + rot[0][2] * uz,  # p + R u
+        py + rot[1][0] * ux + rot[1][1] * uy + rot[1][2] * uz,
+        pz + rot[2][0] * ux + rot[2][1] * uy + rot[2][2] * uz,
+        r + dt * (wr + tp * a),  # rpy + E omega dt (wrapped by the caller)
+        p + dt * b,
+        y + dt * a / cp,
+        vx + dt * ax, vy + dt * ay, vz + dt * az,  # v + a dt
+        wr, wp, wy, ax, ay, az,  # omega and a constant
+    ]  # fmt: skip
+    if not jacobian:
+        return Motion(state, {})
+    sec2 = 1.0 / (cp * cp)
+    F = {
+        # d position / d (roll, pitch, yaw) = d(R u)/d rpy, differentiating R's entries
+        (0, 3): (cy * sp * cr + sy * sr) * uy + (-cy * sp * sr + sy * cr) * uz,
+        (0, 4): -cy * sp * ux + cy * cp * sr * uy + cy * cp * cr * uz,
+        (0, 5): -sy * cp * ux + (-sy * sp * sr - cy * cr) * uy + (-sy * sp * cr + cy * sr) * uz,
+        (1, 3): (sy * sp * cr - cy * sr) * uy + (-sy * sp * sr - cy * cr) * uz,
+        (1, 4): -sy * sp * ux + sy * cp * sr * uy + sy * cp * cr * uz,
+        (1, 5): cy * cp * ux + (cy * sp * sr - sy * cr) * uy + (cy * sp * cr + sy * sr) * uz,
+        (2, 3): cp * cr * uy - cp * sr * uz,
+        (2, 4): -cp * ux - sp * sr * uy - sp * cr * uz,
+        # d rpy / d (roll, pitch) = I + dt d(E omega)/d(roll, pitch); E holds no yaw
+        (3, 3): 1.0 + dt * b * tp, (3, 4): dt * a * sec2,
+        (4, 3): -dt * a,
+        (5, 3): dt * b / cp, (5, 4): dt * a * sp * sec2,
+        # d rpy / d omega = E dt (its first column, (dt, 0, 0), is constant)
+        (3, 10): dt * sr * tp, (3, 11): dt * cr * tp,
+        (4, 10): dt * cr, (4, 11): -dt * sr,
+        (5, 10): dt * sr / cp, (5, 11): dt * cr / cp,
+    }  # fmt: skip
+    for i in range(3):
+        for j in range(3):
+            F[i, 6 + j] = dt * rot[i][j]  # d position / d v = R dt
+            F[i, 12 + j] = h * rot[i][j]  # d position / d a = R dt^2 / 2
+    return Motion(state, F)
+
+
+def constant_jacobian(dt: float) -> FloatArray:
+    """The state-independent part of ``F`` (15, 15): the identity, ``dv/da = dt I`` and
+    ``d roll / d vroll = dt`` (E's first row starts with 1)."""
+    F = np.eye(STATE_SIZE)
+    for i in range(3):
+        F[6 + i, 12 + i] = dt
+    F[3, 9] = dt
+    return F
+
+
+def _jacobian_matrix(motion: Motion, dt: float, batch: tuple[int, ...]) -> FloatArray:
+    """``F`` (*batch, 15, 15) from :func:`constant_jacobian` and the motion's entries."""
+    F = np.empty((*batch, STATE_SIZE, STATE_SIZE))
+    F[...] = constant_jacobian(dt)
+    for (i, j), value in motion.jacobian.items():
+        F[..., i, j] = value
+    return F
+
+
+def _state_vector(motion: Motion) -> FloatArray:
+    """The predicted state (..., 15) with its angles wrapped (:func:`wrap_angle`)."""
+    if isinstance(motion.state[0], float):
+        out = np.array(motion.state)
+    else:
+        out = np.stack(motion.state, axis=-1)
+    out[..., ORIENTATION] = wrap_angle(out[..., ORIENTATION])
+    return out
+
+
+def _entries(x: FloatArray) -> list[Entry]:
+    """The 15 entries of ``x`` (..., 15): floats for one state (numpy's per-call overhead
+    would dominate its arithmetic), arrays over the batch otherwise."""
+    return x.tolist() if x.ndim == 1 else list(np.moveaxis(x, -1, 0))
+
+
+def transition_and_jacobian(
+    x: ArrayLike, dt: float, *, validate: bool = True
+) -> tuple[FloatArray, FloatArray]:
+    """``(f(x, dt), F)``: :func:`transition` and :func:`transition_jacobian` at once, from
+    one evaluation of the model (what a prediction needs, eqs 6.5-6.6)."""
+    x, dt = _arguments(x, dt, validate)
+    motion = motion_entries(_entries(x), dt)
+    out, F = _state_vector(motion), _jacobian_matrix(motion, dt, x.shape[:-1])
+    if validate:
+        finite_result(out, "x", "the predicted state")
+        finite_result(F, "x", "the transition Jacobian")
+    return out, F
+
+
+def _arguments(x: ArrayLike, dt: float, validate: bool) -> tuple[FloatArray, float]:
+    if as_bool(validate, "validate"):
+        return as_state(x), as_dt(dt)
+    return np.asarray(x, dtype=np.float64), float(dt)
+
+
+def transition(x: ArrayLike, dt: float, *, validate: bool = True) -> FloatArray:
+    """The discrete motion model ``x_k = f(x_{k-1}, dt)`` of eq 6.11 (module docstring).
+
+    Parameters
+    ----------
+    x:
+        State(s), shape (15,) or (..., 15) (:mod:`reference.ekf.state`).
+    dt:
+        Step [s], finite and >= 0 (``dt = 0`` returns ``x`` with angles wrapped).
+    validate:
+        Check the arguments (shape, finite, ``dt >= 0``). Turn off only in a hot loop whose
+        inputs are already known to be valid.
+
+    Raises
+    ------
+    ShapeError, NonFiniteError, InvalidArgumentError
+        Bad ``x`` or ``dt`` (named in the error).
+    DegenerateGeometryError
+        Pitch at +-pi/2, where the Euler-rate matrix is singular.
+    """
+    x, dt = _arguments(x, dt, validate)
+    out = _state_vector(motion_entries(_entries(x), dt, jacobian=False))
+    if validate:
+        finite_result(out, "x", "the predicted state")
+    return out
+
+
+def transition_jacobian(x: ArrayLike, dt: float, *, validate: bool = True) -> FloatArray:
+    """The exact Jacobian ``F = df/dx`` of :func:`transition` at ``x``, shape (..., 15, 15).
+
+    This is ``F(k-1|k-1)`` of eqs 6.3 and 6.6; its blocks are listed in
+    :func:`motion_entries`. Raises as :func:`transition`.
+    """
+    x, dt = _arguments(x, dt, validate)
+    F = _jacobian_matrix(motion_entries(_entries(x), dt), dt, x.shape[:-1])
+    if validate:
+        finite_result(F, "x", "the transition Jacobian")
+    return F
+
