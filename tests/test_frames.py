@@ -220,6 +220,23 @@ def test_wrap_angle() -> None:
     assert info.value.argument == "a"
 
 
+@settings(max_examples=300, deadline=None)
+@given(a=st.floats(-math.pi, math.pi, exclude_min=True) | st.sampled_from([math.pi, 0.1, -0.0]))
+def test_wrap_angle_returns_angles_in_range_unchanged(a: float) -> None:
+    """Exact, not close: an angle already in (-pi, pi] is returned bit for bit (the shift
+    pi - mod(pi - a, 2 pi) would round it, e.g. 0.1 to 0.10000000000000009)."""
+    assert float(frames.wrap_angle(a)) == a
+    batch = np.array([a, a / 3, -a / 3])  # every entry in (-pi, pi]
+    np.testing.assert_array_equal(frames.wrap_angle(batch), batch)
+
+
+@pytest.mark.parametrize("bad", [math.nan, [0.0, math.nan], np.full((2, 3), math.nan)])
+def test_wrap_angle_refuses_nan_naming_its_argument(bad: Any) -> None:
+    with pytest.raises(NonFiniteError) as info:
+        frames.wrap_angle(bad)
+    assert info.value.argument == "a"
+
+
 @settings(max_examples=200, deadline=None)
 @given(a=st.floats(-1e6, 1e6))
 def test_wrap_angle_matches_complex_argument(a: float) -> None:
