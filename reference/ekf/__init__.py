@@ -49,7 +49,11 @@ from reference.ekf.state import (
     QConvention,
 )
 from reference.ekf.stream import EstimateRecord, Filter, Measurement
-from reference.frames import rpy_to_matrix as body_to_world_rotation
+
+# body_to_world_rotation: the old name of frames.rpy_to_matrix, still importable for callers
+# outside this package (reference.wifi_ekf, conformance.broken); not in __all__, so that the
+# function has one public name.
+from reference.frames import rpy_to_matrix as body_to_world_rotation  # noqa: F401
 from reference.frames import wrap_angle
 
 __all__ = [
@@ -76,7 +80,6 @@ __all__ = [
     "Measurement",
     "QConvention",
     "UpdateResult",
-    "body_to_world_rotation",
     "euler_rate_matrix",
     "initialize_from_measurement",
     "predict",

@@ -146,8 +146,23 @@ def _covs(n: int) -> Callable[[Rng], np.ndarray]:
     return lambda rng: np.stack([_spd(15)(rng) for _ in range(n)])
 
 
-def _engine_measurement(rng: Rng) -> tuple[Any, Any, Any, Any]:
-    return (rng.normal(size=3), np.eye(3) * 0.1, (0, 1, 5), None)
+def _engine_measurement(rng: Rng) -> Any:
+    from reference.ekf.batch.interface import UpdateInputs
+
+    return UpdateInputs(rng.normal(size=3), np.eye(3) * 0.1, (0, 1, 5), None)
+
+
+def _engine_predict(rng: Rng) -> Any:
+    from reference.ekf.batch.interface import PredictInputs
+
+    return PredictInputs(0.05, _spd(15, 0.01)(rng), 1.0)
+
+
+def _engine_buffers(rng: Rng, layout: str) -> Any:
+    from reference.ekf.batch.interface import StateBuffers
+
+    return StateBuffers(_engine_x(rng, layout), _engine_P(rng, layout),
+                        _buffer(layout, 0), _buffer(layout, 1))  # fmt: skip
 
 
 def _ekf_measurement(rng: Rng) -> Any:
@@ -313,15 +328,15 @@ SPECIFIC: dict[str, Ex] = {
     "rssi.RadioSpec.tx_power_dbm": _ex(lambda r: 20.0),
     "rssi.RadioSpec.tx_gain_dbi": _ex(lambda r: 2.0),
     "rssi.RadioSpec.rx_gain_dbi": _ex(lambda r: 2.0),
-    "ekf.update.R": _ex(lambda r: np.eye(3) * 0.1, "covariance"),
-    "ekf.initialize_from_measurement.R": _ex(lambda r: np.eye(3) * 0.1, "covariance"),
-    "ekf.Filter.Q": _ex(_spd(15, 0.01), "covariance"),
-    "ekf.BatchFilter.x": _ex(_states(3)), "ekf.BatchFilter.P": _ex(_covs(3), "covariance"),
-    "ekf.BatchFilter.backend": _ex(lambda r: "numpy"),
-    "ekf.Measurement.z": _ex(lambda r: (1.0, 2.0, 0.1)),
-    "ekf.Measurement.R": _ex(lambda r: ((0.1, 0, 0), (0, 0.1, 0), (0, 0, 0.1))),
-    "ekf.Measurement.time": _ex(lambda r: 0.1),
-    "ekf.wrap_angle.angle": _ex(_vec(5, 3.0), "any_shape"),
+    "ekf.filter.update.R": _ex(lambda r: np.eye(3) * 0.1, "covariance"),
+    "ekf.filter.initialize_from_measurement.R": _ex(lambda r: np.eye(3) * 0.1, "covariance"),
+    "ekf.stream.Filter.Q": _ex(_spd(15, 0.01), "covariance"),
+    "ekf.batch.batch_filter.BatchFilter.x": _ex(_states(3)),
+    "ekf.batch.batch_filter.BatchFilter.P": _ex(_covs(3), "covariance"),
+    "ekf.batch.batch_filter.BatchFilter.backend": _ex(lambda r: "numpy"),
+    "ekf.stream.Measurement.z": _ex(lambda r: (1.0, 2.0, 0.1)),
+    "ekf.stream.Measurement.R": _ex(lambda r: ((0.1, 0, 0), (0, 0.1, 0), (0, 0, 0.1))),
+    "ekf.stream.Measurement.time": _ex(lambda r: 0.1),
     "markers.detector.decode_candidate.dictionary": _ex(_alvar),
     "markers.detector.decode_quads.dictionary": _ex(_alvar),
     "consistency.nees.P": _cov15,
@@ -396,36 +411,50 @@ SPECIFIC: dict[str, Ex] = {
     "wifi_ekf.posterior_crb.F": _ex(_cv_model(0)),
     "wifi_ekf.posterior_crb.Q": _ex(_cv_model(1), "covariance"),
     "wifi_ekf.posterior_crb.measurement_information": _ex(_info_blocks, "covariance"),
-    "ekf_engine.soa_internal.a": _ex(lambda r: _soa(3)[0]),
-    "ekf_engine.soa_internal.name": _ex(lambda r: "x"),
-    "ekf_engine.stack.a": _ex(lambda r: np.eye(3)), "ekf_engine.stack.name": _ex(lambda r: "R"),
-    "ekf_engine.stack.shape": _ex(lambda r: (3, 3)), "ekf_engine.stack.n": _ex(lambda r: 2),
-    "ekf_engine.soa_stack.a": _ex(lambda r: np.eye(3)),
-    "ekf_engine.soa_stack.name": _ex(lambda r: "R"),
-    "ekf_engine.soa_stack.shape": _ex(lambda r: (3, 3)),
-    "ekf_engine.soa_stack.n": _ex(lambda r: 2),
-    "ekf_engine.measurement_arrays.measurement": _ex(_engine_measurement),
-    "ekf_engine.measurement_arrays.n": _ex(lambda r: 2),
-    "ekf_engine.measurement_arrays.stacker": _ex(lambda r: _stacker()),
-    "ekf_engine.raise_status.status": _ex(lambda r: np.zeros(3, dtype=np.int8)),
-    "ekf_engine.soa_layout.n": _ex(lambda r: 3, "size"),
-    "ekf_kernel.soa_layout.n": _ex(lambda r: 3, "size"),
-    "ekf_native.soa_layout.n": _ex(lambda r: 3, "size"),
+    "ekf.batch.interface.soa_internal.a": _ex(lambda r: _soa(3)[0]),
+    "ekf.batch.interface.soa_internal.name": _ex(lambda r: "x"),
+    "ekf.batch.interface.stack.a": _ex(lambda r: np.eye(3)),
+    "ekf.batch.interface.stack.name": _ex(lambda r: "R"),
+    "ekf.batch.interface.stack.shape": _ex(lambda r: (3, 3)),
+    "ekf.batch.interface.stack.n": _ex(lambda r: 2),
+    "ekf.batch.interface.soa_stack.a": _ex(lambda r: np.eye(3)),
+    "ekf.batch.interface.soa_stack.name": _ex(lambda r: "R"),
+    "ekf.batch.interface.soa_stack.shape": _ex(lambda r: (3, 3)),
+    "ekf.batch.interface.soa_stack.n": _ex(lambda r: 2),
+    "ekf.batch.interface.measurement_arrays.measurement": _ex(_engine_measurement),
+    "ekf.batch.interface.measurement_arrays.n": _ex(lambda r: 2),
+    "ekf.batch.interface.measurement_arrays.stacker": _ex(lambda r: _stacker()),
+    "ekf.batch.interface.raise_status.status": _ex(lambda r: np.zeros(3, dtype=np.int8)),
+    "ekf.batch.interface.soa_layout.n": _ex(lambda r: 3, "size"),
+    # the engines' typed inputs, each field mutated on its own
+    "ekf.batch.interface.StateBuffers.x": _ex(lambda r: _engine_x(r, "aos")),
+    "ekf.batch.interface.StateBuffers.P": _ex(lambda r: _engine_P(r, "aos"), "covariance"),
+    "ekf.batch.interface.StateBuffers.x_out": _ex(lambda r: _buffer("aos", 0), "out"),
+    "ekf.batch.interface.StateBuffers.P_out": _ex(lambda r: _buffer("aos", 1), "out"),
+    "ekf.batch.interface.PredictInputs.q_scale": _ex(lambda r: 1.0),
+    "ekf.batch.interface.UpdateInputs.R": _ex(lambda r: np.eye(3) * 0.1, "covariance"),
+    "ekf.batch.interface.UpdateInputs.gate": _ex(lambda r: 3.0),
+    # the engines and the registry
+    "ekf.batch.numba_engine.NumbaEngine.soa": _ex(lambda r: True),
+    "ekf.batch.numpy_engine.NumpyEngine.n": _ex(lambda r: 3, "size"),
+    "ekf.batch.numpy_engine.NumpyEngine.chunk": _ex(lambda r: 2, "size"),
+    "ekf.batch.registry.engine.backend": _ex(lambda r: "numpy"),
+    "ekf.batch.registry.engine.n": _ex(lambda r: 3, "size"),
+    "ekf.batch.registry.engine.chunk": _ex(lambda r: 2, "size"),
 }
 
-# The compiled engines' step functions share one signature: AoS for ekf_kernel.run, the
-# SoA views for run_soa and ekf_engine.prepare(soa=True).
-for _fn, _layout in (("ekf_kernel.run", "aos"), ("ekf_kernel.run_soa", "soa"),
-                     ("ekf_native.run_soa", "soa"), ("ekf_engine.prepare", "aos")):
+# The compiled engines' step functions share one signature (Engine.step's): AoS buffers for
+# numba_engine.run, the SoA views for run_soa and interface.prepare(soa=True).
+for _fn, _layout in (("ekf.batch.numba_engine.run", "aos"),
+                     ("ekf.batch.numba_engine.run_soa", "soa"),
+                     ("ekf.batch.native_engine.run_soa", "soa"),
+                     ("ekf.batch.interface.prepare", "aos")):
     SPECIFIC.update({
-        f"{_fn}.x": _ex(lambda r, lay=_layout: _engine_x(r, lay)),
-        f"{_fn}.P": _ex(lambda r, lay=_layout: _engine_P(r, lay), "covariance"),
-        f"{_fn}.x_out": _ex(lambda r, lay=_layout: _buffer(lay, 0), "out"),
-        f"{_fn}.P_out": _ex(lambda r, lay=_layout: _buffer(lay, 1), "out"),
-        f"{_fn}.dt": _ex(lambda r: 0.05), f"{_fn}.q_scale": _ex(lambda r: 1.0),
-        f"{_fn}.measurement": _ex(_engine_measurement),
+        f"{_fn}.buffers": _ex(lambda r, lay=_layout: _engine_buffers(r, lay)),
+        f"{_fn}.predict": _ex(_engine_predict),
+        f"{_fn}.update": _ex(_engine_measurement),
     })
-SPECIFIC["ekf_engine.prepare.soa"] = _ex(lambda r: False)
+SPECIFIC["ekf.batch.interface.prepare.soa"] = _ex(lambda r: False)
 
 #: Methods fuzzed as well: "module.Class.method" -> the instance they are called on.
 METHODS: dict[str, Callable[[Rng], Any]] = {}
@@ -458,7 +487,7 @@ SPECIFIC.update({
 
 
 def _soa(n: int) -> tuple[np.ndarray, np.ndarray]:
-    from reference.ekf_engine import soa_layout
+    from reference.ekf.batch.interface import soa_layout
 
     return soa_layout(n)
 
@@ -488,7 +517,7 @@ def _buffer(layout: str, which: int) -> np.ndarray:
 
 
 def _stacker() -> Any:
-    from reference.ekf_engine import stack
+    from reference.ekf.batch.interface import stack
 
     return stack
 

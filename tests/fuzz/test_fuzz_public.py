@@ -64,7 +64,8 @@ ALLOWED: dict[tuple[str, str, str], str] = {
     # taken as input by any public function; their fields are not re-validated (that
     # would cost every call that returns one).
     **{(f"reference.{n}", "*", "*"): "result record, not an input type" for n in (
-        "ekf.BatchUpdate", "ekf.UpdateResult", "ekf.EstimateRecord", "ekf_engine.EngineCall",
+        "ekf.batch.interface.BatchUpdate", "ekf.filter.UpdateResult", "ekf.stream.EstimateRecord",
+        "ekf.batch.interface.EngineCall",
         "frames.GateRejection", "frames.VehiclePoseEstimate", "imu.ImuReadings",
         "markers.codec.DecodeResult", "markers.detector.Candidate",
         "markers.detector.CellRead", "markers.detector.FrameResult",
@@ -75,13 +76,16 @@ ALLOWED: dict[tuple[str, str, str], str] = {
     # Built by get_dictionary from OpenCV's and ALVAR's tables (the way to get one);
     # its constructor takes precomputed templates and is not validated.
     ("reference.markers.dictionaries.MarkerDictionary", "*", "*"): "built by get_dictionary",
+    # A typing.Protocol: the interface the engines implement, not a class to instantiate.
+    ("reference.ekf.batch.interface.Engine", "*", "*"): "a Protocol, not instantiable",
 }
 
 
-#: The C++ engine's entry points compile reference/ekf_soa.cpp on first use (a few seconds,
-#: cached): fuzzed wherever a C++ compiler is found, like every other public name.
-NATIVE = ("reference.ekf_native.build", "reference.ekf_native.library",
-          "reference.ekf_native.run_soa")  # fmt: skip
+#: The C++ engine's entry points compile reference/ekf/batch/ekf_soa.cpp on first use (a few
+#: seconds, cached): fuzzed wherever a C++ compiler is found, like every other public name.
+NATIVE = ("reference.ekf.batch.native_engine.build", "reference.ekf.batch.native_engine.library",
+          "reference.ekf.batch.native_engine.run_soa",
+          "reference.ekf.batch.native_engine.NativeEngine")  # fmt: skip
 FUZZ_NATIVE = bool(os.environ.get("CXX") or shutil.which("g++") or shutil.which("clang++"))
 
 
@@ -93,16 +97,18 @@ for _checker in ("as_array", "as_positive", "as_rotation", "as_scalar"):
             "a specification written in the package's code, not user data")
 # The compiled engines' entry points check what memory safety needs (dtypes, shapes,
 # layout, writability, overlap, indices) and leave the values (finite, PSD) to their caller,
-# BatchFilter, which validates them once per step (reference/ekf_engine.py's docstring):
-# a second finiteness pass over N x 240 values would cost the engines about 15 %.
-for _engine in ("ekf_kernel.run", "ekf_kernel.run_soa", "ekf_native.run_soa",
-                "ekf_engine.prepare"):
+# BatchFilter, which validates them once per step (reference/ekf/batch/interface.py's
+# docstring): a second finiteness pass over N x 240 values would cost the engines about 15 %.
+for _engine in ("ekf.batch.numba_engine.run", "ekf.batch.numba_engine.run_soa",
+                "ekf.batch.native_engine.run_soa", "ekf.batch.interface.prepare",
+                "ekf.batch.interface.StateBuffers", "ekf.batch.interface.PredictInputs",
+                "ekf.batch.interface.UpdateInputs"):
     for _mutation in ("nan", "inf", "-inf", "huge", "non_psd"):
         ALLOWED[f"reference.{_engine}", "*", _mutation] = "values are BatchFilter's to check"
 # Documented in the functions' docstrings:
 ALLOWED.update({
-    ("reference.ekf.Measurement", "z", "nan"): "NaN entries of z are dropped, by design",
-    ("reference.ekf.Measurement", "kind", "bogus"): "kind is a free label ('custom')",
+    ("reference.ekf.stream.Measurement", "z", "nan"): "NaN entries of z are dropped, by design",
+    ("reference.ekf.stream.Measurement", "kind", "bogus"): "kind is a free label ('custom')",
     ("reference.markers.codec.decode_cells", "cells", "bool"): "0/1 cells may be bools",
     ("reference.markers.coding.polynomial_bits", "exponents", "object"):
         "an object array of Python ints is a sequence of ints",
@@ -130,7 +136,7 @@ for _target in ("usable_links", "wifi_update", "rssi_position_fix"):
 ALLOWED["reference.wifi_ekf.BiasModel", "tau", "inf"] = (
     "tau = inf is the documented random-walk (or random-constant) limit")
 for _plumbing in ("stack", "soa_stack"):
-    ALLOWED[f"reference.ekf_engine.{_plumbing}", "shape", "*"] = (
+    ALLOWED[f"reference.ekf.batch.interface.{_plumbing}", "shape", "*"] = (
         "a specification written in the package's code, not user data")
 #: Results whose documented contract holds NaN on purpose: target -> the parts that must be
 #: finite. project_points_masked: pixels of points not in front are NaN, flagged False in

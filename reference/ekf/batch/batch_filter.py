@@ -85,7 +85,7 @@ class BatchFilter:
         chunk: int = BATCH_CHUNK,
         backend: Literal["auto", "numpy", "numba", "numba-soa", "native"] = "auto",
     ) -> None:
-        if backend != "auto" and backend not in ENGINES:
+        if not isinstance(backend, str) or (backend != "auto" and backend not in ENGINES):
             raise InvalidArgumentError(
                 "backend",
                 f"must be 'auto', 'numpy', 'numba', 'numba-soa' or 'native', got {backend!r}",

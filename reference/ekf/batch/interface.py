@@ -79,36 +79,88 @@ class BatchUpdate(NamedTuple):
 @dataclass(frozen=True)
 class StateBuffers:
     """The states and covariances of N filters, in an engine's layout (:meth:`Engine.layout`):
-    ``x`` (N, 15) and ``P`` (N, 15, 15) are read, ``x_out`` and ``P_out`` (same shapes, not
-    overlapping them) receive the step."""
+    ``x`` (N, 15) and ``P`` (N, 15, 15) are read, ``x_out`` and ``P_out`` (same shapes,
+    writable, overlapping neither the inputs nor each other) receive the step. Checked when
+    built (compiled code writes through raw pointers); the layout is checked by the engine
+    (:func:`prepare`), the values by :class:`reference.ekf.BatchFilter`."""
 
     x: FloatArray
     P: FloatArray
     x_out: FloatArray
     P_out: FloatArray
 
+    def __post_init__(self) -> None:
+        x, P, x_out, P_out = self.x, self.P, self.x_out, self.P_out
+        if not isinstance(x, np.ndarray) or x.ndim != 2:
+            raise ShapeError("x", f"expected (N, 15), got shape {np.shape(x)}")
+        n = x.shape[0]
+        _as_buffer(x, "x", (n, _N))
+        _as_buffer(P, "P", (n, _N, _N))
+        _as_buffer(x_out, "x_out", (n, _N))
+        _as_buffer(P_out, "P_out", (n, _N, _N))
+        for arr, name in ((x_out, "x_out"), (P_out, "P_out")):
+            if not arr.flags.writeable:
+                raise InvalidArgumentError(name, "output buffer is read-only")
+            for other, other_name in ((x, "x"), (P, "P")):
+                if np.shares_memory(arr, other):
+                    raise InvalidArgumentError(
+                        name, f"output buffers must not overlap the inputs ({other_name})"
+                    )
+        if np.shares_memory(x_out, P_out):
+            raise InvalidArgumentError("P_out", "output buffers must not overlap each other")
+
 
 @dataclass(frozen=True)
 class PredictInputs:
     """The prediction of a step (eqs 6.5-6.6): ``dt`` [s] and the process noise added as
     ``Q_k = q_scale * Q``, ``Q`` (15, 15) shared or (N, 15, 15); ``q_scale`` is 1 for the
-    thesis's per-step ``Q``, ``dt`` for robot_localization's rate."""
+    thesis's per-step ``Q``, ``dt`` for robot_localization's rate. Shapes and scalars are
+    checked when built; the values of ``Q`` by :class:`reference.ekf.BatchFilter`."""
 
     dt: float
     Q: FloatArray
     q_scale: float = 1.0
 
+    def __post_init__(self) -> None:
+        Q = as_array(self.Q, "Q", (..., _N, _N), finite=False)
+        if Q.ndim > 3:
+            raise ShapeError("Q", f"expected (15, 15) or (N, 15, 15), got {Q.shape}")
+        object.__setattr__(self, "Q", Q)
+        object.__setattr__(self, "dt", as_positive(self.dt, "dt", allow_zero=True))
+        object.__setattr__(self, "q_scale", as_positive(self.q_scale, "q_scale", allow_zero=True))
+
 
 @dataclass(frozen=True)
 class UpdateInputs:
     """The measurement of a step (eqs 6.7-6.9), ``h(x) = x[indices]``: ``z`` (m,) shared or
-    (N, m), ``R`` (m, m) or (N, m, m), the m measured ``indices``, and the Mahalanobis
-    ``gate`` (``None``: none)."""
+    (N, m), ``R`` (m, m) or (N, m, m), the m measured ``indices`` (1 to 15 state indices),
+    and the Mahalanobis ``gate`` (``None``: none). Shapes, indices and the gate are checked
+    when built; the values of ``z`` and ``R`` by :class:`reference.ekf.BatchFilter`."""
 
     z: FloatArray
     R: FloatArray
     indices: tuple[int, ...]
     gate: float | None = None
+
+    def __post_init__(self) -> None:
+        try:
+            raw = np.asarray(self.indices)
+        except (TypeError, ValueError):
+            raw = np.asarray(None)
+        m = raw.shape[0] if raw.ndim == 1 else 0
+        if raw.dtype.kind not in "iu" or m == 0 or m > _N or np.any((raw < 0) | (raw >= _N)):
+            raise InvalidArgumentError(
+                "indices", f"expected 1 to 15 integer state indices 0..14, got {self.indices!r:.60}"
+            )
+        z = as_array(self.z, "z", (..., m), finite=False)
+        R = as_array(self.R, "R", (..., m, m), finite=False)
+        if z.ndim > 2 or R.ndim > 3:
+            raise ShapeError("z" if z.ndim > 2 else "R", "expected one batch axis at most")
+        object.__setattr__(self, "z", z)
+        object.__setattr__(self, "R", R)
+        object.__setattr__(self, "indices", tuple(int(i) for i in raw))
+        if self.gate is not None:
+            object.__setattr__(self, "gate", as_positive(self.gate, "gate"))
 
 
 class Engine(Protocol):
@@ -275,28 +327,12 @@ def _as_buffer(arr: Any, name: str, shape: tuple[int, ...]) -> FloatArray:
 
 
 def _buffers(
-    x: FloatArray, P: FloatArray, x_out: FloatArray, P_out: FloatArray, soa: bool
+    buffers: StateBuffers, soa: bool
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    """The four state buffers as the compiled code reads them, checked: dtype, shape,
-    layout, outputs writable and overlapping neither the inputs nor each other (a read-only
-    or mis-laid-out buffer would be written through a raw pointer)."""
-    if not isinstance(x, np.ndarray) or x.ndim != 2:
-        raise ShapeError("x", f"expected (N, 15), got shape {np.shape(x)}")
-    n = x.shape[0]
-    _as_buffer(x, "x", (n, _N))
-    _as_buffer(P, "P", (n, _N, _N))
-    _as_buffer(x_out, "x_out", (n, _N))
-    _as_buffer(P_out, "P_out", (n, _N, _N))
-    for arr, name in ((x_out, "x_out"), (P_out, "P_out")):
-        if not arr.flags.writeable:
-            raise InvalidArgumentError(name, "output buffer is read-only")
-        for other, other_name in ((x, "x"), (P, "P")):
-            if np.shares_memory(arr, other):
-                raise InvalidArgumentError(
-                    name, f"output buffers must not overlap the inputs ({other_name})"
-                )
-    if np.shares_memory(x_out, P_out):
-        raise InvalidArgumentError("P_out", "output buffers must not overlap each other")
+    """The four state buffers as the compiled code reads them, their layout checked:
+    C-contiguous arrays of structs, or with ``soa`` the views of :func:`soa_layout` (a
+    mis-laid-out buffer would be read and written through a raw pointer)."""
+    x, P, x_out, P_out = buffers.x, buffers.P, buffers.x_out, buffers.P_out
     if soa:
         return (
             soa_internal(x, "x"), soa_internal(P, "P"),
@@ -323,16 +359,19 @@ def prepare(
         raise InvalidArgumentError("buffers", "expected StateBuffers")
     if predict is not None and not isinstance(predict, PredictInputs):
         raise InvalidArgumentError("predict", "expected PredictInputs or None")
-    x, P, x_out, P_out = buffers.x, buffers.P, buffers.x_out, buffers.P_out
+    if update is not None and not isinstance(update, UpdateInputs):
+        raise InvalidArgumentError("update", "expected UpdateInputs or None")
     dt = None if predict is None else predict.dt
     Q = None if predict is None else predict.Q
     q_scale = 1.0 if predict is None else predict.q_scale
     measurement = update
     soa = as_bool(soa, "soa")
     # Read-only inputs are copied (layout kept): compiled code types them differently.
-    x = x if not isinstance(x, np.ndarray) or x.flags.writeable else x.copy(order="K")
-    P = P if not isinstance(P, np.ndarray) or P.flags.writeable else P.copy(order="K")
-    xs, Ps, xo, Po = _buffers(x, P, x_out, P_out, soa)
+    x, P = buffers.x, buffers.P
+    if not x.flags.writeable or not P.flags.writeable:
+        x, P = x.copy(order="K"), P.copy(order="K")
+        buffers = StateBuffers(x, P, buffers.x_out, buffers.P_out)
+    xs, Ps, xo, Po = _buffers(buffers, soa)
     n = x.shape[0]
     step = 0.0 if dt is None else as_positive(dt, "dt", allow_zero=True)
     scale = as_positive(q_scale, "q_scale", allow_zero=True)

@@ -79,6 +79,7 @@ from reference.ekf.batch.interface import (
     soa_layout,
 )
 from reference.ekf.state import PITCH_SINGULARITY_TOLERANCE, STATE_SIZE
+from reference.validation import as_bool
 
 __all__ = [
     "GIMBAL_LOCK",
@@ -543,8 +544,8 @@ def run(
 # (gimbal lock, S not positive definite) are computed on harmless stand-in values,
 # flagged in ``status`` and turned into typed errors by :func:`run_soa`.
 
-#: Filters (lanes) per block of the struct-of-arrays kernels (measured: see the module
-#: docstring).
+#: Filters (lanes) per block of the struct-of-arrays kernels (how it was chosen:
+#: docs/performance.md).
 _SOA_BLOCK = 128
 
 _soa_jit = numba.njit(cache=True, fastmath=False, error_model="numpy")
@@ -973,7 +974,7 @@ class NumbaEngine:
     (array of structs, :func:`run`) or ``"numba-soa"`` (struct of arrays, :func:`run_soa`)."""
 
     def __init__(self, *, soa: bool) -> None:
-        self.soa = bool(soa)
+        self.soa = as_bool(soa, "soa")
         self.name = "numba-soa" if self.soa else "numba"
 
     def layout(self, n: int) -> tuple[FloatArray, FloatArray]:

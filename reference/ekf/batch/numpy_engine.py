@@ -36,14 +36,15 @@ from reference.ekf.model import constant_jacobian, motion_entries
 from reference.ekf.state import ANGLE_INDICES, ORIENTATION, STATE_SIZE
 from reference.errors import DegenerateGeometryError
 from reference.frames import wrap_angle
+from reference.validation import MAX_SIZE, as_int
 
 __all__ = ["BATCH_CHUNK", "NumpyEngine"]
 
 FloatArray = NDArray[np.float64]
 
-#: Default filters per chunk: numpy's per-call overhead (about 1 us) is small against each
-#: call's work, and a chunk's arrays (about 15 KB per filter) mostly stay in cache.
-#: Measured best between 256 and 1024 filters on a 2 MB-L2 Xeon.
+#: Default filters per chunk: numpy's per-call overhead is small against each call's work,
+#: and a chunk's arrays (about 15 KB per filter) mostly stay in cache (how it was chosen:
+#: docs/performance.md).
 BATCH_CHUNK = 512
 
 
@@ -211,8 +212,9 @@ class NumpyEngine:
     name = "numpy"
 
     def __init__(self, n: int, chunk: int = BATCH_CHUNK) -> None:
-        self.n, self.chunk = n, chunk
-        c = min(chunk, n)
+        self.n = as_int(n, "n", minimum=1, maximum=MAX_SIZE)
+        self.chunk = as_int(chunk, "chunk", minimum=1, maximum=MAX_SIZE)
+        c = min(self.chunk, self.n)
         self._P_work = np.empty((c, STATE_SIZE, STATE_SIZE))
         self._F = np.empty((c, STATE_SIZE, STATE_SIZE))
         self._FT = np.empty((c, STATE_SIZE, STATE_SIZE))

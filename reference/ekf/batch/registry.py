@@ -18,6 +18,7 @@ from reference.ekf.batch.interface import Engine, PredictInputs, StateBuffers, U
 from reference.ekf.batch.numpy_engine import NumpyEngine
 from reference.ekf.state import STATE_SIZE
 from reference.errors import InvalidArgumentError
+from reference.validation import MAX_SIZE, as_int
 
 __all__ = ["AUTO_ORDER", "ENGINES", "engine"]
 
@@ -65,10 +66,8 @@ ENGINES: dict[str, EngineMaker] = {
     "native": _native,
 }
 
-#: The engines ``backend="auto"`` tries, fastest first. Measured (docs/performance.md, a
-#: 2-core AVX2 AMD EPYC): on 1e4 filters the C++ engine steps about 1.5x as fast as numba's
-#: struct-of-arrays kernel and 5x as fast as numpy, and a bank of one filter 2.4x and 5x
-#: as fast; numba's kernel is 3-4x numpy on 1e4 filters.
+#: The engines ``backend="auto"`` tries, fastest first, for a large batch and for one filter
+#: alike (measured: docs/performance.md).
 AUTO_ORDER = ("native", "numba-soa", "numpy")
 
 _auto_choice: str | None = None
@@ -129,10 +128,11 @@ def engine(backend: str, n: int, chunk: int) -> Engine:
     ImportError
         The engine cannot run here (numba missing, no C++ compiler, a failed build).
     """
-    name = _auto() if backend == "auto" else backend
-    if not isinstance(name, str) or name not in ENGINES:
+    if not isinstance(backend, str) or (backend != "auto" and backend not in ENGINES):
         raise InvalidArgumentError(
             "backend",
-            f"must be 'auto', 'numpy', 'numba', 'numba-soa' or 'native', got {backend!r}",
+            f"must be 'auto', 'numpy', 'numba', 'numba-soa' or 'native', got {backend!r:.40}",
         )
-    return ENGINES[name](n, chunk)
+    n = as_int(n, "n", minimum=1, maximum=MAX_SIZE)
+    chunk = as_int(chunk, "chunk", minimum=1, maximum=MAX_SIZE)
+    return ENGINES[_auto() if backend == "auto" else backend](n, chunk)
