@@ -16,8 +16,8 @@ Groups:
 - ``ekf-batch``: 10,000 independent filters stepped once (a Monte Carlo step):
   ``BatchFilter(..., backend="numpy")`` (the numpy fast path, fused predict + update in
   cache-sized chunks), ``BatchFilter(..., backend="numba")`` (one compiled, fused kernel
-  per filter, :mod:`reference.ekf.batch.numba_engine`; serial and threaded; compiled before the timed
-  rounds; skipped without numba), ``backend="numba-soa"`` (the struct-of-arrays kernels,
+  per filter, :mod:`reference.ekf.batch.numba_engine`; serial and threaded; compiled before
+  the timed rounds; skipped without numba), ``backend="numba-soa"`` (the struct-of-arrays kernels,
   vectorized across filters; serial and threaded), ``backend="native"`` (the same
   struct-of-arrays filter in C++, :mod:`reference.ekf.batch.native_engine`; serial and threaded over
   every core; skipped without a C++ compiler), the plain batched

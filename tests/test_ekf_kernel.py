@@ -1,6 +1,6 @@
 """The numba kernels (``BatchFilter(..., backend="numba")`` and ``"numba-soa"``,
-reference/ekf/batch/numba_engine.py): what is particular to them. What every compiled backend must do
-(against the reference, filterpy and hand-worked cases) is in tests/test_ekf_backends.py.
+reference/ekf/batch/numba_engine.py): what is particular to them. What every compiled backend
+must do (against the reference, filterpy and hand-worked cases) is in tests/test_ekf_backends.py.
 Skipped when numba is not installed, except the tests that the package works without it.
 """
 

@@ -48,8 +48,8 @@ def spd_inverse(S: FloatArray) -> FloatArray:
     """``S^-1`` for symmetric positive-definite ``S`` (..., m, m), by Cholesky ``S = C C^T``.
 
     ``S^-1 = C^-T C^-1``, with ``C^-1`` by forward substitution vectorized over the batch:
-    for the small m of a measurement and thousands of filters this is several times faster
-    than one LAPACK call per filter (``numpy.linalg.inv``/``solve`` loop over the batch).
+    for the small m of a measurement and thousands of filters this beats one LAPACK call
+    per filter (``numpy.linalg.inv``/``solve`` loop over the batch).
 
     Raises
     ------
