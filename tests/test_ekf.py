@@ -829,3 +829,60 @@ def test_joseph_form_keeps_its_digits_under_a_huge_prior(prior: float) -> None:
     for got in (single.P[0, 0], batch.P[1, 2, 2], fast.P[0, 1, 1]):
         assert got == pytest.approx(want, rel=1e-12, abs=0)
     assert single.P[3, 3] == prior  # unmeasured entries untouched
+
+
+# ------------------------------------------------------------------ package layering
+
+
+def _ekf_imports() -> dict[str, set[str]]:
+    """Module -> the reference.* modules it imports (at any depth of its code)."""
+    import ast
+    import pathlib
+
+    root = pathlib.Path(ekf.__file__).parent
+    out: dict[str, set[str]] = {}
+    for path in root.rglob("*.py"):
+        rel = path.relative_to(root.parent.parent).with_suffix("")
+        name = ".".join(rel.parts).removesuffix(".__init__")
+        found: set[str] = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.module:
+                found |= {node.module} | {f"{node.module}.{a.name}" for a in node.names}
+            elif isinstance(node, ast.Import):
+                found |= {a.name for a in node.names}
+        out[name] = {m for m in found if m.startswith("reference")}
+    return out
+
+
+def test_the_ekf_package_imports_one_way():
+    """No cycle and no upward import: the engines import the model, the state and the
+    interface, never BatchFilter or the registry; only the registry imports the engines;
+    nothing of reference imports fixtures."""
+    imports = _ekf_imports()
+    engines = {f"reference.ekf.batch.{e}" for e in ("numpy_engine", "numba_engine",
+                                                     "native_engine")}  # fmt: skip
+    for module, deps in imports.items():
+        assert not any(d.startswith("fixtures") for d in deps), module
+        if module in engines | {"reference.ekf.batch.interface"}:
+            assert not deps & {"reference.ekf.batch.batch_filter", "reference.ekf.batch.registry",
+                               "reference.ekf.stream", "reference.ekf.filter"}, module  # fmt: skip
+        if module not in ("reference.ekf.batch.registry", "reference.ekf.batch",
+                          "reference.ekf.batch.batch_filter"):
+            assert not deps & (engines - {"reference.ekf.batch.numpy_engine"}), module
+    # and the modules of the package form no import cycle
+    graph = {m: {d for d in deps if d in imports and d != m} for m, deps in imports.items()}
+    graph = {m: {d for d in deps if not m.startswith(d + ".") and d != "reference.ekf"}
+             for m, deps in graph.items()}  # a submodule's parent package is not a cycle
+    state: dict[str, int] = {}
+
+    def visit(m: str) -> None:
+        state[m] = 1
+        for d in graph[m]:
+            assert state.get(d) != 1, f"import cycle through {m} -> {d}"
+            if d not in state:
+                visit(d)
+        state[m] = 2
+
+    for m in graph:
+        if m not in state:
+            visit(m)

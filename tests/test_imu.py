@@ -119,6 +119,29 @@ def test_thesis_imu_model_from_fixtures():
     assert m.accelerometer_bias == (0.0, 0.0, 0.0)  # "no accelerometer bias" (6.4.1)
 
 
+def test_thesis_imu_model_refuses_what_is_not_an_imu_specification():
+    with pytest.raises(InvalidArgumentError) as err:
+        imu.ImuModel.thesis(object())  # type: ignore[arg-type]
+    assert err.value.argument == "spec"
+
+
+def test_reference_imports_nothing_of_fixtures():
+    """Layering: reference depends on no other package of the project (the thesis's data
+    is passed in by the caller, as to ImuModel.thesis)."""
+    import ast
+    import pathlib
+
+    import reference
+
+    for path in pathlib.Path(reference.__file__).parent.rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = [node.module or ""] if isinstance(node, ast.ImportFrom) else (
+                [a.name for a in node.names] if isinstance(node, ast.Import) else [])
+            for name in names:
+                assert name.split(".")[0] not in ("fixtures", "conformance", "simulation"), (
+                    path, name)
+
+
 def test_bad_input():
     with pytest.raises(ShapeError) as err:
         imu.specific_force([0.0, 0.0], [0.0, 0.0, 0.0])
