@@ -319,6 +319,8 @@ def wrap_angle(a: ArrayLike) -> FloatArray:
     # Angles already in range are returned untouched (bit for bit): the shift
     # below would round small angles away.
     inside = (ang > -math.pi) & (ang <= math.pi)
+    if inside.all():  # the common case (a filter's angles stay wrapped): nothing to shift
+        return ang.copy()
     wrapped = math.pi - np.mod(math.pi - ang, 2.0 * math.pi)
     # mod can round up to exactly 2 pi for tiny negative arguments.
     wrapped = np.where(wrapped <= -math.pi, wrapped + 2.0 * math.pi, wrapped)

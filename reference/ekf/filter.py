@@ -138,17 +138,20 @@ class UpdateResult(NamedTuple):
 def wrap_measured_angles(values: FloatArray, indices: Sequence[int]) -> FloatArray:
     """``values`` (..., m) of the state entries ``indices`` with the angle entries wrapped
     to (-pi, pi] (errata E6), in place; returned."""
-    angle_columns = [j for j, i in enumerate(indices) if i in ANGLE_INDICES]
-    if angle_columns:
-        values[..., angle_columns] = wrap_angle(values[..., angle_columns])
+    columns = [j for j, i in enumerate(indices) if i in ANGLE_INDICES]
+    if columns:
+        # the angles of a measurement are usually adjacent: a slice, not a gathering copy
+        adjacent = columns == list(range(columns[0], columns[-1] + 1))
+        cols: slice | list[int] = slice(columns[0], columns[-1] + 1) if adjacent else columns
+        values[..., cols] = wrap_angle(values[..., cols])
     return values
 
 
 def joseph_covariance(
-    P: FloatArray, L: FloatArray, R: FloatArray, indices: NDArray[np.intp]
+    P: FloatArray, HP: FloatArray, L: FloatArray, R: FloatArray, indices: NDArray[np.intp]
 ) -> FloatArray:
     """Eq 6.8 in Joseph form, ``(I - L H) P (I - L H)^T + L R L^T``, for ``H`` selecting
-    the state entries ``indices``; symmetrized.
+    the state entries ``indices`` (``HP = H P``, its rows ``indices`` of ``P``); symmetrized.
 
     Factored through ``H`` being a selection, with ``A = I - L H``:
     ``A P A^T + L R L^T = (A P) - (A P)[:, indices] L^T + (L R) L^T``, ``A P = P - L (H P)``,
@@ -158,8 +161,8 @@ def joseph_covariance(
     (at 1e16 it returns 0 for a variance of R).
     """
     Lt = np.swapaxes(L, -1, -2)
-    AP = P - L @ P[..., indices, :]
-    P_new = AP - AP[..., indices] @ Lt + (L @ R) @ Lt
+    AP = P - L @ HP
+    P_new = AP - AP.take(indices, axis=-1) @ Lt + (L @ R) @ Lt
     return symmetrize(P_new)
 
 
@@ -220,21 +223,25 @@ def update(
     else:
         idx = tuple(indices)
         x, P, z, R = (np.asarray(a, dtype=np.float64) for a in (x, P, z, R))
-    batch = np.broadcast_shapes(x.shape[:-1], P.shape[:-2], z.shape[:-1], R.shape[:-2])
-    x = np.broadcast_to(x, (*batch, STATE_SIZE))
-    P = np.broadcast_to(P, (*batch, STATE_SIZE, STATE_SIZE))
+    batch: tuple[int, ...] = ()
+    if x.ndim > 1 or P.ndim > 2 or z.ndim > 1 or R.ndim > 2:
+        batch = np.broadcast_shapes(x.shape[:-1], P.shape[:-2], z.shape[:-1], R.shape[:-2])
+    if x.shape[:-1] != batch:  # a single state or covariance serves the whole batch
+        x = np.broadcast_to(x, (*batch, STATE_SIZE))
+    if P.shape[:-2] != batch:
+        P = np.broadcast_to(P, (*batch, STATE_SIZE, STATE_SIZE))
     ix = np.asarray(idx, dtype=np.intp)
 
-    innovation = wrap_measured_angles(z - x[..., ix], idx)  # nu = z - H x (6.7)
-    HP = P[..., ix, :]
-    S = HP[..., ix] + R  # H P H^T + R (a selection of symmetric P is symmetric)
+    innovation = wrap_measured_angles(z - x.take(ix, axis=-1), idx)  # nu = z - H x (6.7)
+    HP = P.take(ix, axis=-2)  # H P: the rows idx of P
+    S = HP.take(ix, axis=-1) + R  # H P H^T + R (a selection of symmetric P is symmetric)
     # One solve gives L^T = S^-1 H P (6.9; S and P symmetric) and S^-1 nu.
     solved = spd_solve(S, np.concatenate([HP, innovation[..., None]], axis=-1))
     L = np.swapaxes(solved[..., :STATE_SIZE], -1, -2)
     nis = np.einsum("...i,...i->...", innovation, solved[..., STATE_SIZE])
     x_new = x + (L @ innovation[..., None])[..., 0]  # x + L nu (6.7)
     x_new[..., ORIENTATION] = wrap_angle(x_new[..., ORIENTATION])
-    P_new = joseph_covariance(P, L, R, ix)  # (6.8)
+    P_new = joseph_covariance(P, HP, L, R, ix)  # (6.8)
 
     accepted = np.ones(batch, dtype=bool) if gate is None else nis < gate * gate
     if not accepted.all():  # a rejected measurement leaves the filter as it was

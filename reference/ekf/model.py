@@ -165,19 +165,43 @@ def constant_jacobian(dt: float) -> FloatArray:
     """The state-independent part of ``F`` (15, 15): the identity, ``dv/da = dt I`` and
     ``d roll / d vroll = dt`` (E's first row starts with 1)."""
     F = np.eye(STATE_SIZE)
-    for i in range(3):
-        F[6 + i, 12 + i] = dt
-    F[3, 9] = dt
+    for i, j in _CONSTANT_DT_ENTRIES:
+        F[i, j] = dt
     return F
+
+
+#: The entries of ``F`` equal to ``dt`` whatever the state.
+_CONSTANT_DT_ENTRIES = ((6, 12), (7, 13), (8, 14), (3, 9))
+_IDENTITY_FLAT: FloatArray = np.eye(STATE_SIZE).ravel()
+
+
+def _flat_positions(entries: Sequence[tuple[int, int]]) -> NDArray[np.intp]:
+    return np.array([i * STATE_SIZE + j for i, j in entries], dtype=np.intp)
 
 
 def _jacobian_matrix(motion: Motion, dt: float, batch: tuple[int, ...]) -> FloatArray:
     """``F`` (*batch, 15, 15) from :func:`constant_jacobian` and the motion's entries."""
+    if not batch:  # one filter: one write of its entries into a flat identity
+        F = _IDENTITY_FLAT.copy()
+        F[_single_positions()] = [*motion.jacobian.values(), dt, dt, dt, dt]
+        return F.reshape(STATE_SIZE, STATE_SIZE)
     F = np.empty((*batch, STATE_SIZE, STATE_SIZE))
     F[...] = constant_jacobian(dt)
     for (i, j), value in motion.jacobian.items():
         F[..., i, j] = value
     return F
+
+
+_POSITIONS: list[NDArray[np.intp]] = []
+
+
+def _single_positions() -> NDArray[np.intp]:
+    """Flat indices of :func:`motion_entries`' Jacobian entries (always in the same order)
+    followed by those of ``_CONSTANT_DT_ENTRIES``, computed once."""
+    if not _POSITIONS:
+        keys = tuple(motion_entries([0.0] * STATE_SIZE, 0.0).jacobian)
+        _POSITIONS.append(_flat_positions(keys + _CONSTANT_DT_ENTRIES))
+    return _POSITIONS[0]
 
 
 def _state_vector(motion: Motion) -> FloatArray:
