@@ -316,6 +316,8 @@ def wrap_angle(a: ArrayLike) -> FloatArray:
     ``-pi`` maps to ``pi``. Raises NonFiniteError naming ``a`` for NaN/inf.
     """
     ang = as_array(a, "a")
+    if ang.size <= _FEW_ANGLES:  # a filter's three angles: floats beat numpy's per-call cost
+        return np.array([_wrap_one(v) for v in ang.ravel().tolist()]).reshape(ang.shape)
     # Angles already in range are returned untouched (bit for bit): the shift
     # below would round small angles away.
     inside = (ang > -math.pi) & (ang <= math.pi)
@@ -325,6 +327,19 @@ def wrap_angle(a: ArrayLike) -> FloatArray:
     # mod can round up to exactly 2 pi for tiny negative arguments.
     wrapped = np.where(wrapped <= -math.pi, wrapped + 2.0 * math.pi, wrapped)
     return np.where(inside, ang, wrapped)
+
+
+#: Up to this many angles are wrapped one by one in float arithmetic (the same operations:
+#: Python's float % and numpy's mod are both the floored fmod, so the results are equal).
+_FEW_ANGLES = 8
+
+
+def _wrap_one(a: float) -> float:
+    """One angle of :func:`wrap_angle`, in float arithmetic."""
+    if -math.pi < a <= math.pi:
+        return a
+    wrapped = math.pi - (math.pi - a) % (2.0 * math.pi)
+    return wrapped + 2.0 * math.pi if wrapped <= -math.pi else wrapped
 
 
 def rpy_to_matrix(rpy: ArrayLike) -> FloatArray:

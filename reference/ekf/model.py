@@ -47,7 +47,11 @@ Entry = Any
 def check_pitch(cos_pitch: ArrayLike, name: str) -> None:
     """Raise at gimbal lock: ``|cos(pitch)| < PITCH_SINGULARITY_TOLERANCE``, where the
     Euler-rate matrix (eq 6.11's ``R_{v,a}^w``) is singular."""
-    if np.any(np.abs(cos_pitch) < PITCH_SINGULARITY_TOLERANCE):
+    if isinstance(cos_pitch, float):  # one filter: no numpy call
+        locked = abs(cos_pitch) < PITCH_SINGULARITY_TOLERANCE
+    else:
+        locked = bool(np.any(np.abs(cos_pitch) < PITCH_SINGULARITY_TOLERANCE))
+    if locked:
         raise DegenerateGeometryError(
             name,
             "pitch is at +-pi/2 (|cos(pitch)| < "
