@@ -316,13 +316,30 @@ def wrap_angle(a: ArrayLike) -> FloatArray:
     ``-pi`` maps to ``pi``. Raises NonFiniteError naming ``a`` for NaN/inf.
     """
     ang = as_array(a, "a")
+    if ang.size <= _FEW_ANGLES:  # a filter's three angles: floats beat numpy's per-call cost
+        return np.array([_wrap_one(v) for v in ang.ravel().tolist()]).reshape(ang.shape)
     # Angles already in range are returned untouched (bit for bit): the shift
     # below would round small angles away.
     inside = (ang > -math.pi) & (ang <= math.pi)
+    if inside.all():  # the common case (a filter's angles stay wrapped): nothing to shift
+        return ang.copy()
     wrapped = math.pi - np.mod(math.pi - ang, 2.0 * math.pi)
     # mod can round up to exactly 2 pi for tiny negative arguments.
     wrapped = np.where(wrapped <= -math.pi, wrapped + 2.0 * math.pi, wrapped)
     return np.where(inside, ang, wrapped)
+
+
+#: Up to this many angles are wrapped one by one in float arithmetic (the same operations:
+#: Python's float % and numpy's mod are both the floored fmod, so the results are equal).
+_FEW_ANGLES = 8
+
+
+def _wrap_one(a: float) -> float:
+    """One angle of :func:`wrap_angle`, in float arithmetic."""
+    if -math.pi < a <= math.pi:
+        return a
+    wrapped = math.pi - (math.pi - a) % (2.0 * math.pi)
+    return wrapped + 2.0 * math.pi if wrapped <= -math.pi else wrapped
 
 
 def rpy_to_matrix(rpy: ArrayLike) -> FloatArray:
@@ -336,16 +353,24 @@ def rpy_to_matrix(rpy: ArrayLike) -> FloatArray:
     cp, sp = np.cos(angles[..., 1]), np.sin(angles[..., 1])
     cy, sy = np.cos(angles[..., 2]), np.sin(angles[..., 2])
     out = np.empty((*angles.shape[:-1], 3, 3))
-    out[..., 0, 0] = cy * cp
-    out[..., 0, 1] = cy * sp * sr - sy * cr
-    out[..., 0, 2] = cy * sp * cr + sy * sr
-    out[..., 1, 0] = sy * cp
-    out[..., 1, 1] = sy * sp * sr + cy * cr
-    out[..., 1, 2] = sy * sp * cr - cy * sr
-    out[..., 2, 0] = -sp
-    out[..., 2, 1] = cp * sr
-    out[..., 2, 2] = cp * cr
+    for i, row in enumerate(rpy_matrix_entries(cr, sr, cp, sp, cy, sy)):
+        for j, entry in enumerate(row):
+            out[..., i, j] = entry
     return out
+
+
+def rpy_matrix_entries(cr: Any, sr: Any, cp: Any, sp: Any, cy: Any, sy: Any) -> Any:
+    """The rows of :func:`rpy_to_matrix` from the cosines and sines of roll, pitch, yaw.
+
+    ``Rz(yaw) Ry(pitch) Rx(roll)`` multiplied out, entry by entry; each argument a number
+    or an array (the EKF's model evaluates it on one filter's floats, or on arrays over
+    filters, :mod:`reference.ekf.model`). Returns a 3-tuple of 3-tuples.
+    """
+    return (
+        (cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr),
+        (sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr),
+        (-sp, cp * sr, cp * cr),
+    )
 
 
 def matrix_to_rpy(R: ArrayLike) -> FloatArray:

@@ -23,7 +23,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from reference import ekf
+from reference import ekf, frames
 from reference.errors import (
     DegenerateGeometryError,
     InvalidArgumentError,
@@ -75,11 +75,18 @@ def test_wrap_angle_interval_and_endpoints():
     np.testing.assert_allclose(np.sin(wb), np.sin(b), atol=1e-12)
 
 
-def test_body_to_world_rotation_matches_scipy():
+def test_the_ekf_rotation_and_wrap_are_the_frames_ones():
+    """One owner each: the names reference.ekf re-exports are reference.frames' functions,
+    and the rotation of eq 6.11 is body to world, Rz(yaw) Ry(pitch) Rx(roll)."""
+    assert ekf.body_to_world_rotation is frames.rpy_to_matrix
+    assert ekf.wrap_angle is frames.wrap_angle
     rng = np.random.default_rng(RNG_SEED)
     rpy = rng.uniform(-np.pi, np.pi, (50, 3))
     expected = Rotation.from_euler("xyz", rpy).as_matrix()  # extrinsic x, y, z = Rz Ry Rx
-    np.testing.assert_allclose(ekf.body_to_world_rotation(rpy), expected, atol=1e-14)
+    np.testing.assert_allclose(frames.rpy_to_matrix(rpy), expected, atol=1e-14)
+    # body x axis of a vehicle yawed +90 deg points along world +y (REP-103)
+    np.testing.assert_allclose(frames.rpy_to_matrix([0.0, 0.0, np.pi / 2]) @ [1, 0, 0],
+                               [0, 1, 0], atol=1e-15)  # fmt: skip
 
 
 def test_euler_rate_matrix_matches_scipy_kinematics():
@@ -193,7 +200,7 @@ def test_jacobian_structure_pins_euler_rate_block():
     dt = 0.1
     F = ekf.transition_jacobian(x, dt)
     np.testing.assert_allclose(F[3:6, 9:12], ekf.euler_rate_matrix(x[3:6]) * dt, atol=1e-15)
-    R = ekf.body_to_world_rotation(x[3:6])
+    R = frames.rpy_to_matrix(x[3:6])
     assert np.max(np.abs(F[3:6, 9:12] - R * dt)) > 1e-2
 
 
@@ -822,3 +829,60 @@ def test_joseph_form_keeps_its_digits_under_a_huge_prior(prior: float) -> None:
     for got in (single.P[0, 0], batch.P[1, 2, 2], fast.P[0, 1, 1]):
         assert got == pytest.approx(want, rel=1e-12, abs=0)
     assert single.P[3, 3] == prior  # unmeasured entries untouched
+
+
+# ------------------------------------------------------------------ package layering
+
+
+def _ekf_imports() -> dict[str, set[str]]:
+    """Module -> the reference.* modules it imports (at any depth of its code)."""
+    import ast
+    import pathlib
+
+    root = pathlib.Path(ekf.__file__).parent
+    out: dict[str, set[str]] = {}
+    for path in root.rglob("*.py"):
+        rel = path.relative_to(root.parent.parent).with_suffix("")
+        name = ".".join(rel.parts).removesuffix(".__init__")
+        found: set[str] = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.module:
+                found |= {node.module} | {f"{node.module}.{a.name}" for a in node.names}
+            elif isinstance(node, ast.Import):
+                found |= {a.name for a in node.names}
+        out[name] = {m for m in found if m.startswith("reference")}
+    return out
+
+
+def test_the_ekf_package_imports_one_way():
+    """No cycle and no upward import: the engines import the model, the state and the
+    interface, never BatchFilter or the registry; only the registry imports the engines;
+    nothing of reference imports fixtures."""
+    imports = _ekf_imports()
+    engines = {f"reference.ekf.batch.{e}" for e in ("numpy_engine", "numba_engine",
+                                                     "native_engine")}  # fmt: skip
+    for module, deps in imports.items():
+        assert not any(d.startswith("fixtures") for d in deps), module
+        if module in engines | {"reference.ekf.batch.interface"}:
+            assert not deps & {"reference.ekf.batch.batch_filter", "reference.ekf.batch.registry",
+                               "reference.ekf.stream", "reference.ekf.filter"}, module  # fmt: skip
+        if module not in ("reference.ekf.batch.registry", "reference.ekf.batch",
+                          "reference.ekf.batch.batch_filter"):
+            assert not deps & (engines - {"reference.ekf.batch.numpy_engine"}), module
+    # and the modules of the package form no import cycle
+    graph = {m: {d for d in deps if d in imports and d != m} for m, deps in imports.items()}
+    graph = {m: {d for d in deps if not m.startswith(d + ".") and d != "reference.ekf"}
+             for m, deps in graph.items()}  # a submodule's parent package is not a cycle
+    state: dict[str, int] = {}
+
+    def visit(m: str) -> None:
+        state[m] = 1
+        for d in graph[m]:
+            assert state.get(d) != 1, f"import cycle through {m} -> {d}"
+            if d not in state:
+                visit(d)
+        state[m] = 2
+
+    for m in graph:
+        if m not in state:
+            visit(m)

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from fixtures.thesis import imu_spec
 from reference import ekf, imu
 from reference.errors import InvalidArgumentError, NonFiniteError, ShapeError
 
@@ -112,10 +113,33 @@ def test_simulate_imu_is_seeded_and_has_the_model_statistics():
 
 
 def test_thesis_imu_model_from_fixtures():
-    m = imu.ImuModel.thesis()
+    m = imu.ImuModel.thesis(imu_spec())
     assert m.rate_hz == 15.0  # section 7.3.2
     assert m.accelerometer_noise_std == 0.1 and m.gyroscope_noise_std == 0.1
     assert m.accelerometer_bias == (0.0, 0.0, 0.0)  # "no accelerometer bias" (6.4.1)
+
+
+def test_thesis_imu_model_refuses_what_is_not_an_imu_specification():
+    with pytest.raises(InvalidArgumentError) as err:
+        imu.ImuModel.thesis(object())  # type: ignore[arg-type]
+    assert err.value.argument == "spec"
+
+
+def test_reference_imports_nothing_of_fixtures():
+    """Layering: reference depends on no other package of the project (the thesis's data
+    is passed in by the caller, as to ImuModel.thesis)."""
+    import ast
+    import pathlib
+
+    import reference
+
+    for path in pathlib.Path(reference.__file__).parent.rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = [node.module or ""] if isinstance(node, ast.ImportFrom) else (
+                [a.name for a in node.names] if isinstance(node, ast.Import) else [])
+            for name in names:
+                assert name.split(".")[0] not in ("fixtures", "conformance", "simulation"), (
+                    path, name)
 
 
 def test_bad_input():
