@@ -67,6 +67,7 @@ from reference.errors import (
     NonFiniteError,
     ShapeError,
 )
+from reference.frames import rpy_to_matrix
 from reference.validation import (
     MAX_SIZE,
     as_array,
@@ -190,13 +191,13 @@ def receiver_position(x: ArrayLike, t_r_v: ArrayLike) -> FloatArray:
 
     Eq 5.21 prints ``V = P - T_r^v``, which ignores the vehicle's rotation (errata T3); the
     offset is fixed in the body frame, so it turns with the vehicle: ``R_v^w =
-    Rz(yaw) Ry(pitch) Rx(roll)`` (:func:`reference.ekf.body_to_world_rotation`; with roll =
+    Rz(yaw) Ry(pitch) Rx(roll)`` (:func:`reference.frames.rpy_to_matrix`; with roll =
     pitch = 0 a rotation by the yaw). ``x`` is the 15- or 16-entry state, ``t_r_v`` (3,) in
     the vehicle frame [m]; result (3,) world ENU [m].
     """
     s = _state(x)
     t = as_array(t_r_v, "t_r_v", (3,))
-    R = ekf.body_to_world_rotation(s[ekf.ORIENTATION])
+    R = rpy_to_matrix(s[ekf.ORIENTATION])
     return np.asarray(s[ekf.POSITION] + R @ t, dtype=np.float64)
 
 
@@ -204,7 +205,7 @@ def _geometry(
     x: FloatArray, beacons: FloatArray, t: FloatArray
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Receiver-minus-beacon vectors (m, 3), distances (m,), and ``R`` (3, 3)."""
-    R = ekf.body_to_world_rotation(x[ekf.ORIENTATION])
+    R = rpy_to_matrix(x[ekf.ORIENTATION])
     diff = x[ekf.POSITION] + R @ t - beacons
     finite_result(diff, "x", "the receiver's offset from a transmitter")
     with np.errstate(over="ignore"):  # an overflow is handled below

@@ -76,9 +76,10 @@ def test_wrap_angle_interval_and_endpoints():
 
 
 def test_the_ekf_rotation_and_wrap_are_the_frames_ones():
-    """One owner each: the names reference.ekf re-exports are reference.frames' functions,
-    and the rotation of eq 6.11 is body to world, Rz(yaw) Ry(pitch) Rx(roll)."""
-    assert ekf.body_to_world_rotation is frames.rpy_to_matrix
+    """One owner each: the wrap reference.ekf re-exports is reference.frames', the rotation
+    builder has one name (frames.rpy_to_matrix), and the rotation of eq 6.11 is body to
+    world, Rz(yaw) Ry(pitch) Rx(roll)."""
+    assert not hasattr(ekf, "body_to_world_rotation")
     assert ekf.wrap_angle is frames.wrap_angle
     rng = np.random.default_rng(RNG_SEED)
     rpy = rng.uniform(-np.pi, np.pi, (50, 3))

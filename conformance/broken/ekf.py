@@ -12,6 +12,7 @@ import numpy as np
 
 from conformance.broken import Broken, BrokenReference
 from reference import ekf
+from reference.frames import rpy_to_matrix
 
 
 def _m(x: Any) -> np.ndarray:
@@ -102,7 +103,7 @@ class RotationForEulerRates(BrokenReference):
         good = self.reference("ekf_transition", x=x, dt=dt)
         xs = _m(x)
         out = _m(good["x"]).copy()
-        R = ekf.body_to_world_rotation(xs[3:6])
+        R = rpy_to_matrix(xs[3:6])
         out[3:6] = ekf.wrap_angle(xs[3:6] + R @ xs[9:12] * float(dt))
         return {"x": out}
 

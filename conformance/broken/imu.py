@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 
 from conformance.broken import Broken, BrokenReference
-from reference import ekf
+from reference.frames import rpy_to_matrix
 
 
 def _m(x: Any) -> np.ndarray:
@@ -38,7 +38,7 @@ class PrintedEq72Sign(BrokenReference):
             gyroscope_bias=gyroscope_bias,
             gravity=gravity,
         )
-        R = ekf.body_to_world_rotation(_m(rpy))
+        R = rpy_to_matrix(_m(rpy))
         f = R.T @ (_m(acceleration_world) - np.array([0.0, 0.0, float(gravity)]))
         return {"accelerometer": f + _m(accelerometer_bias), "gyroscope": good["gyroscope"]}
 

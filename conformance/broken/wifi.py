@@ -14,6 +14,7 @@ import numpy as np
 
 from conformance.broken import Broken, BrokenReference
 from reference import ekf
+from reference.frames import rpy_to_matrix
 
 
 def _rotation(rpy: np.ndarray) -> np.ndarray:
@@ -47,7 +48,7 @@ class _Engine(BrokenReference):
         s = np.asarray(x, dtype=float)
         tx = np.asarray(transmitters, dtype=float)[[int(i) for i in links]]
         t = np.asarray(t_r_v, dtype=float)
-        R = ekf.body_to_world_rotation(s[3:6]) if self.rotate_offset else np.eye(3)
+        R = rpy_to_matrix(s[3:6]) if self.rotate_offset else np.eye(3)
         diff = s[0:3] + R @ t - tx
         d = np.linalg.norm(diff, axis=1)
         a = float(exponent)

@@ -17,8 +17,8 @@ and IMU rates and accelerations in an EKF; the node it actually ran is ROS
 
 Helpers: :mod:`~reference.ekf.checks` (argument checks), :mod:`~reference.ekf.linalg`
 (``S^-1``, ``F P F^T``). Angles are wrapped by :func:`reference.frames.wrap_angle` and
-rotations built by :func:`reference.frames.rpy_to_matrix`, re-exported here under the
-names this package had (``wrap_angle``, ``body_to_world_rotation``).
+rotations built by :func:`reference.frames.rpy_to_matrix`; ``wrap_angle`` is re-exported
+here under the name this package had.
 """
 
 from reference.ekf.batch import BATCH_CHUNK, BatchFilter, BatchUpdate
@@ -49,11 +49,6 @@ from reference.ekf.state import (
     QConvention,
 )
 from reference.ekf.stream import EstimateRecord, Filter, Measurement
-
-# body_to_world_rotation: the old name of frames.rpy_to_matrix, still importable for callers
-# outside this package (reference.wifi_ekf, conformance.broken); not in __all__, so that the
-# function has one public name.
-from reference.frames import rpy_to_matrix as body_to_world_rotation  # noqa: F401
 from reference.frames import wrap_angle
 
 __all__ = [
