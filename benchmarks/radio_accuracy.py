@@ -17,7 +17,7 @@ the bound assumes), turns the RSSI of the thesis radio (Table 7.5) into ranges
 - ``LLS``: eqs 5.11-5.20 against the first beacon (Listing B.2) and against the
   centroid (``reference="mean"``);
 - ``WLS``: the centroid system weighted by ``r_i^-4`` (the ML start,
-  :func:`reference.trilateration.ml_start_weights`);
+  :func:`agvloc.reference.trilateration.ml_start_weights`);
 - ``ML``: the batched maximum-likelihood fix on the log ranges.
 
 ``failed`` counts epochs without a fix (too few beacons after the cut-off) plus
@@ -31,7 +31,7 @@ where the estimator is biased and the bound for unbiased estimators no longer
 describes it).
 
 It prints a markdown table of RMSE / sqrt(trace(CRLB)) (Patwari et al. 2003,
-:func:`reference.trilateration.crlb`) and writes the numbers as JSON with
+:func:`agvloc.reference.trilateration.crlb`) and writes the numbers as JSON with
 ``--json``. Without ``--cutoff-dbm`` every link is used (the bound is for all
 links); with it, links at or below the cut-off are dropped and epochs with too
 few left are counted as failures. Progress goes to stderr.
@@ -47,15 +47,15 @@ from typing import Any
 
 import numpy as np
 
-from fixtures.thesis import transmitter_layouts
-from reference.rssi import (
+from agvloc.fixtures.thesis import transmitter_layouts
+from agvloc.reference.rssi import (
     THESIS_SHADOWING_SIGMA_DB,
     draw_shadowing,
     ranges_from_rssi,
     received_power_dbm,
     thesis_radio,
 )
-from reference.trilateration import (
+from agvloc.reference.trilateration import (
     Status,
     crlb_rmse,
     ml_start_weights,

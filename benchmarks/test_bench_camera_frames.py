@@ -2,13 +2,13 @@
 
 Groups (compare within a group; ratios, never absolute times):
 
-- ``camera-project-1e6``: ``reference.camera.project_points`` vs
+- ``camera-project-1e6``: ``agvloc.reference.camera.project_points`` vs
   ``cv2.projectPoints``, 1e6 world points with a pose and plumb_bob distortion.
-- ``camera-undistort-1e5``: ``reference.camera.undistort_pixels`` (Newton to
+- ``camera-undistort-1e5``: ``agvloc.reference.camera.undistort_pixels`` (Newton to
   convergence) vs ``cv2.undistortPoints`` with tight criteria (COUNT + EPS, 50
   iterations, 1e-12) -- OpenCV's default of 5 fixed iterations is not a peer:
   it stops about 1e-2 px short with this distortion.
-- ``frames-compose-1e5``: ``reference.frames.compose`` vs scipy ``Rotation``
+- ``frames-compose-1e5``: ``agvloc.reference.frames.compose`` vs scipy ``Rotation``
   multiplication plus ``apply`` + add for the translation, 1e5 pairs.
 - ``frames-quaternion-roundtrip-1e5``: ``quaternion_to_matrix`` then
   ``matrix_to_quaternion`` vs scipy ``from_quat().as_matrix()`` then
@@ -34,7 +34,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from reference import camera, frames
+from agvloc.reference import camera, frames
 
 SEED = 20201
 

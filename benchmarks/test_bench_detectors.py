@@ -38,9 +38,9 @@ import cv2
 import numpy as np
 import pytest
 
-from fixtures import golden_sets as golden
-from peers.opencv_aruco import opencv_aruco
-from reference.markers.detector import detect_markers
+from agvloc.fixtures import golden_sets as golden
+from agvloc.peers.opencv_aruco import opencv_aruco
+from agvloc.reference.markers.detector import detect_markers
 
 BUDGET_MS = 1000.0 / (3 * 15)  # three cameras at 15 fps on one core
 FRAMES_PER_SET = 24
@@ -89,7 +89,7 @@ def _aruco(dictionary: str) -> Callable[[np.ndarray], int]:
 
 def _apriltag() -> Callable[[np.ndarray], int]:
     pytest.importorskip("pupil_apriltags")
-    from peers.apriltag import apriltag_detector, detect_apriltags
+    from agvloc.peers.apriltag import apriltag_detector, detect_apriltags
 
     det = apriltag_detector("tag36h11", quad_decimate=2.0, nthreads=1)  # the library's defaults
 

@@ -1,4 +1,4 @@
-"""Speed of reference.ekf, side by side with filterpy on the same nonlinear model.
+"""Speed of agvloc.reference.ekf, side by side with filterpy on the same nonlinear model.
 
 Run (one command, both groups, ratios in the table)::
 
@@ -9,19 +9,19 @@ Groups:
 
 - ``ekf-single-step``: one predict + marker-pose update of one 15-state filter. The peer is
   filterpy's ``ExtendedKalmanFilter`` with ``predict_x`` overridden by
-  :func:`reference.ekf.transition` and ``F`` set from :func:`reference.ekf.transition_jacobian`
+  :func:`agvloc.reference.ekf.transition` and ``F`` set from :func:`agvloc.reference.ekf.transition_jacobian`
   every step (the same model, so the difference is the filter's own linear algebra).
-  Beside them, a :class:`reference.ekf.BatchFilter` of one filter on each engine that
+  Beside them, a :class:`agvloc.reference.ekf.BatchFilter` of one filter on each engine that
   ``backend="auto"`` chooses between (numpy, numba-soa, native).
 - ``ekf-batch``: 10,000 independent filters stepped once (a Monte Carlo step):
   ``BatchFilter(..., backend="numpy")`` (the numpy fast path, fused predict + update in
   cache-sized chunks), ``BatchFilter(..., backend="numba")`` (one compiled, fused kernel
-  per filter, :mod:`reference.ekf.batch.numba_engine`; serial and threaded; compiled before
+  per filter, :mod:`agvloc.reference.ekf.batch.numba_engine`; serial and threaded; compiled before
   the timed rounds; skipped without numba), ``backend="numba-soa"`` (the struct-of-arrays kernels,
   vectorized across filters; serial and threaded), ``backend="native"`` (the same
-  struct-of-arrays filter in C++, :mod:`reference.ekf.batch.native_engine`; serial and threaded over
+  struct-of-arrays filter in C++, :mod:`agvloc.reference.ekf.batch.native_engine`; serial and threaded over
   every core; skipped without a C++ compiler), the plain batched
-  :func:`reference.ekf.predict` and :func:`reference.ekf.update` (the reference form), and
+  :func:`agvloc.reference.ekf.predict` and :func:`agvloc.reference.ekf.update` (the reference form), and
   the same filterpy filter stepped once per Monte Carlo run in a Python loop (what one
   does without a batched filter).
   ``extra_info["filter_steps_per_second"]`` is reported.
@@ -41,13 +41,13 @@ import numpy as np
 import pytest
 from filterpy.kalman import ExtendedKalmanFilter
 
-from reference import ekf
+from agvloc.reference import ekf
 
 try:
-    from reference.ekf.batch import numba_engine as ekf_kernel
+    from agvloc.reference.ekf.batch import numba_engine as ekf_kernel
 except ImportError:  # numba is optional
     ekf_kernel = None  # type: ignore[assignment]
-from reference.ekf.batch import native_engine as ekf_native  # builds only when used
+from agvloc.reference.ekf.batch import native_engine as ekf_native  # builds only when used
 
 DT = 1.0 / 15.0
 POSE = ekf.MEASUREMENT_INDICES["marker_pose"]

@@ -18,7 +18,7 @@ within a group; ratios, never absolute times):
   frames, detect 3 frames, pose + chain of the step's detections, EKF step), to see where
   the budget goes.
 - ``pipeline-pose``: the step's detections to marker poses, the reference (IPPE square via
-  ``reference.markers.pose``) beside ``cv2.solvePnP`` with ``SOLVEPNP_ITERATIVE``.
+  ``agvloc.reference.markers.pose``) beside ``cv2.solvePnP`` with ``SOLVEPNP_ITERATIVE``.
 - ``pipeline-fuse``: one EKF step (15 states, marker pose and IMU updates), the reference
   beside filterpy's ``ExtendedKalmanFilter`` with the same matrices.
 
@@ -44,13 +44,13 @@ import pytest
 os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")  # before pyrender loads OpenGL
 pytest.importorskip("pyrender")
 
-from peers.opencv_aruco import opencv_aruco, square_marker_pose
-from reference import ekf, frames
-from reference.markers.detector import Detection, detect_markers
-from reference.markers.pose import estimate_marker_pose
-from reference.markers.synthetic import add_pixel_noise
-from simulation.chapter8.indoor import CAMERAS, IndoorWorld, step_estimates
-from simulation.data.scenario import load_scenarios
+from agvloc.peers.opencv_aruco import opencv_aruco, square_marker_pose
+from agvloc.reference import ekf, frames
+from agvloc.reference.markers.detector import Detection, detect_markers
+from agvloc.reference.markers.pose import estimate_marker_pose
+from agvloc.reference.markers.synthetic import add_pixel_noise
+from agvloc.simulation.chapter8.indoor import CAMERAS, IndoorWorld, step_estimates
+from agvloc.simulation.data.scenario import load_scenarios
 
 RATE_HZ = 15.0
 BUDGET_MS = 1000.0 / RATE_HZ  # one step = three frames at 15 frames/s

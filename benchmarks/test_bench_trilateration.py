@@ -17,10 +17,10 @@ solve is the valid one.
 
 Groups:
 
-- ``lls``: :func:`reference.trilateration.trilaterate_lls_batch` on 1e5
+- ``lls``: :func:`agvloc.reference.trilateration.trilaterate_lls_batch` on 1e5
   epochs, against a Python loop calling ``numpy.linalg.lstsq`` on each epoch's
   thesis system (reference = first usable beacon, as Listing B.2).
-- ``ml``: :func:`reference.trilateration.trilaterate_ml_batch` on 1e5 epochs,
+- ``ml``: :func:`agvloc.reference.trilateration.trilaterate_ml_batch` on 1e5 epochs,
   against ``scipy.optimize.least_squares`` (``method="lm"``) called per epoch on
   the same log-range residual from the same start, on 1000 epochs.
 
@@ -38,15 +38,15 @@ import numpy as np
 import pytest
 from scipy.optimize import least_squares
 
-from fixtures.thesis import transmitter_layouts
-from reference.rssi import (
+from agvloc.fixtures.thesis import transmitter_layouts
+from agvloc.reference.rssi import (
     CUTOFF_STATIONARY_DBM,
     draw_shadowing,
     ranges_from_rssi,
     received_power_dbm,
     thesis_radio,
 )
-from reference.trilateration import (
+from agvloc.reference.trilateration import (
     Status,
     ml_start_weights,
     trilaterate_lls_batch,

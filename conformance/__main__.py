@@ -1,11 +1,11 @@
-"""``python -m conformance``: run the conformance suite and print its report.
+"""``python -m agvloc.conformance``: run the conformance suite and print its report.
 
-    python -m conformance                         # the reference, the main job
-    python -m conformance --impl mypkg.adapter:MyImpl
-    python -m conformance --impl-cmd "./build/my_localizer --conformance"
-    python -m conformance --capability camera --known-failures known.txt
-    python -m conformance --matrix                # every adapter of conformance.adapters
-    python -m conformance --impl scipy-frames --impl transforms3d   # a matrix of two
+    python -m agvloc.conformance                         # the reference, the main job
+    python -m agvloc.conformance --impl mypkg.adapter:MyImpl
+    python -m agvloc.conformance --impl-cmd "./build/my_localizer --conformance"
+    python -m agvloc.conformance --capability camera --known-failures known.txt
+    python -m agvloc.conformance --matrix                # every adapter in the registry
+    python -m agvloc.conformance --impl scipy-frames --impl transforms3d   # a matrix of two
 
 The report is printed at the end and written as JSON to
 ``reports/conformance.json`` (``--report`` to change). Options after ``--``
@@ -16,7 +16,7 @@ exist, a known-failures file that is not a list of the suite's case ids, a
 report path that cannot be written), before any case runs.
 
 ``--matrix`` (or ``--impl`` given more than once) runs several implementations --
-registry keys of :data:`conformance.adapters.REGISTRY` or ``module:object`` specs;
+registry keys of :data:`agvloc.conformance.adapters.REGISTRY` or ``module:object`` specs;
 all of the registry with ``--matrix`` alone -- each capability it claims in a
 pytest run of its own (a subprocess of this command writing its JSON report), and
 merges the reports (kept in ``matrix-runs/<key>/<capability>.json`` beside
@@ -44,8 +44,9 @@ from typing import Any
 
 import pytest
 
-SUITE = Path(__file__).resolve().parent / "suite"
-PROG = "python -m conformance"
+# Not resolved: through agvloc/ pytest names the suite modules agvloc.conformance.suite.*.
+SUITE = Path(__file__).parent / "suite"
+PROG = "python -m agvloc.conformance"
 
 
 def _first_line(exc: BaseException) -> str:
@@ -81,14 +82,14 @@ def _command_problem(command: str, label: str) -> str | None:
 
 def input_problem(options: argparse.Namespace) -> str | None:
     """What is wrong with the run's own inputs (None: nothing), checked before it starts."""
-    from conformance.plugin import KnownFailures, KnownFailuresError, suite_case_ids
-    from conformance.report import report_path_problem
+    from agvloc.conformance.plugin import KnownFailures, KnownFailuresError, suite_case_ids
+    from agvloc.conformance.report import report_path_problem
 
     if options.impl and options.impl_cmd:
         return "give --impl or --impl-cmd, not both"
     if not options.impl_timeout > 0:
         return f"--impl-timeout {options.impl_timeout}: must be a positive number of seconds"
-    # The same precedence as conformance.implementation.load_implementation.
+    # The same precedence as agvloc.conformance.loading.load_implementation.
     spec = options.impl or os.environ.get("AGVLOC_IMPL")
     command = options.impl_cmd
     if command is None and not spec:
@@ -123,7 +124,7 @@ def main(argv: list[str] | None = None) -> int:
         "--impl",
         action="append",
         help="in-process implementation, module:object (repeatable: a matrix; also a "
-        "registry key of conformance.adapters)",
+        "registry key of agvloc.conformance.adapters)",
     )
     parser.add_argument("--impl-cmd", help="separate program speaking the JSON-lines protocol")
     parser.add_argument("--impl-timeout", type=float, default=10.0)
@@ -146,7 +147,7 @@ def main(argv: list[str] | None = None) -> int:
     if options.matrix or len(impls) > 1:
         return run_matrix(options, extra)
     if impls:
-        from conformance.adapters import REGISTRY
+        from agvloc.conformance.adapters import REGISTRY
 
         impls[0] = REGISTRY.get(impls[0], impls[0])  # a registry key names its adapter
     options.impl = impls[0] if impls else None
@@ -188,7 +189,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def matrix_columns(impls: list[str]) -> tuple[list[tuple[str, str]], str | None]:
     """(key, spec) per column, from registry keys or ``module:object`` specs (all: none)."""
-    from conformance.adapters import REGISTRY
+    from agvloc.conformance.adapters import REGISTRY
 
     columns = []
     for item in impls or list(REGISTRY):
@@ -197,7 +198,7 @@ def matrix_columns(impls: list[str]) -> tuple[list[tuple[str, str]], str | None]
         elif ":" in item:
             columns.append((item, item))
         else:
-            return [], (f"--impl {item}: neither a key of conformance.adapters.REGISTRY "
+            return [], (f"--impl {item}: neither a key of agvloc.conformance.adapters.REGISTRY "
                         "nor module:object")
         problem = _impl_problem(columns[-1][1], "--impl")
         if problem:
@@ -206,7 +207,7 @@ def matrix_columns(impls: list[str]) -> tuple[list[tuple[str, str]], str | None]
 
 
 def _column_meta(key: str, spec: str) -> dict[str, Any]:
-    from conformance.implementation import load_python_implementation
+    from agvloc.conformance.loading import load_python_implementation
 
     impl = load_python_implementation(spec)
     try:
@@ -230,7 +231,7 @@ def _run_one(spec: str, capability: str, report: Path, options: argparse.Namespa
     """One capability of one implementation: the usual run, in a subprocess, its report."""
     report.parent.mkdir(parents=True, exist_ok=True)
     report.unlink(missing_ok=True)
-    argv = [sys.executable, "-m", "conformance", "--impl", spec, "--capability", capability,
+    argv = [sys.executable, "-m", "agvloc.conformance", "--impl", spec, "--capability", capability,
             "--report", str(report), "--profile", options.profile,
             "--impl-timeout", str(options.impl_timeout)]
     log = report.with_suffix(".log")
@@ -246,7 +247,7 @@ def _run_one(spec: str, capability: str, report: Path, options: argparse.Namespa
 
 def run_matrix(options: argparse.Namespace, extra: list[str]) -> int:
     """``--matrix``: every implementation, capability by capability, into one matrix."""
-    from conformance.report import (
+    from agvloc.conformance.report import (
         Matrix,
         diagnosis_problems,
         load_diagnoses,

@@ -6,23 +6,20 @@ An implementation is any object with
 - ``capabilities`` (a set of capability names it claims, see ``protocol.md``),
 - ``call(op, args) -> result``: ``args`` and ``result`` are JSON-shaped values
   (dicts of numbers, lists, strings, booleans; non-finite numbers as the
-  strings of :mod:`conformance.codec`); a rejected input raises
+  strings of :mod:`agvloc.conformance.codec`); a rejected input raises
   :class:`Rejected`,
 - ``close()``.
 
 In-process Python implementations subclass :class:`Adapter` and write one
 method per operation, named after it, taking the operation's arguments as
 keyword arguments. Separate programs are wrapped by
-:class:`conformance.program.ProgramImplementation`. Both expose exactly the same
-operations, so the suite cannot tell them apart.
+:class:`agvloc.conformance.program.ProgramImplementation`. Both expose exactly the same
+operations, so the suite cannot tell them apart; :mod:`agvloc.conformance.loading` makes
+either from a spec or a command.
 """
 
 from __future__ import annotations
 
-import os
-import pkgutil
-import shlex
-from collections.abc import Iterable
 from typing import Any, Protocol, runtime_checkable
 
 __all__ = [
@@ -32,15 +29,10 @@ __all__ = [
     "ImplementationFailure",
     "MissingOperation",
     "Rejected",
-    "load_implementation",
-    "load_python_implementation",
 ]
 
 #: Error kinds an implementation may answer with (``protocol.md``).
 ERROR_KINDS = ("invalid_argument", "degenerate_geometry", "unsupported")
-
-DEFAULT_IMPLEMENTATION = "conformance.reference_impl:ReferenceImplementation"
-
 
 class Rejected(Exception):
     """The implementation refused the input, as the protocol's ``error`` answer.
@@ -108,40 +100,3 @@ class Adapter:
 
     def close(self) -> None:
         return None
-
-
-def _instantiate(obj: Any) -> Implementation:
-    impl = obj() if isinstance(obj, type) else obj
-    for attribute in ("name", "version", "capabilities", "call"):
-        if not hasattr(impl, attribute):
-            raise TypeError(f"{impl!r} is not an implementation: it has no {attribute!r}")
-    impl.capabilities = frozenset(impl.capabilities)
-    if not hasattr(impl, "close"):
-        impl.close = lambda: None
-    return impl
-
-
-def load_implementation(
-    spec: str | None = None, command: str | Iterable[str] | None = None, timeout: float = 10.0
-) -> Implementation:
-    """Load the implementation under test.
-
-    ``spec`` is ``"module:object"`` (a class, instantiated without arguments, or
-    an instance); ``command`` is a program speaking the JSON-lines protocol.
-    Without either, the environment variables ``AGVLOC_IMPL`` / ``AGVLOC_IMPL_CMD``
-    are read, and failing those the reference implementation is used.
-    """
-    spec = spec or os.environ.get("AGVLOC_IMPL")
-    if command is None and not spec:
-        command = os.environ.get("AGVLOC_IMPL_CMD") or None
-    if command is not None:
-        from conformance.program import ProgramImplementation
-
-        argv = shlex.split(command) if isinstance(command, str) else list(command)
-        return ProgramImplementation(argv, timeout=timeout)
-    return load_python_implementation(spec)
-
-
-def load_python_implementation(spec: str | None = None) -> Implementation:
-    """Load an in-process implementation from ``"module:object"`` (default: the reference)."""
-    return _instantiate(pkgutil.resolve_name(spec or DEFAULT_IMPLEMENTATION))

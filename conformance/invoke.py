@@ -13,10 +13,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from conformance import codec
-from conformance.compare import Tolerance, compare
-from conformance.implementation import Implementation, ImplementationFailure, Rejected
-from conformance.operations import operation
+from agvloc.conformance import codec
+from agvloc.conformance.compare import Tolerance, compare
+from agvloc.conformance.implementation import Implementation, ImplementationFailure, Rejected
+from agvloc.conformance.operations import operation
 
 __all__ = ["Outcome", "call_ok", "check_outcome", "invoke"]
 

@@ -42,10 +42,11 @@ from typing import Any
 import pytest
 from hypothesis import HealthCheck, Phase, settings
 
-from conformance import __version__
-from conformance.implementation import Implementation, load_implementation
-from conformance.program import PROTOCOL_VERSION, ProgramImplementation
-from conformance.report import Report, report_path_problem, write_report
+from agvloc.conformance import __version__
+from agvloc.conformance.implementation import Implementation
+from agvloc.conformance.loading import load_implementation
+from agvloc.conformance.program import PROTOCOL_VERSION, ProgramImplementation
+from agvloc.conformance.report import Report, report_path_problem, write_report
 
 __all__ = ["KnownFailures", "KnownFailuresError", "suite_case_ids"]
 
@@ -97,8 +98,8 @@ class KnownFailuresError(ValueError):
 
 def suite_case_ids() -> set[str]:
     """The id of every case of the suite, whatever a run selects: vectors and properties."""
-    from conformance import suite
-    from conformance.vectors import load_cases
+    from agvloc.conformance import suite
+    from agvloc.conformance.vectors import load_cases
 
     ids = {case.id for case in load_cases()}
     for info in pkgutil.iter_modules(suite.__path__, suite.__name__ + "."):

@@ -29,8 +29,8 @@ import time
 from collections.abc import Callable
 from typing import IO, Any
 
-from conformance import codec
-from conformance.implementation import ERROR_KINDS, ImplementationFailure, Rejected
+from agvloc.conformance import codec
+from agvloc.conformance.implementation import ERROR_KINDS, ImplementationFailure, Rejected
 
 __all__ = ["PROTOCOL_VERSION", "ProgramImplementation", "ProtocolMismatch"]
 

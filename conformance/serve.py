@@ -1,6 +1,6 @@
 """Serve a Python implementation over the JSON-lines protocol (``protocol.md``).
 
-``python -m conformance.serve --impl module:object`` turns any in-process
+``python -m agvloc.conformance.serve --impl module:object`` turns any in-process
 implementation into a separate program. The suite uses it to prove that the
 protocol path and the in-process path give the same verdicts, and it is a
 worked example of the program side for implementers in other languages.
@@ -13,14 +13,14 @@ import sys
 import traceback
 from typing import IO, Any
 
-from conformance import codec
-from conformance.implementation import (
+from agvloc.conformance import codec
+from agvloc.conformance.implementation import (
     Implementation,
     MissingOperation,
     Rejected,
-    load_python_implementation,
 )
-from conformance.program import PROTOCOL_VERSION
+from agvloc.conformance.loading import load_python_implementation
+from agvloc.conformance.program import PROTOCOL_VERSION
 
 __all__ = ["main", "serve"]
 

@@ -4,7 +4,7 @@ Everything is plain numpy (float64) so the strategies fit any implementation's
 tests::
 
     from hypothesis import given
-    from conformance import strategies as st_loc
+    from agvloc.conformance import strategies as st_loc
 
     @given(st_loc.rotations(), st_loc.translations())
     def test_my_inverse(R, t): ...

@@ -4,7 +4,7 @@ Three conversions, each measured on rendered frames and pinned by ``tests/test_m
 
 1. *orientation*: OpenCV 5.1 draws ``DICT_APRILTAG_36h11`` turned 180 degrees from the
    AprilTag library's tags (project marker notes); the golden sets and the suite's frames
-   use OpenCV's drawing (rotation 0 of ``reference.markers.dictionaries``);
+   use OpenCV's drawing (rotation 0 of ``agvloc.reference.markers.dictionaries``);
 2. *corner order*: AprilTag lists the corners counter-clockwise in the image starting at
    its tag's bottom-left; combined with 1 this is our (TR, TL, BL, BR), so
    ``ours = theirs[[1, 0, 3, 2]]`` (:data:`APRILTAG_CORNER_ORDER`);
@@ -28,10 +28,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from peers.wrapper import PeerDetector, grey_image
-from reference.errors import InvalidArgumentError
-from reference.markers.detector import Detection
-from reference.validation import as_array, as_rotation
+from agvloc.peers.wrapper import PeerDetector, grey_image
+from agvloc.reference.errors import InvalidArgumentError
+from agvloc.reference.markers.detector import Detection
+from agvloc.reference.validation import as_array, as_rotation
 
 __all__ = [
     "APRILTAG_CORNER_ORDER",

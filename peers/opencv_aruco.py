@@ -20,9 +20,9 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from peers.wrapper import PeerDetector, grey_image
-from reference.errors import InvalidArgumentError
-from reference.markers.detector import Detection
+from agvloc.peers.wrapper import PeerDetector, grey_image
+from agvloc.reference.errors import InvalidArgumentError
+from agvloc.reference.markers.detector import Detection
 
 __all__ = ["CORNER_REFINEMENTS", "PNP_FLAGS", "opencv_aruco", "square_marker_pose"]
 

@@ -1,10 +1,10 @@
 """The peer-detector wrapper, its grey conversion, and the reference detector in it.
 
 A :class:`PeerDetector` is a callable ``image -> list[Detection]``
-(:class:`reference.markers.detector.Detection`) with a ``name``, the ``dictionary``
+(:class:`agvloc.reference.markers.detector.Detection`) with a ``name``, the ``dictionary``
 it reads and that dictionary's ``library_size``, so that the reference and the
-libraries of :mod:`peers.opencv_aruco` and :mod:`peers.apriltag` are measured side
-by side (:mod:`simulation.detection.metrics`) and run by the conformance harness.
+libraries of :mod:`agvloc.peers.opencv_aruco` and :mod:`agvloc.peers.apriltag` are measured side
+by side (:mod:`agvloc.simulation.detection.metrics`) and run by the conformance harness.
 """
 
 from __future__ import annotations
@@ -17,9 +17,9 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from reference.errors import InvalidArgumentError
-from reference.markers.detector import Detection, DetectorParams, detect_markers
-from reference.markers.dictionaries import get_dictionary
+from agvloc.reference.errors import InvalidArgumentError
+from agvloc.reference.markers.detector import Detection, DetectorParams, detect_markers
+from agvloc.reference.markers.dictionaries import get_dictionary
 
 __all__ = ["PeerDetector", "grey_image", "reference_detector"]
 
@@ -41,7 +41,7 @@ def grey_image(image: ArrayLike) -> NDArray[np.uint8]:
     """A uint8 grey ``(H, W)``, RGB ``(H, W, 3)`` or RGBA image as a contiguous grey image,
     the input of every wrapped library. Not from the thesis.
 
-    Raises :class:`~reference.errors.InvalidArgumentError` naming ``image`` for another
+    Raises :class:`~agvloc.reference.errors.InvalidArgumentError` naming ``image`` for another
     dtype or shape.
     """
     img = np.asarray(image)
@@ -60,7 +60,7 @@ def reference_detector(
 ) -> PeerDetector:
     """The project's reference detector (Table 4.2) in the peer wrapper.
 
-    ``params`` go to :class:`reference.markers.detector.DetectorParams`.
+    ``params`` go to :class:`agvloc.reference.markers.detector.DetectorParams`.
     """
     dct = get_dictionary(dictionary)
     p = DetectorParams(**params) if params else None

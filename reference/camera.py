@@ -27,12 +27,12 @@ allowed and gives empty results.
 
 Errors
 ------
-Bad input raises a :class:`reference.errors.LocalizationError` subclass that
-names the argument: :class:`~reference.errors.ShapeError`,
-:class:`~reference.errors.NonFiniteError`,
-:class:`~reference.errors.InvalidArgumentError` (non-positive focal length,
-bad image size...), :class:`~reference.errors.NotARotationError`, and
-:class:`~reference.errors.DegenerateGeometryError` for points on or behind
+Bad input raises a :class:`agvloc.reference.errors.LocalizationError` subclass that
+names the argument: :class:`~agvloc.reference.errors.ShapeError`,
+:class:`~agvloc.reference.errors.NonFiniteError`,
+:class:`~agvloc.reference.errors.InvalidArgumentError` (non-positive focal length,
+bad image size...), :class:`~agvloc.reference.errors.NotARotationError`, and
+:class:`~agvloc.reference.errors.DegenerateGeometryError` for points on or behind
 the camera plane and for distortion that cannot be inverted.
 """
 
@@ -46,8 +46,8 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from reference.errors import DegenerateGeometryError, InvalidArgumentError
-from reference.validation import MAX_SIZE, as_array, as_positive, as_rotation, as_scalar
+from agvloc.reference.errors import DegenerateGeometryError, InvalidArgumentError
+from agvloc.reference.validation import MAX_SIZE, as_array, as_positive, as_rotation, as_scalar
 
 __all__ = [
     "THESIS_HFOV",
@@ -438,7 +438,7 @@ def pinhole_project(points_camera: ArrayLike, f: float) -> FloatArray:
     ``points_camera`` (N, 3) or (3,) in the camera frame, ``f`` > 0 in the unit
     of the result. Points must be in front of the pinhole (``x3 > 0``): a point
     with ``x3 <= 0`` has no image on the sensor behind the pinhole and raises
-    :class:`~reference.errors.DegenerateGeometryError` naming ``points_camera``
+    :class:`~agvloc.reference.errors.DegenerateGeometryError` naming ``points_camera``
     (the same rule as :func:`frontal_project`, so the two differ only by sign).
     """
     return _image_plane(points_camera, f, -1.0)
@@ -448,7 +448,7 @@ def frontal_project(points_camera: ArrayLike, f: float) -> FloatArray:
     """Frontal pinhole projection ``y = (f / x3) (x1, x2)``, eqs 3.2-3.3.
 
     The image plane at ``+f`` gives an unrotated image. Points with
-    ``x3 <= 0`` raise :class:`~reference.errors.DegenerateGeometryError`
+    ``x3 <= 0`` raise :class:`~agvloc.reference.errors.DegenerateGeometryError`
     naming ``points_camera``.
     """
     return _image_plane(points_camera, f, 1.0)

@@ -5,7 +5,7 @@ Kirubarajan, *Estimation with Applications to Tracking and Navigation*, 2001, se
 
 - NEES ``eps = e^T P^-1 e`` with ``e = x_true - x_hat`` is chi-square with n degrees of
   freedom (n = state size);
-- NIS ``nu^T S^-1 nu`` (:attr:`reference.ekf.UpdateResult.nis`) is chi-square with m
+- NIS ``nu^T S^-1 nu`` (:attr:`agvloc.reference.ekf.UpdateResult.nis`) is chi-square with m
   (measurement size).
 
 Averaged over N independent runs at one time step, ``N * mean`` is chi-square with ``N n``
@@ -23,10 +23,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import stats
 
-from reference.ekf.state import ANGLE_INDICES, STATE_SIZE
-from reference.errors import DegenerateGeometryError, InvalidArgumentError, ShapeError
-from reference.frames import wrap_angle
-from reference.validation import MAX_SIZE, as_array, as_int, as_positive, finite_result
+from agvloc.reference.ekf.state import ANGLE_INDICES, STATE_SIZE
+from agvloc.reference.errors import DegenerateGeometryError, InvalidArgumentError, ShapeError
+from agvloc.reference.frames import wrap_angle
+from agvloc.reference.validation import MAX_SIZE, as_array, as_int, as_positive, finite_result
 
 __all__ = [
     "average_nees",
@@ -71,7 +71,7 @@ def nees(
 
     ``x_true`` and ``x_estimate`` are (..., n), ``P`` (..., n, n) positive definite. The
     error's angle entries are wrapped to (-pi, pi]; by default these are
-    :data:`reference.ekf.ANGLE_INDICES` when n = 15, none otherwise. An error so large
+    :data:`agvloc.reference.ekf.ANGLE_INDICES` when n = 15, none otherwise. An error so large
     (or a covariance so small, subnormal) that the result overflows float64 raises
     ``NonFiniteError`` ("value too large") naming ``P``.
 
@@ -121,7 +121,7 @@ def nis(innovation: ArrayLike, S: ArrayLike) -> FloatArray:
 
     Not from the thesis: the standard consistency test (Bar-Shalom et al.), checking ch. 6.
 
-    ``innovation`` (..., m) already wrapped (as :func:`reference.ekf.update` returns it),
+    ``innovation`` (..., m) already wrapped (as :func:`agvloc.reference.ekf.update` returns it),
     ``S`` (..., m, m) positive definite.
     """
     cov = as_array(S, "S", (..., None, None))

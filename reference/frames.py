@@ -20,7 +20,7 @@ Conventions
 Everything is batched over leading dimensions: rotations ``(..., 3, 3)``,
 vectors ``(..., 3)``, quaternions ``(..., 4)``, with numpy broadcasting
 between arguments. Bad input raises a typed error from
-:mod:`reference.errors` naming the argument.
+:mod:`agvloc.reference.errors` naming the argument.
 """
 
 from __future__ import annotations
@@ -35,8 +35,14 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from reference.errors import InvalidArgumentError, ShapeError
-from reference.validation import ROTATION_TOLERANCE, as_array, as_int, as_positive, as_rotation
+from agvloc.reference.errors import InvalidArgumentError, ShapeError
+from agvloc.reference.validation import (
+    ROTATION_TOLERANCE,
+    as_array,
+    as_int,
+    as_positive,
+    as_rotation,
+)
 
 __all__ = [
     "QUATERNION_NORM_MINIMUM",
@@ -94,7 +100,7 @@ def validate_rotation(R: ArrayLike, name: str = "rotation") -> FloatArray:
 
     Section 4.1.3 assumes proper rotations; the check is not printed.
 
-    The criterion is :func:`reference.validation.as_rotation`'s:
+    The criterion is :func:`agvloc.reference.validation.as_rotation`'s:
     ``max |R^T R - I| <= ROTATION_TOLERANCE`` and ``|det R - 1| <=
     ROTATION_TOLERANCE``. A fast batched check (one matmul and the triple
     product) accepts the valid batches; anything it does not accept goes to
@@ -121,7 +127,7 @@ def validate_rotation(R: ArrayLike, name: str = "rotation") -> FloatArray:
 def _orthonormality_error(r: FloatArray) -> float:
     """``max |R^T R - I|`` over a batch, from the six column dot products.
 
-    The same quantity as :func:`reference.validation.as_rotation` checks,
+    The same quantity as :func:`agvloc.reference.validation.as_rotation` checks,
     computed without a strided batched matmul (about 4x faster).
     """
     flat = r.reshape(-1, 3, 3)
@@ -364,7 +370,7 @@ def rpy_matrix_entries(cr: Any, sr: Any, cp: Any, sp: Any, cy: Any, sy: Any) -> 
 
     ``Rz(yaw) Ry(pitch) Rx(roll)`` multiplied out, entry by entry; each argument a number
     or an array (the EKF's model evaluates it on one filter's floats, or on arrays over
-    filters, :mod:`reference.ekf.model`). Returns a 3-tuple of 3-tuples.
+    filters, :mod:`agvloc.reference.ekf.model`). Returns a 3-tuple of 3-tuples.
     """
     return (
         (cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr),
@@ -517,7 +523,7 @@ def from_matrix(M: ArrayLike) -> tuple[FloatArray, FloatArray]:
     The 4x4 G of eq 3.7, inverted.
 
     Raises InvalidArgumentError naming ``M`` if the bottom row is not
-    ``[0, 0, 0, 1]`` (within :data:`~reference.validation.ROTATION_TOLERANCE`)
+    ``[0, 0, 0, 1]`` (within :data:`~agvloc.reference.validation.ROTATION_TOLERANCE`)
     and NotARotationError if the upper-left block is not a rotation.
     """
     m = as_array(M, "M", (..., 4, 4))

@@ -26,9 +26,9 @@ from typing import NamedTuple, Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from reference.errors import InvalidArgumentError, ShapeError
-from reference.frames import rpy_to_matrix, wrap_angle
-from reference.validation import as_array, as_positive, as_rng
+from agvloc.reference.errors import InvalidArgumentError, ShapeError
+from agvloc.reference.frames import rpy_to_matrix, wrap_angle
+from agvloc.reference.validation import as_array, as_positive, as_rng
 
 __all__ = [
     "STANDARD_GRAVITY",
@@ -122,7 +122,7 @@ def remove_gravity(
 
     What robot_localization fuses as linear acceleration when
     ``imu0_remove_gravitational_acceleration`` is set, and what the EKF's state entries
-    ``ax, ay, az`` hold (:data:`reference.ekf.MEASUREMENT_INDICES` ``"imu"``).
+    ``ax, ay, az`` hold (:data:`agvloc.reference.ekf.MEASUREMENT_INDICES` ``"imu"``).
     """
     acc = _vec3(accelerometer, "accelerometer")
     rpy = _vec3(rpy, "rpy")
@@ -136,7 +136,7 @@ def body_rates_from_euler_rates(rpy: ArrayLike, rpy_rates: ArrayLike) -> FloatAr
 
     Inverse of the Euler-rate matrix of eq 6.11 (errata: not a rotation matrix).
 
-    The inverse of :func:`reference.ekf.euler_rate_matrix`, defined at every attitude::
+    The inverse of :func:`agvloc.reference.ekf.euler_rate_matrix`, defined at every attitude::
 
         E^-1 = [[1, 0,       -sin(p)       ],
                 [0, cos(r),  sin(r) cos(p) ],
@@ -184,7 +184,7 @@ class ImuModel:
     @classmethod
     def thesis(cls, spec: ImuSpecLike, *, gravity: float = 9.8) -> ImuModel:
         """The IMU of section 7.3.2 from its specification ``spec``: the thesis's is
-        ``fixtures.thesis.imu_spec()`` (``fixtures/thesis/sensors.json``), passed in by the
+        ``agvloc.fixtures.thesis.imu_spec()`` (``fixtures/thesis/sensors.json``), passed in by the
         caller (the reference depends on no data of the project).
 
         15 Hz, no accelerometer bias ("ideal, pre-initialized IMU", 6.4.1), additive white
@@ -209,11 +209,16 @@ class ImuModel:
 
 class ImuSpecLike(Protocol):
     """What :meth:`ImuModel.thesis` reads of an IMU specification
-    (``fixtures.thesis.ImuSpec`` has it)."""
+    (``agvloc.fixtures.thesis.ImuSpec`` has it)."""
 
-    rate_hz: float
-    noise_parameter: float
-    accelerometer_bias: ArrayLike
+    @property
+    def rate_hz(self) -> float: ...
+
+    @property
+    def noise_parameter(self) -> float: ...
+
+    @property
+    def accelerometer_bias(self) -> ArrayLike: ...
 
 
 def simulate_imu(

@@ -29,7 +29,7 @@ Departures from the print
   it as an argument.
 - Listing B.2 draws one shadowing value per epoch and reuses it for every
   transmitter (``noise[0]``); the usual model, and the one the Cramer-Rao bound
-  of :mod:`reference.trilateration` assumes, draws one per link. Both are
+  of :mod:`agvloc.reference.trilateration` assumes, draws one per link. Both are
   offered by :func:`draw_shadowing`, and the caller must choose.
 
 Independent checks live in ``tests/test_rssi.py``: the published values of the
@@ -46,8 +46,8 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from reference.errors import InvalidArgumentError, ShapeError
-from reference.validation import MAX_SIZE, as_array, as_bool, as_positive, as_rng, as_scalar
+from agvloc.reference.errors import InvalidArgumentError, ShapeError
+from agvloc.reference.validation import MAX_SIZE, as_array, as_bool, as_positive, as_rng, as_scalar
 
 __all__ = [
     "CUTOFF_MOVING_DBM",
@@ -314,7 +314,7 @@ def distance_from_rssi(
 
     An RSSI above :attr:`RadioSpec.reference_power_dbm` would mean a distance
     below the model's 1 m reference distance, where eq 5.2 does not hold; it
-    raises :class:`~reference.errors.InvalidArgumentError` naming ``rssi_dbm``
+    raises :class:`~agvloc.reference.errors.InvalidArgumentError` naming ``rssi_dbm``
     unless ``allow_above_reference`` is set (shadowing can lift a near link
     above that power: the formula then returns the sub-metre value).
 

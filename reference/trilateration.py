@@ -1,7 +1,7 @@
 """Trilateration from beacon ranges (thesis section 5.2, eqs 5.6-5.21).
 
 The receiver position ``P`` is found from its ranges ``r_i`` to beacons
-``B_i`` (the ranges come from RSSI through eq 5.5, :mod:`reference.rssi`):
+``B_i`` (the ranges come from RSSI through eq 5.5, :mod:`agvloc.reference.rssi`):
 
 1. :func:`linearize` subtracts the sphere of a reference beacon ``B_j`` from
    the others (eqs 5.9-5.13), giving ``A rho = b`` with ``rho = P - B_j``
@@ -40,7 +40,7 @@ Departures from the print (see ``docs/errata.md``)
 Degenerate geometry
 -------------------
 The single-epoch functions raise
-:class:`~reference.errors.DegenerateGeometryError`; the ``*_batch`` functions
+:class:`~agvloc.reference.errors.DegenerateGeometryError`; the ``*_batch`` functions
 return a per-epoch :class:`Status` instead and go on. ``A`` is treated as rank
 deficient when ``s_min < RANK_TOLERANCE * s_max`` (its singular values), i.e.
 a condition number above ``1 / RANK_TOLERANCE``.
@@ -56,13 +56,13 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from reference.errors import (
+from agvloc.reference.errors import (
     DegenerateGeometryError,
     InvalidArgumentError,
     NonFiniteError,
     ShapeError,
 )
-from reference.validation import (
+from agvloc.reference.validation import (
     MAX_SIZE,
     as_array,
     as_bool,
@@ -284,7 +284,7 @@ def rank_and_condition(A: ArrayLike) -> tuple[int, float]:
 def solve_normal_equations(A: ArrayLike, b: ArrayLike) -> FloatArray:
     """Least-squares ``rho = (A^T A)^-1 A^T b`` (eq 5.18).
 
-    Raises :class:`~reference.errors.DegenerateGeometryError` naming ``A``
+    Raises :class:`~agvloc.reference.errors.DegenerateGeometryError` naming ``A``
     when ``A^T A`` is singular or so badly conditioned that eq 5.18 is not
     "well formed" (the thesis's own caveat): rank below the column count.
     """
@@ -425,7 +425,7 @@ def trilaterate_lls(
         ``(N, 3)`` beacon positions and ``(N,)`` positive ranges, metres.
     usable:
         ``(N,)`` boolean mask of the beacons to use (the RSSI cut-off,
-        :func:`reference.rssi.usable_transmitters`); all by default.
+        :func:`agvloc.reference.rssi.usable_transmitters`); all by default.
     reference:
         ``"first"`` usable beacon (Listing B.2), ``"nearest"`` (smallest
         range, i.e. strongest RSSI), ``"mean"`` (all references averaged, see
@@ -1201,7 +1201,7 @@ def trilaterate_ml(
 ) -> TrilaterationResult:
     """Maximum-likelihood fix of one epoch (see :func:`trilaterate_ml_batch`).
 
-    Raises :class:`~reference.errors.DegenerateGeometryError` where the batch
+    Raises :class:`~agvloc.reference.errors.DegenerateGeometryError` where the batch
     would report a failed status, including NOT_CONVERGED.
     """
     p = _beacons(beacons)

@@ -2,7 +2,7 @@
 
 Each checker takes the value and the argument's public name, and either returns
 the value as a float64 numpy array (or float) or raises a typed error from
-:mod:`reference.errors` naming that argument. Shapes are written as tuples in
+:mod:`agvloc.reference.errors` naming that argument. Shapes are written as tuples in
 which ``None`` matches any length, so ``(None, 3)`` means "N x 3, N >= 0" and
 a leading ``...`` means "any number of batch dimensions".
 """
@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from reference.errors import (
+from agvloc.reference.errors import (
     InvalidArgumentError,
     NonFiniteError,
     NotARotationError,

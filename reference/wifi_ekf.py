@@ -2,7 +2,7 @@
 
 **Not in the thesis.** The thesis (Giacomazzo 2020, ch. 5-6, Listing B.2) turns RSSI into
 ranges (eq 5.5), trilaterates a position (eqs 5.9-5.20) and fuses that position into the
-15-state EKF (ch. 6) as a selection measurement (:data:`reference.ekf.MEASUREMENT_INDICES`,
+15-state EKF (ch. 6) as a selection measurement (:data:`agvloc.reference.ekf.MEASUREMENT_INDICES`,
 ``"wifi_position"``). This module fuses the readings themselves: eq 5.4 is the measurement
 function ``h(x)`` of the vehicle state, with its exact analytic Jacobian, so a single link,
 or two, still informs the filter, and no trilateration is needed.
@@ -18,8 +18,8 @@ Shadowing, two forms (the caller chooses; there is no default):
 
 ``"per_link"``
     Independent shadowing per link (the model the Cramer-Rao bound of
-    :func:`reference.trilateration.crlb` assumes): no bias, ``b = 0``, ``R = sigma^2 I``,
-    state of 15 entries (eq 6.10) stepped by :func:`reference.ekf.predict`.
+    :func:`agvloc.reference.trilateration.crlb` assumes): no bias, ``b = 0``, ``R = sigma^2 I``,
+    state of 15 entries (eq 6.10) stepped by :func:`agvloc.reference.ekf.predict`.
 ``"common_mode"``
     Listing B.2's shadowing is one draw per epoch shared by every link (errata R4). It is
     modelled as a 16th state ``b`` [dB], shared by all links, a first-order Gauss-Markov
@@ -30,7 +30,7 @@ Shadowing, two forms (the caller chooses; there is no default):
     **The 16-state augmented filter is an extension, not in the thesis.**
 
 Variable-size measurement: only the links above the cut-off (thesis 5.2.1,
-:func:`reference.rssi.usable_transmitters`) are fused, in increasing transmitter order;
+:func:`agvloc.reference.rssi.usable_transmitters`) are fused, in increasing transmitter order;
 a NaN reading is a link not heard. Row j of ``h``, ``H``, the innovation and ``S`` always
 belongs to transmitter ``links[j]``: a link dropping out removes its row and never moves
 another transmitter's reading onto the wrong geometry.
@@ -41,7 +41,7 @@ or accept the bias.
 
 Conventions
 -----------
-State as :mod:`reference.ekf` (eq 6.10): ``x, y, z`` world position [m] (ENU, REP-103),
+State as :mod:`agvloc.reference.ekf` (eq 6.10): ``x, y, z`` world position [m] (ENU, REP-103),
 ``roll, pitch, yaw`` [rad] with ``R_v^w = Rz(yaw) Ry(pitch) Rx(roll)``, body-frame rates;
 index 15 is ``b`` [dB] in the augmented filter (a positive ``b`` weakens every link, as a
 positive ``x`` does in eq 5.4). ``t_r_v`` is the receiver's position in the vehicle frame
@@ -60,15 +60,15 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import linalg
 
-from reference import ekf, rssi
-from reference.errors import (
+from agvloc.reference import ekf, rssi
+from agvloc.reference.errors import (
     DegenerateGeometryError,
     InvalidArgumentError,
     NonFiniteError,
     ShapeError,
 )
-from reference.frames import rpy_to_matrix
-from reference.validation import (
+from agvloc.reference.frames import rpy_to_matrix
+from agvloc.reference.validation import (
     MAX_SIZE,
     as_array,
     as_bool,
@@ -152,7 +152,7 @@ def _transmitters(value: ArrayLike) -> FloatArray:
 def _radio(value: object) -> rssi.RadioSpec:
     if not isinstance(value, rssi.RadioSpec):
         raise InvalidArgumentError(
-            "radio", f"expected a reference.rssi.RadioSpec, got {type(value).__name__}"
+            "radio", f"expected a agvloc.reference.rssi.RadioSpec, got {type(value).__name__}"
         )
     return value
 
@@ -191,7 +191,7 @@ def receiver_position(x: ArrayLike, t_r_v: ArrayLike) -> FloatArray:
 
     Eq 5.21 prints ``V = P - T_r^v``, which ignores the vehicle's rotation (errata T3); the
     offset is fixed in the body frame, so it turns with the vehicle: ``R_v^w =
-    Rz(yaw) Ry(pitch) Rx(roll)`` (:func:`reference.frames.rpy_to_matrix`; with roll =
+    Rz(yaw) Ry(pitch) Rx(roll)`` (:func:`agvloc.reference.frames.rpy_to_matrix`; with roll =
     pitch = 0 a rotation by the yaw). ``x`` is the 15- or 16-entry state, ``t_r_v`` (3,) in
     the vehicle frame [m]; result (3,) world ENU [m].
     """
@@ -243,8 +243,8 @@ def rssi_measurement(
     ``h_i = P0 - 10 a log10(|p + R_v^w t_r_v - B_i|) - b`` for the transmitters ``links``
     (all, in order, when None), row j for transmitter ``links[j]``. ``b = x[15]`` in the
     augmented 16-entry state (not in the thesis: Listing B.2's shared draw as a state), 0
-    for the 15-entry state. ``P0`` is :attr:`reference.rssi.RadioSpec.reference_power_dbm`;
-    the same value as :func:`reference.rssi.received_power_dbm` with ``shadowing_db = b``.
+    for the 15-entry state. ``P0`` is :attr:`agvloc.reference.rssi.RadioSpec.reference_power_dbm`;
+    the same value as :func:`agvloc.reference.rssi.received_power_dbm` with ``shadowing_db = b``.
 
     Raises
     ------
@@ -345,7 +345,7 @@ def usable_links(rssi_dbm: ArrayLike, cutoff_dbm: float) -> tuple[int, ...]:
 
     ``rssi_dbm`` (N,) in dBm, NaN for a link not heard at all (infinity is an error). A
     reading is usable when it is strictly above ``cutoff_dbm``
-    (:func:`reference.rssi.usable_transmitters`, Listing B.2's ``r > -75``). Increasing
+    (:func:`agvloc.reference.rssi.usable_transmitters`, Listing B.2's ``r > -75``). Increasing
     order: the j-th usable link is transmitter ``links[j]``, whatever dropped out before it.
     """
     r = as_array(rssi_dbm, "rssi_dbm", (None,), finite=False)
@@ -405,7 +405,7 @@ def wifi_update(
 ) -> WifiUpdate:
     """EKF correction with every usable link's RSSI (eqs 6.7-6.9 with ``h`` of eq 5.4).
 
-    Not in the thesis (it fuses trilaterated positions). :func:`reference.ekf.update` needs
+    Not in the thesis (it fuses trilaterated positions). :func:`agvloc.reference.ekf.update` needs
     ``h`` to be a selection of state entries (a constant 0/1 ``H``); here ``H`` is dense
     and changes with the state, so the same equations are written for it. With ``x, P`` the a-priori
     ``x(k|k-1), P(k|k-1)``, ``h, H`` at ``x(k|k-1)`` (errata E2) for the links above the
@@ -560,10 +560,10 @@ def predict_augmented(
 ) -> tuple[FloatArray, FloatArray]:
     """Prediction of the 16-entry state (eqs 6.5-6.6 for the 15, Gauss-Markov for b).
 
-    Not in the thesis (the bias). The 15-entry block is :func:`reference.ekf.predict` (its
+    Not in the thesis (the bias). The 15-entry block is :func:`agvloc.reference.ekf.predict` (its
     motion model, ``Q`` of (15, 15) and ``q_convention``); ``b <- phi b`` with
     ``(phi, q) = bias.transition(dt)``; the cross-covariance is ``F P_xb phi`` with ``F``
-    :func:`reference.ekf.transition_jacobian` at the a-posteriori state, so the whole is
+    :func:`agvloc.reference.ekf.transition_jacobian` at the a-posteriori state, so the whole is
     ``blkdiag(F, phi) P blkdiag(F, phi)^T + blkdiag(Q_k, q)``.
     """
     s = as_array(x, "x", (AUGMENTED_STATE_SIZE,))
@@ -725,7 +725,7 @@ def rssi_fisher_information(
         J = G^T C^-1 G
 
     With ``common_mode_sigma_db = 0`` this is ``(10 a / (ln 10 sigma))^2 sum_i u_i u_i^T /
-    d_i^2``, the inverse of :func:`reference.trilateration.crlb`.
+    d_i^2``, the inverse of :func:`agvloc.reference.trilateration.crlb`.
     """
     tx = _transmitters(transmitters)
     p = as_array(position, "position", (3,))
@@ -795,7 +795,7 @@ def posterior_crb(
         J_{k+1} = D22 - D21 (J_k + D11)^-1 D12
 
     ``J0`` (n, n) the prior information, ``F`` (n, n) or one per step (K, n, n) (for the
-    moving 15-state vehicle: :func:`reference.ekf.transition_jacobian` along the true
+    moving 15-state vehicle: :func:`agvloc.reference.ekf.transition_jacobian` along the true
     trajectory), ``Q`` (n, n), ``measurement_information`` (K, n, n). Returns ``J_1 ..
     J_K`` (K, n, n); ``inv(J_k)`` bounds the covariance of any estimator at step k.
 

@@ -2,13 +2,13 @@
 
 Three subpackages, one per role:
 
-- :mod:`simulation.data` -- what makes data: the pyrender/OSMesa marker renderer
+- :mod:`agvloc.simulation.data` -- what makes data: the pyrender/OSMesa marker renderer
   (``render``), the golden-set generator (``golden``; the sets are read by
-  :mod:`fixtures.golden_sets`), the chapter-8 scenarios (``scenario``) and the vehicle's
+  :mod:`agvloc.fixtures.golden_sets`), the chapter-8 scenarios (``scenario``) and the vehicle's
   trajectories and IMU readings (``trajectory``);
-- :mod:`simulation.detection` -- the detector metrics of chapter 4 on the golden sets
+- :mod:`agvloc.simulation.detection` -- the detector metrics of chapter 4 on the golden sets
   (``metrics``), the reference side by side with the peers of :mod:`peers`;
-- :mod:`simulation.chapter8` -- the experiment of chapter 8: the indoor and outdoor runs
+- :mod:`agvloc.simulation.chapter8` -- the experiment of chapter 8: the indoor and outdoor runs
   (``indoor``, ``outdoor``), their reproduction next to Tables 8.1-8.12 (``reproduce``)
   and its scoring against the thesis (``discrepancies``).
 """

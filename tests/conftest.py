@@ -11,13 +11,13 @@ from typing import Any
 
 import pytest
 
-import conformance
+from agvloc import conformance
 
-SUITE = Path(conformance.__file__).resolve().parent / "suite"
+SUITE = Path(conformance.__file__).parent / "suite"  # via agvloc/: agvloc.conformance.suite.*
 
 # pytester's in-process runs restore sys.modules afterwards, and scipy does not survive being
 # imported twice: load everything the suite imports before any run.
-for _module in pkgutil.walk_packages(conformance.__path__, "conformance."):
+for _module in pkgutil.walk_packages(conformance.__path__, "agvloc.conformance."):
     importlib.import_module(_module.name)
 
 

@@ -1,8 +1,8 @@
 """The suite rejects every broken implementation, naming the equation it breaks.
 
-Each entry of the corpus (``conformance.broken``) is run through the whole
+Each entry of the corpus (``agvloc.conformance.broken``) is run through the whole
 suite, restricted to its capability, once in process and once as a separate
-program speaking the JSON-lines protocol (``python -m conformance.serve``, or
+program speaking the JSON-lines protocol (``python -m agvloc.conformance.serve``, or
 the standalone programs under ``conformance/broken/programs/``). The JSON
 report must say "not conformant" and list a failure labelled with one of the
 equations the entry names.
@@ -18,7 +18,7 @@ from typing import Any
 
 import pytest
 
-from conformance.broken import Broken, corpus
+from agvloc.conformance.broken import Broken, corpus
 
 PROGRAMS = Path(__file__).resolve().parents[1] / "conformance" / "broken" / "programs"
 CORPUS = corpus()
@@ -38,7 +38,7 @@ def _assert_rejected(report: dict, broken: Broken) -> None:
 def _command(broken: Broken) -> str:
     if broken.program:
         return f"{shlex.quote(sys.executable)} {shlex.quote(str(PROGRAMS / broken.spec))}"
-    return f"{shlex.quote(sys.executable)} -m conformance.serve --impl {broken.spec}"
+    return f"{shlex.quote(sys.executable)} -m agvloc.conformance.serve --impl {broken.spec}"
 
 
 def test_corpus_is_not_empty() -> None:
@@ -63,7 +63,7 @@ def test_rejected_through_protocol(run_suite: RunSuite, broken: Broken) -> None:
 
 def test_reference_passes_through_protocol(run_suite: RunSuite) -> None:
     """The control: the reference served over the protocol is conformant, like in process."""
-    cmd = f"{shlex.quote(sys.executable)} -m conformance.serve"
+    cmd = f"{shlex.quote(sys.executable)} -m agvloc.conformance.serve"
     report = run_suite("--impl-cmd", cmd)
     assert report["verdict"] == "conformant", report["failures"][:3]
     in_process = run_suite()

@@ -1,4 +1,4 @@
-"""Tests of reference.camera against OpenCV, hand-worked numbers and the thesis.
+"""Tests of agvloc.reference.camera against OpenCV, hand-worked numbers and the thesis.
 
 Independent checks: ``cv2.projectPoints`` / ``cv2.undistortPoints`` (OpenCV's
 own implementation of the same plumb_bob model), numbers worked by hand below,
@@ -19,8 +19,8 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 from scipy.spatial.transform import Rotation
 
-from reference import camera
-from reference.errors import (
+from agvloc.reference import camera
+from agvloc.reference.errors import (
     DegenerateGeometryError,
     InvalidArgumentError,
     LocalizationError,
@@ -113,7 +113,7 @@ def test_thesis_camera_pixel_center_convention() -> None:
 
 def test_thesis_camera_constants_match_the_table_7_3_fixture() -> None:
     # Two independent transcriptions of Table 7.3: this module's constants and the fixture.
-    from fixtures import thesis
+    from agvloc.fixtures import thesis
 
     spec = thesis.camera_spec()
     assert camera.THESIS_IMAGE_SIZE == (spec.width_px, spec.height_px)
@@ -594,7 +594,7 @@ def test_overflow_is_reported_not_returned() -> None:
 
 
 # ---------------------------------------------------------------------------
-# Fuzzing: arbitrary input -> only reference.errors; valid input -> no NaN
+# Fuzzing: arbitrary input -> only agvloc.reference.errors; valid input -> no NaN
 # ---------------------------------------------------------------------------
 
 any_float = st.floats(allow_nan=True, allow_infinity=True, width=64)

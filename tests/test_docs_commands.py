@@ -148,7 +148,7 @@ def test_howto_check_step_works(command: str) -> None:
 def test_a_missing_option_is_caught() -> None:
     # The check itself must be able to fail: an option no --help lists, a file that is gone.
     with pytest.raises(AssertionError, match="does not list --no-such-option"):
-        check_command(".venv/bin/python -m fixtures.manifest check --no-such-option")
+        check_command(".venv/bin/python -m agvloc.fixtures.manifest check --no-such-option")
     with pytest.raises(AssertionError, match="no tox environment"):
         check_command("tox -e no-such-env")
     with pytest.raises(AssertionError, match="collects nothing"):
@@ -156,7 +156,7 @@ def test_a_missing_option_is_caught() -> None:
 
 
 def test_fixture_check_runs_as_documented() -> None:
-    out = _run([sys.executable, "-m", "fixtures.manifest", "check"])
+    out = _run([sys.executable, "-m", "agvloc.fixtures.manifest", "check"])
     assert out.returncode == 0, out.stdout + out.stderr
 
 
@@ -164,10 +164,10 @@ def test_howto_conformance_steps_run_as_documented(tmp_path: Path) -> None:
     """The how-to's first two steps for real: the reference passes, a broken one is rejected."""
     cap = PLACEHOLDERS["<cap>"]
     report = str(tmp_path / "report.json")
-    ok = _run([sys.executable, "-m", "conformance", "--capability", cap, "--report", report])
+    ok = _run([sys.executable, "-m", "agvloc.conformance", "--capability", cap, "--report", report])
     assert ok.returncode == 0, ok.stdout[-2000:]
-    broken = f"conformance.broken.{PLACEHOLDERS['<family>']}:{PLACEHOLDERS['<Class>']}"
-    bad = _run([sys.executable, "-m", "conformance", "--impl", broken, "--capability", cap,
+    broken = f"agvloc.conformance.broken.{PLACEHOLDERS['<family>']}:{PLACEHOLDERS['<Class>']}"
+    bad = _run([sys.executable, "-m", "agvloc.conformance", "--impl", broken, "--capability", cap,
                 "--report", report])  # fmt: skip
     assert bad.returncode == 1, bad.stdout[-2000:]
     assert "not conformant" in bad.stdout

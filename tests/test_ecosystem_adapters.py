@@ -1,4 +1,4 @@
-"""The library adapters of conformance.adapters: they load, claim complete capabilities,
+"""The library adapters of agvloc.conformance.adapters: they load, claim complete capabilities,
 and answer with their library's own results (checked against direct library calls)."""
 
 from __future__ import annotations
@@ -11,10 +11,11 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from conformance.adapters import REGISTRY
-from conformance.implementation import Rejected, load_python_implementation
-from conformance.operations import capabilities
-from conformance.reference_impl import ReferenceImplementation
+from agvloc.conformance.adapters import REGISTRY
+from agvloc.conformance.implementation import Rejected
+from agvloc.conformance.loading import load_python_implementation
+from agvloc.conformance.operations import capabilities
+from agvloc.conformance.reference_impl import ReferenceImplementation
 
 ROT = Rotation.from_euler("xyz", [0.3, -0.4, 2.5]).as_matrix()
 T = np.array([0.5, -1.0, 2.0])

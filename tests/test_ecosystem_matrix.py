@@ -1,4 +1,4 @@
-"""The matrix of ``python -m conformance --matrix``: cells from reports, verdicts, the
+"""The matrix of ``python -m agvloc.conformance --matrix``: cells from reports, verdicts, the
 diagnoses check, the Markdown, and the run's input errors."""
 
 from __future__ import annotations
@@ -9,8 +9,8 @@ from typing import Any
 
 import pytest
 
-from conformance.__main__ import main
-from conformance.report import (
+from agvloc.conformance.__main__ import main
+from agvloc.conformance.report import (
     Matrix,
     case_row,
     cell_key,

@@ -1,4 +1,4 @@
-"""Tests of reference.ekf (thesis ch. 6, robot_localization's model).
+"""Tests of agvloc.reference.ekf (thesis ch. 6, robot_localization's model).
 
 Independent references: scipy's Rotation (rotations, Euler-angle kinematics), central
 finite differences (the Jacobian), filterpy's ExtendedKalmanFilter (one update on the same
@@ -23,8 +23,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from reference import ekf, frames
-from reference.errors import (
+from agvloc.reference import ekf, frames
+from agvloc.reference.errors import (
     DegenerateGeometryError,
     InvalidArgumentError,
     LocalizationError,
@@ -76,7 +76,7 @@ def test_wrap_angle_interval_and_endpoints():
 
 
 def test_the_ekf_rotation_and_wrap_are_the_frames_ones():
-    """One owner each: the wrap reference.ekf re-exports is reference.frames', the rotation
+    """One owner each: the wrap agvloc.reference.ekf re-exports is agvloc.reference.frames', the rotation
     builder has one name (frames.rpy_to_matrix), and the rotation of eq 6.11 is body to
     world, Rz(yaw) Ry(pitch) Rx(roll)."""
     assert not hasattr(ekf, "body_to_world_rotation")
@@ -860,19 +860,19 @@ def test_the_ekf_package_imports_one_way():
     interface, never BatchFilter or the registry; only the registry imports the engines;
     nothing of reference imports fixtures."""
     imports = _ekf_imports()
-    engines = {f"reference.ekf.batch.{e}" for e in ("numpy_engine", "numba_engine",
+    engines = {f"agvloc.reference.ekf.batch.{e}" for e in ("numpy_engine", "numba_engine",
                                                      "native_engine")}  # fmt: skip
     for module, deps in imports.items():
         assert not any(d.startswith("fixtures") for d in deps), module
-        if module in engines | {"reference.ekf.batch.interface"}:
-            assert not deps & {"reference.ekf.batch.batch_filter", "reference.ekf.batch.registry",
-                               "reference.ekf.stream", "reference.ekf.filter"}, module  # fmt: skip
-        if module not in ("reference.ekf.batch.registry", "reference.ekf.batch",
-                          "reference.ekf.batch.batch_filter"):
-            assert not deps & (engines - {"reference.ekf.batch.numpy_engine"}), module
+        if module in engines | {"agvloc.reference.ekf.batch.interface"}:
+            assert not deps & {"agvloc.reference.ekf.batch.batch_filter", "agvloc.reference.ekf.batch.registry",
+                               "agvloc.reference.ekf.stream", "agvloc.reference.ekf.filter"}, module  # fmt: skip
+        if module not in ("agvloc.reference.ekf.batch.registry", "agvloc.reference.ekf.batch",
+                          "agvloc.reference.ekf.batch.batch_filter"):
+            assert not deps & (engines - {"agvloc.reference.ekf.batch.numpy_engine"}), module
     # and the modules of the package form no import cycle
     graph = {m: {d for d in deps if d in imports and d != m} for m, deps in imports.items()}
-    graph = {m: {d for d in deps if not m.startswith(d + ".") and d != "reference.ekf"}
+    graph = {m: {d for d in deps if not m.startswith(d + ".") and d != "agvloc.reference.ekf"}
              for m, deps in graph.items()}  # a submodule's parent package is not a cycle
     state: dict[str, int] = {}
 

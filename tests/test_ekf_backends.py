@@ -3,9 +3,9 @@
 Every test here runs on each compiled backend that this machine has: ``"numba"`` (one
 fused kernel per filter) and ``"numba-soa"`` (struct of arrays, numba), both skipped
 without numba, and ``"native"`` (struct of arrays, C++; skipped without a C++ compiler).
-Checked against the plain :func:`reference.ekf.predict` / :func:`reference.ekf.update`
+Checked against the plain :func:`agvloc.reference.ekf.predict` / :func:`agvloc.reference.ekf.update`
 (the reference form, itself checked against filterpy, scipy and finite differences in
-tests/test_ekf.py), against the numpy fast path of :class:`reference.ekf.BatchFilter`,
+tests/test_ekf.py), against the numpy fast path of :class:`agvloc.reference.ekf.BatchFilter`,
 directly against filterpy's EKF over several steps, and hand-worked cases.
 """
 
@@ -28,9 +28,9 @@ from filterpy.kalman import ExtendedKalmanFilter
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from reference import ekf
-from reference.ekf.batch.interface import PredictInputs, StateBuffers, UpdateInputs
-from reference.errors import DegenerateGeometryError, InvalidArgumentError, ShapeError
+from agvloc.reference import ekf
+from agvloc.reference.ekf.batch.interface import PredictInputs, StateBuffers, UpdateInputs
+from agvloc.reference.errors import DegenerateGeometryError, InvalidArgumentError, ShapeError
 
 Q_RL = ekf.ROBOT_LOCALIZATION_PROCESS_NOISE
 
@@ -63,10 +63,10 @@ def any_backend(request: pytest.FixtureRequest) -> str:
 def _engine(backend: str) -> tuple[Any, Any]:
     """The engine function behind a compiled backend and the layout of its buffers."""
     if backend == "native":
-        from reference.ekf.batch import native_engine
+        from agvloc.reference.ekf.batch import native_engine
 
         return native_engine.run_soa, native_engine.soa_layout
-    from reference.ekf.batch import numba_engine as ekf_kernel
+    from agvloc.reference.ekf.batch import numba_engine as ekf_kernel
 
     if backend == "numba-soa":
         return ekf_kernel.run_soa, ekf_kernel.soa_layout
@@ -315,7 +315,7 @@ def test_backend_passes_the_ekf_conformance_suite(any_backend, run_suite):
     """Each engine, one filter per call, against the language-agnostic EKF vectors and
     properties (yaw across +-pi, pitch near the singularity, dt = 0, huge and tiny
     covariances, bad input) that any other implementation must pass."""
-    spec = f"conformance.reference_impl.ekf:{ADAPTERS[any_backend]}"
+    spec = f"agvloc.conformance.reference_impl.ekf:{ADAPTERS[any_backend]}"
     report = run_suite("--impl", spec, "--capability", "ekf")
     assert report["implementation"]["name"] == f"agvloc-batchfilter-{any_backend}"
     assert report["verdict"] == "conformant", report["failures"][:3]

@@ -1,4 +1,4 @@
-"""Consistency of reference.ekf on Monte Carlo data where its model is true.
+"""Consistency of agvloc.reference.ekf on Monte Carlo data where its model is true.
 
 The truth is simulated with the filter's own model, ``x_k = f(x_{k-1}, dt) + w_k`` with
 ``w_k ~ N(0, Q)`` (thesis eq 6.6, per-step convention), observed by marker poses and the
@@ -7,7 +7,7 @@ then has an average NEES inside the chi-square bounds at about 95% of the steps
 (Bar-Shalom et al. 2001, sec. 5.4). A filter that uses the wrong process-noise convention
 for the case must fail the same check: that is what shows the check can fail.
 
-Also hand-worked numbers for reference.consistency itself (chi-square with 2 degrees of
+Also hand-worked numbers for agvloc.reference.consistency itself (chi-square with 2 degrees of
 freedom has the closed form ``ppf(p) = -2 ln(1 - p)``).
 """
 
@@ -18,8 +18,8 @@ import math
 import numpy as np
 import pytest
 
-from reference import consistency, ekf
-from reference.errors import DegenerateGeometryError, InvalidArgumentError, ShapeError
+from agvloc.reference import consistency, ekf
+from agvloc.reference.errors import DegenerateGeometryError, InvalidArgumentError, ShapeError
 
 RUNS = 200
 STEPS = 120
@@ -43,8 +43,8 @@ def simulate(
 ):
     """Return (truth, estimates, covariances, pose NIS) of shapes (RUNS, STEPS, ...).
 
-    The filter is :func:`reference.ekf.predict` and :func:`reference.ekf.update`, or with
-    ``batch_filter`` the fast path :class:`reference.ekf.BatchFilter` on the same draws.
+    The filter is :func:`agvloc.reference.ekf.predict` and :func:`agvloc.reference.ekf.update`, or with
+    ``batch_filter`` the fast path :class:`agvloc.reference.ekf.BatchFilter` on the same draws.
     """
     x0 = np.zeros(15)
     x0[0:2] = [65.0, 13.0]  # thesis eq 8.1

@@ -24,9 +24,9 @@ from ekf_cases import (
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from reference import ekf
-from reference.ekf.batch.interface import PredictInputs, StateBuffers
-from reference.errors import InvalidArgumentError, ShapeError
+from agvloc.reference import ekf
+from agvloc.reference.ekf.batch.interface import PredictInputs, StateBuffers
+from agvloc.reference.errors import InvalidArgumentError, ShapeError
 
 Q_RL = ekf.ROBOT_LOCALIZATION_PROCESS_NOISE
 
@@ -35,7 +35,7 @@ Q_RL = ekf.ROBOT_LOCALIZATION_PROCESS_NOISE
 
 
 def test_reference_ekf_imports_and_runs_without_numba():
-    """numba is optional: with it made unimportable, reference.ekf and the numpy backend
+    """numba is optional: with it made unimportable, agvloc.reference.ekf and the numpy backend
     work, and asking for the compiled backend is a clear ImportError."""
     code = (
         "import sys; sys.modules['numba'] = None\n"
@@ -64,7 +64,7 @@ def test_unknown_backend_is_a_typed_error():
 # ------------------------------------------------------------------ compiled backend
 
 numba = pytest.importorskip("numba")
-ekf_kernel = pytest.importorskip("reference.ekf.batch.numba_engine")
+ekf_kernel = pytest.importorskip("agvloc.reference.ekf.batch.numba_engine")
 
 
 
@@ -141,8 +141,8 @@ def test_soa_layout_is_struct_of_arrays_with_read_only_views():
 
 _ASM_SCRIPT = """
 import re, numpy as np
-from reference import ekf
-from reference.ekf.batch import numba_engine as k
+from agvloc.reference import ekf
+from agvloc.reference.ekf.batch import numba_engine as k
 rng = np.random.default_rng(0)
 bank = ekf.BatchFilter(np.zeros((70, 15)), np.eye(15), backend="numba-soa")
 bank.step(0.1, np.eye(15), np.zeros(6), np.eye(6), (0, 1, 2, 3, 4, 5), q_convention="rate")

@@ -34,10 +34,10 @@ from ekf_cases import (
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from reference import ekf
-from reference.ekf.batch import native_engine as ekf_native
-from reference.ekf.batch import registry
-from reference.errors import InvalidArgumentError
+from agvloc.reference import ekf
+from agvloc.reference.ekf.batch import native_engine as ekf_native
+from agvloc.reference.ekf.batch import registry
+from agvloc.reference.errors import InvalidArgumentError
 
 Q_RL = ekf.ROBOT_LOCALIZATION_PROCESS_NOISE
 

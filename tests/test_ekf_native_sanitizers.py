@@ -20,7 +20,7 @@ from pathlib import Path
 
 import pytest
 
-from reference.ekf.batch import native_engine as ekf_native
+from agvloc.reference.ekf.batch import native_engine as ekf_native
 
 CXX = shutil.which("g++")
 pytestmark = [
@@ -38,9 +38,9 @@ SANITIZER_FLAGS = [
 CHILD = r"""
 import ctypes, sys
 import numpy as np
-from reference import ekf
-from reference.ekf.batch import native_engine as ekf_native
-from reference.errors import DegenerateGeometryError
+from agvloc.reference import ekf
+from agvloc.reference.ekf.batch import native_engine as ekf_native
+from agvloc.reference.errors import DegenerateGeometryError
 
 lib = ctypes.CDLL(sys.argv[1])
 ekf_native._declare(lib)

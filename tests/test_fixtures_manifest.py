@@ -12,9 +12,9 @@ from pathlib import Path
 
 import pytest
 
-import fixtures
-from fixtures import manifest
-from fixtures.manifest import ManifestError
+from agvloc import fixtures
+from agvloc.fixtures import manifest
+from agvloc.fixtures.manifest import ManifestError
 
 
 def test_committed_tree_matches_manifest() -> None:
@@ -148,7 +148,7 @@ def test_foreign_manifest_is_an_error(tree: Path) -> None:
 
 def _cli(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "fixtures.manifest", *args],
+        [sys.executable, "-m", "agvloc.fixtures.manifest", *args],
         capture_output=True, text=True, check=False, cwd=Path(fixtures.ROOT).parent,
     )
 

@@ -1,9 +1,9 @@
-"""Tests of reference.frames against scipy, numpy 4x4 algebra and the thesis.
+"""Tests of agvloc.reference.frames against scipy, numpy 4x4 algebra and the thesis.
 
 Independent checks: ``scipy.spatial.transform.Rotation`` (quaternions, Euler
 angles, composition, inversion), ``numpy.linalg.inv`` of homogeneous matrices
 for the frame chain, the thesis's own tables (7.4, A.5, A.6 via
-``fixtures.thesis``) and the chapter-8 stationary pose (eq 8.1), and
+``agvloc.fixtures.thesis``) and the chapter-8 stationary pose (eq 8.1), and
 hand-worked rotations.
 """
 
@@ -20,16 +20,16 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 from scipy.spatial.transform import Rotation
 
-from fixtures import thesis
-from reference import frames
-from reference.errors import (
+from agvloc.fixtures import thesis
+from agvloc.reference import frames
+from agvloc.reference.errors import (
     InvalidArgumentError,
     LocalizationError,
     NonFiniteError,
     NotARotationError,
     ShapeError,
 )
-from reference.validation import as_rotation
+from agvloc.reference.validation import as_rotation
 
 CHECK = settings(max_examples=40, deadline=None)
 FUZZ = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])

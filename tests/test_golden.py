@@ -1,4 +1,4 @@
-"""Tests of the committed golden sets (fixtures/golden) and of simulation.data.golden.
+"""Tests of the committed golden sets (fixtures/golden) and of agvloc.simulation.data.golden.
 
 Re-render tolerance (web-platform-tests style fuzzy limits,
 ``maxDifference=0-2;totalPixels=0-320`` for the pixels beyond 2): every pixel of
@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 import pytest
 
-from fixtures.golden_sets import (
+from agvloc.fixtures.golden_sets import (
     GOLDEN_ROOT,
     CorruptFrameError,
     FrameError,
@@ -27,10 +27,10 @@ from fixtures.golden_sets import (
     load_image,
     load_set,
 )
-from reference.errors import InvalidArgumentError
-from simulation.data import golden
-from simulation.data.golden import SET_NAMES, SIZE_BUDGET_BYTES, s_path
-from simulation.data.render import MarkerRenderer, thesis_camera_model
+from agvloc.reference.errors import InvalidArgumentError
+from agvloc.simulation.data import golden
+from agvloc.simulation.data.golden import SET_NAMES, SIZE_BUDGET_BYTES, s_path
+from agvloc.simulation.data.render import MarkerRenderer, thesis_camera_model
 
 FUZZY_MAX_PIXELS = 320  # 0.05 % of 640 000
 FUZZY_MAX_DIFFERENCE = 2  # grey levels allowed on any pixel
@@ -93,7 +93,7 @@ def test_truth_corners_are_the_projection_of_the_truth_pose(sets):
 
 def test_truth_pose_chains_from_world_poses(sets):
     """t_marker_cam = R_cam_world^T (t_marker_world - t_cam_world) with the map of Table A.5/A.6."""
-    from fixtures.thesis import marker_map
+    from agvloc.fixtures.thesis import marker_map
 
     mmap = marker_map()
     for frame in sets["thesis_world"].frames[::5]:
@@ -106,7 +106,7 @@ def test_truth_pose_chains_from_world_poses(sets):
 
 
 def test_thesis_world_cameras_are_the_table_7_4_rig(sets):
-    from fixtures.thesis import camera_rig
+    from agvloc.fixtures.thesis import camera_rig
 
     rig = camera_rig()
     frames = [f for f in sets["thesis_world"].frames if f["sweep"] == "stationary"]
@@ -197,7 +197,7 @@ def test_mirrored_distractor_twins_agree_with_opencv(sets):
 
 
 def test_library_sets_hold_every_id_once(sets):
-    from simulation.data.render import DICTIONARIES
+    from agvloc.simulation.data.render import DICTIONARIES
 
     for dct, n in DICTIONARIES.items():
         ids = [m["id"] for f in sets[f"library_{dct}"].frames for m in f["markers"]]
@@ -343,7 +343,7 @@ def test_s_path_ends_and_continuity():
 def test_manifest_lists_the_golden_sets():
     manifest = GOLDEN_ROOT / "manifest.json"
     if not manifest.exists():
-        pytest.skip("golden manifest not written yet (python -m fixtures.manifest update)")
+        pytest.skip("golden manifest not written yet (python -m agvloc.fixtures.manifest update)")
     files = json.loads(manifest.read_text())["files"]
     for name in SET_NAMES:
         assert f"{name}/truth.json" in files or f"golden/{name}/truth.json" in files

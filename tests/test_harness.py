@@ -15,14 +15,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import conformance
-from conformance import codec
-from conformance.compare import Tolerance, compare
-from conformance.implementation import Adapter, MissingOperation, Rejected, load_implementation
-from conformance.invoke import check_outcome, invoke
-from conformance.program import ProgramImplementation
+from agvloc import conformance
+from agvloc.conformance import codec
+from agvloc.conformance.compare import Tolerance, compare
+from agvloc.conformance.implementation import (
+    Adapter,
+    MissingOperation,
+    Rejected,
+)
+from agvloc.conformance.invoke import check_outcome, invoke
+from agvloc.conformance.loading import load_implementation
+from agvloc.conformance.program import ProgramImplementation
 
-SUITE = Path(conformance.__file__).resolve().parent / "suite"
+SUITE = Path(conformance.__file__).parent / "suite"  # via agvloc/: agvloc.conformance.suite.*
 K = [[500.0, 0.0, 320.0], [0.0, 500.0, 240.0], [0.0, 0.0, 1.0]]
 
 
@@ -94,7 +99,7 @@ def test_compare_scaled_matrices_to_their_largest_entry() -> None:
 
 
 def test_ekf_schemas_compare_covariances_to_their_scale() -> None:
-    from conformance.operations import operation
+    from agvloc.conformance.operations import operation
 
     for op, keys in (("ekf_predict", {"P"}), ("ekf_update", {"P", "S"}), ("ekf_step", {"P", "S"})):
         how = operation(op).compare
@@ -225,7 +230,7 @@ def test_program_crash_and_garbage_are_failures(tmp_path: Path) -> None:
 
 
 def invoke_raw(impl: ProgramImplementation, args: dict) -> str:
-    from conformance.implementation import ImplementationFailure
+    from agvloc.conformance.implementation import ImplementationFailure
 
     with pytest.raises(ImplementationFailure) as info:
         impl.call("op", args)
@@ -234,7 +239,7 @@ def invoke_raw(impl: ProgramImplementation, args: dict) -> str:
 
 # -- the plugin, end to end ---------------------------------------------------------------------
 def test_unclaimed_capabilities_are_skipped_and_reported(run_suite) -> None:
-    report = run_suite("--impl", "conformance.broken.camera:PrintedEq34SkewAsSy")
+    report = run_suite("--impl", "agvloc.conformance.broken.camera:PrintedEq34SkewAsSy")
     frames = report["capabilities"]["frames"]
     assert sum(c["skipped"] for c in frames.values()) > 0
     assert all(c["passed"] == 0 and c["failed"] == 0 for c in frames.values())
@@ -245,7 +250,7 @@ def test_claimed_capability_missing_operations_fails(pytester: pytest.Pytester, 
     pytester.makepyfile(
         partial=textwrap.dedent("""
         import numpy as np
-        from conformance.implementation import Adapter
+        from agvloc.conformance.implementation import Adapter
         class Partial(Adapter):
             name = "partial"
             capabilities = frozenset({"camera"})
@@ -262,7 +267,7 @@ def test_claimed_capability_missing_operations_fails(pytester: pytest.Pytester, 
 
 
 def test_known_failures_file(pytester: pytest.Pytester, run_suite) -> None:
-    impl = "conformance.broken.camera:PrintedEq34SkewAsSy"
+    impl = "agvloc.conformance.broken.camera:PrintedEq34SkewAsSy"
     first = run_suite("--impl", impl, "--capability", "camera")
     failing = sorted(f["id"] for f in first["failures"])
     assert failing, "the broken implementation must fail something"
@@ -279,7 +284,7 @@ def test_known_failures_file(pytester: pytest.Pytester, run_suite) -> None:
     listed.write_text("camera/intrinsic_matrix/0001\n")
     third = run_suite(
         "--impl",
-        "conformance.reference_impl:ReferenceImplementation",
+        "agvloc.conformance.reference_impl:ReferenceImplementation",
         "--capability",
         "camera",
         "--known-failures",

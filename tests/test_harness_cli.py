@@ -1,6 +1,6 @@
 """Bad inputs of a conformance run: one line naming the culprit, exit code 2, no traceback.
 
-Each test runs ``python -m conformance`` as a subprocess with one wrong input;
+Each test runs ``python -m agvloc.conformance`` as a subprocess with one wrong input;
 the check happens before any case runs, so each takes about a second.
 """
 
@@ -20,7 +20,7 @@ def _conformance(tmp_path: Path, *args: str, report: Path | None = None) -> str:
     """Run with ``args``; check the exit code and the form of the error; return its line."""
     report = report or tmp_path / "report.json"
     proc = subprocess.run(
-        [sys.executable, "-m", "conformance", "--report", str(report), *args],
+        [sys.executable, "-m", "agvloc.conformance", "--report", str(report), *args],
         cwd=tmp_path,  # modules written to tmp_path are importable; no reports/ in the tree
         capture_output=True,
         text=True,
@@ -73,7 +73,7 @@ def test_an_impl_that_raises_at_import(tmp_path: Path) -> None:
     ("spec", "symptom"),
     [
         ("no_such_module_here:Impl", "ModuleNotFoundError"),
-        ("conformance.reference_impl:NoSuchClass", "AttributeError"),
+        ("agvloc.conformance.reference_impl:NoSuchClass", "AttributeError"),
     ],
 )
 def test_an_impl_that_names_a_missing_module_or_attribute(
@@ -123,7 +123,7 @@ def test_impl_and_impl_cmd_together(tmp_path: Path) -> None:
 
 
 def test_plain_pytest_refuses_the_same_inputs(pytester: pytest.Pytester) -> None:
-    """The plugin (pytest --pyargs conformance.suite ...) makes them usage errors too."""
+    """The plugin (pytest --pyargs agvloc.conformance.suite ...) makes them usage errors too."""
     suite = ROOT / "conformance" / "suite"
     known = pytester.path / "known.txt"
     known.write_text("camera/no_such_op/0001\n")

@@ -1,6 +1,6 @@
 """The program client under hostile programs: wrappers, helpers, hangs and crashes.
 
-Each test runs ``python -m conformance --impl-cmd ...`` as a subprocess on a toy
+Each test runs ``python -m agvloc.conformance --impl-cmd ...`` as a subprocess on a toy
 ``frames`` program (standard library only, so a restart is cheap) that answers
 ``invert`` correctly and misbehaves on ``vehicle_in_camera``. The run must end,
 fail only the misbehaving op's cases, and leave no process behind: the toy and
@@ -163,7 +163,7 @@ def _run(tmp_path: Path, mode: str, *, wrap: bool) -> tuple[subprocess.Completed
         command = shlex.join(["sh", "-c", command + "; echo launcher done >&2"])
     report = tmp_path / "report.json"
     argv = [
-        sys.executable, "-m", "conformance", "--impl-cmd", command, "--impl-timeout", "2",
+        sys.executable, "-m", "agvloc.conformance", "--impl-cmd", command, "--impl-timeout", "2",
         "--capability", "frames", "--report", str(report), "--", "-k", SELECTION,
     ]  # fmt: skip
     try:
@@ -219,8 +219,8 @@ def test_a_misbehaving_program_fails_its_op_only_and_leaves_no_process(
 def test_a_program_that_stops_reading_cannot_block_the_harness(tmp_path: Path) -> None:
     """A request larger than the pipe's buffer, to a program that no longer reads its input,
     fails on the timeout instead of blocking the write forever."""
-    from conformance.implementation import ImplementationFailure
-    from conformance.program import ProgramImplementation
+    from agvloc.conformance.implementation import ImplementationFailure
+    from agvloc.conformance.program import ProgramImplementation
 
     toy = tmp_path / "deaf.py"
     toy.write_text(

@@ -5,7 +5,7 @@ A toy program (standard library only) answers ``a``, ``b`` and a correct
 a restart, with ``TOY_ONCE``); ``TOY_PROTOCOL`` is the protocol version its
 hello states. The unit tests drive
 :class:`ProgramImplementation` directly; the end-to-end ones run
-``python -m conformance`` and read the report.
+``python -m agvloc.conformance`` and read the report.
 """
 
 from __future__ import annotations
@@ -21,8 +21,8 @@ from pathlib import Path
 
 import pytest
 
-from conformance.implementation import ImplementationFailure
-from conformance.program import ProgramImplementation, ProtocolMismatch
+from agvloc.conformance.implementation import ImplementationFailure
+from agvloc.conformance.program import ProgramImplementation, ProtocolMismatch
 
 ROOT = Path(__file__).resolve().parents[1]
 RUN_TIMEOUT = 120  # s, for a whole conformance run of a few cases
@@ -215,7 +215,7 @@ def _conformance(tmp_path: Path, argv: list[str], *, selection: str) -> tuple[in
     report = tmp_path / "report.json"
     command = shlex.join(argv)
     proc = subprocess.run(
-        [sys.executable, "-m", "conformance", "--impl-cmd", command, "--capability", "frames",
+        [sys.executable, "-m", "agvloc.conformance", "--impl-cmd", command, "--capability", "frames",
          "--impl-timeout", "10", "--report", str(report), "--", "-k", selection],
         cwd=ROOT, capture_output=True, text=True, timeout=RUN_TIMEOUT, check=False, env=os.environ,
     )  # fmt: skip

@@ -1,4 +1,4 @@
-"""Tests of reference.imu (thesis eqs 7.2-7.3, z-up sign).
+"""Tests of agvloc.reference.imu (thesis eqs 7.2-7.3, z-up sign).
 
 Independent references: scipy's Rotation (``inv().apply``), hand-worked attitudes, REP-145
 (an accelerometer at rest reads +9.81 up), analytic trajectories, sample statistics.
@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from fixtures.thesis import imu_spec
-from reference import ekf, imu
-from reference.errors import InvalidArgumentError, NonFiniteError, ShapeError
+from agvloc.fixtures.thesis import imu_spec
+from agvloc.reference import ekf, imu
+from agvloc.reference.errors import InvalidArgumentError, NonFiniteError, ShapeError
 
 
 def test_at_rest_level_reads_plus_g_up():
@@ -131,7 +131,7 @@ def test_reference_imports_nothing_of_fixtures():
     import ast
     import pathlib
 
-    import reference
+    from agvloc import reference
 
     for path in pathlib.Path(reference.__file__).parent.rglob("*.py"):
         for node in ast.walk(ast.parse(path.read_text())):

@@ -5,7 +5,7 @@ Independent references: the worked examples of the project's marker notes
 nibble 0001 -> 11010010, 0101 -> 01001011, 1111 -> 11111111, id 1 ->
 0000000011010010, minimum distance 4 under rotation, mirror pairs 1 <-> 10 and
 5 <-> 14, all-white -> id 0 and all-black -> id 255 in ALVAR's decoder; and the
-textbook Hamming construction of reference.markers.coding (written separately
+textbook Hamming construction of agvloc.reference.markers.coding (written separately
 from the codec's hand-unrolled block).
 """
 
@@ -16,9 +16,9 @@ import itertools
 import numpy as np
 import pytest
 
-from reference.errors import InvalidArgumentError, ShapeError
-from reference.markers import codec
-from reference.markers.codec import (
+from agvloc.reference.errors import InvalidArgumentError, ShapeError
+from agvloc.reference.markers import codec
+from agvloc.reference.markers.codec import (
     ALVAR_MAX_NEW_MARKER_ERROR,
     CODE_CELLS,
     FIXED_CELLS,
@@ -33,7 +33,7 @@ from reference.markers.codec import (
     mirror_id,
     rotate_content,
 )
-from reference.markers.coding import hamming_encode
+from agvloc.reference.markers.coding import hamming_encode
 
 ALL_IDS = range(256)
 

@@ -14,8 +14,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from reference.errors import InvalidArgumentError, ShapeError
-from reference.markers.coding import (
+from agvloc.reference.errors import InvalidArgumentError, ShapeError
+from agvloc.reference.markers.coding import (
     CRC16_GENERATOR,
     crc16,
     crc_append,

@@ -1,6 +1,6 @@
 """The reference detector, stage by stage and end to end, on synthetic frames with known corners.
 
-Ground truth comes from reference.markers.synthetic, which draws markers by
+Ground truth comes from agvloc.reference.markers.synthetic, which draws markers by
 inverse mapping with a box filter (no texture resampling), independently of
 the detector; cv2.aruco's ArucoDetector (CORNER_REFINE_SUBPIX) runs on the
 same frames as the peer for ids and corner accuracy.
@@ -14,9 +14,9 @@ import cv2
 import numpy as np
 import pytest
 
-from reference.errors import InvalidArgumentError, ShapeError
-from reference.markers.codec import alvar_cells, mirror_id
-from reference.markers.detector import (
+from agvloc.reference.errors import InvalidArgumentError, ShapeError
+from agvloc.reference.markers.codec import alvar_cells, mirror_id
+from agvloc.reference.markers.detector import (
     Detection,
     DetectorParams,
     binarize,
@@ -31,8 +31,8 @@ from reference.markers.detector import (
     square_to_quad,
     to_gray,
 )
-from reference.markers.dictionaries import get_dictionary
-from reference.markers.synthetic import add_pixel_noise, draw_cells, draw_marker
+from agvloc.reference.markers.dictionaries import get_dictionary
+from agvloc.reference.markers.synthetic import add_pixel_noise, draw_cells, draw_marker
 
 SIZE = (800, 800)
 

@@ -16,15 +16,15 @@ import cv2
 import numpy as np
 import pytest
 
-from reference.errors import InvalidArgumentError, ShapeError
-from reference.markers.codec import marker_image
-from reference.markers.dictionaries import (
+from agvloc.reference.errors import InvalidArgumentError, ShapeError
+from agvloc.reference.markers.codec import marker_image
+from agvloc.reference.markers.dictionaries import (
     DICTIONARY_NAMES,
     get_dictionary,
     marker_image_for,
     write_marker_png,
 )
-from reference.markers.synthetic import add_pixel_noise, draw_cells, draw_marker
+from agvloc.reference.markers.synthetic import add_pixel_noise, draw_cells, draw_marker
 
 CV_DICTS = {"aruco_original": cv2.aruco.DICT_ARUCO_ORIGINAL,
             "apriltag_36h11": cv2.aruco.DICT_APRILTAG_36h11,

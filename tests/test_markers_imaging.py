@@ -6,8 +6,8 @@ import cv2
 import numpy as np
 import pytest
 
-from reference.errors import InvalidArgumentError, ShapeError
-from reference.markers.imaging import (
+from agvloc.reference.errors import InvalidArgumentError, ShapeError
+from agvloc.reference.markers.imaging import (
     SOBEL_X,
     gaussian_kernel,
     gaussian_smooth,

@@ -1,10 +1,10 @@
 """Marker pose (IPPE square) and the vehicle pose through the frame chain.
 
 Independent references: exact projections of known poses through
-reference.camera's pinhole model (written separately); OpenCV's iterative
-PnP (what ar_track_alvar ran) on the same corners; reference.frames's chain
+agvloc.reference.camera's pinhole model (written separately); OpenCV's iterative
+PnP (what ar_track_alvar ran) on the same corners; agvloc.reference.frames's chain
 (eqs 4.4-4.10 corrected) against a direct 4x4 composition; the thesis's
-marker map and camera rig (fixtures.thesis, Tables A.5-A.6 and 7.4).
+marker map and camera rig (agvloc.fixtures.thesis, Tables A.5-A.6 and 7.4).
 """
 
 from __future__ import annotations
@@ -13,17 +13,17 @@ import cv2
 import numpy as np
 import pytest
 
-from reference import frames
-from reference.camera import project_points, thesis_camera
-from reference.errors import DegenerateGeometryError, InvalidArgumentError, ShapeError
-from reference.markers.detector import Detection, detect_markers
-from reference.markers.pose import (
+from agvloc.reference import frames
+from agvloc.reference.camera import project_points, thesis_camera
+from agvloc.reference.errors import DegenerateGeometryError, InvalidArgumentError, ShapeError
+from agvloc.reference.markers.detector import Detection, detect_markers
+from agvloc.reference.markers.pose import (
     estimate_marker_pose,
     marker_object_points,
     observations_from_detections,
     vehicle_poses_from_detections,
 )
-from reference.markers.synthetic import add_pixel_noise, draw_marker, marker_corners_in_image
+from agvloc.reference.markers.synthetic import add_pixel_noise, draw_marker, marker_corners_in_image
 
 K = thesis_camera("pixel_center").matrix
 #: A marker facing the camera squarely: marker x = camera x, marker y = -camera y
@@ -49,7 +49,7 @@ def test_corners_from_reference_camera_projection() -> None:
     r, t = pose(0.4, 0.1, (0.5, -0.3, 4.0))
     ours = marker_corners_in_image(K, r, t, 1.0)
     world = marker_object_points(1.0)
-    ref = project_points(world, K, r, t)  # reference.camera: eqs 3.6-3.8 with depth division
+    ref = project_points(world, K, r, t)  # agvloc.reference.camera: eqs 3.6-3.8 with depth division
     assert np.allclose(ours, ref, atol=1e-9)
 
 
@@ -129,7 +129,7 @@ def test_detected_marker_position_within_one_percent(yaw: float, dist: float) ->
 
 
 def test_vehicle_pose_through_the_chain_matches_direct_composition() -> None:
-    from fixtures.thesis import camera_rig, marker_map
+    from agvloc.fixtures.thesis import camera_rig, marker_map
 
     rig = camera_rig()
     markers = marker_map()

@@ -1,4 +1,4 @@
-"""Tests of reference.markers.synthetic.add_pixel_noise: the thesis's camera noise
+"""Tests of agvloc.reference.markers.synthetic.add_pixel_noise: the thesis's camera noise
 (section 7.3.2, Table 7.3), the one noise function of the project (the golden sets'
 noisy frames are its output: tests/test_golden.py checks them bit for bit)."""
 
@@ -7,8 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from reference.errors import InvalidArgumentError
-from reference.markers.synthetic import THESIS_PIXEL_NOISE, add_pixel_noise
+from agvloc.reference.errors import InvalidArgumentError
+from agvloc.reference.markers.synthetic import THESIS_PIXEL_NOISE, add_pixel_noise
 
 
 def test_noise_has_the_thesis_standard_deviation():
@@ -58,7 +58,8 @@ def test_noise_is_seeded_and_clipped():
 
 def test_a_seed_is_never_taken_for_sigma():
     with pytest.raises(TypeError):
-        add_pixel_noise(np.zeros((4, 4), np.uint8), 0.007, 3)
+        # a third positional argument, on purpose: the call that must fail
+        add_pixel_noise(np.zeros((4, 4), np.uint8), 0.007, 3)  # type: ignore[call-arg]
 
 
 def test_noise_rejects_bad_input():

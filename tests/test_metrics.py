@@ -1,4 +1,4 @@
-"""Tests of simulation.detection.metrics (matching, IPPE, the nine metrics and their bars) and
+"""Tests of agvloc.simulation.detection.metrics (matching, IPPE, the nine metrics and their bars) and
 peers (corner order, pixel offset and pose-axis conversions).
 
 The peers' conversions are checked against the golden ground truth (rendered
@@ -16,19 +16,19 @@ import cv2
 import numpy as np
 import pytest
 
-from fixtures.golden_sets import GOLDEN_ROOT, load_set
-from peers.apriltag import (
+from agvloc.fixtures.golden_sets import GOLDEN_ROOT, load_set
+from agvloc.peers.apriltag import (
     APRILTAG_CORNER_ORDER,
     APRILTAG_TO_MARKER,
     apriltag_camera_params,
     apriltag_pose_to_marker,
     pupil_apriltag,
 )
-from peers.opencv_aruco import opencv_aruco
-from peers.wrapper import PeerDetector
-from reference.errors import InvalidArgumentError
-from reference.markers.detector import Detection
-from simulation.detection.metrics import (
+from agvloc.peers.opencv_aruco import opencv_aruco
+from agvloc.peers.wrapper import PeerDetector
+from agvloc.reference.errors import InvalidArgumentError
+from agvloc.reference.markers.detector import Detection
+from agvloc.simulation.detection.metrics import (
     BARS,
     evaluate,
     markdown_table,

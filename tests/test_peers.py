@@ -8,11 +8,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from peers.opencv_aruco import opencv_aruco, square_marker_pose
-from peers.wrapper import grey_image, reference_detector
-from reference.errors import InvalidArgumentError
-from reference.markers.pose import estimate_marker_pose
-from reference.markers.synthetic import add_pixel_noise, draw_marker, marker_corners_in_image
+from agvloc.peers.opencv_aruco import opencv_aruco, square_marker_pose
+from agvloc.peers.wrapper import grey_image, reference_detector
+from agvloc.reference.errors import InvalidArgumentError
+from agvloc.reference.markers.pose import estimate_marker_pose
+from agvloc.reference.markers.synthetic import add_pixel_noise, draw_marker, marker_corners_in_image
 
 K = np.array([[476.7014, 0.0, 399.5], [0.0, 476.7014, 399.5], [0.0, 0.0, 1.0]])
 # a marker 2 m in front of the camera, turned 20 degrees about its vertical axis
@@ -33,7 +33,7 @@ def test_opencv_wrapper_reads_the_id_and_corners_in_the_project_convention():
     dets = opencv_aruco("aruco_original", "subpix")(img)
     assert [d.marker_id for d in dets] == [17]
     # SUBPIX on a ~180 px marker with the thesis noise: well under 0.3 px (module doc of
-    # peers.opencv_aruco: 0.06-0.2 px); a wrong corner order would be ~180 px off
+    # agvloc.peers.opencv_aruco: 0.06-0.2 px); a wrong corner order would be ~180 px off
     assert np.abs(dets[0].corners - corners).max() < 0.3
 
 
@@ -57,7 +57,7 @@ def test_square_marker_pose_matches_the_reference_ippe():
 
 def test_pupil_apriltag_pose_is_the_marker_pose():
     pytest.importorskip("pupil_apriltags")
-    from peers.apriltag import apriltag_detector, detect_apriltags
+    from agvloc.peers.apriltag import apriltag_detector, detect_apriltags
 
     img, corners = _frame("apriltag_36h11", 5)
     sightings = detect_apriltags(apriltag_detector(quad_decimate=1.0), img, K, 0.5)

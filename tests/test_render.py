@@ -1,4 +1,4 @@
-"""Tests of simulation.data.render: the pyrender/OSMesa recipe, noise and lighting.
+"""Tests of agvloc.simulation.data.render: the pyrender/OSMesa recipe, noise and lighting.
 
 The central check measures the rendered black square's corners *from the image*
 (rough quad from OpenCV's contour finder, then a least-squares line through
@@ -17,8 +17,8 @@ import numpy as np
 import pytest
 from scipy.ndimage import map_coordinates
 
-from reference.errors import InvalidArgumentError, NotARotationError, ShapeError
-from simulation.data.render import (
+from agvloc.reference.errors import InvalidArgumentError, NotARotationError, ShapeError
+from agvloc.simulation.data.render import (
     MarkerQuad,
     MarkerRenderer,
     Panel,
@@ -189,7 +189,7 @@ def test_mirrored_marker_is_read_as_a_different_id(renderer):
 
 def test_alvar_texture_decodes_with_the_codec(renderer):
     """Sample the rendered ALVAR marker at the projected cell centres; decode with the codec."""
-    from reference.markers.codec import decode_cells
+    from agvloc.reference.markers.codec import decode_cells
 
     for marker_id in (1, 5, 200):
         m = MarkerQuad(
@@ -245,7 +245,7 @@ def test_motion_blur_of_a_still_camera_is_the_still_frame(renderer):
 
 
 # --------------------------------------------------------------------------- lighting
-# (the camera noise is reference.markers.synthetic.add_pixel_noise: tests/test_markers_synthetic.py)
+# (the camera noise is agvloc.reference.markers.synthetic.add_pixel_noise: tests/test_markers_synthetic.py)
 
 
 def test_illumination_hand_worked():

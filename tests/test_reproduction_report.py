@@ -8,9 +8,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from simulation.chapter8 import discrepancies as dz
-from simulation.chapter8.reproduce import _scenario_facts, _turn_windows
-from simulation.data.scenario import load_scenarios
+from agvloc.simulation.chapter8 import discrepancies as dz
+from agvloc.simulation.chapter8.reproduce import _scenario_facts, _turn_windows
+from agvloc.simulation.data.scenario import load_scenarios
 
 
 def _stats(mean: float, variance: float, std: float, spread: float, seeds: int = 30

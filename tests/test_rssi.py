@@ -1,4 +1,4 @@
-"""Tests of reference.rssi (thesis 5.1, eqs 5.1-5.5).
+"""Tests of agvloc.reference.rssi (thesis 5.1, eqs 5.1-5.5).
 
 Independent sources:
 - ns-3's own propagation-loss test suite
@@ -22,9 +22,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from fixtures.thesis import radio_spec
-from reference.errors import InvalidArgumentError, NonFiniteError, ShapeError
-from reference.rssi import (
+from agvloc.fixtures.thesis import radio_spec
+from agvloc.reference.errors import InvalidArgumentError, NonFiniteError, ShapeError
+from agvloc.reference.rssi import (
     CUTOFF_MOVING_DBM,
     CUTOFF_STATIONARY_DBM,
     SPEED_OF_LIGHT,
@@ -363,7 +363,7 @@ _values = st.one_of(
 @given(a=_values, b=_values, c=_values)
 @settings(max_examples=200, deadline=None)
 def test_fuzz_raises_only_typed_errors(a: Any, b: Any, c: Any) -> None:
-    from reference.errors import LocalizationError
+    from agvloc.reference.errors import LocalizationError
 
     radio = thesis_radio()
     for call in (

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from fixtures.thesis import camera_rig, marker_map
-from reference.markers.detector import Detection
-from simulation.chapter8.indoor import (
+from agvloc.fixtures.thesis import camera_rig, marker_map
+from agvloc.reference.markers.detector import Detection
+from agvloc.simulation.chapter8.indoor import (
     IndoorParams,
     IndoorWorld,
     listing_b1_vehicle_rotation,
@@ -21,7 +21,7 @@ from simulation.chapter8.indoor import (
     run_indoor,
     step_estimates,
 )
-from simulation.data.scenario import load_scenarios
+from agvloc.simulation.data.scenario import load_scenarios
 
 K = np.array([[476.7014, 0.0, 399.5], [0.0, 476.7014, 399.5], [0.0, 0.0, 1.0]])
 

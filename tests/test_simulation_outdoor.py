@@ -8,14 +8,14 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from reference.errors import InvalidArgumentError
-from simulation.chapter8.outdoor import (
+from agvloc.reference.errors import InvalidArgumentError
+from agvloc.simulation.chapter8.outdoor import (
     OutdoorParams,
     fit_path_loss_exponent,
     run_outdoor,
     wifi_fixes,
 )
-from simulation.data.scenario import Scenario, load_scenarios
+from agvloc.simulation.data.scenario import Scenario, load_scenarios
 
 
 @pytest.fixture(scope="module")
@@ -88,7 +88,7 @@ def test_noise_free_fixes_are_exact(scen: dict[str, Scenario]) -> None:
 def test_shared_shadowing_scales_every_range_alike(scen: dict[str, Scenario]) -> None:
     # Listing B.2: one draw per epoch -> every range times 10^(x / (10 a))
     sc = scen["outdoor_stationary_8"]
-    from reference import rssi
+    from agvloc.reference import rssi
 
     tr = sc.trajectory(duration_s=1.0)
     assert sc.transmitters is not None

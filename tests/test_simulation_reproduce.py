@@ -9,9 +9,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from fixtures.thesis import result_tables
-from simulation.chapter8.discrepancies import unsourced_numbers
-from simulation.chapter8.reproduce import CASES, error_stats, main
+from agvloc.fixtures.thesis import result_tables
+from agvloc.simulation.chapter8.discrepancies import unsourced_numbers
+from agvloc.simulation.chapter8.reproduce import CASES, error_stats, main
 
 
 def test_error_stats_hand_worked() -> None:

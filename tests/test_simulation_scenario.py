@@ -10,9 +10,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from fixtures.thesis import result_tables, scenarios
-from reference.errors import InvalidArgumentError
-from simulation.data.scenario import (
+from agvloc.fixtures.thesis import result_tables, scenarios
+from agvloc.reference.errors import InvalidArgumentError
+from agvloc.simulation.data.scenario import (
     INDOOR_REGIONS,
     ROADS,
     SCENARIO_DIR,

@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from reference.errors import InvalidArgumentError, ShapeError
-from reference.imu import ImuModel
-from simulation.data.scenario import Scenario, load_scenarios, region_of
-from simulation.data.trajectory import (
+from agvloc.reference.errors import InvalidArgumentError, ShapeError
+from agvloc.reference.imu import ImuModel
+from agvloc.simulation.data.scenario import Scenario, load_scenarios, region_of
+from agvloc.simulation.data.trajectory import (
     SPath,
     imu_readings,
     s_path_trajectory,
@@ -46,8 +46,8 @@ def test_path_length_matches_a_dense_polyline(scen: dict[str, Scenario], name: s
 
 
 def test_indoor_path_is_the_golden_set_path(scen: dict[str, Scenario]) -> None:
-    # simulation.data.golden.s_path is another engineer's implementation of the same path
-    from simulation.data.golden import s_path
+    # agvloc.simulation.data.golden.s_path is another engineer's implementation of the same path
+    from agvloc.simulation.data.golden import s_path
 
     path = scen["indoor_moving"].s_path()
     ref = np.array(s_path(step_m=2.0))

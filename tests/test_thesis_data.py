@@ -3,14 +3,14 @@
 Two kinds of checks:
 
 * the raw JSON is read with :mod:`json` and numpy only (independent of
-  ``fixtures.thesis`` and ``reference``) and checked against facts of the thesis
+  ``agvloc.fixtures.thesis`` and ``reference``) and checked against facts of the thesis
   that do not come from the transcription itself: rotations are proper, the
   optical axes point where Section 7.3.2 says, std^2 matches the variance to
   printing precision, the percentages quoted in the text of Chapter 8 follow
   from the tables, Table 2.1 adds up, the scenario poses are those of eqs
   8.1-8.4 (typed again here, a second transcription);
 * the loaders return what the files hold, read-only, and reject corrupted
-  copies with a :class:`~fixtures.thesis.FixtureFormatError` naming the field.
+  copies with a :class:`~agvloc.fixtures.thesis.FixtureFormatError` naming the field.
 """
 
 from __future__ import annotations
@@ -26,8 +26,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-import fixtures.thesis as thesis
-from fixtures.thesis import FixtureFormatError
+import agvloc.fixtures.thesis as thesis
+from agvloc.fixtures.thesis import FixtureFormatError
 
 DATA = Path(thesis.THESIS_ROOT)
 FILES = sorted(DATA.glob("*.json"))

@@ -1,11 +1,11 @@
-"""Tests of reference.trilateration (thesis 5.2, eqs 5.9-5.21).
+"""Tests of agvloc.reference.trilateration (thesis 5.2, eqs 5.9-5.21).
 
 Independent checks: scipy.linalg.lstsq on the same linear system,
 scipy.optimize.least_squares for the maximum-likelihood fix, a hand-worked
 linearization, scipy's Rotation for eq 5.21, a finite-difference Fisher
 information of the RSSI model for the Cramer-Rao bound, and a seeded Monte
 Carlo showing the ML estimator reaches that bound where the geometry is good.
-The thesis layouts come from ``fixtures.thesis`` (Tables A.1-A.4).
+The thesis layouts come from ``agvloc.fixtures.thesis`` (Tables A.1-A.4).
 """
 
 from __future__ import annotations
@@ -18,16 +18,16 @@ from hypothesis import strategies as st
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
-from fixtures.thesis import transmitter_layouts
-from reference.errors import (
+from agvloc.fixtures.thesis import transmitter_layouts
+from agvloc.reference.errors import (
     DegenerateGeometryError,
     InvalidArgumentError,
     NonFiniteError,
     NotARotationError,
     ShapeError,
 )
-from reference.rssi import draw_shadowing, received_power_dbm, thesis_radio
-from reference.trilateration import (
+from agvloc.reference.rssi import draw_shadowing, received_power_dbm, thesis_radio
+from agvloc.reference.trilateration import (
     RANK_TOLERANCE,
     Status,
     crlb,
@@ -489,7 +489,7 @@ def test_ml_reaches_the_bound_where_geometry_allows() -> None:
     n_epochs = 3000
     d = np.tile(ranges_to(beacons, VEHICLE), (n_epochs, 1))
     rssi = received_power_dbm(d, radio, a, draw_shadowing(d.shape, sigma, 5, "per_link"))
-    from reference.rssi import distance_from_rssi
+    from agvloc.reference.rssi import distance_from_rssi
 
     r = distance_from_rssi(rssi, radio, a, allow_above_reference=True)
     bound = crlb_rmse(beacons, VEHICLE, a, sigma, known_height=True)
@@ -584,7 +584,7 @@ _values = st.one_of(
 @settings(max_examples=300, deadline=None)
 def test_fuzz_lls_raises_only_typed_errors(beacons: object, ranges: object, usable: object,
                                            height: object, reference: object) -> None:
-    from reference.errors import LocalizationError
+    from agvloc.reference.errors import LocalizationError
 
     for call in (
         lambda: trilaterate_lls(beacons, ranges, usable=usable, reference=reference,  # type: ignore[arg-type]

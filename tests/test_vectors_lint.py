@@ -7,10 +7,10 @@ booleans and structure; up to rounding (``rtol`` 1e-9, ``atol`` 1e-12; for a
 result, relative to its largest entry) for the arguments and for closed-form
 results, which another processor, BLAS or SIMD path reproduces to the last few
 bits; within the case's own tolerance for a result flagged ``iterative``
-(:data:`conformance.vectors.ITERATIVE`), which the generator sets on every case
+(:data:`agvloc.conformance.vectors.ITERATIVE`), which the generator sets on every case
 whose result comes out of an iterative solver (a Gauss-Newton trilateration fix
 stops 1e-9 elsewhere on another processor). Results are compared as the suite
-compares them (:func:`conformance.compare.compare`, with the operation's
+compares them (:func:`agvloc.conformance.compare.compare`, with the operation's
 quaternion / rpy kinds), so q and -q are one rotation.
 """
 
@@ -26,10 +26,10 @@ from pathlib import Path
 import jsonschema
 import pytest
 
-from conformance import codec
-from conformance.compare import Tolerance, compare
-from conformance.operations import SCHEMA_DIR, operations
-from conformance.vectors import ITERATIVE, VectorFile, file_errors, load_cases, vector_files
+from agvloc.conformance import codec
+from agvloc.conformance.compare import Tolerance, compare
+from agvloc.conformance.operations import SCHEMA_DIR, operations
+from agvloc.conformance.vectors import ITERATIVE, VectorFile, file_errors, load_cases, vector_files
 
 FILES = vector_files()
 OPS = operations()
@@ -114,11 +114,11 @@ ROUNDING = Tolerance(atol=1e-12, rtol=1e-9)
 @pytest.mark.parametrize("path", FILES, ids=lambda p: p.stem)
 def test_file_is_what_its_generator_makes(path: Path) -> None:
     """One command regenerates the vectors; the committed file is its output."""
-    module = importlib.import_module(f"conformance.vectors.{path.stem}")
+    module = importlib.import_module(f"agvloc.conformance.vectors.{path.stem}")
     fresh = module.generate().to_json()
     differences = _file_differences(fresh, _content(path))
     assert differences == [], (
-        f"{path.name} is stale ({differences[:3]}): run python -m conformance.vectors {path.stem}"
+        f"{path.name} is stale ({differences[:3]}): run python -m agvloc.conformance.vectors {path.stem}"
     )
 
 

@@ -1,12 +1,12 @@
-"""Tests of reference.wifi_ekf: RSSI links fused directly in the EKF (not in the thesis).
+"""Tests of agvloc.reference.wifi_ekf: RSSI links fused directly in the EKF (not in the thesis).
 
 Independent checks:
-- ``h`` against :func:`reference.rssi.received_power_dbm` at distances computed here with
+- ``h`` against :func:`agvloc.reference.rssi.received_power_dbm` at distances computed here with
   scipy's rotations (the receiver offset turned by the vehicle's attitude, eq 5.21 fixed);
 - ``H`` against central differences and against a complex-step derivative of eq 5.4
   re-typed here with complex arithmetic (exact to rounding, shares no code with ``H``);
 - the Gauss-Newton fix against ``scipy.optimize.least_squares`` on the RSSI residuals;
-- the Fisher information against :func:`reference.trilateration.crlb` and a Schur
+- the Fisher information against :func:`agvloc.reference.trilateration.crlb` and a Schur
   complement written out here; the posterior bound against a hand-solved scalar Riccati
   equation, the static limit and a Kalman filter's covariance;
 - seeded Monte Carlo runs (NEES / NIS inside ``scipy.stats.chi2`` bounds) with per-link
@@ -24,10 +24,10 @@ import pytest
 from scipy import optimize, stats
 from scipy.spatial.transform import Rotation
 
-from fixtures import thesis
-from reference import ekf, rssi, trilateration
-from reference import wifi_ekf as w
-from reference.errors import (
+from agvloc.fixtures import thesis
+from agvloc.reference import ekf, rssi, trilateration
+from agvloc.reference import wifi_ekf as w
+from agvloc.reference.errors import (
     DegenerateGeometryError,
     InvalidArgumentError,
     LocalizationError,
@@ -54,7 +54,7 @@ def _state(rng: np.random.Generator, n: int = 15) -> np.ndarray:
 
 
 def _independent_h(x: np.ndarray, tx: np.ndarray) -> np.ndarray:
-    """Eq 5.4 at the receiver, with scipy's rotation and reference.rssi's power."""
+    """Eq 5.4 at the receiver, with scipy's rotation and agvloc.reference.rssi's power."""
     p_r = x[0:3] + Rotation.from_euler("xyz", x[3:6]).apply(T_R_V)
     d = np.linalg.norm(p_r - tx, axis=1)
     b = x[15] if x.shape[0] == 16 else 0.0
@@ -496,9 +496,11 @@ def test_bad_input_names_the_argument() -> None:
 
 
 def test_broken_engine_without_a_bug_is_conformant(run_suite: Any) -> None:
-    """conformance.broken.wifi's engine with every switch right passes: the four broken
+    """agvloc.conformance.broken.wifi's engine with every switch right passes: the four broken
     classes fail by their one bug, not by the engine (tests/test_broken_corpus.py runs them)."""
-    report = run_suite("--impl", "conformance.broken.wifi:_Engine", "--capability", "wifi_ekf")
+    report = run_suite(
+        "--impl", "agvloc.conformance.broken.wifi:_Engine", "--capability", "wifi_ekf"
+    )
     assert report["verdict"] == "conformant", report["failures"][:3]
     assert report["totals"]["passed"] > 50
 

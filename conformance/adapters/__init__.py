@@ -5,9 +5,9 @@ operation, what conventions it converts, what it delegates to the reference and
 why, and what its ``defaults`` and ``tuned`` variants set). They are ordinary
 implementations under test::
 
-    python -m conformance --impl conformance.adapters.scipy_adapter:ScipyFrames
+    python -m agvloc.conformance --impl agvloc.conformance.adapters.scipy_adapter:ScipyFrames
 
-and ``python -m conformance --matrix`` runs every one listed in :data:`REGISTRY`
+and ``python -m agvloc.conformance --matrix`` runs every one listed in :data:`REGISTRY`
 into one matrix (``docs/ecosystem/``).
 """
 
@@ -17,19 +17,21 @@ __all__ = ["REGISTRY"]
 
 #: key (the matrix's column) -> ``module:Class``, in the matrix's column order.
 REGISTRY: dict[str, str] = {
-    "reference": "conformance.reference_impl:ReferenceImplementation",
-    "opencv-camera": "conformance.adapters.opencv:OpenCVCameraDefaults",
-    "opencv-camera-tuned": "conformance.adapters.opencv:OpenCVCameraTuned",
-    "opencv-aruco": "conformance.adapters.opencv:OpenCVArucoDefaults",
-    "opencv-aruco-tuned": "conformance.adapters.opencv:OpenCVArucoTuned",
-    "opencv-aruco-ippe-square": "conformance.adapters.opencv:OpenCVArucoIppeSquare",
-    "pupil-apriltags": "conformance.adapters.apriltag_adapter:PupilAprilTag",
-    "scipy-frames": "conformance.adapters.scipy_adapter:ScipyFrames",
-    "transforms3d": "conformance.adapters.transforms3d_adapter:Transforms3dFrames",
-    "pytransform3d": "conformance.adapters.pytransform3d_adapter:Pytransform3dFrames",
-    "pyquaternion": "conformance.adapters.pyquaternion_adapter:PyquaternionFrames",
-    "scipy-trilateration": "conformance.adapters.scipy_adapter:ScipyTrilaterationDefaults",
-    "scipy-trilateration-tuned": "conformance.adapters.scipy_adapter:ScipyTrilaterationTuned",
-    "filterpy-ekf": "conformance.adapters.filterpy_adapter:FilterpyEKFDefaults",
-    "filterpy-ekf-tuned": "conformance.adapters.filterpy_adapter:FilterpyEKFTuned",
+    "reference": "agvloc.conformance.reference_impl:ReferenceImplementation",
+    "opencv-camera": "agvloc.conformance.adapters.opencv:OpenCVCameraDefaults",
+    "opencv-camera-tuned": "agvloc.conformance.adapters.opencv:OpenCVCameraTuned",
+    "opencv-aruco": "agvloc.conformance.adapters.opencv:OpenCVArucoDefaults",
+    "opencv-aruco-tuned": "agvloc.conformance.adapters.opencv:OpenCVArucoTuned",
+    "opencv-aruco-ippe-square": "agvloc.conformance.adapters.opencv:OpenCVArucoIppeSquare",
+    "pupil-apriltags": "agvloc.conformance.adapters.apriltag_adapter:PupilAprilTag",
+    "scipy-frames": "agvloc.conformance.adapters.scipy_adapter:ScipyFrames",
+    "transforms3d": "agvloc.conformance.adapters.transforms3d_adapter:Transforms3dFrames",
+    "pytransform3d": "agvloc.conformance.adapters.pytransform3d_adapter:Pytransform3dFrames",
+    "pyquaternion": "agvloc.conformance.adapters.pyquaternion_adapter:PyquaternionFrames",
+    "scipy-trilateration": "agvloc.conformance.adapters.scipy_adapter:ScipyTrilaterationDefaults",
+    "scipy-trilateration-tuned": (
+        "agvloc.conformance.adapters.scipy_adapter:ScipyTrilaterationTuned"
+    ),
+    "filterpy-ekf": "agvloc.conformance.adapters.filterpy_adapter:FilterpyEKFDefaults",
+    "filterpy-ekf-tuned": "agvloc.conformance.adapters.filterpy_adapter:FilterpyEKFTuned",
 }

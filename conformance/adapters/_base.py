@@ -22,9 +22,9 @@ from importlib.metadata import PackageNotFoundError
 from importlib.metadata import version as package_version
 from typing import Any
 
-from conformance.implementation import Adapter, MissingOperation, Rejected
-from conformance.reference_impl import ReferenceImplementation
-from reference.errors import LocalizationError
+from agvloc.conformance.implementation import Adapter, MissingOperation, Rejected
+from agvloc.conformance.reference_impl import ReferenceImplementation
+from agvloc.reference.errors import LocalizationError
 
 __all__ = ["LibraryAdapter", "library_version"]
 
@@ -37,7 +37,7 @@ def library_version(distribution: str) -> str:
 
 
 class LibraryAdapter(Adapter):
-    """Base of the adapters in :mod:`conformance.adapters` (see the module docstring)."""
+    """Base of the adapters in :mod:`agvloc.conformance.adapters` (see the module docstring)."""
 
     #: the distribution whose calls answer (its installed version is the adapter's).
     library: str = ""

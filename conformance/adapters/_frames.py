@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from conformance.adapters._base import LibraryAdapter
+from agvloc.conformance.adapters._base import LibraryAdapter
 
 Array = NDArray[np.float64]
 Pose = tuple[Array, Array]

@@ -2,7 +2,7 @@
 
 The other dictionaries are answered ``invalid_argument`` naming ``dictionary``, the
 protocol's way to say "not read here" (the suite then skips them). Conventions
-converted by :mod:`peers.apriltag` (measured by the project, see its notes):
+converted by :mod:`agvloc.peers.apriltag` (measured by the project, see its notes):
 
 - corner order: AprilTag lists them counter-clockwise from its tag's bottom-left, and
   OpenCV (whose drawing the suite's frames use) draws tag36h11 turned 180 degrees:
@@ -23,16 +23,16 @@ from __future__ import annotations
 
 from typing import Any
 
-from conformance.adapters._base import LibraryAdapter
-from conformance.reference_impl.detector import peer_inputs
-from peers.apriltag import apriltag_detector, detect_apriltags
+from agvloc.conformance.adapters._base import LibraryAdapter
+from agvloc.conformance.reference_impl.detector import peer_inputs
+from agvloc.peers.apriltag import apriltag_detector, detect_apriltags
 
 __all__ = ["PupilAprilTag"]
 
 
 class PupilAprilTag(LibraryAdapter):
     """``detector`` through pupil_apriltags.Detector with its defaults (the library calls
-    and conversions are :mod:`peers.apriltag`'s; this class shapes the answer)."""
+    and conversions are :mod:`agvloc.peers.apriltag`'s; this class shapes the answer)."""
 
     name = "pupil-apriltags"
     library = "pupil-apriltags"

@@ -1,9 +1,9 @@
 """filterpy: the ``ekf`` capability through ``filterpy.kalman.ExtendedKalmanFilter``.
 
 filterpy is a generic EKF: it needs the model. Supplied from the reference (and shown
-in the matrix): the motion model ``reference.ekf.transition`` (as the filter's
+in the matrix): the motion model ``agvloc.reference.ekf.transition`` (as the filter's
 ``predict_x``, filterpy's documented hook for a nonlinear transition) and its
-Jacobian ``reference.ekf.transition_jacobian`` (the filter's ``F``); the two
+Jacobian ``agvloc.reference.ekf.transition_jacobian`` (the filter's ``F``); the two
 operations that *are* the model, ``ekf_transition`` and ``ekf_transition_jacobian``,
 are delegated. filterpy does the rest: ``predict`` (``P = F P F^T + Q``) and
 ``update`` (gain, Joseph-form covariance) with ``HJacobian`` the selection matrix of
@@ -25,8 +25,8 @@ from typing import Any
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
-from conformance.adapters._base import LibraryAdapter
-from reference import ekf as model
+from agvloc.conformance.adapters._base import LibraryAdapter
+from agvloc.reference import ekf as model
 
 __all__ = ["FilterpyEKFDefaults", "FilterpyEKFTuned"]
 
@@ -45,7 +45,7 @@ class FilterpyEKFDefaults(LibraryAdapter):
     library = "filterpy"
     capabilities = frozenset({"ekf"})
     delegated = frozenset({"ekf_transition", "ekf_transition_jacobian"})
-    model = "reference.ekf.transition and transition_jacobian (the motion model and F)"
+    model = "agvloc.reference.ekf.transition and transition_jacobian (the motion model and F)"
     wrap_angles = False
 
     def _filter(self, x: Any, P: Any, m: int = 1) -> ExtendedKalmanFilter:

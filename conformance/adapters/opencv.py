@@ -34,10 +34,10 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from conformance.adapters._base import LibraryAdapter
-from conformance.reference_impl.detector import peer_inputs
-from peers.opencv_aruco import opencv_aruco, square_marker_pose
-from peers.wrapper import PeerDetector
+from agvloc.conformance.adapters._base import LibraryAdapter
+from agvloc.conformance.reference_impl.detector import peer_inputs
+from agvloc.peers.opencv_aruco import opencv_aruco, square_marker_pose
+from agvloc.peers.wrapper import PeerDetector
 
 __all__ = [
     "OpenCVArucoDefaults",
@@ -132,14 +132,14 @@ class OpenCVCameraTuned(OpenCVCameraDefaults):
 
 class OpenCVArucoDefaults(LibraryAdapter):
     """``detector`` through cv2.aruco.ArucoDetector and cv2.solvePnP, OpenCV's defaults
-    (the library calls are :mod:`peers.opencv_aruco`'s; this class shapes the answer)."""
+    (the library calls are :mod:`agvloc.peers.opencv_aruco`'s; this class shapes the answer)."""
 
     name = "opencv-aruco"
     library = "opencv-contrib-python-headless"
     capabilities = frozenset({"detector"})
     reference_checks = False  # the frame and arguments are checked below, not by detecting twice
     dictionaries = ("aruco_original", "apriltag_36h11")
-    #: corner refinement and solvePnP flag, names of peers.opencv_aruco
+    #: corner refinement and solvePnP flag, names of agvloc.peers.opencv_aruco
     refinement = "none"
     pnp = "iterative"
 

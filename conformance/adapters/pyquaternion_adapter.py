@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 from pyquaternion import Quaternion
 
-from conformance.adapters._frames import Array, FramesAdapter, Pose
+from agvloc.conformance.adapters._frames import Array, FramesAdapter, Pose
 
 __all__ = ["PyquaternionFrames"]
 

@@ -22,7 +22,7 @@ import pytransform3d.rotations as pr
 import pytransform3d.transformations as pt
 from pytransform3d.transform_manager import TransformManager
 
-from conformance.adapters._frames import Array, FramesAdapter, Pose, f64
+from agvloc.conformance.adapters._frames import Array, FramesAdapter, Pose, f64
 
 __all__ = ["Pytransform3dFrames"]
 

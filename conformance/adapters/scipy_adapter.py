@@ -25,8 +25,8 @@ import scipy.linalg
 import scipy.optimize
 from scipy.spatial.transform import RigidTransform, Rotation
 
-from conformance.adapters._base import LibraryAdapter
-from conformance.adapters._frames import Array, FramesAdapter, Pose, f64
+from agvloc.conformance.adapters._base import LibraryAdapter
+from agvloc.conformance.adapters._frames import Array, FramesAdapter, Pose, f64
 
 __all__ = ["ScipyFrames", "ScipyTrilaterationDefaults", "ScipyTrilaterationTuned"]
 

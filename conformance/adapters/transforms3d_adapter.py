@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 from transforms3d import affines, euler, quaternions
 
-from conformance.adapters._frames import Array, FramesAdapter, Pose
+from agvloc.conformance.adapters._frames import Array, FramesAdapter, Pose
 
 __all__ = ["Transforms3dFrames"]
 

@@ -20,9 +20,9 @@ import pkgutil
 from dataclasses import dataclass
 from typing import Any
 
-from conformance.implementation import Rejected
-from conformance.reference_impl import ReferenceImplementation
-from reference.errors import LocalizationError
+from agvloc.conformance.implementation import Rejected
+from agvloc.conformance.reference_impl import ReferenceImplementation
+from agvloc.reference.errors import LocalizationError
 
 __all__ = ["Broken", "BrokenReference", "corpus"]
 

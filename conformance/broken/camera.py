@@ -6,8 +6,8 @@ from typing import Any
 
 import numpy as np
 
-from conformance.broken import Broken, BrokenReference
-from reference import camera
+from agvloc.conformance.broken import Broken, BrokenReference
+from agvloc.reference import camera
 
 
 def _camera_points(points: Any, R: Any, T: Any) -> np.ndarray:
@@ -96,31 +96,31 @@ class PrincipalPointAlwaysImageCentre(BrokenReference):
 
 BROKEN = [
     Broken(
-        "conformance.broken.camera:PrintedEq37WithoutDepthDivision",
+        "agvloc.conformance.broken.camera:PrintedEq37WithoutDepthDivision",
         "camera",
         ("3.6-3.8", "3.6-3.7"),
         "eq 3.7 without the division by depth",
     ),
     Broken(
-        "conformance.broken.camera:PrintedEq34SkewAsSy",
+        "agvloc.conformance.broken.camera:PrintedEq34SkewAsSy",
         "camera",
         ("3.4",),
         "eq 3.4 with S_y where the skew S_theta belongs",
     ),
     Broken(
-        "conformance.broken.camera:ProjectsPointsBehindTheCamera",
+        "agvloc.conformance.broken.camera:ProjectsPointsBehindTheCamera",
         "camera",
         ("3.6-3.8",),
         "pixels returned for points behind the camera",
     ),
     Broken(
-        "conformance.broken.camera:SwappedTangentialCoefficients",
+        "agvloc.conformance.broken.camera:SwappedTangentialCoefficients",
         "camera",
         ("plumb_bob",),
         "p1 and p2 swapped",
     ),
     Broken(
-        "conformance.broken.camera:PrincipalPointAlwaysImageCentre",
+        "agvloc.conformance.broken.camera:PrincipalPointAlwaysImageCentre",
         "camera",
         ("3.4",),
         "principal point at w/2 whatever the convention",

@@ -6,9 +6,9 @@ from typing import Any
 
 import numpy as np
 
-from conformance.broken import Broken, BrokenReference
-from conformance.reference_impl.detector import read_frame
-from reference.markers.detector import detect_markers
+from agvloc.conformance.broken import Broken, BrokenReference
+from agvloc.conformance.reference_impl.detector import read_frame
+from agvloc.reference.markers.detector import detect_markers
 
 
 def _dets(result: dict) -> list[dict]:
@@ -91,8 +91,8 @@ class AcceptsPhantoms(BrokenReference):
         out = self.reference("detect_markers", image_path=image_path, dictionary=dictionary,
                              expected_ids=expected_ids, camera_matrix=camera_matrix,
                              marker_size=marker_size)
-        from reference.markers.codec import decode_cells
-        from reference.markers.detector import (
+        from agvloc.reference.markers.codec import decode_cells
+        from agvloc.reference.markers.detector import (
             binarize,
             classify_cells,
             find_quads,
@@ -100,7 +100,7 @@ class AcceptsPhantoms(BrokenReference):
             sample_cells,
             to_gray,
         )
-        from reference.markers.dictionaries import get_dictionary
+        from agvloc.reference.markers.dictionaries import get_dictionary
 
         if dictionary != "alvar":
             return out
@@ -123,14 +123,14 @@ class AcceptsPhantoms(BrokenReference):
 
 
 BROKEN = [
-    Broken("conformance.broken.detector:AcceptsMirrorImages", "detector", ("4.1.2 mirror",),
+    Broken("agvloc.conformance.broken.detector:AcceptsMirrorImages", "detector", ("4.1.2 mirror",),
            "decodes mirror images as the marker they mirror"),
-    Broken("conformance.broken.detector:HalfPixelCorners", "detector", ("Table 4.2",),
+    Broken("agvloc.conformance.broken.detector:HalfPixelCorners", "detector", ("Table 4.2",),
            "corners off by half a pixel (pixel-edge convention)"),
-    Broken("conformance.broken.detector:CornersStartAtTopRight", "detector", ("Table 4.2",),
+    Broken("agvloc.conformance.broken.detector:CornersStartAtTopRight", "detector", ("Table 4.2",),
            "corners in the wrong order"),
-    Broken("conformance.broken.detector:ConfusesIdsUnderRotation", "detector", ("Table 4.2",),
-           "ids depend on the marker's rotation in the image"),
-    Broken("conformance.broken.detector:AcceptsPhantoms", "detector", ("4.1.1 rejection",),
+    Broken("agvloc.conformance.broken.detector:ConfusesIdsUnderRotation", "detector",
+           ("Table 4.2",), "ids depend on the marker's rotation in the image"),
+    Broken("agvloc.conformance.broken.detector:AcceptsPhantoms", "detector", ("4.1.1 rejection",),
            "ALVAR's phantoms: white-inside frame as id 0, all-black square as id 255"),
 ]

@@ -10,9 +10,9 @@ from typing import Any
 
 import numpy as np
 
-from conformance.broken import Broken, BrokenReference
-from reference import ekf
-from reference.frames import rpy_to_matrix
+from agvloc.conformance.broken import Broken, BrokenReference
+from agvloc.reference import ekf
+from agvloc.reference.frames import rpy_to_matrix
 
 
 def _m(x: Any) -> np.ndarray:
@@ -141,31 +141,31 @@ class TransposedGain(BrokenReference):
 
 BROKEN = [
     Broken(
-        "conformance.broken.ekf:PrintedEq67PreviousState",
+        "agvloc.conformance.broken.ekf:PrintedEq67PreviousState",
         "ekf",
         ("6.5-6.9", "6.7-6.9"),
         "eq 6.7 as printed: innovation at x(k-1|k-1)",
     ),
     Broken(
-        "conformance.broken.ekf:NoInnovationWrap",
+        "agvloc.conformance.broken.ekf:NoInnovationWrap",
         "ekf",
         ("6.7-6.9", "6.5-6.9"),
         "no angle wrapping of the innovation",
     ),
     Broken(
-        "conformance.broken.ekf:RotationForEulerRates",
+        "agvloc.conformance.broken.ekf:RotationForEulerRates",
         "ekf",
         ("6.11",),
         "eq 6.11 with a rotation matrix for the Euler-rate matrix",
     ),
     Broken(
-        "conformance.broken.ekf:WrongQConvention",
+        "agvloc.conformance.broken.ekf:WrongQConvention",
         "ekf",
         ("6.5-6.6", "6.5-6.9"),
         "the other process-noise convention than the case states",
     ),
     Broken(
-        "conformance.broken.ekf:TransposedGain",
+        "agvloc.conformance.broken.ekf:TransposedGain",
         "ekf",
         ("6.7-6.9",),
         "the Kalman gain transposed",

@@ -7,8 +7,8 @@ from typing import Any
 
 import numpy as np
 
-from conformance.broken import Broken, BrokenReference
-from reference import frames
+from agvloc.conformance.broken import Broken, BrokenReference
+from agvloc.reference import frames
 
 
 def _m(x: Any) -> np.ndarray:
@@ -117,43 +117,43 @@ class WxyzQuaternions(BrokenReference):
 
 BROKEN = [
     Broken(
-        "conformance.broken.frames:PrintedEq44WithoutMinus",
+        "agvloc.conformance.broken.frames:PrintedEq44WithoutMinus",
         "frames",
         ("4.4-4.5", "4.4-4.10"),
         "eq 4.4 without the minus sign",
     ),
     Broken(
-        "conformance.broken.frames:PrintedEq47Sum",
+        "agvloc.conformance.broken.frames:PrintedEq47Sum",
         "frames",
         ("4.6-4.8", "4.6-4.7"),
         "eqs 4.6-4.7 adding the translations",
     ),
     Broken(
-        "conformance.broken.frames:PrintedEq48Order",
+        "agvloc.conformance.broken.frames:PrintedEq48Order",
         "frames",
         ("4.6-4.8", "4.8"),
         "eq 4.8 multiplying in the wrong order",
     ),
     Broken(
-        "conformance.broken.frames:ListingB1QuaternionMatrix",
+        "agvloc.conformance.broken.frames:ListingB1QuaternionMatrix",
         "frames",
         ("Listing B.1",),
         "Listing B.1's quaternion matrix sign bug",
     ),
     Broken(
-        "conformance.broken.frames:ListingB1QuaternionFromMatrix",
+        "agvloc.conformance.broken.frames:ListingB1QuaternionFromMatrix",
         "frames",
         ("Listing B.1",),
         "Listing B.1's quaternion from matrix, failing near 180 deg",
     ),
     Broken(
-        "conformance.broken.frames:TransposedRotationInCompose",
+        "agvloc.conformance.broken.frames:TransposedRotationInCompose",
         "frames",
         ("4.1.3",),
         "transposed rotation in composition",
     ),
     Broken(
-        "conformance.broken.frames:WxyzQuaternions",
+        "agvloc.conformance.broken.frames:WxyzQuaternions",
         "frames",
         ("Listing B.1",),
         "(w, x, y, z) quaternions",

@@ -6,8 +6,8 @@ from typing import Any
 
 import numpy as np
 
-from conformance.broken import Broken, BrokenReference
-from reference.frames import rpy_to_matrix
+from agvloc.conformance.broken import Broken, BrokenReference
+from agvloc.reference.frames import rpy_to_matrix
 
 
 def _m(x: Any) -> np.ndarray:
@@ -45,7 +45,7 @@ class PrintedEq72Sign(BrokenReference):
 
 BROKEN = [
     Broken(
-        "conformance.broken.imu:PrintedEq72Sign",
+        "agvloc.conformance.broken.imu:PrintedEq72Sign",
         "imu",
         ("7.2-7.3",),
         "eq 7.2's accelerometer sign (z-down world)",

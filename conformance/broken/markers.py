@@ -6,8 +6,8 @@ from typing import Any
 
 import numpy as np
 
-from conformance.broken import Broken, BrokenReference
-from reference.markers import codec
+from agvloc.conformance.broken import Broken, BrokenReference
+from agvloc.reference.markers import codec
 
 
 class AlvarPhantoms(BrokenReference):
@@ -53,7 +53,7 @@ class CrcWithoutAppendedZeros(BrokenReference):
     claims = ("markers",)
 
     def crc16(self, data: Any, initial: Any) -> dict:
-        from reference.markers.coding import CRC16_GENERATOR, crc_remainder
+        from agvloc.reference.markers.coding import CRC16_GENERATOR, crc_remainder
 
         ref = self.reference("crc16", data=data, initial=initial)  # validates the input
         del ref
@@ -64,12 +64,12 @@ class CrcWithoutAppendedZeros(BrokenReference):
 
 
 BROKEN = [
-    Broken("conformance.broken.markers:AlvarPhantoms", "markers", ("4.1.2 ALVAR",),
+    Broken("agvloc.conformance.broken.markers:AlvarPhantoms", "markers", ("4.1.2 ALVAR",),
            "ALVAR's decoder: all-white reads as id 0, all-black as 255"),
-    Broken("conformance.broken.markers:IgnoresInstalledIds", "markers", ("4.1.2 ALVAR",),
+    Broken("agvloc.conformance.broken.markers:IgnoresInstalledIds", "markers", ("4.1.2 ALVAR",),
            "accepts mirror images as other installed-or-not ids"),
-    Broken("conformance.broken.markers:LowNibbleFirst", "markers", ("4.1.2 ALVAR",),
+    Broken("agvloc.conformance.broken.markers:LowNibbleFirst", "markers", ("4.1.2 ALVAR",),
            "codes the nibbles in the wrong order"),
-    Broken("conformance.broken.markers:CrcWithoutAppendedZeros", "markers", ("4.1.2 CRC",),
+    Broken("agvloc.conformance.broken.markers:CrcWithoutAppendedZeros", "markers", ("4.1.2 CRC",),
            "CRC division without the appended zero bits"),
 ]

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from conformance.broken import Broken, BrokenReference
+from agvloc.conformance.broken import Broken, BrokenReference
 
 
 def _a(x: Any) -> np.ndarray:
@@ -97,16 +97,16 @@ class NonStrictCutoff(_Rssi):
 
 
 BROKEN = [
-    Broken("conformance.broken.rssi:PrintedEq53Dbw", "rssi", ("5.3",),
+    Broken("agvloc.conformance.broken.rssi:PrintedEq53Dbw", "rssi", ("5.3",),
            "eq 5.3 as printed: dBW for dBm"),
-    Broken("conformance.broken.rssi:DbiGainsUsedAsLinear", "rssi", ("5.4",),
+    Broken("agvloc.conformance.broken.rssi:DbiGainsUsedAsLinear", "rssi", ("5.4",),
            "dBi gains converted to dB again in eq 5.4"),
-    Broken("conformance.broken.rssi:NaturalLogInEq54", "rssi", ("5.4",),
+    Broken("agvloc.conformance.broken.rssi:NaturalLogInEq54", "rssi", ("5.4",),
            "ln for log10 in eq 5.4"),
-    Broken("conformance.broken.rssi:NaturalLogInEq55", "rssi", ("5.5",),
+    Broken("agvloc.conformance.broken.rssi:NaturalLogInEq55", "rssi", ("5.5",),
            "ln for log10 in eq 5.5"),
-    Broken("conformance.broken.rssi:SignFlipInEq55", "rssi", ("5.5",),
+    Broken("agvloc.conformance.broken.rssi:SignFlipInEq55", "rssi", ("5.5",),
            "sign flip in eq 5.5"),
-    Broken("conformance.broken.rssi:NonStrictCutoff", "rssi", ("5.2.1",),
+    Broken("agvloc.conformance.broken.rssi:NonStrictCutoff", "rssi", ("5.2.1",),
            "RSSI >= cutoff instead of >"),
 ]

@@ -7,10 +7,10 @@ from typing import Any
 
 import numpy as np
 
-from conformance.broken import Broken, BrokenReference
-from conformance.implementation import Rejected
-from reference import trilateration as tri
-from reference.errors import DegenerateGeometryError
+from agvloc.conformance.broken import Broken, BrokenReference
+from agvloc.conformance.implementation import Rejected
+from agvloc.reference import trilateration as tri
+from agvloc.reference.errors import DegenerateGeometryError
 
 
 def _a(x: Any) -> np.ndarray:
@@ -115,16 +115,16 @@ class FailedEpochsDropped(_Tri):
 
 
 BROKEN = [
-    Broken("conformance.broken.trilateration:NMinus2Equations", "trilateration",
+    Broken("agvloc.conformance.broken.trilateration:NMinus2Equations", "trilateration",
            ("5.9-5.15", "5.9-5.20"), "n - 2 equations after linearizing"),
-    Broken("conformance.broken.trilateration:CoplanarPseudoInverseAs3DFix", "trilateration",
+    Broken("agvloc.conformance.broken.trilateration:CoplanarPseudoInverseAs3DFix", "trilateration",
            ("5.19",), "coplanar pseudo-inverse answer presented as a 3D fix"),
-    Broken("conformance.broken.trilateration:Eq521WithoutRotation", "trilateration",
+    Broken("agvloc.conformance.broken.trilateration:Eq521WithoutRotation", "trilateration",
            ("5.21",), "eq 5.21 without the vehicle's rotation"),
-    Broken("conformance.broken.trilateration:LinearFixAsMaximumLikelihood", "trilateration",
+    Broken("agvloc.conformance.broken.trilateration:LinearFixAsMaximumLikelihood", "trilateration",
            ("5.2 ML",), "the LLS fix passed off as the ML fix"),
-    Broken("conformance.broken.trilateration:CrlbWithoutSquare", "trilateration", ("CRLB",),
+    Broken("agvloc.conformance.broken.trilateration:CrlbWithoutSquare", "trilateration", ("CRLB",),
            "Fisher factor not squared"),
-    Broken("conformance.broken.trilateration:FailedEpochsDropped", "trilateration",
+    Broken("agvloc.conformance.broken.trilateration:FailedEpochsDropped", "trilateration",
            ("5.9-5.20",), "failed epochs dropped silently from a batch"),
 ]

@@ -12,9 +12,9 @@ from typing import Any
 
 import numpy as np
 
-from conformance.broken import Broken, BrokenReference
-from reference import ekf
-from reference.frames import rpy_to_matrix
+from agvloc.conformance.broken import Broken, BrokenReference
+from agvloc.reference import ekf
+from agvloc.reference.frames import rpy_to_matrix
 
 
 def _rotation(rpy: np.ndarray) -> np.ndarray:
@@ -139,12 +139,12 @@ class LinkIndexShiftedOnDropout(_Engine):
 
 
 BROKEN = [
-    Broken("conformance.broken.wifi:NaturalLogInH", "wifi_ekf", ("5.4", "6.3, 5.4"),
+    Broken("agvloc.conformance.broken.wifi:NaturalLogInH", "wifi_ekf", ("5.4", "6.3, 5.4"),
            "ln for log10 in eq 5.4 as the EKF's h(x)"),
-    Broken("conformance.broken.wifi:OffsetNotRotated", "wifi_ekf", ("5.21",),
+    Broken("agvloc.conformance.broken.wifi:OffsetNotRotated", "wifi_ekf", ("5.21",),
            "receiver offset not turned with the vehicle (eq 5.21 as printed)"),
-    Broken("conformance.broken.wifi:BiasJacobianSignFlipped", "wifi_ekf", ("5.4, B.2",),
+    Broken("agvloc.conformance.broken.wifi:BiasJacobianSignFlipped", "wifi_ekf", ("5.4, B.2",),
            "sign of dh/db flipped (common-mode shadowing)"),
-    Broken("conformance.broken.wifi:LinkIndexShiftedOnDropout", "wifi_ekf", ("5.2.1",),
+    Broken("agvloc.conformance.broken.wifi:LinkIndexShiftedOnDropout", "wifi_ekf", ("5.2.1",),
            "a link's row moved onto another transmitter when one drops out"),
 ]

@@ -3,7 +3,7 @@
 Each module of this package adapts one family: it sets ``CAPABILITY`` and
 defines one function per operation of that capability, named after it, taking
 the operation's arguments (JSON values) and returning its result. Errors of the
-reference (:class:`reference.errors.LocalizationError`) become protocol
+reference (:class:`agvloc.reference.errors.LocalizationError`) become protocol
 rejections with the same kind and argument. A new family is a new module here:
 nothing else needs editing.
 """
@@ -16,10 +16,10 @@ import pkgutil
 from collections.abc import Callable
 from typing import Any
 
-import reference
-from conformance.implementation import Adapter, MissingOperation, Rejected
-from conformance.operations import capabilities as protocol_capabilities
-from reference.errors import LocalizationError
+from agvloc import reference
+from agvloc.conformance.implementation import Adapter, MissingOperation, Rejected
+from agvloc.conformance.operations import capabilities as protocol_capabilities
+from agvloc.reference.errors import LocalizationError
 
 __all__ = ["ReferenceImplementation", "family_operations"]
 

@@ -6,9 +6,9 @@ from typing import Any
 
 import numpy as np
 
-from reference import camera
-from reference.errors import LocalizationError
-from reference.validation import as_array
+from agvloc.reference import camera
+from agvloc.reference.errors import LocalizationError
+from agvloc.reference.validation import as_array
 
 CAPABILITY = "camera"
 
@@ -66,7 +66,7 @@ def back_project_to_depth(pixels: Any, depth: Any, K: Any, distortion: Any = Non
 
 
 def _protocol_names(exc: LocalizationError) -> LocalizationError:
-    """reference.camera calls the coefficients ``coeffs``; the protocol, ``distortion``."""
+    """agvloc.reference.camera calls the coefficients ``coeffs``; the protocol, ``distortion``."""
     if exc.argument == "coeffs":
         return type(exc)("distortion", exc.problem)
     return exc

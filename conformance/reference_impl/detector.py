@@ -1,53 +1,38 @@
-"""Reference adapter for the ``detector`` capability (Table 4.2), and peer adapters.
+"""Reference adapter for the ``detector`` capability (Table 4.2), and the inputs of peers.
 
 ``detect_markers`` reads the frame from a PNG file (the protocol passes frames
-as files), runs :func:`reference.markers.detector.detect_markers` and, with a
-camera matrix and a marker size, :func:`reference.markers.pose.estimate_marker_pose`
+as files), runs :func:`agvloc.reference.markers.detector.detect_markers` and, with a
+camera matrix and a marker size, :func:`agvloc.reference.markers.pose.estimate_marker_pose`
 (IPPE square).
 
-Peers, in the same conventions (corners TL, TR, BR, BL of the marker frame,
-pixel-centre coordinates; pose of the marker frame x right, y up, z out of the
-marker, in the optical frame), usable as implementations under test:
-
-- :class:`OpenCVAruco`: ``cv2.aruco.ArucoDetector`` with ``CORNER_REFINE_SUBPIX``
-  (reads ``aruco_original`` and ``apriltag_36h11``, not ALVAR), pose by
-  ``cv2.solvePnP(..., SOLVEPNP_IPPE_SQUARE)``:
-  ``--impl conformance.reference_impl.detector:OpenCVAruco``;
-- :class:`PupilAprilTag`: AprilTag 3 through pupil-apriltags (``apriltag_36h11``
-  only), its corner order, +0.5 px offset and tag-frame axes converted by
-  :mod:`peers.apriltag`: ``--impl conformance.reference_impl.detector:PupilAprilTag``.
-
-The library calls are those of :mod:`peers` (one wrapper per library); these classes
-shape the protocol's answer.
-
-Both filter their detections by ``expected_ids`` after detecting (what a user
-of the library would do).
+Peer libraries (OpenCV's ArUco detector, AprilTag 3 through pupil-apriltags) answer the
+same operation through the ecosystem adapters, in the same conventions (corners TL, TR, BR,
+BL of the marker frame, pixel-centre coordinates; pose of the marker frame x right, y up, z
+out of the marker, in the optical frame): ``--impl opencv-aruco``, ``opencv-aruco-tuned``,
+``opencv-aruco-ippe-square`` or ``pupil-apriltags`` (:mod:`agvloc.conformance.adapters`).
+:func:`peer_inputs` reads and checks their inputs as this adapter does.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from conformance.implementation import Adapter, Rejected
-from peers.apriltag import pupil_apriltag
-from peers.opencv_aruco import opencv_aruco
-from peers.wrapper import PeerDetector
-from reference.errors import DegenerateGeometryError, InvalidArgumentError, LocalizationError
-from reference.markers.detector import Detection, read_image_file
-from reference.markers.detector import detect_markers as reference_detect
-from reference.markers.pose import estimate_marker_pose
-from reference.validation import as_array, as_positive
+from agvloc.conformance.implementation import Rejected
+from agvloc.reference.errors import DegenerateGeometryError, InvalidArgumentError, LocalizationError
+from agvloc.reference.markers.detector import Detection, read_image_file
+from agvloc.reference.markers.detector import detect_markers as reference_detect
+from agvloc.reference.markers.pose import estimate_marker_pose
+from agvloc.reference.validation import as_array, as_positive
 
 CAPABILITY = "detector"
 
 
 def read_frame(image_path: Any) -> NDArray[np.uint8]:
     """The protocol's frame file as grey or RGB uint8, read by the reference's reader
-    (:func:`reference.markers.detector.read_image_file`); its errors name ``image_path``."""
+    (:func:`agvloc.reference.markers.detector.read_image_file`); its errors name ``image_path``."""
     try:
         return read_image_file(image_path)
     except InvalidArgumentError as exc:
@@ -117,53 +102,3 @@ def peer_inputs(
         raise Rejected("invalid_argument", "dictionary",
                        f"{name} reads {', '.join(readable)}, not {dictionary!r}")  # fmt: skip
     return img, ids, k, size
-
-
-class _Peer(Adapter):
-    """A peer library behind the ``detect_markers`` operation."""
-
-    version = cv2.__version__
-    capabilities = frozenset({"detector"})
-    dictionaries: tuple[str, ...] = ()
-
-    def _detect(self, image: NDArray[np.uint8], dictionary: str) -> list[Detection]:
-        raise NotImplementedError
-
-    def detect_markers(self, image_path: Any, dictionary: Any, expected_ids: Any,
-                       camera_matrix: Any, marker_size: Any) -> dict:
-        img, ids, k, size = peer_inputs(self.name, self.dictionaries, image_path, dictionary,
-                                        expected_ids, camera_matrix, marker_size)  # fmt: skip
-        dets = self._detect(img, dictionary)
-        if ids is not None:
-            dets = [d for d in dets if d.marker_id in set(ids)]
-        return _result(dets, k, size)
-
-
-class OpenCVAruco(_Peer):
-    """``cv2.aruco.ArucoDetector`` with ``CORNER_REFINE_SUBPIX`` (OpenCV's corner order
-    and pixel convention are this project's): :func:`peers.opencv_aruco.opencv_aruco`."""
-
-    name = "opencv-aruco-subpix"
-    dictionaries = ("aruco_original", "apriltag_36h11")
-
-    def __init__(self) -> None:
-        self._detectors: dict[str, PeerDetector] = {}
-
-    def _detect(self, image: NDArray[np.uint8], dictionary: str) -> list[Detection]:
-        if dictionary not in self._detectors:
-            self._detectors[dictionary] = opencv_aruco(dictionary, "subpix")
-        return self._detectors[dictionary](image)
-
-
-class PupilAprilTag(_Peer):
-    """AprilTag 3 (pupil-apriltags), tag36h11, converted by :mod:`peers.apriltag`."""
-
-    name = "pupil-apriltags"
-    version = "3"
-    dictionaries = ("apriltag_36h11",)
-
-    def __init__(self) -> None:
-        self._peer = pupil_apriltag()
-
-    def _detect(self, image: NDArray[np.uint8], dictionary: str) -> list[Detection]:
-        return list(self._peer(image))

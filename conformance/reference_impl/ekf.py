@@ -2,12 +2,12 @@
 
 The protocol's EKF operations take one filter: a state (15,), covariances (15, 15), a
 measurement (m,) with its covariance (m, m) and the measured state indices. Batches of
-filters are a feature of the Python API (:mod:`reference.ekf`), not of the contract.
+filters are a feature of the Python API (:mod:`agvloc.reference.ekf`), not of the contract.
 
-The engines of :class:`reference.ekf.BatchFilter` are held to the same contract by the
+The engines of :class:`agvloc.reference.ekf.BatchFilter` are held to the same contract by the
 adapters at the end (:class:`BatchFilterEKF` and its subclasses, one per backend): a bank
 of one filter per call. The tests run the ``ekf`` suite on each engine this machine has;
-by hand, ``bin/conformance --impl conformance.reference_impl.ekf:NativeBatchFilter
+by hand, ``bin/conformance --impl agvloc.conformance.reference_impl.ekf:NativeBatchFilter
 --capability ekf``.
 """
 
@@ -17,11 +17,11 @@ from typing import Any
 
 import numpy as np
 
-import reference
-from conformance.implementation import Adapter, Rejected
-from reference import ekf
-from reference.errors import LocalizationError
-from reference.validation import as_array
+from agvloc import reference
+from agvloc.conformance.implementation import Adapter, Rejected
+from agvloc.reference import ekf
+from agvloc.reference.errors import LocalizationError
+from agvloc.reference.validation import as_array
 
 CAPABILITY = "ekf"
 
@@ -77,7 +77,7 @@ def ekf_step(
 
 
 class BatchFilterEKF(Adapter):
-    """The ``ekf`` operations on a :class:`reference.ekf.BatchFilter` of one filter, with
+    """The ``ekf`` operations on a :class:`agvloc.reference.ekf.BatchFilter` of one filter, with
     the engine :attr:`backend`: ``ekf_predict``, ``ekf_update`` and ``ekf_step`` run on it
     (validated, as a user's call would be); ``ekf_transition`` and
     ``ekf_transition_jacobian`` are the reference's (no engine exposes them alone)."""

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from reference import frames
-from reference.validation import as_array
+from agvloc.reference import frames
+from agvloc.reference.validation import as_array
 
 CAPABILITY = "frames"
 

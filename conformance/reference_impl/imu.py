@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from reference import imu
-from reference.validation import as_array
+from agvloc.reference import imu
+from agvloc.reference.validation import as_array
 
 CAPABILITY = "imu"
 

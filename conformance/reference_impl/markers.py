@@ -6,8 +6,8 @@ from typing import Any
 
 import numpy as np
 
-from reference.errors import InvalidArgumentError
-from reference.markers import codec, coding
+from agvloc.reference.errors import InvalidArgumentError
+from agvloc.reference.markers import codec, coding
 
 CAPABILITY = "markers"
 

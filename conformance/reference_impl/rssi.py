@@ -11,8 +11,8 @@ from typing import Any
 
 import numpy as np
 
-from reference import rssi
-from reference.validation import as_array
+from agvloc.reference import rssi
+from agvloc.reference.validation import as_array
 
 CAPABILITY = "rssi"
 

@@ -3,7 +3,7 @@
 Options that change the answer (reference beacon, solver, known height, noise
 model) are required protocol arguments; ``usable`` and ``known_height`` may be
 null (all beacons; a 3D solve). Batch statuses are the integer codes of
-:class:`reference.trilateration.Status`, and batch positions are those of the
+:class:`agvloc.reference.trilateration.Status`, and batch positions are those of the
 epochs whose status is OK (0), in epoch order, so that no NaN goes on the wire.
 """
 
@@ -13,9 +13,9 @@ from typing import Any
 
 import numpy as np
 
-from reference import trilateration as tri
-from reference.errors import InvalidArgumentError, ShapeError
-from reference.validation import as_array
+from agvloc.reference import trilateration as tri
+from agvloc.reference.errors import InvalidArgumentError, ShapeError
+from agvloc.reference.validation import as_array
 
 CAPABILITY = "trilateration"
 

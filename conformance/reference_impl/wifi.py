@@ -1,6 +1,6 @@
 """Reference adapter for the ``wifi_ekf`` capability: RSSI links fused directly in the EKF.
 
-Not in the thesis (issue 14; :mod:`reference.wifi_ekf`). The protocol passes the radio
+Not in the thesis (issue 14; :mod:`agvloc.reference.wifi_ekf`). The protocol passes the radio
 as four numbers (frequency [Hz], Pt [dBm], Gt and Gr [dBi]) like the ``rssi``
 capability, the state as 15 entries (eq 6.10) or 16 (the common-mode shadowing ``b``
 last), and the links of ``h`` and ``H`` as explicit transmitter indices.
@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from reference import rssi, wifi_ekf
+from agvloc.reference import rssi, wifi_ekf
 
 CAPABILITY = "wifi_ekf"
 

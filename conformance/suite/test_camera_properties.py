@@ -1,6 +1,6 @@
 """Properties of the ``camera`` capability (thesis ch. 3), checked against OpenCV.
 
-Each property draws inputs with :mod:`conformance.strategies`, calls the
+Each property draws inputs with :mod:`agvloc.conformance.strategies`, calls the
 implementation under test, and compares with an independent computation
 (OpenCV's ``projectPoints`` / ``undistortPointsIter``, or plain geometry).
 """
@@ -13,9 +13,9 @@ from hypothesis import given
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from conformance import strategies as sl
-from conformance.invoke import call_ok, invoke
-from conformance.marks import expect, property_case
+from agvloc.conformance import strategies as sl
+from agvloc.conformance.invoke import call_ok, invoke
+from agvloc.conformance.marks import expect, property_case
 
 CAP = "camera"
 

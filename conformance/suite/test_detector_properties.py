@@ -4,9 +4,9 @@ Frames reach the implementation as PNG files (``detect_markers`` takes an
 ``image_path``), so a separate program is tested exactly like a Python one.
 
 Synthetic frames (hypothesis) are drawn here with known corners: ALVAR cells
-by the independent encoder of ``conformance.vectors.oracles``, ArUco and
+by the independent encoder of ``agvloc.conformance.vectors.oracles``, ArUco and
 AprilTag cells by ``cv2.aruco.generateImageMarker``, composited by inverse
-mapping with a box filter (``reference.markers.synthetic.draw_cells``, a
+mapping with a box filter (``agvloc.reference.markers.synthetic.draw_cells``, a
 renderer of known geometry, checked pixel for pixel against the texture by
 the project's tests). The golden sets (``fixtures/golden``, rendered with
 pyrender on OSMesa, ground truth from the scene) give the pass bars.
@@ -21,7 +21,7 @@ skipped for that dictionary), and why:
 - every marker whose shortest projected edge is at least 30 px, seen within
   60 degrees, in the frame with its quiet zone and unoccluded, detected, on
   the geometric sweeps (distance, view angle, rotation, size) with the
-  thesis's noise (the domain of ``simulation.detection.metrics``'s bars): at 30 px a
+  thesis's noise (the domain of ``agvloc.simulation.detection.metrics``'s bars): at 30 px a
   1 m marker is 16 m away (Table 7.3 camera), the range the thesis relies
   on (8.1: accuracy is lost beyond 10 m, gate 20 m), and 60 degrees reaches
   just past the chapter-8 planar-angle gate of 1 rad (57.3 degrees);
@@ -52,10 +52,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from conformance.invoke import invoke
-from conformance.marks import expect, property_case
-from conformance.vectors.oracles import alvar_cells as _oracle_cells
-from fixtures.golden_sets import load_set
+from agvloc.conformance.invoke import invoke
+from agvloc.conformance.marks import expect, property_case
+from agvloc.conformance.vectors.oracles import alvar_cells as _oracle_cells
+from agvloc.fixtures.golden_sets import load_set
 
 CAP = "detector"
 EQ_DETECT = "Table 4.2"
@@ -94,7 +94,7 @@ def _cells(dictionary: str, marker_id: int) -> np.ndarray:
 
 def _frame(draws: list[tuple[np.ndarray, np.ndarray]], noise: float = 0.0,
            seed: int = 0) -> np.ndarray:
-    from reference.markers.synthetic import add_pixel_noise, draw_cells
+    from agvloc.reference.markers.synthetic import add_pixel_noise, draw_cells
 
     img = np.full(FRAME, 128.0)
     for cells, corners in draws:
@@ -277,12 +277,12 @@ N_IDS = {"alvar": 256, "aruco_original": 1024, "apriltag_36h11": 587}
 
 
 #: The sweeps whose frames make the "must detect" domain (normal lighting, no
-#: blur, no occlusion, the thesis's noise), as in ``simulation.detection.metrics``.
+#: blur, no occlusion, the thesis's noise), as in ``agvloc.simulation.detection.metrics``.
 GEOMETRIC_SWEEPS = ("distance", "view_angle", "rotation", "size_angle")
 
 
 def _bar_marker(m: dict, frame: dict, dictionary: str) -> bool:
-    """The bar's domain, the same as ``simulation.detection.metrics``'s: a marker of a geometric
+    """The bar's domain, the same as ``agvloc.simulation.detection.metrics``'s: a marker of a geometric
     sweep, in the frame with its quiet zone, unoccluded, shortest projected edge
     >= 30 px, view angle <= 60 degrees."""
     return bool(m["dictionary"] == dictionary and frame.get("sweep") in GEOMETRIC_SWEEPS

@@ -21,8 +21,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from conformance.invoke import call_ok
-from conformance.marks import expect, property_case
+from agvloc.conformance.invoke import call_ok
+from agvloc.conformance.marks import expect, property_case
 
 CAP = "ekf"
 seeds = st.integers(0, 2**32 - 1)

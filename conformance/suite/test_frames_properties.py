@@ -14,9 +14,9 @@ from hypothesis import given
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from conformance import strategies as sl
-from conformance.invoke import call_ok, invoke
-from conformance.marks import expect, property_case
+from agvloc.conformance import strategies as sl
+from agvloc.conformance.invoke import call_ok, invoke
+from agvloc.conformance.marks import expect, property_case
 
 CAP = "frames"
 

@@ -1,7 +1,7 @@
 """Properties of the ``markers`` capability (thesis 4.1.2): the ALVAR codec and the CRC-16.
 
 The oracle is independent of the implementation: cells built by the encoder of
-``conformance.vectors.oracles`` (written from the format description),
+``agvloc.conformance.vectors.oracles`` (written from the format description),
 rotations by ``numpy.rot90``, CRCs by ``binascii.crc_hqx``.
 """
 
@@ -14,9 +14,9 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from conformance.invoke import call_ok
-from conformance.marks import expect, property_case
-from conformance.vectors.oracles import alvar_cells as _oracle_cells
+from agvloc.conformance.invoke import call_ok
+from agvloc.conformance.marks import expect, property_case
+from agvloc.conformance.vectors.oracles import alvar_cells as _oracle_cells
 
 CAP = "markers"
 EQ = "4.1.2 ALVAR"

@@ -14,8 +14,8 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from conformance.invoke import call_ok
-from conformance.marks import expect, property_case
+from agvloc.conformance.invoke import call_ok
+from agvloc.conformance.marks import expect, property_case
 
 CAP = "rssi"
 C = 299_792_458.0

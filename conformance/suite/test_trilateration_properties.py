@@ -17,8 +17,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from conformance.invoke import call_ok, invoke
-from conformance.marks import expect, property_case
+from agvloc.conformance.invoke import call_ok, invoke
+from agvloc.conformance.marks import expect, property_case
 
 CAP = "trilateration"
 seeds = st.integers(0, 2**32 - 1)

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import pytest
 
-from conformance.invoke import check_outcome, invoke
-from conformance.vectors import Case, load_cases
+from agvloc.conformance.invoke import check_outcome, invoke
+from agvloc.conformance.vectors import Case, load_cases
 
 CASES = list(load_cases())
 

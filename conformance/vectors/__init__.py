@@ -8,7 +8,7 @@ the harness calls (:meth:`Group.expect`); an invalid-input case is added only
 once the reference rejects it as the case says (:meth:`Group.reject`). Every
 result is checked against an independent oracle of :mod:`.oracles` (OpenCV,
 scipy, hand-worked numbers) and generation fails loudly if they disagree.
-``python -m conformance.vectors`` regenerates every file and the fixtures
+``python -m agvloc.conformance.vectors`` regenerates every file and the fixtures
 manifest.
 
 A case whose expected result comes out of an iterative solver (Newton,
@@ -30,12 +30,12 @@ from typing import Any
 
 import jsonschema
 
-import fixtures
-from conformance import codec
-from conformance.compare import Tolerance, compare
-from conformance.invoke import Outcome, check_outcome, invoke
-from conformance.operations import SCHEMA_DIR, operation, schema_registry
-from conformance.reference_impl import ReferenceImplementation
+from agvloc import fixtures
+from agvloc.conformance import codec
+from agvloc.conformance.compare import Tolerance, compare
+from agvloc.conformance.invoke import Outcome, check_outcome, invoke
+from agvloc.conformance.operations import SCHEMA_DIR, operation, schema_registry
+from agvloc.conformance.reference_impl import ReferenceImplementation
 
 __all__ = [
     "ITERATIVE",
@@ -240,7 +240,7 @@ class VectorFile:
                 "schemaVersion": SCHEMA_VERSION,
                 "family": self.family,
                 "capability": self.capability,
-                "generator": "python -m conformance.vectors " + self.family,
+                "generator": "python -m agvloc.conformance.vectors " + self.family,
                 "numberOfCases": sum(len(g.cases) for g in self.groups),
                 "header": self.header,
                 "flags": {k: v for k, v in sorted(self.flags.items()) if k in used},

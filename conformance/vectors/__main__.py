@@ -1,4 +1,4 @@
-"""``python -m conformance.vectors [family ...]``: regenerate vector files.
+"""``python -m agvloc.conformance.vectors [family ...]``: regenerate vector files.
 
 Each family module's ``generate()`` computes its cases with the reference and
 checks them against an independent oracle; the files are written to
@@ -13,7 +13,7 @@ import pkgutil
 import subprocess
 import sys
 
-import conformance.vectors as package
+import agvloc.conformance.vectors as package
 
 #: Modules of the package that are not families (they make no vector file).
 NOT_FAMILIES = {"oracles"}
@@ -29,7 +29,7 @@ def families() -> list[str]:
 
 def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(
-        prog="python -m conformance.vectors",
+        prog="python -m agvloc.conformance.vectors",
         description="Regenerate the conformance vector files (every family, or those named) "
         "and update the fixtures manifest.",
     )
@@ -39,11 +39,11 @@ def main(argv: list[str]) -> int:
     if unknown:
         parser.error(f"unknown families: {', '.join(unknown)}; known: {', '.join(families())}")
     for name in wanted:
-        module = importlib.import_module(f"conformance.vectors.{name}")
+        module = importlib.import_module(f"agvloc.conformance.vectors.{name}")
         vector_file = module.generate()
         path = vector_file.write()
         print(f"{path}: {sum(len(g.cases) for g in vector_file.groups)} cases")
-    return subprocess.call([sys.executable, "-m", "fixtures.manifest", "update"])
+    return subprocess.call([sys.executable, "-m", "agvloc.fixtures.manifest", "update"])
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 """Vectors of the ``camera`` capability (thesis ch. 3).
 
-Expected values come from the reference adapter of :mod:`reference.camera`, checked
+Expected values come from the reference adapter of :mod:`agvloc.reference.camera`, checked
 against OpenCV (``projectPoints``, ``undistortPoints``) or hand-worked numbers
 before they are written; generation fails if they disagree.
 """
@@ -13,8 +13,8 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from conformance.vectors import ITERATIVE, ITERATIVE_MEANING, VectorFile, oracles
-from reference import camera
+from agvloc.conformance.vectors import ITERATIVE, ITERATIVE_MEANING, VectorFile, oracles
+from agvloc.reference import camera
 
 FLAGS = {
     "hand_worked": "expected value worked out by hand from the equation",

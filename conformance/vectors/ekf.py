@@ -1,6 +1,6 @@
 """Vectors of the ``ekf`` capability (thesis ch. 6, robot_localization's 15-state model).
 
-Expected values come from the reference adapter of :mod:`reference.ekf`, checked against oracles
+Expected values come from the reference adapter of :mod:`agvloc.reference.ekf`, checked against oracles
 that do not use it:
 
 - transition: positions through scipy's ``Rotation.from_euler("xyz")``, Euler-angle rates
@@ -11,7 +11,7 @@ that do not use it:
 - update / step: the textbook EKF correction of :mod:`.oracles`, with a dense selection matrix,
   ``numpy.linalg.inv`` and the Joseph form.
 
-The thesis-shaped cases use the chapter-8 scenarios (``fixtures.thesis``: eqs 8.1-8.4),
+The thesis-shaped cases use the chapter-8 scenarios (``agvloc.fixtures.thesis``: eqs 8.1-8.4),
 measurement variances of Tables 8.1-8.5 and the IMU noise of section 7.3.2.
 """
 
@@ -22,9 +22,9 @@ from typing import Any
 
 import numpy as np
 
-from conformance.vectors import VectorFile, oracles
-from fixtures import thesis
-from reference import ekf
+from agvloc.conformance.vectors import VectorFile, oracles
+from agvloc.fixtures import thesis
+from agvloc.reference import ekf
 
 FLAGS = {
     "thesis_indoor": "the stationary or moving indoor scenario of chapter 8 (eqs 8.1-8.2) with "
@@ -549,7 +549,7 @@ def generate() -> VectorFile:
             "State (x, y, z, roll, pitch, yaw, vx, vy, vz, vroll, vpitch, vyaw, ax, ay, az): "
             "position and orientation in the world (REP-103, R = Rz Ry Rx), velocities, rates "
             "and accelerations in the body frame; SI units; angles in (-pi, pi].",
-            "Expected values from reference.ekf, each checked against an oracle that does not "
+            "Expected values from agvloc.reference.ekf, each checked against an oracle that does not "
             "use it (scipy rotations, finite differences, a textbook numpy EKF).",
         ],
     )

@@ -1,9 +1,9 @@
 """Vectors of the ``frames`` capability (thesis 4.1.3, Listing B.1).
 
-Expected values come from the reference adapter of :mod:`reference.frames`, checked
+Expected values come from the reference adapter of :mod:`agvloc.reference.frames`, checked
 against ``scipy.spatial.transform.Rotation`` and against 4x4 homogeneous
 matrices composed with numpy; the thesis-world cases use the camera rig of
-Table 7.4 and the marker map of Tables A.5-A.6 (``fixtures.thesis``), with the
+Table 7.4 and the marker map of Tables A.5-A.6 (``agvloc.fixtures.thesis``), with the
 vehicle at the chapter-8 poses, and expect the true vehicle pose back.
 """
 
@@ -15,9 +15,9 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from conformance.vectors import VectorFile, oracles
-from fixtures import thesis
-from reference import frames
+from agvloc.conformance.vectors import VectorFile, oracles
+from agvloc.fixtures import thesis
+from agvloc.reference import frames
 
 FLAGS = {
     "identity": "the identity rotation or transform",

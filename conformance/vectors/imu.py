@@ -1,6 +1,6 @@
 """Vectors of the ``imu`` capability (thesis 7.3.2, eqs 7.2-7.3 with the z-up sign).
 
-Expected values come from the reference adapter of :mod:`reference.imu`, checked against scipy
+Expected values come from the reference adapter of :mod:`agvloc.reference.imu`, checked against scipy
 (``Rotation.from_euler("xyz", rpy).inv().apply(p_ddot + g e3)`` plus the biases) and
 hand-worked attitudes (level: +g on z, REP-145; rolled 90 deg: +g on y).
 """
@@ -12,8 +12,8 @@ from typing import Any
 
 import numpy as np
 
-from conformance.vectors import VectorFile, oracles
-from fixtures import thesis
+from agvloc.conformance.vectors import VectorFile, oracles
+from agvloc.fixtures import thesis
 
 FLAGS = {
     "at_rest": "a vehicle at rest: catches the printed eq 7.2 sign (-g on the up axis)",

@@ -1,6 +1,6 @@
 """Vectors of the ``markers`` capability: the ALVAR codec and the CRC-16 of thesis 4.1.2.
 
-Expected cells come from the reference adapter of :mod:`reference.markers.codec`, checked
+Expected cells come from the reference adapter of :mod:`agvloc.reference.markers.codec`, checked
 against an independent encoder (:mod:`.oracles`) written from the
 format's description (the project's marker notes, read from ALVAR's
 ``Marker.cpp`` / ``Bitset.cpp``): the fixed cells, the raster order of the 16
@@ -14,8 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from conformance.vectors import VectorFile, oracles
-from reference.markers import codec
+from agvloc.conformance.vectors import VectorFile, oracles
+from agvloc.reference.markers import codec
 
 FLAGS = {
     "worked_example": "an example worked out in the marker notes",

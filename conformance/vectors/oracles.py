@@ -6,7 +6,7 @@ equation, a format's own description, or a published table. (Two build on a
 reference piece checked elsewhere, and say so: the finite-difference Jacobian of
 the EKF differentiates the transition it is given, and the Wi-Fi link model uses
 the eq 5.4 RSSI that the rssi vectors check against ns-3.) A generator takes its
-expected results from the reference adapter (:meth:`conformance.vectors.Group.expect`)
+expected results from the reference adapter (:meth:`agvloc.conformance.vectors.Group.expect`)
 and fails if one of these disagrees.
 """
 
@@ -24,7 +24,7 @@ import scipy.linalg
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
-from reference import rssi
+from agvloc.reference import rssi
 
 __all__ = [
     "SPEED_OF_LIGHT",
@@ -479,13 +479,13 @@ def orthogonal_crlb(d: float, exponent: float, sigma: float) -> np.ndarray:
 
 
 def rssi_links(args: dict[str, Any], x: np.ndarray) -> np.ndarray:
-    """h of the Wi-Fi EKF: eq 5.4 (:func:`reference.rssi.received_power_dbm`, itself checked
+    """h of the Wi-Fi EKF: eq 5.4 (:func:`agvloc.reference.rssi.received_power_dbm`, itself checked
     against ns-3 and Listing B.2 by the rssi vectors) at the distances from the transmitters
     of ``args["links"]`` to the receiver, whose offset ``t_r_v`` is turned by scipy's
     ``Rotation.from_euler("xyz")`` of the attitude (eq 5.21 corrected); a 16th state entry
     is the shared shadowing b.
 
-    Checks ``rssi_measurement``; shares no code with :mod:`reference.wifi_ekf`.
+    Checks ``rssi_measurement``; shares no code with :mod:`agvloc.reference.wifi_ekf`.
     """
     tx = np.asarray(args["transmitters"], dtype=float)[list(args["links"])]
     p_r = x[0:3] + Rotation.from_euler("xyz", x[3:6]).apply(np.asarray(args["t_r_v"], float))

@@ -1,11 +1,11 @@
 """Vectors of the ``rssi`` capability (thesis 5.1, eqs 5.1-5.5).
 
-Expected values come from the reference adapter of :mod:`reference.rssi`, checked
+Expected values come from the reference adapter of :mod:`agvloc.reference.rssi`, checked
 against independent sources: the published values of the ns-3 network
 simulator's own propagation-loss tests (Friis at 100-2000 m, log-distance with
 exponent 3 at 10-80 m), the thesis's Table 7.5 (50 dBm = 100 W), the thesis's
 Listing B.2 formulas re-typed with ``math``, and closed forms written out here.
-The thesis radio (Table 7.5) comes from ``fixtures.thesis.radio_spec()``.
+The thesis radio (Table 7.5) comes from ``agvloc.fixtures.thesis.radio_spec()``.
 """
 
 from __future__ import annotations
@@ -15,9 +15,9 @@ from typing import Any
 
 import numpy as np
 
-from conformance.vectors import VectorFile, oracles
-from fixtures import thesis
-from reference import rssi
+from agvloc.conformance.vectors import VectorFile, oracles
+from agvloc.fixtures import thesis
+from agvloc.reference import rssi
 
 FLAGS = {
     "ns3": "published values of ns-3's propagation-loss-model test suite",

@@ -1,13 +1,13 @@
 """Vectors of the ``trilateration`` capability (thesis 5.2, eqs 5.9-5.21, and the CRLB).
 
-Expected values come from the reference adapter of :mod:`reference.trilateration`, checked
+Expected values come from the reference adapter of :mod:`agvloc.reference.trilateration`, checked
 here against independent oracles: the true position for noise-free ranges
 (exact recovery), ``scipy.linalg.lstsq`` on linear systems written out row by
 row from eq 5.11, ``numpy.linalg.cond`` / ``matrix_rank``,
 ``scipy.optimize.least_squares`` for the maximum-likelihood fix,
 ``scipy.spatial.transform.Rotation`` for eq 5.21, and a finite-difference
 Fisher information of the eq 5.4 RSSI model for the Cramer-Rao bound. The
-thesis layouts are Tables A.1-A.4 (``fixtures.thesis``) with the stationary
+thesis layouts are Tables A.1-A.4 (``agvloc.fixtures.thesis``) with the stationary
 vehicle of eq 8.3.
 """
 
@@ -19,9 +19,9 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from conformance.vectors import ITERATIVE, ITERATIVE_MEANING, VectorFile, oracles
-from fixtures import thesis
-from reference import trilateration as tri
+from agvloc.conformance.vectors import ITERATIVE, ITERATIVE_MEANING, VectorFile, oracles
+from agvloc.fixtures import thesis
+from agvloc.reference import trilateration as tri
 
 FLAGS = {
     "thesis_layout": "a transmitter layout of Tables A.1-A.4 (all beacons at z = 5 m)",

@@ -1,13 +1,13 @@
 """Vectors of the ``wifi_ekf`` capability: RSSI links fused directly in the EKF.
 
-Not in the thesis (issue 14; :mod:`reference.wifi_ekf`). Expected values come
+Not in the thesis (issue 14; :mod:`agvloc.reference.wifi_ekf`). Expected values come
 from the reference adapter, checked against an oracle (:mod:`.oracles`) that shares
-no code with it: ``h`` is :func:`reference.rssi.received_power_dbm` (eq 5.4) at distances
+no code with it: ``h`` is :func:`agvloc.reference.rssi.received_power_dbm` (eq 5.4) at distances
 from scipy's rotations (the receiver offset turned by the attitude, eq 5.21 corrected);
 ``H`` is the central difference of that oracle; the update is a dense textbook EKF (numpy
 inverse, simple Joseph form) on the oracle's ``h`` and ``H`` with the usable links picked
 by an explicit loop. The layouts are Table A.4 (``moving``) and Table A.2
-(``stationary_8``) from ``fixtures.thesis``; the radio is Table 7.5.
+(``stationary_8``) from ``agvloc.fixtures.thesis``; the radio is Table 7.5.
 """
 
 from __future__ import annotations
@@ -18,9 +18,9 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from conformance.vectors import VectorFile, oracles
-from fixtures import thesis
-from reference import rssi
+from agvloc.conformance.vectors import VectorFile, oracles
+from agvloc.fixtures import thesis
+from agvloc.reference import rssi
 
 FLAGS = {
     "thesis_layout": "a transmitter layout of Appendix A (Tables A.2, A.4) and the Table 7.5 radio",
@@ -155,7 +155,7 @@ def _measurement(v: VectorFile, rng: np.random.Generator) -> None:
         groups = {}
         for eq in ("5.4", "5.21", "5.4, B.2"):
             label = eq if op == "rssi_measurement" or eq != "5.4" else "6.3, 5.4"
-            oracle = ("reference.rssi.received_power_dbm at distances from scipy Rotation"
+            oracle = ("agvloc.reference.rssi.received_power_dbm at distances from scipy Rotation"
                       if op == "rssi_measurement" else
                       "central differences (step 1e-6) of that oracle")  # fmt: skip
             groups[eq] = v.group(op, what, oracle, atol=tol, rtol=1e-9, equation=label)

@@ -40,9 +40,9 @@ using Mat3 = std::array<Vec3, 3>;  // row-major: m[row][col]
 using Quat = std::array<double, 4>;  // (x, y, z, w)
 
 // A rotation must satisfy max|R^T R - I| <= 1e-6 and |det R - 1| <= 1e-6
-// (reference.validation.ROTATION_TOLERANCE).
+// (agvloc.reference.validation.ROTATION_TOLERANCE).
 constexpr double kRotationTolerance = 1e-6;
-// Quaternions with a norm below this cannot be normalized (reference.frames).
+// Quaternions with a norm below this cannot be normalized (agvloc.reference.frames).
 constexpr double kQuaternionNormMinimum = 1e-12;
 // tf's gimbal-lock threshold on cos(pitch): 4 machine epsilons.
 constexpr double kGimbalEps = 4.0 * std::numeric_limits<double>::epsilon();

@@ -5,32 +5,32 @@ and IMU rates and accelerations in an EKF; the node it actually ran is ROS
 ``robot_localization``'s ``ekf_localization_node``, whose maths this package follows
 (``src/ekf.cpp``, ``src/filter_base.cpp``). Read in this order:
 
-- :mod:`~reference.ekf.state`: the state of eq 6.10, its conventions (REP-103, SI units,
+- :mod:`~agvloc.reference.ekf.state`: the state of eq 6.10, its conventions (REP-103, SI units,
   angle order and wrapping) and robot_localization's constants;
-- :mod:`~reference.ekf.model`: the motion model of eq 6.11 and its exact Jacobian;
-- :mod:`~reference.ekf.filter`: the filter equations 6.5-6.9 (predict, update in Joseph
+- :mod:`~agvloc.reference.ekf.model`: the motion model of eq 6.11 and its exact Jacobian;
+- :mod:`~agvloc.reference.ekf.filter`: the filter equations 6.5-6.9 (predict, update in Joseph
   form, gating), the normative reference;
-- :mod:`~reference.ekf.stream`: the filter over time (:class:`Filter`,
+- :mod:`~agvloc.reference.ekf.stream`: the filter over time (:class:`Filter`,
   :class:`Measurement`, :class:`EstimateRecord`);
-- :mod:`~reference.ekf.batch`: N filters stepped together (:class:`BatchFilter`) by one of
-  its engines (numpy, numba, C++), tested against :mod:`~reference.ekf.filter`.
+- :mod:`~agvloc.reference.ekf.batch`: N filters stepped together (:class:`BatchFilter`) by one of
+  its engines (numpy, numba, C++), tested against :mod:`~agvloc.reference.ekf.filter`.
 
-Helpers: :mod:`~reference.ekf.checks` (argument checks), :mod:`~reference.ekf.linalg`
-(``S^-1``, ``F P F^T``). Angles are wrapped by :func:`reference.frames.wrap_angle` and
-rotations built by :func:`reference.frames.rpy_to_matrix`; ``wrap_angle`` is re-exported
+Helpers: :mod:`~agvloc.reference.ekf.checks` (argument checks), :mod:`~agvloc.reference.ekf.linalg`
+(``S^-1``, ``F P F^T``). Angles are wrapped by :func:`agvloc.reference.frames.wrap_angle` and
+rotations built by :func:`agvloc.reference.frames.rpy_to_matrix`; ``wrap_angle`` is re-exported
 here under the name this package had.
 """
 
-from reference.ekf.batch import BATCH_CHUNK, BatchFilter, BatchUpdate
-from reference.ekf.filter import (
+from agvloc.reference.ekf.batch import BATCH_CHUNK, BatchFilter, BatchUpdate
+from agvloc.reference.ekf.filter import (
     UpdateResult,
     initialize_from_measurement,
     predict,
     two_d_pseudo_measurement,
     update,
 )
-from reference.ekf.model import euler_rate_matrix, transition, transition_jacobian
-from reference.ekf.state import (
+from agvloc.reference.ekf.model import euler_rate_matrix, transition, transition_jacobian
+from agvloc.reference.ekf.state import (
     ANGLE_INDICES,
     ANGULAR_VELOCITY,
     DEFAULT_INITIAL_COVARIANCE,
@@ -48,8 +48,8 @@ from reference.ekf.state import (
     TWO_D_VARIANCE,
     QConvention,
 )
-from reference.ekf.stream import EstimateRecord, Filter, Measurement
-from reference.frames import wrap_angle
+from agvloc.reference.ekf.stream import EstimateRecord, Filter, Measurement
+from agvloc.reference.frames import wrap_angle
 
 __all__ = [
     "ANGLE_INDICES",

@@ -1,7 +1,7 @@
 """The checks of the EKF's arguments: states, covariances, steps, measured indices.
 
 Not from the thesis: what makes a bad argument raise a typed error from
-:mod:`reference.errors` naming it (CONTRIBUTING), shared by the filter equations, the
+:mod:`agvloc.reference.errors` naming it (CONTRIBUTING), shared by the filter equations, the
 stream filter and the batch filter.
 """
 
@@ -14,9 +14,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import lapack as _lapack
 
-from reference.ekf.state import STATE_SIZE
-from reference.errors import InvalidArgumentError, NonFiniteError, ShapeError
-from reference.validation import as_array, as_choice, as_positive
+from agvloc.reference.ekf.state import STATE_SIZE
+from agvloc.reference.errors import InvalidArgumentError, NonFiniteError, ShapeError
+from agvloc.reference.validation import as_array, as_choice, as_positive
 
 __all__: list[str] = []  # helpers of the package, not its API
 
@@ -91,7 +91,7 @@ def as_covariance(
 
 
 def as_q_convention(q_convention: Any) -> str:
-    """``"per_step"`` or ``"rate"`` (eq 6.6; :data:`reference.ekf.state.QConvention`)."""
+    """``"per_step"`` or ``"rate"`` (eq 6.6; :data:`agvloc.reference.ekf.state.QConvention`)."""
     return as_choice(q_convention, "q_convention", ("per_step", "rate"))
 
 

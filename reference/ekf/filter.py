@@ -3,8 +3,8 @@
 :func:`predict` (eqs 6.5-6.6), :func:`update` (eqs 6.7-6.9, Joseph form, gating) and the
 robot_localization initialization. Every function takes one filter (``x`` (15,), ``P``
 (15, 15)) or a batch along leading axes (``x`` (..., 15), ``P`` (..., 15, 15)); the state
-and its conventions are in :mod:`reference.ekf.state`, the motion model in
-:mod:`reference.ekf.model`. :class:`reference.ekf.BatchFilter` computes the same equations
+and its conventions are in :mod:`agvloc.reference.ekf.state`, the motion model in
+:mod:`agvloc.reference.ekf.model`. :class:`agvloc.reference.ekf.BatchFilter` computes the same equations
 in faster orders and is tested against these functions.
 
 Departures from the print (errata, ch. 6):
@@ -25,10 +25,10 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from reference.ekf.checks import as_covariance, as_dt, as_indices, as_q_convention, as_state
-from reference.ekf.linalg import sandwich, spd_solve, symmetrize
-from reference.ekf.model import transition_and_jacobian
-from reference.ekf.state import (
+from agvloc.reference.ekf.checks import as_covariance, as_dt, as_indices, as_q_convention, as_state
+from agvloc.reference.ekf.linalg import sandwich, spd_solve, symmetrize
+from agvloc.reference.ekf.model import transition_and_jacobian
+from agvloc.reference.ekf.state import (
     ANGLE_INDICES,
     ORIENTATION,
     STATE_SIZE,
@@ -36,9 +36,9 @@ from reference.ekf.state import (
     TWO_D_VARIANCE,
     QConvention,
 )
-from reference.errors import ShapeError
-from reference.frames import wrap_angle
-from reference.validation import as_array, as_bool, as_positive, finite_result
+from agvloc.reference.errors import ShapeError
+from agvloc.reference.frames import wrap_angle
+from agvloc.reference.validation import as_array, as_bool, as_positive, finite_result
 
 __all__ = [
     "UpdateResult",
@@ -180,7 +180,7 @@ def update(
 
     ``h(x) = x[indices]`` (every sensor of the thesis measures state entries directly:
     marker poses, Wi-Fi positions, IMU rates and accelerations; see
-    :data:`reference.ekf.state.MEASUREMENT_INDICES`), so ``H`` is the selection matrix and
+    :data:`agvloc.reference.ekf.state.MEASUREMENT_INDICES`), so ``H`` is the selection matrix and
     the same at every state. With ``x, P`` the a-priori ``x(k|k-1), P(k|k-1)``::
 
         nu = z - H x                   (6.7, angle entries wrapped to (-pi, pi])
@@ -197,7 +197,7 @@ def update(
         A-priori state(s) (..., 15) and covariance(s) (..., 15, 15).
     z:
         Measurement (..., m) of the entries ``indices``, finite. NaN is rejected here;
-        :class:`reference.ekf.Filter` drops NaN entries first, as robot_localization does.
+        :class:`agvloc.reference.ekf.Filter` drops NaN entries first, as robot_localization does.
     R:
         Measurement covariance (m, m) or (..., m, m), symmetric positive semi-definite
         with ``H P H^T + R`` positive definite.

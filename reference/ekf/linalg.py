@@ -1,7 +1,7 @@
 """The small linear algebra of the filter equations, for one filter or a stack of them.
 
 Not from the thesis: how ``S^-1`` (eq 6.9) and ``F P F^T`` (eq 6.6) are computed, kept out
-of :mod:`reference.ekf.filter` so that the equations read as printed.
+of :mod:`agvloc.reference.ekf.filter` so that the equations read as printed.
 """
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import lapack as _lapack
 
-from reference.errors import DegenerateGeometryError
+from agvloc.reference.errors import DegenerateGeometryError
 
 __all__: list[str] = []  # helpers of the package, not its API
 

@@ -1,7 +1,7 @@
 """The motion model of thesis eq 6.11 (robot_localization's) and its exact Jacobian.
 
-State layout and conventions: :mod:`reference.ekf.state`. With ``R = R_v^w(rpy)`` the
-body-to-world rotation (:func:`reference.frames.rpy_to_matrix`) and ``E`` the Euler-rate
+State layout and conventions: :mod:`agvloc.reference.ekf.state`. With ``R = R_v^w(rpy)`` the
+body-to-world rotation (:func:`agvloc.reference.frames.rpy_to_matrix`) and ``E`` the Euler-rate
 matrix (:func:`euler_rate_matrix`), both taken at the start of the step, one step of
 ``dt`` is::
 
@@ -18,7 +18,7 @@ matrix, singular at pitch = +-pi/2.
 The model is written once, entry by entry (:func:`motion_entries`), on arguments that are
 either one filter's floats or arrays over filters: the public :func:`transition` and
 :func:`transition_jacobian` evaluate it on either, and so does the numpy batch engine
-(:mod:`reference.ekf.batch.numpy_engine`). The compiled engines (numba, C++) carry their
+(:mod:`agvloc.reference.ekf.batch.numpy_engine`). The compiled engines (numba, C++) carry their
 own transcription of the same expressions, checked against these functions by the tests.
 """
 
@@ -31,11 +31,11 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from reference.ekf.checks import as_dt, as_state
-from reference.ekf.state import ORIENTATION, PITCH_SINGULARITY_TOLERANCE, STATE_SIZE
-from reference.errors import DegenerateGeometryError
-from reference.frames import rpy_matrix_entries, wrap_angle
-from reference.validation import as_array, as_bool, finite_result
+from agvloc.reference.ekf.checks import as_dt, as_state
+from agvloc.reference.ekf.state import ORIENTATION, PITCH_SINGULARITY_TOLERANCE, STATE_SIZE
+from agvloc.reference.errors import DegenerateGeometryError
+from agvloc.reference.frames import rpy_matrix_entries, wrap_angle
+from agvloc.reference.validation import as_array, as_bool, finite_result
 
 __all__ = ["euler_rate_matrix", "transition", "transition_and_jacobian", "transition_jacobian"]
 
@@ -93,7 +93,7 @@ class Motion(NamedTuple):
     """One step of eq 6.11, entry by entry (floats, or arrays over filters).
 
     ``state``: the 15 entries of ``f(x, dt)`` with the angles *not yet wrapped* (the caller
-    wraps them, :func:`reference.frames.wrap_angle`); ``jacobian``: the entries of
+    wraps them, :func:`agvloc.reference.frames.wrap_angle`); ``jacobian``: the entries of
     ``F = df/dx`` that depend on the state, keyed ``(row, column)``; every other entry of
     ``F`` is that of :func:`constant_jacobian`.
     """
@@ -250,7 +250,7 @@ def transition(x: ArrayLike, dt: float, *, validate: bool = True) -> FloatArray:
     Parameters
     ----------
     x:
-        State(s), shape (15,) or (..., 15) (:mod:`reference.ekf.state`).
+        State(s), shape (15,) or (..., 15) (:mod:`agvloc.reference.ekf.state`).
     dt:
         Step [s], finite and >= 0 (``dt = 0`` returns ``x`` with angles wrapped).
     validate:

@@ -13,9 +13,9 @@ Conventions:
   (x forward, y left, z up).
 - **Units** (SI): m, rad, m/s, rad/s, m/s^2.
 - **Angles**: roll, pitch, yaw in this order, with the body-to-world rotation
-  ``R = Rz(yaw) Ry(pitch) Rx(roll)`` (:func:`reference.frames.rpy_to_matrix`; scipy
+  ``R = Rz(yaw) Ry(pitch) Rx(roll)`` (:func:`agvloc.reference.frames.rpy_to_matrix`; scipy
   ``Rotation.from_euler("xyz", [roll, pitch, yaw])``), each wrapped to (-pi, pi]
-  (:func:`reference.frames.wrap_angle`) in the state and in the innovation.
+  (:func:`agvloc.reference.frames.wrap_angle`) in the state and in the innovation.
 
 The defaults are robot_localization's (the node the thesis ran): its process noise, its
 initial covariance, its variance floor and its ``two_d_mode``.

@@ -2,8 +2,8 @@
 
 :class:`Filter` takes timestamped :class:`Measurement` s of any of the thesis's sensors
 (marker poses, Wi-Fi positions, IMU rates and accelerations), predicts to each one's time
-and fuses it with the equations of :mod:`reference.ekf.filter`, and keeps the estimate
-history (:class:`EstimateRecord`). State layout and conventions: :mod:`reference.ekf.state`.
+and fuses it with the equations of :mod:`agvloc.reference.ekf.filter`, and keeps the estimate
+history (:class:`EstimateRecord`). State layout and conventions: :mod:`agvloc.reference.ekf.state`.
 """
 
 from __future__ import annotations
@@ -14,29 +14,29 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from reference.ekf.checks import (
+from agvloc.reference.ekf.checks import (
     as_covariance,
     as_indices,
     as_q_convention,
     as_state,
     check_finite_psd,
 )
-from reference.ekf.filter import (
+from agvloc.reference.ekf.filter import (
     initialize_from_measurement,
     predict,
     two_d_pseudo_measurement,
     update,
 )
-from reference.ekf.state import (
+from agvloc.reference.ekf.state import (
     MEASUREMENT_INDICES,
     MINIMUM_MEASUREMENT_VARIANCE,
     ORIENTATION,
     STATE_SIZE,
     QConvention,
 )
-from reference.errors import InvalidArgumentError, NonFiniteError, ShapeError
-from reference.frames import wrap_angle
-from reference.validation import as_array, as_bool, as_positive, finite_result
+from agvloc.reference.errors import InvalidArgumentError, NonFiniteError, ShapeError
+from agvloc.reference.frames import wrap_angle
+from agvloc.reference.validation import as_array, as_bool, as_positive, finite_result
 
 __all__ = ["EstimateRecord", "Filter", "Measurement"]
 
@@ -75,7 +75,7 @@ class Measurement:
         ``"marker_pose"``: z = (x, y, z, roll, pitch, yaw) from the markers (ch. 4);
         ``"wifi_position"``: z = (x, y, z) from trilateration (ch. 5);
         ``"imu"``: z = (vroll, vpitch, vyaw, ax, ay, az), body frame, gravity removed
-        (:func:`reference.imu.remove_gravity`).
+        (:func:`agvloc.reference.imu.remove_gravity`).
         """
         if kind not in MEASUREMENT_INDICES:
             raise InvalidArgumentError(
@@ -144,7 +144,7 @@ class Filter:
     Choices, all documented departures or thesis choices:
 
     - **Time order.** A measurement older than the filter time by more than
-      ``time_tolerance`` raises :class:`~reference.errors.InvalidArgumentError` naming
+      ``time_tolerance`` raises :class:`~agvloc.reference.errors.InvalidArgumentError` naming
       ``measurement.time``; one older by at most the tolerance is fused at the filter time
       (``dt = 0``).
     - **NaN entries** of ``z`` are dropped per entry (robot_localization); a measurement

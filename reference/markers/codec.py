@@ -6,7 +6,7 @@ The thesis (section 4.1, Fig. 4.2) describes "9 x 9 units, a 2-unit border and a
 ``individualMarkersNoKinect``). The "10 id bits + 15 redundant bits, CRC-16"
 sentences of 4.1.2 describe ARTag, which did *not* run (see ``docs/errata.md``);
 the CRC and parity steps of 4.1.2 are implemented on their own in
-:mod:`reference.markers.coding`.
+:mod:`agvloc.reference.markers.coding`.
 
 Cell grid
 ---------
@@ -92,8 +92,8 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from reference.errors import InvalidArgumentError, ShapeError
-from reference.validation import as_array, as_int
+from agvloc.reference.errors import InvalidArgumentError, ShapeError
+from agvloc.reference.validation import as_array, as_int
 
 __all__ = [
     "ALVAR_CONTENT_SIZE",

@@ -4,7 +4,7 @@ The thesis describes ARTag's decoding chain (FEC by the Hamming algorithm,
 then a CRC-16 with generator x^16 + x^12 + x^5 + 1). ARTag is not what ran:
 the thesis's ``ar_track_alvar`` reads ALVAR markers, whose only redundancy is
 two extended Hamming(8,4) words and no CRC (see
-:mod:`reference.markers.codec`, and the errata). These functions implement the
+:mod:`agvloc.reference.markers.codec`, and the errata). These functions implement the
 steps as 4.1.2 describes them, on bit lists, so that they can be checked
 against independent implementations (``binascii.crc_hqx`` for the CRC, the
 textbook Hamming(7,4) example, the ALVAR codec for the extended code).
@@ -20,8 +20,8 @@ from collections.abc import Iterable, Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from reference.errors import InvalidArgumentError, ShapeError
-from reference.validation import as_bool, as_int
+from agvloc.reference.errors import InvalidArgumentError, ShapeError
+from agvloc.reference.validation import as_bool, as_int
 
 __all__ = [
     "CRC16_GENERATOR",

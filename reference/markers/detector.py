@@ -24,10 +24,10 @@ Stages (each a public function that can be tested alone):
 6. :func:`decode_quads` -- "Forward error correction" + "ID extraction":
    errors-and-erasures matching against every id and rotation of the
    dictionary, with a soft-distance margin
-   (:meth:`reference.markers.dictionaries.MarkerDictionary.match_batch`), so
+   (:meth:`agvloc.reference.markers.dictionaries.MarkerDictionary.match_batch`), so
    that no read is pulled to a wrong id (no inter-marker confusion on the
    golden sets). The CRC step of Table 4.2 belongs to ARTag, which did not run
-   (errata); see :mod:`reference.markers.coding` for it.
+   (errata); see :mod:`agvloc.reference.markers.coding` for it.
 7. :func:`order_corners` -- corners rotated so that corner 0 is the marker's
    top-left (TL, TR, BR, BL of the marker frame: (-e/2, e/2), (e/2, e/2),
    (e/2, -e/2), (-e/2, -e/2)).
@@ -37,7 +37,7 @@ Stages (each a public function that can be tested alone):
    offers as ``refine="subpix"``). A marker whose edges cannot be measured is
    dropped.
 
-The pose (Table 4.2's last rows) is in :mod:`reference.markers.pose`; long
+The pose (Table 4.2's last rows) is in :mod:`agvloc.reference.markers.pose`; long
 runs over files in :func:`detect_markers_in_files`.
 
 Pixel coordinates use the pixel-centre convention: the centre of the top-left
@@ -56,9 +56,9 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from reference.errors import InvalidArgumentError, LocalizationError, ShapeError
-from reference.markers.dictionaries import DICTIONARY_NAMES, MarkerDictionary, get_dictionary
-from reference.validation import (
+from agvloc.reference.errors import InvalidArgumentError, LocalizationError, ShapeError
+from agvloc.reference.markers.dictionaries import DICTIONARY_NAMES, MarkerDictionary, get_dictionary
+from agvloc.reference.validation import (
     MAX_SIZE,
     as_array,
     as_choice,
@@ -1002,7 +1002,7 @@ def detect_markers(
     expected_ids:
         Installed ids (the marker map). Reads of other ids are dropped: with
         ALVAR this is what turns a mirror image (which reads as another valid
-        id, see :func:`reference.markers.codec.mirror_id`) into a rejection.
+        id, see :func:`agvloc.reference.markers.codec.mirror_id`) into a rejection.
 
     Returns
     -------

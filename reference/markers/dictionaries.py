@@ -8,7 +8,7 @@ the marker size ``e`` of the marker frame (x right, y up towards content row 0,
 z out of the marker; corners TL, TR, BR, BL = (-e/2, e/2), (e/2, e/2),
 (e/2, -e/2), (-e/2, -e/2)).
 
-- ``"alvar"``: ALVAR resolution 5, margin 2 (:mod:`reference.markers.codec`),
+- ``"alvar"``: ALVAR resolution 5, margin 2 (:mod:`agvloc.reference.markers.codec`),
   the format the thesis's ``ar_track_alvar`` read (section 4.1).
 - ``"aruco_original"``, ``"apriltag_36h11"`` and the other
   ``cv2.aruco.DICT_*`` names (lower case, without ``DICT_``): bits taken from
@@ -39,9 +39,9 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from reference.errors import InvalidArgumentError, ShapeError
-from reference.markers import codec
-from reference.validation import as_positive
+from agvloc.reference.errors import InvalidArgumentError, ShapeError
+from agvloc.reference.markers import codec
+from agvloc.reference.validation import as_positive
 
 __all__ = [
     "DICTIONARY_NAMES",
@@ -396,7 +396,7 @@ def marker_image_for(
     """Marker image of any dictionary: 0 black, 255 white, white quiet zone around.
     Thesis section 4.1, Fig. 4.2, for any dictionary.
 
-    For ``"alvar"`` this equals :func:`reference.markers.codec.marker_image`;
+    For ``"alvar"`` this equals :func:`agvloc.reference.markers.codec.marker_image`;
     for OpenCV dictionaries the black square equals
     ``cv2.aruco.generateImageMarker(id, side, borderBits=1)`` (tested).
     """

@@ -26,8 +26,8 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from reference.errors import InvalidArgumentError, ShapeError
-from reference.validation import as_array, as_bool, as_int, as_positive
+from agvloc.reference.errors import InvalidArgumentError, ShapeError
+from agvloc.reference.validation import as_array, as_bool, as_int, as_positive
 
 __all__ = [
     "SOBEL_X",

@@ -18,7 +18,7 @@ The node the thesis ran (``ar_track_alvar``) used iterative PnP on the same
 four corners (OpenCV's ``cvFindExtrinsicCameraParams2``); on exact corners
 both give the same pose (tested), IPPE has no local minimum to fall into.
 
-The vehicle's world pose uses :func:`reference.frames.estimate_vehicle_pose`
+The vehicle's world pose uses :func:`agvloc.reference.frames.estimate_vehicle_pose`
 (eqs 4.4-4.10 corrected, chapter-8 gates: planar angle < 1 rad, distance < 20 m).
 """
 
@@ -31,10 +31,10 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from reference import frames
-from reference.errors import DegenerateGeometryError, InvalidArgumentError, LocalizationError
-from reference.markers.detector import Detection
-from reference.validation import as_array, as_positive, finite_result
+from agvloc.reference import frames
+from agvloc.reference.errors import DegenerateGeometryError, InvalidArgumentError, LocalizationError
+from agvloc.reference.markers.detector import Detection
+from agvloc.reference.validation import as_array, as_positive, finite_result
 
 __all__ = [
     "MarkerPose",
@@ -257,7 +257,7 @@ def vehicle_poses_from_detections(
     """Vehicle world poses from the detections of several cameras (Table 4.2, last rows).
 
     For every detection: IPPE pose in the camera (:func:`estimate_marker_pose`),
-    then :func:`reference.frames.estimate_vehicle_pose` with the camera mount
+    then :func:`agvloc.reference.frames.estimate_vehicle_pose` with the camera mount
     (Table 7.4) and the marker's surveyed pose (Tables A.5-A.6) and the
     chapter-8 gates. Detections of ids not in ``marker_poses`` are dropped
     (an unknown marker cannot localize the vehicle).

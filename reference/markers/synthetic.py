@@ -28,9 +28,16 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from reference.errors import InvalidArgumentError, ShapeError
-from reference.markers.dictionaries import get_dictionary
-from reference.validation import as_array, as_int, as_positive, as_rng, as_rotation, as_scalar
+from agvloc.reference.errors import InvalidArgumentError, ShapeError
+from agvloc.reference.markers.dictionaries import get_dictionary
+from agvloc.reference.validation import (
+    as_array,
+    as_int,
+    as_positive,
+    as_rng,
+    as_rotation,
+    as_scalar,
+)
 
 __all__ = [
     "THESIS_PIXEL_NOISE",
@@ -156,7 +163,7 @@ def draw_marker(
     Not from the thesis: synthetic test frames.
 
     ``corners`` are TL, TR, BR, BL of the marker frame (the order
-    :class:`reference.markers.detector.Detection` reports). See
+    :class:`agvloc.reference.markers.detector.Detection` reports). See
     :func:`draw_cells`.
     """
     cells = get_dictionary(dictionary).cells(marker_id)

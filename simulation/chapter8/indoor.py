@@ -1,18 +1,18 @@
 """Indoor runs of chapter 8.1: render, detect, frame chain with the gates, then the EKF.
 
-Every camera step (15 frames/s, Table 7.3) of a scenario of :mod:`simulation.data.scenario`:
+Every camera step (15 frames/s, Table 7.3) of a scenario of :mod:`agvloc.simulation.data.scenario`:
 
 1. **Render** the three cameras of Table 7.4 (800 x 800, hfov 1.3962634 rad) looking at the
    marker map of Tables A.5-A.6 (ALVAR markers, 1 m) and the walls, with
-   :class:`simulation.data.render.MarkerRenderer` (noise-free frames are rendered once per
+   :class:`agvloc.simulation.data.render.MarkerRenderer` (noise-free frames are rendered once per
    pose and shared by the Monte Carlo seeds), then add the camera noise ``N(0, 0.007)`` of
-   section 7.3.2 per seed (:func:`reference.markers.synthetic.add_pixel_noise`). A camera
+   section 7.3.2 per seed (:func:`agvloc.reference.markers.synthetic.add_pixel_noise`). A camera
    whose frustum holds no marker corner is not rendered: nothing could be detected in it.
-2. **Detect** the markers (:func:`reference.markers.detector.detect_markers`, ALVAR,
+2. **Detect** the markers (:func:`agvloc.reference.markers.detector.detect_markers`, ALVAR,
    installed ids only) and estimate each marker's pose (IPPE,
-   :func:`reference.markers.pose.estimate_marker_pose`) with the camera's K.
+   :func:`agvloc.reference.markers.pose.estimate_marker_pose`) with the camera's K.
 3. **Chain** each detection to a vehicle pose with the chapter-8 gates (planar angle < 1 rad,
-   distance < 20 m; :func:`reference.frames.estimate_vehicle_pose`). Two chains:
+   distance < 20 m; :func:`agvloc.reference.frames.estimate_vehicle_pose`). Two chains:
 
    - ``chain="listing_b1"``: the thesis's code (Listing B.1) with the thesis's camera
      matrix. Its translation is right; its rotation goes through
@@ -25,16 +25,16 @@ Every camera step (15 frames/s, Table 7.3) of a scenario of :mod:`simulation.dat
    - ``chain="corrected"``: the corrected chain (eqs 4.4-4.10 as the errata fix them) and
      the mean of the step's accepted detections (position mean, circular mean of yaw),
      leaving out the poses IPPE reports as ambiguous
-     (:attr:`reference.markers.pose.MarkerPose.ambiguous`) when others remain.
+     (:attr:`agvloc.reference.markers.pose.MarkerPose.ambiguous`) when others remain.
 
    - ``chain="printed"``: eqs 4.4-4.10 exactly as printed (:func:`printed_chain_pose`), the
      last accepted detection, to show what the errata are worth.
 
    A step with no accepted detection is a *localization failure*, counted by cause: nothing
    detected, or every detection gated out (by which gate).
-4. **EKF** (:mod:`reference.ekf`, ``two_d_mode``): the marker pose (x, y, yaw), and the IMU's
+4. **EKF** (:mod:`agvloc.reference.ekf`, ``two_d_mode``): the marker pose (x, y, yaw), and the IMU's
    yaw rate and planar accelerations (centripetal term removed, see
-   :mod:`simulation.chapter8.outdoor`); the IMU's orientation is ignored, as section 8.1 says.
+   :mod:`agvloc.simulation.chapter8.outdoor`); the IMU's orientation is ignored, as section 8.1 says.
 
 Errors are planar: position ``sqrt(dx^2 + dy^2)`` [m], orientation ``|wrap(yaw_hat - yaw)|``.
 """
@@ -49,14 +49,14 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from reference import ekf, frames
-from reference.errors import DegenerateGeometryError, InvalidArgumentError
-from reference.imu import ImuModel, remove_gravity
-from reference.markers.detector import Detection, detect_markers
-from reference.markers.pose import estimate_marker_pose
-from reference.markers.synthetic import add_pixel_noise
-from simulation.data.scenario import Scenario
-from simulation.data.trajectory import Trajectory, imu_readings
+from agvloc.reference import ekf, frames
+from agvloc.reference.errors import DegenerateGeometryError, InvalidArgumentError
+from agvloc.reference.imu import ImuModel, remove_gravity
+from agvloc.reference.markers.detector import Detection, detect_markers
+from agvloc.reference.markers.pose import estimate_marker_pose
+from agvloc.reference.markers.synthetic import add_pixel_noise
+from agvloc.simulation.data.scenario import Scenario
+from agvloc.simulation.data.trajectory import Trajectory, imu_readings
 
 __all__ = [
     "IndoorParams",
@@ -87,7 +87,7 @@ class IndoorParams:
         printed** (Listing B.1's ``odom_covariance`` is defined outside the listing): set
         to the variance of the raw estimate's error on the stationary run.
     imu_noise_std:
-        0.1 (section 7.3.2, read as a standard deviation, as :mod:`simulation.chapter8.outdoor`).
+        0.1 (section 7.3.2, read as a standard deviation, as :mod:`agvloc.simulation.chapter8.outdoor`).
     process_noise:
         EKF Q (rate). **Not printed**: robot_localization's default.
     settling_s:
@@ -128,9 +128,9 @@ class IndoorWorld:
     """
 
     def __init__(self, marker_ids: Sequence[int], dictionary: str = "alvar") -> None:
-        from fixtures.thesis import camera_rig, marker_map
-        from simulation.data.golden import wall_panels
-        from simulation.data.render import (
+        from agvloc.fixtures.thesis import camera_rig, marker_map
+        from agvloc.simulation.data.golden import wall_panels
+        from agvloc.simulation.data.render import (
             MarkerQuad,
             MarkerRenderer,
             Scene,
@@ -151,7 +151,7 @@ class IndoorWorld:
             seen.append(m.t_t_w)
             quads.append(MarkerQuad(sheet_cells(dictionary, mid), m.size, m.R_t_w, m.t_t_w))
             self.rendered_ids.append(mid)
-        # walls of the golden-set world (simulation.data.golden): they occlude markers behind them
+        # walls of the golden-set world (agvloc.simulation.data.golden): they occlude markers behind them
         self.scene = Scene(quads, wall_panels(), background=0.8)
         self.corners = np.stack([q.corners_world() for q in quads])  # (M, 4, 3)
         self.camera = thesis_camera_model("pixel_center")

@@ -1,10 +1,10 @@
 """Outdoor runs of chapter 8.2: RSSI, cut-off, trilateration, then the EKF with the IMU.
 
-One run (:func:`run_outdoor`) simulates a scenario of :mod:`simulation.data.scenario` for several
+One run (:func:`run_outdoor`) simulates a scenario of :mod:`agvloc.simulation.data.scenario` for several
 Monte Carlo seeds at once (arrays carry a leading seed axis ``S``), at the 15 Hz of the
 Wi-Fi receiver and the IMU (Table 7.5, section 7.3.2):
 
-1. **RSSI** of every transmitter (eq 5.4, :func:`reference.rssi.received_power_dbm`) at the
+1. **RSSI** of every transmitter (eq 5.4, :func:`agvloc.reference.rssi.received_power_dbm`) at the
    true distance from the receiver, with log-normal shadowing of 6 dB drawn as Listing B.2
    does (one draw per epoch shared by every transmitter, ``shadowing="per_epoch"``) or per
    link (``"per_link"``). The receiver is at the vehicle origin: Listing B.2 computes the
@@ -15,10 +15,10 @@ Wi-Fi receiver and the IMU (Table 7.5, section 7.3.2):
    B.2 line 20); an epoch with fewer is a *localization failure*, counted by cause.
 3. **Trilateration** of the heard ranges (eq 5.5): ``estimator="lls"`` is the thesis's
    linear least squares against the first heard transmitter (eqs 5.9-5.20, Listing B.2),
-   ``"ml"`` the maximum-likelihood fix of :func:`reference.trilateration.trilaterate_ml_batch`.
+   ``"ml"`` the maximum-likelihood fix of :func:`agvloc.reference.trilateration.trilaterate_ml_batch`.
    Both solve x, y with the known receiver height (every transmitter is at z = 5 m, so z is
    unobservable; the thesis's pseudo-inverse returns the same x, y and z = 5, errata 5.2).
-4. **EKF** (:mod:`reference.ekf`, robot_localization's model, ``two_d_mode``): Wi-Fi x, y
+4. **EKF** (:mod:`agvloc.reference.ekf`, robot_localization's model, ``two_d_mode``): Wi-Fi x, y
    and the IMU's yaw, yaw rate and planar accelerations (gravity removed) fused at every
    epoch (the accelerations with the centripetal term removed, see ``_ekf_outdoor``;
    robot_localization fuses them raw, which drifts in turns). The thesis takes the outdoor
@@ -40,11 +40,11 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from reference import ekf, rssi, trilateration
-from reference.errors import InvalidArgumentError
-from reference.imu import ImuModel, remove_gravity
-from simulation.data.scenario import MIN_TRANSMITTERS, Scenario
-from simulation.data.trajectory import Trajectory, imu_readings
+from agvloc.reference import ekf, rssi, trilateration
+from agvloc.reference.errors import InvalidArgumentError
+from agvloc.reference.imu import ImuModel, remove_gravity
+from agvloc.simulation.data.scenario import MIN_TRANSMITTERS, Scenario
+from agvloc.simulation.data.trajectory import Trajectory, imu_readings
 
 __all__ = [
     "OutdoorParams",
@@ -78,13 +78,13 @@ class OutdoorParams:
         textbook alternative.
     imu_noise_std:
         0.1, the printed ``N(0.0, 0.1)`` of section 7.3.2 read as a standard deviation on
-        rates [rad/s] and accelerations [m/s^2] (:meth:`reference.imu.ImuModel.thesis`).
+        rates [rad/s] and accelerations [m/s^2] (:meth:`agvloc.reference.imu.ImuModel.thesis`).
     imu_yaw_variance:
         Variance of the IMU's (exact) yaw output in the EKF [rad^2]: ``imu_noise_std^2``,
         the covariance Gazebo's IMU plugin publishes.
     process_noise:
         EKF Q, a rate (``q_convention="rate"``). **Not printed**: robot_localization's
-        default (:data:`reference.ekf.ROBOT_LOCALIZATION_PROCESS_NOISE`), the node the
+        default (:data:`agvloc.reference.ekf.ROBOT_LOCALIZATION_PROCESS_NOISE`), the node the
         thesis ran without printing its configuration.
     settling_s:
         EKF initialization time excluded from the EKF statistics. **Not printed outdoors**:
@@ -162,7 +162,7 @@ class OutdoorRun:
         return np.where(self.settled, e, np.nan)
 
     def failures(self) -> dict[str, int]:
-        """Failed epochs over all seeds, by cause (:class:`reference.trilateration.Status`)."""
+        """Failed epochs over all seeds, by cause (:class:`agvloc.reference.trilateration.Status`)."""
         out: dict[str, int] = {}
         for s in np.unique(self.status):
             if s != trilateration.Status.OK:

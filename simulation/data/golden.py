@@ -1,9 +1,9 @@
-"""Golden image sets: their generation (``python -m simulation.data.golden``).
+"""Golden image sets: their generation (``python -m agvloc.simulation.data.golden``).
 
-They are read by :mod:`fixtures.golden_sets` (``load_set``, ``load_image``), which needs
+They are read by :mod:`agvloc.fixtures.golden_sets` (``load_set``, ``load_image``), which needs
 no simulation code. Every set is a folder ``fixtures/golden/<set>/`` holding ``truth.json`` (schema
 ``agvloc.golden.truth``, version 1) and the frames it lists, rendered by
-:mod:`simulation.data.render` for the thesis camera (Table 7.3: 800 x 800, hfov
+:mod:`agvloc.simulation.data.render` for the thesis camera (Table 7.3: 800 x 800, hfov
 1.3962634 rad, pixel-centre principal point 399.5).
 
 Noise-free frames, seeded noise at load time
@@ -11,8 +11,8 @@ Noise-free frames, seeded noise at load time
 Noisy PNGs do not compress (a thesis-noise 800 x 800 RGB frame is ~1.4 MB), so
 the committed frames are noise-free and each frame records ``noise.seed`` and
 ``noise.stddev`` (the thesis's ``N(0, 0.007)`` on the 0..1 scale, section
-7.3.2). :func:`fixtures.golden_sets.load_image` applies the noise through the one
-documented function :func:`reference.markers.synthetic.add_pixel_noise`. A few noisy frames are
+7.3.2). :func:`agvloc.fixtures.golden_sets.load_image` applies the noise through the one
+documented function :func:`agvloc.reference.markers.synthetic.add_pixel_noise`. A few noisy frames are
 committed too (``noisy/``) and :mod:`tests.test_golden` checks that loading
 reproduces them bit for bit, which pins the noise function and its stream.
 Noise-free frames whose three channels are equal are stored as 8-bit grey PNG
@@ -34,11 +34,11 @@ sweep parameters.
 
 Command line::
 
-    python -m simulation.data.golden [--out DIR] [--only SET ...] [--no-manifest]
+    python -m agvloc.simulation.data.golden [--out DIR] [--only SET ...] [--no-manifest]
 
 renders every set with a progress display, reports the rendering speed in
 frames per second, keeps going when one frame fails (and lists it at the end,
-exit status 1), and finally runs ``python -m fixtures.manifest update --split
+exit status 1), and finally runs ``python -m agvloc.fixtures.manifest update --split
 golden`` to rewrite the checksummed manifest.
 """
 
@@ -60,10 +60,10 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from fixtures.golden_sets import GOLDEN_ROOT, SCHEMA, VERSION, FrameError, load_image
-from reference.errors import InvalidArgumentError
-from reference.markers.synthetic import THESIS_PIXEL_NOISE, add_pixel_noise
-from simulation.data.render import (
+from agvloc.fixtures.golden_sets import GOLDEN_ROOT, SCHEMA, VERSION, FrameError, load_image
+from agvloc.reference.errors import InvalidArgumentError
+from agvloc.reference.markers.synthetic import THESIS_PIXEL_NOISE, add_pixel_noise
+from agvloc.simulation.data.render import (
     ALVAR,
     DICTIONARIES,
     CameraModel,
@@ -111,7 +111,7 @@ def _rot(axis: Sequence[float] | NDArray[np.float64], angle: float) -> NDArray[n
 
 
 def _quat_xyzw(r: NDArray[np.float64]) -> list[float]:
-    from reference.frames import matrix_to_quaternion
+    from agvloc.reference.frames import matrix_to_quaternion
 
     return [float(v) for v in matrix_to_quaternion(r)]
 
@@ -298,7 +298,7 @@ class _Sweep:
     frames), and the spec list. One marker per frame, the camera at the identity pose."""
 
     def __init__(self, dictionary: str, seed: int) -> None:
-        from reference.markers.dictionaries import get_dictionary
+        from agvloc.reference.markers.dictionaries import get_dictionary
 
         self.dictionary = dictionary
         self.cam = thesis_camera_model()
@@ -368,7 +368,7 @@ def _size_angle_sweep(b: _Sweep) -> None:
             b.add(m, mid, "size_angle", params)
 
 
-#: The lighting sweep's conditions (:func:`simulation.data.render.apply_illumination`):
+#: The lighting sweep's conditions (:func:`agvloc.simulation.data.render.apply_illumination`):
 #: dim, veiled (low contrast), uneven, shadow edge.
 _LIGHTS: tuple[dict[str, Any], ...] = (
     {"gain": 0.5},
@@ -615,7 +615,7 @@ def _clutter_frames(b: _Negatives) -> None:
 def _distractor_cells() -> list[tuple[str, NDArray[np.uint8], dict[str, Any]]]:
     """Marker-like things that are not markers, with what a decoder reads them as: black
     frames, an all-black square, mirrored markers (an ALVAR mirror *is* another id)."""
-    from reference.markers.codec import MIRROR_SAFE_IDS, mirror_id
+    from agvloc.reference.markers.codec import MIRROR_SAFE_IDS, mirror_id
 
     out: list[tuple[str, NDArray[np.uint8], dict[str, Any]]] = []
     for n, border in ((9, 2), (7, 1), (8, 1)):
@@ -809,7 +809,7 @@ def s_path(step_m: float = 4.0) -> list[tuple[float, float, float]]:
 
 
 def _thesis_world_specs() -> list[FrameSpec]:
-    from fixtures.thesis import camera_rig, marker_map, scenarios
+    from agvloc.fixtures.thesis import camera_rig, marker_map, scenarios
 
     mmap = marker_map()
     seen_poses: list[tuple[NDArray[np.float64], NDArray[np.float64]]] = []
@@ -1062,12 +1062,12 @@ def _truth_document(
         "version": VERSION,
         "set": set_name,
         "description": description,
-        "generator": "python -m simulation.data.golden",
+        "generator": "python -m agvloc.simulation.data.golden",
         "camera": camera,
         "camera_source": "thesis Table 7.3 (800 x 800, hfov 1.3962634 rad, 8-bit RGB); "
         "f = width / (2 tan(hfov/2)); pixel-centre principal point",
         "noise": {
-            "function": "reference.markers.synthetic.add_pixel_noise(image, stddev, rng=seed)",
+            "function": "agvloc.reference.markers.synthetic.add_pixel_noise(image, stddev, rng=seed)",
             "model": "AWGN N(0, stddev) on 0..1 per pixel and channel, clipped, rounded "
             "(thesis section 7.3.2, Table 7.3: stddev 0.007)",
         },
@@ -1079,7 +1079,7 @@ def _truth_document(
             "camera_frame": "optical: z forward, x right, y down",
             "poses": "R_a_b, t_a_b map frame a to frame b: p_b = R_a_b p_a + t_a_b",
             "quaternions": "(x, y, z, w)",
-            "dictionaries": "names of reference.markers.dictionaries; apriltag_36h11 drawn as "
+            "dictionaries": "names of agvloc.reference.markers.dictionaries; apriltag_36h11 drawn as "
             "OpenCV 5 draws it (the AprilTag library's tag turned 180 degrees)",
         },
         "errors": [e.__dict__ for e in errors],
@@ -1150,14 +1150,14 @@ def _folder_size(folder: Path) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
-        prog="python -m simulation.data.golden", description="Regenerate the golden image sets."
+        prog="python -m agvloc.simulation.data.golden", description="Regenerate the golden image sets."
     )
     parser.add_argument("--out", default=str(GOLDEN_ROOT), help="output folder (%(default)s)")
     parser.add_argument("--only", nargs="*", choices=SET_NAMES, help="render only these sets")
     parser.add_argument(
         "--no-manifest",
         action="store_true",
-        help="do not run `python -m fixtures.manifest update` afterwards",
+        help="do not run `python -m agvloc.fixtures.manifest update` afterwards",
     )
     args = parser.parse_args(argv)
     out = Path(args.out)
@@ -1186,7 +1186,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("the golden sets exceed their size budget", file=sys.stderr)
     if not args.no_manifest and out.resolve() == GOLDEN_ROOT.resolve():
         res = subprocess.run(
-            [sys.executable, "-m", "fixtures.manifest", "update", "--split", "golden"], check=False
+            [sys.executable, "-m", "agvloc.fixtures.manifest", "update", "--split", "golden"], check=False
         )
         if res.returncode != 0:
             print("manifest update failed", file=sys.stderr)

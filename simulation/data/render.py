@@ -31,7 +31,7 @@ formula of Gazebo's camera plugin). Gazebo publishes ``cx = (width + 1) / 2 =
 400.5`` in its ``camera_info``; the geometric image centre in the pixel-centre
 convention is ``(width - 1) / 2 = 399.5`` (project errata, "Camera" section).
 :func:`thesis_camera_model` offers both (``principal_point="pixel_center"`` or
-``"gazebo"``, the names of :func:`reference.camera.intrinsics_from_fov`); the
+``"gazebo"``, the names of :func:`agvloc.reference.camera.intrinsics_from_fov`); the
 renderer renders *exactly* the K it is given, so the corners
 land where the pinhole model with that K puts them. (Gazebo itself rendered a
 symmetric frustum, i.e. the ``pixel_center`` image, while reporting 400.5: to
@@ -73,10 +73,10 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from reference.camera import THESIS_HFOV, intrinsics_from_fov
-from reference.errors import InvalidArgumentError, ShapeError
-from reference.markers.dictionaries import marker_cells
-from reference.validation import as_array, as_positive, as_rotation
+from agvloc.reference.camera import THESIS_HFOV, intrinsics_from_fov
+from agvloc.reference.errors import InvalidArgumentError, ShapeError
+from agvloc.reference.markers.dictionaries import marker_cells
+from agvloc.reference.validation import as_array, as_positive, as_rotation
 
 __all__ = [
     "ALVAR",
@@ -104,7 +104,7 @@ THESIS_RESOLUTION: tuple[int, int] = (800, 800)
 #: Name of the ALVAR dictionary (resolution 5, margin 2; ids 0..255).
 ALVAR = "alvar"
 #: The dictionaries of the golden sets, with their number of ids. Names follow
-#: :mod:`reference.markers.dictionaries`: ``"alvar"`` and OpenCV's ``DICT_*``
+#: :mod:`agvloc.reference.markers.dictionaries`: ``"alvar"`` and OpenCV's ``DICT_*``
 #: names in lower case without the prefix; any other OpenCV dictionary works too.
 DICTIONARIES: dict[str, int] = {
     ALVAR: 256,
@@ -180,13 +180,13 @@ class CameraModel:
 
 def thesis_camera_model(principal_point: str = "pixel_center") -> CameraModel:
     """The renderer's model of the thesis camera, Table 7.3 (800 x 800, hfov
-    :data:`reference.camera.THESIS_HFOV` = 1.3962634 rad).
+    :data:`agvloc.reference.camera.THESIS_HFOV` = 1.3962634 rad).
 
     ``f = width / (2 tan(hfov/2)) = 476.7014 px`` (Gazebo's camera plugin
     formula). ``principal_point="pixel_center"`` gives ``cx = cy = 399.5`` (the
     image centre with integer pixel centres); ``"gazebo"`` gives ``cx = cy =
     400.5``, what Gazebo's ``camera_info`` reports (errata, "Camera"). The
-    intrinsics come from :func:`reference.camera.intrinsics_from_fov`.
+    intrinsics come from :func:`agvloc.reference.camera.intrinsics_from_fov`.
     """
     if principal_point not in _PRINCIPAL_POINTS:
         raise InvalidArgumentError(
@@ -259,7 +259,7 @@ def dictionary_name(dictionary: str) -> str:
 
 def sheet_cells(dictionary: str, marker_id: int, *, mirrored: bool = False) -> NDArray[np.uint8]:
     """Cell grid of a marker's printed sheet, ``1`` = black, row 0 = top (marker +y), with its
-    black border: :func:`reference.markers.dictionaries.marker_cells` (thesis 4.1, Fig. 4.2),
+    black border: :func:`agvloc.reference.markers.dictionaries.marker_cells` (thesis 4.1, Fig. 4.2),
     seen from the front or, ``mirrored``, through the back of the sheet (left and right
     flipped).
 
@@ -527,7 +527,7 @@ class MarkerRenderer:
     context: ``OffscreenRenderer.delete()``). Meshes and textures are cached
     between frames, so rendering the same markers from many poses costs one
     upload. Returns (H, W, 3) uint8 RGB images, noise-free; add the thesis noise
-    with :func:`reference.markers.synthetic.add_pixel_noise`.
+    with :func:`agvloc.reference.markers.synthetic.add_pixel_noise`.
 
     OSMesa has no anti-aliasing: with ``supersample=1`` each pixel shows the
     texel under its centre (an edge's position is quantised to the pixel grid

@@ -7,7 +7,7 @@ which of the thesis's Tables 8.1-8.12 it reproduces. Each value carries its prov
 file's ``provenance`` object (thesis equation, section or table, or "inferred" with the reason).
 
 Validation (:func:`load_scenario`, :func:`parse_scenario`) rejects a bad file with
-:class:`ScenarioError` (an :class:`~reference.errors.InvalidArgumentError`) whose ``argument``
+:class:`ScenarioError` (an :class:`~agvloc.reference.errors.InvalidArgumentError`) whose ``argument``
 is ``"<file>: <field>"``, e.g. ``"indoor_moving.json: markers[3]"``:
 
 - a missing field, an unknown field (a misspelt optional one), a wrong type, a non-finite
@@ -39,7 +39,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from reference.errors import InvalidArgumentError
+from agvloc.reference.errors import InvalidArgumentError
 
 __all__ = [
     "INDOOR_REGIONS",
@@ -91,7 +91,7 @@ class Region:
 
 
 #: The buildings' floor, inferred from the marker walls of Tables A.5-A.6 (each wall is the
-#: plane of a row of markers; the same walls as the golden-set world of simulation.data.golden).
+#: plane of a row of markers; the same walls as the golden-set world of agvloc.simulation.data.golden).
 INDOOR_REGIONS: tuple[Region, ...] = (
     Region(
         "potroom 1",
@@ -169,8 +169,8 @@ class Scenario:
     source: str = ""
 
     def s_path(self) -> Any:
-        """The :class:`simulation.data.trajectory.SPath` of a moving scenario."""
-        from simulation.data.trajectory import SPath
+        """The :class:`agvloc.simulation.data.trajectory.SPath` of a moving scenario."""
+        from agvloc.simulation.data.trajectory import SPath
 
         if self.motion != "moving":
             raise InvalidArgumentError("motion", f"scenario {self.name!r} is stationary")
@@ -186,12 +186,12 @@ class Scenario:
         )
 
     def trajectory(self, rate_hz: float = 15.0, *, duration_s: float | None = None) -> Any:
-        """The sampled :class:`simulation.data.trajectory.Trajectory` of the run at ``rate_hz``.
+        """The sampled :class:`agvloc.simulation.data.trajectory.Trajectory` of the run at ``rate_hz``.
 
         ``duration_s`` shortens a stationary run (quick mode); moving runs always drive the
         whole path.
         """
-        from simulation.data.trajectory import s_path_trajectory, stationary_trajectory
+        from agvloc.simulation.data.trajectory import s_path_trajectory, stationary_trajectory
 
         if self.motion == "stationary":
             assert self.duration_s is not None
@@ -271,7 +271,7 @@ def _check_in_world(r: _Reader, key: str, env: str, p: FloatArray) -> None:
 
 
 def _markers(r: _Reader) -> tuple[int, ...]:
-    from fixtures.thesis import marker_map
+    from agvloc.fixtures.thesis import marker_map
 
     known = sorted(marker_map())
     spec = r.raw("markers")
@@ -293,7 +293,7 @@ def _markers(r: _Reader) -> tuple[int, ...]:
 
 def _layout(r: _Reader) -> tuple[str, FloatArray, tuple[int, ...]]:
     """A named layout of Tables A.1-A.4, or ``{"name": ..., "positions": [[x, y, z], ...]}``."""
-    from fixtures.thesis import transmitter_layouts
+    from agvloc.fixtures.thesis import transmitter_layouts
 
     spec = r.raw("transmitter_layout")
     if isinstance(spec, dict):
@@ -327,7 +327,7 @@ def _layout(r: _Reader) -> tuple[str, FloatArray, tuple[int, ...]]:
 
 def _check_thesis(r: _Reader, sc: Scenario) -> None:
     """The printed values of ``thesis_scenario`` must match the file's (eqs 8.1-8.4)."""
-    from fixtures.thesis import scenarios
+    from agvloc.fixtures.thesis import scenarios
 
     printed = scenarios()
     assert sc.thesis_scenario is not None

@@ -12,7 +12,7 @@ Two kinds of motion (Giacomazzo 2020, chapter 8):
   joined by two quarter circles (:class:`SPath`). The middle leg runs on the corridor's
   (indoors) or road's (outdoors) centre line; the radii are chosen so that the path stays in
   the corridor / on the road (``tests/test_simulation_trajectory.py`` checks it against the
-  regions of :mod:`simulation.data.scenario`).
+  regions of :mod:`agvloc.simulation.data.scenario`).
 
 Every sample carries its exact kinematics (speed, tangential acceleration, curvature), so the
 IMU readings (:func:`imu_readings`) come from analytic accelerations and body rates, not
@@ -32,10 +32,10 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from reference import ekf
-from reference.errors import InvalidArgumentError, ShapeError
-from reference.imu import ImuModel, ImuReadings, simulate_imu
-from reference.validation import as_array, as_positive, as_scalar
+from agvloc.reference import ekf
+from agvloc.reference.errors import InvalidArgumentError, ShapeError
+from agvloc.reference.imu import ImuModel, ImuReadings, simulate_imu
+from agvloc.reference.validation import as_array, as_positive, as_scalar
 
 __all__ = [
     "SPath",
@@ -86,7 +86,7 @@ class Trajectory:
     def yaw_error(self, yaw: FloatArray) -> FloatArray:
         """``|wrap(yaw - true yaw)|`` [rad] of estimates ``(..., E)`` at this trajectory's
         epochs; NaN where an estimate is not finite (an epoch without a fix, or before settling),
-        which :func:`reference.ekf.wrap_angle` rightly refuses."""
+        which :func:`agvloc.reference.ekf.wrap_angle` rightly refuses."""
         est = as_array(yaw, "yaw", finite=False)
         if est.shape[-1:] != (len(self),):
             raise ShapeError("yaw", f"expected (..., {len(self)}) estimates, got {est.shape}")
@@ -146,7 +146,7 @@ class SPath:
     leg's line (indoors: to the corridor centre line x = 95.6 m, so 25.6 m from x = 70 m).
 
     The end point must lie on the side of ``first_turn``, at least ``r1 + r2`` to the side,
-    and ahead of ``middle + r2``; otherwise :class:`~reference.errors.InvalidArgumentError`
+    and ahead of ``middle + r2``; otherwise :class:`~agvloc.reference.errors.InvalidArgumentError`
     names the offending argument.
     """
 
@@ -276,7 +276,7 @@ def s_path_trajectory(
     """The vehicle driving ``path`` at ``speed`` [m/s] (5 m/s in eqs 8.2 and 8.4).
 
     The vehicle stands still for ``hold_s`` seconds (the EKF initialization, see
-    :mod:`simulation.chapter8.reproduce`), then accelerates uniformly to ``speed`` over ``ramp_s``
+    :mod:`agvloc.simulation.chapter8.reproduce`), then accelerates uniformly to ``speed`` over ``ramp_s``
     seconds (0 for a velocity step) and keeps it to the end of the path, where the run ends.
     ``height`` is the constant z of the vehicle origin (0.35 m in chapter 8).
     """
@@ -317,7 +317,7 @@ def imu_readings(
     """Noisy IMU readings at every sample of ``trajectory`` (eqs 7.2-7.3, z-up sign).
 
     From the trajectory's analytic acceleration and body rates through
-    :func:`reference.imu.simulate_imu`; the IMU sits at the vehicle origin (section 7.3.2).
+    :func:`agvloc.reference.imu.simulate_imu`; the IMU sits at the vehicle origin (section 7.3.2).
     """
     return simulate_imu(
         trajectory.rpy, trajectory.acceleration_world, trajectory.angular_velocity, model, rng

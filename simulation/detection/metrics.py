@@ -6,7 +6,7 @@ jitter, marker library size, minimal marker detection size, immunity to
 lighting variation, immunity to occlusion, and speed. :func:`evaluate` measures
 all nine for any detector callable ``image -> list[Detection]`` (the reference,
 the OpenCV ArucoDetector peer, the AprilTag peer: :mod:`peers`) on the
-golden sets of the detector's dictionary (:mod:`fixtures.golden_sets`), plus the
+golden sets of the detector's dictionary (:mod:`agvloc.fixtures.golden_sets`), plus the
 pose error of IPPE (``cv2.solvePnP(..., flags=cv2.SOLVEPNP_IPPE_SQUARE)``) on
 the detected corners.
 
@@ -52,7 +52,7 @@ Pass bars (:data:`BARS`), stated and justified
 
 Command line::
 
-    python -m simulation.detection.metrics [--json PATH] [--detectors NAME ...] [--seeds N]
+    python -m agvloc.simulation.detection.metrics [--json PATH] [--detectors NAME ...] [--seeds N]
 
 prints one markdown table per dictionary with the detectors side by side and
 writes every number to JSON.
@@ -74,13 +74,13 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from fixtures.golden_sets import FrameError, GoldenSet, load_set
-from peers.apriltag import pupil_apriltag
-from peers.opencv_aruco import opencv_aruco, square_marker_pose
-from peers.wrapper import PeerDetector, reference_detector
-from reference.errors import DegenerateGeometryError, InvalidArgumentError
-from reference.markers.detector import Detection
-from reference.validation import as_array, as_positive
+from agvloc.fixtures.golden_sets import FrameError, GoldenSet, load_set
+from agvloc.peers.apriltag import pupil_apriltag
+from agvloc.peers.opencv_aruco import opencv_aruco, square_marker_pose
+from agvloc.peers.wrapper import PeerDetector, reference_detector
+from agvloc.reference.errors import DegenerateGeometryError, InvalidArgumentError
+from agvloc.reference.markers.detector import Detection
+from agvloc.reference.validation import as_array, as_positive
 
 __all__ = [
     "BARS",
@@ -875,7 +875,7 @@ def default_detectors() -> dict[str, PeerDetector]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
-        prog="python -m simulation.detection.metrics",
+        prog="python -m agvloc.simulation.detection.metrics",
         description="Detector metrics over the golden sets.",
     )
     parser.add_argument("--json", default="detector_metrics.json", help="output (%(default)s)")

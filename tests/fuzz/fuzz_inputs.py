@@ -2,13 +2,14 @@
 
 Examples are looked up by ``"module.function.parameter"``, then ``"function.parameter"``,
 then ``"parameter"``; a parameter without an entry takes its default. Each entry makes a
-fresh value from a seeded generator (or, where :mod:`conformance.strategies` has one, is
+fresh value from a seeded generator (or, where :mod:`agvloc.conformance.strategies` has one, is
 drawn by hypothesis), so a mutation never leaks into the next call.
 """
 
 from __future__ import annotations
 
 import datetime
+import functools
 import inspect
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -18,7 +19,7 @@ from typing import Any
 import numpy as np
 from hypothesis import strategies as st
 
-from conformance import strategies as st_loc
+from agvloc.conformance import strategies as st_loc
 
 Rng = np.random.Generator
 
@@ -64,7 +65,7 @@ def _K(rng: Rng) -> np.ndarray:
 
 def _marker_frame(rng: Rng) -> np.ndarray:
     """A 120 x 120 grey image with ALVAR marker 5 in the middle."""
-    from reference.markers import codec
+    from agvloc.reference.markers import codec
 
     img = codec.marker_image(5, pixels_per_cell=10, quiet_zone_cells=0)
     canvas = np.full((120, 120), 255, dtype=np.uint8)
@@ -77,31 +78,31 @@ def _quads(rng: Rng) -> np.ndarray:
 
 
 def _detector_params(rng: Rng) -> Any:
-    from reference.markers.detector import DetectorParams
+    from agvloc.reference.markers.detector import DetectorParams
 
     return DetectorParams()
 
 
 def _alvar(rng: Rng) -> Any:
-    from reference.markers.dictionaries import get_dictionary
+    from agvloc.reference.markers.dictionaries import get_dictionary
 
     return get_dictionary("alvar")
 
 
 def _radio(rng: Rng) -> Any:
-    from reference.rssi import thesis_radio
+    from agvloc.reference.rssi import thesis_radio
 
     return thesis_radio()
 
 
 def _imu_model(rng: Rng) -> Any:
-    from reference.imu import ImuModel
+    from agvloc.reference.imu import ImuModel
 
     return ImuModel(0.01, 0.001)
 
 
 def _detections(rng: Rng) -> list[Any]:
-    from reference.markers.detector import Detection
+    from agvloc.reference.markers.detector import Detection
 
     return [Detection(5, np.array([[300.0, 200], [340, 200], [340, 240], [300, 240]]), "alvar")]
 
@@ -117,7 +118,7 @@ def _marker_poses(rng: Rng) -> dict[int, tuple[np.ndarray, np.ndarray]]:
 
 
 def _observation(rng: Rng) -> Any:
-    from reference.frames import MarkerObservation
+    from agvloc.reference.frames import MarkerObservation
 
     R = np.array([[1.0, 0, 0], [0, -1, 0], [0, 0, -1]])
     return MarkerObservation(5, "front", R, np.array([0.1, 0.0, 2.5]))
@@ -147,26 +148,26 @@ def _covs(n: int) -> Callable[[Rng], np.ndarray]:
 
 
 def _engine_measurement(rng: Rng) -> Any:
-    from reference.ekf.batch.interface import UpdateInputs
+    from agvloc.reference.ekf.batch.interface import UpdateInputs
 
     return UpdateInputs(rng.normal(size=3), np.eye(3) * 0.1, (0, 1, 5), None)
 
 
 def _engine_predict(rng: Rng) -> Any:
-    from reference.ekf.batch.interface import PredictInputs
+    from agvloc.reference.ekf.batch.interface import PredictInputs
 
     return PredictInputs(0.05, _spd(15, 0.01)(rng), 1.0)
 
 
 def _engine_buffers(rng: Rng, layout: str) -> Any:
-    from reference.ekf.batch.interface import StateBuffers
+    from agvloc.reference.ekf.batch.interface import StateBuffers
 
     return StateBuffers(_engine_x(rng, layout), _engine_P(rng, layout),
                         _buffer(layout, 0), _buffer(layout, 1))  # fmt: skip
 
 
 def _ekf_measurement(rng: Rng) -> Any:
-    from reference.ekf import Measurement
+    from agvloc.reference.ekf import Measurement
 
     return Measurement(0.1, (1.0, 2.0, 0.1), ((0.1, 0, 0), (0, 0.1, 0), (0, 0, 0.1)), (0, 1, 5))
 
@@ -183,7 +184,7 @@ def _wifi_rssi(rng: Rng) -> np.ndarray:
 
 
 def _bias_model(rng: Rng) -> Any:
-    from reference.wifi_ekf import BiasModel
+    from agvloc.reference.wifi_ekf import BiasModel
 
     return BiasModel(tau=2.0, sigma_db=4.0)
 
@@ -197,7 +198,7 @@ def _info_blocks(rng: Rng) -> np.ndarray:
 
 def _cv_model(which: int) -> Callable[[Rng], np.ndarray]:
     def make(rng: Rng) -> np.ndarray:
-        from reference.wifi_ekf import constant_velocity_model
+        from agvloc.reference.wifi_ekf import constant_velocity_model
 
         return constant_velocity_model(0.1, 0.5)[which]
 
@@ -451,7 +452,7 @@ for _fn, _layout in (("ekf.batch.numba_engine.run", "aos"),
                      ("ekf.batch.native_engine.run_soa", "soa"),
                      ("ekf.batch.interface.prepare", "aos")):
     SPECIFIC.update({
-        f"{_fn}.buffers": _ex(lambda r, lay=_layout: _engine_buffers(r, lay)),
+        f"{_fn}.buffers": _ex(functools.partial(_engine_buffers, layout=_layout)),
         f"{_fn}.predict": _ex(_engine_predict),
         f"{_fn}.update": _ex(_engine_measurement),
     })
@@ -462,13 +463,13 @@ METHODS: dict[str, Callable[[Rng], Any]] = {}
 
 
 def _ekf_filter(rng: Rng) -> Any:
-    from reference.ekf import Filter
+    from agvloc.reference.ekf import Filter
 
     return Filter(_state(rng), _spd(15)(rng), _spd(15, 0.01)(rng), "rate", t0=0.0)
 
 
 def _batch_filter(rng: Rng) -> Any:
-    from reference.ekf import BatchFilter
+    from agvloc.reference.ekf import BatchFilter
 
     return BatchFilter(_states(3)(rng), _covs(3)(rng))
 
@@ -488,7 +489,7 @@ SPECIFIC.update({
 
 
 def _soa(n: int) -> tuple[np.ndarray, np.ndarray]:
-    from reference.ekf.batch.interface import soa_layout
+    from agvloc.reference.ekf.batch.interface import soa_layout
 
     return soa_layout(n)
 
@@ -518,25 +519,25 @@ def _buffer(layout: str, which: int) -> np.ndarray:
 
 
 def _stacker() -> Any:
-    from reference.ekf.batch.interface import stack
+    from agvloc.reference.ekf.batch.interface import stack
 
     return stack
 
 
 def _binary() -> np.ndarray:
-    from reference.markers.detector import binarize
+    from agvloc.reference.markers.detector import binarize
 
     return binarize(_marker_frame(np.random.default_rng(0)))
 
 
 def _cells() -> np.ndarray:
-    from reference.markers.codec import alvar_cells
+    from agvloc.reference.markers.codec import alvar_cells
 
     return alvar_cells(5)
 
 
 def _means() -> np.ndarray:
-    from reference.markers.detector import sample_cells
+    from agvloc.reference.markers.detector import sample_cells
 
     g = _marker_frame(np.random.default_rng(0))
     return sample_cells(g, _quads(np.random.default_rng(0))[0], 9)
@@ -544,7 +545,7 @@ def _means() -> np.ndarray:
 
 def example_for(qualname: str, param: inspect.Parameter) -> Ex | None:
     """The table's example for ``param`` of ``qualname`` ("reference.mod.func"), if any."""
-    short = qualname.removeprefix("reference.")
+    short = qualname.removeprefix("agvloc.reference.")
     func = short.rsplit(".", 1)[-1]
     for key in (f"{short}.{param.name}", f"{func}.{param.name}", param.name):
         if key in SPECIFIC:

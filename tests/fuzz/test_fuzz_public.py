@@ -9,7 +9,7 @@ complex, object and datetime values, Python ints beyond float range, read-only a
 non-contiguous arrays, non-orthonormal rotations, zero quaternions, non-PSD covariances,
 huge sizes). Each outcome is classified:
 
-- ``ok-typed``: a :class:`reference.errors.LocalizationError` naming the mutated argument
+- ``ok-typed``: a :class:`agvloc.reference.errors.LocalizationError` naming the mutated argument
   (for an "edge" mutation, which may be valid, naming any argument of the signature);
 - ``ok-finite``: a valid or edge input gave an answer that holds no NaN or infinity;
 - ``other-exception``, ``accepted-invalid``, ``wrong-argument``, ``silent-non-finite``,
@@ -18,7 +18,7 @@ huge sizes). Each outcome is classified:
 Calls run in a worker process (a crash in compiled code or a hang kills the worker,
 not the run) with a per-call timeout and an address-space limit. A deterministic sweep
 (every parameter x every mutation, seed 0) runs in every profile; hypothesis then draws
-further bases (strategies shared with :mod:`conformance.strategies`) and mutations, as many
+further bases (strategies shared with :mod:`agvloc.conformance.strategies`) and mutations, as many
 as the profile's ``max_examples`` per callable (``ci``: derandomized; ``--hypothesis-profile
 fuzz`` for the whole space). The outcome table is printed at the end of the run.
 """
@@ -44,8 +44,8 @@ from fuzz_inputs import EDGE, INVALID, METHODS, example_for, mutations_for
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-import reference
-from reference.errors import LocalizationError
+from agvloc import reference
+from agvloc.reference.errors import LocalizationError
 
 BAD = ("other-exception", "accepted-invalid", "wrong-argument", "silent-non-finite",
        "crash", "hang", "no-example", "base-failed")  # fmt: skip
@@ -57,13 +57,13 @@ MEMORY_LIMIT = 6 * 2**30  # bytes of address space: a huge allocation fails fast
 #: not a broken promise. Keep it small; every entry says why.
 ALLOWED: dict[tuple[str, str, str], str] = {
     # Exception types: their arguments are free text, any value makes a valid message.
-    **{(f"reference.errors.{n}", "*", "*"): "exception type: free-text arguments" for n in (
+    **{(f"agvloc.reference.errors.{n}", "*", "*"): "exception type: free-text arguments" for n in (
         "DegenerateGeometryError", "InvalidArgumentError", "LocalizationError",
         "NonFiniteError", "NotARotationError", "ShapeError")},
     # Result records: built by the package from validated computations and returned, never
     # taken as input by any public function; their fields are not re-validated (that
     # would cost every call that returns one).
-    **{(f"reference.{n}", "*", "*"): "result record, not an input type" for n in (
+    **{(f"agvloc.reference.{n}", "*", "*"): "result record, not an input type" for n in (
         "ekf.batch.interface.BatchUpdate", "ekf.filter.UpdateResult", "ekf.stream.EstimateRecord",
         "ekf.batch.interface.EngineCall",
         "frames.GateRejection", "frames.VehiclePoseEstimate", "imu.ImuReadings",
@@ -75,25 +75,25 @@ ALLOWED: dict[tuple[str, str, str], str] = {
         "wifi_ekf.RssiFix", "wifi_ekf.WifiUpdate")},
     # Built by get_dictionary from OpenCV's and ALVAR's tables (the way to get one);
     # its constructor takes precomputed templates and is not validated.
-    ("reference.markers.dictionaries.MarkerDictionary", "*", "*"): "built by get_dictionary",
+    ("agvloc.reference.markers.dictionaries.MarkerDictionary", "*", "*"): "built by get_dictionary",
     # A typing.Protocol: the interface the engines implement, not a class to instantiate.
-    ("reference.ekf.batch.interface.Engine", "*", "*"): "a Protocol, not instantiable",
+    ("agvloc.reference.ekf.batch.interface.Engine", "*", "*"): "a Protocol, not instantiable",
 }
 
 
 #: The C++ engine's entry points compile reference/ekf/batch/ekf_soa.cpp on first use (a few
 #: seconds, cached): fuzzed wherever a C++ compiler is found, like every other public name.
-NATIVE = ("reference.ekf.batch.native_engine.build", "reference.ekf.batch.native_engine.library",
-          "reference.ekf.batch.native_engine.run_soa",
-          "reference.ekf.batch.native_engine.NativeEngine")  # fmt: skip
+NATIVE = ("agvloc.reference.ekf.batch.native_engine.build", "agvloc.reference.ekf.batch.native_engine.library",
+          "agvloc.reference.ekf.batch.native_engine.run_soa",
+          "agvloc.reference.ekf.batch.native_engine.NativeEngine")  # fmt: skip
 FUZZ_NATIVE = bool(os.environ.get("CXX") or shutil.which("g++") or shutil.which("clang++"))
 
 
-# The checkers of reference.validation (and the engines' plumbing) take the caller's
+# The checkers of agvloc.reference.validation (and the engines' plumbing) take the caller's
 # argument name and a specification written in code by the package, not user data.
 for _checker in ("as_array", "as_positive", "as_rotation", "as_scalar"):
     for _spec in ("shape", "finite", "allow_zero"):
-        ALLOWED[f"reference.validation.{_checker}", _spec, "*"] = (
+        ALLOWED[f"agvloc.reference.validation.{_checker}", _spec, "*"] = (
             "a specification written in the package's code, not user data")
 # The compiled engines' entry points check what memory safety needs (dtypes, shapes,
 # layout, writability, overlap, indices) and leave the values (finite, PSD) to their caller,
@@ -104,45 +104,45 @@ for _engine in ("ekf.batch.numba_engine.run", "ekf.batch.numba_engine.run_soa",
                 "ekf.batch.interface.StateBuffers", "ekf.batch.interface.PredictInputs",
                 "ekf.batch.interface.UpdateInputs"):
     for _mutation in ("nan", "inf", "-inf", "huge", "non_psd"):
-        ALLOWED[f"reference.{_engine}", "*", _mutation] = "values are BatchFilter's to check"
+        ALLOWED[f"agvloc.reference.{_engine}", "*", _mutation] = "values are BatchFilter's to check"
 # Documented in the functions' docstrings:
 ALLOWED.update({
-    ("reference.ekf.stream.Measurement", "z", "nan"): "NaN entries of z are dropped, by design",
-    ("reference.ekf.stream.Measurement", "kind", "bogus"): "kind is a free label ('custom')",
-    ("reference.markers.codec.decode_cells", "cells", "bool"): "0/1 cells may be bools",
-    ("reference.markers.coding.polynomial_bits", "exponents", "object"):
+    ("agvloc.reference.ekf.stream.Measurement", "z", "nan"): "NaN entries of z are dropped, by design",
+    ("agvloc.reference.ekf.stream.Measurement", "kind", "bogus"): "kind is a free label ('custom')",
+    ("agvloc.reference.markers.codec.decode_cells", "cells", "bool"): "0/1 cells may be bools",
+    ("agvloc.reference.markers.coding.polynomial_bits", "exponents", "object"):
         "an object array of Python ints is a sequence of ints",
-    ("reference.trilateration.trilaterate_lls", "reference", "int"): "a beacon index",
-    ("reference.trilateration.trilaterate_lls_batch", "reference", "int"): "a beacon index",
-    ("reference.trilateration.linearize", "reference", "int"): "a beacon index",
+    ("agvloc.reference.trilateration.trilaterate_lls", "reference", "int"): "a beacon index",
+    ("agvloc.reference.trilateration.trilaterate_lls_batch", "reference", "int"): "a beacon index",
+    ("agvloc.reference.trilateration.linearize", "reference", "int"): "a beacon index",
 })
 # A camera is named by its caller: any string is a valid name.
 for _target in ("markers.pose.observations_from_detections", "frames.MarkerObservation"):
-    ALLOWED[f"reference.{_target}", "camera", "bogus"] = "a free camera name"
+    ALLOWED[f"agvloc.reference.{_target}", "camera", "bogus"] = "a free camera name"
 # Listing B.1 reproduced as printed (its docstring): it does not normalize, by design.
-ALLOWED["reference.frames.listing_b1_quaternion_matrix", "q", "zero_quaternion"] = (
+ALLOWED["agvloc.reference.frames.listing_b1_quaternion_matrix", "q", "zero_quaternion"] = (
     "the printed listing, reproduced as is")
-ALLOWED["reference.trilateration.rank_and_condition", "A", "empty"] = (
+ALLOWED["agvloc.reference.trilateration.rank_and_condition", "A", "empty"] = (
     "an empty or rank-deficient A has condition number inf: the exact answer")
-ALLOWED["reference.trilateration.trilaterate_ml_batch", "ranges", "subnormal"] = (
+ALLOWED["agvloc.reference.trilateration.trilaterate_ml_batch", "ranges", "subnormal"] = (
     "a per-epoch failure: positions are NaN exactly where status flags it (BatchResult)")
-ALLOWED["reference.validation.as_int", "value", "bigint"] = "without a maximum any int is one"
-ALLOWED["reference.validation.as_choice", "choices", "*"] = "a specification written in code"
-ALLOWED["reference.validation.finite_result", "what", "*"] = "a free-text label for messages"
+ALLOWED["agvloc.reference.validation.as_int", "value", "bigint"] = "without a maximum any int is one"
+ALLOWED["agvloc.reference.validation.as_choice", "choices", "*"] = "a specification written in code"
+ALLOWED["agvloc.reference.validation.finite_result", "what", "*"] = "a free-text label for messages"
 # reference/wifi_ekf.py (module docstring, usable_links): a NaN reading is a link not
 # heard, dropped like one below the cut-off; infinity is refused.
 for _target in ("usable_links", "wifi_update", "rssi_position_fix"):
-    ALLOWED[f"reference.wifi_ekf.{_target}", "rssi_dbm", "nan"] = "NaN: a link not heard"
-ALLOWED["reference.wifi_ekf.BiasModel", "tau", "inf"] = (
+    ALLOWED[f"agvloc.reference.wifi_ekf.{_target}", "rssi_dbm", "nan"] = "NaN: a link not heard"
+ALLOWED["agvloc.reference.wifi_ekf.BiasModel", "tau", "inf"] = (
     "tau = inf is the documented random-walk (or random-constant) limit")
 for _plumbing in ("stack", "soa_stack"):
-    ALLOWED[f"reference.ekf.batch.interface.{_plumbing}", "shape", "*"] = (
+    ALLOWED[f"agvloc.reference.ekf.batch.interface.{_plumbing}", "shape", "*"] = (
         "a specification written in the package's code, not user data")
 #: Results whose documented contract holds NaN on purpose: target -> the parts that must be
 #: finite. project_points_masked: pixels of points not in front are NaN, flagged False in
 #: ``in_front`` (its docstring); every other pixel and every depth must be finite.
 FINITE_PARTS: dict[str, Callable[[Any], Any]] = {
-    "reference.camera.project_points_masked": lambda out: (
+    "agvloc.reference.camera.project_points_masked": lambda out: (
         np.asarray(out[0])[np.asarray(out[2], dtype=bool)], out[1]),
 }
 #: A parameter called ``name`` is the label errors carry (the caller's argument name):
@@ -174,7 +174,7 @@ def _is_public_callable(obj: Any) -> bool:
 def discover() -> list[str]:
     """Qualified names of every public callable of ``reference/``, each once."""
     seen: dict[int, str] = {}
-    for info in sorted(pkgutil.walk_packages(reference.__path__, "reference."),
+    for info in sorted(pkgutil.walk_packages(reference.__path__, "agvloc.reference."),
                        key=lambda i: i.name):  # fmt: skip
         module = importlib.import_module(info.name)
         for name in getattr(module, "__all__", ()):
@@ -182,9 +182,9 @@ def discover() -> list[str]:
             if not _is_public_callable(obj) or id(obj) in seen:
                 continue
             home = getattr(obj, "__module__", info.name)
-            seen[id(obj)] = f"{home}.{name}" if home.startswith("reference") else (
+            seen[id(obj)] = f"{home}.{name}" if home.startswith("agvloc.reference") else (
                 f"{info.name}.{name}")
-    return sorted(set(seen.values()) | {f"reference.{m}" for m in METHODS})
+    return sorted(set(seen.values()) | {f"agvloc.reference.{m}" for m in METHODS})
 
 
 def resolve(target: str) -> tuple[Any, Any]:
@@ -247,7 +247,7 @@ def _base(case: Case) -> tuple[dict[str, Any], dict[str, frozenset[str]]] | str:
 def _call(target: str, kwargs: dict[str, Any], seed: int) -> Any:
     fn, owner = resolve(target)
     if owner is not None:
-        instance = METHODS[target.removeprefix("reference.")](np.random.default_rng(seed))
+        instance = METHODS[target.removeprefix("agvloc.reference.")](np.random.default_rng(seed))
         fn = getattr(instance, target.rsplit(".", 1)[-1])
     out = fn(**kwargs)
     if isinstance(out, Iterator):
@@ -416,7 +416,7 @@ def test_public_callable_keeps_the_promise(
 ) -> None:
     if target in NATIVE and not FUZZ_NATIVE:
         pytest.skip("no C++ compiler to build the native engine with")
-    module = target.removeprefix("reference.").split(".")[0]
+    module = target.removeprefix("agvloc.reference.").split(".")[0]
     cases, names = plan(target)
     outcomes: list[tuple[str, str | None, str | None, str, str]] = []
 
@@ -433,7 +433,7 @@ def test_public_callable_keeps_the_promise(
     if cases:
         # A fifth of the profile's examples per callable on top of the sweep: ci (25) adds
         # 5, fuzz (5000) 1000 per callable.
-        examples = max(1, settings.default.max_examples // 5)
+        examples = max(1, settings().max_examples // 5)
 
         @settings(max_examples=examples, suppress_health_check=list(HealthCheck),
                   deadline=None)  # fmt: skip
@@ -455,8 +455,8 @@ def test_public_callable_keeps_the_promise(
 
 def test_the_fuzzer_walks_the_whole_package() -> None:
     # The package's public callables are found by walking it: a sample must be there.
-    for name in ("reference.camera.project_points", "reference.markers.coding.polynomial_bits",
-                 "reference.ekf.Filter.process", "reference.validation.as_array"):
+    for name in ("agvloc.reference.camera.project_points", "agvloc.reference.markers.coding.polynomial_bits",
+                 "agvloc.reference.ekf.Filter.process", "agvloc.reference.validation.as_array"):
         assert name in TARGETS
     assert len(TARGETS) > 150
 

@@ -1,8 +1,8 @@
 """Many independent 15-state filters stepped together: the fast path for Monte Carlo runs.
 
 :class:`BatchFilter` holds N filters in an engine's layout and steps them with the engine
-it is given by name (:mod:`reference.ekf.batch.registry`), through one typed interface
-(:mod:`reference.ekf.batch.interface`). It validates every value once per step; the
+it is given by name (:mod:`agvloc.reference.ekf.batch.registry`), through one typed interface
+(:mod:`agvloc.reference.ekf.batch.interface`). It validates every value once per step; the
 engines check only what memory safety needs.
 """
 
@@ -14,15 +14,20 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from reference.ekf.batch.interface import BatchUpdate, PredictInputs, StateBuffers, UpdateInputs
-from reference.ekf.batch.numpy_engine import BATCH_CHUNK
-from reference.ekf.batch.registry import ENGINES, engine
-from reference.ekf.checks import as_covariance, as_dt, as_indices, as_state
-from reference.ekf.linalg import symmetrize
-from reference.ekf.state import ORIENTATION, STATE_SIZE, QConvention
-from reference.errors import InvalidArgumentError, NonFiniteError, ShapeError
-from reference.frames import wrap_angle
-from reference.validation import MAX_SIZE, as_array, as_bool, as_int, as_positive
+from agvloc.reference.ekf.batch.interface import (
+    BatchUpdate,
+    PredictInputs,
+    StateBuffers,
+    UpdateInputs,
+)
+from agvloc.reference.ekf.batch.numpy_engine import BATCH_CHUNK
+from agvloc.reference.ekf.batch.registry import ENGINES, engine
+from agvloc.reference.ekf.checks import as_covariance, as_dt, as_indices, as_state
+from agvloc.reference.ekf.linalg import symmetrize
+from agvloc.reference.ekf.state import ORIENTATION, STATE_SIZE, QConvention
+from agvloc.reference.errors import InvalidArgumentError, NonFiniteError, ShapeError
+from agvloc.reference.frames import wrap_angle
+from agvloc.reference.validation import MAX_SIZE, as_array, as_bool, as_int, as_positive
 
 __all__ = ["BatchFilter"]
 
@@ -32,9 +37,9 @@ FloatArray = NDArray[np.float64]
 class BatchFilter:
     """N independent 15-state filters stepped together: the fast path for Monte Carlo runs.
 
-    The same filter as :func:`reference.ekf.predict` and :func:`reference.ekf.update` (thesis eqs
+    The same filter as :func:`agvloc.reference.ekf.predict` and :func:`agvloc.reference.ekf.update` (thesis eqs
     6.5-6.9, with the departures documented there), computed in cache-sized chunks with preallocated
-    buffers (:mod:`reference.ekf.batch.numpy_engine`); results equal those functions' up to
+    buffers (:mod:`agvloc.reference.ekf.batch.numpy_engine`); results equal those functions' up to
     floating-point rounding (the tests hold them to ``1e-12`` relative).
 
     Parameters
@@ -53,15 +58,15 @@ class BatchFilter:
         C++ compiler builds it, else ``"numba-soa"`` when numba is installed, else ``"numpy"``
         (chosen once per process; an engine that fails is skipped with a ``RuntimeWarning`` naming
         why; :attr:`backend` says which one runs; speeds in ``docs/performance.md``). ``"numpy"``:
-        chunked numpy (:mod:`reference.ekf.batch.numpy_engine`). ``"numba"``: one compiled, fused
-        kernel per filter (:mod:`reference.ekf.batch.numba_engine`; needs the optional ``numba``
+        chunked numpy (:mod:`agvloc.reference.ekf.batch.numpy_engine`). ``"numba"``: one compiled, fused
+        kernel per filter (:mod:`agvloc.reference.ekf.batch.numba_engine`; needs the optional ``numba``
         package, imported only here; ``ImportError`` if it is missing), threaded over large batches.
         Same results to rounding. ``"numba-soa"``: the same filter compiled as a struct of arrays
         (each entry of ``x`` and ``P`` stored as an array over the filters, looped over innermost,
         so the compiler vectorizes across filters; same results as ``"numba"`` bit for bit);
         :attr:`x` and :attr:`P` are then transposed (non-contiguous) views of (15, N) and (15, 15,
         N) arrays. ``"native"``: the struct-of-arrays filter in C++
-        (:mod:`reference.ekf.batch.native_engine`, built on first use with the machine's C++
+        (:mod:`agvloc.reference.ekf.batch.native_engine`, built on first use with the machine's C++
         compiler; ``ImportError`` without one), the fastest; same layout, and the same results as
         ``"numba"`` bit for bit.
 
@@ -199,7 +204,7 @@ class BatchFilter:
     def predict(
         self, dt: float, Q: ArrayLike, *, q_convention: QConvention, validate: bool = True
     ) -> None:
-        """:func:`reference.ekf.predict` every filter by ``dt`` (same arguments; ``Q``
+        """:func:`agvloc.reference.ekf.predict` every filter by ``dt`` (same arguments; ``Q``
         (15, 15) shared or (N, 15, 15))."""
         validate = as_bool(validate, "validate")
         self._run(self._process_noise(dt, Q, q_convention, validate), None)
@@ -213,7 +218,7 @@ class BatchFilter:
         gate: float | None = None,
         validate: bool = True,
     ) -> BatchUpdate:
-        """:func:`reference.ekf.update` every filter (``z`` (N, m) or (m,) shared, ``R`` (m, m) or
+        """:func:`agvloc.reference.ekf.update` every filter (``z`` (N, m) or (m,) shared, ``R`` (m, m) or
         (N, m, m)); rejected filters (gate) keep their state."""
         validate = as_bool(validate, "validate")
         res = self._run(None, self._measurement(z, R, indices, gate, validate))

@@ -101,7 +101,7 @@ double floored_mod(double a, double m) {
     return r;
 }
 
-// An angle wrapped to (-pi, pi], as reference.ekf.wrap_angle: pi - ((pi - a) mod 2 pi).
+// An angle wrapped to (-pi, pi], as agvloc.reference.ekf.wrap_angle: pi - ((pi - a) mod 2 pi).
 double wrap(double a) {
     double w = PI - floored_mod(PI - a, TWO_PI);
     return w <= -PI ? w + TWO_PI : w;

@@ -1,19 +1,19 @@
-"""The contract between :class:`reference.ekf.BatchFilter` and its engines.
+"""The contract between :class:`agvloc.reference.ekf.BatchFilter` and its engines.
 
 An engine steps N independent filters at once: :meth:`Engine.step` takes the state
 buffers (:class:`StateBuffers`), what to predict (:class:`PredictInputs`, eqs 6.5-6.6)
 and what to fuse (:class:`UpdateInputs`, eqs 6.7-6.9), and returns the
 :class:`BatchUpdate` of the measurement. The engines are registered by name in
-:mod:`reference.ekf.batch.registry`: ``numpy`` (:mod:`~reference.ekf.batch.numpy_engine`),
-``numba`` and ``numba-soa`` (:mod:`~reference.ekf.batch.numba_engine`) and ``native``
-(C++, :mod:`~reference.ekf.batch.native_engine`).
+:mod:`agvloc.reference.ekf.batch.registry`: ``numpy`` (:mod:`~agvloc.reference.ekf.batch.numpy_engine`),
+``numba`` and ``numba-soa`` (:mod:`~agvloc.reference.ekf.batch.numba_engine`) and ``native``
+(C++, :mod:`~agvloc.reference.ekf.batch.native_engine`).
 
 This module also holds what the compiled engines share: the layouts of a bank of filters,
 the checks of the arrays handed to compiled code, and the status codes that compiled code
 returns instead of raising. Compiled loops do not bounds-check, so every shape and index is
 checked here (:func:`prepare`), even when the caller skipped validation; values (finite,
 symmetric positive semi-definite, ``dt >= 0``) are validated by
-:class:`reference.ekf.BatchFilter`.
+:class:`agvloc.reference.ekf.BatchFilter`.
 
 Layouts of N filters:
 
@@ -35,15 +35,16 @@ from typing import Any, NamedTuple, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from reference.ekf.linalg import NOT_POSITIVE_DEFINITE_S
-from reference.ekf.state import PITCH_SINGULARITY_TOLERANCE, STATE_SIZE
-from reference.errors import DegenerateGeometryError, InvalidArgumentError, ShapeError
-from reference.validation import MAX_SIZE, as_array, as_bool, as_int, as_positive
+from agvloc.reference.ekf.linalg import NOT_POSITIVE_DEFINITE_S
+from agvloc.reference.ekf.state import PITCH_SINGULARITY_TOLERANCE, STATE_SIZE
+from agvloc.reference.errors import DegenerateGeometryError, InvalidArgumentError, ShapeError
+from agvloc.reference.validation import MAX_SIZE, as_array, as_bool, as_int, as_positive
 
 __all__ = [
     "GIMBAL_LOCK",
     "NOT_POSITIVE_DEFINITE",
     "OK",
+    "PARALLEL_MINIMUM",
     "BatchUpdate",
     "Engine",
     "EngineCall",
@@ -63,10 +64,10 @@ FloatArray = NDArray[np.float64]
 
 
 class BatchUpdate(NamedTuple):
-    """What :meth:`reference.ekf.BatchFilter.update` and ``step`` return, per filter.
+    """What :meth:`agvloc.reference.ekf.BatchFilter.update` and ``step`` return, per filter.
 
-    The fields of :class:`reference.ekf.UpdateResult` other than the state and covariance
-    (read those from :attr:`reference.ekf.BatchFilter.x` and ``P``): ``innovation`` (N, m)
+    The fields of :class:`agvloc.reference.ekf.UpdateResult` other than the state and covariance
+    (read those from :attr:`agvloc.reference.ekf.BatchFilter.x` and ``P``): ``innovation`` (N, m)
     with angles wrapped, ``S`` (N, m, m), ``nis`` (N,) and ``accepted`` (N,).
     """
 
@@ -82,7 +83,7 @@ class StateBuffers:
     ``x`` (N, 15) and ``P`` (N, 15, 15) are read, ``x_out`` and ``P_out`` (same shapes,
     writable, overlapping neither the inputs nor each other) receive the step. Checked when
     built (compiled code writes through raw pointers); the layout is checked by the engine
-    (:func:`prepare`), the values by :class:`reference.ekf.BatchFilter`."""
+    (:func:`prepare`), the values by :class:`agvloc.reference.ekf.BatchFilter`."""
 
     x: FloatArray
     P: FloatArray
@@ -115,7 +116,7 @@ class PredictInputs:
     """The prediction of a step (eqs 6.5-6.6): ``dt`` [s] and the process noise added as
     ``Q_k = q_scale * Q``, ``Q`` (15, 15) shared or (N, 15, 15); ``q_scale`` is 1 for the
     thesis's per-step ``Q``, ``dt`` for robot_localization's rate. Shapes and scalars are
-    checked when built; the values of ``Q`` by :class:`reference.ekf.BatchFilter`."""
+    checked when built; the values of ``Q`` by :class:`agvloc.reference.ekf.BatchFilter`."""
 
     dt: float
     Q: FloatArray
@@ -135,7 +136,7 @@ class UpdateInputs:
     """The measurement of a step (eqs 6.7-6.9), ``h(x) = x[indices]``: ``z`` (m,) shared or
     (N, m), ``R`` (m, m) or (N, m, m), the m measured ``indices`` (1 to 15 state indices),
     and the Mahalanobis ``gate`` (``None``: none). Shapes, indices and the gate are checked
-    when built; the values of ``z`` and ``R`` by :class:`reference.ekf.BatchFilter`."""
+    when built; the values of ``z`` and ``R`` by :class:`agvloc.reference.ekf.BatchFilter`."""
 
     z: FloatArray
     R: FloatArray
@@ -164,9 +165,9 @@ class UpdateInputs:
 
 
 class Engine(Protocol):
-    """What :class:`reference.ekf.BatchFilter` needs of an engine."""
+    """What :class:`agvloc.reference.ekf.BatchFilter` needs of an engine."""
 
-    #: The name it is registered under (:mod:`reference.ekf.batch.registry`).
+    #: The name it is registered under (:mod:`agvloc.reference.ekf.batch.registry`).
     name: str
 
     def layout(self, n: int) -> tuple[FloatArray, FloatArray]:
@@ -183,7 +184,7 @@ class Engine(Protocol):
         filters of ``buffers`` into its outputs; the :class:`BatchUpdate` of the
         measurement, ``None`` without one. Each ``P[n]`` is exactly symmetric (the compiled
         predictions compute one triangle). Raises
-        :class:`~reference.errors.DegenerateGeometryError` for a gimbal lock (``x``) or a
+        :class:`~agvloc.reference.errors.DegenerateGeometryError` for a gimbal lock (``x``) or a
         ``S`` that is not positive definite (``R``); the outputs may then be partly
         written."""
         ...
@@ -196,6 +197,10 @@ OK = 0
 GIMBAL_LOCK = 1
 #: Status: ``H P H^T + R`` is not positive definite (Cholesky failed); nothing written.
 NOT_POSITIVE_DEFINITE = 2
+#: Batches at least this large are stepped by a compiled engine's threaded kernel (blocks of
+#: filters over the available cores); smaller ones by its serial kernel, whose start-up is
+#: cheaper.
+PARALLEL_MINIMUM = 2048
 
 # Stand-ins for the arrays of a step without a prediction or without a measurement.
 NO_Q = np.zeros((1, _N, _N))

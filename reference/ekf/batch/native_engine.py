@@ -1,12 +1,12 @@
 """The batched EKF step compiled from C++: ``BatchFilter(..., backend="native")``, the
 engine that ``backend="auto"`` (the default) picks when a C++ compiler works.
 
-The same filter as :func:`reference.ekf.predict` and :func:`reference.ekf.update` (thesis
-ch. 6, eqs 6.5-6.11, with the departures documented in :mod:`reference.ekf.filter` and
-:mod:`reference.ekf.model`), in the struct-of-arrays layout of
-:mod:`reference.ekf.batch.interface`, from the C++17 source ``ekf_soa.cpp`` beside this
+The same filter as :func:`agvloc.reference.ekf.predict` and :func:`agvloc.reference.ekf.update` (thesis
+ch. 6, eqs 6.5-6.11, with the departures documented in :mod:`agvloc.reference.ekf.filter` and
+:mod:`agvloc.reference.ekf.model`), in the struct-of-arrays layout of
+:mod:`agvloc.reference.ekf.batch.interface`, from the C++17 source ``ekf_soa.cpp`` beside this
 module. It is the numba struct-of-arrays kernel of
-:mod:`reference.ekf.batch.numba_engine` (``backend="numba-soa"``) written with explicit vectors of
+:mod:`agvloc.reference.ekf.batch.numba_engine` (``backend="numba-soa"``) written with explicit vectors of
 filters (GCC/Clang vector extensions; as many filters per vector as one register of the
 target holds: 8 with AVX-512, 4 with AVX2, 2 otherwise): the same operations in the same
 order per filter, no fused multiply-adds, so the results equal the numba kernels' bit for
@@ -35,10 +35,11 @@ from pathlib import Path
 
 import numpy as np
 
-from reference.ekf.batch.interface import (
+from agvloc.reference.ekf.batch.interface import (
     GIMBAL_LOCK,
     NOT_POSITIVE_DEFINITE,
     OK,
+    PARALLEL_MINIMUM,
     BatchUpdate,
     PredictInputs,
     StateBuffers,
@@ -47,7 +48,7 @@ from reference.ekf.batch.interface import (
     raise_status,
     soa_layout,
 )
-from reference.ekf.state import PITCH_SINGULARITY_TOLERANCE
+from agvloc.reference.ekf.state import PITCH_SINGULARITY_TOLERANCE
 
 __all__ = [
     "GIMBAL_LOCK",
@@ -74,8 +75,6 @@ FLAGS = (
     "-std=c++17", "-O3", "-march=native", "-ffp-contract=off", "-fno-math-errno",
     "-fPIC", "-shared", "-pthread",
 )  # fmt: skip
-#: Batches at least this large are split over threads (one per available core).
-PARALLEL_MINIMUM = 2048
 
 _lock = threading.Lock()
 _library: ctypes.CDLL | None = None
@@ -217,18 +216,18 @@ def run_soa(
     *,
     parallel: bool | None = None,
 ) -> BatchUpdate | None:
-    """:func:`reference.ekf.batch.numba_engine.run_soa` in C++, eqs 6.5-6.11: predict (when
+    """:func:`agvloc.reference.ekf.batch.numba_engine.run_soa` in C++, eqs 6.5-6.11: predict (when
     ``predict`` is given) and/or update (when ``update`` is given) the N filters of the
     struct-of-arrays views ``buffers.x`` (N, 15), ``buffers.P`` (N, 15, 15) into
     ``buffers.x_out``, ``buffers.P_out`` (from
-    :func:`reference.ekf.batch.interface.soa_layout`, not overlapping the inputs); the
-    arguments of :meth:`reference.ekf.batch.interface.Engine.step`.
+    :func:`agvloc.reference.ekf.batch.interface.soa_layout`, not overlapping the inputs); the
+    arguments of :meth:`agvloc.reference.ekf.batch.interface.Engine.step`.
     Each ``P[n]`` must be exactly symmetric for the prediction
     (it computes one triangle). ``parallel`` splits the filters over one thread per
     available core (default: when N >= :data:`PARALLEL_MINIMUM`); the filters are
     independent, so the result is the same bit for bit.
 
-    Returns the :class:`reference.ekf.batch.interface.BatchUpdate` of the measurement
+    Returns the :class:`agvloc.reference.ekf.batch.interface.BatchUpdate` of the measurement
     (transposed views of struct-of-arrays buffers), or ``None`` without one.
 
     Raises
@@ -265,7 +264,7 @@ def run_soa(
 
 
 class NativeEngine:
-    """The C++ kernel as a :class:`reference.ekf.batch.interface.Engine` (``"native"``,
+    """The C++ kernel as a :class:`agvloc.reference.ekf.batch.interface.Engine` (``"native"``,
     struct of arrays). Building it (:func:`library`) is what constructing it does, so that
     a missing compiler is reported when the backend is chosen."""
 

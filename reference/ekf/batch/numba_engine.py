@@ -1,8 +1,8 @@
 """Compiled (numba) EKF step of N independent filters: ``BatchFilter(..., backend="numba")``.
 
-The same filter as :func:`reference.ekf.predict` and :func:`reference.ekf.update` (thesis
-ch. 6, eqs 6.5-6.11, with the departures documented in :mod:`reference.ekf.filter` and
-:mod:`reference.ekf.model`), computed one
+The same filter as :func:`agvloc.reference.ekf.predict` and :func:`agvloc.reference.ekf.update` (thesis
+ch. 6, eqs 6.5-6.11, with the departures documented in :mod:`agvloc.reference.ekf.filter` and
+:mod:`agvloc.reference.ekf.model`), computed one
 filter at a time in a fused kernel: the 15 x 15 covariance and every intermediate stay in
 L1 cache, and the zero entries of the Jacobian and of ``H`` are skipped instead of
 multiplied. Per filter-step that is about 2 kflop for the prediction (``F`` has 56 non-zero
@@ -10,33 +10,33 @@ entries out of 225) and ``~4 m 15^2`` for a measurement of ``m`` entries, with n
 call in between: the numpy fast path spends most of its time on per-call overhead, this
 kernel on arithmetic.
 
-What each kernel computes, per filter (equations of :mod:`reference.ekf.filter`):
+What each kernel computes, per filter (equations of :mod:`agvloc.reference.ekf.filter`):
 
 - **Transition** (eq 6.11 as robot_localization's discrete map, see
-  :func:`reference.ekf.transition`): ``p += R (v dt + a dt^2/2)``,
+  :func:`agvloc.reference.ekf.transition`): ``p += R (v dt + a dt^2/2)``,
   ``rpy = wrap(rpy + E omega dt)``, ``v += a dt``; ``R = Rz Ry Rx`` and ``E`` the
   Euler-rate matrix, both at the start of the step.
-- **Jacobian** (:func:`reference.ekf.transition_jacobian`), its exact entries.
+- **Jacobian** (:func:`agvloc.reference.ekf.transition_jacobian`), its exact entries.
 - **Prediction** (eqs 6.5-6.6): ``P = F P F^T + Q_k``, ``Q_k = q_scale Q`` with
   ``q_scale = 1`` (the thesis's per-step ``Q``) or ``dt`` (robot_localization's rate).
 - **Update** (eqs 6.7-6.9, Joseph form), ``h(x) = x[indices]``: ``nu = z - x[indices]``
   with angle entries wrapped to (-pi, pi]; ``S = H P H^T + R``; ``S^-1`` by Cholesky;
   ``L = P H^T S^-1``; ``x += L nu`` (angles wrapped); ``P = (A P) A^T + L R L^T`` with
   ``A P = P - L H P`` (the Joseph form factored through ``H`` being a selection, exactly
-  as :func:`reference.ekf.update`), symmetrized. An optional Mahalanobis gate rejects
+  as :func:`agvloc.reference.ekf.update`), symmetrized. An optional Mahalanobis gate rejects
   ``nu^T S^-1 nu >= gate^2`` and keeps the prediction.
 
 The kernels return a status per filter instead of raising (a compiled loop cannot raise a
 typed error and go on): :data:`OK`, :data:`GIMBAL_LOCK` (``|cos(pitch)| <``
-:data:`reference.ekf.PITCH_SINGULARITY_TOLERANCE`) or :data:`NOT_POSITIVE_DEFINITE`
+:data:`agvloc.reference.ekf.PITCH_SINGULARITY_TOLERANCE`) or :data:`NOT_POSITIVE_DEFINITE`
 (``S`` failed its Cholesky factorization). :func:`run` turns them into the errors of
-:mod:`reference.ekf`. Inputs are validated by :class:`reference.ekf.BatchFilter`; :func:`run`
+:mod:`agvloc.reference.ekf`. Inputs are validated by :class:`agvloc.reference.ekf.BatchFilter`; :func:`run`
 always checks shapes and indices (cheap, and a compiled loop does not bounds-check).
 
 Compiled with ``fastmath=False`` (IEEE arithmetic, so results match the numpy reference to
 rounding) and ``cache=True`` (compiled once per machine, into ``__pycache__``; the first
 compilation takes about 10 s). This module imports numba; the registry
-(:mod:`reference.ekf.batch.registry`) imports it only when the backend is asked for.
+(:mod:`agvloc.reference.ekf.batch.registry`) imports it only when the backend is asked for.
 
 Why it is scalar, what it costs and where it stops: ``docs/performance.md`` (numba
 kernels).
@@ -53,7 +53,7 @@ nothing is reassociated and no multiply-add is contracted (there is no ``vfmadd`
 rounding of each operation), so every lane does exactly the scalar kernel's operations in
 its order and the results equal it bit for bit (tested). Block size, speed and why it
 stays short of 1e6 filter-steps/s per core: ``docs/performance.md``.
-:mod:`reference.ekf.batch.native_engine` is this kernel written in C++ with explicit
+:mod:`agvloc.reference.ekf.batch.native_engine` is this kernel written in C++ with explicit
 vectors of filters: the same operations in the same order (bit for bit the same results).
 """
 
@@ -66,10 +66,11 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from reference.ekf.batch.interface import (
+from agvloc.reference.ekf.batch.interface import (
     GIMBAL_LOCK,
     NOT_POSITIVE_DEFINITE,
     OK,
+    PARALLEL_MINIMUM,
     BatchUpdate,
     PredictInputs,
     StateBuffers,
@@ -78,8 +79,8 @@ from reference.ekf.batch.interface import (
     raise_status,
     soa_layout,
 )
-from reference.ekf.state import PITCH_SINGULARITY_TOLERANCE, STATE_SIZE
-from reference.validation import as_bool
+from agvloc.reference.ekf.state import PITCH_SINGULARITY_TOLERANCE, STATE_SIZE
+from agvloc.reference.validation import as_bool
 
 __all__ = [
     "GIMBAL_LOCK",
@@ -94,9 +95,6 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 
-#: Batches at least this large are stepped by the multi-threaded kernel (numba ``prange``
-#: over blocks of filters); smaller ones by the serial kernel, whose start-up is cheaper.
-PARALLEL_MINIMUM = 2048
 #: Filters per block of the threaded kernel (each block allocates its scratch once).
 _BLOCK = 256
 
@@ -106,7 +104,7 @@ _PITCH_TOLERANCE = PITCH_SINGULARITY_TOLERANCE
 _TWO_PI = 2.0 * math.pi
 
 # Columns of the possibly non-zero entries of each row of the transition Jacobian F
-# (reference.ekf.model.transition_jacobian), padded with -1; _F_COUNT[i] of them are used.
+# (agvloc.reference.ekf.model.transition_jacobian), padded with -1; _F_COUNT[i] of them are used.
 #   rows 0-2 (position):    own, d/d(roll, pitch, yaw), d/dv = R dt, d/da = R dt^2/2
 #   row 3 (roll):           d/d(roll, pitch), d/d(vroll, vpitch, vyaw) = E's first row dt
 #   row 4 (pitch):          d/d(roll, pitch), d/d(vpitch, vyaw)  (E's second row is (0, c, -s))
@@ -134,7 +132,7 @@ _jit = numba.njit(cache=True, fastmath=False)
 @_jit
 def _wrap(a: float) -> float:
     """An angle wrapped to (-pi, pi] by the floored modulo, applied to every angle (not
-    exact in range as :func:`reference.frames.wrap_angle` is, which is 1 ulp away at most):
+    exact in range as :func:`agvloc.reference.frames.wrap_angle` is, which is 1 ulp away at most):
     the arithmetic the C++ engine repeats, so that both engines agree bit for bit."""
     w = math.pi - (math.pi - a) % _TWO_PI
     return w + _TWO_PI if w <= -math.pi else w
@@ -146,7 +144,7 @@ def _transition_and_jacobian(x: Any, n: int, dt: float, x_out: Any, F: Any) -> b
 
     ``F`` must already hold the identity and ``dv/da = dt I`` (:func:`_constant_jacobian`);
     only the state-dependent entries are written, the same expressions, in the same order
-    of operations, as :func:`reference.ekf.model.motion_entries`. Returns false at gimbal lock
+    of operations, as :func:`agvloc.reference.ekf.model.motion_entries`. Returns false at gimbal lock
     (nothing written).
     """
     r, p, y = x[n, 3], x[n, 4], x[n, 5]
@@ -211,7 +209,7 @@ def _transition_and_jacobian(x: Any, n: int, dt: float, x_out: Any, F: Any) -> b
 @_jit
 def _constant_jacobian(F: Any, dt: float) -> None:
     """The state-independent part of the Jacobian: identity, ``dv/da = dt I``,
-    ``d roll / d vroll = dt`` (:func:`reference.ekf.model.constant_jacobian`)."""
+    ``d roll / d vroll = dt`` (:func:`agvloc.reference.ekf.model.constant_jacobian`)."""
     F[:, :] = 0.0
     for i in range(_N):
         F[i, i] = 1.0
@@ -227,9 +225,9 @@ def _predict_covariance(
     """Eq 6.6: ``P_out[no] = F P[n] F^T + q_scale Q[nq]`` for an exactly symmetric
     ``P[n]``, skipping the structural zeros of ``F``.
 
-    ``reference.ekf.predict`` computes ``(F P F^T + (F P F^T)^T)/2 + Q_k``; for a symmetric
+    ``agvloc.reference.ekf.predict`` computes ``(F P F^T + (F P F^T)^T)/2 + Q_k``; for a symmetric
     ``P``, ``F P F^T`` is symmetric, so only its lower triangle is computed and mirrored.
-    (:class:`reference.ekf.BatchFilter` stores its covariances exactly symmetric: it
+    (:class:`agvloc.reference.ekf.BatchFilter` stores its covariances exactly symmetric: it
     symmetrizes the initial ones, and every step's result is mirrored.)
     ``A = F P`` row by row (row i a sum of ``_F_COUNT[i]`` rows of ``P``), then the lower
     triangle of ``A F^T`` column by column (column j a sum of ``_F_COUNT[j]`` columns of
@@ -272,7 +270,7 @@ def _predict_covariance(
 @_jit
 def _spd_inverse(S: Any, n: int, m: int, G: Any, Gi: Any, S_inv: Any) -> bool:
     """``S^-1`` of a symmetric positive-definite ``S[n]`` (m, m): Cholesky ``S = G G^T``,
-    ``G^-1`` by forward substitution, ``S^-1 = G^-T G^-1`` (as ``reference.ekf._spd_inverse``).
+    ``G^-1`` by forward substitution, ``S^-1 = G^-T G^-1`` (as ``agvloc.reference.ekf._spd_inverse``).
 
     Returns false (and leaves ``S_inv`` unspecified) when a pivot is not positive (or NaN):
     ``S`` is not positive definite.
@@ -367,7 +365,7 @@ def _update(
         x_out[no, i] = x[nx, i] + dx[i]
     for i in range(3, 6):
         x_out[no, i] = _wrap(x_out[no, i])
-    # (6.8) Joseph form, factored as reference.ekf.update (robust to huge priors):
+    # (6.8) Joseph form, factored as agvloc.reference.ekf.update (robust to huge priors):
     #     P_out = sym((A P) + D^T L^T),  A P = P - L H P,  D[b, :] = (L R)[:, b] - (A P)[:, idx[b]]
     # i.e. (A P) - (A P) H^T L^T + L R L^T, exact for any gain L; T holds A P, Y holds D.
     for i in range(_N):
@@ -498,7 +496,7 @@ def run(
     given) the N filters ``buffers.x`` (N, 15), ``buffers.P`` (N, 15, 15) into
     ``buffers.x_out``, ``buffers.P_out`` (preallocated, same shapes, C-contiguous float64,
     not the inputs); the arguments are those of
-    :meth:`reference.ekf.batch.interface.Engine.step`.
+    :meth:`agvloc.reference.ekf.batch.interface.Engine.step`.
     Each ``P[n]`` must be exactly symmetric (``P == P^T``) for the prediction, which
     computes one triangle.
     ``parallel`` picks the threaded kernel (default: when N >= :data:`PARALLEL_MINIMUM` and
@@ -509,7 +507,7 @@ def run(
 
     Returns
     -------
-    The :class:`reference.ekf.batch.interface.BatchUpdate` of the measurement, or ``None``
+    The :class:`agvloc.reference.ekf.batch.interface.BatchUpdate` of the measurement, or ``None``
     without one.
 
     Raises
@@ -755,7 +753,7 @@ def _soa_update(
     for i in range(3, 6):
         for b in range(B):
             xo[i, b] = _wrap(xo[i, b])
-    # (6.8) Joseph form factored as reference.ekf.update: A P = P - L (H P),
+    # (6.8) Joseph form factored as agvloc.reference.ekf.update: A P = P - L (H P),
     # P_new = sym(A P - (A P)[:, idx] L^T + (L R) L^T);
     # T = A P (entry by entry, the m terms in _update's order), Y[c] = (L R)[:, c] - T[:, idx[c]]
     for i in range(_N):
@@ -970,7 +968,7 @@ def run_soa(
 
 
 class NumbaEngine:
-    """The numba kernels as a :class:`reference.ekf.batch.interface.Engine`: ``"numba"``
+    """The numba kernels as a :class:`agvloc.reference.ekf.batch.interface.Engine`: ``"numba"``
     (array of structs, :func:`run`) or ``"numba-soa"`` (struct of arrays, :func:`run_soa`)."""
 
     def __init__(self, *, soa: bool) -> None:

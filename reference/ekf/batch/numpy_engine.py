@@ -1,6 +1,6 @@
-"""The numpy engine of :class:`reference.ekf.BatchFilter` (``backend="numpy"``).
+"""The numpy engine of :class:`agvloc.reference.ekf.BatchFilter` (``backend="numpy"``).
 
-The equations of :mod:`reference.ekf.filter` with the floating-point operations only
+The equations of :mod:`agvloc.reference.ekf.filter` with the floating-point operations only
 reordered, for a Monte Carlo batch: there the plain functions spend their time on numpy
 overhead on stacks of small products (a three-operand einsum for ``F P F^T``, an inverse
 looped over the filters), on memory traffic (1e4 covariances are 18 MB, far more than a
@@ -14,7 +14,7 @@ core's L2 cache) and on fresh allocations. This engine:
   and ``L^T`` each come from their own product. ``F`` differs from the identity only in
   rows 0-5; its constant part is kept across steps of equal ``dt``.
 - **Entry-wise small algebra.** The state model and its Jacobian
-  (:func:`reference.ekf.model.motion_entries`, evaluated on the transposed chunk: each
+  (:func:`agvloc.reference.ekf.model.motion_entries`, evaluated on the transposed chunk: each
   state entry a contiguous vector over the filters) and ``S^-1`` (Cholesky, forward
   substitution, ``G^-T G^-1``) are written out over the entries (numpy's LAPACK calls would
   loop over the filters).
@@ -30,13 +30,18 @@ from collections.abc import Iterable
 import numpy as np
 from numpy.typing import NDArray
 
-from reference.ekf.batch.interface import BatchUpdate, PredictInputs, StateBuffers, UpdateInputs
-from reference.ekf.linalg import NOT_POSITIVE_DEFINITE_S, symmetrize
-from reference.ekf.model import constant_jacobian, motion_entries
-from reference.ekf.state import ANGLE_INDICES, ORIENTATION, STATE_SIZE
-from reference.errors import DegenerateGeometryError
-from reference.frames import wrap_angle
-from reference.validation import MAX_SIZE, as_int
+from agvloc.reference.ekf.batch.interface import (
+    BatchUpdate,
+    PredictInputs,
+    StateBuffers,
+    UpdateInputs,
+)
+from agvloc.reference.ekf.linalg import NOT_POSITIVE_DEFINITE_S, symmetrize
+from agvloc.reference.ekf.model import constant_jacobian, motion_entries
+from agvloc.reference.ekf.state import ANGLE_INDICES, ORIENTATION, STATE_SIZE
+from agvloc.reference.errors import DegenerateGeometryError
+from agvloc.reference.frames import wrap_angle
+from agvloc.reference.validation import MAX_SIZE, as_int
 
 __all__ = ["BATCH_CHUNK", "NumpyEngine"]
 
@@ -51,11 +56,11 @@ BATCH_CHUNK = 512
 def _transition_and_jacobian_chunk(
     x: FloatArray, dt: float, F: FloatArray, FT: FloatArray
 ) -> FloatArray:
-    """:func:`reference.ekf.transition` of a chunk ``x`` (C, 15); its Jacobian goes into
+    """:func:`agvloc.reference.ekf.transition` of a chunk ``x`` (C, 15); its Jacobian goes into
     ``F`` and ``F^T`` into ``FT`` (both (C, 15, 15), written directly: batched products
     skip BLAS for transposed views, and a transposing copy costs as much as a product).
 
-    ``F`` and ``FT`` must hold :func:`reference.ekf.model.constant_jacobian` and its
+    ``F`` and ``FT`` must hold :func:`agvloc.reference.ekf.model.constant_jacobian` and its
     transpose; the state-dependent entries of rows 0-5 are written over them.
     """
     xt = np.ascontiguousarray(x.T)  # (15, C): each entry a contiguous vector
@@ -80,13 +85,13 @@ def _predict_chunk(
     *,
     symmetrize: bool = True,
 ) -> FloatArray:
-    """:func:`reference.ekf.predict` of a chunk: ``x`` (C, 15), ``P`` (C, 15, 15), ``Q_k``
+    """:func:`agvloc.reference.ekf.predict` of a chunk: ``x`` (C, 15), ``P`` (C, 15, 15), ``Q_k``
     (15, 15) or (C, 15, 15). ``F`` and ``FT`` (C, 15, 15) hold
-    :func:`reference.ekf.model.constant_jacobian` and its transpose and receive the Jacobian; the
+    :func:`agvloc.reference.ekf.model.constant_jacobian` and its transpose and receive the Jacobian; the
     covariance goes to ``P_out``; the predicted state is returned.
 
     ``P_out = F (P F^T) + Q_k``, two batched products with contiguous operands (BLAS),
-    symmetrized as :func:`reference.ekf.predict` does unless ``symmetrize`` is false (a
+    symmetrized as :func:`agvloc.reference.ekf.predict` does unless ``symmetrize`` is false (a
     fused step symmetrizes once, after its update).
     """
     x_pred = _transition_and_jacobian_chunk(x, dt, F, FT)
@@ -105,7 +110,7 @@ def _spd_inverse_entries(S: FloatArray) -> FloatArray:
     """``S^-1`` of each symmetric positive-definite (m, m) matrix of ``S`` (C, m, m).
 
     Cholesky ``S = G G^T`` (Cholesky-Crout, column by column), ``G^-1`` by forward substitution and
-    ``S^-1 = G^-T G^-1``, the steps of :func:`reference.ekf.linalg.spd_inverse` written out over the
+    ``S^-1 = G^-T G^-1``, the steps of :func:`agvloc.reference.ekf.linalg.spd_inverse` written out over the
     entries, each a contiguous vector over the chunk: for m <= 15 and hundreds of filters this beats
     numpy's LAPACK calls, which loop over the filters.
 
@@ -161,7 +166,7 @@ def _update_chunk(
     gate: float | None,
     P_out: FloatArray,
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, NDArray[np.bool_]]:
-    """:func:`reference.ekf.update` of a chunk with the same algebra; the covariance goes
+    """:func:`agvloc.reference.ekf.update` of a chunk with the same algebra; the covariance goes
     to ``P_out``.
 
     Returns ``x, innovation, S, nis, accepted``. ``L`` and ``L^T`` are both formed by a
@@ -188,7 +193,7 @@ def _update_chunk(
     nis = np.einsum("ni,ni->n", innovation, S_inv_nu)
     x_new = x + np.einsum("nij,nj->ni", L, innovation)
     x_new[:, ORIENTATION] = wrap_angle(x_new[:, ORIENTATION])
-    # Joseph form (6.8) factored as in reference.ekf.filter.joseph_covariance:
+    # Joseph form (6.8) factored as in agvloc.reference.ekf.filter.joseph_covariance:
     # (A P) - (A P) H^T L^T + (L R) L^T with A P = P - L H P (robust to huge priors).
     AP = L @ HP
     np.subtract(P, AP, out=AP)
@@ -206,7 +211,7 @@ def _update_chunk(
 
 
 class NumpyEngine:
-    """The chunked numpy engine as a :class:`reference.ekf.batch.interface.Engine`, with
+    """The chunked numpy engine as a :class:`agvloc.reference.ekf.batch.interface.Engine`, with
     the work buffers of ``n`` filters in chunks of ``chunk``."""
 
     name = "numpy"

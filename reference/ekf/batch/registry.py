@@ -1,4 +1,4 @@
-"""The engines of :class:`reference.ekf.BatchFilter`, by name, and the ``"auto"`` choice.
+"""The engines of :class:`agvloc.reference.ekf.BatchFilter`, by name, and the ``"auto"`` choice.
 
 Each engine is imported only when asked for: numba and the C++ build are optional.
 ``backend="auto"`` tries :data:`AUTO_ORDER`, fastest first (speeds in
@@ -14,11 +14,11 @@ from types import ModuleType
 
 import numpy as np
 
-from reference.ekf.batch.interface import Engine, PredictInputs, StateBuffers, UpdateInputs
-from reference.ekf.batch.numpy_engine import NumpyEngine
-from reference.ekf.state import STATE_SIZE
-from reference.errors import InvalidArgumentError
-from reference.validation import MAX_SIZE, as_int
+from agvloc.reference.ekf.batch.interface import Engine, PredictInputs, StateBuffers, UpdateInputs
+from agvloc.reference.ekf.batch.numpy_engine import NumpyEngine
+from agvloc.reference.ekf.state import STATE_SIZE
+from agvloc.reference.errors import InvalidArgumentError
+from agvloc.reference.validation import MAX_SIZE, as_int
 
 __all__ = ["AUTO_ORDER", "ENGINES", "engine"]
 
@@ -33,7 +33,7 @@ def _numpy(n: int, chunk: int) -> Engine:
 
 def _numba_module() -> ModuleType:
     try:
-        from reference.ekf.batch import numba_engine
+        from agvloc.reference.ekf.batch import numba_engine
     except ModuleNotFoundError as exc:
         if exc.name is None or not exc.name.startswith(("numba", "llvmlite")):
             raise
@@ -53,7 +53,7 @@ def _numba_soa(n: int, chunk: int) -> Engine:
 
 
 def _native(n: int, chunk: int) -> Engine:
-    from reference.ekf.batch import native_engine
+    from agvloc.reference.ekf.batch import native_engine
 
     return native_engine.NativeEngine()  # builds the library: a missing compiler shows here
 
