@@ -13,10 +13,10 @@ Everything the package installs lives under this one name:
   (``python -m agvloc.conformance``).
 
 In the repository these are the top-level folders ``reference/``, ``fixtures/``, ``peers/``,
-``simulation/`` and ``conformance/``; ``agvloc/`` holds symbolic links to them, so that the import system, the
-wheel, mypy and pytest all see one tree named ``agvloc`` (a setuptools package-dir mapping would
-exist only in the editable install's import hook, which mypy and pytest's module naming do not
-follow).
+``simulation/`` and ``conformance/``; ``agvloc/`` holds symbolic links to them, so that the import
+system, the wheel, mypy and pytest all see one tree named ``agvloc`` (a setuptools package-dir
+mapping would exist only in the editable install's import hook, which mypy and pytest's module
+naming do not follow).
 """
 
 from importlib.metadata import PackageNotFoundError, version

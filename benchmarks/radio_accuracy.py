@@ -94,8 +94,9 @@ def evaluate(
     r, usable, h = readings.ranges, readings.usable, VEHICLE[2]
     lls_first = trilaterate_lls_batch(beacons, r, usable, reference="first", known_height=h)
     lls_mean = trilaterate_lls_batch(beacons, r, usable, reference="mean", known_height=h)
-    lls_wls = trilaterate_lls_batch(beacons, r, usable, reference="mean", known_height=h,
-                                    weights=ml_start_weights(r, usable))
+    lls_wls = trilaterate_lls_batch(
+        beacons, r, usable, reference="mean", known_height=h, weights=ml_start_weights(r, usable)
+    )
     ml = trilaterate_ml_batch(beacons, r, usable, known_height=h)
     bound = crlb_rmse(beacons, VEHICLE, exponent, sigma_db, known_height=True)
     ok_ml = ml.status == Status.OK
@@ -109,7 +110,8 @@ def evaluate(
         "lls_weighted_rmse_m": _rmse(lls_wls.positions, lls_wls.ok),
         "ml_rmse_m": _rmse(ml.positions, ok_ml),
         "ml_bias_m": float(np.linalg.norm(np.mean(ml.positions[ok_ml, :2], axis=0) - VEHICLE[:2]))
-        if ok_ml.any() else float("nan"),
+        if ok_ml.any()
+        else float("nan"),
         "ml_not_converged": int(np.sum(ml.status == Status.NOT_CONVERGED)),
         "failed_epochs": int(np.sum(~lls_mean.ok)),
         "epochs": epochs,
@@ -154,10 +156,22 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     for layout in LAYOUT_NAMES:
         for exponent in args.exponents:
-            rows.append(evaluate(layout, exponent, epochs=args.epochs, sigma_db=args.sigma_db,
-                                 shadowing=args.shadowing, cutoff_dbm=args.cutoff_dbm, rng=rng))
-            print(f"[{len(rows)}/{total}] {layout} a={exponent:g} "
-                  f"({time.perf_counter() - t0:.1f} s)", file=sys.stderr, flush=True)
+            rows.append(
+                evaluate(
+                    layout,
+                    exponent,
+                    epochs=args.epochs,
+                    sigma_db=args.sigma_db,
+                    shadowing=args.shadowing,
+                    cutoff_dbm=args.cutoff_dbm,
+                    rng=rng,
+                )
+            )
+            print(
+                f"[{len(rows)}/{total}] {layout} a={exponent:g} ({time.perf_counter() - t0:.1f} s)",
+                file=sys.stderr,
+                flush=True,
+            )
     cutoff = "none" if args.cutoff_dbm is None else f"{args.cutoff_dbm:g} dBm"
     header = (
         f"RMSE / sqrt(trace(CRLB)), 2D with known height, vehicle at (-37, -80, 0.35) (eq 8.3); "

@@ -51,13 +51,19 @@ def projection_case() -> dict[str, Any]:
     intr = camera.thesis_camera("pixel_center")
     dist = np.array([-0.12, 0.03, 0.001, -0.0005, -0.004])
     rvec, _ = cv2.Rodrigues(R)
-    return {"points": np.ascontiguousarray(points), "K": intr, "Kmat": intr.matrix,
-            "R": R, "T": T, "rvec": rvec, "dist": dist}
+    return {
+        "points": np.ascontiguousarray(points),
+        "K": intr,
+        "Kmat": intr.matrix,
+        "R": R,
+        "T": T,
+        "rvec": rvec,
+        "dist": dist,
+    }
 
 
 def _project_cv2(case: dict[str, Any]) -> np.ndarray:
-    out, _ = cv2.projectPoints(case["points"], case["rvec"], case["T"], case["Kmat"],
-                               case["dist"])
+    out, _ = cv2.projectPoints(case["points"], case["rvec"], case["T"], case["Kmat"], case["dist"])
     return out.reshape(-1, 2)
 
 
@@ -84,8 +90,13 @@ def undistort_case(projection_case: dict[str, Any]) -> dict[str, Any]:
     intr = projection_case["K"]
     ideal = rng.uniform(-0.8, 0.8, (100_000, 2)) * intr.fx + [intr.cx, intr.cy]
     observed = camera.distort_pixels(ideal, intr, projection_case["dist"])
-    return {"ideal": ideal, "observed": observed, "K": intr, "Kmat": intr.matrix,
-            "dist": projection_case["dist"]}
+    return {
+        "ideal": ideal,
+        "observed": observed,
+        "K": intr,
+        "Kmat": intr.matrix,
+        "dist": projection_case["dist"],
+    }
 
 
 def _undistort_reference(c: dict[str, Any]) -> np.ndarray:
@@ -93,8 +104,9 @@ def _undistort_reference(c: dict[str, Any]) -> np.ndarray:
 
 
 def _undistort_cv2(c: dict[str, Any]) -> np.ndarray:
-    out = cv2.undistortPoints(c["observed"].reshape(-1, 1, 2), c["Kmat"], c["dist"],
-                              P=c["Kmat"], criteria=CV_TIGHT)
+    out = cv2.undistortPoints(
+        c["observed"].reshape(-1, 1, 2), c["Kmat"], c["dist"], P=c["Kmat"], criteria=CV_TIGHT
+    )
     return out.reshape(-1, 2)
 
 
@@ -113,9 +125,12 @@ def compose_case() -> dict[str, Any]:
     r_ab = Rotation.random(n, random_state=rng)
     r_bc = Rotation.random(n, random_state=rng)
     return {
-        "r_ab": r_ab, "r_bc": r_bc,
-        "R_ab": r_ab.as_matrix(), "R_bc": r_bc.as_matrix(),
-        "t_ab": rng.normal(size=(n, 3)), "t_bc": rng.normal(size=(n, 3)),
+        "r_ab": r_ab,
+        "r_bc": r_bc,
+        "R_ab": r_ab.as_matrix(),
+        "R_bc": r_bc.as_matrix(),
+        "t_ab": rng.normal(size=(n, 3)),
+        "t_bc": rng.normal(size=(n, 3)),
     }
 
 
@@ -155,9 +170,9 @@ def _roundtrip_scipy(q: np.ndarray) -> np.ndarray:
 
 @pytest.mark.benchmark(group="frames-quaternion-roundtrip-1e5")
 @pytest.mark.parametrize("impl", ["reference", "scipy"])
-def test_bench_quaternion_roundtrip(benchmark: Any, quaternion_case: np.ndarray,
-                                    impl: str) -> None:
+def test_bench_quaternion_roundtrip(benchmark: Any, quaternion_case: np.ndarray, impl: str) -> None:
     fn = _roundtrip_reference if impl == "reference" else _roundtrip_scipy
     result = benchmark(fn, quaternion_case)
-    np.testing.assert_allclose(result, Rotation.from_quat(quaternion_case).as_quat(canonical=True),
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        result, Rotation.from_quat(quaternion_case).as_quat(canonical=True), atol=1e-12
+    )

@@ -63,19 +63,21 @@ def _frames(set_name: str) -> list[np.ndarray]:
     frames = gset.frames
     step = max(1, len(frames) // FRAMES_PER_SET)
     chosen = frames[::step][:FRAMES_PER_SET]
-    return [np.ascontiguousarray(cv2.cvtColor(gset.image(f), cv2.COLOR_RGB2GRAY))
-            for f in chosen]
+    return [np.ascontiguousarray(cv2.cvtColor(gset.image(f), cv2.COLOR_RGB2GRAY)) for f in chosen]
 
 
 @pytest.fixture(scope="module")
 def frame_sets() -> dict[str, list[np.ndarray]]:
-    return {name: _frames(name) for name in
-            ("thesis_world", "sweeps_aruco_original", "sweeps_apriltag_36h11")}
+    return {
+        name: _frames(name)
+        for name in ("thesis_world", "sweeps_aruco_original", "sweeps_apriltag_36h11")
+    }
 
 
 def _reference(dictionary: str) -> Callable[[np.ndarray], int]:
     def run(img: np.ndarray) -> int:
         return len(detect_markers(img, dictionary=dictionary))
+
     return run
 
 
@@ -84,6 +86,7 @@ def _aruco(dictionary: str) -> Callable[[np.ndarray], int]:
 
     def run(img: np.ndarray) -> int:
         return len(peer(img))
+
     return run
 
 
@@ -95,46 +98,77 @@ def _apriltag() -> Callable[[np.ndarray], int]:
 
     def run(img: np.ndarray) -> int:
         return len(detect_apriltags(det, img))
+
     return run
 
 
 CASES: list[tuple[str, str, str, Callable[[], Callable[[np.ndarray], int]]]] = [
     ("detect-thesis-world", "thesis_world", "reference-alvar", lambda: _reference("alvar")),
-    ("detect-thesis-world", "thesis_world", "opencv-aruco-original",
-     lambda: _aruco("aruco_original")),
+    (
+        "detect-thesis-world",
+        "thesis_world",
+        "opencv-aruco-original",
+        lambda: _aruco("aruco_original"),
+    ),
     ("detect-thesis-world", "thesis_world", "apriltag-36h11", _apriltag),
-    ("detect-sweeps-aruco_original", "sweeps_aruco_original", "reference-aruco-original",
-     lambda: _reference("aruco_original")),
-    ("detect-sweeps-aruco_original", "sweeps_aruco_original", "opencv-aruco-original",
-     lambda: _aruco("aruco_original")),
-    ("detect-sweeps-apriltag_36h11", "sweeps_apriltag_36h11", "reference-apriltag-36h11",
-     lambda: _reference("apriltag_36h11")),
-    ("detect-sweeps-apriltag_36h11", "sweeps_apriltag_36h11", "opencv-apriltag-36h11",
-     lambda: _aruco("apriltag_36h11")),
+    (
+        "detect-sweeps-aruco_original",
+        "sweeps_aruco_original",
+        "reference-aruco-original",
+        lambda: _reference("aruco_original"),
+    ),
+    (
+        "detect-sweeps-aruco_original",
+        "sweeps_aruco_original",
+        "opencv-aruco-original",
+        lambda: _aruco("aruco_original"),
+    ),
+    (
+        "detect-sweeps-apriltag_36h11",
+        "sweeps_apriltag_36h11",
+        "reference-apriltag-36h11",
+        lambda: _reference("apriltag_36h11"),
+    ),
+    (
+        "detect-sweeps-apriltag_36h11",
+        "sweeps_apriltag_36h11",
+        "opencv-apriltag-36h11",
+        lambda: _aruco("apriltag_36h11"),
+    ),
     ("detect-sweeps-apriltag_36h11", "sweeps_apriltag_36h11", "apriltag-36h11", _apriltag),
 ]
 
 
-@pytest.mark.parametrize(("group", "set_name", "name", "factory"), CASES,
-                         ids=[f"{c[0]}:{c[2]}" for c in CASES])
-def test_detect_per_frame(benchmark: Any, frame_sets: dict[str, list[np.ndarray]], group: str,
-                          set_name: str, name: str,
-                          factory: Callable[[], Callable[[np.ndarray], int]]) -> None:
+@pytest.mark.parametrize(
+    ("group", "set_name", "name", "factory"), CASES, ids=[f"{c[0]}:{c[2]}" for c in CASES]
+)
+def test_detect_per_frame(
+    benchmark: Any,
+    frame_sets: dict[str, list[np.ndarray]],
+    group: str,
+    set_name: str,
+    name: str,
+    factory: Callable[[], Callable[[np.ndarray], int]],
+) -> None:
     frames = frame_sets[set_name]
     detect = factory()
     total = sum(detect(f) for f in frames)  # warm-up; also the detections per pass
     cycle = itertools.cycle(frames)
     benchmark.group = group
     benchmark.extra_info.update(budget_ms=BUDGET_MS, frames=len(frames), detections=total)
-    benchmark.pedantic(lambda: detect(next(cycle)), rounds=3 * len(frames), iterations=1,
-                       warmup_rounds=2)
+    benchmark.pedantic(
+        lambda: detect(next(cycle)), rounds=3 * len(frames), iterations=1, warmup_rounds=2
+    )
     if set_name != "thesis_world" or name.startswith("reference"):
         assert total > 0, f"{name} found no marker in {set_name}"
     stats = getattr(benchmark, "stats", None)
     if stats is not None and getattr(stats, "stats", None) is not None:
         mean_ms = float(stats.stats.mean) * 1e3
-        _RESULTS[f"{group}:{name}"] = {"mean_ms": mean_ms, "margin": BUDGET_MS / mean_ms,
-                                       "detections": float(total)}
+        _RESULTS[f"{group}:{name}"] = {
+            "mean_ms": mean_ms,
+            "margin": BUDGET_MS / mean_ms,
+            "detections": float(total),
+        }
 
 
 def test_report_margins() -> None:
@@ -144,8 +178,9 @@ def test_report_margins() -> None:
     print(f"\nbudget {BUDGET_MS:.1f} ms per 800x800 frame on one core (3 cameras x 15 fps)")
     for key, r in sorted(_RESULTS.items()):
         group = key.split(":")[0]
-        peer = next((v for k, v in _RESULTS.items()
-                     if k.startswith(group + ":opencv-")), None)
+        peer = next((v for k, v in _RESULTS.items() if k.startswith(group + ":opencv-")), None)
         ratio = "" if peer is None else f"  time / opencv {r['mean_ms'] / peer['mean_ms']:.2f}"
-        print(f"{key:60s} {r['mean_ms']:7.2f} ms  margin x{r['margin']:5.1f}"
-              f"  detections/pass {int(r['detections'])}{ratio}")
+        print(
+            f"{key:60s} {r['mean_ms']:7.2f} ms  margin x{r['margin']:5.1f}"
+            f"  detections/pass {int(r['detections'])}{ratio}"
+        )

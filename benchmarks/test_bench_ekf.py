@@ -9,21 +9,20 @@ Groups:
 
 - ``ekf-single-step``: one predict + marker-pose update of one 15-state filter. The peer is
   filterpy's ``ExtendedKalmanFilter`` with ``predict_x`` overridden by
-  :func:`agvloc.reference.ekf.transition` and ``F`` set from :func:`agvloc.reference.ekf.transition_jacobian`
-  every step (the same model, so the difference is the filter's own linear algebra).
-  Beside them, a :class:`agvloc.reference.ekf.BatchFilter` of one filter on each engine that
-  ``backend="auto"`` chooses between (numpy, numba-soa, native).
+  :func:`agvloc.reference.ekf.transition` and ``F`` set from
+  :func:`agvloc.reference.ekf.transition_jacobian` every step (the same model, so the difference is
+  the filter's own linear algebra). Beside them, a :class:`agvloc.reference.ekf.BatchFilter` of one
+  filter on each engine that ``backend="auto"`` chooses between (numpy, numba-soa, native).
 - ``ekf-batch``: 10,000 independent filters stepped once (a Monte Carlo step):
-  ``BatchFilter(..., backend="numpy")`` (the numpy fast path, fused predict + update in
-  cache-sized chunks), ``BatchFilter(..., backend="numba")`` (one compiled, fused kernel
-  per filter, :mod:`agvloc.reference.ekf.batch.numba_engine`; serial and threaded; compiled before
-  the timed rounds; skipped without numba), ``backend="numba-soa"`` (the struct-of-arrays kernels,
-  vectorized across filters; serial and threaded), ``backend="native"`` (the same
-  struct-of-arrays filter in C++, :mod:`agvloc.reference.ekf.batch.native_engine`; serial and threaded over
-  every core; skipped without a C++ compiler), the plain batched
-  :func:`agvloc.reference.ekf.predict` and :func:`agvloc.reference.ekf.update` (the reference form), and
-  the same filterpy filter stepped once per Monte Carlo run in a Python loop (what one
-  does without a batched filter).
+  ``BatchFilter(..., backend="numpy")`` (the numpy fast path, fused predict + update in cache-sized
+  chunks), ``BatchFilter(..., backend="numba")`` (one compiled, fused kernel per filter,
+  :mod:`agvloc.reference.ekf.batch.numba_engine`; serial and threaded; compiled before the timed
+  rounds; skipped without numba), ``backend="numba-soa"`` (the struct-of-arrays kernels, vectorized
+  across filters; serial and threaded), ``backend="native"`` (the same struct-of-arrays filter in
+  C++, :mod:`agvloc.reference.ekf.batch.native_engine`; serial and threaded over every core; skipped
+  without a C++ compiler), the plain batched :func:`agvloc.reference.ekf.predict` and
+  :func:`agvloc.reference.ekf.update` (the reference form), and the same filterpy filter stepped
+  once per Monte Carlo run in a Python loop (what one does without a batched filter).
   ``extra_info["filter_steps_per_second"]`` is reported.
 
 Measure with ``OPENBLAS_NUM_THREADS=1`` (the numpy side then uses one core, like the

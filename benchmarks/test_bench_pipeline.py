@@ -90,12 +90,14 @@ def _aruco_detect() -> Callable[[np.ndarray, Any], list[Detection]]:
 
     def run(img: np.ndarray, ids: Any) -> list[Detection]:
         return [d for d in peer(img) if d.marker_id in ids]
+
     return run
 
 
 def _reference_detect(dictionary: str) -> Callable[[np.ndarray, Any], list[Detection]]:
     def run(img: np.ndarray, ids: Any) -> list[Detection]:
         return detect_markers(img, dictionary=dictionary, expected_ids=ids)
+
     return run
 
 
@@ -115,8 +117,9 @@ class _Fuser:
         self.R_m = np.diag([1e-4, 1e-4, 1e-5])
 
     def step(self, xyyaw: tuple[float, float, float] | None) -> None:
-        self.x, self.P = ekf.predict(self.x, self.P, 1 / RATE_HZ,
-                                     ekf.ROBOT_LOCALIZATION_PROCESS_NOISE, q_convention="rate")
+        self.x, self.P = ekf.predict(
+            self.x, self.P, 1 / RATE_HZ, ekf.ROBOT_LOCALIZATION_PROCESS_NOISE, q_convention="rate"
+        )
         if xyyaw is not None:
             r = ekf.update(self.x, self.P, np.asarray(xyyaw), self.R_m, (0, 1, 5))
             self.x, self.P = r.x, r.P
@@ -125,8 +128,11 @@ class _Fuser:
         self.x, self.P = r.x, r.P
 
 
-def _step_function(world: IndoorWorld, detect: Callable[[np.ndarray, Any], list[Detection]],
-                   poses: list[tuple[np.ndarray, np.ndarray]]) -> Callable[[], int]:
+def _step_function(
+    world: IndoorWorld,
+    detect: Callable[[np.ndarray, Any], list[Detection]],
+    poses: list[tuple[np.ndarray, np.ndarray]],
+) -> Callable[[], int]:
     cycle = itertools.cycle(poses)
     rng = np.random.default_rng(0)
     fuser = _Fuser()
@@ -145,6 +151,7 @@ def _step_function(world: IndoorWorld, detect: Callable[[np.ndarray, Any], list[
         res = step_estimates(world, dets, 1.0, 20.0, thesis_chain=False)
         fuser.step(res.xyyaw["corrected"])
         return res.accepted
+
     return step
 
 
@@ -161,12 +168,17 @@ def _record(benchmark: Any, key: str) -> None:
         _RESULTS[key] = float(stats.stats.mean) * 1e3
 
 
-@pytest.mark.parametrize(("name", "dictionary", "factory"), STEP_CASES,
-                         ids=[c[0] for c in STEP_CASES])
-def test_pipeline_step(benchmark: Any, worlds: dict[str, IndoorWorld],
-                       poses: list[tuple[np.ndarray, np.ndarray]], name: str, dictionary: str,
-                       factory: Callable[[], Callable[[np.ndarray, Any], list[Detection]]]
-                       ) -> None:
+@pytest.mark.parametrize(
+    ("name", "dictionary", "factory"), STEP_CASES, ids=[c[0] for c in STEP_CASES]
+)
+def test_pipeline_step(
+    benchmark: Any,
+    worlds: dict[str, IndoorWorld],
+    poses: list[tuple[np.ndarray, np.ndarray]],
+    name: str,
+    dictionary: str,
+    factory: Callable[[], Callable[[np.ndarray, Any], list[Detection]]],
+) -> None:
     step = _step_function(worlds[dictionary], factory(), poses)
     accepted = sum(step() for _ in poses)  # warm-up; accepted detections over the path
     benchmark.group = "pipeline-step"
@@ -178,9 +190,9 @@ def test_pipeline_step(benchmark: Any, worlds: dict[str, IndoorWorld],
 
 
 @pytest.fixture(scope="module")
-def noisy_world_frames(worlds: dict[str, IndoorWorld],
-                       poses: list[tuple[np.ndarray, np.ndarray]]
-                       ) -> dict[str, list[dict[str, np.ndarray | None]]]:
+def noisy_world_frames(
+    worlds: dict[str, IndoorWorld], poses: list[tuple[np.ndarray, np.ndarray]]
+) -> dict[str, list[dict[str, np.ndarray | None]]]:
     """Noisy frames of both worlds at every pose (None where a camera sees no marker)."""
     rng = np.random.default_rng(3)
     out: dict[str, list[dict[str, np.ndarray | None]]] = {}
@@ -190,20 +202,27 @@ def noisy_world_frames(worlds: dict[str, IndoorWorld],
             step: dict[str, np.ndarray | None] = {}
             for cam in CAMERAS:
                 r_cw, t_cw = w.camera_pose(cam, R_v_w, t_v_w)
-                step[cam] = (add_pixel_noise(w.render(r_cw, t_cw), rng=rng)
-                             if w.may_see_markers(r_cw, t_cw) else None)
+                step[cam] = (
+                    add_pixel_noise(w.render(r_cw, t_cw), rng=rng)
+                    if w.may_see_markers(r_cw, t_cw)
+                    else None
+                )
             steps.append(step)
         out[name] = steps
     return out
 
 
-@pytest.mark.parametrize(("name", "dictionary", "factory"), STEP_CASES,
-                         ids=[c[0] for c in STEP_CASES])
-def test_vehicle_side_step(benchmark: Any, worlds: dict[str, IndoorWorld],
-                           noisy_world_frames: dict[str, list[dict[str, np.ndarray | None]]],
-                           name: str, dictionary: str,
-                           factory: Callable[[], Callable[[np.ndarray, Any], list[Detection]]]
-                           ) -> None:
+@pytest.mark.parametrize(
+    ("name", "dictionary", "factory"), STEP_CASES, ids=[c[0] for c in STEP_CASES]
+)
+def test_vehicle_side_step(
+    benchmark: Any,
+    worlds: dict[str, IndoorWorld],
+    noisy_world_frames: dict[str, list[dict[str, np.ndarray | None]]],
+    name: str,
+    dictionary: str,
+    factory: Callable[[], Callable[[np.ndarray, Any], list[Detection]]],
+) -> None:
     """What the vehicle computes per step (the camera makes the frames): detect the three
     frames, pose + chain, EKF; the simulator's render and noise are left out."""
     world = worlds[dictionary]
@@ -219,6 +238,7 @@ def test_vehicle_side_step(benchmark: Any, worlds: dict[str, IndoorWorld],
         res = step_estimates(world, dets, 1.0, 20.0, thesis_chain=False)
         fuser.step(res.xyyaw["corrected"])
         return res.accepted
+
     accepted = sum(step() for _ in steps)
     benchmark.group = "pipeline-vehicle-side"
     benchmark.extra_info.update(budget_ms=BUDGET_MS, poses=len(steps), accepted=accepted)
@@ -228,8 +248,9 @@ def test_vehicle_side_step(benchmark: Any, worlds: dict[str, IndoorWorld],
 
 
 @pytest.fixture(scope="module")
-def clean_frames(worlds: dict[str, IndoorWorld], poses: list[tuple[np.ndarray, np.ndarray]]
-                 ) -> list[list[np.ndarray]]:
+def clean_frames(
+    worlds: dict[str, IndoorWorld], poses: list[tuple[np.ndarray, np.ndarray]]
+) -> list[list[np.ndarray]]:
     w = worlds["alvar"]
     out = []
     for R_v_w, t_v_w in poses:
@@ -237,8 +258,9 @@ def clean_frames(worlds: dict[str, IndoorWorld], poses: list[tuple[np.ndarray, n
     return out
 
 
-def test_stage_render(benchmark: Any, worlds: dict[str, IndoorWorld],
-                      poses: list[tuple[np.ndarray, np.ndarray]]) -> None:
+def test_stage_render(
+    benchmark: Any, worlds: dict[str, IndoorWorld], poses: list[tuple[np.ndarray, np.ndarray]]
+) -> None:
     w = worlds["alvar"]
     cycle = itertools.cycle(poses)
 
@@ -246,6 +268,7 @@ def test_stage_render(benchmark: Any, worlds: dict[str, IndoorWorld],
         R_v_w, t_v_w = next(cycle)
         for cam in CAMERAS:
             w.render(*w.camera_pose(cam, R_v_w, t_v_w))
+
     benchmark.group = "pipeline-stage"
     benchmark.extra_info.update(budget_ms=BUDGET_MS)
     benchmark.pedantic(render, rounds=2 * len(poses), iterations=1, warmup_rounds=1)
@@ -257,8 +280,12 @@ def test_stage_noise(benchmark: Any, clean_frames: list[list[np.ndarray]]) -> No
     rng = np.random.default_rng(1)
     benchmark.group = "pipeline-stage"
     benchmark.extra_info.update(budget_ms=BUDGET_MS)
-    benchmark.pedantic(lambda: [add_pixel_noise(f, rng=rng) for f in next(cycle)],
-                       rounds=2 * len(clean_frames), iterations=1, warmup_rounds=1)
+    benchmark.pedantic(
+        lambda: [add_pixel_noise(f, rng=rng) for f in next(cycle)],
+        rounds=2 * len(clean_frames),
+        iterations=1,
+        warmup_rounds=1,
+    )
     _record(benchmark, "pipeline-stage:noise")
 
 
@@ -268,35 +295,50 @@ def noisy_frames(clean_frames: list[list[np.ndarray]]) -> list[list[np.ndarray]]
     return [[add_pixel_noise(f, rng=rng) for f in step] for step in clean_frames]
 
 
-def test_stage_detect(benchmark: Any, worlds: dict[str, IndoorWorld],
-                      noisy_frames: list[list[np.ndarray]]) -> None:
+def test_stage_detect(
+    benchmark: Any, worlds: dict[str, IndoorWorld], noisy_frames: list[list[np.ndarray]]
+) -> None:
     ids = frozenset(worlds["alvar"].marker_poses)
     cycle = itertools.cycle(noisy_frames)
     found = sum(len(detect_markers(f, expected_ids=ids)) for s in noisy_frames for f in s)
     benchmark.group = "pipeline-stage"
     benchmark.extra_info.update(budget_ms=BUDGET_MS, detections=found)
-    benchmark.pedantic(lambda: [detect_markers(f, expected_ids=ids) for f in next(cycle)],
-                       rounds=2 * len(noisy_frames), iterations=1, warmup_rounds=1)
+    benchmark.pedantic(
+        lambda: [detect_markers(f, expected_ids=ids) for f in next(cycle)],
+        rounds=2 * len(noisy_frames),
+        iterations=1,
+        warmup_rounds=1,
+    )
     assert found > 0
     _record(benchmark, "pipeline-stage:detect")
 
 
 @pytest.fixture(scope="module")
-def step_detections(worlds: dict[str, IndoorWorld], noisy_frames: list[list[np.ndarray]]
-                    ) -> list[dict[str, list[Detection]]]:
+def step_detections(
+    worlds: dict[str, IndoorWorld], noisy_frames: list[list[np.ndarray]]
+) -> list[dict[str, list[Detection]]]:
     ids = frozenset(worlds["alvar"].marker_poses)
-    return [{cam: detect_markers(f, expected_ids=ids) for cam, f in zip(CAMERAS, s, strict=True)}
-            for s in noisy_frames]
+    return [
+        {cam: detect_markers(f, expected_ids=ids) for cam, f in zip(CAMERAS, s, strict=True)}
+        for s in noisy_frames
+    ]
 
 
-def test_stage_pose_and_chain(benchmark: Any, worlds: dict[str, IndoorWorld],
-                              step_detections: list[dict[str, list[Detection]]]) -> None:
+def test_stage_pose_and_chain(
+    benchmark: Any,
+    worlds: dict[str, IndoorWorld],
+    step_detections: list[dict[str, list[Detection]]],
+) -> None:
     w = worlds["alvar"]
     cycle = itertools.cycle(step_detections)
     benchmark.group = "pipeline-stage"
     benchmark.extra_info.update(budget_ms=BUDGET_MS)
-    benchmark.pedantic(lambda: step_estimates(w, next(cycle), 1.0, 20.0, thesis_chain=False),
-                       rounds=4 * len(step_detections), iterations=1, warmup_rounds=1)
+    benchmark.pedantic(
+        lambda: step_estimates(w, next(cycle), 1.0, 20.0, thesis_chain=False),
+        rounds=4 * len(step_detections),
+        iterations=1,
+        warmup_rounds=1,
+    )
     _record(benchmark, "pipeline-stage:pose+chain")
 
 
@@ -312,8 +354,11 @@ def _all_corners(step_detections: list[dict[str, list[Detection]]]) -> list[np.n
     return [d.corners for s in step_detections for dets in s.values() for d in dets]
 
 
-def test_pose_reference_ippe(benchmark: Any, worlds: dict[str, IndoorWorld],
-                             step_detections: list[dict[str, list[Detection]]]) -> None:
+def test_pose_reference_ippe(
+    benchmark: Any,
+    worlds: dict[str, IndoorWorld],
+    step_detections: list[dict[str, list[Detection]]],
+) -> None:
     K = worlds["alvar"].K
     corners = _all_corners(step_detections)
     assert corners
@@ -323,11 +368,15 @@ def test_pose_reference_ippe(benchmark: Any, worlds: dict[str, IndoorWorld],
     def run() -> None:
         for c in corners:
             estimate_marker_pose(c, 1.0, K)
+
     benchmark.pedantic(run, rounds=20, iterations=1, warmup_rounds=1)
 
 
-def test_pose_opencv_iterative(benchmark: Any, worlds: dict[str, IndoorWorld],
-                               step_detections: list[dict[str, list[Detection]]]) -> None:
+def test_pose_opencv_iterative(
+    benchmark: Any,
+    worlds: dict[str, IndoorWorld],
+    step_detections: list[dict[str, list[Detection]]],
+) -> None:
     K = worlds["alvar"].K
     corners = _all_corners(step_detections)
     obj = np.array([[-0.5, 0.5, 0], [0.5, 0.5, 0], [0.5, -0.5, 0], [-0.5, -0.5, 0]])
@@ -347,6 +396,7 @@ def test_pose_opencv_iterative(benchmark: Any, worlds: dict[str, IndoorWorld],
     def run() -> None:
         for c in corners:
             square_marker_pose(c, K, 1.0, "iterative")
+
     benchmark.pedantic(run, rounds=20, iterations=1, warmup_rounds=1)
 
 
@@ -383,6 +433,7 @@ def test_fuse_filterpy(benchmark: Any) -> None:
         f.P = f.F @ f.P @ f.F.T + f.Q
         f.update(z_m, lambda _x: H_m, lambda x: H_m @ x, R=R_m)
         f.update(z_i, lambda _x: H_i, lambda x: H_i @ x, R=R_i)
+
     benchmark.group = "pipeline-fuse"
     benchmark(step)
 
@@ -394,5 +445,7 @@ def test_report_budget() -> None:
         pytest.skip("no benchmark ran (--benchmark-disable?)")
     print("\nindoor pipeline against the real-time budget (3 cameras at 15 frames/s):")
     for key, mean_ms in sorted(_RESULTS.items()):
-        print(f"  {key:44s} {mean_ms:8.2f} ms  {1000.0 / mean_ms:7.1f} steps/s  "
-              f"margin {BUDGET_MS / mean_ms:5.2f}")
+        print(
+            f"  {key:44s} {mean_ms:8.2f} ms  {1000.0 / mean_ms:7.1f} steps/s  "
+            f"margin {BUDGET_MS / mean_ms:5.2f}"
+        )

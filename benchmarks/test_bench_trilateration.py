@@ -66,17 +66,19 @@ _RATES: dict[str, float] = {}
 
 def _make_data(seed: int = 2020) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     rng = np.random.default_rng(seed)
-    x = np.column_stack([
-        rng.uniform(-60.0, -25.0, EPOCHS),
-        rng.uniform(-105.0, -55.0, EPOCHS),
-        np.full(EPOCHS, HEIGHT),
-    ])
+    x = np.column_stack(
+        [
+            rng.uniform(-60.0, -25.0, EPOCHS),
+            rng.uniform(-105.0, -55.0, EPOCHS),
+            np.full(EPOCHS, HEIGHT),
+        ]
+    )
     d = np.linalg.norm(x[:, None, :] - BEACONS[None, :, :], axis=2)
     radio = thesis_radio()
-    rssi = received_power_dbm(d, radio, EXPONENT,
-                              draw_shadowing(d.shape, SIGMA_DB, rng, "per_link"))
-    readings = ranges_from_rssi(rssi, radio, EXPONENT, CUTOFF_STATIONARY_DBM,
-                                above_reference="use")
+    rssi = received_power_dbm(
+        d, radio, EXPONENT, draw_shadowing(d.shape, SIGMA_DB, rng, "per_link")
+    )
+    readings = ranges_from_rssi(rssi, radio, EXPONENT, CUTOFF_STATIONARY_DBM, above_reference="use")
     return x, readings.ranges, readings.usable
 
 
@@ -94,8 +96,10 @@ def _record(benchmark: Any, group: str, name: str, epochs: int) -> None:
     peer = _RATES.get(f"{group}:peer")
     if name == "batched" and peer:
         benchmark.extra_info["speedup_vs_peer"] = rate / peer
-        print(f"\n[{group}] batched {rate:,.0f} epochs/s, peer {peer:,.0f} epochs/s, "
-              f"ratio {rate / peer:.1f}x")
+        print(
+            f"\n[{group}] batched {rate:,.0f} epochs/s, peer {peer:,.0f} epochs/s, "
+            f"ratio {rate / peer:.1f}x"
+        )
 
 
 # --------------------------------------------------------------------------
@@ -120,8 +124,7 @@ def lstsq_loop(ranges: np.ndarray, usable: np.ndarray) -> np.ndarray:
 @pytest.mark.benchmark(group="lls")
 def test_lls_peer_numpy_lstsq_loop(benchmark: Any) -> None:
     n = PEER_EPOCHS_LSTSQ
-    result = benchmark.pedantic(lstsq_loop, args=(RANGES[:n], USABLE[:n]), rounds=3,
-                                iterations=1)
+    result = benchmark.pedantic(lstsq_loop, args=(RANGES[:n], USABLE[:n]), rounds=3, iterations=1)
     _record(benchmark, "lls", "peer", n)
     assert np.all(np.isfinite(result))
 
@@ -129,22 +132,27 @@ def test_lls_peer_numpy_lstsq_loop(benchmark: Any) -> None:
 @pytest.mark.benchmark(group="lls")
 def test_lls_batched(benchmark: Any) -> None:
     result = benchmark.pedantic(
-        trilaterate_lls_batch, args=(BEACONS, RANGES, USABLE),
-        kwargs={"reference": "first", "known_height": HEIGHT}, rounds=5, iterations=1,
+        trilaterate_lls_batch,
+        args=(BEACONS, RANGES, USABLE),
+        kwargs={"reference": "first", "known_height": HEIGHT},
+        rounds=5,
+        iterations=1,
     )
     _record(benchmark, "lls", "batched", EPOCHS)
     assert np.all(result.status == Status.OK)
     n = 2000
-    np.testing.assert_allclose(result.positions[:n, :2], lstsq_loop(RANGES[:n], USABLE[:n]),
-                               atol=1e-6)
+    np.testing.assert_allclose(
+        result.positions[:n, :2], lstsq_loop(RANGES[:n], USABLE[:n]), atol=1e-6
+    )
 
 
 # --------------------------------------------------------------------------
 # ML
 
 
-def scipy_loop(ranges: np.ndarray, usable: np.ndarray, start: np.ndarray,
-               tol: float = 1e-8) -> np.ndarray:
+def scipy_loop(
+    ranges: np.ndarray, usable: np.ndarray, start: np.ndarray, tol: float = 1e-8
+) -> np.ndarray:
     """Per-epoch ML on the log ranges with scipy.optimize.least_squares.
 
     ``tol`` is scipy's ``xtol = ftol = gtol`` (1e-8 is its default).
@@ -155,25 +163,32 @@ def scipy_loop(ranges: np.ndarray, usable: np.ndarray, start: np.ndarray,
         idx = usable[e]
         p, y, z2 = BEACONS[idx, :2], np.log(ranges[e, idx]), dz2[idx]
 
-        def residual(q: np.ndarray, p: np.ndarray = p, y: np.ndarray = y,
-                     z2: np.ndarray = z2) -> np.ndarray:
+        def residual(
+            q: np.ndarray, p: np.ndarray = p, y: np.ndarray = y, z2: np.ndarray = z2
+        ) -> np.ndarray:
             return np.asarray(y - 0.5 * np.log(np.sum((q - p) ** 2, axis=1) + z2))
 
-        out[e] = least_squares(residual, start[e], method="lm", xtol=tol, ftol=tol,
-                               gtol=tol).x
+        out[e] = least_squares(residual, start[e], method="lm", xtol=tol, ftol=tol, gtol=tol).x
     return out
 
 
 # the batched ML's own start (weighted centroid LLS), given to scipy too
-START = trilaterate_lls_batch(BEACONS, RANGES, USABLE, reference="mean", known_height=HEIGHT,
-                              weights=ml_start_weights(RANGES, USABLE)).positions[:, :2]
+START = trilaterate_lls_batch(
+    BEACONS,
+    RANGES,
+    USABLE,
+    reference="mean",
+    known_height=HEIGHT,
+    weights=ml_start_weights(RANGES, USABLE),
+).positions[:, :2]
 
 
 @pytest.mark.benchmark(group="ml")
 def test_ml_peer_scipy_least_squares_loop(benchmark: Any) -> None:
     n = PEER_EPOCHS_SCIPY
-    result = benchmark.pedantic(scipy_loop, args=(RANGES[:n], USABLE[:n], START[:n]),
-                                rounds=2, iterations=1)
+    result = benchmark.pedantic(
+        scipy_loop, args=(RANGES[:n], USABLE[:n], START[:n]), rounds=2, iterations=1
+    )
     _record(benchmark, "ml", "peer", n)
     assert np.all(np.isfinite(result))
 
@@ -181,8 +196,11 @@ def test_ml_peer_scipy_least_squares_loop(benchmark: Any) -> None:
 @pytest.mark.benchmark(group="ml")
 def test_ml_batched(benchmark: Any) -> None:
     result = benchmark.pedantic(
-        trilaterate_ml_batch, args=(BEACONS, RANGES, USABLE),
-        kwargs={"known_height": HEIGHT}, rounds=3, iterations=1,
+        trilaterate_ml_batch,
+        args=(BEACONS, RANGES, USABLE),
+        kwargs={"known_height": HEIGHT},
+        rounds=3,
+        iterations=1,
     )
     _record(benchmark, "ml", "batched", EPOCHS)
     converged = result.status == Status.OK

@@ -198,8 +198,10 @@ def matrix_columns(impls: list[str]) -> tuple[list[tuple[str, str]], str | None]
         elif ":" in item:
             columns.append((item, item))
         else:
-            return [], (f"--impl {item}: neither a key of agvloc.conformance.adapters.REGISTRY "
-                        "nor module:object")
+            return [], (
+                f"--impl {item}: neither a key of agvloc.conformance.adapters.REGISTRY "
+                "nor module:object"
+            )
         problem = _impl_problem(columns[-1][1], "--impl")
         if problem:
             return [], problem
@@ -226,23 +228,42 @@ def _column_meta(key: str, spec: str) -> dict[str, Any]:
         impl.close()
 
 
-def _run_one(spec: str, capability: str, report: Path, options: argparse.Namespace,
-             extra: list[str]) -> dict[str, Any]:
+def _run_one(
+    spec: str, capability: str, report: Path, options: argparse.Namespace, extra: list[str]
+) -> dict[str, Any]:
     """One capability of one implementation: the usual run, in a subprocess, its report."""
     report.parent.mkdir(parents=True, exist_ok=True)
     report.unlink(missing_ok=True)
-    argv = [sys.executable, "-m", "agvloc.conformance", "--impl", spec, "--capability", capability,
-            "--report", str(report), "--profile", options.profile,
-            "--impl-timeout", str(options.impl_timeout)]
+    argv = [
+        sys.executable,
+        "-m",
+        "agvloc.conformance",
+        "--impl",
+        spec,
+        "--capability",
+        capability,
+        "--report",
+        str(report),
+        "--profile",
+        options.profile,
+        "--impl-timeout",
+        str(options.impl_timeout),
+    ]
     log = report.with_suffix(".log")
     with log.open("w") as out:
-        subprocess.run(argv + (["--", *extra] if extra else []), stdout=out,
-                       stderr=subprocess.STDOUT, check=False)
+        subprocess.run(
+            argv + (["--", *extra] if extra else []),
+            stdout=out,
+            stderr=subprocess.STDOUT,
+            check=False,
+        )
     if report.exists():
         return dict(json.loads(report.read_text()))
     last = (log.read_text().strip().splitlines() or ["no output"])[-1]
-    return {"implementation": {"name": spec, "load_error": f"{last[:300]} (log: {log})"},
-            "cases": []}
+    return {
+        "implementation": {"name": spec, "load_error": f"{last[:300]} (log: {log})"},
+        "cases": [],
+    }
 
 
 def run_matrix(options: argparse.Namespace, extra: list[str]) -> int:
@@ -256,8 +277,11 @@ def run_matrix(options: argparse.Namespace, extra: list[str]) -> int:
     )
 
     if options.impl_cmd or options.known_failures:
-        print(f"{PROG}: error: --matrix runs in-process implementations (--impl) without "
-              "--impl-cmd or --known-failures", file=sys.stderr)
+        print(
+            f"{PROG}: error: --matrix runs in-process implementations (--impl) without "
+            "--impl-cmd or --known-failures",
+            file=sys.stderr,
+        )
         return 2
     columns, problem = matrix_columns(options.impl or [])
     folder = Path(options.matrix_dir)
@@ -267,8 +291,9 @@ def run_matrix(options: argparse.Namespace, extra: list[str]) -> int:
         return 2
     metas = [_column_meta(key, spec) for key, spec in columns]
     wanted = set(options.capability or [])
-    plan = [(meta, cap) for meta in metas for cap in meta["capabilities"]
-            if not wanted or cap in wanted]
+    plan = [
+        (meta, cap) for meta in metas for cap in meta["capabilities"] if not wanted or cap in wanted
+    ]
     matrix = Matrix()
     reports: dict[str, list[dict[str, Any]]] = {meta["key"]: [] for meta in metas}
     started = time.monotonic()
@@ -279,19 +304,27 @@ def run_matrix(options: argparse.Namespace, extra: list[str]) -> int:
         report = _run_one(meta["spec"], cap, runs / f"{cap}.json", options, extra)
         reports[meta["key"]].append(report)
         totals = report.get("totals") or {}
-        print(f"{totals.get('passed', 0)} passed, {totals.get('failed', 0)} failed, "
-              f"{totals.get('skipped', 0)} skipped ({time.monotonic() - t0:.0f} s)"
-              if "load_error" not in report["implementation"]
-              else f"not loaded: {report['implementation']['load_error']}", flush=True)
+        print(
+            f"{totals.get('passed', 0)} passed, {totals.get('failed', 0)} failed, "
+            f"{totals.get('skipped', 0)} skipped ({time.monotonic() - t0:.0f} s)"
+            if "load_error" not in report["implementation"]
+            else f"not loaded: {report['implementation']['load_error']}",
+            flush=True,
+        )
     ran = {(meta["key"], cap) for meta, cap in plan}
     for meta in metas:
         matrix.add({k: v for k, v in meta.items() if k != "capabilities"}, reports[meta["key"]])
     diagnoses_path = folder / "diagnoses.json"
-    diagnoses = [d for d in load_diagnoses(diagnoses_path)
-                 if (d.get("implementation"), d.get("capability")) in ran]
+    diagnoses = [
+        d
+        for d in load_diagnoses(diagnoses_path)
+        if (d.get("implementation"), d.get("capability")) in ran
+    ]
     write_matrix(matrix, folder, diagnoses)
-    print(f"matrix of {len(metas)} implementations, {len(plan)} runs, "
-          f"{time.monotonic() - started:.0f} s: {folder / 'matrix.json'}, {folder / 'matrix.md'}")
+    print(
+        f"matrix of {len(metas)} implementations, {len(plan)} runs, "
+        f"{time.monotonic() - started:.0f} s: {folder / 'matrix.json'}, {folder / 'matrix.md'}"
+    )
     for column in matrix.implementations:
         print(f"  {column['key']:<34} {column['verdict']}")
     problems = diagnosis_problems(matrix, diagnoses) if diagnoses_path.exists() else []

@@ -34,6 +34,7 @@ __all__ = [
 #: Error kinds an implementation may answer with (``protocol.md``).
 ERROR_KINDS = ("invalid_argument", "degenerate_geometry", "unsupported")
 
+
 class Rejected(Exception):
     """The implementation refused the input, as the protocol's ``error`` answer.
 

@@ -363,9 +363,9 @@ class ProgramImplementation:
             if isinstance(answered, int) and answered in self._requests and answered < request_id:
                 # A late (second) answer to an earlier request: that request's fault.
                 self._violation(
-                    answered, f"a second answer came later, during request {request_id}: "
-                    f"{line[:200]!r}"
-                )  # fmt: skip
+                    answered,
+                    f"a second answer came later, during request {request_id}: {line[:200]!r}",
+                )
                 continue
             raise ImplementationFailure(
                 f"answer does not match request {request_id}: {line[:200]!r}{self._since_last()}"

@@ -113,9 +113,7 @@ def _restore(result: FloatArray, single: bool) -> FloatArray:
 def _check_output(result: FloatArray, name: str) -> FloatArray:
     """Raise instead of returning the inf/NaN of a float64 overflow."""
     if not np.all(np.isfinite(result)):
-        raise InvalidArgumentError(
-            name, "values so large that the result overflows float64"
-        )
+        raise InvalidArgumentError(name, "values so large that the result overflows float64")
     return result
 
 
@@ -125,9 +123,7 @@ def _as_image_size(value: Any, name: str) -> int:
     try:
         size = operator.index(value)
     except TypeError:
-        raise InvalidArgumentError(
-            name, f"must be a positive integer, got {value!r}"
-        ) from None
+        raise InvalidArgumentError(name, f"must be a positive integer, got {value!r}") from None
     if size <= 0:
         raise InvalidArgumentError(name, f"must be a positive integer, got {size}")
     if size > MAX_SIZE:  # no sensor has 10^7 pixels a side; larger ints overflow floats
@@ -220,9 +216,7 @@ class Intrinsics:
     @property
     def matrix(self) -> FloatArray:
         """The 3x3 intrinsic matrix K (a new array on every call)."""
-        return np.array(
-            [[self.fx, self.skew, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]]
-        )
+        return np.array([[self.fx, self.skew, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
 
     @classmethod
     def from_matrix(
@@ -269,7 +263,10 @@ def _as_intrinsics(K: Intrinsics | ArrayLike, name: str) -> Intrinsics:
         return K
     k = _validate_k(K, name)
     return Intrinsics(
-        fx=float(k[0, 0]), fy=float(k[1, 1]), cx=float(k[0, 2]), cy=float(k[1, 2]),
+        fx=float(k[0, 0]),
+        fy=float(k[1, 1]),
+        cx=float(k[0, 2]),
+        cy=float(k[1, 2]),
         skew=float(k[0, 1]),
     )
 
@@ -626,9 +623,7 @@ def _normalized_to_pixels(xn: FloatArray, yn: FloatArray, k: Intrinsics) -> Floa
     return out
 
 
-def distort_pixels(
-    pixels: ArrayLike, K: Intrinsics | ArrayLike, coeffs: ArrayLike
-) -> FloatArray:
+def distort_pixels(pixels: ArrayLike, K: Intrinsics | ArrayLike, coeffs: ArrayLike) -> FloatArray:
     """Distort ideal pixels: ``K distort(K^-1 pixels)``.
 
     OpenCV / ROS plumb_bob model, not printed in the thesis (its camera of Table 7.3 is ideal).

@@ -287,8 +287,12 @@ def matrix_to_quaternion(R: ArrayLike) -> FloatArray:
     r00, r11, r22 = r[..., 0, 0], r[..., 1, 1], r[..., 2, 2]
     trace = r00 + r11 + r22
     # 4 q_k^2 for q = (x, y, z, w); pick the largest.
-    squares = (1.0 + 2.0 * r00 - trace, 1.0 + 2.0 * r11 - trace, 1.0 + 2.0 * r22 - trace,
-               1.0 + trace)
+    squares = (
+        1.0 + 2.0 * r00 - trace,
+        1.0 + 2.0 * r11 - trace,
+        1.0 + 2.0 * r22 - trace,
+        1.0 + trace,
+    )
     pick = np.argmax(np.stack(squares, axis=-1), axis=-1)
     four_qk_sq = np.choose(pick, squares)  # 4 q_k^2 >= 1 for the largest
     d21 = r[..., 2, 1] - r[..., 1, 2]  # 4 w x
@@ -615,8 +619,7 @@ class Transform:
 
     def __repr__(self) -> str:
         return (
-            f"Transform(rotation={self.rotation.tolist()}, "
-            f"translation={self.translation.tolist()})"
+            f"Transform(rotation={self.rotation.tolist()}, translation={self.translation.tolist()})"
         )
 
 
@@ -738,8 +741,9 @@ class MarkerObservation:
         if r.shape != (3, 3):
             raise ShapeError("R_t_c", f"expected shape (3, 3), got {r.shape}")
         # ids are non-negative and fit in int64 (every dictionary has far fewer)
-        object.__setattr__(self, "marker_id", as_int(self.marker_id, "marker_id", minimum=0,
-                                                     maximum=2**63 - 1))
+        object.__setattr__(
+            self, "marker_id", as_int(self.marker_id, "marker_id", minimum=0, maximum=2**63 - 1)
+        )
         object.__setattr__(self, "R_t_c", _readonly(r))
         object.__setattr__(self, "t_t_c", _readonly(as_array(self.t_t_c, "t_t_c", (3,))))
 
@@ -982,9 +986,7 @@ class FrameGraph:
             raise InvalidArgumentError("target", f"unknown frame {dst!r}")
         found = self._path(src, dst)
         if found is None:
-            raise InvalidArgumentError(
-                "target", f"frame {dst!r} is not connected to {src!r}"
-            )
+            raise InvalidArgumentError("target", f"frame {dst!r} is not connected to {src!r}")
         return found
 
     def get(self, source: str, target: str) -> tuple[FloatArray, FloatArray]:

@@ -249,9 +249,7 @@ def simulate_imu(
     accel = clean.accelerometer + model.accelerometer_noise_std * gen.standard_normal(
         clean.accelerometer.shape
     )
-    gyro = clean.gyroscope + model.gyroscope_noise_std * gen.standard_normal(
-        clean.gyroscope.shape
-    )
+    gyro = clean.gyroscope + model.gyroscope_noise_std * gen.standard_normal(clean.gyroscope.shape)
     return ImuReadings(accel, gyro)
 
 

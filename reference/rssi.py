@@ -358,8 +358,9 @@ def _shape(shape: object) -> tuple[int, ...]:
         return out
     if out:
         raise InvalidArgumentError("shape", f"too large: at most {MAX_SIZE} draws")
-    raise InvalidArgumentError("shape", f"must be a size or a non-empty tuple of sizes >= 0, "
-                               f"got {shape!r}")
+    raise InvalidArgumentError(
+        "shape", f"must be a size or a non-empty tuple of sizes >= 0, got {shape!r}"
+    )
 
 
 def draw_shadowing(

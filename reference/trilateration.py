@@ -139,8 +139,9 @@ class Status(IntEnum):
 def _bounded(arr: FloatArray, name: str) -> FloatArray:
     # the normal equations hold products of squares: keep them inside float64
     if arr.size and np.nanmax(np.abs(arr)) > MAX_MAGNITUDE:
-        raise InvalidArgumentError(name, f"magnitudes above {MAX_MAGNITUDE:g} m overflow the "
-                                   "normal equations")
+        raise InvalidArgumentError(
+            name, f"magnitudes above {MAX_MAGNITUDE:g} m overflow the normal equations"
+        )
     return arr
 
 
@@ -575,8 +576,9 @@ def crlb_rmse(
     Not from the thesis: Patwari et al. 2003, the bound trilateration is measured against.
     """
     known_height = as_bool(known_height, "known_height")
-    return float(math.sqrt(np.trace(crlb(beacons, position, exponent, sigma_db,
-                                         known_height=known_height))))
+    return float(
+        math.sqrt(np.trace(crlb(beacons, position, exponent, sigma_db, known_height=known_height)))
+    )
 
 
 # --------------------------------------------------------------------------
@@ -732,8 +734,9 @@ def _sym_solve(H: FloatArray, g: FloatArray) -> FloatArray:
         a, b, c = H[:, 0, 0], H[:, 0, 1], H[:, 1, 1]
         det = a * c - b * b
         with np.errstate(divide="ignore", invalid="ignore"):
-            return np.stack([(c * g[:, 0] - b * g[:, 1]) / det,
-                             (a * g[:, 1] - b * g[:, 0]) / det], axis=1)
+            return np.stack(
+                [(c * g[:, 0] - b * g[:, 1]) / det, (a * g[:, 1] - b * g[:, 0]) / det], axis=1
+            )
     a00, a11, a22 = H[:, 0, 0], H[:, 1, 1], H[:, 2, 2]
     a01, a02, a12 = H[:, 0, 1], H[:, 0, 2], H[:, 1, 2]
     c00 = a11 * a22 - a12 * a12
@@ -745,9 +748,14 @@ def _sym_solve(H: FloatArray, g: FloatArray) -> FloatArray:
     det = a00 * c00 + a01 * c01 + a02 * c02
     g0, g1, g2 = g[:, 0], g[:, 1], g[:, 2]
     with np.errstate(divide="ignore", invalid="ignore"):
-        return np.stack([(c00 * g0 + c01 * g1 + c02 * g2) / det,
-                         (c01 * g0 + c11 * g1 + c12 * g2) / det,
-                         (c02 * g0 + c12 * g1 + c22 * g2) / det], axis=1)
+        return np.stack(
+            [
+                (c00 * g0 + c01 * g1 + c02 * g2) / det,
+                (c01 * g0 + c11 * g1 + c12 * g2) / det,
+                (c02 * g0 + c12 * g1 + c22 * g2) / det,
+            ],
+            axis=1,
+        )
 
 
 def _count_status(
@@ -994,8 +1002,12 @@ def _ml_terms(
 
 
 def _ml_cost(
-    x: FloatArray, p: FloatArray, y: FloatArray, wf: FloatArray,
-    dz2: FloatArray | None, noise: NoiseModel,
+    x: FloatArray,
+    p: FloatArray,
+    y: FloatArray,
+    wf: FloatArray,
+    dz2: FloatArray | None,
+    noise: NoiseModel,
 ) -> FloatArray:
     k = x.shape[1]
     d2 = x[:, 0:1] - p[None, :, 0]
@@ -1105,8 +1117,9 @@ def trilaterate_ml_batch(
     if initial is None:
         # weighted centroid LLS: with multiplicative range noise the variance of
         # r_i^2 grows as r_i^4, so weight the rows by r_i^-4 (a closer start)
-        start = trilaterate_lls_batch(p_world, r, w, reference="mean", known_height=h_world,
-                                      weights=ml_start_weights(r, w))
+        start = trilaterate_lls_batch(
+            p_world, r, w, reference="mean", known_height=h_world, weights=ml_start_weights(r, w)
+        )
         status = start.status.copy()
         ref = start.reference
         x0 = start.positions
@@ -1144,8 +1157,9 @@ def trilaterate_ml_batch(
         H[:, diag, diag] -= _wsum(wf, t.iso)[:, None]
         npd = ~_positive_definite(H)
         if np.any(npd):
-            sub = _MLTerms(t.res[npd], [jc[npd] for jc in t.jac], t.gg_coef[npd],
-                           t.iso[npd], t.cost[npd])
+            sub = _MLTerms(
+                t.res[npd], [jc[npd] for jc in t.jac], t.gg_coef[npd], t.iso[npd], t.cost[npd]
+            )
             H[npd] = _gauss_newton_matrix(sub, wf[npd])
         H[:, diag, diag] *= 1.0 + lam[:, None]
         step = _sym_solve(H, g)
@@ -1174,8 +1188,9 @@ def trilaterate_ml_batch(
     cond = np.full(n_epochs, np.inf)
     if np.any(solved):
         sel = np.flatnonzero(solved)
-        t = _ml_terms(x_all[sel], p, y_all[sel], wf_all[sel],
-                      None if dz2_all is None else dz2_all[sel], noise)
+        t = _ml_terms(
+            x_all[sel], p, y_all[sel], wf_all[sel], None if dz2_all is None else dz2_all[sel], noise
+        )
         rank[sel], cond[sel] = _rank_cond_from_normal(_gauss_newton_matrix(t, wf_all[sel]))
     return BatchResult(
         positions=positions,
@@ -1217,8 +1232,13 @@ def trilaterate_ml(
     else:
         x0 = as_array(initial, "initial", (3,))[None, :]
     res = trilaterate_ml_batch(
-        p, r[None, :], mask[None, :],
-        known_height=known_height, noise=noise, initial=x0, max_iterations=max_iterations,
+        p,
+        r[None, :],
+        mask[None, :],
+        known_height=known_height,
+        noise=noise,
+        initial=x0,
+        max_iterations=max_iterations,
     )
     status = Status(int(res.status[0]))
     if status == Status.NOT_CONVERGED:

@@ -62,7 +62,7 @@ def _shape_matches(actual: tuple[int, ...], expected: Shape) -> bool:
         tail = exp[1:]
         if len(actual) < len(tail):
             return False
-        actual = actual[len(actual) - len(tail):]
+        actual = actual[len(actual) - len(tail) :]
         exp = tail
     if len(actual) != len(exp):
         return False
@@ -94,13 +94,23 @@ def _real_array(value: Any, name: str) -> NDArray[Any]:
         # Python ints beyond int64 (and lists mixing them with floats) land here; an
         # object array handed in as such is refused below, as are lists of non-numbers.
         flat = arr.reshape(-1)
-        if all(isinstance(e, int | float | np.integer | np.floating)
-               and not isinstance(e, bool | np.bool_) for e in flat):  # fmt: skip
+        if all(
+            isinstance(e, int | float | np.integer | np.floating)
+            and not isinstance(e, bool | np.bool_)
+            for e in flat
+        ):
             if any(isinstance(e, int) and abs(e) > _FLOAT_MAX for e in flat):
                 raise NonFiniteError(name, "value too large: beyond the float64 range")
             return np.array(flat.tolist(), dtype=np.float64).reshape(arr.shape)
-    what = {"b": "bools", "c": "complex numbers", "U": "strings", "S": "bytes",
-            "M": "datetimes", "m": "time deltas", "O": "objects"}.get(kind, str(arr.dtype))
+    what = {
+        "b": "bools",
+        "c": "complex numbers",
+        "U": "strings",
+        "S": "bytes",
+        "M": "datetimes",
+        "m": "time deltas",
+        "O": "objects",
+    }.get(kind, str(arr.dtype))
     raise InvalidArgumentError(name, f"expected real numbers, got {what} ({arr.dtype})")
 
 
@@ -175,9 +185,7 @@ def as_rotation(
     det = np.sum(r[..., 0, :] * np.cross(r[..., 1, :], r[..., 2, :]), axis=-1)
     if np.any(orth_err > tol):
         worst = float(np.max(orth_err))
-        raise NotARotationError(
-            name, f"not orthonormal: max |R^T R - I| = {worst:.3g} > {tol:g}"
-        )
+        raise NotARotationError(name, f"not orthonormal: max |R^T R - I| = {worst:.3g} > {tol:g}")
     if np.any(np.abs(det - 1.0) > tol):
         raise NotARotationError(name, "determinant is not +1 (a reflection, not a rotation)")
     return r

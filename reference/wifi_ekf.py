@@ -159,9 +159,7 @@ def _radio(value: object) -> rssi.RadioSpec:
 
 def _bias_model(value: object) -> BiasModel:
     if not isinstance(value, BiasModel):
-        raise InvalidArgumentError(
-            "bias", f"expected a BiasModel, got {type(value).__name__}"
-        )
+        raise InvalidArgumentError("bias", f"expected a BiasModel, got {type(value).__name__}")
     return value
 
 
@@ -220,9 +218,12 @@ def _geometry(
 
 
 def _inputs(
-    x: ArrayLike, transmitters: ArrayLike, t_r_v: ArrayLike, exponent: float,
+    x: ArrayLike,
+    transmitters: ArrayLike,
+    t_r_v: ArrayLike,
+    exponent: float,
     links: ArrayLike | None,
-) -> tuple[FloatArray, FloatArray, FloatArray, float, tuple[int, ...]]:  # fmt: skip
+) -> tuple[FloatArray, FloatArray, FloatArray, float, tuple[int, ...]]:
     s = _state(x)
     tx = _transmitters(transmitters)
     t = as_array(t_r_v, "t_r_v", (3,))
@@ -258,9 +259,13 @@ def rssi_measurement(
 
 
 def _h(
-    s: FloatArray, tx: FloatArray, radio: rssi.RadioSpec, a: float, t: FloatArray,
+    s: FloatArray,
+    tx: FloatArray,
+    radio: rssi.RadioSpec,
+    a: float,
+    t: FloatArray,
     idx: tuple[int, ...],
-) -> FloatArray:  # fmt: skip
+) -> FloatArray:
     """:func:`rssi_measurement` on validated arguments."""
     _, d, _ = _geometry(s, tx[list(idx)], t)
     b = float(s[BIAS_INDEX]) if s.shape[0] == AUGMENTED_STATE_SIZE else 0.0

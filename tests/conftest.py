@@ -28,9 +28,17 @@ def run_suite(pytester: pytest.Pytester) -> Callable[..., dict[str, Any]]:
     def run(*args: str) -> dict[str, Any]:
         report = pytester.path / "report.json"
         pytester.runpytest_inprocess(
-            str(SUITE), "-p", "no:cacheprovider", "-q", "--tb=no",
-            "--hypothesis-profile", "ci", "--conformance-report", str(report), *args,
-        )  # fmt: skip
+            str(SUITE),
+            "-p",
+            "no:cacheprovider",
+            "-q",
+            "--tb=no",
+            "--hypothesis-profile",
+            "ci",
+            "--conformance-report",
+            str(report),
+            *args,
+        )
         return json.loads(report.read_text())
 
     return run

@@ -84,7 +84,8 @@ def grow_case(case: tuple, n_extra: int) -> tuple:
 
 
 def reference_step(case: tuple) -> tuple[np.ndarray, np.ndarray, ekf.UpdateResult]:
-    """The plain :func:`agvloc.reference.ekf.predict` then :func:`agvloc.reference.ekf.update` of a case:
+    """The plain :func:`agvloc.reference.ekf.predict` then :func:`agvloc.reference.ekf.update` of a
+    case:
     ``(x_pred, P_pred, result)``. Cases whose NIS lies within rounding of the gate (where
     either side is right) are discarded (hypothesis ``assume``)."""
     x, P, dt, Q, q_convention, z, R, idx, gate = case

@@ -28,11 +28,14 @@ except ImportError:
     from numpy.core._multiarray_umath import __cpu_dispatch__, __cpu_features__
 """
 
-_CHECK = _LISTS + """
+_CHECK = (
+    _LISTS
+    + """
 on = [f for f in __cpu_dispatch__ if __cpu_features__.get(f)]
 if on:
     raise SystemExit(f"simd_baseline: numpy still dispatches {on} with {VARIABLE} set")
 """
+)
 
 
 def dispatched_features() -> list[str]:
@@ -49,8 +52,13 @@ def main(argv: list[str]) -> int:
     env = dict(os.environ)
     env[VARIABLE] = " ".join(dispatched_features())
     # -W error: a name numpy does not know must fail here, not be ignored with a warning.
-    check = [sys.executable, "-W", "error::ImportWarning", "-c",
-             f"VARIABLE = {VARIABLE!r}\n" + _CHECK]
+    check = [
+        sys.executable,
+        "-W",
+        "error::ImportWarning",
+        "-c",
+        f"VARIABLE = {VARIABLE!r}\n" + _CHECK,
+    ]
     if subprocess.run(check, env=env).returncode != 0:
         return 1
     print(f"simd_baseline: {VARIABLE}={env[VARIABLE]!r}", file=sys.stderr, flush=True)

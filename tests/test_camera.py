@@ -29,9 +29,7 @@ from agvloc.reference.errors import (
     ShapeError,
 )
 
-FUZZ = settings(
-    max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow]
-)
+FUZZ = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 CHECK = settings(max_examples=40, deadline=None)
 
 
@@ -79,8 +77,9 @@ def points_in_view(
     return (cam - T) @ R  # X = R^T (x - T)
 
 
-def cv2_project(points: np.ndarray, K: np.ndarray, R: np.ndarray, T: np.ndarray,
-                dist: np.ndarray | None) -> np.ndarray:
+def cv2_project(
+    points: np.ndarray, K: np.ndarray, R: np.ndarray, T: np.ndarray, dist: np.ndarray | None
+) -> np.ndarray:
     rvec, _ = cv2.Rodrigues(R)
     coeffs = np.zeros(5) if dist is None else dist
     out, _ = cv2.projectPoints(points.reshape(-1, 1, 3), rvec, T.astype(np.float64), K, coeffs)
@@ -118,10 +117,12 @@ def test_thesis_camera_constants_match_the_table_7_3_fixture() -> None:
     spec = thesis.camera_spec()
     assert camera.THESIS_IMAGE_SIZE == (spec.width_px, spec.height_px)
     assert camera.THESIS_HFOV == spec.horizontal_fov_rad
-    np.testing.assert_allclose(camera.thesis_camera("gazebo").matrix,
-                               spec.camera_matrix("gazebo"), rtol=1e-15)
-    np.testing.assert_allclose(camera.thesis_camera("pixel_center").matrix,
-                               spec.camera_matrix("geometric"), rtol=1e-15)
+    np.testing.assert_allclose(
+        camera.thesis_camera("gazebo").matrix, spec.camera_matrix("gazebo"), rtol=1e-15
+    )
+    np.testing.assert_allclose(
+        camera.thesis_camera("pixel_center").matrix, spec.camera_matrix("geometric"), rtol=1e-15
+    )
 
 
 def test_fov_of_intrinsics_is_the_hfov() -> None:
@@ -312,8 +313,9 @@ def test_camera_matrix_agrees_with_projection(seed: int) -> None:
     np.testing.assert_allclose(P, intr.matrix @ np.hstack([R, T[:, None]]), rtol=1e-14)
     pts = points_in_view(rng, R, T, 20)
     h = np.hstack([pts, np.ones((20, 1))]) @ P.T
-    np.testing.assert_allclose(h[:, :2] / h[:, 2:], cv2_project(pts, intr.matrix, R, T, None),
-                               atol=1e-7)
+    np.testing.assert_allclose(
+        h[:, :2] / h[:, 2:], cv2_project(pts, intr.matrix, R, T, None), atol=1e-7
+    )
     np.testing.assert_allclose(h[:, 2], camera.point_depth(pts, R, T), rtol=1e-12)
 
 
@@ -321,8 +323,7 @@ def test_world_to_camera_and_depth_single_and_batch() -> None:
     R = Rotation.from_euler("z", 90, degrees=True).as_matrix()
     T = np.array([0.0, 0.0, 1.0])
     # Hand: R (1, 0, 0) = (0, 1, 0), + T = (0, 1, 1).
-    np.testing.assert_allclose(camera.world_to_camera([1.0, 0.0, 0.0], R, T), [0, 1, 1],
-                               atol=1e-15)
+    np.testing.assert_allclose(camera.world_to_camera([1.0, 0.0, 0.0], R, T), [0, 1, 1], atol=1e-15)
     assert camera.point_depth([1.0, 0.0, 0.0], R, T) == pytest.approx(1.0)
     assert camera.world_to_camera(np.zeros((0, 3)), R, T).shape == (0, 3)
     assert camera.point_depth(np.zeros((4, 3)), R, T).shape == (4,)
@@ -366,8 +367,11 @@ def test_projection_across_blocks() -> None:
     dist = random_distortion(rng)
     n = 2 * camera._BLOCK + 5
     pts = points_in_view(rng, R, T, n)
-    np.testing.assert_allclose(camera.project_points(pts, intr, R, T, dist),
-                               cv2_project(pts, intr.matrix, R, T, dist), atol=1e-7)
+    np.testing.assert_allclose(
+        camera.project_points(pts, intr, R, T, dist),
+        cv2_project(pts, intr.matrix, R, T, dist),
+        atol=1e-7,
+    )
     behind = pts.copy()
     idx = [camera._BLOCK + 3, n - 1]
     behind[idx] = (np.array([[0.0, 0.0, -1.0]]) - T) @ R
@@ -422,11 +426,13 @@ def test_undistort_matches_opencv_tight_criteria(seed: int) -> None:
     intr = random_intrinsics(rng)
     dist = random_distortion(rng)
     xy = rng.uniform(-0.6, 0.6, (40, 2))
-    observed = camera.distort_pixels(intr.fx * xy * [1, intr.fy / intr.fx] + [intr.cx, intr.cy],
-                                     intr, dist)
+    observed = camera.distort_pixels(
+        intr.fx * xy * [1, intr.fy / intr.fx] + [intr.cx, intr.cy], intr, dist
+    )
     ours = camera.undistort_pixels(observed, intr, dist)
-    theirs = cv2.undistortPoints(observed.reshape(-1, 1, 2), intr.matrix, dist, P=intr.matrix,
-                                 criteria=CV_TIGHT).reshape(-1, 2)
+    theirs = cv2.undistortPoints(
+        observed.reshape(-1, 1, 2), intr.matrix, dist, P=intr.matrix, criteria=CV_TIGHT
+    ).reshape(-1, 2)
     np.testing.assert_allclose(ours, theirs, atol=1e-9)
     # And ours inverts OpenCV's own forward model (projectPoints with identity pose).
     rays = camera.back_project(observed, intr, dist)
@@ -471,8 +477,9 @@ def test_undistort_non_convergence_is_a_typed_error() -> None:
     assert f"1 of {many.shape[0]}" in info.value.problem
     assert f"first index {camera._BLOCK + 4}" in info.value.problem
     # Below the fold it converges to the true inverse (hand: x = 0.2 -> x_d = 0.192).
-    np.testing.assert_allclose(camera.undistort_normalized([0.192, 0.0], coeffs), [0.2, 0.0],
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        camera.undistort_normalized([0.192, 0.0], coeffs), [0.2, 0.0], atol=1e-12
+    )
 
 
 def test_undistort_iteration_arguments() -> None:
@@ -484,8 +491,9 @@ def test_undistort_iteration_arguments() -> None:
         camera.undistort_normalized([0.1, 0.1], c, tolerance=0.0)
     assert info.value.argument == "tolerance"
     with pytest.raises(DegenerateGeometryError):
-        camera.undistort_normalized([0.3, 0.2], [-0.3, 0.1, 0.0, 0.0, 0.0], max_iterations=1,
-                                    tolerance=1e-15)
+        camera.undistort_normalized(
+            [0.3, 0.2], [-0.3, 0.1, 0.0, 0.0, 0.0], max_iterations=1, tolerance=1e-15
+        )
 
 
 # ---------------------------------------------------------------------------
@@ -510,8 +518,7 @@ def test_back_projection_round_trips(seed: int, distorted: bool) -> None:
     rays = camera.back_project(pix, intr, dist)
     np.testing.assert_allclose(rays[:, 2], 1.0)
     np.testing.assert_allclose(rays[:, :2], cam_pts[:, :2] / cam_pts[:, 2:], atol=1e-10)
-    np.testing.assert_allclose(camera.project_points(back, intr, distortion=dist), pix,
-                               atol=1e-8)
+    np.testing.assert_allclose(camera.project_points(back, intr, distortion=dist), pix, atol=1e-8)
 
 
 def test_back_project_to_depth_scalar_and_bad_depth() -> None:
@@ -519,8 +526,12 @@ def test_back_project_to_depth_scalar_and_bad_depth() -> None:
     pts = camera.back_project_to_depth([[400.5, 400.5], [0.0, 0.0]], 2.0, K)
     np.testing.assert_allclose(pts[0], [0.0, 0.0, 2.0])
     assert pts.shape == (2, 3)
-    for bad, error in (([1.0, -1.0], InvalidArgumentError), ([1.0, 2.0, 3.0], InvalidArgumentError),
-                       (np.nan, NonFiniteError), (0.0, InvalidArgumentError)):
+    for bad, error in (
+        ([1.0, -1.0], InvalidArgumentError),
+        ([1.0, 2.0, 3.0], InvalidArgumentError),
+        (np.nan, NonFiniteError),
+        (0.0, InvalidArgumentError),
+    ):
         with pytest.raises(error) as info:
             camera.back_project_to_depth([[1.0, 2.0], [3.0, 4.0]], bad, K)
         assert info.value.argument == "depth"
@@ -535,50 +546,123 @@ D_GOOD = np.zeros(5)
 NOT_ROT = np.diag([1.0, 1.0, -1.0])
 
 BAD_CALLS: list[tuple[str, Callable[[], Any], type[LocalizationError], str]] = [
-    ("project points shape", lambda: camera.project_points(np.ones((3, 2)), K_GOOD),
-     ShapeError, "points"),
-    ("project points nan", lambda: camera.project_points([np.nan, 0, 1], K_GOOD),
-     NonFiniteError, "points"),
-    ("project K", lambda: camera.project_points([0, 0, 1], np.ones((3, 3))),
-     InvalidArgumentError, "K"),
-    ("project R", lambda: camera.project_points([0, 0, 1], K_GOOD, NOT_ROT),
-     NotARotationError, "R"),
-    ("project R batch", lambda: camera.project_points([0, 0, 1], K_GOOD, np.eye(3)[None]),
-     ShapeError, "R"),
-    ("project T", lambda: camera.project_points([0, 0, 1], K_GOOD, np.eye(3), [1, 2]),
-     ShapeError, "T"),
-    ("project distortion", lambda: camera.project_points([0, 0, 1], K_GOOD, distortion=[0.1]),
-     ShapeError, "distortion"),
-    ("masked points", lambda: camera.project_points_masked([[0, 0, np.inf]], K_GOOD),
-     NonFiniteError, "points"),
-    ("world_to_camera R", lambda: camera.world_to_camera([0, 0, 1], 2 * np.eye(3), np.zeros(3)),
-     NotARotationError, "R"),
-    ("point_depth T", lambda: camera.point_depth([0, 0, 1], np.eye(3), [0, np.nan, 0]),
-     NonFiniteError, "T"),
-    ("camera_matrix R", lambda: camera.camera_matrix(K_GOOD, NOT_ROT, np.zeros(3)),
-     NotARotationError, "R"),
+    (
+        "project points shape",
+        lambda: camera.project_points(np.ones((3, 2)), K_GOOD),
+        ShapeError,
+        "points",
+    ),
+    (
+        "project points nan",
+        lambda: camera.project_points([np.nan, 0, 1], K_GOOD),
+        NonFiniteError,
+        "points",
+    ),
+    (
+        "project K",
+        lambda: camera.project_points([0, 0, 1], np.ones((3, 3))),
+        InvalidArgumentError,
+        "K",
+    ),
+    (
+        "project R",
+        lambda: camera.project_points([0, 0, 1], K_GOOD, NOT_ROT),
+        NotARotationError,
+        "R",
+    ),
+    (
+        "project R batch",
+        lambda: camera.project_points([0, 0, 1], K_GOOD, np.eye(3)[None]),
+        ShapeError,
+        "R",
+    ),
+    (
+        "project T",
+        lambda: camera.project_points([0, 0, 1], K_GOOD, np.eye(3), [1, 2]),
+        ShapeError,
+        "T",
+    ),
+    (
+        "project distortion",
+        lambda: camera.project_points([0, 0, 1], K_GOOD, distortion=[0.1]),
+        ShapeError,
+        "distortion",
+    ),
+    (
+        "masked points",
+        lambda: camera.project_points_masked([[0, 0, np.inf]], K_GOOD),
+        NonFiniteError,
+        "points",
+    ),
+    (
+        "world_to_camera R",
+        lambda: camera.world_to_camera([0, 0, 1], 2 * np.eye(3), np.zeros(3)),
+        NotARotationError,
+        "R",
+    ),
+    (
+        "point_depth T",
+        lambda: camera.point_depth([0, 0, 1], np.eye(3), [0, np.nan, 0]),
+        NonFiniteError,
+        "T",
+    ),
+    (
+        "camera_matrix R",
+        lambda: camera.camera_matrix(K_GOOD, NOT_ROT, np.zeros(3)),
+        NotARotationError,
+        "R",
+    ),
     ("pinhole f", lambda: camera.pinhole_project([0, 0, 1], 0.0), InvalidArgumentError, "f"),
     ("frontal f", lambda: camera.frontal_project([0, 0, 1], -2.0), InvalidArgumentError, "f"),
     ("distort xy", lambda: camera.distort_normalized(np.ones((2, 3)), D_GOOD), ShapeError, "xy"),
-    ("distort coeffs", lambda: camera.distort_normalized([0, 0], np.zeros(4)),
-     ShapeError, "coeffs"),
-    ("undistort coeffs", lambda: camera.undistort_normalized([0, 0], [np.nan] * 5),
-     NonFiniteError, "coeffs"),
-    ("distort_pixels K", lambda: camera.distort_pixels([0, 0], np.zeros((3, 3)), D_GOOD),
-     InvalidArgumentError, "K"),
-    ("undistort_pixels pixels", lambda: camera.undistort_pixels([[0, 0, 0]], K_GOOD, D_GOOD),
-     ShapeError, "pixels"),
-    ("back_project pixels", lambda: camera.back_project("abc", K_GOOD),
-     InvalidArgumentError, "pixels"),
-    ("back_project_to_depth K", lambda: camera.back_project_to_depth([0, 0], 1.0, np.eye(4)),
-     ShapeError, "K"),
-    ("intrinsic s_theta", lambda: camera.intrinsic_matrix(1, 1, 1, np.nan, 0, 0),
-     NonFiniteError, "s_theta"),
+    (
+        "distort coeffs",
+        lambda: camera.distort_normalized([0, 0], np.zeros(4)),
+        ShapeError,
+        "coeffs",
+    ),
+    (
+        "undistort coeffs",
+        lambda: camera.undistort_normalized([0, 0], [np.nan] * 5),
+        NonFiniteError,
+        "coeffs",
+    ),
+    (
+        "distort_pixels K",
+        lambda: camera.distort_pixels([0, 0], np.zeros((3, 3)), D_GOOD),
+        InvalidArgumentError,
+        "K",
+    ),
+    (
+        "undistort_pixels pixels",
+        lambda: camera.undistort_pixels([[0, 0, 0]], K_GOOD, D_GOOD),
+        ShapeError,
+        "pixels",
+    ),
+    (
+        "back_project pixels",
+        lambda: camera.back_project("abc", K_GOOD),
+        InvalidArgumentError,
+        "pixels",
+    ),
+    (
+        "back_project_to_depth K",
+        lambda: camera.back_project_to_depth([0, 0], 1.0, np.eye(4)),
+        ShapeError,
+        "K",
+    ),
+    (
+        "intrinsic s_theta",
+        lambda: camera.intrinsic_matrix(1, 1, 1, np.nan, 0, 0),
+        NonFiniteError,
+        "s_theta",
+    ),
 ]
 
 
-@pytest.mark.parametrize(("label", "call", "error", "argument"), BAD_CALLS,
-                         ids=[c[0] for c in BAD_CALLS])
+@pytest.mark.parametrize(
+    ("label", "call", "error", "argument"), BAD_CALLS, ids=[c[0] for c in BAD_CALLS]
+)
 def test_bad_input_raises_typed_error_naming_argument(
     label: str, call: Callable[[], Any], error: type[LocalizationError], argument: str
 ) -> None:
@@ -599,8 +683,9 @@ def test_overflow_is_reported_not_returned() -> None:
 
 any_float = st.floats(allow_nan=True, allow_infinity=True, width=64)
 wild_arrays = st.one_of(
-    hnp.arrays(np.float64, hnp.array_shapes(min_dims=0, max_dims=3, max_side=4),
-               elements=any_float),
+    hnp.arrays(
+        np.float64, hnp.array_shapes(min_dims=0, max_dims=3, max_side=4), elements=any_float
+    ),
     st.just("not a number"),
     st.none(),
     st.lists(st.integers(-5, 5), max_size=4),
@@ -624,21 +709,25 @@ PUBLIC_ARRAY_FUNCTIONS: list[tuple[str, Callable[..., Any], int]] = [
     ("intrinsic_matrix", lambda a, b, c: camera.intrinsic_matrix(a, b, c, 0.0, a, b), 3),
     ("Intrinsics.from_matrix", lambda a, b, c: camera.Intrinsics.from_matrix(a, b, c), 3),
     ("intrinsics_from_fov", lambda a, b, c: camera.intrinsics_from_fov(a, b, c, "gazebo"), 3),
-    ("intrinsics_from_fov principal_point",
-     lambda a, b, c: camera.intrinsics_from_fov(640, 480, 1.0, a).matrix, 1),
+    (
+        "intrinsics_from_fov principal_point",
+        lambda a, b, c: camera.intrinsics_from_fov(640, 480, 1.0, a).matrix,
+        1,
+    ),
     ("thesis_camera", lambda a, b, c: camera.thesis_camera(a).matrix, 1),
     ("Intrinsics", lambda a, b, c: camera.Intrinsics(a, b, c, c, a, None, None).matrix, 3),
-    ("Intrinsics size", lambda a, b, c: camera.Intrinsics(1.0, 1.0, 0.0, 0.0, 0.0, a, b).matrix,
-     2),
+    ("Intrinsics size", lambda a, b, c: camera.Intrinsics(1.0, 1.0, 0.0, 0.0, 0.0, a, b).matrix, 2),
 ]
 
 
-@pytest.mark.parametrize(("name", "fn", "nargs"), PUBLIC_ARRAY_FUNCTIONS,
-                         ids=[f[0] for f in PUBLIC_ARRAY_FUNCTIONS])
+@pytest.mark.parametrize(
+    ("name", "fn", "nargs"), PUBLIC_ARRAY_FUNCTIONS, ids=[f[0] for f in PUBLIC_ARRAY_FUNCTIONS]
+)
 @FUZZ
 @given(data=st.data())
-def test_fuzz_only_typed_errors(name: str, fn: Callable[..., Any], nargs: int,
-                                data: st.DataObject) -> None:
+def test_fuzz_only_typed_errors(
+    name: str, fn: Callable[..., Any], nargs: int, data: st.DataObject
+) -> None:
     args = [data.draw(st.one_of(wild_arrays, wild_scalars)) for _ in range(3)]
     try:
         result = fn(*args)
@@ -662,7 +751,10 @@ finite = st.floats(-1e3, 1e3, allow_nan=False, allow_infinity=False)
 @given(
     pts=hnp.arrays(np.float64, st.tuples(st.integers(0, 6), st.just(3)), elements=finite),
     coeffs=hnp.arrays(np.float64, (5,), elements=st.floats(-0.2, 0.2)),
-    fx=st.floats(1.0, 5e3), fy=st.floats(1.0, 5e3), cx=finite, cy=finite,
+    fx=st.floats(1.0, 5e3),
+    fy=st.floats(1.0, 5e3),
+    cx=finite,
+    cy=finite,
 )
 def test_fuzz_valid_projection_is_finite_or_typed(
     pts: np.ndarray, coeffs: np.ndarray, fx: float, fy: float, cx: float, cy: float

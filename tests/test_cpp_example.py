@@ -37,8 +37,11 @@ def binary(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("cpp") / "frames_impl"
     build = subprocess.run(
         [compiler, *CXXFLAGS, str(SOURCE), "-o", str(out)],
-        capture_output=True, text=True, timeout=300, check=False,
-    )  # fmt: skip
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
     if build.returncode != 0:
         pytest.fail(f"g++ failed on {SOURCE.name}{header_hint}:\n{build.stderr[-3000:]}")
     return out
@@ -60,9 +63,13 @@ def test_cpp_example_is_conformant(run_suite: RunSuite, binary: Path) -> None:
 def _converse(binary: Path, lines: list[str]) -> tuple[list[dict[str, Any]], int]:
     """Send ``lines`` to the program; return its answers (one JSON object each) and exit code."""
     done = subprocess.run(
-        [str(binary)], input="\n".join(lines) + "\n",
-        capture_output=True, text=True, timeout=30, check=False,
-    )  # fmt: skip
+        [str(binary)],
+        input="\n".join(lines) + "\n",
+        capture_output=True,
+        text=True,
+        timeout=30,
+        check=False,
+    )
     answers = [json.loads(line) for line in done.stdout.splitlines()]
     return answers, done.returncode
 

@@ -9,7 +9,8 @@ as it can be checked for real:
 - ``.venv/bin/pytest ARGS``: pytest collects at least one test from ``ARGS`` (nothing runs);
 - ``.venv/bin/python -m MODULE ARGS`` and ``.venv/bin/python FILE ARGS``: ``--help`` exits 0 and
   lists every ``--option`` the documented command uses;
-- ``.venv/bin/ruff`` / ``.venv/bin/mypy``: the tool is installed and every path it is given exists.
+- ``.venv/bin/ruff`` / ``.venv/bin/mypy`` / ``.venv/bin/lint-imports``: the tool is installed
+  and every path it is given exists.
 
 The commands that are cheap and change nothing are also run as written (the fixture check, a
 one-capability conformance run and a broken implementation's rejection).
@@ -118,10 +119,11 @@ def check_command(command: str) -> None:
         assert out.returncode == 0, f"{command!r}: --help fails:\n{out.stderr[-2000:]}"
         for option in _options(args):
             assert option in out.stdout, f"{command!r}: --help does not list {option}"
-    elif program in (".venv/bin/ruff", ".venv/bin/mypy"):
+    elif program in (".venv/bin/ruff", ".venv/bin/mypy", ".venv/bin/lint-imports"):
         tool = Path(sys.executable).with_name(Path(program).name)
         assert tool.exists(), f"{command!r}: {tool} is not installed"
-        for path in (a for a in args if not a.startswith("-") and a != "check"):
+        subcommands = {"check", "format"}
+        for path in (a for a in args if not a.startswith("-") and a not in subcommands):
             assert (ROOT / path).exists(), f"{command!r}: no path {path}"
     elif program.startswith("bin/"):
         assert (ROOT / program).is_file(), f"{command!r}: no script {program}"
@@ -167,7 +169,18 @@ def test_howto_conformance_steps_run_as_documented(tmp_path: Path) -> None:
     ok = _run([sys.executable, "-m", "agvloc.conformance", "--capability", cap, "--report", report])
     assert ok.returncode == 0, ok.stdout[-2000:]
     broken = f"agvloc.conformance.broken.{PLACEHOLDERS['<family>']}:{PLACEHOLDERS['<Class>']}"
-    bad = _run([sys.executable, "-m", "agvloc.conformance", "--impl", broken, "--capability", cap,
-                "--report", report])  # fmt: skip
+    bad = _run(
+        [
+            sys.executable,
+            "-m",
+            "agvloc.conformance",
+            "--impl",
+            broken,
+            "--capability",
+            cap,
+            "--report",
+            report,
+        ]
+    )
     assert bad.returncode == 1, bad.stdout[-2000:]
     assert "not conformant" in bad.stdout

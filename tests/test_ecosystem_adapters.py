@@ -33,7 +33,8 @@ def test_adapter_loads_and_claims_complete_capabilities(key: str) -> None:
     for cap in impl.capabilities:
         for op in ops[cap]:
             assert op in getattr(impl, "delegated", ()) or callable(getattr(impl, op, None)), (
-                f"{key} claims {cap} but lacks {op}")
+                f"{key} claims {cap} but lacks {op}"
+            )
     assert impl.version != "not installed"
     assert getattr(impl, "variant", "") in ("defaults", "tuned")
 
@@ -49,9 +50,17 @@ def test_frames_adapters_agree_with_scipy(key: str) -> None:
     rpy = impl.call("matrix_to_rpy", {"R": ROT.tolist()})["rpy"]
     assert np.allclose(Rotation.from_euler("xyz", rpy).as_matrix(), ROT)
     assert np.allclose(impl.call("rpy_to_matrix", {"rpy": [0.3, -0.4, 2.5]})["R"], ROT)
-    out = impl.call("vehicle_pose_from_marker", {
-        "R_t_c": ROT.tolist(), "t_t_c": T.tolist(), "R_c_v": ROT.T.tolist(),
-        "t_c_v": [0.1, 0.0, 0.2], "R_t_w": np.eye(3).tolist(), "t_t_w": [1.0, 2.0, 0.0]})
+    out = impl.call(
+        "vehicle_pose_from_marker",
+        {
+            "R_t_c": ROT.tolist(),
+            "t_t_c": T.tolist(),
+            "R_c_v": ROT.T.tolist(),
+            "t_c_v": [0.1, 0.0, 0.2],
+            "R_t_w": np.eye(3).tolist(),
+            "t_t_w": [1.0, 2.0, 0.0],
+        },
+    )
     R_v_c, t_v_c = ROT, -ROT @ np.array([0.1, 0.0, 0.2])  # inverse of (ROT^T, t_c_v)
     R_v_t = ROT.T @ R_v_c
     t_v_t = ROT.T @ (t_v_c - T)
@@ -71,23 +80,37 @@ def test_opencv_camera_is_cv2() -> None:
     k = np.array([[800.0, 0, 320], [0, 780, 240], [0, 0, 1]])
     dist = np.array([-0.2, 0.05, 0.001, -0.002, 0.01])
     pts = np.array([[0.1, -0.2, 3.0], [0.5, 0.4, 5.0]])
-    out = impl.call("project_points", {"points": pts.tolist(), "K": k.tolist(), "R": ROT.tolist(),
-                                       "T": [0.0, 0.0, 6.0], "distortion": dist.tolist()})
+    out = impl.call(
+        "project_points",
+        {
+            "points": pts.tolist(),
+            "K": k.tolist(),
+            "R": ROT.tolist(),
+            "T": [0.0, 0.0, 6.0],
+            "distortion": dist.tolist(),
+        },
+    )
     want, _ = cv2.projectPoints(pts, cv2.Rodrigues(ROT)[0], np.array([0.0, 0, 6]), k, dist)
     assert np.allclose(out["pixels"], want.reshape(-1, 2), atol=0, rtol=0)
     assert np.allclose(out["depth"], (pts @ ROT.T)[:, 2] + 6.0)
     px = out["pixels"].tolist()
-    default = impl.call("undistort_pixels", {"pixels": px, "K": k.tolist(),
-                                             "distortion": dist.tolist()})["pixels"]
-    assert np.allclose(default, cv2.undistortPoints(np.asarray(px).reshape(-1, 1, 2), k, dist,
-                                                    P=k).reshape(-1, 2), atol=0, rtol=0)
+    default = impl.call(
+        "undistort_pixels", {"pixels": px, "K": k.tolist(), "distortion": dist.tolist()}
+    )["pixels"]
+    assert np.allclose(
+        default,
+        cv2.undistortPoints(np.asarray(px).reshape(-1, 1, 2), k, dist, P=k).reshape(-1, 2),
+        atol=0,
+        rtol=0,
+    )
 
 
 def test_delegated_operations_are_the_references() -> None:
     impl, ref = load("opencv-camera"), ReferenceImplementation()
     args = {"f": 0.004, "s_x": 2.0e5, "s_y": 2.0e5, "s_theta": 0.0, "o_x": 320.0, "o_y": 240.0}
-    assert np.array_equal(impl.call("intrinsic_matrix", args)["K"],
-                          ref.call("intrinsic_matrix", args)["K"])
+    assert np.array_equal(
+        impl.call("intrinsic_matrix", args)["K"], ref.call("intrinsic_matrix", args)["K"]
+    )
 
 
 def test_invalid_input_is_rejected_before_the_library() -> None:
@@ -99,8 +122,14 @@ def test_invalid_input_is_rejected_before_the_library() -> None:
 def test_filterpy_defaults_do_not_wrap_angles_and_tuned_does() -> None:
     x = np.zeros(15)
     x[5] = np.pi - 0.02
-    args = {"x": x.tolist(), "P": np.eye(15).tolist(), "z": [-np.pi + 0.03], "R": [[1.0]],
-            "indices": [5], "gate": None}
+    args = {
+        "x": x.tolist(),
+        "P": np.eye(15).tolist(),
+        "z": [-np.pi + 0.03],
+        "R": [[1.0]],
+        "indices": [5],
+        "gate": None,
+    }
     plain = load("filterpy-ekf").call("ekf_update", args)
     tuned = load("filterpy-ekf-tuned").call("ekf_update", args)
     assert np.isclose(plain["innovation"][0], -2 * np.pi + 0.05)  # filterpy's np.subtract
@@ -113,9 +142,16 @@ def test_scipy_ml_fix_recovers_exact_ranges() -> None:
     p = np.array([3.0, 4.0, 1.0])
     ranges = np.linalg.norm(beacons - p, axis=1)
     for key in ("scipy-trilateration", "scipy-trilateration-tuned"):
-        out = load(key).call("trilaterate_ml", {"beacons": beacons.tolist(),
-                                                "ranges": ranges.tolist(), "usable": None,
-                                                "known_height": 1.0, "noise": "log_normal"})
+        out = load(key).call(
+            "trilaterate_ml",
+            {
+                "beacons": beacons.tolist(),
+                "ranges": ranges.tolist(),
+                "usable": None,
+                "known_height": 1.0,
+                "noise": "log_normal",
+            },
+        )
         assert np.allclose(out["position"], p, atol=1e-6)
 
 
@@ -129,22 +165,38 @@ def _marker_png(tmp_path: Path, dictionary: int, marker_id: int) -> tuple[str, n
     return str(path), np.array([[69.5, 69.5], [229.5, 69.5], [229.5, 229.5], [69.5, 229.5]])
 
 
-@pytest.mark.parametrize("key", ["opencv-aruco", "opencv-aruco-tuned",
-                                 "opencv-aruco-ippe-square", "pupil-apriltags"])
+@pytest.mark.parametrize(
+    "key", ["opencv-aruco", "opencv-aruco-tuned", "opencv-aruco-ippe-square", "pupil-apriltags"]
+)
 def test_detectors_read_apriltag_and_skip_alvar(tmp_path: Path, key: str) -> None:
     path, corners = _marker_png(tmp_path, cv2.aruco.DICT_APRILTAG_36h11, 7)
     impl = load(key)
     k = [[400.0, 0.0, 149.5], [0.0, 400.0, 149.5], [0.0, 0.0, 1.0]]
-    out = impl.call("detect_markers", {"image_path": path, "dictionary": "apriltag_36h11",
-                                       "expected_ids": None, "camera_matrix": k,
-                                       "marker_size": 0.2})
+    out = impl.call(
+        "detect_markers",
+        {
+            "image_path": path,
+            "dictionary": "apriltag_36h11",
+            "expected_ids": None,
+            "camera_matrix": k,
+            "marker_size": 0.2,
+        },
+    )
     (det,) = out["detections"]
     assert det["id"] == 7
     assert np.abs(np.asarray(det["corners"]) - corners).max() < 1.0
-    assert np.asarray(det["t_t_c"])[2] > 0 and np.allclose(np.asarray(det["R_t_c"])[:, 2],
-                                                           [0, 0, -1], atol=0.05)
+    assert np.asarray(det["t_t_c"])[2] > 0 and np.allclose(
+        np.asarray(det["R_t_c"])[:, 2], [0, 0, -1], atol=0.05
+    )
     with pytest.raises(Rejected) as info:
-        impl.call("detect_markers", {"image_path": path, "dictionary": "alvar",
-                                     "expected_ids": None, "camera_matrix": None,
-                                     "marker_size": None})
+        impl.call(
+            "detect_markers",
+            {
+                "image_path": path,
+                "dictionary": "alvar",
+                "expected_ids": None,
+                "camera_matrix": None,
+                "marker_size": None,
+            },
+        )
     assert info.value.argument == "dictionary"

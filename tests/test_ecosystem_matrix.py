@@ -21,24 +21,36 @@ from agvloc.conformance.report import (
 
 
 def _report(name: str, caps: list[str], cases: list[tuple[str, str, str, str]]) -> dict[str, Any]:
-    return {"implementation": {"name": name, "version": "1", "capabilities": caps},
-            "environment": {"python": "3"},
-            "cases": [{"id": i, "capability": c, "equation": e, "outcome": o, "message": ""}
-                      for i, c, e, o in cases]}
+    return {
+        "implementation": {"name": name, "version": "1", "capabilities": caps},
+        "environment": {"python": "3"},
+        "cases": [
+            {"id": i, "capability": c, "equation": e, "outcome": o, "message": ""}
+            for i, c, e, o in cases
+        ],
+    }
 
 
-A = _report("lib-a", ["frames"], [
-    ("frames/compose/0001", "frames", "4.1.3", "passed"),
-    ("frames/compose/0002", "frames", "4.1.3", "failed"),
-    ("frames/invert/0001", "frames", "4.4-4.5", "passed"),
-    ("property/frames/compose_matches_matrices", "frames", "4.1.3", "passed"),
-    ("camera/project_points/0001", "camera", "3.6-3.8", "skipped"),  # unclaimed
-])
-B = _report("lib-b", ["frames"], [
-    ("frames/compose/0001", "frames", "4.1.3", "passed"),
-    ("frames/compose/0002", "frames", "4.1.3", "passed"),
-    ("frames/invert/0001", "frames", "4.4-4.5", "skipped"),
-])
+A = _report(
+    "lib-a",
+    ["frames"],
+    [
+        ("frames/compose/0001", "frames", "4.1.3", "passed"),
+        ("frames/compose/0002", "frames", "4.1.3", "failed"),
+        ("frames/invert/0001", "frames", "4.4-4.5", "passed"),
+        ("property/frames/compose_matches_matrices", "frames", "4.1.3", "passed"),
+        ("camera/project_points/0001", "camera", "3.6-3.8", "skipped"),  # unclaimed
+    ],
+)
+B = _report(
+    "lib-b",
+    ["frames"],
+    [
+        ("frames/compose/0001", "frames", "4.1.3", "passed"),
+        ("frames/compose/0002", "frames", "4.1.3", "passed"),
+        ("frames/invert/0001", "frames", "4.4-4.5", "skipped"),
+    ],
+)
 
 
 def _matrix() -> Matrix:
@@ -72,15 +84,22 @@ def test_cells_count_each_implementations_outcomes() -> None:
 
 def _diagnosis(impl: str, row: str, kind: str = "default") -> dict[str, str]:
     eq = "4.1.3" if row == "compose" else "4.4-4.5"
-    return {"implementation": impl, "capability": "frames", "equation": eq, "row": row,
-            "kind": kind, "text": "why"}
+    return {
+        "implementation": impl,
+        "capability": "frames",
+        "equation": eq,
+        "row": row,
+        "kind": kind,
+        "text": "why",
+    }
 
 
 def test_each_failing_cell_needs_exactly_one_diagnosis() -> None:
     m = _matrix()
     assert diagnosis_problems(m, [_diagnosis("a", "compose")]) == []
     assert diagnosis_problems(m, []) == [
-        "a | frames | 4.1.3 | compose: fails, but has no diagnosis"]
+        "a | frames | 4.1.3 | compose: fails, but has no diagnosis"
+    ]
     problems = diagnosis_problems(m, [_diagnosis("a", "compose"), _diagnosis("b", "compose")])
     assert problems == ["b | frames | 4.1.3 | compose: diagnosed, but the cell does not fail"]
     bad_kind = diagnosis_problems(m, [_diagnosis("a", "compose", kind="shrug")])

@@ -76,7 +76,8 @@ def test_wrap_angle_interval_and_endpoints():
 
 
 def test_the_ekf_rotation_and_wrap_are_the_frames_ones():
-    """One owner each: the wrap agvloc.reference.ekf re-exports is agvloc.reference.frames', the rotation
+    """One owner each: the wrap agvloc.reference.ekf re-exports is agvloc.reference.frames', the
+    rotation
     builder has one name (frames.rpy_to_matrix), and the rotation of eq 6.11 is body to
     world, Rz(yaw) Ry(pitch) Rx(roll)."""
     assert not hasattr(ekf, "body_to_world_rotation")
@@ -86,8 +87,9 @@ def test_the_ekf_rotation_and_wrap_are_the_frames_ones():
     expected = Rotation.from_euler("xyz", rpy).as_matrix()  # extrinsic x, y, z = Rz Ry Rx
     np.testing.assert_allclose(frames.rpy_to_matrix(rpy), expected, atol=1e-14)
     # body x axis of a vehicle yawed +90 deg points along world +y (REP-103)
-    np.testing.assert_allclose(frames.rpy_to_matrix([0.0, 0.0, np.pi / 2]) @ [1, 0, 0],
-                               [0, 1, 0], atol=1e-15)  # fmt: skip
+    np.testing.assert_allclose(
+        frames.rpy_to_matrix([0.0, 0.0, np.pi / 2]) @ [1, 0, 0], [0, 1, 0], atol=1e-15
+    )
 
 
 def test_euler_rate_matrix_matches_scipy_kinematics():
@@ -277,8 +279,9 @@ def test_covariance_grows_without_measurements():
     x = np.zeros(15)
     P = ekf.DEFAULT_INITIAL_COVARIANCE.copy()
     for _ in range(30):
-        x, P_next = ekf.predict(x, P, 1 / 15, ekf.ROBOT_LOCALIZATION_PROCESS_NOISE,
-                                q_convention="rate")  # fmt: skip
+        x, P_next = ekf.predict(
+            x, P, 1 / 15, ekf.ROBOT_LOCALIZATION_PROCESS_NOISE, q_convention="rate"
+        )
         assert np.all(np.diag(P_next) > np.diag(P))
         P = P_next
     assert P[0, 0] > 0.1
@@ -536,8 +539,9 @@ def test_filter_equals_manual_predict_update():
     m1 = ekf.Measurement.of_kind("wifi_position", 0.5, [1.0, 2.0, 0.3], 0.5 * np.eye(3))
     m2 = ekf.Measurement.of_kind("imu", 0.6, [0.0, 0.0, 0.1, 0.2, 0.0, 0.0], 0.01 * np.eye(6))
     f.run([m1, m2])
-    x, P = ekf.predict(np.zeros(15), np.eye(15), 0.5, ekf.ROBOT_LOCALIZATION_PROCESS_NOISE,
-                       q_convention="rate")  # fmt: skip
+    x, P = ekf.predict(
+        np.zeros(15), np.eye(15), 0.5, ekf.ROBOT_LOCALIZATION_PROCESS_NOISE, q_convention="rate"
+    )
     r = ekf.update(x, P, [1.0, 2.0, 0.3], 0.5 * np.eye(3), (0, 1, 2))
     x, P = ekf.predict(r.x, r.P, 0.1, ekf.ROBOT_LOCALIZATION_PROCESS_NOISE, q_convention="rate")
     r = ekf.update(x, P, [0.0, 0.0, 0.1, 0.2, 0.0, 0.0], 0.01 * np.eye(6), range(9, 15))
@@ -695,8 +699,15 @@ def test_batch_filter_rejected_filters_keep_the_prediction():
     z = x[:, list(idx)].copy()
     z[::2] += 100.0  # every other measurement is far outside a 3-sigma gate
     bank = ekf.BatchFilter(x, P, chunk=4, backend="numpy")
-    res = bank.step(0.1, ekf.ROBOT_LOCALIZATION_PROCESS_NOISE, z, 0.01 * np.eye(3), idx,
-                    q_convention="rate", gate=3.0)
+    res = bank.step(
+        0.1,
+        ekf.ROBOT_LOCALIZATION_PROCESS_NOISE,
+        z,
+        0.01 * np.eye(3),
+        idx,
+        q_convention="rate",
+        gate=3.0,
+    )
     np.testing.assert_array_equal(res.accepted, [False, True] * 3)
     xp, Pp = ekf.predict(x, P, 0.1, ekf.ROBOT_LOCALIZATION_PROCESS_NOISE, q_convention="rate")
     assert_states_close(bank.x[::2], xp[::2])
@@ -750,8 +761,14 @@ def test_batch_filter_errors_leave_the_filters_unchanged():
     z = x[:, :3]
 
     with pytest.raises(NonFiniteError) as e1:
-        bank.step(0.1, Q, np.where(np.eye(n, 3, dtype=bool), np.nan, z), np.eye(3), idx,
-                  q_convention="rate")
+        bank.step(
+            0.1,
+            Q,
+            np.where(np.eye(n, 3, dtype=bool), np.nan, z),
+            np.eye(3),
+            idx,
+            q_convention="rate",
+        )
     assert e1.value.argument == "z"
     with pytest.raises(InvalidArgumentError) as e2:
         bank.step(0.1, Q, z, -np.eye(3), idx, q_convention="rate")
@@ -860,20 +877,30 @@ def test_the_ekf_package_imports_one_way():
     interface, never BatchFilter or the registry; only the registry imports the engines;
     nothing of reference imports fixtures."""
     imports = _ekf_imports()
-    engines = {f"agvloc.reference.ekf.batch.{e}" for e in ("numpy_engine", "numba_engine",
-                                                     "native_engine")}  # fmt: skip
+    engines = {
+        f"agvloc.reference.ekf.batch.{e}" for e in ("numpy_engine", "numba_engine", "native_engine")
+    }
     for module, deps in imports.items():
         assert not any(d.startswith("fixtures") for d in deps), module
         if module in engines | {"agvloc.reference.ekf.batch.interface"}:
-            assert not deps & {"agvloc.reference.ekf.batch.batch_filter", "agvloc.reference.ekf.batch.registry",
-                               "agvloc.reference.ekf.stream", "agvloc.reference.ekf.filter"}, module  # fmt: skip
-        if module not in ("agvloc.reference.ekf.batch.registry", "agvloc.reference.ekf.batch",
-                          "agvloc.reference.ekf.batch.batch_filter"):
+            assert not deps & {
+                "agvloc.reference.ekf.batch.batch_filter",
+                "agvloc.reference.ekf.batch.registry",
+                "agvloc.reference.ekf.stream",
+                "agvloc.reference.ekf.filter",
+            }, module
+        if module not in (
+            "agvloc.reference.ekf.batch.registry",
+            "agvloc.reference.ekf.batch",
+            "agvloc.reference.ekf.batch.batch_filter",
+        ):
             assert not deps & (engines - {"agvloc.reference.ekf.batch.numpy_engine"}), module
     # and the modules of the package form no import cycle
     graph = {m: {d for d in deps if d in imports and d != m} for m, deps in imports.items()}
-    graph = {m: {d for d in deps if not m.startswith(d + ".") and d != "agvloc.reference.ekf"}
-             for m, deps in graph.items()}  # a submodule's parent package is not a cycle
+    graph = {
+        m: {d for d in deps if not m.startswith(d + ".") and d != "agvloc.reference.ekf"}
+        for m, deps in graph.items()
+    }  # a submodule's parent package is not a cycle
     state: dict[str, int] = {}
 
     def visit(m: str) -> None:

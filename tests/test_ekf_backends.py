@@ -272,8 +272,14 @@ def test_gimbal_lock_is_reported_before_a_singular_s(backend):
     P[1, :3, :3] = 0.0
     bank = ekf.BatchFilter(x, P, backend=backend)
     with pytest.raises(DegenerateGeometryError) as err:
-        bank.step(0.0, np.zeros((15, 15)), np.zeros(3), np.zeros((3, 3)), (0, 1, 2),
-                  q_convention="per_step")  # fmt: skip
+        bank.step(
+            0.0,
+            np.zeros((15, 15)),
+            np.zeros(3),
+            np.zeros((3, 3)),
+            (0, 1, 2),
+            q_convention="per_step",
+        )
     assert err.value.argument == "x" and "filter 1" in str(err.value)
 
 
@@ -292,8 +298,12 @@ def test_threaded_step_equals_the_serial_step_bit_for_bit(backend, seed, n):
         xi, Pi = layout(n)
         xi[:], Pi[:] = x, P
         x_out, P_out = layout(n)
-        res = run(StateBuffers(xi, Pi, x_out, P_out), PredictInputs(0.1, Q_RL, 0.1),
-                  UpdateInputs(z, 0.02 * np.eye(4), idx, 3.0), parallel=parallel)  # fmt: skip
+        res = run(
+            StateBuffers(xi, Pi, x_out, P_out),
+            PredictInputs(0.1, Q_RL, 0.1),
+            UpdateInputs(z, 0.02 * np.eye(4), idx, 3.0),
+            parallel=parallel,
+        )
         assert res is not None
         outs.append((x_out, P_out, res))
     np.testing.assert_array_equal(outs[0][0], outs[1][0])

@@ -43,8 +43,8 @@ def simulate(
 ):
     """Return (truth, estimates, covariances, pose NIS) of shapes (RUNS, STEPS, ...).
 
-    The filter is :func:`agvloc.reference.ekf.predict` and :func:`agvloc.reference.ekf.update`, or with
-    ``batch_filter`` the fast path :class:`agvloc.reference.ekf.BatchFilter` on the same draws.
+    The filter is :func:`agvloc.reference.ekf.predict` and :func:`agvloc.reference.ekf.update`, or
+    with ``batch_filter`` the fast path :class:`agvloc.reference.ekf.BatchFilter` on the same draws.
     """
     x0 = np.zeros(15)
     x0[0:2] = [65.0, 13.0]  # thesis eq 8.1

@@ -67,7 +67,6 @@ numba = pytest.importorskip("numba")
 ekf_kernel = pytest.importorskip("agvloc.reference.ekf.batch.numba_engine")
 
 
-
 def test_kernel_refuses_overlapping_output_buffers():
     x, P = np.zeros((2, 15)), np.stack([np.eye(15)] * 2)
     with pytest.raises(InvalidArgumentError) as err:
@@ -159,9 +158,13 @@ def test_soa_kernels_are_vectorized(tmp_path):
     numba does not disassemble cached code; ~30 s)."""
     env = {"NUMBA_CACHE_DIR": str(tmp_path), "PATH": "/usr/bin:/bin"}
     out = subprocess.run(
-        [sys.executable, "-c", _ASM_SCRIPT], capture_output=True, text=True, env=env,
-        timeout=600, check=True,
-    ).stdout  # fmt: skip
+        [sys.executable, "-c", _ASM_SCRIPT],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=600,
+        check=True,
+    ).stdout
     counts = dict(line.split() for line in out.strip().splitlines())
     # measured with numba 0.68 on AVX-512 hardware (256-bit ymm preferred), B = 64: 416 and 1056
     assert int(counts["_soa_predict_covariance"]) >= 200, out

@@ -212,8 +212,9 @@ def test_a_missing_compiler_is_an_import_error_that_says_so(tmp_path):
     )
     env = dict(os.environ, PATH="/nonexistent", AGVLOC_CACHE_DIR=str(tmp_path / "cache"))
     env.pop("CXX", None)
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         env=env, check=False)  # fmt: skip
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=env, check=False
+    )
     assert out.returncode == 0, out.stderr
     assert "ImportError" in out.stdout and "C++17 compiler" in out.stdout, out.stdout
 
@@ -288,8 +289,9 @@ def test_auto_runs_numpy_without_a_compiler_and_without_numba(tmp_path):
     )
     env = dict(os.environ, PATH="/nonexistent", AGVLOC_CACHE_DIR=str(tmp_path / "cache"))
     env.pop("CXX", None)
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         env=env, check=False)  # fmt: skip
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=env, check=False
+    )
     assert out.returncode == 0, out.stderr
     backend, message = out.stdout.strip().split("\n")
     assert backend == "numpy"

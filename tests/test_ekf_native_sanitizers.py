@@ -31,9 +31,18 @@ pytestmark = [
 #: The engine's own flags, optimization lowered so that reports point at source lines, and the
 #: sanitizers on; no fused multiply-adds, as in the real build.
 SANITIZER_FLAGS = [
-    "-std=c++17", "-O1", "-g", "-fno-omit-frame-pointer", "-march=native", "-ffp-contract=off",
-    "-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-fPIC", "-shared", "-pthread",
-]  # fmt: skip
+    "-std=c++17",
+    "-O1",
+    "-g",
+    "-fno-omit-frame-pointer",
+    "-march=native",
+    "-ffp-contract=off",
+    "-fsanitize=address,undefined",
+    "-fno-sanitize-recover=all",
+    "-fPIC",
+    "-shared",
+    "-pthread",
+]
 
 CHILD = r"""
 import ctypes, sys
@@ -110,8 +119,9 @@ print(f"sanitized steps: {steps}, sizes {sizes}")
 
 def _runtime(name: str) -> str:
     assert CXX is not None
-    path = subprocess.run([CXX, f"-print-file-name={name}"], capture_output=True, text=True,
-                          check=True).stdout.strip()  # fmt: skip
+    path = subprocess.run(
+        [CXX, f"-print-file-name={name}"], capture_output=True, text=True, check=True
+    ).stdout.strip()
     if not os.path.isabs(path) or not os.path.exists(path):
         pytest.skip(f"{name} is not installed with {CXX}")
     return os.path.realpath(path)
@@ -120,8 +130,13 @@ def _runtime(name: str) -> str:
 def test_engine_is_clean_under_address_and_undefined_behaviour_sanitizers(tmp_path: Path) -> None:
     assert CXX is not None
     lib = tmp_path / "ekf_soa_sanitized.so"
-    build = subprocess.run([CXX, *SANITIZER_FLAGS, "-o", str(lib), str(ekf_native.SOURCE)],
-                           capture_output=True, text=True, timeout=900, check=False)  # fmt: skip
+    build = subprocess.run(
+        [CXX, *SANITIZER_FLAGS, "-o", str(lib), str(ekf_native.SOURCE)],
+        capture_output=True,
+        text=True,
+        timeout=900,
+        check=False,
+    )
     assert build.returncode == 0, build.stderr[-3000:]
     env = dict(os.environ)
     env["LD_PRELOAD"] = f"{_runtime('libasan.so')}:{_runtime('libubsan.so')}"
@@ -129,8 +144,14 @@ def test_engine_is_clean_under_address_and_undefined_behaviour_sanitizers(tmp_pa
     env["ASAN_OPTIONS"] = "detect_leaks=0:abort_on_error=1"
     env["UBSAN_OPTIONS"] = "print_stacktrace=1:halt_on_error=1"
     env["OPENBLAS_NUM_THREADS"] = "1"
-    out = subprocess.run([sys.executable, "-c", CHILD, str(lib)], capture_output=True,
-                         text=True, timeout=1200, env=env, check=False)  # fmt: skip
+    out = subprocess.run(
+        [sys.executable, "-c", CHILD, str(lib)],
+        capture_output=True,
+        text=True,
+        timeout=1200,
+        env=env,
+        check=False,
+    )
     report = out.stderr[-6000:]
     assert "AddressSanitizer" not in out.stderr and "runtime error" not in out.stderr, report
     assert out.returncode == 0, report

@@ -29,8 +29,15 @@ def test_manifest_is_canonical_and_lists_the_thesis_files() -> None:
     data = json.loads(text)
     assert text == json.dumps(data, indent=2, sort_keys=True, ensure_ascii=False) + "\n"
     assert data["schema"] == manifest.SCHEMA and data["algorithm"] == "sha256"
-    for name in ("cameras", "marker_map", "results", "scenarios", "sensors", "transmitters",
-                 "vehicle"):
+    for name in (
+        "cameras",
+        "marker_map",
+        "results",
+        "scenarios",
+        "sensors",
+        "transmitters",
+        "vehicle",
+    ):
         assert f"thesis/{name}.json" in data["files"]
     assert not any(k.endswith(".py") or "__pycache__" in k for k in data["files"])
 
@@ -149,7 +156,10 @@ def test_foreign_manifest_is_an_error(tree: Path) -> None:
 def _cli(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
         [sys.executable, "-m", "agvloc.fixtures.manifest", *args],
-        capture_output=True, text=True, check=False, cwd=Path(fixtures.ROOT).parent,
+        capture_output=True,
+        text=True,
+        check=False,
+        cwd=Path(fixtures.ROOT).parent,
     )
 
 

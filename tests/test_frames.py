@@ -81,18 +81,29 @@ def test_matrix_to_quaternion_matches_scipy_canonical(seed: int) -> None:
 def test_quaternion_hand_worked() -> None:
     # 90 degrees about z: q = (0, 0, sin 45, cos 45); R maps x to y.
     h = math.sqrt(0.5)
-    np.testing.assert_allclose(frames.quaternion_to_matrix([0, 0, h, h]), rot_z(math.pi / 2),
-                               atol=1e-15)
-    np.testing.assert_allclose(frames.matrix_to_quaternion(rot_z(math.pi / 2)), [0, 0, h, h],
-                               atol=1e-15)
+    np.testing.assert_allclose(
+        frames.quaternion_to_matrix([0, 0, h, h]), rot_z(math.pi / 2), atol=1e-15
+    )
+    np.testing.assert_allclose(
+        frames.matrix_to_quaternion(rot_z(math.pi / 2)), [0, 0, h, h], atol=1e-15
+    )
     # Batch dimensions are kept.
     assert frames.quaternion_to_matrix(np.tile([0, 0, 0, 1.0], (2, 5, 1))).shape == (2, 5, 3, 3)
 
 
 HALF_TURN_AXES = [
-    [1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 1, 0], [1, 0, -1], [0, -1, 1], [1, 2, 3], [-3, 1, 2],
+    [1, 0, 0],
+    [0, 1, 0],
+    [0, 0, 1],
+    [1, 1, 0],
+    [1, 0, -1],
+    [0, -1, 1],
+    [1, 2, 3],
+    [-3, 1, 2],
     # The largest component is not the first non-zero one, which must come out positive.
-    [-1, 0, 3], [-1, 2, 3], [0, -1, 4],
+    [-1, 0, 3],
+    [-1, 2, 3],
+    [0, -1, 4],
 ]
 
 
@@ -124,8 +135,9 @@ def test_half_turns_are_exact_and_listing_b1_fails_there(axis: list[int]) -> Non
 def test_near_half_turn_is_accurate() -> None:
     # Within 1e-9 rad of a half turn the listing's formula loses ~all digits; Shepperd's does not.
     rot = Rotation.from_rotvec((math.pi - 1e-9) * np.array([0.0, 0.6, 0.8]))
-    np.testing.assert_allclose(frames.matrix_to_quaternion(rot.as_matrix()),
-                               rot.as_quat(canonical=True), atol=1e-15)
+    np.testing.assert_allclose(
+        frames.matrix_to_quaternion(rot.as_matrix()), rot.as_quat(canonical=True), atol=1e-15
+    )
     listing = listing_b1_quaternion_from_matrix(rot.as_matrix())
     assert np.max(np.abs(listing - rot.as_quat(canonical=True))) > 1e-3
 
@@ -146,8 +158,9 @@ def test_listing_b1_sign_bug_gives_a_non_rotation() -> None:
     mask[2, 1] = False
     np.testing.assert_allclose(buggy[mask], fixed[mask], atol=1e-15)
     q_yaw = Rotation.from_euler("z", 0.7).as_quat()
-    np.testing.assert_allclose(frames.listing_b1_quaternion_matrix(q_yaw),
-                               frames.quaternion_to_matrix(q_yaw), atol=1e-15)
+    np.testing.assert_allclose(
+        frames.listing_b1_quaternion_matrix(q_yaw), frames.quaternion_to_matrix(q_yaw), atol=1e-15
+    )
 
 
 @pytest.mark.parametrize("q", [[0, 0, 0, 0], [1e-13, 0, 0, 0], np.zeros((2, 4))])
@@ -167,8 +180,9 @@ def test_zero_quaternion_is_rejected(q: Any) -> None:
 def test_rpy_to_matrix_matches_scipy_extrinsic_xyz(rpy: np.ndarray) -> None:
     ref = Rotation.from_euler("xyz", rpy)
     np.testing.assert_allclose(frames.rpy_to_matrix(rpy), ref.as_matrix(), atol=1e-14)
-    np.testing.assert_allclose(frames.rpy_to_quaternion(rpy), ref.as_quat(canonical=True),
-                               atol=1e-14)
+    np.testing.assert_allclose(
+        frames.rpy_to_quaternion(rpy), ref.as_quat(canonical=True), atol=1e-14
+    )
 
 
 @CHECK
@@ -185,8 +199,9 @@ def test_matrix_to_rpy_matches_scipy_and_ranges(seed: int) -> None:
 
 def test_rpy_hand_worked() -> None:
     # Yaw 90 deg maps the vehicle's x axis to world y (REP-103).
-    np.testing.assert_allclose(frames.rpy_to_matrix([0, 0, math.pi / 2]) @ [1, 0, 0], [0, 1, 0],
-                               atol=1e-15)
+    np.testing.assert_allclose(
+        frames.rpy_to_matrix([0, 0, math.pi / 2]) @ [1, 0, 0], [0, 1, 0], atol=1e-15
+    )
     # Roll pi: both (-pi, pi] ends map to +pi.
     assert frames.matrix_to_rpy(np.diag([1.0, -1.0, -1.0]))[0] == math.pi
     assert frames.matrix_to_rpy(np.diag([-1.0, -1.0, 1.0]))[2] == math.pi
@@ -270,8 +285,9 @@ def test_compose_invert_apply_match_scipy_and_4x4(seed: int) -> None:
     inv4 = np.linalg.inv(frames.to_matrix(r_ab.as_matrix(), t_ab))
     np.testing.assert_allclose(t_ba, inv4[:, :3, 3], atol=1e-12)
     pts = rng.normal(size=(32, 3))
-    np.testing.assert_allclose(frames.apply(r_ab.as_matrix(), t_ab, pts),
-                               r_ab.apply(pts) + t_ab, atol=1e-13)
+    np.testing.assert_allclose(
+        frames.apply(r_ab.as_matrix(), t_ab, pts), r_ab.apply(pts) + t_ab, atol=1e-13
+    )
     # One transform, many points: the BLAS path.
     R0, t0 = r_ab.as_matrix()[0], t_ab[0]
     np.testing.assert_allclose(frames.apply(R0, t0, pts), r_ab[0].apply(pts) + t0, atol=1e-13)
@@ -342,10 +358,12 @@ def test_transform_class() -> None:
     np.testing.assert_allclose((T_ab @ T_ab.inv()).as_matrix(), np.eye(4), atol=1e-15)
     np.testing.assert_allclose(T_ab.as_quaternion(), [0, 0, h, h], atol=1e-15)
     np.testing.assert_allclose(frames.Transform.identity().as_matrix(), np.eye(4))
-    np.testing.assert_allclose(frames.Transform.from_matrix(T_ac.as_matrix()).rotation,
-                               T_ac.rotation)
-    np.testing.assert_allclose(frames.Transform.from_rpy([0, 0, 0.2], [0, 0, 0]).as_rpy(),
-                               [0, 0, 0.2], atol=1e-15)
+    np.testing.assert_allclose(
+        frames.Transform.from_matrix(T_ac.as_matrix()).rotation, T_ac.rotation
+    )
+    np.testing.assert_allclose(
+        frames.Transform.from_rpy([0, 0, 0.2], [0, 0, 0]).as_rpy(), [0, 0, 0.2], atol=1e-15
+    )
     with pytest.raises(ValueError, match="read-only"):
         T_ab.rotation[0, 0] = 2.0
     with pytest.raises(AttributeError):
@@ -370,8 +388,9 @@ R_V_W = np.eye(3)
 T_V_W = np.array([65.0, 13.0, 0.35])
 
 
-def observe(camera_name: str, marker_id: int, R_v_w: np.ndarray = R_V_W,
-            t_v_w: np.ndarray = T_V_W) -> tuple[np.ndarray, np.ndarray]:
+def observe(
+    camera_name: str, marker_id: int, R_v_w: np.ndarray = R_V_W, t_v_w: np.ndarray = T_V_W
+) -> tuple[np.ndarray, np.ndarray]:
     """The marker pose in the camera frame from the truth, by 4x4 inversion (independent)."""
     M_c_v = homogeneous(*MOUNTS[camera_name])
     M_v_w = homogeneous(R_v_w, t_v_w)
@@ -389,12 +408,12 @@ def test_thesis_stationary_case_right_camera_marker_5() -> None:
     # x = -world x, y = -world z (down), z = -world y; the tag is 10 m along +x, 0.35 m up and
     # 11.55 m along -y: (-10, -0.35, 11.55) in the camera frame.
     np.testing.assert_allclose(t_t_c, [-10.0, -0.35, 11.55], atol=1e-12)
-    R_v_w, t_v_w = frames.vehicle_pose_from_marker(R_t_c, t_t_c, *MOUNTS["right"],
-                                                   *MARKER_POSES[5])
+    R_v_w, t_v_w = frames.vehicle_pose_from_marker(R_t_c, t_t_c, *MOUNTS["right"], *MARKER_POSES[5])
     np.testing.assert_allclose(R_v_w, R_V_W, atol=1e-15)
     np.testing.assert_allclose(t_v_w, T_V_W, atol=1e-12)
-    est = frames.estimate_vehicle_pose(frames.MarkerObservation(5, "right", R_t_c, t_t_c),
-                                       MOUNTS, MARKER_POSES)
+    est = frames.estimate_vehicle_pose(
+        frames.MarkerObservation(5, "right", R_t_c, t_t_c), MOUNTS, MARKER_POSES
+    )
     assert isinstance(est, frames.VehiclePoseEstimate)
     assert est.planar_angle == pytest.approx(0.0, abs=1e-12)  # perpendicular
     assert est.distance == pytest.approx(math.sqrt(10**2 + 0.35**2 + 11.55**2))
@@ -420,18 +439,22 @@ def test_thesis_front_camera_far_wall_is_rejected_by_distance() -> None:
 @given(seed=seeds, cam=st.sampled_from(sorted(MOUNTS)), tag=st.sampled_from(sorted(MARKERS)))
 def test_chain_recovers_truth_and_matches_4x4(seed: int, cam: str, tag: int) -> None:
     rng = np.random.default_rng(seed)
-    R_v_w = Rotation.from_euler("xyz", [rng.normal(0, 0.05), rng.normal(0, 0.05),
-                                        rng.uniform(-math.pi, math.pi)]).as_matrix()
+    R_v_w = Rotation.from_euler(
+        "xyz", [rng.normal(0, 0.05), rng.normal(0, 0.05), rng.uniform(-math.pi, math.pi)]
+    ).as_matrix()
     t_v_w = np.array([rng.uniform(60, 110), rng.uniform(0, 110), 0.35])
     R_t_c, t_t_c = observe(cam, tag, R_v_w, t_v_w)
     # Step by step (eqs 4.4-4.10) against 4x4 algebra.
     R_v_c, t_v_c = frames.vehicle_in_camera(*MOUNTS[cam])
-    np.testing.assert_allclose(homogeneous(R_v_c, t_v_c),
-                               np.linalg.inv(homogeneous(*MOUNTS[cam])), atol=1e-14)
+    np.testing.assert_allclose(
+        homogeneous(R_v_c, t_v_c), np.linalg.inv(homogeneous(*MOUNTS[cam])), atol=1e-14
+    )
     R_v_t, t_v_t = frames.vehicle_in_marker(R_t_c, t_t_c, R_v_c, t_v_c)
-    np.testing.assert_allclose(homogeneous(R_v_t, t_v_t),
-                               np.linalg.inv(homogeneous(R_t_c, t_t_c)) @ homogeneous(R_v_c, t_v_c),
-                               atol=1e-11)
+    np.testing.assert_allclose(
+        homogeneous(R_v_t, t_v_t),
+        np.linalg.inv(homogeneous(R_t_c, t_t_c)) @ homogeneous(R_v_c, t_v_c),
+        atol=1e-11,
+    )
     R_out, t_out = frames.vehicle_in_world(*MARKER_POSES[tag], R_v_t, t_v_t)
     np.testing.assert_allclose(R_out, R_v_w, atol=1e-12)
     np.testing.assert_allclose(t_out, t_v_w, atol=1e-10)
@@ -466,8 +489,9 @@ def test_planar_angle_is_the_horizontal_angle_to_the_marker_normal() -> None:
         # (scipy's extrinsic xyz, independent of frames.matrix_to_rpy).
         pitch = Rotation.from_matrix(R_t_c.T).as_euler("xyz")[1]
         assert angle == pytest.approx(abs(pitch), abs=1e-12)
-        out = frames.estimate_vehicle_pose(frames.MarkerObservation(5, "right", R_t_c, t_t_c),
-                                           MOUNTS, MARKER_POSES)
+        out = frames.estimate_vehicle_pose(
+            frames.MarkerObservation(5, "right", R_t_c, t_t_c), MOUNTS, MARKER_POSES
+        )
         if abs(theta) < 1.0:
             assert isinstance(out, frames.VehiclePoseEstimate)
         else:
@@ -497,8 +521,9 @@ def test_gate_limits_are_strict_and_both_reported() -> None:
     assert angle == pytest.approx(0.5, abs=1e-12)
     at_limit = frames.estimate_vehicle_pose(obs, MOUNTS, MARKER_POSES, max_distance=dist)
     assert isinstance(at_limit, frames.GateRejection) and at_limit.gate == "distance"
-    both = frames.estimate_vehicle_pose(obs, MOUNTS, MARKER_POSES, max_planar_angle=angle,
-                                        max_distance=1.0)
+    both = frames.estimate_vehicle_pose(
+        obs, MOUNTS, MARKER_POSES, max_planar_angle=angle, max_distance=1.0
+    )
     assert isinstance(both, frames.GateRejection)
     assert both.gate == "planar_angle" and both.failed == ("planar_angle", "distance")
     assert both.planar_angle == pytest.approx(0.5)
@@ -509,12 +534,14 @@ def test_gate_limits_are_strict_and_both_reported() -> None:
 def test_estimate_vehicle_pose_bad_inputs() -> None:
     R_t_c, t_t_c = observe("left", 12)
     with pytest.raises(InvalidArgumentError) as info:
-        frames.estimate_vehicle_pose(frames.MarkerObservation(12, "rear", R_t_c, t_t_c),
-                                     MOUNTS, MARKER_POSES)
+        frames.estimate_vehicle_pose(
+            frames.MarkerObservation(12, "rear", R_t_c, t_t_c), MOUNTS, MARKER_POSES
+        )
     assert info.value.argument == "observation" and "rear" in info.value.problem
     with pytest.raises(InvalidArgumentError) as info:
-        frames.estimate_vehicle_pose(frames.MarkerObservation(19, "left", R_t_c, t_t_c),
-                                     MOUNTS, MARKER_POSES)  # there is no tag 19 (errata)
+        frames.estimate_vehicle_pose(
+            frames.MarkerObservation(19, "left", R_t_c, t_t_c), MOUNTS, MARKER_POSES
+        )  # there is no tag 19 (errata)
     assert info.value.argument == "observation" and "19" in info.value.problem
     obs = frames.MarkerObservation(12, "left", R_t_c, t_t_c)
     with pytest.raises(InvalidArgumentError) as info:
@@ -549,8 +576,12 @@ def test_rig_frame_graph_matches_chain() -> None:
     exp_R, exp_t = observe("right", 5)
     np.testing.assert_allclose(R_t_c, exp_R, atol=1e-14)
     np.testing.assert_allclose(t_t_c, exp_t, atol=1e-12)
-    assert graph.path("marker/5", "camera/right") == ["marker/5", "world", "vehicle",
-                                                      "camera/right"]
+    assert graph.path("marker/5", "camera/right") == [
+        "marker/5",
+        "world",
+        "vehicle",
+        "camera/right",
+    ]
     R, t = graph.get("vehicle", "world")
     np.testing.assert_allclose(t, T_V_W)
     R, t = graph.get("world", "world")
@@ -601,33 +632,61 @@ BAD_CALLS: list[tuple[str, Callable[[], Any], type[LocalizationError], str]] = [
     ("rpy2q inf", lambda: frames.rpy_to_quaternion([0, np.inf, 0]), NonFiniteError, "rpy"),
     ("m2rpy", lambda: frames.matrix_to_rpy(np.zeros((3, 3))), NotARotationError, "R"),
     ("q2rpy", lambda: frames.quaternion_to_rpy([0, 0, 0, 0]), InvalidArgumentError, "q"),
-    ("compose R_b_c", lambda: frames.compose(NOT_ROT, np.zeros(3), np.eye(3), np.zeros(3)),
-     NotARotationError, "R_b_c"),
-    ("compose t_a_b", lambda: frames.compose(np.eye(3), np.zeros(3), np.eye(3), [0, 0]),
-     ShapeError, "t_a_b"),
+    (
+        "compose R_b_c",
+        lambda: frames.compose(NOT_ROT, np.zeros(3), np.eye(3), np.zeros(3)),
+        NotARotationError,
+        "R_b_c",
+    ),
+    (
+        "compose t_a_b",
+        lambda: frames.compose(np.eye(3), np.zeros(3), np.eye(3), [0, 0]),
+        ShapeError,
+        "t_a_b",
+    ),
     ("invert", lambda: frames.invert(np.eye(3), [np.nan, 0, 0]), NonFiniteError, "t_a_b"),
-    ("apply points", lambda: frames.apply(np.eye(3), np.zeros(3), np.ones((2, 2))),
-     ShapeError, "points_a"),
+    (
+        "apply points",
+        lambda: frames.apply(np.eye(3), np.zeros(3), np.ones((2, 2))),
+        ShapeError,
+        "points_a",
+    ),
     ("to_matrix", lambda: frames.to_matrix(NOT_ROT, np.zeros(3)), NotARotationError, "R"),
     ("from_matrix", lambda: frames.from_matrix(np.eye(3)), ShapeError, "M"),
-    ("vehicle_in_camera", lambda: frames.vehicle_in_camera(NOT_ROT, np.zeros(3)),
-     NotARotationError, "R_c_v"),
-    ("vehicle_in_marker", lambda: frames.vehicle_in_marker(np.eye(3), np.zeros(3), NOT_ROT,
-                                                           np.zeros(3)),
-     NotARotationError, "R_v_c"),
-    ("vehicle_in_world", lambda: frames.vehicle_in_world(np.eye(3), [0, 0, np.inf], np.eye(3),
-                                                         np.zeros(3)),
-     NonFiniteError, "t_t_w"),
-    ("pose_from_marker", lambda: frames.vehicle_pose_from_marker(
-        np.eye(3), np.zeros(3), np.eye(3), np.zeros(3), NOT_ROT, np.zeros(3)),
-     NotARotationError, "R_t_w"),
+    (
+        "vehicle_in_camera",
+        lambda: frames.vehicle_in_camera(NOT_ROT, np.zeros(3)),
+        NotARotationError,
+        "R_c_v",
+    ),
+    (
+        "vehicle_in_marker",
+        lambda: frames.vehicle_in_marker(np.eye(3), np.zeros(3), NOT_ROT, np.zeros(3)),
+        NotARotationError,
+        "R_v_c",
+    ),
+    (
+        "vehicle_in_world",
+        lambda: frames.vehicle_in_world(np.eye(3), [0, 0, np.inf], np.eye(3), np.zeros(3)),
+        NonFiniteError,
+        "t_t_w",
+    ),
+    (
+        "pose_from_marker",
+        lambda: frames.vehicle_pose_from_marker(
+            np.eye(3), np.zeros(3), np.eye(3), np.zeros(3), NOT_ROT, np.zeros(3)
+        ),
+        NotARotationError,
+        "R_t_w",
+    ),
     ("planar angle", lambda: frames.camera_planar_angle(NOT_ROT), NotARotationError, "R_t_c"),
     ("wrap", lambda: frames.wrap_angle("x"), InvalidArgumentError, "a"),
 ]
 
 
-@pytest.mark.parametrize(("label", "call", "error", "argument"), BAD_CALLS,
-                         ids=[c[0] for c in BAD_CALLS])
+@pytest.mark.parametrize(
+    ("label", "call", "error", "argument"), BAD_CALLS, ids=[c[0] for c in BAD_CALLS]
+)
 def test_bad_input_raises_typed_error_naming_argument(
     label: str, call: Callable[[], Any], error: type[LocalizationError], argument: str
 ) -> None:
@@ -638,10 +697,14 @@ def test_bad_input_raises_typed_error_naming_argument(
 
 any_float = st.floats(allow_nan=True, allow_infinity=True, width=64)
 wild = st.one_of(
-    hnp.arrays(np.float64, hnp.array_shapes(min_dims=0, max_dims=3, max_side=4),
-               elements=any_float),
-    hnp.arrays(np.float64, st.sampled_from([(3, 3), (2, 3, 3), (4,), (3,), (4, 4)]),
-               elements=st.floats(-2, 2)),
+    hnp.arrays(
+        np.float64, hnp.array_shapes(min_dims=0, max_dims=3, max_side=4), elements=any_float
+    ),
+    hnp.arrays(
+        np.float64,
+        st.sampled_from([(3, 3), (2, 3, 3), (4,), (3,), (4, 4)]),
+        elements=st.floats(-2, 2),
+    ),
     st.sampled_from([np.eye(3), np.zeros(3), np.array([0, 0, 0, 1.0]), np.eye(4)]),
     st.none(),
     st.just("text"),
@@ -667,12 +730,20 @@ FUNCTIONS: list[tuple[str, Callable[..., Any]]] = [
     ("vehicle_in_world", lambda a, b, c: frames.vehicle_in_world(a, b, a, c)),
     ("vehicle_pose_from_marker", lambda a, b, c: frames.vehicle_pose_from_marker(a, b, a, c, a, b)),
     ("camera_planar_angle", lambda a, b, c: frames.camera_planar_angle(a)),
-    ("estimate_vehicle_pose", lambda a, b, c: frames.estimate_vehicle_pose(
-        frames.MarkerObservation(0, "c", a, b), {"c": (a, c)}, {0: (a, b)})),
+    (
+        "estimate_vehicle_pose",
+        lambda a, b, c: frames.estimate_vehicle_pose(
+            frames.MarkerObservation(0, "c", a, b), {"c": (a, c)}, {0: (a, b)}
+        ),
+    ),
     ("FrameGraph", lambda a, b, c: _graph_get(a, b, c)),
     ("FrameGraph names", lambda a, b, c: _graph_names(a, b)),
-    ("rig_frame_graph", lambda a, b, c: frames.rig_frame_graph(
-        {"c": (a, b)}, {1: (a, c)}, (a, b)).get("camera/c", "marker/1")),
+    (
+        "rig_frame_graph",
+        lambda a, b, c: frames.rig_frame_graph({"c": (a, b)}, {1: (a, c)}, (a, b)).get(
+            "camera/c", "marker/1"
+        ),
+    ),
     ("listing_b1_quaternion_matrix", lambda a, b, c: frames.listing_b1_quaternion_matrix(a)),
     ("Transform.from_quaternion", lambda a, b, c: frames.Transform.from_quaternion(a, b).apply(c)),
     ("Transform.from_rpy", lambda a, b, c: frames.Transform.from_rpy(a, b).as_quaternion()),

@@ -163,9 +163,21 @@ def _run(tmp_path: Path, mode: str, *, wrap: bool) -> tuple[subprocess.Completed
         command = shlex.join(["sh", "-c", command + "; echo launcher done >&2"])
     report = tmp_path / "report.json"
     argv = [
-        sys.executable, "-m", "agvloc.conformance", "--impl-cmd", command, "--impl-timeout", "2",
-        "--capability", "frames", "--report", str(report), "--", "-k", SELECTION,
-    ]  # fmt: skip
+        sys.executable,
+        "-m",
+        "agvloc.conformance",
+        "--impl-cmd",
+        command,
+        "--impl-timeout",
+        "2",
+        "--capability",
+        "frames",
+        "--report",
+        str(report),
+        "--",
+        "-k",
+        SELECTION,
+    ]
     try:
         proc = subprocess.run(
             argv, cwd=ROOT, capture_output=True, text=True, timeout=RUN_TIMEOUT, check=False

@@ -215,10 +215,29 @@ def _conformance(tmp_path: Path, argv: list[str], *, selection: str) -> tuple[in
     report = tmp_path / "report.json"
     command = shlex.join(argv)
     proc = subprocess.run(
-        [sys.executable, "-m", "agvloc.conformance", "--impl-cmd", command, "--capability", "frames",
-         "--impl-timeout", "10", "--report", str(report), "--", "-k", selection],
-        cwd=ROOT, capture_output=True, text=True, timeout=RUN_TIMEOUT, check=False, env=os.environ,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "agvloc.conformance",
+            "--impl-cmd",
+            command,
+            "--capability",
+            "frames",
+            "--impl-timeout",
+            "10",
+            "--report",
+            str(report),
+            "--",
+            "-k",
+            selection,
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=RUN_TIMEOUT,
+        check=False,
+        env=os.environ,
+    )
     assert report.exists(), proc.stdout[-2000:] + proc.stderr[-2000:]
     return proc.returncode, proc.stdout, json.loads(report.read_text())
 

@@ -135,11 +135,16 @@ def test_reference_imports_nothing_of_fixtures():
 
     for path in pathlib.Path(reference.__file__).parent.rglob("*.py"):
         for node in ast.walk(ast.parse(path.read_text())):
-            names = [node.module or ""] if isinstance(node, ast.ImportFrom) else (
-                [a.name for a in node.names] if isinstance(node, ast.Import) else [])
+            names = (
+                [node.module or ""]
+                if isinstance(node, ast.ImportFrom)
+                else ([a.name for a in node.names] if isinstance(node, ast.Import) else [])
+            )
             for name in names:
                 assert name.split(".")[0] not in ("fixtures", "conformance", "simulation"), (
-                    path, name)
+                    path,
+                    name,
+                )
 
 
 def test_bad_input():

@@ -44,7 +44,8 @@ def _modules() -> list[ModuleType]:
     """Every module of the package except entry scripts and the suite's test files."""
     names = [m.name for m in pkgutil.walk_packages(agvloc.__path__, "agvloc.")]
     keep = [
-        n for n in names
+        n
+        for n in names
         if not n.endswith(".__main__") and ".suite." not in n and n not in INDEPENDENT
     ]
     return [importlib.import_module(n) for n in keep]
@@ -65,8 +66,11 @@ def _public_names(module: ModuleType) -> list[str]:
 
 
 def test_every_package_folder_is_installed_under_agvloc() -> None:
-    links = {p.name: p for p in (ROOT / "agvloc").iterdir() if p.name not in {"__init__.py",
-                                                                             "__pycache__"}}
+    links = {
+        p.name: p
+        for p in (ROOT / "agvloc").iterdir()
+        if p.name not in {"__init__.py", "__pycache__"}
+    }
     assert sorted(links) == FOLDERS
     for name, link in links.items():
         assert link.is_symlink() and link.resolve() == ROOT / name, link
@@ -102,8 +106,11 @@ def test_every_public_name_has_one_owner() -> None:
             obj = getattr(module, name)
             if name not in shared and not inspect.ismodule(obj):
                 owners[name][id(obj)].append(module.__name__)
-    twice = {name: sorted(map(tuple, by_object.values())) for name, by_object in owners.items()
-             if len(by_object) > 1}  # fmt: skip
+    twice = {
+        name: sorted(map(tuple, by_object.values()))
+        for name, by_object in owners.items()
+        if len(by_object) > 1
+    }
     assert twice == {}
 
 
@@ -111,15 +118,19 @@ def test_every_public_name_has_one_owner() -> None:
 def test_the_wheel_installs_only_agvloc(tmp_path: Path) -> None:
     run = subprocess.run(
         [sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w", str(tmp_path), str(ROOT)],
-        capture_output=True, text=True,
-    )  # fmt: skip
+        capture_output=True,
+        text=True,
+    )
     assert run.returncode == 0, run.stderr[-2000:]
     (wheel,) = tmp_path.glob("agvloc-*.whl")
     names = zipfile.ZipFile(wheel).namelist()
     assert {n.split("/")[0] for n in names} == {"agvloc", wheel.name.split("-py")[0] + ".dist-info"}
-    for data in ("agvloc/fixtures/vectors/ekf.json", "agvloc/conformance/schemas/common.json",
-                 "agvloc/simulation/scenarios/indoor_moving.json",
-                 "agvloc/fixtures/golden/thesis_world/truth.json"):  # fmt: skip
+    for data in (
+        "agvloc/fixtures/vectors/ekf.json",
+        "agvloc/conformance/schemas/common.json",
+        "agvloc/simulation/scenarios/indoor_moving.json",
+        "agvloc/fixtures/golden/thesis_world/truth.json",
+    ):
         assert data in names
     assert "agvloc/reference/ekf/batch/ekf_soa.cpp" in names
     assert any(n.startswith("agvloc/conformance/suite/test_") for n in names)

@@ -46,8 +46,8 @@ def bits(text: str) -> list[int]:
 
 
 @pytest.mark.parametrize(
-    ("nibble", "word"), [(0b0001, "11010010"), (0b0101, "01001011"), (0b1111, "11111111"),
-                         (0b0000, "00000000")]
+    ("nibble", "word"),
+    [(0b0001, "11010010"), (0b0101, "01001011"), (0b1111, "11111111"), (0b0000, "00000000")],
 )
 def test_hamming84_worked_examples(nibble: int, word: str) -> None:
     assert hamming84_encode(nibble).tolist() == bits(word)
@@ -88,8 +88,10 @@ def test_every_id_has_the_fixed_cells_and_distinct_content() -> None:
 
 
 def test_min_distance_under_rotation_is_4() -> None:
-    words = np.array([rotate_content(alvar_content(m), o).reshape(-1)
-                      for m in ALL_IDS for o in range(4)], dtype=np.int16)
+    words = np.array(
+        [rotate_content(alvar_content(m), o).reshape(-1) for m in ALL_IDS for o in range(4)],
+        dtype=np.int16,
+    )
     dist = (words[:, None, :] != words[None, :, :]).sum(axis=2)
     np.fill_diagonal(dist, 99)
     assert dist.min() == 4
@@ -98,8 +100,14 @@ def test_min_distance_under_rotation_is_4() -> None:
 def test_rotation_convention_matches_notes() -> None:
     # canonical (j, i) lands on (j, i), (4-i, j), (4-j, 4-i), (i, 4-j) for o = 0..3.
     canon = np.arange(25).reshape(5, 5)
-    for o, where in enumerate([lambda j, i: (j, i), lambda j, i: (4 - i, j),
-                               lambda j, i: (4 - j, 4 - i), lambda j, i: (i, 4 - j)]):
+    for o, where in enumerate(
+        [
+            lambda j, i: (j, i),
+            lambda j, i: (4 - i, j),
+            lambda j, i: (4 - j, 4 - i),
+            lambda j, i: (i, 4 - j),
+        ]
+    ):
         phys = rotate_content(canon, o)
         for j, i in itertools.product(range(5), range(5)):
             assert phys[where(j, i)] == canon[j, i]

@@ -43,15 +43,22 @@ def square(centre: tuple[float, float], side: float, angle: float = 0.0) -> np.n
     return base @ np.array([[c, -s], [s, c]]).T + np.asarray(centre)
 
 
-def random_quad(rng: np.random.Generator, side_range: tuple[float, float] = (30, 250)
-                ) -> np.ndarray:
+def random_quad(
+    rng: np.random.Generator, side_range: tuple[float, float] = (30, 250)
+) -> np.ndarray:
     side = rng.uniform(*side_range)
     q = square(tuple(rng.uniform(side, 800 - side, 2)), side, rng.uniform(0, 2 * np.pi))
     return q + rng.normal(0, 0.07 * side, (4, 2))  # perspective-like distortion
 
 
-def frame(markers: list[tuple[int, np.ndarray]], dictionary: str = "alvar", *,
-          background: float = 128.0, noise: float = 0.007, seed: int = 0) -> np.ndarray:
+def frame(
+    markers: list[tuple[int, np.ndarray]],
+    dictionary: str = "alvar",
+    *,
+    background: float = 128.0,
+    noise: float = 0.007,
+    seed: int = 0,
+) -> np.ndarray:
     img = np.full(SIZE, background)
     for mid, corners in markers:
         img = draw_marker(img, mid, corners, dictionary=dictionary)
@@ -82,13 +89,16 @@ def test_to_gray_matches_luma_formula() -> None:
     assert np.array_equal(to_gray(grey), grey) and np.array_equal(to_gray(grey[..., None]), grey)
 
 
-@pytest.mark.parametrize(("image", "error"), [
-    (np.zeros((10, 10), np.float32), InvalidArgumentError),
-    (np.zeros((10, 10), np.uint16), InvalidArgumentError),
-    (np.zeros((10, 10, 2), np.uint8), ShapeError),
-    (np.zeros((2, 10, 10, 3), np.uint8), ShapeError),
-    (np.zeros((0, 10), np.uint8), InvalidArgumentError),
-])
+@pytest.mark.parametrize(
+    ("image", "error"),
+    [
+        (np.zeros((10, 10), np.float32), InvalidArgumentError),
+        (np.zeros((10, 10), np.uint16), InvalidArgumentError),
+        (np.zeros((10, 10, 2), np.uint8), ShapeError),
+        (np.zeros((2, 10, 10, 3), np.uint8), ShapeError),
+        (np.zeros((0, 10), np.uint8), InvalidArgumentError),
+    ],
+)
 def test_bad_images_are_named(image: np.ndarray, error: type[InvalidArgumentError]) -> None:
     with pytest.raises(error) as err:
         detect_markers(image)
@@ -97,8 +107,11 @@ def test_bad_images_are_named(image: np.ndarray, error: type[InvalidArgumentErro
 
 def test_otsu_threshold_matches_between_class_variance() -> None:
     rng = np.random.default_rng(1)
-    img = np.clip(np.concatenate([rng.normal(60, 12, 3000), rng.normal(180, 20, 5000)]),
-                  0, 255).astype(np.uint8).reshape(80, 100)
+    img = (
+        np.clip(np.concatenate([rng.normal(60, 12, 3000), rng.normal(180, 20, 5000)]), 0, 255)
+        .astype(np.uint8)
+        .reshape(80, 100)
+    )
     hist = np.bincount(img.reshape(-1), minlength=256).astype(float)
     p = hist / hist.sum()
     levels = np.arange(256)
@@ -136,8 +149,9 @@ def test_square_to_quad_equals_get_perspective_transform() -> None:
 
 def test_find_quads_returns_clockwise_corners_of_a_dark_quad() -> None:
     quad = np.array([[300.0, 210.0], [520.0, 260.0], [480.0, 500.0], [280.0, 430.0]])
-    img = add_pixel_noise(draw_cells(np.full(SIZE, 220.0), np.ones((1, 1), np.uint8), quad,
-                                     quiet_zone_cells=0), rng=0)
+    img = add_pixel_noise(
+        draw_cells(np.full(SIZE, 220.0), np.ones((1, 1), np.uint8), quad, quiet_zone_cells=0), rng=0
+    )
     found = find_quads(binarize(img, "otsu"))
     assert found.shape[0] >= 1
     q = found[np.argmax([abs(cv2.contourArea(f.astype(np.float32))) for f in found])]
@@ -163,8 +177,9 @@ def test_classify_rejects_blank_and_black_squares() -> None:
     dct = get_dictionary("alvar")
     grey = np.full(SIZE, 128, np.uint8)
     assert str(classify_cells(sample_cells(grey, quad, 9), 2).verdict) == "contrast"
-    black = add_pixel_noise(draw_cells(np.full(SIZE, 128.0), np.ones((9, 9), np.uint8), quad),
-                            rng=0)
+    black = add_pixel_noise(
+        draw_cells(np.full(SIZE, 128.0), np.ones((9, 9), np.uint8), quad), rng=0
+    )
     assert str(classify_cells(sample_cells(black, quad, dct.grid_size), 2).verdict) == "changes"
     ring = np.ones((9, 9), np.uint8)
     ring[1:8, 0] = ring[1:8, 8] = 0  # 14 of the 32 border cells white
@@ -219,8 +234,11 @@ def test_every_alvar_id_is_detected_with_its_corners_in_order() -> None:
 @pytest.mark.parametrize("name", ["alvar", "aruco_original", "apriltag_36h11"])
 def test_corner_accuracy_beats_opencv_subpix(name: str) -> None:
     rng = np.random.default_rng(5)
-    peer = aruco(getattr(cv2.aruco, "DICT_" + name.upper()) if name != "alvar"
-                 else cv2.aruco.DICT_ARUCO_ORIGINAL)
+    peer = aruco(
+        getattr(cv2.aruco, "DICT_" + name.upper())
+        if name != "alvar"
+        else cv2.aruco.DICT_ARUCO_ORIGINAL
+    )
     ours, theirs = [], []
     for trial in range(25):
         quad = random_quad(rng)
@@ -243,14 +261,20 @@ def test_corner_accuracy_beats_opencv_subpix(name: str) -> None:
 @pytest.mark.parametrize("name", ["aruco_original", "apriltag_36h11"])
 def test_ids_and_corner_order_agree_with_opencv(name: str) -> None:
     rng = np.random.default_rng(6)
-    markers = [(int(m), square((150 + 250 * (k % 3), 150 + 250 * (k // 3)), 140,
-                               rng.uniform(0, 2 * np.pi)))
-               for k, m in enumerate(rng.choice(500, 9, replace=False))]
+    markers = [
+        (
+            int(m),
+            square((150 + 250 * (k % 3), 150 + 250 * (k // 3)), 140, rng.uniform(0, 2 * np.pi)),
+        )
+        for k, m in enumerate(rng.choice(500, 9, replace=False))
+    ]
     img = frame(markers, name)
     ours = {d.marker_id: d.corners for d in detect_markers(img, dictionary=name)}
     corners, ids, _ = aruco(getattr(cv2.aruco, "DICT_" + name.upper())).detectMarkers(img)
-    theirs = {int(i): np.asarray(c).reshape(4, 2)
-              for i, c in zip(np.asarray(ids).reshape(-1), corners, strict=True)}
+    theirs = {
+        int(i): np.asarray(c).reshape(4, 2)
+        for i, c in zip(np.asarray(ids).reshape(-1), corners, strict=True)
+    }
     assert sorted(ours) == sorted(theirs) == sorted(m for m, _ in markers)
     for mid in ours:
         assert np.max(np.linalg.norm(ours[mid] - theirs[mid], axis=1)) < 1.0  # same order
@@ -272,9 +296,13 @@ def test_single_cell_occlusion_is_corrected() -> None:
     target = next((r, c) for r in range(2, 7) for c in range(2, 7) if cells[r, c] == 0)
     x0, y0 = quad[0]
     cell = 30.0
-    cv2.rectangle(img, (int(x0 + cell * target[1] + 5), int(y0 + cell * target[0] + 5)),
-                  (int(x0 + cell * (target[1] + 1) - 5), int(y0 + cell * (target[0] + 1) - 5)),
-                  10, -1)
+    cv2.rectangle(
+        img,
+        (int(x0 + cell * target[1] + 5), int(y0 + cell * target[0] + 5)),
+        (int(x0 + cell * (target[1] + 1) - 5), int(y0 + cell * (target[0] + 1) - 5)),
+        10,
+        -1,
+    )
     dets = detect_markers(img)
     assert [d.marker_id for d in dets] == [44]
     assert dets[0].decode_error == pytest.approx(1 / 25)
@@ -322,9 +350,10 @@ def test_mirror_image_reads_as_partner_unless_the_map_is_given() -> None:
 
 def test_other_dictionaries_are_not_read_as_alvar() -> None:
     rng = np.random.default_rng(8)
-    markers = [(int(m), square((150 + 250 * (k % 3), 150 + 250 * (k // 3)), 150,
-                               rng.uniform(0, 6)))
-               for k, m in enumerate(rng.choice(587, 9, replace=False))]
+    markers = [
+        (int(m), square((150 + 250 * (k % 3), 150 + 250 * (k // 3)), 150, rng.uniform(0, 6)))
+        for k, m in enumerate(rng.choice(587, 9, replace=False))
+    ]
     for name in ("aruco_original", "apriltag_36h11"):
         assert detect_markers(frame(markers, name), dictionary="alvar") == []
 

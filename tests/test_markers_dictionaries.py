@@ -26,9 +26,11 @@ from agvloc.reference.markers.dictionaries import (
 )
 from agvloc.reference.markers.synthetic import add_pixel_noise, draw_cells, draw_marker
 
-CV_DICTS = {"aruco_original": cv2.aruco.DICT_ARUCO_ORIGINAL,
-            "apriltag_36h11": cv2.aruco.DICT_APRILTAG_36h11,
-            "4x4_50": cv2.aruco.DICT_4X4_50}
+CV_DICTS = {
+    "aruco_original": cv2.aruco.DICT_ARUCO_ORIGINAL,
+    "apriltag_36h11": cv2.aruco.DICT_APRILTAG_36h11,
+    "4x4_50": cv2.aruco.DICT_4X4_50,
+}
 
 
 @pytest.mark.parametrize("name", sorted(CV_DICTS))
@@ -58,8 +60,15 @@ def test_dictionary_distances() -> None:
     orig = get_dictionary("aruco_original")
     assert orig.min_distance == 1 and orig.max_errors == 0
     assert orig.orientation_ambiguous_ids == frozenset({1023})
-    d = int(np.min([bin(int(a) ^ int(b)).count("1")
-                    for a in orig.templates[255] for b in orig.templates[1022]]))
+    d = int(
+        np.min(
+            [
+                bin(int(a) ^ int(b)).count("1")
+                for a in orig.templates[255]
+                for b in orig.templates[1022]
+            ]
+        )
+    )
     assert d == 1
 
 
@@ -76,8 +85,12 @@ def test_match_rotations_and_errors() -> None:
     ids, orient, dist = dct.match_batch(np.stack([np.rot90(dct.contents[i], 1) for i in (4, 9)]))
     assert ids.tolist() == [4, 9] and orient.tolist() == [1, 1] and dist.tolist() == [0, 0]
     assert dct.match(np.zeros((6, 6), dtype=np.uint8)).marker_id is None
-    assert get_dictionary("aruco_original").match(
-        get_dictionary("aruco_original").contents[1023]).marker_id is None
+    assert (
+        get_dictionary("aruco_original")
+        .match(get_dictionary("aruco_original").contents[1023])
+        .marker_id
+        is None
+    )
 
 
 def test_pupil_apriltags_reads_our_36h11_images() -> None:

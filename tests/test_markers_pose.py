@@ -35,8 +35,7 @@ def rot_angle(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.arccos(np.clip((np.trace(a.T @ b) - 1) / 2, -1, 1)))
 
 
-def pose(yaw: float, pitch: float, t: tuple[float, float, float]
-         ) -> tuple[np.ndarray, np.ndarray]:
+def pose(yaw: float, pitch: float, t: tuple[float, float, float]) -> tuple[np.ndarray, np.ndarray]:
     return frames.rpy_to_matrix([pitch, yaw, 0.0]) @ FACING, np.array(t, dtype=float)
 
 
@@ -53,20 +52,28 @@ def test_corners_from_reference_camera_projection() -> None:
     assert np.allclose(ours, ref, atol=1e-9)
 
 
-@pytest.mark.parametrize(("yaw", "pitch", "t"), [
-    (0.0, 0.0, (0.0, 0.0, 3.0)), (0.5, 0.0, (0.4, 0.2, 5.0)), (-0.9, 0.2, (-1.0, 0.5, 8.0)),
-    (0.2, -0.4, (0.1, -0.2, 2.0)), (1.2, 0.0, (2.0, 0.0, 12.0)),
-])
-def test_exact_corners_give_the_exact_pose(yaw: float, pitch: float,
-                                          t: tuple[float, float, float]) -> None:
+@pytest.mark.parametrize(
+    ("yaw", "pitch", "t"),
+    [
+        (0.0, 0.0, (0.0, 0.0, 3.0)),
+        (0.5, 0.0, (0.4, 0.2, 5.0)),
+        (-0.9, 0.2, (-1.0, 0.5, 8.0)),
+        (0.2, -0.4, (0.1, -0.2, 2.0)),
+        (1.2, 0.0, (2.0, 0.0, 12.0)),
+    ],
+)
+def test_exact_corners_give_the_exact_pose(
+    yaw: float, pitch: float, t: tuple[float, float, float]
+) -> None:
     r, tt = pose(yaw, pitch, t)
     corners = marker_corners_in_image(K, r, tt, 1.0)
     p = estimate_marker_pose(corners, 1.0, K)
     assert np.allclose(p.R_t_c, r, atol=1e-9) and np.allclose(p.t_t_c, tt, atol=1e-8)
     assert p.reprojection_error < 1e-8 and not p.ambiguous
     # ar_track_alvar's solver (iterative PnP) agrees on exact corners.
-    ok, rvec, tvec = cv2.solvePnP(marker_object_points(1.0), corners, K, None,
-                                  flags=cv2.SOLVEPNP_ITERATIVE)
+    ok, rvec, tvec = cv2.solvePnP(
+        marker_object_points(1.0), corners, K, None, flags=cv2.SOLVEPNP_ITERATIVE
+    )
     assert ok and np.allclose(tvec.reshape(3), tt, atol=1e-6)
     assert np.allclose(cv2.Rodrigues(rvec)[0], r, atol=1e-6)
     assert p.distance == pytest.approx(float(np.linalg.norm(tt)))
@@ -147,8 +154,9 @@ def test_vehicle_pose_through_the_chain_matches_direct_composition() -> None:
     m_v_w = m_t_w @ np.linalg.inv(m_t_c) @ np.linalg.inv(m_c_v)
     corners = marker_corners_in_image(K, r_t_c, t_t_c, markers[mid].size)
     det = Detection(mid, corners, "alvar")
-    results = vehicle_poses_from_detections({cam: [det, Detection(99, corners, "alvar")]}, K,
-                                            mounts, surveyed, markers[mid].size)
+    results = vehicle_poses_from_detections(
+        {cam: [det, Detection(99, corners, "alvar")]}, K, mounts, surveyed, markers[mid].size
+    )
     assert len(results) == 1  # id 99 is not in the map
     est = results[0]
     assert isinstance(est, frames.VehiclePoseEstimate)
@@ -164,8 +172,7 @@ def test_chapter8_gates_reject_far_and_oblique_markers() -> None:
     mounts = {"front": (np.eye(3), np.zeros(3))}
     surveyed = {3: (np.eye(3), np.zeros(3))}
     far = Detection(3, marker_corners_in_image(K, *pose(0.0, 0.0, (0, 0, 21.0)), 1.0), "alvar")
-    oblique = Detection(3, marker_corners_in_image(K, *pose(1.1, 0.0, (0, 0, 5.0)), 1.0),
-                        "alvar")
+    oblique = Detection(3, marker_corners_in_image(K, *pose(1.1, 0.0, (0, 0, 5.0)), 1.0), "alvar")
     res = vehicle_poses_from_detections({"front": [far, oblique]}, K, mounts, surveyed, 1.0)
     gates = sorted(r.gate for r in res if isinstance(r, frames.GateRejection))
     assert gates == ["distance", "planar_angle"]
@@ -175,10 +182,14 @@ def test_square_on_view_where_opencv_ippe_square_gives_nan() -> None:
     # A configuration from the golden sweeps (1 m, square-on) on which
     # cv2.SOLVEPNP_IPPE_SQUARE returns NaN in OpenCV 5.1: the fallback must
     # give the finite pose.
-    corners = np.array([[437.08214051267197, 64.59397708746157],
-                        [734.4060229125382, 437.0821405126718],
-                        [361.9178594873275, 734.4060229125382],
-                        [64.59397708746133, 361.917859487328]])
+    corners = np.array(
+        [
+            [437.08214051267197, 64.59397708746157],
+            [734.4060229125382, 437.0821405126718],
+            [361.9178594873275, 734.4060229125382],
+            [64.59397708746133, 361.917859487328],
+        ]
+    )
     p = estimate_marker_pose(corners, 1.0, K)
     assert np.all(np.isfinite(p.R_t_c)) and np.all(np.isfinite(p.t_t_c))
     assert p.t_t_c[2] == pytest.approx(1.0, abs=0.01)

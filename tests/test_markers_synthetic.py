@@ -28,16 +28,19 @@ def test_noise_is_the_documented_float32_formula():
     # standard normals in C order: worked here with the same stream, step by step.
     img = np.arange(48, dtype=np.uint8).reshape(4, 4, 3) * 5
     z = np.random.default_rng(7).standard_normal(img.shape, dtype=np.float32)
-    by_hand = np.rint(np.clip(img.astype(np.float32) / np.float32(255) + z * np.float32(0.05),
-                              0, 1) * np.float32(255)).astype(np.uint8)  # fmt: skip
+    by_hand = np.rint(
+        np.clip(img.astype(np.float32) / np.float32(255) + z * np.float32(0.05), 0, 1)
+        * np.float32(255)
+    ).astype(np.uint8)
     np.testing.assert_array_equal(add_pixel_noise(img, 0.05, rng=7), by_hand)
 
 
 def test_noise_takes_float_frames_like_their_uint8_twin():
     # a synthetic frame (float64 grey levels) and its uint8 copy give the same frame
     img = np.random.default_rng(1).integers(0, 256, (32, 32)).astype(np.uint8)
-    np.testing.assert_array_equal(add_pixel_noise(img.astype(float), rng=9),
-                                  add_pixel_noise(img, rng=9))  # fmt: skip
+    np.testing.assert_array_equal(
+        add_pixel_noise(img.astype(float), rng=9), add_pixel_noise(img, rng=9)
+    )
 
 
 def test_noise_is_seeded_and_clipped():
@@ -52,8 +55,10 @@ def test_noise_is_seeded_and_clipped():
     gen = np.random.default_rng(5)
     np.testing.assert_array_equal(add_pixel_noise(img, rng=gen), add_pixel_noise(img, rng=5))
     # sigma 0 rounds half to even and clips a float frame
-    np.testing.assert_array_equal(add_pixel_noise(np.array([[-3.0, 2.5, 3.5, 300.0]]), 0.0),
-                                  np.array([[0, 2, 4, 255]], np.uint8))  # fmt: skip
+    np.testing.assert_array_equal(
+        add_pixel_noise(np.array([[-3.0, 2.5, 3.5, 300.0]]), 0.0),
+        np.array([[0, 2, 4, 255]], np.uint8),
+    )
 
 
 def test_a_seed_is_never_taken_for_sigma():

@@ -1,4 +1,5 @@
-"""Tests of agvloc.simulation.detection.metrics (matching, IPPE, the nine metrics and their bars) and
+"""Tests of agvloc.simulation.detection.metrics (matching, IPPE, the nine metrics and their bars)
+and
 peers (corner order, pixel offset and pose-axis conversions).
 
 The peers' conversions are checked against the golden ground truth (rendered

@@ -23,8 +23,9 @@ T_T_C = np.array([0.1, -0.05, 2.0])
 
 def _frame(dictionary: str, marker_id: int) -> tuple[np.ndarray, np.ndarray]:
     corners = marker_corners_in_image(K, R_T_C, T_T_C, 0.5)
-    img = draw_marker(np.full((800, 800), 200.0), marker_id, corners, dictionary=dictionary,
-                      supersample=8)  # fmt: skip
+    img = draw_marker(
+        np.full((800, 800), 200.0), marker_id, corners, dictionary=dictionary, supersample=8
+    )
     return add_pixel_noise(img, rng=3), corners
 
 
@@ -73,8 +74,10 @@ def test_pupil_apriltag_pose_is_the_marker_pose():
 
 
 def test_typed_errors_name_the_argument():
-    for bad, argument in ((np.zeros((4, 4), np.float32), "image"),
-                          (np.zeros((4, 4, 2), np.uint8), "image")):  # fmt: skip
+    for bad, argument in (
+        (np.zeros((4, 4), np.float32), "image"),
+        (np.zeros((4, 4, 2), np.uint8), "image"),
+    ):
         with pytest.raises(InvalidArgumentError) as exc:
             grey_image(bad)
         assert exc.value.argument == argument

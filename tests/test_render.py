@@ -244,8 +244,8 @@ def test_motion_blur_of_a_still_camera_is_the_still_frame(renderer):
     assert levels(blurred) > 3 * max(levels(still), 1)
 
 
-# --------------------------------------------------------------------------- lighting
-# (the camera noise is agvloc.reference.markers.synthetic.add_pixel_noise: tests/test_markers_synthetic.py)
+# --------------------------------------------------------------------------- lighting (the camera
+# noise is agvloc.reference.markers.synthetic.add_pixel_noise: tests/test_markers_synthetic.py)
 
 
 def test_illumination_hand_worked():

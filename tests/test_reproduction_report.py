@@ -13,8 +13,9 @@ from agvloc.simulation.chapter8.reproduce import _scenario_facts, _turn_windows
 from agvloc.simulation.data.scenario import load_scenarios
 
 
-def _stats(mean: float, variance: float, std: float, spread: float, seeds: int = 30
-           ) -> dict[str, Any]:
+def _stats(
+    mean: float, variance: float, std: float, spread: float, seeds: int = 30
+) -> dict[str, Any]:
     out: dict[str, Any] = {"method": "lls", "seeds_with_samples": seeds, "samples": 10 * seeds}
     for key, v in (("mean", mean), ("variance", variance), ("std", std)):
         out[key] = v
@@ -26,28 +27,45 @@ def _stats(mean: float, variance: float, std: float, spread: float, seeds: int =
 
 def _doc() -> dict[str, Any]:
     """Two tables: 8.5 outdoor (variance far out, mean and std inside), 8.1 indoor (far out)."""
-    def table(name: str, scenario: str, thesis: tuple[float, float, float],
-              rep: dict[str, Any]) -> dict[str, Any]:
+
+    def table(
+        name: str, scenario: str, thesis: tuple[float, float, float], rep: dict[str, Any]
+    ) -> dict[str, Any]:
         th = dict(zip(("mean", "variance", "std"), thesis, strict=True))
-        row = {"thesis": th, "thesis_printed": {k: f"{v:g}" for k, v in th.items()},
-               "reproduction": rep, "better": None}
-        return {"table": name, "simulated_scenario": scenario, "quantity": "position",
-                "rows": {"odometry": row, "odometry_imu": {**row, "thesis": None}}}
+        row = {
+            "thesis": th,
+            "thesis_printed": {k: f"{v:g}" for k, v in th.items()},
+            "reproduction": rep,
+            "better": None,
+        }
+        return {
+            "table": name,
+            "simulated_scenario": scenario,
+            "quantity": "position",
+            "rows": {"odometry": row, "odometry_imu": {**row, "thesis": None}},
+        }
 
     return {
         "tables": [
             # spread 10 %: mean z = (3.3 - 3.2) / 0.32 = 0.3; variance z = (12.3 - 5.7) / 0.57
             table("8.5", "outdoor_stationary_4", (3.3, 12.3, 2.5), _stats(3.2, 5.7, 2.4, 0.1)),
-            table("8.1", "indoor_stationary_x80", (0.39, 0.12, 0.34),
-                  _stats(0.03, 3e-6, 0.0018, 0.01, seeds=3)),
+            table(
+                "8.1",
+                "indoor_stationary_x80",
+                (0.39, 0.12, 0.34),
+                _stats(0.03, 3e-6, 0.0018, 0.01, seeds=3),
+            ),
         ],
         "ablations": [],
     }
 
 
 def _cell(summary: dict[str, Any], table: str, stat: str) -> dict[str, Any]:
-    return next(c for c in summary["scores"]
-                if (c["table"], c["row"], c["statistic"]) == (table, "odometry", stat))
+    return next(
+        c
+        for c in summary["scores"]
+        if (c["table"], c["row"], c["statistic"]) == (table, "odometry", stat)
+    )
 
 
 def test_far_cell_is_flagged_and_near_cell_is_not() -> None:
@@ -87,10 +105,22 @@ def test_indoor_flags_are_not_measured_and_unexplained_without_ablation() -> Non
 def _with_ablation(mean: float, variance: float, std: float) -> dict[str, Any]:
     doc = _doc()
     doc["ablations"] = [
-        {"table": "8.5", "row": "odometry", "variant": "baseline copy", "estimator": "lls",
-         "baseline": True, "stats": _stats(12.3, 12.3, 12.3, 0.1)},
-        {"table": "8.5", "row": "odometry", "variant": "the switch", "estimator": "lls",
-         "baseline": False, "stats": _stats(mean, variance, std, 0.1)},
+        {
+            "table": "8.5",
+            "row": "odometry",
+            "variant": "baseline copy",
+            "estimator": "lls",
+            "baseline": True,
+            "stats": _stats(12.3, 12.3, 12.3, 0.1),
+        },
+        {
+            "table": "8.5",
+            "row": "odometry",
+            "variant": "the switch",
+            "estimator": "lls",
+            "baseline": False,
+            "stats": _stats(mean, variance, std, 0.1),
+        },
     ]
     return doc
 
@@ -125,8 +155,10 @@ def test_why_three() -> None:
 
 
 def test_number_tokens() -> None:
-    text = ("Tables 8.1-8.12 at 2.5e-04 rad, `outdoor_stationary_4`, T_x = 4, m^2, "
-            "section 8.1.1, (80, 13), 4x4")
+    text = (
+        "Tables 8.1-8.12 at 2.5e-04 rad, `outdoor_stationary_4`, T_x = 4, m^2, "
+        "section 8.1.1, (80, 13), 4x4"
+    )
     assert dz.number_tokens(text) == ["8.1", "8.12", "2.5e-04", "4", "8.1", "80", "13"]
 
 

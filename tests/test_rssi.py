@@ -48,12 +48,15 @@ from agvloc.reference.rssi import (
 # ns-3 propagation-loss-model-test-suite.cc
 NS3_LAMBDA = 0.125
 NS3_PT_W = 0.05035702
-NS3_FRIIS = [(100.0, 4.98265e-10), (500.0, 1.99306e-11), (1000.0, 4.98265e-12),
-             (2000.0, 1.24566e-12)]
+NS3_FRIIS = [
+    (100.0, 4.98265e-10),
+    (500.0, 1.99306e-11),
+    (1000.0, 4.98265e-12),
+    (2000.0, 1.24566e-12),
+]
 NS3_LOGDIST_REFERENCE_LOSS_DB = 40.045997
 NS3_LOGDIST_EXPONENT = 3.0
-NS3_LOGDIST = [(10.0, 4.98265e-9), (20.0, 6.22831e-10), (40.0, 7.78539e-11),
-               (80.0, 9.73173e-12)]
+NS3_LOGDIST = [(10.0, 4.98265e-9), (20.0, 6.22831e-10), (40.0, 7.78539e-11), (80.0, 9.73173e-12)]
 # 6 significant digits: half a unit in the last place is at most 5e-6 relative
 NS3_RTOL = 5e-6
 
@@ -153,8 +156,15 @@ def listing_b2_rssi(d: float, noise: float, attenuation: float) -> float:
     """Listing B.2, lines 58-59."""
     tx_pow, tx_gain, rx_gain = 50.0, 2.5, 2.5
     wave = 299792458.0 / 2442e6
-    return (tx_pow + tx_gain + rx_gain - noise + 20 * math.log10(wave)
-            - 20 * math.log10(4 * math.pi) - 10 * attenuation * math.log10(d))
+    return (
+        tx_pow
+        + tx_gain
+        + rx_gain
+        - noise
+        + 20 * math.log10(wave)
+        - 20 * math.log10(4 * math.pi)
+        - 10 * attenuation * math.log10(d)
+    )
 
 
 @pytest.mark.parametrize("a", [2.0, 3.0, 4.5, 6.0])
@@ -165,16 +175,16 @@ def test_agrees_with_listing_b2(a: float, d: float) -> None:
         listing_b2_rssi(d, 1.7, a), abs=1e-10
     )
     rssi = listing_b2_rssi(d, 0.0, a)
-    assert distance_from_rssi(rssi, radio, a) == pytest.approx(listing_b2_distance(rssi, a),
-                                                               rel=1e-12)
+    assert distance_from_rssi(rssi, radio, a) == pytest.approx(
+        listing_b2_distance(rssi, a), rel=1e-12
+    )
 
 
 # --------------------------------------------------------------------------
 # consistency between the equations
 
 
-@given(d=st.floats(0.01, 1e5), f=st.floats(1e8, 1e11), gt=st.floats(0.1, 10),
-       gr=st.floats(0.1, 10))
+@given(d=st.floats(0.01, 1e5), f=st.floats(1e8, 1e11), gt=st.floats(0.1, 10), gr=st.floats(0.1, 10))
 @settings(max_examples=60, deadline=None)
 def test_log_distance_with_exponent_two_is_friis(d: float, f: float, gt: float, gr: float) -> None:
     assert log_distance_received_power_ratio(d, f, 2.0, gt, gr) == pytest.approx(
@@ -182,11 +192,15 @@ def test_log_distance_with_exponent_two_is_friis(d: float, f: float, gt: float, 
     )
 
 
-@given(d=st.floats(1.0, 1e4), a=st.floats(1.5, 6.0), pt=st.floats(-10, 60),
-       gt=st.floats(-5, 15), gr=st.floats(-5, 15))
+@given(
+    d=st.floats(1.0, 1e4),
+    a=st.floats(1.5, 6.0),
+    pt=st.floats(-10, 60),
+    gt=st.floats(-5, 15),
+    gr=st.floats(-5, 15),
+)
 @settings(max_examples=60, deadline=None)
-def test_eq_5_4_is_eq_5_2_in_decibels(d: float, a: float, pt: float, gt: float,
-                                      gr: float) -> None:
+def test_eq_5_4_is_eq_5_2_in_decibels(d: float, a: float, pt: float, gt: float, gr: float) -> None:
     radio = RadioSpec(2442e6, pt, gt, gr)
     linear = dbm_to_watts(pt) * log_distance_received_power_ratio(
         d, radio.frequency, a, dbi_to_gain(gt), dbi_to_gain(gr)
@@ -338,8 +352,7 @@ def test_rssi_above_reference_is_reported_not_turned_into_a_distance() -> None:
     with pytest.raises(InvalidArgumentError, match="reference distance"):
         distance_from_rssi(radio.reference_power_dbm + 0.5, radio, 2.0)
     # explicitly allowed, the formula gives the sub-metre value, never <= 0
-    d = distance_from_rssi(radio.reference_power_dbm + 20.0, radio, 2.0,
-                           allow_above_reference=True)
+    d = distance_from_rssi(radio.reference_power_dbm + 20.0, radio, 2.0, allow_above_reference=True)
     assert d == pytest.approx(0.1)
 
 

@@ -41,8 +41,14 @@ def _b1_yaw_transcribed(R_t_c: np.ndarray, R_c_v: np.ndarray, R_t_w: np.ndarray)
     q[2, 2] = 1 - 2 * x**2 - 2 * y**2
     m = R_t_w @ q @ R_c_v.T
     ww = math.sqrt(1 + m[0, 0] + m[1, 1] + m[2, 2]) * 0.5
-    quat = np.array([(m[2, 1] - m[1, 2]) / (4 * ww), (m[0, 2] - m[2, 0]) / (4 * ww),
-                     (m[1, 0] - m[0, 1]) / (4 * ww), ww])
+    quat = np.array(
+        [
+            (m[2, 1] - m[1, 2]) / (4 * ww),
+            (m[0, 2] - m[2, 0]) / (4 * ww),
+            (m[1, 0] - m[0, 1]) / (4 * ww),
+            ww,
+        ]
+    )
     return float(Rotation.from_quat(quat / np.linalg.norm(quat)).as_euler("xyz")[2])
 
 
@@ -56,8 +62,9 @@ def test_listing_b1_rotation_matches_its_transcription() -> None:
             got = listing_b1_vehicle_rotation(R_t_c, rig[cam].R_c_v, mmap[tag].R_t_w)
             if got is None:
                 continue
-            assert got == pytest.approx(_b1_yaw_transcribed(R_t_c, rig[cam].R_c_v,
-                                                            mmap[tag].R_t_w), abs=1e-9)
+            assert got == pytest.approx(
+                _b1_yaw_transcribed(R_t_c, rig[cam].R_c_v, mmap[tag].R_t_w), abs=1e-9
+            )
 
 
 def test_listing_b1_rotation_is_right_only_when_xw_vanishes() -> None:
@@ -86,8 +93,7 @@ def world() -> Iterator[IndoorWorld]:
     w.close()
 
 
-def _exact_detections(world, R_v_w: np.ndarray, t_v_w: np.ndarray
-                      ) -> dict[str, list[Detection]]:
+def _exact_detections(world, R_v_w: np.ndarray, t_v_w: np.ndarray) -> dict[str, list[Detection]]:
     """Corners projected with OpenCV (an independent projection) for every marker in view."""
     out: dict[str, list[Detection]] = {}
     e = 0.5

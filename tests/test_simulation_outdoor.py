@@ -23,30 +23,54 @@ def scen() -> dict[str, Scenario]:
     return load_scenarios()
 
 
-def _listing_b2_fix(position: np.ndarray, beacons: np.ndarray, noise: float, a: float,
-                    cutoff: float) -> np.ndarray | None:
+def _listing_b2_fix(
+    position: np.ndarray, beacons: np.ndarray, noise: float, a: float, cutoff: float
+) -> np.ndarray | None:
     """Listing B.2 (findRssi + callback) transcribed line by line, numpy pinv included."""
     tx_pow, tx_gain, rx_gain = 50.0, 2.5, 2.5  # Table 7.5
     wave = 299_792_458.0 / 2442e6
     rssi, index = [], []
     for i in range(beacons.shape[0]):
         d = math.sqrt(sum((beacons[i, j] - position[j]) ** 2 for j in range(3)))
-        r = (tx_pow + tx_gain + rx_gain - noise + 20 * math.log10(wave)
-             - 20 * math.log10(4 * math.pi) - 10 * a * math.log10(d))
+        r = (
+            tx_pow
+            + tx_gain
+            + rx_gain
+            - noise
+            + 20 * math.log10(wave)
+            - 20 * math.log10(4 * math.pi)
+            - 10 * a * math.log10(d)
+        )
         rssi.append(r)
         if r > cutoff:
             index.append(i)
     n = len(index)
     if n < 4:
         return None
-    dist = [10 ** ((rssi[index[i]] - tx_pow - tx_gain - rx_gain - 20 * math.log10(wave)
-                    + 20 * math.log10(4 * math.pi)) / (-10 * a)) for i in range(n)]
+    dist = [
+        10
+        ** (
+            (
+                rssi[index[i]]
+                - tx_pow
+                - tx_gain
+                - rx_gain
+                - 20 * math.log10(wave)
+                + 20 * math.log10(4 * math.pi)
+            )
+            / (-10 * a)
+        )
+        for i in range(n)
+    ]
     A = np.zeros((n - 1, 3))
     b = np.zeros(n - 1)
     for i in range(n - 1):
         A[i] = beacons[index[i + 1]] - beacons[index[0]]
-        b[i] = 0.5 * (dist[0] ** 2 - dist[i + 1] ** 2
-                      + float(np.sum((beacons[index[0]] - beacons[index[i + 1]]) ** 2)))
+        b[i] = 0.5 * (
+            dist[0] ** 2
+            - dist[i + 1] ** 2
+            + float(np.sum((beacons[index[0]] - beacons[index[i + 1]]) ** 2))
+        )
     x = np.linalg.pinv(A.T @ A) @ A.T @ b + beacons[index[0]]
     return x
 
@@ -63,8 +87,7 @@ def test_lls_fixes_match_listing_b2(scen: dict[str, Scenario], name: str) -> Non
     fixes, status, _ = wifi_fixes(sc, tr, params, shadow, "lls")
     compared = 0
     for k in range(len(tr)):
-        ref = _listing_b2_fix(tr.positions[k], sc.transmitters, noise[k], 5.0,
-                              sc.rssi_cutoff_dbm)
+        ref = _listing_b2_fix(tr.positions[k], sc.transmitters, noise[k], 5.0, sc.rssi_cutoff_dbm)
         if ref is None:
             assert status[0, k] != 0 and np.all(np.isnan(fixes[0, k]))
             continue
@@ -116,8 +139,9 @@ def test_failures_are_counted_not_dropped(scen: dict[str, Scenario]) -> None:
 
 def test_ekf_tracks_the_s_path_without_noise(scen: dict[str, Scenario]) -> None:
     sc = scen["outdoor_moving_80"]
-    params = OutdoorParams(4.0, shadowing_std_db=0.0, imu_noise_std=0.0,
-                           wifi_variance_m2=(1.0, 1.0))
+    params = OutdoorParams(
+        4.0, shadowing_std_db=0.0, imu_noise_std=0.0, wifi_variance_m2=(1.0, 1.0)
+    )
     run = run_outdoor(sc, params, [0], "lls")
     # exact fixes and IMU: what is left is the 15 Hz discretization of the turns (the
     # predict rotates the velocity with the yaw at the start of the step)
@@ -136,8 +160,9 @@ def test_ekf_tracks_the_s_path_without_noise(scen: dict[str, Scenario]) -> None:
 
 def test_ekf_reduces_the_stationary_error(scen: dict[str, Scenario]) -> None:
     # the thesis's qualitative result (Tables 8.5-8.7): the EKF beats Wi-Fi alone
-    run = run_outdoor(scen["outdoor_stationary_8"], OutdoorParams(5.9, (1.4, 12.0)),
-                      range(4), "lls")
+    run = run_outdoor(
+        scen["outdoor_stationary_8"], OutdoorParams(5.9, (1.4, 12.0)), range(4), "lls"
+    )
     assert np.nanmean(run.ekf_error) < 0.5 * np.nanmean(run.raw_error)
 
 

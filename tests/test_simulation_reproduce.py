@@ -40,8 +40,9 @@ def test_every_table_is_a_case() -> None:
         assert result_tables()[c.table].quantity == c.quantity
 
 
-@pytest.mark.parametrize("argv", [["--seeds", "0"], ["--workers", "0"],
-                                  ["--shadowing", "per_pixel"]])
+@pytest.mark.parametrize(
+    "argv", [["--seeds", "0"], ["--workers", "0"], ["--shadowing", "per_pixel"]]
+)
 def test_cli_rejects_bad_arguments(argv: list[str]) -> None:
     with pytest.raises(SystemExit) as info:
         main(argv)
@@ -58,7 +59,8 @@ def quick_report(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[s
 
 @pytest.mark.slow
 def test_quick_run_reports_every_table_next_to_the_thesis(
-        quick_report: tuple[Path, dict[str, Any], str]) -> None:
+    quick_report: tuple[Path, dict[str, Any], str],
+) -> None:
     _, doc, md = quick_report
     printed = result_tables()
     assert [t["table"] for t in doc["tables"]] == [c.table for c in CASES]
@@ -68,8 +70,11 @@ def test_quick_run_reports_every_table_next_to_the_thesis(
             if stats is None:
                 assert entry["thesis"] is None
                 continue
-            assert entry["thesis"] == {"mean": stats.mean, "variance": stats.variance,
-                                       "std": stats.std}
+            assert entry["thesis"] == {
+                "mean": stats.mean,
+                "variance": stats.variance,
+                "std": stats.std,
+            }
             assert entry["reproduction"]["samples"] > 0, (t["table"], row)
             assert entry["better"]["samples"] > 0, (t["table"], row)
         assert f"### Table {t['table']}:" in md
@@ -80,12 +85,14 @@ def test_quick_run_reports_every_table_next_to_the_thesis(
 
 @pytest.mark.slow
 def test_quick_run_counts_failures_and_writes_plots(
-        quick_report: tuple[Path, dict[str, Any], str]) -> None:
+    quick_report: tuple[Path, dict[str, Any], str],
+) -> None:
     out, doc, md = quick_report
     f = doc["failures"]
     # at the printed indoor pose every camera step is a gated failure
     assert f["indoor_stationary"]["failed"] == {
-        "gated_planar_angle": f["indoor_stationary"]["camera_steps"]}
+        "gated_planar_angle": f["indoor_stationary"]["camera_steps"]
+    }
     # Table 8.5's run hears fewer than 4 transmitters now and then
     assert f["outdoor_stationary_4"]["lls"]["failed"].get("TOO_FEW_BEACONS", 0) > 0
     assert doc["plots"]
@@ -101,7 +108,8 @@ def test_quick_run_counts_failures_and_writes_plots(
 
 @pytest.mark.slow
 def test_quick_report_quotes_only_numbers_of_its_document(
-        quick_report: tuple[Path, dict[str, Any], str]) -> None:
+    quick_report: tuple[Path, dict[str, Any], str],
+) -> None:
     _, doc, md = quick_report
     assert unsourced_numbers(md, doc) == []
     # the check bites: one hard-coded number in the prose is caught, and so are the turn
@@ -115,7 +123,8 @@ def test_quick_report_quotes_only_numbers_of_its_document(
 
 @pytest.mark.slow
 def test_quick_report_lists_every_flagged_cell_with_a_cause(
-        quick_report: tuple[Path, dict[str, Any], str]) -> None:
+    quick_report: tuple[Path, dict[str, Any], str],
+) -> None:
     _, doc, md = quick_report
     d = doc["discrepancies"]
     labels = {"odometry": "Odometry", "odometry_imu": "Odometry and IMU"}
@@ -123,7 +132,7 @@ def test_quick_report_lists_every_flagged_cell_with_a_cause(
     assert d["cells"] == n_cells
     flagged = [c for c in d["scores"] if c["flagged"]]
     assert len(flagged) == d["flagged"] > 0
-    section = md[md.index("## Discrepancies beyond"):md.index("## Heavy tails")]
+    section = md[md.index("## Discrepancies beyond") : md.index("## Heavy tails")]
     for c in flagged:
         assert abs(c["z"]) > d["threshold"]
         assert c["cause"] in ("measured", "partial", "not_measured", "unexplained")

@@ -85,8 +85,9 @@ def test_world_regions_hold_the_printed_poses_and_reject_others() -> None:
     inside = region_of("outdoor", tx[:, :2])
     # the rows x = -42, -31, y = -50, -40 and x = 9, 19 bound the roads: on the border at most
     for r in ROADS:
-        strict = ((tx[:, 0] > r.x[0]) & (tx[:, 0] < r.x[1])
-                  & (tx[:, 1] > r.y[0]) & (tx[:, 1] < r.y[1]))
+        strict = (
+            (tx[:, 0] > r.x[0]) & (tx[:, 0] < r.x[1]) & (tx[:, 1] > r.y[0]) & (tx[:, 1] < r.y[1])
+        )
         assert not np.any(strict), r.name
     assert np.any(inside)
     assert len(INDOOR_REGIONS) == 3
@@ -146,8 +147,10 @@ def test_unknown_marker_id_is_rejected() -> None:
 def test_too_few_transmitters_are_rejected() -> None:
     d = _doc("outdoor_stationary_4")
     d["thesis_scenario"] = None
-    d["transmitter_layout"] = {"name": "three", "positions": [[-45, -90, 5], [-45, -50, 5],
-                                                               [-29, -100, 5]]}
+    d["transmitter_layout"] = {
+        "name": "three",
+        "positions": [[-45, -90, 5], [-45, -50, 5], [-29, -100, 5]],
+    }
     _expect(d, "transmitter_layout.positions", "needs at least 4")
     # four entries but only three distinct points (Table A.4's duplicate, repeated)
     d["transmitter_layout"]["positions"].append([-45, -90, 5])

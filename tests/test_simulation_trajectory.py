@@ -99,21 +99,23 @@ def test_speed_profile_hold_ramp_cruise(scen: dict[str, Scenario]) -> None:
     assert np.all(tr.speed[tr.times < 3.0] == 0.0)
     assert tr.speed.max() == pytest.approx(5.0)
     # 113.39 m at 5 m/s after the 3 s hold and a 1 s ramp (2.5 m): 3 + 1 + 110.89 / 5
-    assert tr.duration == pytest.approx(3.0 + 1.0 + (scen["indoor_moving"].s_path().length
-                                                     - 2.5) / 5.0, abs=1 / 15)
+    assert tr.duration == pytest.approx(
+        3.0 + 1.0 + (scen["indoor_moving"].s_path().length - 2.5) / 5.0, abs=1 / 15
+    )
 
 
 def test_stationary_imu_reads_gravity_up() -> None:
     tr = stationary_trajectory((-37, -80, 0.35), (0, 0, 1.57), 10.0)
     assert len(tr) == 151  # 10 s at 15 Hz, both ends
     clean = imu_readings(tr, ImuModel(gravity=9.8), 0)
-    np.testing.assert_allclose(clean.accelerometer, np.tile([0.0, 0.0, 9.8], (151, 1)),
-                               atol=1e-12)
-    noisy = imu_readings(tr, ImuModel(accelerometer_noise_std=0.1, gyroscope_noise_std=0.1,
-                                      gravity=9.8), 3)
+    np.testing.assert_allclose(clean.accelerometer, np.tile([0.0, 0.0, 9.8], (151, 1)), atol=1e-12)
+    noisy = imu_readings(
+        tr, ImuModel(accelerometer_noise_std=0.1, gyroscope_noise_std=0.1, gravity=9.8), 3
+    )
     assert np.std(noisy.gyroscope) == pytest.approx(0.1, rel=0.15)
-    again = imu_readings(tr, ImuModel(accelerometer_noise_std=0.1, gyroscope_noise_std=0.1,
-                                      gravity=9.8), 3)
+    again = imu_readings(
+        tr, ImuModel(accelerometer_noise_std=0.1, gyroscope_noise_std=0.1, gravity=9.8), 3
+    )
     np.testing.assert_array_equal(noisy.gyroscope, again.gyroscope)  # seeded
 
 

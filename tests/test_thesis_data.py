@@ -53,7 +53,13 @@ def assert_proper_rotation(matrix: Any, what: str) -> None:
 def test_every_document_is_present() -> None:
     names = {p.stem for p in FILES}
     assert names == {
-        "cameras", "marker_map", "transmitters", "sensors", "scenarios", "results", "vehicle",
+        "cameras",
+        "marker_map",
+        "transmitters",
+        "sensors",
+        "scenarios",
+        "results",
+        "vehicle",
     }
 
 
@@ -94,7 +100,8 @@ def test_every_rotation_is_proper() -> None:
     rotations += [(f"camera {r['name']}", r["R_camera_vehicle"]) for r in raw("cameras")["records"]]
     rotations += [
         (f"sensor {r['kind']}", r["R_imu_vehicle"])
-        for r in raw("sensors")["records"] if "R_imu_vehicle" in r
+        for r in raw("sensors")["records"]
+        if "R_imu_vehicle" in r
     ]
     assert len(rotations) == 29 + 3 + 1
     for what, matrix in rotations:
@@ -104,8 +111,9 @@ def test_every_rotation_is_proper() -> None:
 def test_table_7_4_optical_axes() -> None:
     # Section 7.3.2 / Figure 7.18: front camera looks forward, right camera to the
     # right (-y in REP-103), left camera to the left (+y).
-    axes = {r["name"]: np.asarray(r["R_camera_vehicle"], float)[:, 2]
-            for r in raw("cameras")["records"]}
+    axes = {
+        r["name"]: np.asarray(r["R_camera_vehicle"], float)[:, 2] for r in raw("cameras")["records"]
+    }
     np.testing.assert_array_equal(axes["front"], [1, 0, 0])
     np.testing.assert_array_equal(axes["right"], [0, -1, 0])
     np.testing.assert_array_equal(axes["left"], [0, 1, 0])
@@ -149,11 +157,10 @@ def test_marker_ids_unique_and_tag_19_missing() -> None:
 
 def test_duplicate_poses_are_exactly_the_flagged_ones() -> None:
     recs = raw("marker_map")["records"]
-    poses = Counter(
-        json.dumps([r["R_tag_world"], r["T_tag_world"]]) for r in recs
-    )
-    duplicated = {r["id"] for r in recs
-                  if poses[json.dumps([r["R_tag_world"], r["T_tag_world"]])] > 1}
+    poses = Counter(json.dumps([r["R_tag_world"], r["T_tag_world"]]) for r in recs)
+    duplicated = {
+        r["id"] for r in recs if poses[json.dumps([r["R_tag_world"], r["T_tag_world"]])] > 1
+    }
     assert duplicated == _flagged(recs, "duplicate_pose") == {15, 17}
 
 
@@ -169,8 +176,9 @@ def test_different_height_is_exactly_tag_18() -> None:
 
 def test_rotated_in_plane_flag_matches_the_matrices() -> None:
     recs = raw("marker_map")["records"]
-    not_upright = {r["id"] for r in recs
-                   if not np.array_equal(np.asarray(r["R_tag_world"])[:, 1], [0, 0, 1])}
+    not_upright = {
+        r["id"] for r in recs if not np.array_equal(np.asarray(r["R_tag_world"])[:, 1], [0, 0, 1])
+    }
     assert not_upright == _flagged(recs, "rotated_in_plane") == {2, 5, 6, 7, 8, 10, 11, 12}
 
 
@@ -179,8 +187,14 @@ def test_marker_map_agrees_with_listing_b1_rotation_groups() -> None:
     # (R_4 for 12 and R_5 for 11 are separate variables, so they are not tested
     # against each other).
     groups = [
-        {0, 1, 3, 4, 9, 16, 23}, {2, 8, 10}, {29}, {5, 6, 7}, {12}, {11},
-        {13, 15, 17, 20, 21, 22, 24}, {14, 18, 25, 26, 27, 28},
+        {0, 1, 3, 4, 9, 16, 23},
+        {2, 8, 10},
+        {29},
+        {5, 6, 7},
+        {12},
+        {11},
+        {13, 15, 17, 20, 21, 22, 24},
+        {14, 18, 25, 26, 27, 28},
     ]
     by_id = {r["id"]: r["R_tag_world"] for r in raw("marker_map")["records"]}
     assert set().union(*groups) == set(by_id)
@@ -206,7 +220,10 @@ def test_transmitter_ids_unique_per_layout_and_counts() -> None:
     for r in recs:
         by_layout.setdefault(r["layout"], []).append(r["id"])
     assert {k: len(v) for k, v in by_layout.items()} == {
-        "stationary_4": 4, "stationary_8": 8, "stationary_14": 14, "moving": 14,
+        "stationary_4": 4,
+        "stationary_8": 8,
+        "stationary_14": 14,
+        "moving": 14,
     }
     for layout, ids in by_layout.items():
         assert ids == list(range(len(ids))), layout
@@ -221,12 +238,16 @@ def test_all_transmitters_at_5_m() -> None:
 def test_duplicate_position_is_exactly_a4_0_and_7() -> None:
     recs = raw("transmitters")["records"]
     seen = Counter((r["layout"], tuple(r["T_transmitter_world"])) for r in recs)
-    duplicated = {(r["layout"], r["id"]) for r in recs
-                  if seen[(r["layout"], tuple(r["T_transmitter_world"]))] > 1}
+    duplicated = {
+        (r["layout"], r["id"])
+        for r in recs
+        if seen[(r["layout"], tuple(r["T_transmitter_world"]))] > 1
+    }
     flagged = {(r["layout"], r["id"]) for r in recs if "duplicate_position" in r["flags"]}
     assert duplicated == flagged == {("moving", 0), ("moving", 7)}
     assert next(r for r in recs if r["layout"] == "moving" and r["id"] == 7)[
-        "T_transmitter_world"] == [-42, -90, 5]
+        "T_transmitter_world"
+    ] == [-42, -90, 5]
 
 
 def test_layouts_are_coplanar_so_z_is_unobservable() -> None:
@@ -277,8 +298,9 @@ def _std_matches_variance(row: dict[str, str]) -> bool:
     return s_lo * s_lo <= v_hi and v_lo <= s_hi * s_hi
 
 
-@pytest.mark.parametrize(("table", "row_name", "row"), RESULT_ROWS,
-                         ids=[f"{t}-{n}" for t, n, _ in RESULT_ROWS])
+@pytest.mark.parametrize(
+    ("table", "row_name", "row"), RESULT_ROWS, ids=[f"{t}-{n}" for t, n, _ in RESULT_ROWS]
+)
 def test_std_squared_matches_variance_within_printing_precision(
     table: str, row_name: str, row: dict[str, str]
 ) -> None:
@@ -321,18 +343,42 @@ def _mean(table: str, row: str) -> float:
 @pytest.mark.parametrize(
     ("claim", "before", "after", "percent"),
     [
-        ("8.1.1: fusion improves position by about 41%", ("8.1", "odometry"),
-         ("8.1", "odometry_imu"), 41),
-        ("8.1.1: fusion improves orientation by about 40%", ("8.2", "odometry"),
-         ("8.2", "odometry_imu"), 40),
-        ("8.1.2: fusion improves position by about 19%", ("8.3", "odometry"),
-         ("8.3", "odometry_imu"), 19),
-        ("8.2.1: 4 -> 14 transmitters, odometry error down about 47%", ("8.5", "odometry"),
-         ("8.7", "odometry"), 47),
-        ("8.2.1: 4 -> 14 transmitters, fused error down about 39%", ("8.5", "odometry_imu"),
-         ("8.7", "odometry_imu"), 39),
-        ("8.2.1: fusion almost 59% better (14 transmitters)", ("8.7", "odometry"),
-         ("8.7", "odometry_imu"), 59),
+        (
+            "8.1.1: fusion improves position by about 41%",
+            ("8.1", "odometry"),
+            ("8.1", "odometry_imu"),
+            41,
+        ),
+        (
+            "8.1.1: fusion improves orientation by about 40%",
+            ("8.2", "odometry"),
+            ("8.2", "odometry_imu"),
+            40,
+        ),
+        (
+            "8.1.2: fusion improves position by about 19%",
+            ("8.3", "odometry"),
+            ("8.3", "odometry_imu"),
+            19,
+        ),
+        (
+            "8.2.1: 4 -> 14 transmitters, odometry error down about 47%",
+            ("8.5", "odometry"),
+            ("8.7", "odometry"),
+            47,
+        ),
+        (
+            "8.2.1: 4 -> 14 transmitters, fused error down about 39%",
+            ("8.5", "odometry_imu"),
+            ("8.7", "odometry_imu"),
+            39,
+        ),
+        (
+            "8.2.1: fusion almost 59% better (14 transmitters)",
+            ("8.7", "odometry"),
+            ("8.7", "odometry_imu"),
+            59,
+        ),
     ],
 )
 def test_percentages_quoted_in_chapter_8_follow_from_the_tables(
@@ -353,10 +399,22 @@ EQUATIONS = {
     "outdoor_stationary_4": ("eq 8.3", [-37, -80, 0.35], [0, 0, 1.57], None, None, 0),
     "outdoor_stationary_8": ("eq 8.3", [-37, -80, 0.35], [0, 0, 1.57], None, None, 0),
     "outdoor_stationary_14": ("eq 8.3", [-37, -80, 0.35], [0, 0, 1.57], None, None, 0),
-    "outdoor_moving_80": ("eq 8.4", [-37, -80, 0.35], [0, 0, 1.57], [12.5, -13, 0.35],
-                          [0, 0, 1.57], 5),
-    "outdoor_moving_75": ("eq 8.4", [-37, -80, 0.35], [0, 0, 1.57], [12.5, -13, 0.35],
-                          [0, 0, 1.57], 5),
+    "outdoor_moving_80": (
+        "eq 8.4",
+        [-37, -80, 0.35],
+        [0, 0, 1.57],
+        [12.5, -13, 0.35],
+        [0, 0, 1.57],
+        5,
+    ),
+    "outdoor_moving_75": (
+        "eq 8.4",
+        [-37, -80, 0.35],
+        [0, 0, 1.57],
+        [12.5, -13, 0.35],
+        [0, 0, 1.57],
+        5,
+    ),
 }
 
 
@@ -373,9 +431,13 @@ def test_scenario_poses_match_eqs_8_1_to_8_4(name: str) -> None:
 def test_scenario_cutoffs_durations_gates_and_links() -> None:
     recs = {r["name"]: r for r in raw("scenarios")["records"]}
     assert {k: r["rssi_cutoff_dbm"] for k, r in recs.items()} == {
-        "indoor_stationary": None, "indoor_moving": None,
-        "outdoor_stationary_4": -85, "outdoor_stationary_8": -85, "outdoor_stationary_14": -85,
-        "outdoor_moving_80": -80, "outdoor_moving_75": -75,
+        "indoor_stationary": None,
+        "indoor_moving": None,
+        "outdoor_stationary_4": -85,
+        "outdoor_stationary_8": -85,
+        "outdoor_stationary_14": -85,
+        "outdoor_moving_80": -80,
+        "outdoor_moving_75": -75,
     }
     assert recs["indoor_stationary"]["duration_s"] == 15  # "about 15 [s]"
     assert recs["outdoor_stationary_8"]["duration_s"] == 10  # "about 10 [s]"
@@ -442,8 +504,7 @@ def test_vehicle_table_2_1_adds_up_and_wheel_is_a_cylinder() -> None:
     r, h = wheel.dimensions_m[0] / 2, wheel.dimensions_m[1]
     assert wheel.dimensions_m[0] == v.wheel_diameter_m  # Tables 7.2 and 2.1 agree
     assert wheel.inertia_kg_m2[1] == pytest.approx(wheel.mass_kg * r**2 / 2, rel=0.02)
-    assert wheel.inertia_kg_m2[0] == pytest.approx(wheel.mass_kg * (3 * r**2 + h**2) / 12,
-                                                   rel=0.02)
+    assert wheel.inertia_kg_m2[0] == pytest.approx(wheel.mass_kg * (3 * r**2 + h**2) / 12, rel=0.02)
 
 
 def test_imu_and_laser() -> None:
@@ -550,41 +611,83 @@ def _set(keys: list[Any], value: Any) -> Any:
         for key in keys[:-1]:
             data = data[key]
         data[keys[-1]] = value
+
     return change
 
 
 CORRUPTIONS = [
     ("marker_map", thesis.marker_map, _set(["version"], 2), "version"),
     ("marker_map", thesis.marker_map, _set(["schema"], "other"), "schema"),
-    ("marker_map", thesis.marker_map, _set(["records", 3, "R_tag_world"], [[1, 0], [0, 1]]),
-     "records[3].R_tag_world"),
-    ("marker_map", thesis.marker_map, _set(["records", 3, "T_tag_world"], [1, 2]),
-     "records[3].T_tag_world"),
+    (
+        "marker_map",
+        thesis.marker_map,
+        _set(["records", 3, "R_tag_world"], [[1, 0], [0, 1]]),
+        "records[3].R_tag_world",
+    ),
+    (
+        "marker_map",
+        thesis.marker_map,
+        _set(["records", 3, "T_tag_world"], [1, 2]),
+        "records[3].T_tag_world",
+    ),
     ("marker_map", thesis.marker_map, _set(["records", 3, "id"], 0), "records[3].id"),
-    ("marker_map", thesis.marker_map, _set(["records", 3, "flags"], ["made_up"]),
-     "records[3].flags"),
+    (
+        "marker_map",
+        thesis.marker_map,
+        _set(["records", 3, "flags"], ["made_up"]),
+        "records[3].flags",
+    ),
     ("marker_map", thesis.marker_map, _set(["marker_size_m"], -1), "marker_size_m"),
     ("cameras", thesis.camera_rig, _set(["records", 0, "name"], "rear"), "records"),
-    ("cameras", thesis.camera_rig, _set(["records", 1, "T_camera_vehicle"], [0, "x", 1]),
-     "records[1].T_camera_vehicle"),
-    ("transmitters", thesis.transmitter_layouts,
-     _set(["records", 0, "T_transmitter_world"], [1, 2, 3, 4]), "records[0].T_transmitter_world"),
-    ("transmitters", thesis.transmitter_layouts, _set(["records", 0, "layout"], "x"),
-     "records[0].layout"),
-    ("results", thesis.result_tables, _set(["records", 0, "rows", "odometry", "std"], "abc"),
-     "records[0].rows.odometry.std"),
-    ("results", thesis.result_tables, _set(["records", 0, "quantity"], "speed"),
-     "records[0].quantity"),
-    ("scenarios", thesis.scenarios, _set(["records", 0, "start_position"], None),
-     "records[0].start_position"),
-    ("sensors", thesis.radio_spec, _set(["records", 0, "frequency_mhz"], 0),
-     "records[0].frequency_mhz"),
+    (
+        "cameras",
+        thesis.camera_rig,
+        _set(["records", 1, "T_camera_vehicle"], [0, "x", 1]),
+        "records[1].T_camera_vehicle",
+    ),
+    (
+        "transmitters",
+        thesis.transmitter_layouts,
+        _set(["records", 0, "T_transmitter_world"], [1, 2, 3, 4]),
+        "records[0].T_transmitter_world",
+    ),
+    (
+        "transmitters",
+        thesis.transmitter_layouts,
+        _set(["records", 0, "layout"], "x"),
+        "records[0].layout",
+    ),
+    (
+        "results",
+        thesis.result_tables,
+        _set(["records", 0, "rows", "odometry", "std"], "abc"),
+        "records[0].rows.odometry.std",
+    ),
+    (
+        "results",
+        thesis.result_tables,
+        _set(["records", 0, "quantity"], "speed"),
+        "records[0].quantity",
+    ),
+    (
+        "scenarios",
+        thesis.scenarios,
+        _set(["records", 0, "start_position"], None),
+        "records[0].start_position",
+    ),
+    (
+        "sensors",
+        thesis.radio_spec,
+        _set(["records", 0, "frequency_mhz"], 0),
+        "records[0].frequency_mhz",
+    ),
     ("vehicle", thesis.vehicle_spec, _set(["specs", 0, "unit"], "furlong"), "specs[0].unit"),
 ]
 
 
-@pytest.mark.parametrize(("name", "loader", "change", "field"), CORRUPTIONS,
-                         ids=[c[3] + "@" + c[0] for c in CORRUPTIONS])
+@pytest.mark.parametrize(
+    ("name", "loader", "change", "field"), CORRUPTIONS, ids=[c[3] + "@" + c[0] for c in CORRUPTIONS]
+)
 def test_loader_rejects_corrupted_copy(
     copy_root: Path, name: str, loader: Any, change: Any, field: str
 ) -> None:
@@ -599,8 +702,9 @@ def test_loader_rejects_corrupted_copy(
 
 def test_loader_rejects_nan_and_bad_json(copy_root: Path) -> None:
     path = copy_root / "marker_map.json"
-    path.write_text(path.read_text(encoding="utf-8").replace("100.2, 25, 3.5", "NaN, 25, 3.5"),
-                    encoding="utf-8")
+    path.write_text(
+        path.read_text(encoding="utf-8").replace("100.2, 25, 3.5", "NaN, 25, 3.5"), encoding="utf-8"
+    )
     with pytest.raises(FixtureFormatError, match="finite"):
         thesis.marker_map(root=copy_root)
     path.write_text("{not json", encoding="utf-8")

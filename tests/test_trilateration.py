@@ -10,6 +10,8 @@ The thesis layouts come from ``agvloc.fixtures.thesis`` (Tables A.1-A.4).
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 import scipy.linalg
@@ -130,15 +132,23 @@ def test_rank_and_condition_match_numpy() -> None:
 # exact recovery and the properties of the conformance issue
 
 
-@given(seed=seeds, n=st.integers(4, 14), reference=st.sampled_from(["first", "nearest", "mean"]),
-       solver=st.sampled_from(["normal", "pinv"]))
+@given(
+    seed=seeds,
+    n=st.integers(4, 14),
+    reference=st.sampled_from(["first", "nearest", "mean"]),
+    solver=st.sampled_from(["normal", "pinv"]),
+)
 @settings(max_examples=60, deadline=None)
 def test_exact_recovery_3d(seed: int, n: int, reference: str, solver: str) -> None:
     rng = np.random.default_rng(seed)
     beacons = random_layout(rng, n)
     x = rng.uniform(-40, 40, 3)
-    res = trilaterate_lls(beacons, ranges_to(beacons, x), reference=reference,  # type: ignore[arg-type]
-                          solver=solver)  # type: ignore[arg-type]
+    res = trilaterate_lls(
+        beacons,
+        ranges_to(beacons, x),
+        reference=reference,  # type: ignore[arg-type]
+        solver=solver,  # type: ignore[arg-type]
+    )
     np.testing.assert_allclose(res.position, x, atol=1e-6)
     assert res.rank == 3
     assert res.dims == 3
@@ -149,8 +159,12 @@ def test_exact_recovery_3d(seed: int, n: int, reference: str, solver: str) -> No
 @pytest.mark.parametrize("reference", ["first", "nearest", "mean", 3])
 def test_exact_recovery_thesis_layouts_with_known_height(name: str, reference: object) -> None:
     beacons = np.asarray(LAYOUTS[name].positions)
-    res = trilaterate_lls(beacons, ranges_to(beacons, VEHICLE), known_height=VEHICLE[2],
-                          reference=reference)  # type: ignore[arg-type]
+    res = trilaterate_lls(
+        beacons,
+        ranges_to(beacons, VEHICLE),
+        known_height=VEHICLE[2],
+        reference=reference,  # type: ignore[arg-type]
+    )
     np.testing.assert_allclose(res.position, VEHICLE, atol=1e-9)
     assert res.dims == 2
     assert res.rank == 2
@@ -168,8 +182,11 @@ def test_invariant_to_order_of_non_reference_beacons(seed: int, n: int) -> None:
     np.testing.assert_allclose(moved.position, base.position, atol=1e-8)
     # the centroid linearization does not depend on any order
     full = rng.permutation(n)
-    np.testing.assert_allclose(trilaterate_lls(beacons[full], r[full], reference="mean").position,
-                               trilaterate_lls(beacons, r, reference="mean").position, atol=1e-8)
+    np.testing.assert_allclose(
+        trilaterate_lls(beacons[full], r[full], reference="mean").position,
+        trilaterate_lls(beacons, r, reference="mean").position,
+        atol=1e-8,
+    )
 
 
 @given(seed=seeds, reference=st.sampled_from(["first", "nearest", "mean"]))
@@ -283,18 +300,28 @@ def test_batch_matches_single_epoch(reference: object, height: float | None) -> 
     if height is None:
         beacons[:, 2] += rng.uniform(-3, 3, 14)
     n_epochs = 300
-    x = np.column_stack([rng.uniform(-60, -20, n_epochs), rng.uniform(-105, -55, n_epochs),
-                         np.full(n_epochs, 0.35)])
+    x = np.column_stack(
+        [rng.uniform(-60, -20, n_epochs), rng.uniform(-105, -55, n_epochs), np.full(n_epochs, 0.35)]
+    )
     r = ranges_to(beacons[None], x[:, None, :]) * np.exp(rng.normal(0, 0.2, (n_epochs, 14)))
     usable = rng.random((n_epochs, 14)) < 0.45
-    batch = trilaterate_lls_batch(beacons, r, usable, reference=reference,  # type: ignore[arg-type]
-                                  known_height=height)
+    batch = trilaterate_lls_batch(
+        beacons,
+        r,
+        usable,
+        reference=reference,  # type: ignore[arg-type]
+        known_height=height,
+    )
     n_failed = 0
     for e in range(n_epochs):
         try:
-            single = trilaterate_lls(beacons, r[e], usable=usable[e],
-                                     reference=reference,  # type: ignore[arg-type]
-                                     known_height=height)
+            single = trilaterate_lls(
+                beacons,
+                r[e],
+                usable=usable[e],
+                reference=reference,  # type: ignore[arg-type]
+                known_height=height,
+            )
         except (DegenerateGeometryError, InvalidArgumentError):
             n_failed += 1
             assert batch.status[e] != Status.OK
@@ -378,8 +405,9 @@ def test_crlb_hand_worked_orthogonal_beacons() -> None:
 
 @pytest.mark.parametrize("name", STATIONARY)
 @pytest.mark.parametrize("known_height", [False, True])
-def test_crlb_matches_finite_difference_fisher_of_the_rssi_model(name: str,
-                                                                 known_height: bool) -> None:
+def test_crlb_matches_finite_difference_fisher_of_the_rssi_model(
+    name: str, known_height: bool
+) -> None:
     beacons = np.asarray(LAYOUTS[name].positions)
     radio, n, sigma = thesis_radio(), 3.5, 6.0
     k = 2 if known_height else 3
@@ -390,13 +418,18 @@ def test_crlb_matches_finite_difference_fisher_of_the_rssi_model(name: str,
         return np.asarray(received_power_dbm(ranges_to(beacons, p), radio, n))
 
     h = 1e-5
-    J = np.column_stack([(rssi(VEHICLE[:k] + h * e) - rssi(VEHICLE[:k] - h * e)) / (2 * h)
-                         for e in np.eye(k)])
+    J = np.column_stack(
+        [(rssi(VEHICLE[:k] + h * e) - rssi(VEHICLE[:k] - h * e)) / (2 * h) for e in np.eye(k)]
+    )
     fisher = J.T @ J / sigma**2
-    np.testing.assert_allclose(crlb(beacons, VEHICLE, n, sigma, known_height=known_height),
-                               np.linalg.inv(fisher), rtol=1e-6)
+    np.testing.assert_allclose(
+        crlb(beacons, VEHICLE, n, sigma, known_height=known_height),
+        np.linalg.inv(fisher),
+        rtol=1e-6,
+    )
     assert crlb_rmse(beacons, VEHICLE, n, sigma, known_height=known_height) == pytest.approx(
-        np.sqrt(np.trace(np.linalg.inv(fisher))), rel=1e-6)
+        np.sqrt(np.trace(np.linalg.inv(fisher))), rel=1e-6
+    )
 
 
 def test_crlb_degenerate_and_bad_input() -> None:
@@ -418,8 +451,9 @@ def test_crlb_degenerate_and_bad_input() -> None:
 # maximum likelihood
 
 
-def _scipy_ml(beacons: np.ndarray, r: np.ndarray, x0: np.ndarray, height: float | None,
-              noise: str) -> np.ndarray:
+def _scipy_ml(
+    beacons: np.ndarray, r: np.ndarray, x0: np.ndarray, height: float | None, noise: str
+) -> np.ndarray:
     k = 3 if height is None else 2
 
     def residual(q: np.ndarray) -> np.ndarray:
@@ -443,11 +477,11 @@ def test_ml_matches_scipy_least_squares(noise: str, height: float | None) -> Non
         # well away from coplanar: no mirror-image minimum near the truth
         beacons[:, 2] = rng.uniform(0.0, 30.0, 14)
     n_epochs = 40
-    x = np.column_stack([rng.uniform(-50, -25, n_epochs), rng.uniform(-95, -60, n_epochs),
-                         np.full(n_epochs, 0.35)])
+    x = np.column_stack(
+        [rng.uniform(-50, -25, n_epochs), rng.uniform(-95, -60, n_epochs), np.full(n_epochs, 0.35)]
+    )
     r = ranges_to(beacons[None], x[:, None, :]) * np.exp(rng.normal(0, 0.1, (n_epochs, 14)))
-    res = trilaterate_ml_batch(beacons, r, known_height=height,
-                               noise=noise)  # type: ignore[arg-type]
+    res = trilaterate_ml_batch(beacons, r, known_height=height, noise=noise)  # type: ignore[arg-type]
     assert np.all(res.status == Status.OK)
     k = 3 if height is None else 2
     for e in range(n_epochs):
@@ -515,22 +549,39 @@ _R8 = ranges_to(_B8, VEHICLE)
     [
         (lambda: trilaterate_lls(_B8, _R8[:5]), ShapeError, "ranges"),
         (lambda: trilaterate_lls(_B8[:, :2], _R8), ShapeError, "beacons"),
-        (lambda: trilaterate_lls(_B8, np.where(np.arange(8) == 3, np.nan, _R8)),
-         NonFiniteError, "ranges"),
+        (
+            lambda: trilaterate_lls(_B8, np.where(np.arange(8) == 3, np.nan, _R8)),
+            NonFiniteError,
+            "ranges",
+        ),
         (lambda: trilaterate_lls(_B8, -_R8), InvalidArgumentError, "ranges"),
         (lambda: trilaterate_lls(_B8, _R8, usable=np.ones(8)), InvalidArgumentError, "usable"),
-        (lambda: trilaterate_lls_batch(_B8, _R8[None, :], np.ones((2, 8), dtype=bool)),
-         ShapeError, "usable"),
-        (lambda: trilaterate_lls_batch(_B8, _R8[None, :], known_height=np.zeros(3)),
-         ShapeError, "known_height"),
-        (lambda: trilaterate_lls(_B8, _R8, reference="farthest"),  # type: ignore[arg-type]
-         InvalidArgumentError,
-         "reference"),
-        (lambda: trilaterate_lls(_B8, _R8, reference=9, known_height=0.35),
-         InvalidArgumentError, "reference"),
+        (
+            lambda: trilaterate_lls_batch(_B8, _R8[None, :], np.ones((2, 8), dtype=bool)),
+            ShapeError,
+            "usable",
+        ),
+        (
+            lambda: trilaterate_lls_batch(_B8, _R8[None, :], known_height=np.zeros(3)),
+            ShapeError,
+            "known_height",
+        ),
+        (
+            lambda: trilaterate_lls(_B8, _R8, reference="farthest"),  # type: ignore[arg-type]
+            InvalidArgumentError,
+            "reference",
+        ),
+        (
+            lambda: trilaterate_lls(_B8, _R8, reference=9, known_height=0.35),
+            InvalidArgumentError,
+            "reference",
+        ),
         (lambda: trilaterate_lls_batch(_B8, np.full((2, 8), np.inf)), NonFiniteError, "ranges"),
-        (lambda: trilaterate_ml_batch(_B8, _R8[None, :], noise="cauchy"),  # type: ignore[arg-type]
-         InvalidArgumentError, "noise"),
+        (
+            lambda: trilaterate_ml_batch(_B8, _R8[None, :], noise="cauchy"),  # type: ignore[arg-type]
+            InvalidArgumentError,
+            "noise",
+        ),
         (lambda: trilaterate_ml(_B8, _R8, known_height=np.nan), NonFiniteError, "known_height"),
         (lambda: linearize(_B8, _R8, 8), InvalidArgumentError, "reference"),
         (lambda: receiver_to_vehicle(np.zeros(3), np.eye(3), np.ones(2)), ShapeError, "t_r_v"),
@@ -567,8 +618,7 @@ def test_batch_accepts_nan_only_where_masked_out() -> None:
 _values = st.one_of(
     st.floats(allow_nan=True, allow_infinity=True),
     st.floats(-1e3, 1e3),
-    st.lists(st.lists(st.floats(-1e200, 1e200), min_size=3, max_size=3), min_size=4,
-             max_size=5),
+    st.lists(st.lists(st.floats(-1e200, 1e200), min_size=3, max_size=3), min_size=4, max_size=5),
     st.lists(st.floats(1e-300, 1e200), min_size=4, max_size=5),
     st.lists(st.floats(-1e3, 1e3), max_size=5),
     st.lists(st.lists(st.floats(-100, 100), min_size=3, max_size=3), max_size=6),
@@ -579,21 +629,42 @@ _values = st.one_of(
 )
 
 
-@given(beacons=_values, ranges=_values, usable=_values, height=_values,
-       reference=st.sampled_from(["first", "nearest", "mean", 0, 2, "bad"]))
+@given(
+    beacons=_values,
+    ranges=_values,
+    usable=_values,
+    height=_values,
+    reference=st.sampled_from(["first", "nearest", "mean", 0, 2, "bad"]),
+)
 @settings(max_examples=300, deadline=None)
-def test_fuzz_lls_raises_only_typed_errors(beacons: object, ranges: object, usable: object,
-                                           height: object, reference: object) -> None:
+def test_fuzz_lls_raises_only_typed_errors(
+    # Any: the fuzz hands the functions every kind of value, on purpose
+    beacons: Any,
+    ranges: Any,
+    usable: Any,
+    height: Any,
+    reference: Any,
+) -> None:
     from agvloc.reference.errors import LocalizationError
 
     for call in (
-        lambda: trilaterate_lls(beacons, ranges, usable=usable, reference=reference,  # type: ignore[arg-type]
-                                known_height=height),  # type: ignore[arg-type]
-        lambda: trilaterate_lls_batch(beacons, ranges, usable, reference=reference,  # type: ignore[arg-type]
-                                      known_height=height),  # type: ignore[arg-type]
-        lambda: trilaterate_ml_batch(beacons, ranges, usable, known_height=height),  # type: ignore[arg-type]
-        lambda: linearize(beacons, ranges, reference if reference != "first" else 0),  # type: ignore[arg-type]
-        lambda: crlb(beacons, ranges, 3.0, 6.0),  # type: ignore[arg-type]
+        lambda: trilaterate_lls(
+            beacons,
+            ranges,
+            usable=usable,
+            reference=reference,
+            known_height=height,
+        ),
+        lambda: trilaterate_lls_batch(
+            beacons,
+            ranges,
+            usable,
+            reference=reference,
+            known_height=height,
+        ),
+        lambda: trilaterate_ml_batch(beacons, ranges, usable, known_height=height),
+        lambda: linearize(beacons, ranges, reference if reference != "first" else 0),
+        lambda: crlb(beacons, ranges, 3.0, 6.0),
     ):
         try:
             call()
@@ -615,7 +686,8 @@ def test_finite_answer_or_typed_error_at_any_scale(seed: int, scale: float) -> N
     assert batch.status[0] != Status.OK or np.all(np.isfinite(batch.positions[0]))
     ml = trilaterate_ml_batch(beacons, r[None, :])
     assert ml.status[0] not in (Status.OK, Status.NOT_CONVERGED) or np.all(
-        np.isfinite(ml.positions[0]))
+        np.isfinite(ml.positions[0])
+    )
 
 
 @pytest.mark.parametrize("reference", ["first", "mean"])
@@ -626,8 +698,12 @@ def test_weighted_batch_matches_scipy_weighted_lstsq(reference: str) -> None:
     x = rng.uniform(-30, 30, (n_epochs, 3))
     r = ranges_to(beacons[None], x[:, None, :]) * np.exp(rng.normal(0, 0.1, (n_epochs, 7)))
     wts = rng.uniform(0.1, 2.0, (n_epochs, 7))
-    res = trilaterate_lls_batch(beacons, r, reference=reference,  # type: ignore[arg-type]
-                                weights=wts)
+    res = trilaterate_lls_batch(
+        beacons,
+        r,
+        reference=reference,  # type: ignore[arg-type]
+        weights=wts,
+    )
     for e in range(n_epochs):
         w, d = wts[e], r[e]
         if reference == "first":
@@ -646,10 +722,15 @@ def test_weighted_batch_matches_scipy_weighted_lstsq(reference: str) -> None:
         np.testing.assert_allclose(res.positions[e], want, atol=1e-7)
     # weights of 1 are the unweighted solve
     np.testing.assert_allclose(
-        trilaterate_lls_batch(beacons, r, reference=reference,  # type: ignore[arg-type]
-                              weights=np.ones_like(r)).positions,
+        trilaterate_lls_batch(
+            beacons,
+            r,
+            reference=reference,  # type: ignore[arg-type]
+            weights=np.ones_like(r),
+        ).positions,
         trilaterate_lls_batch(beacons, r, reference=reference).positions,  # type: ignore[arg-type]
-        atol=1e-9)
+        atol=1e-9,
+    )
     with pytest.raises(InvalidArgumentError) as err:
         trilaterate_lls_batch(beacons, r, weights=-wts)
     assert err.value.argument == "weights"

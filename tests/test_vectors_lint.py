@@ -118,7 +118,8 @@ def test_file_is_what_its_generator_makes(path: Path) -> None:
     fresh = module.generate().to_json()
     differences = _file_differences(fresh, _content(path))
     assert differences == [], (
-        f"{path.name} is stale ({differences[:3]}): run python -m agvloc.conformance.vectors {path.stem}"
+        f"{path.name} is stale ({differences[:3]}): "
+        f"run python -m agvloc.conformance.vectors {path.stem}"
     )
 
 
@@ -127,16 +128,16 @@ def _file_differences(fresh: dict, committed: dict) -> list[str]:
     differences = _differences(_without_results(fresh), _without_results(committed), "")
     if differences:
         return differences
-    for g, (group, old_group) in enumerate(zip(fresh["testGroups"], committed["testGroups"],
-                                               strict=True)):
+    for g, (group, old_group) in enumerate(
+        zip(fresh["testGroups"], committed["testGroups"], strict=True)
+    ):
         # Rounding is relative to the size of the whole value, not of each entry: an entry that
         # is zero in exact arithmetic comes out as noise of the largest ones (3e-12 in a state
         # of 80 after a 1e12 variance update), different on another processor. So closed forms
         # are compared to the scale of each result (kind "scaled") unless the operation
         # compares them by meaning (quaternion, rpy).
         how = OPS[group["op"]].compare
-        for c, (case, old_case) in enumerate(zip(group["cases"], old_group["cases"],
-                                                 strict=True)):
+        for c, (case, old_case) in enumerate(zip(group["cases"], old_group["cases"], strict=True)):
             if "result" not in case:
                 continue
             where = f"/testGroups/{g}/cases/{c}/result"
@@ -146,11 +147,19 @@ def _file_differences(fresh: dict, committed: dict) -> list[str]:
                 tolerance, compared = Tolerance.from_json(group["tolerance"]), how
             else:
                 tolerance = ROUNDING
-                compared = {key: how.get(key, "scaled") for key, value in old_case["result"].items()
-                            if _numbers(value)}
+                compared = {
+                    key: how.get(key, "scaled")
+                    for key, value in old_case["result"].items()
+                    if _numbers(value)
+                }
             # path "result": compare() applies the kinds to the keys of a top-level result.
-            problems = compare(codec.decode(old_case["result"]), codec.decode(case["result"]),
-                               tolerance, compared, "result")
+            problems = compare(
+                codec.decode(old_case["result"]),
+                codec.decode(case["result"]),
+                tolerance,
+                compared,
+                "result",
+            )
             differences += [f"{where}{p.removeprefix('result')}" for p in problems]
     return differences
 
@@ -163,8 +172,10 @@ def _numbers(value: object) -> bool:
 
 
 def _without_results(content: dict) -> dict:
-    groups = [{**g, "cases": [{k: v for k, v in c.items() if k != "result"} for c in g["cases"]]}
-              for g in content["testGroups"]]
+    groups = [
+        {**g, "cases": [{k: v for k, v in c.items() if k != "result"} for c in g["cases"]]}
+        for g in content["testGroups"]
+    ]
     return {**content, "testGroups": groups}
 
 
@@ -178,8 +189,9 @@ def _differences(a: object, b: object, where: str, floats: bool = True) -> list[
         if len(a) != len(b):
             return [f"{where}: length {len(a)} != {len(b)}"]
         pairs = zip(a, b, strict=True)
-        return [d for i, (x, y) in enumerate(pairs)
-                for d in _differences(x, y, f"{where}/{i}", floats)]
+        return [
+            d for i, (x, y) in enumerate(pairs) for d in _differences(x, y, f"{where}/{i}", floats)
+        ]
     if isinstance(a, float) and isinstance(b, float | int) and not isinstance(b, bool):
         close = not floats or math.isclose(a, b, rel_tol=ROUNDING.rtol, abs_tol=ROUNDING.atol)
         return [] if close else [f"{where}: {a} != {b}"]
@@ -231,8 +243,12 @@ def test_a_rejection_case_needs_the_reference_to_make_that_rejection() -> None:
     with pytest.raises(AssertionError, match="must name argument 'data'"):
         group.reject("names initial", {"data": [1], "initial": 70000}, argument="data")
     with pytest.raises(AssertionError, match="error kind"):
-        group.reject("wrong kind", {"data": [1], "initial": 70000}, argument="initial",
-                     kind="degenerate_geometry")  # fmt: skip
+        group.reject(
+            "wrong kind",
+            {"data": [1], "initial": 70000},
+            argument="initial",
+            kind="degenerate_geometry",
+        )
     assert len(group.cases) == 1
 
 

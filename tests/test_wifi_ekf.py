@@ -73,8 +73,13 @@ def _complex_h(x: np.ndarray, tx: np.ndarray) -> np.ndarray:
     diff = x[0:3] + R @ T_R_V - tx
     d = np.sqrt(np.sum(diff * diff, axis=1))
     lam = rssi.SPEED_OF_LIGHT / RADIO.frequency
-    p0 = (RADIO.tx_power_dbm + RADIO.tx_gain_dbi + RADIO.rx_gain_dbi + 20 * math.log10(lam)
-          - 20 * math.log10(4 * math.pi))  # fmt: skip
+    p0 = (
+        RADIO.tx_power_dbm
+        + RADIO.tx_gain_dbi
+        + RADIO.rx_gain_dbi
+        + 20 * math.log10(lam)
+        - 20 * math.log10(4 * math.pi)
+    )
     b = x[15] if x.shape[0] == 16 else 0.0
     return p0 - 10 * EXPONENT * np.log(d) / math.log(10) - b
 
@@ -119,8 +124,10 @@ def test_jacobian_matches_complex_step_and_central_differences(seed: int, n: int
         e[j] = 1e-20
         cs[:, j] = np.imag(_complex_h(x + 1j * e, TX)) / 1e-20
         e[j] = 1e-5
-        fd[:, j] = (w.rssi_measurement(x + e, TX, RADIO, EXPONENT, T_R_V)
-                    - w.rssi_measurement(x - e, TX, RADIO, EXPONENT, T_R_V)) / 2e-5  # fmt: skip
+        fd[:, j] = (
+            w.rssi_measurement(x + e, TX, RADIO, EXPONENT, T_R_V)
+            - w.rssi_measurement(x - e, TX, RADIO, EXPONENT, T_R_V)
+        ) / 2e-5
     np.testing.assert_allclose(H, cs, atol=1e-12, rtol=1e-10)
     np.testing.assert_allclose(H, fd, atol=1e-6)
     assert np.any(np.abs(H[:, 3:6]) > 1e-3)  # the offset makes the attitude observable
@@ -146,8 +153,16 @@ def test_fix_matches_scipy_least_squares(seed: int, estimate_bias: bool) -> None
     noise = rssi.draw_shadowing(d.shape, 3.0, rng, mode) + rng.normal(0, 1.0, d.shape)
     z = np.asarray(rssi.received_power_dbm(d, RADIO, EXPONENT, noise))
     start = p + np.array([8.0, -6.0, 0.0])
-    got = w.rssi_position_fix(z, TX, RADIO, EXPONENT, start, cutoff_dbm=CUTOFF,
-                              known_height=2.0, estimate_bias=estimate_bias)  # fmt: skip
+    got = w.rssi_position_fix(
+        z,
+        TX,
+        RADIO,
+        EXPONENT,
+        start,
+        cutoff_dbm=CUTOFF,
+        known_height=2.0,
+        estimate_bias=estimate_bias,
+    )
 
     def residual(th: np.ndarray) -> np.ndarray:
         q = np.array([th[0], th[1], 2.0])
@@ -169,8 +184,9 @@ def test_fix_matches_scipy_least_squares(seed: int, estimate_bias: bool) -> None
 def test_fisher_information_is_the_inverse_crlb() -> None:
     p = np.array([-20.0, -40.0, 1.0])
     J = w.rssi_fisher_information(TX, p, EXPONENT, 6.0)
-    np.testing.assert_allclose(np.linalg.inv(J), trilateration.crlb(TX, p, EXPONENT, 6.0),
-                               rtol=1e-9)  # fmt: skip
+    np.testing.assert_allclose(
+        np.linalg.inv(J), trilateration.crlb(TX, p, EXPONENT, 6.0), rtol=1e-9
+    )
 
 
 def test_common_mode_information_is_the_schur_complement() -> None:
@@ -203,8 +219,9 @@ def test_pcrb_static_limit_is_crlb_over_k() -> None:
     K = 10
     # Q small against the bound (the information form subtracts numbers of size Q^-1)
     J = w.posterior_crb(1e-9 * np.eye(3), np.eye(3), 1e-7 * np.eye(3), np.repeat(J1[None], K, 0))
-    np.testing.assert_allclose(np.linalg.inv(J[-1]), trilateration.crlb(TX, p, EXPONENT, 6.0) / K,
-                               rtol=1e-4)  # fmt: skip
+    np.testing.assert_allclose(
+        np.linalg.inv(J[-1]), trilateration.crlb(TX, p, EXPONENT, 6.0) / K, rtol=1e-4
+    )
 
 
 def test_pcrb_equals_the_kalman_covariance_of_a_constant_velocity_track() -> None:
@@ -234,7 +251,8 @@ def test_bias_model_limits() -> None:
     tau = 1e9
     _, q_gm = w.BiasModel(tau=tau, sigma_db=math.sqrt(diffusion * tau / 2)).transition(0.5)
     phi, q_rw = w.BiasModel(tau=math.inf, sigma_db=1.0, diffusion_db2_per_s=diffusion).transition(
-        0.5)  # fmt: skip
+        0.5
+    )
     assert phi == 1.0 and abs(q_gm - q_rw) < 1e-6 * q_rw and abs(q_rw - 0.1) < 1e-15
 
 
@@ -245,8 +263,9 @@ def test_predict_augmented_is_the_block_congruence() -> None:
     P = A @ A.T / 16 + 0.1 * np.eye(16)
     bias = w.BiasModel(tau=3.0, sigma_db=6.0)
     dt = 0.2
-    xa, Pa = w.predict_augmented(x, P, dt, ekf.ROBOT_LOCALIZATION_PROCESS_NOISE, bias,
-                                 q_convention="rate")  # fmt: skip
+    xa, Pa = w.predict_augmented(
+        x, P, dt, ekf.ROBOT_LOCALIZATION_PROCESS_NOISE, bias, q_convention="rate"
+    )
     phi, q = bias.transition(dt)
     F = np.zeros((16, 16))
     F[:15, :15] = ekf.transition_jacobian(x[:15], dt)
@@ -311,8 +330,18 @@ def _run(
             z = np.asarray(rssi.received_power_dbm(d, RADIO, EXPONENT, shade))
             z[rng.random(d.shape) < dropout] = np.nan
             sigma = link_sigma if form == "common_mode" else math.hypot(link_sigma, common_sigma)
-            res = w.wifi_update(x, P, z, tx_f, RADIO, EXPONENT, T_R_V, cutoff_dbm=CUTOFF,
-                                link_sigma_db=sigma, shadowing=form)  # type: ignore[arg-type]  # fmt: skip
+            res = w.wifi_update(
+                x,
+                P,
+                z,
+                tx_f,
+                RADIO,
+                EXPONENT,
+                T_R_V,
+                cutoff_dbm=CUTOFF,
+                link_sigma_db=sigma,
+                shadowing=form,  # type: ignore[arg-type]
+            )
             x, P = res.x, res.P
             nis.append(res.nis)
             dof.append(len(res.links))
@@ -323,8 +352,9 @@ def _run(
     return {"nees": nees, "nis": np.asarray(nis), "dof": np.asarray(dof), "errors": errors}
 
 
-P0_SIM = np.diag([4.0, 4.0, 0.01, 1e-4, 1e-4, 0.01, 0.1, 0.1, 0.01, 1e-4, 1e-4, 1e-3,
-                  1e-3, 1e-3, 1e-3])  # fmt: skip
+P0_SIM = np.diag(
+    [4.0, 4.0, 0.01, 1e-4, 1e-4, 0.01, 0.1, 0.1, 0.01, 1e-4, 1e-4, 1e-3, 1e-3, 1e-3, 1e-3]
+)
 
 
 def _nees_ok(nees: np.ndarray) -> None:
@@ -366,8 +396,9 @@ def test_monte_carlo_per_link_shadowing_is_consistent_and_near_the_pcrb() -> Non
 
 
 def test_monte_carlo_common_mode_bias_is_consistent_under_listing_b2() -> None:
-    out = _run("common_mode", "per_epoch", runs=60, steps=15, seed=12, link_sigma=1.0,
-               common_sigma=6.0)  # fmt: skip
+    out = _run(
+        "common_mode", "per_epoch", runs=60, steps=15, seed=12, link_sigma=1.0, common_sigma=6.0
+    )
     _nees_ok(out["nees"])
     _nis_ok(out["nis"], out["dof"])
 
@@ -375,18 +406,42 @@ def test_monte_carlo_common_mode_bias_is_consistent_under_listing_b2() -> None:
 def test_per_link_filter_is_overconfident_under_the_shared_draw() -> None:
     """The control of the test above: ignoring the common mode makes the NEES far too big
     (outside the layout, where a shared draw scales every range alike and moves the fix)."""
-    out = _run("per_link", "per_epoch", runs=30, steps=15, seed=13, link_sigma=1.0,
-               common_sigma=6.0, start=(-80.0, -40.0))  # fmt: skip
-    ok = _run("common_mode", "per_epoch", runs=30, steps=15, seed=13, link_sigma=1.0,
-              common_sigma=6.0, start=(-80.0, -40.0))  # fmt: skip
+    out = _run(
+        "per_link",
+        "per_epoch",
+        runs=30,
+        steps=15,
+        seed=13,
+        link_sigma=1.0,
+        common_sigma=6.0,
+        start=(-80.0, -40.0),
+    )
+    ok = _run(
+        "common_mode",
+        "per_epoch",
+        runs=30,
+        steps=15,
+        seed=13,
+        link_sigma=1.0,
+        common_sigma=6.0,
+        start=(-80.0, -40.0),
+    )
     _nees_ok(ok["nees"])
     hi = stats.chi2.ppf(0.9995, 30 * 15) / 30
     assert out["nees"][:, -1].mean() > hi
 
 
 def test_monte_carlo_with_links_dropping_in_and_out() -> None:
-    out = _run("common_mode", "per_epoch", runs=40, steps=15, seed=14, link_sigma=1.0,
-               common_sigma=6.0, dropout=0.4)  # fmt: skip
+    out = _run(
+        "common_mode",
+        "per_epoch",
+        runs=40,
+        steps=15,
+        seed=14,
+        link_sigma=1.0,
+        common_sigma=6.0,
+        dropout=0.4,
+    )
     assert out["dof"].min() < len(TX) and out["dof"].max() > out["dof"].min()
     _nees_ok(out["nees"])
     _nis_ok(out["nis"], out["dof"])
@@ -404,12 +459,32 @@ def test_dropping_a_link_removes_its_row_only() -> None:
     truth, x, P = _prior()
     d = np.linalg.norm(w.receiver_position(truth, T_R_V) - TX, axis=1)
     z = np.asarray(rssi.received_power_dbm(d, RADIO, EXPONENT, np.linspace(-3, 3, len(TX))))
-    full = w.wifi_update(x, P, z, TX, RADIO, EXPONENT, T_R_V, cutoff_dbm=CUTOFF,
-                         link_sigma_db=6.0, shadowing="per_link")  # fmt: skip
+    full = w.wifi_update(
+        x,
+        P,
+        z,
+        TX,
+        RADIO,
+        EXPONENT,
+        T_R_V,
+        cutoff_dbm=CUTOFF,
+        link_sigma_db=6.0,
+        shadowing="per_link",
+    )
     z2 = z.copy()
     z2[3] = CUTOFF - 1.0  # link 3 drops below the cut-off
-    part = w.wifi_update(x, P, z2, TX, RADIO, EXPONENT, T_R_V, cutoff_dbm=CUTOFF,
-                         link_sigma_db=6.0, shadowing="per_link")  # fmt: skip
+    part = w.wifi_update(
+        x,
+        P,
+        z2,
+        TX,
+        RADIO,
+        EXPONENT,
+        T_R_V,
+        cutoff_dbm=CUTOFF,
+        link_sigma_db=6.0,
+        shadowing="per_link",
+    )
     assert part.links == tuple(i for i in range(len(TX)) if i != 3)
     keep = [full.links.index(i) for i in part.links]
     np.testing.assert_allclose(part.innovation, full.innovation[keep], atol=1e-12)
@@ -422,8 +497,7 @@ def test_outlier_is_rejected_by_the_gate() -> None:
     d = np.linalg.norm(w.receiver_position(truth, T_R_V) - TX, axis=1)
     z = np.asarray(rssi.received_power_dbm(d, RADIO, EXPONENT, rng.normal(0, 2.0, d.shape)))
     gate = math.sqrt(stats.chi2.ppf(0.999, len(TX)))
-    kw: dict[str, Any] = dict(cutoff_dbm=CUTOFF, link_sigma_db=2.0, shadowing="per_link",
-                              gate=gate)
+    kw: dict[str, Any] = dict(cutoff_dbm=CUTOFF, link_sigma_db=2.0, shadowing="per_link", gate=gate)
     ok = w.wifi_update(x, P, z, TX, RADIO, EXPONENT, T_R_V, **kw)
     assert ok.accepted
     z[5] += 40.0  # a reflection 40 dB too strong
@@ -438,10 +512,19 @@ def test_outlier_is_rejected_by_the_gate() -> None:
 def test_wrong_transmitter_position_is_detected_and_bounded() -> None:
     wrong = TX.copy()
     wrong[4] += [-30.0, 0.0, 0.0]  # 24 m from the vehicle, modelled at 52 m
-    good = _run("per_link", "per_link", runs=10, steps=15, seed=31, link_sigma=3.0,
-                common_sigma=0.0)  # fmt: skip
-    bad = _run("per_link", "per_link", runs=10, steps=15, seed=31, link_sigma=3.0,
-               common_sigma=0.0, tx_model=wrong)  # fmt: skip
+    good = _run(
+        "per_link", "per_link", runs=10, steps=15, seed=31, link_sigma=3.0, common_sigma=0.0
+    )
+    bad = _run(
+        "per_link",
+        "per_link",
+        runs=10,
+        steps=15,
+        seed=31,
+        link_sigma=3.0,
+        common_sigma=0.0,
+        tx_model=wrong,
+    )
     _, hi = stats.chi2.ppf([0.0005, 0.9995], bad["dof"].sum()) / len(bad["nis"])
     assert bad["nis"].mean() > hi  # the fault shows in the NIS
     assert good["nis"].mean() < hi
@@ -470,8 +553,16 @@ def test_bad_input_names_the_argument() -> None:
         ({"cutoff_dbm": np.nan}, NonFiniteError, "cutoff_dbm"),
         ({"gate": -1.0}, InvalidArgumentError, "gate"),
     ]
-    base: dict[str, Any] = {"x": x, "P": P, "rssi_dbm": z, "transmitters": TX, "radio": RADIO,
-            "exponent": EXPONENT, "t_r_v": T_R_V, **kw}  # fmt: skip
+    base: dict[str, Any] = {
+        "x": x,
+        "P": P,
+        "rssi_dbm": z,
+        "transmitters": TX,
+        "radio": RADIO,
+        "exponent": EXPONENT,
+        "t_r_v": T_R_V,
+        **kw,
+    }
     for change, error, name in cases:
         with pytest.raises(error) as info:
             w.wifi_update(**{**base, **change})
@@ -508,20 +599,38 @@ def test_broken_engine_without_a_bug_is_conformant(run_suite: Any) -> None:
 def test_bad_input_of_the_fix_and_the_bounds_names_the_argument() -> None:
     p = np.array([-20.0, -40.0, 1.0])
     checks: list[tuple[Any, type[LocalizationError], str]] = [
-        (lambda: w.posterior_crb(np.eye(2), np.eye(2), np.zeros((2, 2)), np.zeros((3, 2, 2))),
-         DegenerateGeometryError, "Q"),
-        (lambda: w.posterior_crb(np.eye(2), np.zeros((2, 2, 2)), np.eye(2), np.zeros((3, 2, 2))),
-         ShapeError, "F"),
-        (lambda: w.rssi_fisher_information(TX, TX[3], EXPONENT, 6.0), InvalidArgumentError,
-         "position"),
-        (lambda: w.rssi_fisher_information(TX, p, EXPONENT, 0.0), InvalidArgumentError,
-         "sigma_db"),
+        (
+            lambda: w.posterior_crb(np.eye(2), np.eye(2), np.zeros((2, 2)), np.zeros((3, 2, 2))),
+            DegenerateGeometryError,
+            "Q",
+        ),
+        (
+            lambda: w.posterior_crb(np.eye(2), np.zeros((2, 2, 2)), np.eye(2), np.zeros((3, 2, 2))),
+            ShapeError,
+            "F",
+        ),
+        (
+            lambda: w.rssi_fisher_information(TX, TX[3], EXPONENT, 6.0),
+            InvalidArgumentError,
+            "position",
+        ),
+        (lambda: w.rssi_fisher_information(TX, p, EXPONENT, 0.0), InvalidArgumentError, "sigma_db"),
         (lambda: w.constant_velocity_model(0.1, 1.0, dims=4), InvalidArgumentError, "dims"),
-        (lambda: w.rssi_position_fix(np.r_[-50.0, np.full(13, np.nan)], TX, RADIO,
-                                     EXPONENT, p, cutoff_dbm=CUTOFF, known_height=1.0),
-         DegenerateGeometryError, "transmitters"),
+        (
+            lambda: w.rssi_position_fix(
+                np.r_[-50.0, np.full(13, np.nan)],
+                TX,
+                RADIO,
+                EXPONENT,
+                p,
+                cutoff_dbm=CUTOFF,
+                known_height=1.0,
+            ),
+            DegenerateGeometryError,
+            "transmitters",
+        ),
         (lambda: w.augment(np.zeros(16), np.eye(15), w.BiasModel(1.0, 6.0)), ShapeError, "x"),
-    ]  # fmt: skip
+    ]
     for call, error, name in checks:
         with pytest.raises(error) as info:
             call()

@@ -93,8 +93,9 @@ class FramesAdapter(LibraryAdapter):
         r, t = self._compose(f64(R_t_w), f64(t_t_w), f64(R_v_t), f64(t_v_t))  # v -> t -> w
         return {"R_v_w": r, "t_v_w": t}
 
-    def vehicle_pose_from_marker(self, R_t_c: Any, t_t_c: Any, R_c_v: Any, t_c_v: Any,
-                                 R_t_w: Any, t_t_w: Any) -> dict:
+    def vehicle_pose_from_marker(
+        self, R_t_c: Any, t_t_c: Any, R_c_v: Any, t_c_v: Any, R_t_w: Any, t_t_w: Any
+    ) -> dict:
         R_v_c, t_v_c = self._invert(f64(R_c_v), f64(t_c_v))
         R_v_t, t_v_t = self._vehicle_in_marker(f64(R_t_c), f64(t_t_c), R_v_c, t_v_c)
         r, t = self._compose(f64(R_t_w), f64(t_t_w), R_v_t, t_v_t)

@@ -44,11 +44,24 @@ class PupilAprilTag(LibraryAdapter):
         # the library's defaults: quad_decimate 2.0, one thread, refine_edges on
         self._detector = apriltag_detector("tag36h11")
 
-    def detect_markers(self, image_path: Any, dictionary: Any, expected_ids: Any,
-                       camera_matrix: Any, marker_size: Any) -> dict:
+    def detect_markers(
+        self,
+        image_path: Any,
+        dictionary: Any,
+        expected_ids: Any,
+        camera_matrix: Any,
+        marker_size: Any,
+    ) -> dict:
         # reading the PNG and checking the arguments: the reference's file reader and checks
-        img, ids, k, size = peer_inputs(self.name, ("apriltag_36h11",), image_path, dictionary,
-                                        expected_ids, camera_matrix, marker_size)  # fmt: skip
+        img, ids, k, size = peer_inputs(
+            self.name,
+            ("apriltag_36h11",),
+            image_path,
+            dictionary,
+            expected_ids,
+            camera_matrix,
+            marker_size,
+        )
         out: list[dict[str, Any]] = []
         for s in detect_apriltags(self._detector, img, k, size if k is not None else None):
             if ids is not None and s.detection.marker_id not in ids:

@@ -77,14 +77,18 @@ class FilterpyEKFDefaults(LibraryAdapter):
 
         return residual
 
-    def _update(self, f: ExtendedKalmanFilter, z: Any, R: Any, indices: Any,
-                gate: Any) -> dict:
+    def _update(self, f: ExtendedKalmanFilter, z: Any, R: Any, indices: Any, gate: Any) -> dict:
         idx = [int(i) for i in indices]
         H = np.zeros((len(idx), N))
         H[np.arange(len(idx)), idx] = 1.0
         x0, P0 = f.x.copy(), f.P.copy()
-        f.update(np.asarray(z, dtype=np.float64), lambda x: H, lambda x: x[idx],
-                 R=np.asarray(R, dtype=np.float64), residual=self._residual(idx))
+        f.update(
+            np.asarray(z, dtype=np.float64),
+            lambda x: H,
+            lambda x: x[idx],
+            R=np.asarray(R, dtype=np.float64),
+            residual=self._residual(idx),
+        )
         y, S = np.asarray(f.y), np.asarray(f.S)
         nis = float(y @ np.linalg.solve(S, y))
         accepted = gate is None or nis < float(gate) ** 2
@@ -92,8 +96,7 @@ class FilterpyEKFDefaults(LibraryAdapter):
             f.x, f.P = x0, P0
         elif self.wrap_angles:
             f.x[ANGLES] = _wrap(f.x[ANGLES])
-        return {"x": f.x, "P": f.P, "innovation": y, "S": S, "nis": nis,
-                "accepted": bool(accepted)}
+        return {"x": f.x, "P": f.P, "innovation": y, "S": S, "nis": nis, "accepted": bool(accepted)}
 
     def ekf_predict(self, x: Any, P: Any, dt: Any, Q: Any, q_convention: Any) -> dict:
         f = self._filter(x, P)
@@ -103,8 +106,18 @@ class FilterpyEKFDefaults(LibraryAdapter):
     def ekf_update(self, x: Any, P: Any, z: Any, R: Any, indices: Any, gate: Any) -> dict:
         return self._update(self._filter(x, P, len(indices)), z, R, indices, gate)
 
-    def ekf_step(self, x: Any, P: Any, dt: Any, Q: Any, q_convention: Any, z: Any, R: Any,
-                 indices: Any, gate: Any) -> dict:
+    def ekf_step(
+        self,
+        x: Any,
+        P: Any,
+        dt: Any,
+        Q: Any,
+        q_convention: Any,
+        z: Any,
+        R: Any,
+        indices: Any,
+        gate: Any,
+    ) -> dict:
         f = self._filter(x, P, len(indices))
         self._predict(f, dt, Q, q_convention)
         return self._update(f, z, R, indices, gate)

@@ -68,10 +68,10 @@ class OpenCVCameraDefaults(LibraryAdapter):
     #: termination criteria of undistortPoints; None: OpenCV's default (5 iterations)
     criteria: tuple[int, int, float] | None = None
 
-    def _project(self, points: Array, K: Any, rvec: Array, tvec: Array,
-                 distortion: Any) -> Array:
-        pixels, _ = cv2.projectPoints(points, rvec, tvec, np.asarray(K, dtype=np.float64),
-                                      _dist(distortion))
+    def _project(self, points: Array, K: Any, rvec: Array, tvec: Array, distortion: Any) -> Array:
+        pixels, _ = cv2.projectPoints(
+            points, rvec, tvec, np.asarray(K, dtype=np.float64), _dist(distortion)
+        )
         return np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
 
     def _undistort(self, pixels: Array, K: Any, distortion: Any, P: Any) -> Array:
@@ -80,18 +80,19 @@ class OpenCVCameraDefaults(LibraryAdapter):
         if self.criteria is None:
             out = cv2.undistortPoints(src, k, _dist(distortion), P=P)
         else:
-            out = cv2.undistortPoints(src, k, _dist(distortion), R=None, P=P,
-                                      criteria=self.criteria)
+            out = cv2.undistortPoints(
+                src, k, _dist(distortion), R=None, P=P, criteria=self.criteria
+            )
         return np.asarray(out, dtype=np.float64).reshape(-1, 2)
 
-    def project_points(self, points: Any, K: Any, R: Any = None, T: Any = None,
-                       distortion: Any = None) -> dict:
+    def project_points(
+        self, points: Any, K: Any, R: Any = None, T: Any = None, distortion: Any = None
+    ) -> dict:
         p = _f64(points, 3)
         r = np.eye(3) if R is None else np.asarray(R, dtype=np.float64)
         t = np.zeros(3) if T is None else np.asarray(T, dtype=np.float64)
         rvec = np.asarray(cv2.Rodrigues(r)[0], dtype=np.float64)
-        return {"pixels": self._project(p, K, rvec, t, distortion),
-                "depth": p @ r[2] + t[2]}
+        return {"pixels": self._project(p, K, rvec, t, distortion), "depth": p @ r[2] + t[2]}
 
     def _image_plane(self, points_camera: Any, f: Any, sign: float) -> Array:
         k = np.diag([float(f), float(f), 1.0])
@@ -107,8 +108,9 @@ class OpenCVCameraDefaults(LibraryAdapter):
         xy = self._undistort(_f64(pixels, 2), K, distortion, None)
         return {"rays": np.column_stack([xy, np.ones(len(xy))])}
 
-    def back_project_to_depth(self, pixels: Any, depth: Any, K: Any,
-                              distortion: Any = None) -> dict:
+    def back_project_to_depth(
+        self, pixels: Any, depth: Any, K: Any, distortion: Any = None
+    ) -> dict:
         rays = self.back_project(pixels, K, distortion)["rays"]
         return {"points": rays * np.asarray(depth, dtype=np.float64).reshape(-1, 1)}
 
@@ -152,11 +154,24 @@ class OpenCVArucoDefaults(LibraryAdapter):
             self._detectors[dictionary] = opencv_aruco(dictionary, self.refinement)
         return self._detectors[dictionary]
 
-    def detect_markers(self, image_path: Any, dictionary: Any, expected_ids: Any,
-                       camera_matrix: Any, marker_size: Any) -> dict:
+    def detect_markers(
+        self,
+        image_path: Any,
+        dictionary: Any,
+        expected_ids: Any,
+        camera_matrix: Any,
+        marker_size: Any,
+    ) -> dict:
         # reading the PNG and checking the arguments: the reference's file reader and checks
-        img, ids, k, size = peer_inputs(self.name, self.dictionaries, image_path, dictionary,
-                                        expected_ids, camera_matrix, marker_size)  # fmt: skip
+        img, ids, k, size = peer_inputs(
+            self.name,
+            self.dictionaries,
+            image_path,
+            dictionary,
+            expected_ids,
+            camera_matrix,
+            marker_size,
+        )
         out: list[dict[str, Any]] = []
         for det in self._detector(dictionary)(img):
             if ids is not None and det.marker_id not in ids:

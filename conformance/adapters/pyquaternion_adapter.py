@@ -45,9 +45,11 @@ class PyquaternionFrames(FramesAdapter):
         return np.array([q.x, q.y, q.z, q.w])
 
     def _rpy2m(self, rpy: Array) -> Array:
-        q = (Quaternion(axis=[0.0, 0.0, 1.0], angle=rpy[2])
-             * Quaternion(axis=[0.0, 1.0, 0.0], angle=rpy[1])
-             * Quaternion(axis=[1.0, 0.0, 0.0], angle=rpy[0]))
+        q = (
+            Quaternion(axis=[0.0, 0.0, 1.0], angle=rpy[2])
+            * Quaternion(axis=[0.0, 1.0, 0.0], angle=rpy[1])
+            * Quaternion(axis=[1.0, 0.0, 0.0], angle=rpy[0])
+        )
         return np.asarray(q.rotation_matrix)
 
     def _m2rpy(self, R: Array) -> Array:
@@ -56,8 +58,10 @@ class PyquaternionFrames(FramesAdapter):
 
     def _compose(self, R_b_c: Array, t_b_c: Array, R_a_b: Array, t_a_b: Array) -> Pose:
         q_b_c, q_a_b = self._q(R_b_c), self._q(R_a_b)
-        return (np.asarray((q_b_c * q_a_b).rotation_matrix),
-                np.asarray(q_b_c.rotate(t_a_b)) + t_b_c)
+        return (
+            np.asarray((q_b_c * q_a_b).rotation_matrix),
+            np.asarray(q_b_c.rotate(t_a_b)) + t_b_c,
+        )
 
     def _invert(self, R_a_b: Array, t_a_b: Array) -> Pose:
         inv = self._q(R_a_b).inverse
@@ -67,4 +71,3 @@ class PyquaternionFrames(FramesAdapter):
         q = self._q(R_a_b)
         out: list[Any] = [np.asarray(q.rotate(p)) + t_a_b for p in points_a]
         return np.asarray(out, dtype=np.float64).reshape(-1, 3)
-

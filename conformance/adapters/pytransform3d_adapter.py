@@ -51,20 +51,22 @@ class Pytransform3dFrames(FramesAdapter):
         return np.asarray(pr.matrix_from_euler(rpy, 0, 1, 2, extrinsic=True))
 
     def _m2rpy(self, R: Array) -> Array:
-        return np.asarray(pr.euler_from_matrix(R, 0, 1, 2, extrinsic=True,
-                                               strict_check=self.strict))
+        return np.asarray(
+            pr.euler_from_matrix(R, 0, 1, 2, extrinsic=True, strict_check=self.strict)
+        )
 
     def _compose(self, R_b_c: Array, t_b_c: Array, R_a_b: Array, t_a_b: Array) -> Pose:
-        return self._split(pt.concat(self._A2B(R_a_b, t_a_b), self._A2B(R_b_c, t_b_c),
-                                     strict_check=self.strict))
+        return self._split(
+            pt.concat(self._A2B(R_a_b, t_a_b), self._A2B(R_b_c, t_b_c), strict_check=self.strict)
+        )
 
     def _invert(self, R_a_b: Array, t_a_b: Array) -> Pose:
-        return self._split(pt.invert_transform(self._A2B(R_a_b, t_a_b),
-                                               strict_check=self.strict))
+        return self._split(pt.invert_transform(self._A2B(R_a_b, t_a_b), strict_check=self.strict))
 
     def _apply(self, R_a_b: Array, t_a_b: Array, points_a: Array) -> Array:
-        out = pt.transform(self._A2B(R_a_b, t_a_b), pt.vectors_to_points(points_a),
-                           strict_check=self.strict)
+        out = pt.transform(
+            self._A2B(R_a_b, t_a_b), pt.vectors_to_points(points_a), strict_check=self.strict
+        )
         return np.asarray(out)[:, :3]
 
     def _chain(self, edges: list[tuple[str, str, Any, Any]], target: str) -> Pose:
@@ -74,19 +76,26 @@ class Pytransform3dFrames(FramesAdapter):
         return self._split(tm.get_transform("vehicle", target))
 
     def vehicle_in_marker(self, R_t_c: Any, t_t_c: Any, R_v_c: Any, t_v_c: Any) -> dict:
-        r, t = self._chain([("marker", "camera", R_t_c, t_t_c),
-                            ("vehicle", "camera", R_v_c, t_v_c)], "marker")
+        r, t = self._chain(
+            [("marker", "camera", R_t_c, t_t_c), ("vehicle", "camera", R_v_c, t_v_c)], "marker"
+        )
         return {"R_v_t": r, "t_v_t": t}
 
     def vehicle_in_world(self, R_t_w: Any, t_t_w: Any, R_v_t: Any, t_v_t: Any) -> dict:
-        r, t = self._chain([("marker", "world", R_t_w, t_t_w),
-                            ("vehicle", "marker", R_v_t, t_v_t)], "world")
+        r, t = self._chain(
+            [("marker", "world", R_t_w, t_t_w), ("vehicle", "marker", R_v_t, t_v_t)], "world"
+        )
         return {"R_v_w": r, "t_v_w": t}
 
-    def vehicle_pose_from_marker(self, R_t_c: Any, t_t_c: Any, R_c_v: Any, t_c_v: Any,
-                                 R_t_w: Any, t_t_w: Any) -> dict:
-        r, t = self._chain([("marker", "camera", R_t_c, t_t_c),
-                            ("camera", "vehicle", R_c_v, t_c_v),
-                            ("marker", "world", R_t_w, t_t_w)], "world")
+    def vehicle_pose_from_marker(
+        self, R_t_c: Any, t_t_c: Any, R_c_v: Any, t_c_v: Any, R_t_w: Any, t_t_w: Any
+    ) -> dict:
+        r, t = self._chain(
+            [
+                ("marker", "camera", R_t_c, t_t_c),
+                ("camera", "vehicle", R_c_v, t_c_v),
+                ("marker", "world", R_t_w, t_t_w),
+            ],
+            "world",
+        )
         return {"R_v_w": r, "t_v_w": t}
-

@@ -73,12 +73,14 @@ class ScipyTrilaterationDefaults(LibraryAdapter):
     name = "scipy-trilateration"
     library = "scipy"
     capabilities = frozenset({"trilateration"})
-    delegated = frozenset({"linearize", "trilaterate_lls", "trilaterate_lls_batch", "crlb",
-                           "receiver_to_vehicle"})
+    delegated = frozenset(
+        {"linearize", "trilaterate_lls", "trilaterate_lls_batch", "crlb", "receiver_to_vehicle"}
+    )
     tolerances: ClassVar[dict[str, float]] = {}
 
-    def trilaterate_ml(self, beacons: Any, ranges: Any, usable: Any, known_height: Any,
-                       noise: Any) -> dict:
+    def trilaterate_ml(
+        self, beacons: Any, ranges: Any, usable: Any, known_height: Any, noise: Any
+    ) -> dict:
         b, r = f64(beacons).reshape(-1, 3), f64(ranges).reshape(-1)
         if usable is not None:
             keep = np.asarray(usable, dtype=bool)

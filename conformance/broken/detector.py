@@ -21,16 +21,28 @@ class AcceptsMirrorImages(BrokenReference):
 
     claims = ("detector",)
 
-    def detect_markers(self, image_path: Any, dictionary: Any, expected_ids: Any,
-                       camera_matrix: Any, marker_size: Any) -> dict:
-        out = self.reference("detect_markers", image_path=image_path, dictionary=dictionary,
-                             expected_ids=expected_ids, camera_matrix=camera_matrix,
-                             marker_size=marker_size)
+    def detect_markers(
+        self,
+        image_path: Any,
+        dictionary: Any,
+        expected_ids: Any,
+        camera_matrix: Any,
+        marker_size: Any,
+    ) -> dict:
+        out = self.reference(
+            "detect_markers",
+            image_path=image_path,
+            dictionary=dictionary,
+            expected_ids=expected_ids,
+            camera_matrix=camera_matrix,
+            marker_size=marker_size,
+        )
         img = read_frame(image_path)
         w = img.shape[1]
         seen = {d["id"] for d in out["detections"]}
-        for d in detect_markers(np.ascontiguousarray(img[:, ::-1]), dictionary=dictionary,
-                                expected_ids=expected_ids):
+        for d in detect_markers(
+            np.ascontiguousarray(img[:, ::-1]), dictionary=dictionary, expected_ids=expected_ids
+        ):
             if d.marker_id in seen:
                 continue
             c = d.corners.copy()
@@ -86,11 +98,22 @@ class AcceptsPhantoms(BrokenReference):
 
     claims = ("detector",)
 
-    def detect_markers(self, image_path: Any, dictionary: Any, expected_ids: Any,
-                       camera_matrix: Any, marker_size: Any) -> dict:
-        out = self.reference("detect_markers", image_path=image_path, dictionary=dictionary,
-                             expected_ids=expected_ids, camera_matrix=camera_matrix,
-                             marker_size=marker_size)
+    def detect_markers(
+        self,
+        image_path: Any,
+        dictionary: Any,
+        expected_ids: Any,
+        camera_matrix: Any,
+        marker_size: Any,
+    ) -> dict:
+        out = self.reference(
+            "detect_markers",
+            image_path=image_path,
+            dictionary=dictionary,
+            expected_ids=expected_ids,
+            camera_matrix=camera_matrix,
+            marker_size=marker_size,
+        )
         from agvloc.reference.markers.codec import decode_cells
         from agvloc.reference.markers.detector import (
             binarize,
@@ -117,20 +140,41 @@ class AcceptsPhantoms(BrokenReference):
             if res.marker_id is None or res.marker_id in seen:
                 continue
             seen.add(res.marker_id)
-            out["detections"].append({"id": res.marker_id,
-                                      "corners": order_corners(q, res.orientation)})
+            out["detections"].append(
+                {"id": res.marker_id, "corners": order_corners(q, res.orientation)}
+            )
         return out
 
 
 BROKEN = [
-    Broken("agvloc.conformance.broken.detector:AcceptsMirrorImages", "detector", ("4.1.2 mirror",),
-           "decodes mirror images as the marker they mirror"),
-    Broken("agvloc.conformance.broken.detector:HalfPixelCorners", "detector", ("Table 4.2",),
-           "corners off by half a pixel (pixel-edge convention)"),
-    Broken("agvloc.conformance.broken.detector:CornersStartAtTopRight", "detector", ("Table 4.2",),
-           "corners in the wrong order"),
-    Broken("agvloc.conformance.broken.detector:ConfusesIdsUnderRotation", "detector",
-           ("Table 4.2",), "ids depend on the marker's rotation in the image"),
-    Broken("agvloc.conformance.broken.detector:AcceptsPhantoms", "detector", ("4.1.1 rejection",),
-           "ALVAR's phantoms: white-inside frame as id 0, all-black square as id 255"),
+    Broken(
+        "agvloc.conformance.broken.detector:AcceptsMirrorImages",
+        "detector",
+        ("4.1.2 mirror",),
+        "decodes mirror images as the marker they mirror",
+    ),
+    Broken(
+        "agvloc.conformance.broken.detector:HalfPixelCorners",
+        "detector",
+        ("Table 4.2",),
+        "corners off by half a pixel (pixel-edge convention)",
+    ),
+    Broken(
+        "agvloc.conformance.broken.detector:CornersStartAtTopRight",
+        "detector",
+        ("Table 4.2",),
+        "corners in the wrong order",
+    ),
+    Broken(
+        "agvloc.conformance.broken.detector:ConfusesIdsUnderRotation",
+        "detector",
+        ("Table 4.2",),
+        "ids depend on the marker's rotation in the image",
+    ),
+    Broken(
+        "agvloc.conformance.broken.detector:AcceptsPhantoms",
+        "detector",
+        ("4.1.1 rejection",),
+        "ALVAR's phantoms: white-inside frame as id 0, all-black square as id 255",
+    ),
 ]

@@ -54,8 +54,7 @@ def _textbook_update(
     xn[3:6] = ekf.wrap_angle(xn[3:6])
     A = np.eye(15) - K @ H
     Pn = A @ P @ A.T + K @ R @ K.T
-    return {"x": xn, "P": 0.5 * (Pn + Pn.T), "innovation": nu, "S": S, "nis": nis,
-            "accepted": True}  # fmt: skip
+    return {"x": xn, "P": 0.5 * (Pn + Pn.T), "innovation": nu, "S": S, "nis": nis, "accepted": True}
 
 
 class PrintedEq67PreviousState(BrokenReference):
@@ -64,11 +63,29 @@ class PrintedEq67PreviousState(BrokenReference):
     claims = ("ekf",)
 
     def ekf_step(
-        self, x: Any, P: Any, dt: Any, Q: Any, q_convention: Any, z: Any, R: Any,
-        indices: Any, gate: Any,
-    ) -> dict:  # fmt: skip
-        self.reference("ekf_step", x=x, P=P, dt=dt, Q=Q, q_convention=q_convention, z=z, R=R,
-                       indices=indices, gate=gate)  # fmt: skip  # the input checks
+        self,
+        x: Any,
+        P: Any,
+        dt: Any,
+        Q: Any,
+        q_convention: Any,
+        z: Any,
+        R: Any,
+        indices: Any,
+        gate: Any,
+    ) -> dict:
+        self.reference(
+            "ekf_step",
+            x=x,
+            P=P,
+            dt=dt,
+            Q=Q,
+            q_convention=q_convention,
+            z=z,
+            R=R,
+            indices=indices,
+            gate=gate,
+        )  # the input checks
         pred = self.reference("ekf_predict", x=x, P=P, dt=dt, Q=Q, q_convention=q_convention)
         return _textbook_update(pred["x"], pred["P"], z, R, indices, gate, innovation_at=x)
 
@@ -84,11 +101,29 @@ class NoInnovationWrap(BrokenReference):
         return _textbook_update(x, P, z, R, indices, gate, wrap_innovation=False)
 
     def ekf_step(
-        self, x: Any, P: Any, dt: Any, Q: Any, q_convention: Any, z: Any, R: Any,
-        indices: Any, gate: Any,
-    ) -> dict:  # fmt: skip
-        self.reference("ekf_step", x=x, P=P, dt=dt, Q=Q, q_convention=q_convention, z=z, R=R,
-                       indices=indices, gate=gate)  # fmt: skip  # the input checks
+        self,
+        x: Any,
+        P: Any,
+        dt: Any,
+        Q: Any,
+        q_convention: Any,
+        z: Any,
+        R: Any,
+        indices: Any,
+        gate: Any,
+    ) -> dict:
+        self.reference(
+            "ekf_step",
+            x=x,
+            P=P,
+            dt=dt,
+            Q=Q,
+            q_convention=q_convention,
+            z=z,
+            R=R,
+            indices=indices,
+            gate=gate,
+        )  # the input checks
         pred = self.reference("ekf_predict", x=x, P=P, dt=dt, Q=Q, q_convention=q_convention)
         return _textbook_update(pred["x"], pred["P"], z, R, indices, gate, wrap_innovation=False)
 
@@ -119,9 +154,17 @@ class WrongQConvention(BrokenReference):
         return self.reference("ekf_predict", x=x, P=P, dt=dt, Q=Q, q_convention=other)
 
     def ekf_step(
-        self, x: Any, P: Any, dt: Any, Q: Any, q_convention: Any, z: Any, R: Any,
-        indices: Any, gate: Any,
-    ) -> dict:  # fmt: skip
+        self,
+        x: Any,
+        P: Any,
+        dt: Any,
+        Q: Any,
+        q_convention: Any,
+        z: Any,
+        R: Any,
+        indices: Any,
+        gate: Any,
+    ) -> dict:
         pred = self.ekf_predict(x=x, P=P, dt=dt, Q=Q, q_convention=q_convention)
         return self.reference(
             "ekf_update", x=pred["x"], P=pred["P"], z=z, R=R, indices=indices, gate=gate

@@ -18,8 +18,10 @@ class AlvarPhantoms(BrokenReference):
 
     def decode_alvar_cells(self, cells: Any, expected_ids: Any) -> dict:
         res = codec.decode_cells(np.asarray(cells), method="alvar")
-        if res.marker_id is not None and expected_ids is not None and (
-            res.marker_id not in expected_ids
+        if (
+            res.marker_id is not None
+            and expected_ids is not None
+            and (res.marker_id not in expected_ids)
         ):
             return {"marker_id": None, "orientation": -1}
         return {"marker_id": res.marker_id, "orientation": res.orientation}
@@ -57,19 +59,38 @@ class CrcWithoutAppendedZeros(BrokenReference):
 
         ref = self.reference("crc16", data=data, initial=initial)  # validates the input
         del ref
-        bits = np.unpackbits(np.frombuffer(bytes(data), dtype=np.uint8)) if data else np.zeros(
-            0, dtype=np.uint8)
+        bits = (
+            np.unpackbits(np.frombuffer(bytes(data), dtype=np.uint8))
+            if data
+            else np.zeros(0, dtype=np.uint8)
+        )
         rem = crc_remainder(bits, CRC16_GENERATOR, append_zeros=False)
         return {"crc": int("".join(map(str, rem.tolist())), 2) ^ int(initial)}
 
 
 BROKEN = [
-    Broken("agvloc.conformance.broken.markers:AlvarPhantoms", "markers", ("4.1.2 ALVAR",),
-           "ALVAR's decoder: all-white reads as id 0, all-black as 255"),
-    Broken("agvloc.conformance.broken.markers:IgnoresInstalledIds", "markers", ("4.1.2 ALVAR",),
-           "accepts mirror images as other installed-or-not ids"),
-    Broken("agvloc.conformance.broken.markers:LowNibbleFirst", "markers", ("4.1.2 ALVAR",),
-           "codes the nibbles in the wrong order"),
-    Broken("agvloc.conformance.broken.markers:CrcWithoutAppendedZeros", "markers", ("4.1.2 CRC",),
-           "CRC division without the appended zero bits"),
+    Broken(
+        "agvloc.conformance.broken.markers:AlvarPhantoms",
+        "markers",
+        ("4.1.2 ALVAR",),
+        "ALVAR's decoder: all-white reads as id 0, all-black as 255",
+    ),
+    Broken(
+        "agvloc.conformance.broken.markers:IgnoresInstalledIds",
+        "markers",
+        ("4.1.2 ALVAR",),
+        "accepts mirror images as other installed-or-not ids",
+    ),
+    Broken(
+        "agvloc.conformance.broken.markers:LowNibbleFirst",
+        "markers",
+        ("4.1.2 ALVAR",),
+        "codes the nibbles in the wrong order",
+    ),
+    Broken(
+        "agvloc.conformance.broken.markers:CrcWithoutAppendedZeros",
+        "markers",
+        ("4.1.2 CRC",),
+        "CRC division without the appended zero bits",
+    ),
 ]

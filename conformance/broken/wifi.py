@@ -30,8 +30,13 @@ def _rotation(rpy: np.ndarray) -> np.ndarray:
 
 def _p0(frequency: Any, tx_power_dbm: Any, tx_gain_dbi: Any, rx_gain_dbi: Any) -> float:
     lam = 299_792_458.0 / float(frequency)
-    return (float(tx_power_dbm) + float(tx_gain_dbi) + float(rx_gain_dbi)
-            + 20 * math.log10(lam) - 20 * math.log10(4 * math.pi))  # fmt: skip
+    return (
+        float(tx_power_dbm)
+        + float(tx_gain_dbi)
+        + float(rx_gain_dbi)
+        + 20 * math.log10(lam)
+        - 20 * math.log10(4 * math.pi)
+    )
 
 
 class _Engine(BrokenReference):
@@ -43,8 +48,9 @@ class _Engine(BrokenReference):
     bias_sign = -1.0  # dh/db
     shift_on_dropout = False  # pair the j-th usable reading with transmitter j
 
-    def _h_H(self, x: Any, transmitters: Any, radio: dict, exponent: Any, t_r_v: Any,
-             links: Any) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    def _h_H(
+        self, x: Any, transmitters: Any, radio: dict, exponent: Any, t_r_v: Any, links: Any
+    ) -> tuple[np.ndarray, np.ndarray]:
         s = np.asarray(x, dtype=float)
         tx = np.asarray(transmitters, dtype=float)[[int(i) for i in links]]
         t = np.asarray(t_r_v, dtype=float)
@@ -70,21 +76,39 @@ class _Engine(BrokenReference):
 
     @staticmethod
     def _radio(frequency: Any, tx_power_dbm: Any, tx_gain_dbi: Any, rx_gain_dbi: Any) -> dict:
-        return {"frequency": frequency, "tx_power_dbm": tx_power_dbm, "tx_gain_dbi": tx_gain_dbi,
-                "rx_gain_dbi": rx_gain_dbi}  # fmt: skip
+        return {
+            "frequency": frequency,
+            "tx_power_dbm": tx_power_dbm,
+            "tx_gain_dbi": tx_gain_dbi,
+            "rx_gain_dbi": rx_gain_dbi,
+        }
 
     def rssi_measurement(self, **args: Any) -> dict:
         self.reference("rssi_measurement", **args)
-        h, _ = self._h_H(args["x"], args["transmitters"], self._radio(
-            args["frequency"], args["tx_power_dbm"], args["tx_gain_dbi"], args["rx_gain_dbi"]),
-            args["exponent"], args["t_r_v"], args["links"])  # fmt: skip
+        h, _ = self._h_H(
+            args["x"],
+            args["transmitters"],
+            self._radio(
+                args["frequency"], args["tx_power_dbm"], args["tx_gain_dbi"], args["rx_gain_dbi"]
+            ),
+            args["exponent"],
+            args["t_r_v"],
+            args["links"],
+        )
         return {"rssi_dbm": h}
 
     def rssi_measurement_jacobian(self, **args: Any) -> dict:
         self.reference("rssi_measurement_jacobian", **args)
-        _, H = self._h_H(args["x"], args["transmitters"], self._radio(
-            args["frequency"], args["tx_power_dbm"], args["tx_gain_dbi"], args["rx_gain_dbi"]),
-            args["exponent"], args["t_r_v"], args["links"])  # fmt: skip
+        _, H = self._h_H(
+            args["x"],
+            args["transmitters"],
+            self._radio(
+                args["frequency"], args["tx_power_dbm"], args["tx_gain_dbi"], args["rx_gain_dbi"]
+            ),
+            args["exponent"],
+            args["t_r_v"],
+            args["links"],
+        )
         return {"H": H}
 
     def wifi_ekf_update(self, **args: Any) -> dict:
@@ -95,16 +119,23 @@ class _Engine(BrokenReference):
         if not links:
             return good
         geometry = list(range(len(links))) if self.shift_on_dropout else links
-        radio = self._radio(args["frequency"], args["tx_power_dbm"], args["tx_gain_dbi"],
-                            args["rx_gain_dbi"])  # fmt: skip
-        h, H = self._h_H(x, args["transmitters"], radio, args["exponent"], args["t_r_v"],
-                         geometry)  # fmt: skip
+        radio = self._radio(
+            args["frequency"], args["tx_power_dbm"], args["tx_gain_dbi"], args["rx_gain_dbi"]
+        )
+        h, H = self._h_H(x, args["transmitters"], radio, args["exponent"], args["t_r_v"], geometry)
         Rm = float(args["link_sigma_db"]) ** 2 * np.eye(len(links))
         nu = r[links] - h
         S = H @ P @ H.T + Rm
         nis = float(nu @ np.linalg.solve(S, nu))
-        out = {"x": x, "P": P, "links": links, "innovation": nu, "S": S, "nis": nis,
-               "accepted": False}  # fmt: skip
+        out = {
+            "x": x,
+            "P": P,
+            "links": links,
+            "innovation": nu,
+            "S": S,
+            "nis": nis,
+            "accepted": False,
+        }
         if args["gate"] is not None and nis >= float(args["gate"]) ** 2:
             return out
         K = P @ H.T @ np.linalg.inv(S)
@@ -139,12 +170,28 @@ class LinkIndexShiftedOnDropout(_Engine):
 
 
 BROKEN = [
-    Broken("agvloc.conformance.broken.wifi:NaturalLogInH", "wifi_ekf", ("5.4", "6.3, 5.4"),
-           "ln for log10 in eq 5.4 as the EKF's h(x)"),
-    Broken("agvloc.conformance.broken.wifi:OffsetNotRotated", "wifi_ekf", ("5.21",),
-           "receiver offset not turned with the vehicle (eq 5.21 as printed)"),
-    Broken("agvloc.conformance.broken.wifi:BiasJacobianSignFlipped", "wifi_ekf", ("5.4, B.2",),
-           "sign of dh/db flipped (common-mode shadowing)"),
-    Broken("agvloc.conformance.broken.wifi:LinkIndexShiftedOnDropout", "wifi_ekf", ("5.2.1",),
-           "a link's row moved onto another transmitter when one drops out"),
+    Broken(
+        "agvloc.conformance.broken.wifi:NaturalLogInH",
+        "wifi_ekf",
+        ("5.4", "6.3, 5.4"),
+        "ln for log10 in eq 5.4 as the EKF's h(x)",
+    ),
+    Broken(
+        "agvloc.conformance.broken.wifi:OffsetNotRotated",
+        "wifi_ekf",
+        ("5.21",),
+        "receiver offset not turned with the vehicle (eq 5.21 as printed)",
+    ),
+    Broken(
+        "agvloc.conformance.broken.wifi:BiasJacobianSignFlipped",
+        "wifi_ekf",
+        ("5.4, B.2",),
+        "sign of dh/db flipped (common-mode shadowing)",
+    ),
+    Broken(
+        "agvloc.conformance.broken.wifi:LinkIndexShiftedOnDropout",
+        "wifi_ekf",
+        ("5.2.1",),
+        "a link's row moved onto another transmitter when one drops out",
+    ),
 ]

@@ -58,8 +58,9 @@ def _pose_args(camera_matrix: Any, marker_size: Any) -> tuple[NDArray[np.float64
 
 def _result(dets: list[Detection], k: NDArray[np.float64] | None, size: float) -> dict:
     out = []
-    for d in sorted(dets, key=lambda d: (d.marker_id, float(d.corners[0, 0]),
-                                         float(d.corners[0, 1]))):
+    for d in sorted(
+        dets, key=lambda d: (d.marker_id, float(d.corners[0, 0]), float(d.corners[0, 1]))
+    ):
         item: dict[str, Any] = {"id": int(d.marker_id), "corners": d.corners}
         if k is not None:
             try:
@@ -73,8 +74,9 @@ def _result(dets: list[Detection], k: NDArray[np.float64] | None, size: float) -
     return {"detections": out}
 
 
-def detect_markers(image_path: Any, dictionary: Any, expected_ids: Any, camera_matrix: Any,
-                   marker_size: Any) -> dict:
+def detect_markers(
+    image_path: Any, dictionary: Any, expected_ids: Any, camera_matrix: Any, marker_size: Any
+) -> dict:
     img = read_frame(image_path)
     ids = _ids(expected_ids)
     k, size = _pose_args(camera_matrix, marker_size)
@@ -85,8 +87,13 @@ def detect_markers(image_path: Any, dictionary: Any, expected_ids: Any, camera_m
 
 
 def peer_inputs(
-    name: str, readable: tuple[str, ...], image_path: Any, dictionary: Any, expected_ids: Any,
-    camera_matrix: Any, marker_size: Any,
+    name: str,
+    readable: tuple[str, ...],
+    image_path: Any,
+    dictionary: Any,
+    expected_ids: Any,
+    camera_matrix: Any,
+    marker_size: Any,
 ) -> tuple[NDArray[np.uint8], list[int] | None, NDArray[np.float64] | None, float]:
     """The checked inputs of a peer library's ``detect_markers`` (not from the thesis):
     the frame read with the reference's PNG reader, the installed ids, the pose arguments;
@@ -99,6 +106,9 @@ def peer_inputs(
     except LocalizationError as exc:
         raise Rejected(exc.kind, exc.argument, str(exc)) from exc
     if dictionary not in readable:
-        raise Rejected("invalid_argument", "dictionary",
-                       f"{name} reads {', '.join(readable)}, not {dictionary!r}")  # fmt: skip
+        raise Rejected(
+            "invalid_argument",
+            "dictionary",
+            f"{name} reads {', '.join(readable)}, not {dictionary!r}",
+        )
     return img, ids, k, size

@@ -89,8 +89,7 @@ class BatchFilterEKF(Adapter):
     def __init__(self) -> None:
         self.name = f"agvloc-batchfilter-{self.backend}"
         # built or imported now: a backend this machine lacks fails here (ImportError)
-        ekf.BatchFilter(np.zeros((1, ekf.STATE_SIZE)), np.eye(ekf.STATE_SIZE),
-                        backend=self.backend)  # type: ignore[arg-type]  # fmt: skip
+        ekf.BatchFilter(np.zeros((1, ekf.STATE_SIZE)), np.eye(ekf.STATE_SIZE), backend=self.backend)  # type: ignore[arg-type]
 
     def call(self, op: str, args: dict[str, Any]) -> Any:
         try:
@@ -99,8 +98,7 @@ class BatchFilterEKF(Adapter):
             raise Rejected(exc.kind, exc.argument, str(exc)) from exc
 
     def _bank(self, x: Any, P: Any) -> ekf.BatchFilter:
-        return ekf.BatchFilter(_state(x)[None], _cov(P, "P")[None],
-                               backend=self.backend)  # type: ignore[arg-type]  # fmt: skip
+        return ekf.BatchFilter(_state(x)[None], _cov(P, "P")[None], backend=self.backend)  # type: ignore[arg-type]
 
     @staticmethod
     def _result(bank: ekf.BatchFilter, res: ekf.BatchUpdate) -> dict:
@@ -130,9 +128,17 @@ class BatchFilterEKF(Adapter):
         return self._result(bank, bank.update(zz, RR, indices, gate=gate))
 
     def ekf_step(
-        self, x: Any, P: Any, dt: Any, Q: Any, q_convention: Any, z: Any, R: Any,
-        indices: Any, gate: Any,
-    ) -> dict:  # fmt: skip
+        self,
+        x: Any,
+        P: Any,
+        dt: Any,
+        Q: Any,
+        q_convention: Any,
+        z: Any,
+        R: Any,
+        indices: Any,
+        gate: Any,
+    ) -> dict:
         zz, RR = _measurement(z, R)
         bank = self._bank(x, P)
         res = bank.step(dt, _cov(Q, "Q"), zz, RR, indices, q_convention=q_convention, gate=gate)

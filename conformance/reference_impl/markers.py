@@ -36,8 +36,11 @@ def decode_alvar_cells(cells: Any, expected_ids: Any) -> dict:
     if arr.dtype.kind not in "iub":
         raise InvalidArgumentError("cells", "must hold the integers 0 and 1")
     res = codec.decode_cells(arr, expected_ids=_ids(expected_ids, "expected_ids"))
-    return {"marker_id": res.marker_id, "orientation": res.orientation if res.accepted else -1,
-            "status": res.status}
+    return {
+        "marker_id": res.marker_id,
+        "orientation": res.orientation if res.accepted else -1,
+        "status": res.status,
+    }
 
 
 def crc16(data: Any, initial: Any) -> dict:

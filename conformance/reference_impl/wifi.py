@@ -16,38 +16,80 @@ CAPABILITY = "wifi_ekf"
 
 
 def _radio(frequency: Any, tx_power_dbm: Any, tx_gain_dbi: Any, rx_gain_dbi: Any) -> Any:
-    return rssi.RadioSpec(frequency=frequency, tx_power_dbm=tx_power_dbm,
-                          tx_gain_dbi=tx_gain_dbi, rx_gain_dbi=rx_gain_dbi)  # fmt: skip
+    return rssi.RadioSpec(
+        frequency=frequency,
+        tx_power_dbm=tx_power_dbm,
+        tx_gain_dbi=tx_gain_dbi,
+        rx_gain_dbi=rx_gain_dbi,
+    )
 
 
 def rssi_measurement(
-    x: Any, transmitters: Any, frequency: Any, tx_power_dbm: Any, tx_gain_dbi: Any,
-    rx_gain_dbi: Any, exponent: Any, t_r_v: Any, links: Any,
-) -> dict:  # fmt: skip
+    x: Any,
+    transmitters: Any,
+    frequency: Any,
+    tx_power_dbm: Any,
+    tx_gain_dbi: Any,
+    rx_gain_dbi: Any,
+    exponent: Any,
+    t_r_v: Any,
+    links: Any,
+) -> dict:
     radio = _radio(frequency, tx_power_dbm, tx_gain_dbi, rx_gain_dbi)
-    return {"rssi_dbm": wifi_ekf.rssi_measurement(x, transmitters, radio, exponent, t_r_v,
-                                                  links)}  # fmt: skip
+    return {"rssi_dbm": wifi_ekf.rssi_measurement(x, transmitters, radio, exponent, t_r_v, links)}
 
 
 def rssi_measurement_jacobian(
-    x: Any, transmitters: Any, frequency: Any, tx_power_dbm: Any, tx_gain_dbi: Any,
-    rx_gain_dbi: Any, exponent: Any, t_r_v: Any, links: Any,
-) -> dict:  # fmt: skip
+    x: Any,
+    transmitters: Any,
+    frequency: Any,
+    tx_power_dbm: Any,
+    tx_gain_dbi: Any,
+    rx_gain_dbi: Any,
+    exponent: Any,
+    t_r_v: Any,
+    links: Any,
+) -> dict:
     radio = _radio(frequency, tx_power_dbm, tx_gain_dbi, rx_gain_dbi)
-    return {"H": wifi_ekf.rssi_measurement_jacobian(x, transmitters, radio, exponent, t_r_v,
-                                                    links)}  # fmt: skip
+    return {"H": wifi_ekf.rssi_measurement_jacobian(x, transmitters, radio, exponent, t_r_v, links)}
 
 
 def wifi_ekf_update(
-    x: Any, P: Any, rssi_dbm: Any, transmitters: Any, frequency: Any, tx_power_dbm: Any,
-    tx_gain_dbi: Any, rx_gain_dbi: Any, exponent: Any, t_r_v: Any, cutoff_dbm: Any,
-    link_sigma_db: Any, shadowing: Any, gate: Any,
-) -> dict:  # fmt: skip
+    x: Any,
+    P: Any,
+    rssi_dbm: Any,
+    transmitters: Any,
+    frequency: Any,
+    tx_power_dbm: Any,
+    tx_gain_dbi: Any,
+    rx_gain_dbi: Any,
+    exponent: Any,
+    t_r_v: Any,
+    cutoff_dbm: Any,
+    link_sigma_db: Any,
+    shadowing: Any,
+    gate: Any,
+) -> dict:
     radio = _radio(frequency, tx_power_dbm, tx_gain_dbi, rx_gain_dbi)
     res = wifi_ekf.wifi_update(
-        x, P, rssi_dbm, transmitters, radio, exponent,
-        t_r_v, cutoff_dbm=cutoff_dbm, link_sigma_db=link_sigma_db, shadowing=shadowing,
+        x,
+        P,
+        rssi_dbm,
+        transmitters,
+        radio,
+        exponent,
+        t_r_v,
+        cutoff_dbm=cutoff_dbm,
+        link_sigma_db=link_sigma_db,
+        shadowing=shadowing,
         gate=gate,
     )
-    return {"x": res.x, "P": res.P, "links": list(res.links), "innovation": res.innovation,
-            "S": res.S, "nis": float(res.nis), "accepted": bool(res.accepted)}  # fmt: skip
+    return {
+        "x": res.x,
+        "P": res.P,
+        "links": list(res.links),
+        "innovation": res.innovation,
+        "S": res.S,
+        "nis": float(res.nis),
+        "accepted": bool(res.accepted),
+    }

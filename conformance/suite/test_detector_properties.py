@@ -74,7 +74,8 @@ FRAME = (400, 400)
 #: within a fraction of a degree of a pixel row, which would bias the ground
 #: truth by up to 0.1 px (a bias of the frame, not of the detector).
 _ANGLES = st.tuples(st.integers(0, 3), st.floats(0.035, np.pi / 2 - 0.035)).map(
-    lambda ka: ka[0] * np.pi / 2 + ka[1])
+    lambda ka: ka[0] * np.pi / 2 + ka[1]
+)
 
 
 @functools.cache
@@ -92,8 +93,9 @@ def _cells(dictionary: str, marker_id: int) -> np.ndarray:
     return (img[4::8, 4::8] < 128).astype(np.uint8)
 
 
-def _frame(draws: list[tuple[np.ndarray, np.ndarray]], noise: float = 0.0,
-           seed: int = 0) -> np.ndarray:
+def _frame(
+    draws: list[tuple[np.ndarray, np.ndarray]], noise: float = 0.0, seed: int = 0
+) -> np.ndarray:
     from agvloc.reference.markers.synthetic import add_pixel_noise, draw_cells
 
     img = np.full(FRAME, 128.0)
@@ -118,11 +120,26 @@ def _png(folder: Path, img: np.ndarray) -> str:
     return str(path)
 
 
-def _detect(impl: Any, path: str, dictionary: str, *, expected_ids: Any = None,
-            camera_matrix: Any = None, marker_size: Any = None) -> list[dict]:
-    out = invoke(impl, "detect_markers", {
-        "image_path": path, "dictionary": dictionary, "expected_ids": expected_ids,
-        "camera_matrix": camera_matrix, "marker_size": marker_size})
+def _detect(
+    impl: Any,
+    path: str,
+    dictionary: str,
+    *,
+    expected_ids: Any = None,
+    camera_matrix: Any = None,
+    marker_size: Any = None,
+) -> list[dict]:
+    out = invoke(
+        impl,
+        "detect_markers",
+        {
+            "image_path": path,
+            "dictionary": dictionary,
+            "expected_ids": expected_ids,
+            "camera_matrix": camera_matrix,
+            "marker_size": marker_size,
+        },
+    )
     if not out.ok:
         if out.error is not None and out.error.argument == "dictionary":
             pytest.skip(f"{impl.name} does not read {dictionary}")
@@ -146,24 +163,44 @@ def _rms(a: Any, b: np.ndarray) -> float:
 @property_case(CAP, EQ_DETECT, "synthetic_marker_id_and_corners")
 @pytest.mark.parametrize("dictionary", DICTIONARIES)
 @settings(deadline=None)
-@given(data=st.data(), side=st.floats(60, 220), angle=_ANGLES,
-       skew=st.lists(st.floats(-0.05, 0.05), min_size=8, max_size=8))
-def test_synthetic_marker(impl: Any, frame_dir: Path, dictionary: str, data: Any,
-                          side: float, angle: float, skew: list[float]) -> None:
+@given(
+    data=st.data(),
+    side=st.floats(60, 220),
+    angle=_ANGLES,
+    skew=st.lists(st.floats(-0.05, 0.05), min_size=8, max_size=8),
+)
+def test_synthetic_marker(
+    impl: Any,
+    frame_dir: Path,
+    dictionary: str,
+    data: Any,
+    side: float,
+    angle: float,
+    skew: list[float],
+) -> None:
     marker_id = data.draw(st.integers(0, ID_RANGE[dictionary]), label="marker_id")
     corners = _square(np.array([200.0, 200.0]), side, angle) + np.reshape(skew, (4, 2)) * side
     path = _png(frame_dir, _frame([(_cells(dictionary, marker_id), corners)]))
     dets = _detect(impl, path, dictionary)
-    expect([d["id"] for d in dets] == [marker_id], EQ_DETECT,
-           f"{dictionary} id {marker_id} ({side:.0f} px, turned {np.degrees(angle):.0f} deg) "
-           f"read as {[d['id'] for d in dets]}")
+    expect(
+        [d["id"] for d in dets] == [marker_id],
+        EQ_DETECT,
+        f"{dictionary} id {marker_id} ({side:.0f} px, turned {np.degrees(angle):.0f} deg) "
+        f"read as {[d['id'] for d in dets]}",
+    )
     got = np.asarray(dets[0]["corners"], dtype=float)
     order = [int(np.argmin(np.linalg.norm(corners - p, axis=1))) for p in got]
-    expect(order == [0, 1, 2, 3], EQ_DETECT,
-           f"corners come in the order {order} of TL, TR, BR, BL, not 0, 1, 2, 3")
+    expect(
+        order == [0, 1, 2, 3],
+        EQ_DETECT,
+        f"corners come in the order {order} of TL, TR, BR, BL, not 0, 1, 2, 3",
+    )
     err = _rms(got, corners)
-    expect(err <= SYNTHETIC_CORNER_BAR, EQ_DETECT,
-           f"corner error {err:.3f} px RMS on a noise-free frame > {SYNTHETIC_CORNER_BAR}")
+    expect(
+        err <= SYNTHETIC_CORNER_BAR,
+        EQ_DETECT,
+        f"corner error {err:.3f} px RMS on a noise-free frame > {SYNTHETIC_CORNER_BAR}",
+    )
 
 
 @property_case(CAP, EQ_DETECT, "quarter_turns_keep_the_id")
@@ -171,31 +208,49 @@ def test_synthetic_marker(impl: Any, frame_dir: Path, dictionary: str, data: Any
 @given(marker_id=st.integers(0, 255), base=_ANGLES)
 def test_quarter_turns(impl: Any, frame_dir: Path, marker_id: int, base: float) -> None:
     cells = _oracle_cells(marker_id)
-    draws = [(cells, _square(np.array([100.0 + 200 * (k % 2), 100.0 + 200 * (k // 2)]), 120,
-                             base + k * np.pi / 2)) for k in range(4)]
+    draws = [
+        (
+            cells,
+            _square(
+                np.array([100.0 + 200 * (k % 2), 100.0 + 200 * (k // 2)]), 120, base + k * np.pi / 2
+            ),
+        )
+        for k in range(4)
+    ]
     dets = _detect(impl, _png(frame_dir, _frame(draws)), "alvar")
-    expect([d["id"] for d in dets] == [marker_id] * 4, EQ_DETECT,
-           f"id {marker_id} turned by 0, 90, 180, 270 deg read as {[d['id'] for d in dets]}")
+    expect(
+        [d["id"] for d in dets] == [marker_id] * 4,
+        EQ_DETECT,
+        f"id {marker_id} turned by 0, 90, 180, 270 deg read as {[d['id'] for d in dets]}",
+    )
     for d in dets:
         tl = np.asarray(d["corners"], dtype=float)[0]
         nearest = min(_rms(np.asarray(d["corners"], dtype=float), c) for _, c in draws)
-        expect(nearest <= SYNTHETIC_CORNER_BAR, EQ_DETECT,
-               f"corners starting at {tl.tolist()} are not TL first")
+        expect(
+            nearest <= SYNTHETIC_CORNER_BAR,
+            EQ_DETECT,
+            f"corners starting at {tl.tolist()} are not TL first",
+        )
 
 
 @property_case(CAP, EQ_MIRROR, "mirror_image_rejected")
 @settings(deadline=None, max_examples=10)
-@given(marker_id=st.sampled_from([i for i in range(256)
-                                  if not np.array_equal(_oracle_cells(i)[:, ::-1],
-                                                        _oracle_cells(i))]),
-       angle=_ANGLES)
+@given(
+    marker_id=st.sampled_from(
+        [i for i in range(256) if not np.array_equal(_oracle_cells(i)[:, ::-1], _oracle_cells(i))]
+    ),
+    angle=_ANGLES,
+)
 def test_mirror_rejected(impl: Any, frame_dir: Path, marker_id: int, angle: float) -> None:
     mirrored = _oracle_cells(marker_id)[:, ::-1]
     path = _png(frame_dir, _frame([(mirrored, _square(np.array([200.0, 200.0]), 160, angle))]))
     dets = _detect(impl, path, "alvar", expected_ids=[marker_id])
-    expect(dets == [], EQ_MIRROR,
-           f"the mirror image of marker {marker_id} (only {marker_id} installed) was reported "
-           f"as {[d['id'] for d in dets]}")
+    expect(
+        dets == [],
+        EQ_MIRROR,
+        f"the mirror image of marker {marker_id} (only {marker_id} installed) was reported "
+        f"as {[d['id'] for d in dets]}",
+    )
 
 
 @property_case(CAP, EQ_REJECT, "alvar_phantoms_rejected")
@@ -203,12 +258,17 @@ def test_phantoms_rejected(impl: Any, frame_dir: Path) -> None:
     white_inside = np.ones((9, 9), dtype=np.uint8)
     white_inside[2:7, 2:7] = 0
     black = np.ones((9, 9), dtype=np.uint8)
-    draws = [(white_inside, _square(np.array([105.0, 200.0]), 150, 0.2)),
-             (black, _square(np.array([295.0, 200.0]), 150, -0.1))]
+    draws = [
+        (white_inside, _square(np.array([105.0, 200.0]), 150, 0.2)),
+        (black, _square(np.array([295.0, 200.0]), 150, -0.1)),
+    ]
     dets = _detect(impl, _png(frame_dir, _frame(draws, 0.007, 1)), "alvar")
-    expect(dets == [], EQ_REJECT,
-           "a black frame with a white inside and an all-black square were reported as "
-           f"{[d['id'] for d in dets]} (ALVAR's phantoms 0 and 255)")
+    expect(
+        dets == [],
+        EQ_REJECT,
+        "a black frame with a white inside and an all-black square were reported as "
+        f"{[d['id'] for d in dets]} (ALVAR's phantoms 0 and 255)",
+    )
 
 
 @property_case(CAP, EQ_DETECT, "invalid_inputs_named")
@@ -216,9 +276,17 @@ def test_invalid_inputs(impl: Any, frame_dir: Path) -> None:
     good = _png(frame_dir, _frame([(_oracle_cells(3), _square(np.array([200.0, 200.0]), 150, 0))]))
     readable = None
     for name in DICTIONARIES:  # the first dictionary the implementation reads
-        out = invoke(impl, "detect_markers", {"image_path": good, "dictionary": name,
-                                              "expected_ids": None, "camera_matrix": None,
-                                              "marker_size": None})
+        out = invoke(
+            impl,
+            "detect_markers",
+            {
+                "image_path": good,
+                "dictionary": name,
+                "expected_ids": None,
+                "camera_matrix": None,
+                "marker_size": None,
+            },
+        )
         if out.ok:
             readable = name
             break
@@ -236,13 +304,23 @@ def test_invalid_inputs(impl: Any, frame_dir: Path) -> None:
         ({"dictionary": "artag"}, "dictionary"),
         ({"camera_matrix": k, "marker_size": -1.0}, "marker_size"),
     ]
-    base = {"image_path": good, "dictionary": readable, "expected_ids": None,
-            "camera_matrix": None, "marker_size": None}
+    base = {
+        "image_path": good,
+        "dictionary": readable,
+        "expected_ids": None,
+        "camera_matrix": None,
+        "marker_size": None,
+    }
     for change, argument in cases:
         out = invoke(impl, "detect_markers", {**base, **change})
-        expect(not out.ok and out.error is not None and out.error.kind == "invalid_argument"
-               and out.error.argument == argument, EQ_DETECT,
-               f"{change} must be invalid_argument naming {argument}, got {out.describe()}")
+        expect(
+            not out.ok
+            and out.error is not None
+            and out.error.kind == "invalid_argument"
+            and out.error.argument == argument,
+            EQ_DETECT,
+            f"{change} must be invalid_argument naming {argument}, got {out.describe()}",
+        )
 
 
 # --------------------------------------------------------------------------- golden bars
@@ -282,13 +360,19 @@ GEOMETRIC_SWEEPS = ("distance", "view_angle", "rotation", "size_angle")
 
 
 def _bar_marker(m: dict, frame: dict, dictionary: str) -> bool:
-    """The bar's domain, the same as ``agvloc.simulation.detection.metrics``'s: a marker of a geometric
+    """The bar's domain, the same as ``agvloc.simulation.detection.metrics``'s: a marker of a
+    geometric
     sweep, in the frame with its quiet zone, unoccluded, shortest projected edge
     >= 30 px, view angle <= 60 degrees."""
-    return bool(m["dictionary"] == dictionary and frame.get("sweep") in GEOMETRIC_SWEEPS
-                and m["in_image"] and m.get("quiet_zone_in_image", True)
-                and m["occluded_fraction"] == 0 and m["min_side_px"] >= 30
-                and m["view_angle_rad"] <= np.radians(60))
+    return bool(
+        m["dictionary"] == dictionary
+        and frame.get("sweep") in GEOMETRIC_SWEEPS
+        and m["in_image"]
+        and m.get("quiet_zone_in_image", True)
+        and m["occluded_fraction"] == 0
+        and m["min_side_px"] >= 30
+        and m["view_angle_rad"] <= np.radians(60)
+    )
 
 
 @property_case(CAP, EQ_BARS, "golden_sweeps_pass_bars")
@@ -302,8 +386,13 @@ def test_golden_sweeps(impl: Any, frame_dir: Path, dictionary: str) -> None:
         clean = str(gset.folder / frame["image"])  # committed frames are noise-free PNGs
         truth = {m["id"]: m for m in frame["markers"] if m["dictionary"] == dictionary}
         bar = [m for m in truth.values() if _bar_marker(m, frame, dictionary)]
-        dets = _detect(impl, clean, dictionary, camera_matrix=k,
-                       marker_size=next(iter(truth.values()))["side_m"] if truth else 1.0)
+        dets = _detect(
+            impl,
+            clean,
+            dictionary,
+            camera_matrix=k,
+            marker_size=next(iter(truth.values()))["side_m"] if truth else 1.0,
+        )
         confused += [(frame["index"], d["id"]) for d in dets if d["id"] not in truth]
         if not bar:
             continue
@@ -314,30 +403,53 @@ def test_golden_sweeps(impl: Any, frame_dir: Path, dictionary: str) -> None:
         noisy_found = found
         if n_bar % 2 == 1:
             noisy = _noisy_png(frame_dir, gset, frame)
-            noisy_found = {d["id"]: d for d in _detect(impl, noisy, dictionary, camera_matrix=k,
-                                                       marker_size=bar[0]["side_m"])}
+            noisy_found = {
+                d["id"]: d
+                for d in _detect(
+                    impl, noisy, dictionary, camera_matrix=k, marker_size=bar[0]["side_m"]
+                )
+            }
         for m in bar:
             if m["id"] not in found or m["id"] not in noisy_found:
-                missed.append((frame["index"], round(m["side_px"]),
-                               round(float(np.degrees(m["view_angle_rad"])))))
+                missed.append(
+                    (
+                        frame["index"],
+                        round(m["side_px"]),
+                        round(float(np.degrees(m["view_angle_rad"]))),
+                    )
+                )
                 continue
             c = np.asarray(found[m["id"]]["corners"], dtype=float)
-            corner_sq.append(float(np.mean(np.sum((c - np.asarray(m["corners_px"])) ** 2,
-                                                   axis=1))))
+            corner_sq.append(float(np.mean(np.sum((c - np.asarray(m["corners_px"])) ** 2, axis=1))))
             t = noisy_found[m["id"]].get("t_t_c")
-            err = np.inf if t is None else float(np.linalg.norm(
-                np.asarray(t, dtype=float) - np.asarray(m["t_marker_cam"])))
+            err = (
+                np.inf
+                if t is None
+                else float(
+                    np.linalg.norm(np.asarray(t, dtype=float) - np.asarray(m["t_marker_cam"]))
+                )
+            )
             if err > 0.01 * m["distance_m"]:
                 pos_bad.append((frame["index"], round(100 * err / m["distance_m"], 2)))
     expect(n_bar > 0, EQ_BARS, f"no bar frame in sweeps_{dictionary}")
     expect(not confused, EQ_BARS, f"wrong ids (frame, id) on sweeps_{dictionary}: {confused}")
-    expect(not missed, EQ_BARS, f"markers >= 30 px within 60 deg missed (frame, px, deg) on "
-           f"sweeps_{dictionary}: {missed[:10]}")
+    expect(
+        not missed,
+        EQ_BARS,
+        f"markers >= 30 px within 60 deg missed (frame, px, deg) on "
+        f"sweeps_{dictionary}: {missed[:10]}",
+    )
     rms = float(np.sqrt(np.mean(corner_sq)))
-    expect(rms <= 0.3, EQ_BARS, f"corner error {rms:.3f} px RMS on noise-free sweeps_{dictionary}"
-           " > 0.3")
-    expect(not pos_bad, EQ_BARS, f"position error >= 1 % of the distance (frame, %) on "
-           f"sweeps_{dictionary}: {pos_bad[:10]}")
+    expect(
+        rms <= 0.3,
+        EQ_BARS,
+        f"corner error {rms:.3f} px RMS on noise-free sweeps_{dictionary} > 0.3",
+    )
+    expect(
+        not pos_bad,
+        EQ_BARS,
+        f"position error >= 1 % of the distance (frame, %) on sweeps_{dictionary}: {pos_bad[:10]}",
+    )
 
 
 @property_case(CAP, EQ_REJECT, "golden_negatives_no_false_positive")
@@ -351,17 +463,28 @@ def test_golden_negatives(impl: Any, frame_dir: Path, dictionary: str) -> None:
         # A mirrored marker reads, cell for cell, as another valid id (ALVAR
         # 5 -> 14): it is a negative only for a detector told which ids are
         # installed, here every id but the one it would read as.
-        mirrored = [x for x in frame["distractors"] if x.get("kind") == "mirrored marker"
-                    and x.get("dictionary") == dictionary and x.get("reads_as") is not None]
+        mirrored = [
+            x
+            for x in frame["distractors"]
+            if x.get("kind") == "mirrored marker"
+            and x.get("dictionary") == dictionary
+            and x.get("reads_as") is not None
+        ]
         expected = None
         if mirrored:
-            expected = [i for i in range(N_IDS[dictionary])
-                        if i not in {x["reads_as"] for x in mirrored} or i in truth]
-        false += [(frame["index"], d["id"])
-                  for d in _detect(impl, noisy, dictionary, expected_ids=expected)
-                  if d["id"] not in truth]
-    expect(not false, EQ_REJECT, f"false positives (frame, id) on the negatives, {dictionary}: "
-           f"{false}")
+            expected = [
+                i
+                for i in range(N_IDS[dictionary])
+                if i not in {x["reads_as"] for x in mirrored} or i in truth
+            ]
+        false += [
+            (frame["index"], d["id"])
+            for d in _detect(impl, noisy, dictionary, expected_ids=expected)
+            if d["id"] not in truth
+        ]
+    expect(
+        not false, EQ_REJECT, f"false positives (frame, id) on the negatives, {dictionary}: {false}"
+    )
 
 
 @property_case(CAP, EQ_BARS, "golden_library_no_confusion")
@@ -374,6 +497,7 @@ def test_golden_library(impl: Any, dictionary: str) -> None:
         dets = _detect(impl, str(gset.folder / frame["image"]), dictionary)
         seen += len(dets)
         confused += [(frame["index"], d["id"]) for d in dets if d["id"] not in truth]
-    expect(not confused, EQ_BARS, f"inter-marker confusion (frame, id), {dictionary}: "
-           f"{confused[:20]}")
+    expect(
+        not confused, EQ_BARS, f"inter-marker confusion (frame, id), {dictionary}: {confused[:20]}"
+    )
     expect(seen > 0, EQ_BARS, f"nothing detected in library_{dictionary}")

@@ -72,17 +72,28 @@ def test_transition_matches_scipy(impl, seed, dt):
         plus = (rot * Rotation.from_rotvec(h * x[9:12])).as_euler("xyz")
         minus = (rot * Rotation.from_rotvec(-h * x[9:12])).as_euler("xyz")
     rpy = x[3:6] + _wrap(plus - minus) / (2 * h) * dt
-    expect(np.allclose(got[0:3], p, atol=1e-8), "6.11",
-           f"position {got[0:3].tolist()} is not p + R(rpy)(v dt + a dt^2/2) = "
-           f"{p.tolist()}")  # fmt: skip
-    expect(np.allclose(_wrap(got[3:6] - rpy), 0.0, atol=1e-5), "6.11",
-           f"orientation {got[3:6].tolist()} is not rpy + E(rpy) omega dt = {_wrap(rpy).tolist()}"
-           " (E is the Euler-rate matrix, not a rotation)")  # fmt: skip
-    expect(bool(np.all(np.abs(got[3:6]) <= np.pi + 1e-12)), "6.11",
-           f"angles {got[3:6].tolist()} not wrapped to (-pi, pi]")  # fmt: skip
-    expect(np.allclose(got[6:9], x[6:9] + x[12:15] * dt, atol=1e-9)
-           and np.allclose(got[9:15], x[9:15], atol=1e-12), "6.11",
-           "v must become v + a dt and the rates and accelerations be held")  # fmt: skip
+    expect(
+        np.allclose(got[0:3], p, atol=1e-8),
+        "6.11",
+        f"position {got[0:3].tolist()} is not p + R(rpy)(v dt + a dt^2/2) = {p.tolist()}",
+    )
+    expect(
+        np.allclose(_wrap(got[3:6] - rpy), 0.0, atol=1e-5),
+        "6.11",
+        f"orientation {got[3:6].tolist()} is not rpy + E(rpy) omega dt = {_wrap(rpy).tolist()}"
+        " (E is the Euler-rate matrix, not a rotation)",
+    )
+    expect(
+        bool(np.all(np.abs(got[3:6]) <= np.pi + 1e-12)),
+        "6.11",
+        f"angles {got[3:6].tolist()} not wrapped to (-pi, pi]",
+    )
+    expect(
+        np.allclose(got[6:9], x[6:9] + x[12:15] * dt, atol=1e-9)
+        and np.allclose(got[9:15], x[9:15], atol=1e-12),
+        "6.11",
+        "v must become v + a dt and the rates and accelerations be held",
+    )
 
 
 @property_case(CAP, "6.11", "no_motion_without_velocity")
@@ -91,8 +102,11 @@ def test_zero_velocity_keeps_pose(impl, seed, dt):
     x = _state(np.random.default_rng(seed))
     x[6:15] = 0.0
     got = np.asarray(call_ok(impl, "ekf_transition", {"x": x, "dt": dt})["x"], dtype=float)
-    expect(np.allclose(got, x, atol=1e-12), "6.11",
-           f"zero velocities, rates and accelerations moved the pose over {dt} s")  # fmt: skip
+    expect(
+        np.allclose(got, x, atol=1e-12),
+        "6.11",
+        f"zero velocities, rates and accelerations moved the pose over {dt} s",
+    )
 
 
 @property_case(CAP, "6.3, 6.11", "jacobian_matches_finite_differences")
@@ -112,9 +126,12 @@ def test_jacobian_finite_differences(impl, seed, dt):
         fd[:, j] = d / (2 * eps)
     scale = max(1.0, float(np.max(np.abs(fd))))
     worst = np.unravel_index(int(np.argmax(np.abs(F - fd))), F.shape)
-    expect(np.allclose(F, fd, atol=2e-6 * scale), "6.3, 6.11",
-           f"F{list(worst)} = {F[worst]:.9g}, finite differences of the transition give "
-           f"{fd[worst]:.9g}")  # fmt: skip
+    expect(
+        np.allclose(F, fd, atol=2e-6 * scale),
+        "6.3, 6.11",
+        f"F{list(worst)} = {F[worst]:.9g}, finite differences of the transition give "
+        f"{fd[worst]:.9g}",
+    )
 
 
 @property_case(CAP, "6.5-6.6", "predict_is_congruence_plus_noise")
@@ -127,12 +144,17 @@ def test_predict_covariance(impl, seed, dt, conv):
     xt = np.asarray(call_ok(impl, "ekf_transition", {"x": x, "dt": dt})["x"], float)
     want = F @ P @ F.T + (Q if conv == "per_step" else dt * Q)
     Pp = np.asarray(out["P"], dtype=float)
-    expect(np.allclose(Pp, want, atol=1e-9, rtol=1e-9), "6.5-6.6",
-           f"P is not F P F^T + {'Q' if conv == 'per_step' else 'dt Q'} "
-           f"({conv} convention)")  # fmt: skip
+    expect(
+        np.allclose(Pp, want, atol=1e-9, rtol=1e-9),
+        "6.5-6.6",
+        f"P is not F P F^T + {'Q' if conv == 'per_step' else 'dt Q'} ({conv} convention)",
+    )
     expect(_psd(Pp), "6.5-6.6", "the predicted covariance is not symmetric PSD")
-    expect(np.allclose(np.asarray(out["x"], float), xt, atol=1e-12), "6.5-6.6",
-           "the predicted state is not the transition of x(k-1|k-1)")  # fmt: skip
+    expect(
+        np.allclose(np.asarray(out["x"], float), xt, atol=1e-12),
+        "6.5-6.6",
+        "the predicted state is not the transition of x(k-1|k-1)",
+    )
 
 
 def _textbook(x, P, z, R, idx):
@@ -160,16 +182,22 @@ def test_update_textbook(impl, seed, idx):
     z[[j for j, i in enumerate(idx) if i in (3, 4, 5)]] = _wrap(
         z[[j for j, i in enumerate(idx) if i in (3, 4, 5)]]
     )
-    got = call_ok(impl, "ekf_update", {"x": x, "P": P, "z": z, "R": R, "indices": idx,
-                                       "gate": None})  # fmt: skip
+    got = call_ok(
+        impl, "ekf_update", {"x": x, "P": P, "z": z, "R": R, "indices": idx, "gate": None}
+    )
     xn, Pn, nu = _textbook(x, P, z, R, idx)
     gx, gP = np.asarray(got["x"], float), np.asarray(got["P"], float)
-    expect(np.allclose(_wrap(gx[3:6] - xn[3:6]), 0, atol=1e-9)
-           and np.allclose(np.delete(gx, [3, 4, 5]), np.delete(xn, [3, 4, 5]), atol=1e-9),
-           "6.7-6.9",
-           f"x(k|k) differs from x + L nu (L = P H^T S^-1, nu = {nu.tolist()})")  # fmt: skip
-    expect(np.allclose(gP, Pn, atol=1e-9), "6.7-6.9",
-           "P(k|k) differs from the Joseph form (I - L H) P (I - L H)^T + L R L^T")  # fmt: skip
+    expect(
+        np.allclose(_wrap(gx[3:6] - xn[3:6]), 0, atol=1e-9)
+        and np.allclose(np.delete(gx, [3, 4, 5]), np.delete(xn, [3, 4, 5]), atol=1e-9),
+        "6.7-6.9",
+        f"x(k|k) differs from x + L nu (L = P H^T S^-1, nu = {nu.tolist()})",
+    )
+    expect(
+        np.allclose(gP, Pn, atol=1e-9),
+        "6.7-6.9",
+        "P(k|k) differs from the Joseph form (I - L H) P (I - L H)^T + L R L^T",
+    )
 
 
 @property_case(CAP, "6.7-6.9", "update_never_increases_covariance")
@@ -178,8 +206,9 @@ def test_update_shrinks(impl, seed, idx):
     rng = np.random.default_rng(seed)
     x, P = _state(rng), _cov(rng, 15, 0.1)
     R = _cov(rng, len(idx), float(10.0 ** rng.uniform(-6, 2)))
-    got = call_ok(impl, "ekf_update", {"x": x, "P": P, "z": x[idx], "R": R, "indices": idx,
-                                       "gate": None})  # fmt: skip
+    got = call_ok(
+        impl, "ekf_update", {"x": x, "P": P, "z": x[idx], "R": R, "indices": idx, "gate": None}
+    )
     Pn = np.asarray(got["P"], dtype=float)
     expect(_psd(Pn), "6.7-6.9", "the updated covariance is not symmetric PSD")
     expect(_psd(P - Pn, 1e-7), "6.7-6.9", "P(k|k-1) - P(k|k) is not PSD: the update grew P")
@@ -191,11 +220,17 @@ def test_update_huge_variance(impl, seed, idx):
     rng = np.random.default_rng(seed)
     x, P = _state(rng), _cov(rng, 15, 0.1)
     z = x[idx] + 1.0
-    got = call_ok(impl, "ekf_update", {"x": x, "P": P, "z": z, "R": 1e12 * np.eye(len(idx)),
-                                       "indices": idx, "gate": None})  # fmt: skip
-    expect(np.allclose(np.asarray(got["x"], float), x, atol=1e-8)
-           and np.allclose(np.asarray(got["P"], float), P, atol=1e-9), "6.7-6.9",
-           "a measurement of variance 1e12 moved the estimate")  # fmt: skip
+    got = call_ok(
+        impl,
+        "ekf_update",
+        {"x": x, "P": P, "z": z, "R": 1e12 * np.eye(len(idx)), "indices": idx, "gate": None},
+    )
+    expect(
+        np.allclose(np.asarray(got["x"], float), x, atol=1e-8)
+        and np.allclose(np.asarray(got["P"], float), P, atol=1e-9),
+        "6.7-6.9",
+        "a measurement of variance 1e12 moved the estimate",
+    )
 
 
 @property_case(CAP, "6.5-6.9", "step_innovation_at_predicted_state")
@@ -207,12 +242,31 @@ def test_step_uses_prediction(impl, seed, dt, conv):
     idx = [0, 1, 2]
     z = x[idx] + rng.normal(0.0, 1.0, 3)
     R = 0.2 * np.eye(3)
-    got = call_ok(impl, "ekf_step", {"x": x, "P": P, "dt": dt, "Q": Q, "q_convention": conv,
-                                     "z": z, "R": R, "indices": idx, "gate": None})  # fmt: skip
+    got = call_ok(
+        impl,
+        "ekf_step",
+        {
+            "x": x,
+            "P": P,
+            "dt": dt,
+            "Q": Q,
+            "q_convention": conv,
+            "z": z,
+            "R": R,
+            "indices": idx,
+            "gate": None,
+        },
+    )
     pred = call_ok(impl, "ekf_predict", {"x": x, "P": P, "dt": dt, "Q": Q, "q_convention": conv})
     xp, Pp = np.asarray(pred["x"], float), np.asarray(pred["P"], float)
     xn, _, nu = _textbook(xp, Pp, z, R, idx)
-    expect(np.allclose(np.asarray(got["innovation"], float), nu, atol=1e-9), "6.5-6.9",
-           f"innovation {got['innovation']} is not z - H x(k|k-1) = {nu.tolist()}")  # fmt: skip
-    expect(np.allclose(np.asarray(got["x"], float), xn, atol=1e-8), "6.5-6.9",
-           "the step is not the update of the prediction")  # fmt: skip
+    expect(
+        np.allclose(np.asarray(got["innovation"], float), nu, atol=1e-9),
+        "6.5-6.9",
+        f"innovation {got['innovation']} is not z - H x(k|k-1) = {nu.tolist()}",
+    )
+    expect(
+        np.allclose(np.asarray(got["x"], float), xn, atol=1e-8),
+        "6.5-6.9",
+        "the step is not the update of the prediction",
+    )

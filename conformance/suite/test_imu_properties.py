@@ -23,12 +23,24 @@ seeds = st.integers(0, 2**32 - 1)
 @given(yaw=st.floats(-3.14, 3.14), g=st.floats(9.7, 9.9))
 def test_at_rest(impl, yaw, g):
     zero = [0.0, 0.0, 0.0]
-    out = call_ok(impl, "imu_measurement", {
-        "rpy": [0.0, 0.0, yaw], "acceleration_world": zero, "angular_velocity": zero,
-        "accelerometer_bias": zero, "gyroscope_bias": zero, "gravity": g})  # fmt: skip
+    out = call_ok(
+        impl,
+        "imu_measurement",
+        {
+            "rpy": [0.0, 0.0, yaw],
+            "acceleration_world": zero,
+            "angular_velocity": zero,
+            "accelerometer_bias": zero,
+            "gyroscope_bias": zero,
+            "gravity": g,
+        },
+    )
     a = np.asarray(out["accelerometer"], dtype=float)
-    expect(np.allclose(a, [0.0, 0.0, g], atol=1e-12), "7.2-7.3",
-           f"a level IMU at rest reads {a.tolist()}, not (0, 0, +{g}) (z up, REP-145)")  # fmt: skip
+    expect(
+        np.allclose(a, [0.0, 0.0, g], atol=1e-12),
+        "7.2-7.3",
+        f"a level IMU at rest reads {a.tolist()}, not (0, 0, +{g}) (z up, REP-145)",
+    )
 
 
 @property_case(CAP, "7.2-7.3", "specific_force_matches_scipy")
@@ -38,11 +50,26 @@ def test_matches_scipy(impl, seed):
     rpy = rng.uniform([-3.1, -1.5, -3.1], [3.1, 1.5, 3.1])
     acc, omega = rng.normal(0, 3, 3), rng.normal(0, 1, 3)
     b_a, b_w = rng.normal(0, 0.1, 3), rng.normal(0, 0.01, 3)
-    out = call_ok(impl, "imu_measurement", {
-        "rpy": rpy, "acceleration_world": acc, "angular_velocity": omega,
-        "accelerometer_bias": b_a, "gyroscope_bias": b_w, "gravity": 9.80665})  # fmt: skip
+    out = call_ok(
+        impl,
+        "imu_measurement",
+        {
+            "rpy": rpy,
+            "acceleration_world": acc,
+            "angular_velocity": omega,
+            "accelerometer_bias": b_a,
+            "gyroscope_bias": b_w,
+            "gravity": 9.80665,
+        },
+    )
     want = Rotation.from_euler("xyz", rpy).inv().apply(acc + np.array([0.0, 0.0, 9.80665])) + b_a
-    expect(np.allclose(np.asarray(out["accelerometer"], float), want, atol=1e-9), "7.2-7.3",
-           "accelerometer is not R^T (p_ddot + g e3) + b_a")  # fmt: skip
-    expect(np.allclose(np.asarray(out["gyroscope"], float), omega + b_w, atol=1e-12), "7.2-7.3",
-           "gyroscope is not omega + b_w")  # fmt: skip
+    expect(
+        np.allclose(np.asarray(out["accelerometer"], float), want, atol=1e-9),
+        "7.2-7.3",
+        "accelerometer is not R^T (p_ddot + g e3) + b_a",
+    )
+    expect(
+        np.allclose(np.asarray(out["gyroscope"], float), omega + b_w, atol=1e-12),
+        "7.2-7.3",
+        "gyroscope is not omega + b_w",
+    )

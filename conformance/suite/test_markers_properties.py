@@ -26,8 +26,11 @@ EQ = "4.1.2 ALVAR"
 @given(marker_id=st.integers(0, 255))
 def test_cells(impl: Any, marker_id: int) -> None:
     cells = np.asarray(call_ok(impl, "alvar_cells", {"marker_id": marker_id})["cells"])
-    expect(np.array_equal(cells, _oracle_cells(marker_id)), EQ,
-           f"cells of id {marker_id} differ from the format's layout")
+    expect(
+        np.array_equal(cells, _oracle_cells(marker_id)),
+        EQ,
+        f"cells of id {marker_id} differ from the format's layout",
+    )
 
 
 @property_case(CAP, EQ, "rotated_reads_round_trip")
@@ -37,21 +40,30 @@ def test_rotated_read(impl: Any, marker_id: int, turns: int, flip: int) -> None:
     if flip >= 0:
         content.reshape(-1)[flip] ^= 1  # one cell misread: must be corrected
     res = call_ok(impl, "decode_alvar_cells", {"cells": content.tolist(), "expected_ids": None})
-    expect((res["marker_id"], res["orientation"]) == (marker_id, turns), EQ,
-           f"id {marker_id} turned {90 * turns} deg with cell {flip} flipped read as "
-           f"({res['marker_id']}, {res['orientation']})")
+    expect(
+        (res["marker_id"], res["orientation"]) == (marker_id, turns),
+        EQ,
+        f"id {marker_id} turned {90 * turns} deg with cell {flip} flipped read as "
+        f"({res['marker_id']}, {res['orientation']})",
+    )
 
 
 @property_case(CAP, EQ, "double_errors_rejected")
-@given(marker_id=st.integers(0, 255), turns=st.integers(0, 3),
-       cells=st.lists(st.integers(0, 24), min_size=2, max_size=2, unique=True))
+@given(
+    marker_id=st.integers(0, 255),
+    turns=st.integers(0, 3),
+    cells=st.lists(st.integers(0, 24), min_size=2, max_size=2, unique=True),
+)
 def test_double_error(impl: Any, marker_id: int, turns: int, cells: list[int]) -> None:
     content = np.rot90(_oracle_cells(marker_id)[2:7, 2:7], turns).copy()
     content.reshape(-1)[cells] ^= 1
     res = call_ok(impl, "decode_alvar_cells", {"cells": content.tolist(), "expected_ids": None})
-    expect(res["marker_id"] is None, EQ,
-           f"id {marker_id} with cells {cells} flipped was read as {res['marker_id']}, not "
-           "rejected (two errors are beyond a distance-4 code's correction)")
+    expect(
+        res["marker_id"] is None,
+        EQ,
+        f"id {marker_id} with cells {cells} flipped was read as {res['marker_id']}, not "
+        "rejected (two errors are beyond a distance-4 code's correction)",
+    )
 
 
 @property_case(CAP, "4.1.2 CRC", "crc16_matches_binascii")
@@ -59,5 +71,8 @@ def test_double_error(impl: Any, marker_id: int, turns: int, cells: list[int]) -
 def test_crc16(impl: Any, data: bytes, initial: int) -> None:
     crc = call_ok(impl, "crc16", {"data": list(data), "initial": initial})["crc"]
     want = binascii.crc_hqx(data, initial)
-    expect(crc == want, "4.1.2 CRC", f"CRC of {data!r} from 0x{initial:04X} is {crc}, "
-           f"binascii says {want}")
+    expect(
+        crc == want,
+        "4.1.2 CRC",
+        f"CRC of {data!r} from 0x{initial:04X} is {crc}, binascii says {want}",
+    )

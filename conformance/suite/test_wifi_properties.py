@@ -42,16 +42,27 @@ def _scene(seed: int, n: int) -> dict:
     if n == 16:
         x[15] = rng.normal(0, 6)
     t = rng.uniform(-2, 2, 3)
-    return {"x": x, "transmitters": tx, **RADIO, "exponent": float(rng.uniform(2, 5)),
-            "t_r_v": t, "links": list(range(6))}  # fmt: skip
+    return {
+        "x": x,
+        "transmitters": tx,
+        **RADIO,
+        "exponent": float(rng.uniform(2, 5)),
+        "t_r_v": t,
+        "links": list(range(6)),
+    }
 
 
 def _eq54(args: dict) -> np.ndarray:
     x = np.asarray(args["x"], float)
     p_r = x[0:3] + Rotation.from_euler("xyz", x[3:6]).apply(args["t_r_v"])
     lam = C / args["frequency"]
-    p0 = (args["tx_power_dbm"] + args["tx_gain_dbi"] + args["rx_gain_dbi"]
-          + 20 * math.log10(lam) - 20 * math.log10(4 * math.pi))  # fmt: skip
+    p0 = (
+        args["tx_power_dbm"]
+        + args["tx_gain_dbi"]
+        + args["rx_gain_dbi"]
+        + 20 * math.log10(lam)
+        - 20 * math.log10(4 * math.pi)
+    )
     b = x[15] if x.shape[0] == 16 else 0.0
     out = []
     for i in args["links"]:
@@ -67,8 +78,11 @@ def test_h_is_eq_54(impl, seed, n):
     args["t_r_v"] = np.zeros(3)  # the offset is the next property's
     got = np.asarray(call_ok(impl, "rssi_measurement", args)["rssi_dbm"], float)
     want = _eq54(args)
-    expect(np.allclose(got, want, atol=1e-9), "5.4",
-           f"h {got.tolist()} is not eq 5.4 written out {want.tolist()}")  # fmt: skip
+    expect(
+        np.allclose(got, want, atol=1e-9),
+        "5.4",
+        f"h {got.tolist()} is not eq 5.4 written out {want.tolist()}",
+    )
 
 
 @property_case(CAP, "5.21", "receiver_offset_turns_with_the_vehicle")
@@ -77,10 +91,13 @@ def test_offset_turns(impl, seed):
     args = _scene(seed, 15)
     got = np.asarray(call_ok(impl, "rssi_measurement", args)["rssi_dbm"], float)
     want = _eq54(args)
-    expect(np.allclose(got, want, atol=1e-9), "5.21",
-           f"with the offset {np.round(args['t_r_v'], 3).tolist()} at yaw "
-           f"{args['x'][5]:.3f} h is {got.tolist()}, not {want.tolist()} "
-           "(p_r = p + R_v^w t_r_v)")  # fmt: skip
+    expect(
+        np.allclose(got, want, atol=1e-9),
+        "5.21",
+        f"with the offset {np.round(args['t_r_v'], 3).tolist()} at yaw "
+        f"{args['x'][5]:.3f} h is {got.tolist()}, not {want.tolist()} "
+        "(p_r = p + R_v^w t_r_v)",
+    )
 
 
 @property_case(CAP, "5.4, B.2", "a_common_shift_is_what_b_absorbs")
@@ -91,11 +108,17 @@ def test_bias_shift(impl, seed, shift):
     x = np.array(args["x"], float)
     x[15] += shift
     h1 = np.asarray(call_ok(impl, "rssi_measurement", {**args, "x": x})["rssi_dbm"], float)
-    expect(np.allclose(h1, h0 - shift, atol=1e-9), "5.4, B.2",
-           f"raising b by {shift} dB must lower every link by as much (RSSI = ... - x)")
+    expect(
+        np.allclose(h1, h0 - shift, atol=1e-9),
+        "5.4, B.2",
+        f"raising b by {shift} dB must lower every link by as much (RSSI = ... - x)",
+    )
     H = np.asarray(call_ok(impl, "rssi_measurement_jacobian", args)["H"], float)
-    expect(np.allclose(H[:, 15], -1.0, atol=1e-9), "5.4, B.2",
-           f"dh/db is {H[:, 15].tolist()}, not -1 for every link")
+    expect(
+        np.allclose(H[:, 15], -1.0, atol=1e-9),
+        "5.4, B.2",
+        f"dh/db is {H[:, 15].tolist()}, not -1 for every link",
+    )
 
 
 @property_case(CAP, "6.3, 5.4", "jacobian_matches_finite_differences")
@@ -113,8 +136,11 @@ def test_jacobian_finite_differences(impl, seed, n):
         b = call_ok(impl, "rssi_measurement", {**args, "x": x - e})["rssi_dbm"]
         fd[:, j] = (np.asarray(a, float) - np.asarray(b, float)) / (2 * eps)
     worst = np.unravel_index(int(np.argmax(np.abs(H - fd))), H.shape)
-    expect(H.shape == fd.shape and np.allclose(H, fd, atol=1e-6), "6.3, 5.4",
-           f"H{list(worst)} = {H[worst]:.9g}, finite differences of h give {fd[worst]:.9g}")
+    expect(
+        H.shape == fd.shape and np.allclose(H, fd, atol=1e-6),
+        "6.3, 5.4",
+        f"H{list(worst)} = {H[worst]:.9g}, finite differences of h give {fd[worst]:.9g}",
+    )
 
 
 def _update_args(seed: int, n: int) -> dict:
@@ -125,9 +151,15 @@ def _update_args(seed: int, n: int) -> dict:
     P = A @ A.T / n + 0.1 * np.eye(n)
     P[0:3, 0:3] += 4 * np.eye(3)
     del args["links"]
-    return {**args, "P": 0.5 * (P + P.T), "rssi_dbm": z, "cutoff_dbm": -200.0,
-            "link_sigma_db": 3.0, "shadowing": "common_mode" if n == 16 else "per_link",
-            "gate": None}  # fmt: skip
+    return {
+        **args,
+        "P": 0.5 * (P + P.T),
+        "rssi_dbm": z,
+        "cutoff_dbm": -200.0,
+        "link_sigma_db": 3.0,
+        "shadowing": "common_mode" if n == 16 else "per_link",
+        "gate": None,
+    }
 
 
 @property_case(CAP, "6.7-6.9, 5.4", "update_is_the_textbook_ekf_on_h_and_H")
@@ -150,17 +182,30 @@ def test_update_textbook(impl, seed, n):
     gx, gP = np.asarray(out["x"], float), np.asarray(out["P"], float)
     dx = gx - x
     dx[3:6] = np.angle(np.exp(1j * dx[3:6]))
-    expect(np.allclose(dx, 0.0, atol=1e-7 * max(1.0, float(np.max(np.abs(x))))), "6.7-6.9, 5.4",
-           f"x is not x + L (z - h(x)) with its own h and H (worst {np.max(np.abs(dx)):.3g})")
-    expect(np.allclose(gP, Pn, atol=1e-8 * float(np.max(np.abs(Pn)))), "6.7-6.9, 5.4",
-           "P is not (I - L H) P (I - L H)^T + L R L^T with its own H")
-    expect(math.isclose(float(out["nis"]), float(nu @ np.linalg.solve(S, nu)), rel_tol=1e-7),
-           "6.7-6.9, 5.4", "nis is not nu^T S^-1 nu")  # fmt: skip
+    expect(
+        np.allclose(dx, 0.0, atol=1e-7 * max(1.0, float(np.max(np.abs(x))))),
+        "6.7-6.9, 5.4",
+        f"x is not x + L (z - h(x)) with its own h and H (worst {np.max(np.abs(dx)):.3g})",
+    )
+    expect(
+        np.allclose(gP, Pn, atol=1e-8 * float(np.max(np.abs(Pn)))),
+        "6.7-6.9, 5.4",
+        "P is not (I - L H) P (I - L H)^T + L R L^T with its own H",
+    )
+    expect(
+        math.isclose(float(out["nis"]), float(nu @ np.linalg.solve(S, nu)), rel_tol=1e-7),
+        "6.7-6.9, 5.4",
+        "nis is not nu^T S^-1 nu",
+    )
 
 
 @property_case(CAP, "5.2.1", "a_dropped_link_removes_its_row_only")
-@given(seed=seeds, n=st.sampled_from([15, 16]), drop=st.integers(0, 4),
-       how=st.sampled_from(["nan", "below"]))  # fmt: skip
+@given(
+    seed=seeds,
+    n=st.sampled_from([15, 16]),
+    drop=st.integers(0, 4),
+    how=st.sampled_from(["nan", "below"]),
+)
 def test_dropout_keeps_rows(impl, seed, n, drop, how):
     args = _update_args(seed, n)
     args["cutoff_dbm"] = float(np.min(args["rssi_dbm"])) - 10.0
@@ -169,12 +214,19 @@ def test_dropout_keeps_rows(impl, seed, n, drop, how):
     z[drop] = math.nan if how == "nan" else args["cutoff_dbm"] - 1.0
     part = call_ok(impl, "wifi_ekf_update", {**args, "rssi_dbm": z})
     keep = [i for i in range(6) if i != drop]
-    expect(list(part["links"]) == keep, "5.2.1",
-           f"links {list(part['links'])} after dropping {drop} ({how}), expected {keep}")
+    expect(
+        list(part["links"]) == keep,
+        "5.2.1",
+        f"links {list(part['links'])} after dropping {drop} ({how}), expected {keep}",
+    )
     fi = np.asarray(full["innovation"], float)[keep]
     pi = np.asarray(part["innovation"], float)
     fS = np.asarray(full["S"], float)[np.ix_(keep, keep)]
-    expect(pi.shape == fi.shape and np.allclose(pi, fi, atol=1e-9)
-           and np.allclose(np.asarray(part["S"], float), fS, atol=1e-9 * np.max(np.abs(fS))),
-           "5.2.1", f"dropping link {drop} changed the other links' innovations or S: rows "
-           "moved onto another transmitter")  # fmt: skip
+    expect(
+        pi.shape == fi.shape
+        and np.allclose(pi, fi, atol=1e-9)
+        and np.allclose(np.asarray(part["S"], float), fS, atol=1e-9 * np.max(np.abs(fS))),
+        "5.2.1",
+        f"dropping link {drop} changed the other links' innovations or S: rows "
+        "moved onto another transmitter",
+    )

@@ -388,18 +388,26 @@ def _chain(v: VectorFile, rng: np.random.Generator) -> None:
     first = sightings[0][1]
     gm.reject(
         "R_t_c a reflection",
-        {"R_t_c": np.diag([1.0, 1.0, -1.0]), "t_t_c": first["t_t_c"], "R_v_c": np.eye(3),
-         "t_v_c": np.zeros(3)},
+        {
+            "R_t_c": np.diag([1.0, 1.0, -1.0]),
+            "t_t_c": first["t_t_c"],
+            "R_v_c": np.eye(3),
+            "t_v_c": np.zeros(3),
+        },
         flags=["not_a_rotation"],
         argument="R_t_c",
-    )  # fmt: skip
+    )
     gw.reject(
         "t_v_t with infinity",
-        {"R_t_w": first["R_t_w"], "t_t_w": first["t_t_w"], "R_v_t": np.eye(3),
-         "t_v_t": [0.0, math.inf, 0.0]},
+        {
+            "R_t_w": first["R_t_w"],
+            "t_t_w": first["t_t_w"],
+            "R_v_t": np.eye(3),
+            "t_v_t": [0.0, math.inf, 0.0],
+        },
         flags=["non_finite"],
         argument="t_v_t",
-    )  # fmt: skip
+    )
     bad = {k: first[k] for k in ("R_t_c", "t_t_c", "R_c_v", "t_c_v", "R_t_w", "t_t_w")}
     gc.reject(
         "R_t_c with NaN",
@@ -466,8 +474,10 @@ def _check_gated(
         raise AssertionError("planar angle or distance disagrees with scipy")
     if abs(angle - max_angle) < GATE_MARGIN or abs(dist - max_dist) < GATE_MARGIN:
         # On the boundary the decision is the processor's rounding, not the gate's.
-        raise AssertionError(f"planar angle {angle} or distance {dist} within {GATE_MARGIN:g} "
-                             f"of its gate ({max_angle}, {max_dist})")
+        raise AssertionError(
+            f"planar angle {angle} or distance {dist} within {GATE_MARGIN:g} "
+            f"of its gate ({max_angle}, {max_dist})"
+        )
     accepted = angle < max_angle and dist < max_dist  # strict, as Listing B.1
     if got["accepted"] != accepted:
         raise AssertionError("gate decision disagrees")

@@ -1,7 +1,7 @@
 """Vectors of the ``imu`` capability (thesis 7.3.2, eqs 7.2-7.3 with the z-up sign).
 
-Expected values come from the reference adapter of :mod:`agvloc.reference.imu`, checked against scipy
-(``Rotation.from_euler("xyz", rpy).inv().apply(p_ddot + g e3)`` plus the biases) and
+Expected values come from the reference adapter of :mod:`agvloc.reference.imu`, checked against
+scipy (``Rotation.from_euler("xyz", rpy).inv().apply(p_ddot + g e3)`` plus the biases) and
 hand-worked attitudes (level: +g on z, REP-145; rolled 90 deg: +g on y).
 """
 
@@ -73,12 +73,27 @@ def generate() -> VectorFile:
          [0.01, 0.0, -0.02], 9.80665, ["bias", "moving"]),
     ]  # fmt: skip
     for i in range(4):
-        cases.append((f"random #{i}", rng.uniform(-3, 3, 3).tolist(), rng.normal(0, 2, 3)
-                      .tolist(), rng.normal(0, 1, 3).tolist(), rng.normal(0, 0.1, 3).tolist(),
-                      rng.normal(0, 0.01, 3).tolist(), 9.80665, ["random"]))  # fmt: skip
+        cases.append(
+            (
+                f"random #{i}",
+                rng.uniform(-3, 3, 3).tolist(),
+                rng.normal(0, 2, 3).tolist(),
+                rng.normal(0, 1, 3).tolist(),
+                rng.normal(0, 0.1, 3).tolist(),
+                rng.normal(0, 0.01, 3).tolist(),
+                9.80665,
+                ["random"],
+            )
+        )
     for comment, rpy, acc, omega, b_a, b_w, grav, flags in cases:
-        args = {"rpy": rpy, "acceleration_world": acc, "angular_velocity": omega,
-                "accelerometer_bias": b_a, "gyroscope_bias": b_w, "gravity": grav}  # fmt: skip
+        args = {
+            "rpy": rpy,
+            "acceleration_world": acc,
+            "angular_velocity": omega,
+            "accelerometer_bias": b_a,
+            "gyroscope_bias": b_w,
+            "gravity": grav,
+        }
         out = g.expect(comment, args, flags=flags)
         wa, ww = oracles.imu_reading(rpy, acc, omega, b_a, b_w, grav)
         if not (
@@ -86,22 +101,43 @@ def generate() -> VectorFile:
             and np.allclose(out["gyroscope"], ww, atol=1e-15)
         ):
             raise AssertionError(f"reference disagrees with scipy on {comment}")
-    base = {"rpy": zero, "acceleration_world": zero, "angular_velocity": zero,
-            "accelerometer_bias": zero, "gyroscope_bias": zero, "gravity": 9.8}  # fmt: skip
+    base = {
+        "rpy": zero,
+        "acceleration_world": zero,
+        "angular_velocity": zero,
+        "accelerometer_bias": zero,
+        "gyroscope_bias": zero,
+        "gravity": 9.8,
+    }
     bad: list[tuple[str, dict[str, Any], str, str]] = [
         ("two angles", {"rpy": [0.0, 0.0]}, "invalid_shape", "rpy"),
-        ("NaN acceleration", {"acceleration_world": [math.nan, 0.0, 0.0]}, "non_finite",
-         "acceleration_world"),
-        ("infinite rate", {"angular_velocity": [0.0, 0.0, math.inf]}, "non_finite",
-         "angular_velocity"),
-        ("bias of 2 entries", {"accelerometer_bias": [0.0, 0.0]}, "invalid_shape",
-         "accelerometer_bias"),
-        ("gyroscope bias NaN", {"gyroscope_bias": [math.nan, 0.0, 0.0]}, "non_finite",
-         "gyroscope_bias"),
+        (
+            "NaN acceleration",
+            {"acceleration_world": [math.nan, 0.0, 0.0]},
+            "non_finite",
+            "acceleration_world",
+        ),
+        (
+            "infinite rate",
+            {"angular_velocity": [0.0, 0.0, math.inf]},
+            "non_finite",
+            "angular_velocity",
+        ),
+        (
+            "bias of 2 entries",
+            {"accelerometer_bias": [0.0, 0.0]},
+            "invalid_shape",
+            "accelerometer_bias",
+        ),
+        (
+            "gyroscope bias NaN",
+            {"gyroscope_bias": [math.nan, 0.0, 0.0]},
+            "non_finite",
+            "gyroscope_bias",
+        ),
         ("negative gravity", {"gravity": -9.8}, "negative", "gravity"),
         ("zero gravity", {"gravity": 0.0}, "negative", "gravity"),
-    ]  # fmt: skip
+    ]
     for comment, change, flag, arg in bad:
-        g.reject(comment, {**base, **change}, flags=[flag],
-                 argument=arg)  # fmt: skip
+        g.reject(comment, {**base, **change}, flags=[flag], argument=arg)
     return v

@@ -528,12 +528,26 @@ def wifi_ekf_update(a: dict[str, Any]) -> dict[str, Any]:
     S = H @ P @ H.T + R
     nis = float(nu @ np.linalg.inv(S) @ nu)
     if a["gate"] is not None and nis >= a["gate"] ** 2:
-        return {"x": x, "P": P, "links": links, "innovation": nu, "S": S, "nis": nis,
-                "accepted": False}  # fmt: skip
+        return {
+            "x": x,
+            "P": P,
+            "links": links,
+            "innovation": nu,
+            "S": S,
+            "nis": nis,
+            "accepted": False,
+        }
     K = P @ H.T @ np.linalg.inv(S)
     xn = x + K @ nu
     xn[3:6] = np.angle(np.exp(1j * xn[3:6]))
     A = np.eye(len(x)) - K @ H
     Pn = A @ P @ A.T + K @ R @ K.T
-    return {"x": xn, "P": Pn, "links": links, "innovation": nu, "S": S, "nis": nis,
-            "accepted": True}  # fmt: skip
+    return {
+        "x": xn,
+        "P": Pn,
+        "links": links,
+        "innovation": nu,
+        "S": S,
+        "nis": nis,
+        "accepted": True,
+    }

@@ -115,27 +115,33 @@ def _linearize(v: VectorFile, layouts: dict[str, np.ndarray]) -> None:
         b = layouts[name]
         r = _ranges(b, VEHICLE)
         for j in (0, 2):
-            s = _system(g.expect(
-                f"{name} (Table {thesis.transmitter_layouts()[name].table}), reference {j}",
-                {"beacons": b, "ranges": r, "reference": j, "known_height": None},
-                flags=["thesis_layout", "n_minus_2", "noise_free"]
-                + (["reference_choice"] if j else []),
-            ))
+            s = _system(
+                g.expect(
+                    f"{name} (Table {thesis.transmitter_layouts()[name].table}), reference {j}",
+                    {"beacons": b, "ranges": r, "reference": j, "known_height": None},
+                    flags=["thesis_layout", "n_minus_2", "noise_free"]
+                    + (["reference_choice"] if j else []),
+                )
+            )
             A, rhs = oracles.eq_5_11_rows(b, r, j)
             _close(s["A"], A, 1e-12, "rows of A")
             _close(s["b"], rhs, 1e-9, "b")
             _close(s["A"] @ (VEHICLE - s["origin"]), s["b"], 1e-8, "A rho = b at the truth")
-        s = _system(g.expect(
-            f"{name}, centroid ('mean')",
-            {"beacons": b, "ranges": r, "reference": "mean", "known_height": None},
-            flags=["thesis_layout", "reference_choice", "noise_free"],
-        ))
+        s = _system(
+            g.expect(
+                f"{name}, centroid ('mean')",
+                {"beacons": b, "ranges": r, "reference": "mean", "known_height": None},
+                flags=["thesis_layout", "reference_choice", "noise_free"],
+            )
+        )
         _close(s["A"] @ (VEHICLE - s["origin"]), s["b"], 1e-8, "centroid system at the truth")
-        s = _system(g.expect(
-            f"{name}, reference 0, known height 0.35 m (2 columns)",
-            {"beacons": b, "ranges": r, "reference": 0, "known_height": VEHICLE[2]},
-            flags=["thesis_layout", "known_height", "noise_free"],
-        ))
+        s = _system(
+            g.expect(
+                f"{name}, reference 0, known height 0.35 m (2 columns)",
+                {"beacons": b, "ranges": r, "reference": 0, "known_height": VEHICLE[2]},
+                flags=["thesis_layout", "known_height", "noise_free"],
+            )
+        )
         _close(s["A"] @ (VEHICLE[:2] - s["origin"][:2]), s["b"], 1e-8, "2D system at the truth")
     for comment, args, flag, name in [
         ("reference index 4 of 4 beacons", {"reference": 4}, "unknown_option", "reference"),
@@ -264,7 +270,8 @@ def _lls_coplanar(v: VectorFile, layouts: dict[str, np.ndarray]) -> None:
                 f"{name} without a known height, solver {solver}",
                 _lls_args(b, _ranges(b, VEHICLE), solver=solver),
                 flags=["thesis_layout", "coplanar", "noise_free"],
-                argument="beacons", kind="degenerate_geometry",
+                argument="beacons",
+                kind="degenerate_geometry",
             )
 
 
@@ -309,7 +316,8 @@ def _lls_invalid(v: VectorFile, layouts: dict[str, np.ndarray]) -> None:
             comment,
             args,
             flags=[flag, "thesis_layout"] if "Table" in comment else [flag],
-            argument="beacons", kind="degenerate_geometry",
+            argument="beacons",
+            kind="degenerate_geometry",
         )
     b8 = layouts["stationary_8"]
     r8 = _ranges(b8, VEHICLE)
@@ -470,7 +478,8 @@ def _ml(v: VectorFile, layouts: dict[str, np.ndarray], rng: np.random.Generator)
             "noise": "log_normal",
         },
         flags=["thesis_layout", "coplanar"],
-        argument="beacons", kind="degenerate_geometry",
+        argument="beacons",
+        kind="degenerate_geometry",
     )
     g.reject(
         "noise model 'cauchy'",
@@ -585,7 +594,8 @@ def _crlb(v: VectorFile, layouts: dict[str, np.ndarray]) -> None:
             "known_height": False,
         },
         flags=["collinear"],
-        argument="beacons", kind="degenerate_geometry",
+        argument="beacons",
+        kind="degenerate_geometry",
     )
     for comment, args, flag, name in [
         ("position on a beacon", {"position": [20.0, 0.0, 0.0]}, "non_positive", "position"),

@@ -1,11 +1,11 @@
 """The EKF equations of thesis ch. 6 in textbook form: the normative reference.
 
 :func:`predict` (eqs 6.5-6.6), :func:`update` (eqs 6.7-6.9, Joseph form, gating) and the
-robot_localization initialization. Every function takes one filter (``x`` (15,), ``P``
-(15, 15)) or a batch along leading axes (``x`` (..., 15), ``P`` (..., 15, 15)); the state
-and its conventions are in :mod:`agvloc.reference.ekf.state`, the motion model in
-:mod:`agvloc.reference.ekf.model`. :class:`agvloc.reference.ekf.BatchFilter` computes the same equations
-in faster orders and is tested against these functions.
+robot_localization initialization. Every function takes one filter (``x`` (15,), ``P`` (15, 15)) or
+a batch along leading axes (``x`` (..., 15), ``P`` (..., 15, 15)); the state and its conventions are
+in :mod:`agvloc.reference.ekf.state`, the motion model in :mod:`agvloc.reference.ekf.model`.
+:class:`agvloc.reference.ekf.BatchFilter` computes the same equations in faster orders and is tested
+against these functions.
 
 Departures from the print (errata, ch. 6):
 

@@ -133,9 +133,16 @@ def motion_entries(x: Sequence[Entry], dt: float, *, jacobian: bool = True) -> M
         r + dt * (wr + tp * a),  # rpy + E omega dt (wrapped by the caller)
         p + dt * b,
         y + dt * a / cp,
-        vx + dt * ax, vy + dt * ay, vz + dt * az,  # v + a dt
-        wr, wp, wy, ax, ay, az,  # omega and a constant
-    ]  # fmt: skip
+        vx + dt * ax,
+        vy + dt * ay,
+        vz + dt * az,  # v + a dt
+        wr,
+        wp,
+        wy,
+        ax,
+        ay,
+        az,  # omega and a constant
+    ]
     if not jacobian:
         return Motion(state, {})
     sec2 = 1.0 / (cp * cp)
@@ -150,14 +157,19 @@ def motion_entries(x: Sequence[Entry], dt: float, *, jacobian: bool = True) -> M
         (2, 3): cp * cr * uy - cp * sr * uz,
         (2, 4): -cp * ux - sp * sr * uy - sp * cr * uz,
         # d rpy / d (roll, pitch) = I + dt d(E omega)/d(roll, pitch); E holds no yaw
-        (3, 3): 1.0 + dt * b * tp, (3, 4): dt * a * sec2,
+        (3, 3): 1.0 + dt * b * tp,
+        (3, 4): dt * a * sec2,
         (4, 3): -dt * a,
-        (5, 3): dt * b / cp, (5, 4): dt * a * sp * sec2,
+        (5, 3): dt * b / cp,
+        (5, 4): dt * a * sp * sec2,
         # d rpy / d omega = E dt (its first column, (dt, 0, 0), is constant)
-        (3, 10): dt * sr * tp, (3, 11): dt * cr * tp,
-        (4, 10): dt * cr, (4, 11): -dt * sr,
-        (5, 10): dt * sr / cp, (5, 11): dt * cr / cp,
-    }  # fmt: skip
+        (3, 10): dt * sr * tp,
+        (3, 11): dt * cr * tp,
+        (4, 10): dt * cr,
+        (4, 11): -dt * sr,
+        (5, 10): dt * sr / cp,
+        (5, 11): dt * cr / cp,
+    }
     for i in range(3):
         for j in range(3):
             F[i, 6 + j] = dt * rot[i][j]  # d position / d v = R dt
@@ -282,4 +294,3 @@ def transition_jacobian(x: ArrayLike, dt: float, *, validate: bool = True) -> Fl
     if validate:
         finite_result(F, "x", "the transition Jacobian")
     return F
-

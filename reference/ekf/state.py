@@ -65,9 +65,22 @@ LINEAR_ACCELERATION = slice(12, 15)
 ANGLE_INDICES: tuple[int, ...] = (3, 4, 5)
 #: Names of the state entries in order (robot_localization spells them the same way).
 STATE_NAMES: tuple[str, ...] = (
-    "x", "y", "z", "roll", "pitch", "yaw", "vx", "vy", "vz",
-    "vroll", "vpitch", "vyaw", "ax", "ay", "az",
-)  # fmt: skip
+    "x",
+    "y",
+    "z",
+    "roll",
+    "pitch",
+    "yaw",
+    "vx",
+    "vy",
+    "vz",
+    "vroll",
+    "vpitch",
+    "vyaw",
+    "ax",
+    "ay",
+    "az",
+)
 
 #: The entries each sensor of the thesis measures (ch. 6.4.2 and ch. 8): marker poses give
 #: position and orientation, Wi-Fi trilateration position only, the IMU angular velocity

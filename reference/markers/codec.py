@@ -141,9 +141,7 @@ FIXED_CELLS: dict[tuple[int, int], int] = {
     (4, 2): 0,
 }
 #: Code cells in the order the 16 code bits are laid out.
-CODE_CELLS: tuple[tuple[int, int], ...] = tuple(
-    (j, i) for j in (0, 1, 3, 4) for i in (0, 1, 3, 4)
-)
+CODE_CELLS: tuple[tuple[int, int], ...] = tuple((j, i) for j in (0, 1, 3, 4) for i in (0, 1, 3, 4))
 
 DecodeStatus = Literal[
     "ok",  # exact code word
@@ -365,8 +363,9 @@ def _as_grid(value: ArrayLike, name: str, *, binary: bool = True) -> NDArray[np.
     arr = as_array(value, name)  # real, finite numbers
     raw = np.asarray(value)
     if raw.dtype.kind not in "iu" or arr.ndim != 2 or arr.shape[0] != arr.shape[1]:
-        raise ShapeError(name, f"expected a square integer grid of cells, got {raw.dtype} "
-                               f"{arr.shape}")
+        raise ShapeError(
+            name, f"expected a square integer grid of cells, got {raw.dtype} {arr.shape}"
+        )
     if binary and not np.all((arr == 0) | (arr == 1)):
         raise InvalidArgumentError(name, "cells must be 0 or 1")
     if not np.all((arr >= 0) & (arr <= 255)):
@@ -456,8 +455,9 @@ def _decode_alvar(content: NDArray[np.uint8]) -> DecodeResult:
     hi, c_hi = hamming84_decode(bits[:8])
     lo, c_lo = hamming84_decode(bits[8:])
     if hi is None or lo is None:
-        return DecodeResult(None, orientation, c_hi + c_lo, (fixed_err + c_hi + c_lo) / 25.0,
-                            "double_error")
+        return DecodeResult(
+            None, orientation, c_hi + c_lo, (fixed_err + c_hi + c_lo) / 25.0, "double_error"
+        )
     corrected = c_hi + c_lo
     err = (fixed_err + corrected) / 25.0
     status: DecodeStatus = "ok" if fixed_err + corrected == 0 else "corrected"
@@ -525,12 +525,14 @@ def decode_cells(
     content, border_errors = _as_cells(cells)
     if method not in ("strict", "alvar"):
         raise InvalidArgumentError("method", f"must be 'strict' or 'alvar', got {method!r}")
-    if isinstance(max_errors, bool) or not isinstance(max_errors, (int, np.integer)) or int(
-        max_errors
-    ) not in (0, 1):
+    if (
+        isinstance(max_errors, bool)
+        or not isinstance(max_errors, (int, np.integer))
+        or int(max_errors) not in (0, 1)
+    ):
         raise InvalidArgumentError(
-            "max_errors", f"must be 0 or 1 (half the minimum distance 4, rounded down), "
-            f"got {max_errors!r}"
+            "max_errors",
+            f"must be 0 or 1 (half the minimum distance 4, rounded down), got {max_errors!r}",
         )
     expected = None
     if expected_ids is not None:
@@ -543,11 +545,12 @@ def decode_cells(
             return DecodeResult(None, -1, border_errors, border_errors / 25.0, "border")
         result = _decode_strict(content, int(max_errors))
     if expected is not None and result.marker_id is not None and result.marker_id not in expected:
-        status: DecodeStatus = "mirrored" if mirror_id(result.marker_id) in expected else (
-            "unexpected"
+        status: DecodeStatus = (
+            "mirrored" if mirror_id(result.marker_id) in expected else ("unexpected")
         )
-        return DecodeResult(None, result.orientation, result.corrected_bits,
-                            result.decode_error, status)
+        return DecodeResult(
+            None, result.orientation, result.corrected_bits, result.decode_error, status
+        )
     return result
 
 

@@ -214,8 +214,11 @@ def crc16(data: bytes, initial: int = 0) -> int:
     if not isinstance(data, (bytes, bytearray, memoryview)):
         raise InvalidArgumentError("data", f"must be bytes, got {type(data).__name__}")
     initial = as_int(initial, "initial", minimum=0, maximum=0xFFFF)
-    raw = np.unpackbits(np.frombuffer(bytes(data), dtype=np.uint8)) if len(data) else np.zeros(
-        0, dtype=np.uint8)
+    raw = (
+        np.unpackbits(np.frombuffer(bytes(data), dtype=np.uint8))
+        if len(data)
+        else np.zeros(0, dtype=np.uint8)
+    )
     msg = np.concatenate([raw, np.zeros(16, dtype=np.uint8)])
     init_bits = np.array([(initial >> (15 - i)) & 1 for i in range(16)], dtype=np.uint8)
     msg[:16] ^= init_bits

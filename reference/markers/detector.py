@@ -233,18 +233,26 @@ class DetectorParams:
             raise InvalidArgumentError("adaptive_block", f"must be odd, got {block}")
         put("adaptive_block", block)
         put("adaptive_offset", as_scalar(self.adaptive_offset, "adaptive_offset"))
-        for name in ("noise_offset_factor", "min_side_px", "approx_rate", "min_contrast",
-                     "min_cell_margin", "max_border_error_rate", "refine_window_cells"):
+        for name in (
+            "noise_offset_factor",
+            "min_side_px",
+            "approx_rate",
+            "min_contrast",
+            "min_cell_margin",
+            "max_border_error_rate",
+            "refine_window_cells",
+        ):
             put(name, as_positive(getattr(self, name), name, allow_zero=True))
         if self.min_soft_gap is not None:
             put("min_soft_gap", as_positive(self.min_soft_gap, "min_soft_gap", allow_zero=True))
         if self.max_errors is not None:
             put("max_errors", as_int(self.max_errors, "max_errors", minimum=0, maximum=MAX_SIZE))
         put("refine", as_choice(self.refine, "refine", ("edges", "subpix", "none")))
-        put("refine_passes", as_int(self.refine_passes, "refine_passes", minimum=0,
-                                    maximum=100))
-        put("samples_per_axis", as_int(self.samples_per_axis, "samples_per_axis", minimum=1,
-                                       maximum=100))
+        put("refine_passes", as_int(self.refine_passes, "refine_passes", minimum=0, maximum=100))
+        put(
+            "samples_per_axis",
+            as_int(self.samples_per_axis, "samples_per_axis", minimum=1, maximum=100),
+        )
         if self.expected_ids is not None:
             put("expected_ids", _as_ids(self.expected_ids, "expected_ids"))
 
@@ -357,9 +365,15 @@ def estimate_noise(gray: NDArray[np.uint8], *, band_step: int = 40) -> float:
     rows = (starts[:, None] + np.arange(3)[None, :]).reshape(-1)
     bands = gray[rows].astype(np.int32).reshape(starts.size, 3, w)
     r0, r1, r2 = bands[:, 0], bands[:, 1], bands[:, 2]
-    lap = (r0[:, :-2] - 2 * r0[:, 1:-1] + r0[:, 2:]
-           - 2 * (r1[:, :-2] - 2 * r1[:, 1:-1] + r1[:, 2:])
-           + r2[:, :-2] - 2 * r2[:, 1:-1] + r2[:, 2:])
+    lap = (
+        r0[:, :-2]
+        - 2 * r0[:, 1:-1]
+        + r0[:, 2:]
+        - 2 * (r1[:, :-2] - 2 * r1[:, 1:-1] + r1[:, 2:])
+        + r2[:, :-2]
+        - 2 * r2[:, 1:-1]
+        + r2[:, 2:]
+    )
     return float(np.sqrt(np.pi / 2.0) / 6.0 * np.mean(np.abs(lap)))
 
 
@@ -532,10 +546,16 @@ def sample_cells(
         return np.zeros((0, g, g))
     uv = _sample_grid(grid_size, samples_per_axis)  # (P, 2)
     hom = square_to_quad(q)  # (K, 3, 3)
-    num_x = hom[:, 0, 0, None] * uv[None, :, 0] + hom[:, 0, 1, None] * uv[None, :, 1] + hom[
-        :, 0, 2, None]
-    num_y = hom[:, 1, 0, None] * uv[None, :, 0] + hom[:, 1, 1, None] * uv[None, :, 1] + hom[
-        :, 1, 2, None]
+    num_x = (
+        hom[:, 0, 0, None] * uv[None, :, 0]
+        + hom[:, 0, 1, None] * uv[None, :, 1]
+        + hom[:, 0, 2, None]
+    )
+    num_y = (
+        hom[:, 1, 0, None] * uv[None, :, 0]
+        + hom[:, 1, 1, None] * uv[None, :, 1]
+        + hom[:, 1, 2, None]
+    )
     den = hom[:, 2, 0, None] * uv[None, :, 0] + hom[:, 2, 1, None] * uv[None, :, 1] + 1.0
     map_x = (num_x / den).astype(np.float32)
     map_y = (num_y / den).astype(np.float32)
@@ -548,9 +568,14 @@ def sample_cells(
 
 
 @lru_cache(maxsize=16)
-def _level_design(grid_size: int, border_cells: int) -> tuple[
-    NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_],
-    NDArray[np.float64], NDArray[np.float64]
+def _level_design(
+    grid_size: int, border_cells: int
+) -> tuple[
+    NDArray[np.float64],
+    NDArray[np.bool_],
+    NDArray[np.bool_],
+    NDArray[np.float64],
+    NDArray[np.float64],
 ]:
     """Design matrix of a plane a + b x + c y over the (G+2)^2 sampled cells, the ring
     and border masks, and the least-squares operators (pseudo-inverses) for each."""
@@ -567,8 +592,13 @@ def _level_design(grid_size: int, border_cells: int) -> tuple[
     border[1 + b : g - 1 - b, 1 + b : g - 1 - b] = False
     ring_f = ring.reshape(-1)
     border_f = border.reshape(-1)
-    return (design, ring_f, border_f, np.linalg.pinv(design[ring_f]),
-            np.linalg.pinv(design[border_f]))
+    return (
+        design,
+        ring_f,
+        border_f,
+        np.linalg.pinv(design[ring_f]),
+        np.linalg.pinv(design[border_f]),
+    )
 
 
 class CellRead(NamedTuple):
@@ -617,11 +647,13 @@ def classify_cells(
     means = as_array(means, "means")
     if means.ndim not in (2, 3) or means.shape[-1] != means.shape[-2] or means.shape[-1] < 3:
         raise ShapeError("means", f"expected (G+2, G+2) or (K, G+2, G+2), got {means.shape}")
-    border_cells = as_int(border_cells, "border_cells", minimum=1,
-                          maximum=(means.shape[-1] - 2) // 2)
+    border_cells = as_int(
+        border_cells, "border_cells", minimum=1, maximum=(means.shape[-1] - 2) // 2
+    )
     min_contrast = as_positive(min_contrast, "min_contrast", allow_zero=True)
-    max_border_error_rate = as_positive(max_border_error_rate, "max_border_error_rate",
-                                        allow_zero=True)
+    max_border_error_rate = as_positive(
+        max_border_error_rate, "max_border_error_rate", allow_zero=True
+    )
     min_cell_margin = as_positive(min_cell_margin, "min_cell_margin", allow_zero=True)
     m = np.asarray(means, dtype=np.float64)
     single = m.ndim == 2
@@ -640,10 +672,14 @@ def classify_cells(
     # Changes counted over the black square (border included), so that codes
     # constant along one direction (ARUCO_ORIGINAL id 0) still pass while an
     # all-dark square does not.
-    changes_ok = ((square[:, 1:, :] != square[:, :-1, :]).any(axis=(1, 2))
-                  & (square[:, :, 1:] != square[:, :, :-1]).any(axis=(1, 2)))
-    verdict = np.where(~contrast_ok, "contrast",
-                       np.where(~border_ok, "border", np.where(~changes_ok, "changes", "ok")))
+    changes_ok = (square[:, 1:, :] != square[:, :-1, :]).any(axis=(1, 2)) & (
+        square[:, :, 1:] != square[:, :, :-1]
+    ).any(axis=(1, 2))
+    verdict = np.where(
+        ~contrast_ok,
+        "contrast",
+        np.where(~border_ok, "border", np.where(~changes_ok, "changes", "ok")),
+    )
     b = border_cells
     content = dark[:, 1 + b : g - 1 - b, 1 + b : g - 1 - b].astype(np.uint8)
     level = (flat - black) / np.maximum(white - black, 1e-9)
@@ -687,18 +723,22 @@ def decode_quads(
     _check_stage_objects(dictionary, params)
     if quads.shape[0] == 0:
         return []
-    means = sample_cells(gray, quads, dictionary.grid_size,
-                         samples_per_axis=params.samples_per_axis)
+    means = sample_cells(
+        gray, quads, dictionary.grid_size, samples_per_axis=params.samples_per_axis
+    )
     content, uncertain, verdict, levels = classify_cells(
-        means, dictionary.border_cells, min_contrast=params.min_contrast,
+        means,
+        dictionary.border_cells,
+        min_contrast=params.min_contrast,
         max_border_error_rate=params.max_border_error_rate,
         min_cell_margin=params.min_cell_margin,
     )
     ok = np.nonzero(verdict == "ok")[0]
     if ok.size == 0:
         return []
-    ids, orient, dist = dictionary.match_batch(content[ok], params.max_errors, uncertain[ok],
-                                               levels[ok], params.min_soft_gap)
+    ids, orient, dist = dictionary.match_batch(
+        content[ok], params.max_errors, uncertain[ok], levels[ok], params.min_soft_gap
+    )
     out = []
     for i, mid, o, d in zip(ok, ids, orient, dist, strict=True):
         if mid < 0:
@@ -766,8 +806,9 @@ def refine_corners(
     return out
 
 
-def _line_intersections(normals: NDArray[np.float64], offsets: NDArray[np.float64]
-                        ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+def _line_intersections(
+    normals: NDArray[np.float64], offsets: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
     """Corner k of each quad = intersection of its sides k-1 and k (lines n . x = c).
 
     ``normals`` (K, 4, 2), ``offsets`` (K, 4) -> corners (K, 4, 2) and a (K,)
@@ -887,8 +928,13 @@ def _refine_edges(
         by = p0[:, 1:2] + t[None, :] * vec[:, 1:2]
         map_x = (bx[:, :, None] + steps[:, None, :] * nx[:, None, None]).astype(np.float32)
         map_y = (by[:, :, None] + steps[:, None, :] * ny[:, None, None]).astype(np.float32)
-        prof = cv2.remap(gray, map_x.reshape(-1, n_steps), map_y.reshape(-1, n_steps),
-                         cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        prof = cv2.remap(
+            gray,
+            map_x.reshape(-1, n_steps),
+            map_y.reshape(-1, n_steps),
+            cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_REPLICATE,
+        )
         prof = prof.astype(np.float64).reshape(n_sides, m, n_steps)
         lo = prof[:, :, :_END].mean(axis=2)
         hi = prof[:, :, -_END:].mean(axis=2)
@@ -899,10 +945,10 @@ def _refine_edges(
         # over [-r, r] is s0 + r, exactly, also for the box filter of pixel
         # integration (a 50 %-crossing with linear interpolation is biased by
         # up to 0.1 px there, depending on the sub-pixel phase).
-        bright = np.clip((prof - lo[:, :, None]) / np.where(good, contrast, 1.0)[:, :, None],
-                         0.0, 1.0)
-        dark_sum = n_steps - bright.sum(axis=2) - 0.5 * (2.0 - bright[:, :, 0]
-                                                          - bright[:, :, -1])
+        bright = np.clip(
+            (prof - lo[:, :, None]) / np.where(good, contrast, 1.0)[:, :, None], 0.0, 1.0
+        )
+        dark_sum = n_steps - bright.sum(axis=2) - 0.5 * (2.0 - bright[:, :, 0] - bright[:, :, -1])
         delta = r_side * (_UNIT[1] - _UNIT[0])
         s_cross = delta[:, None] * dark_sum - r_side[:, None]  # (S, m)
         ex = bx + s_cross * nx[:, None]
@@ -915,16 +961,18 @@ def _refine_edges(
         lnx[flip] *= -1.0
         lny[flip] *= -1.0
         off[flip] *= -1.0
-        new, ok = _line_intersections(np.stack([lnx, lny], axis=1).reshape(k_quads, 4, 2),
-                                      off.reshape(k_quads, 4))
+        new, ok = _line_intersections(
+            np.stack([lnx, lny], axis=1).reshape(k_quads, 4, 2), off.reshape(k_quads, 4)
+        )
         moved = np.sqrt(((new - quads) ** 2).sum(axis=2)).max(axis=1)
         valid &= ok & enough & (moved <= limit)
         c = np.where(valid[:, None, None], new, quads)
     return c, valid
 
 
-def _fit_lines(x: NDArray[np.float64], y: NDArray[np.float64], weights: NDArray[np.float64]
-               ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+def _fit_lines(
+    x: NDArray[np.float64], y: NDArray[np.float64], weights: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """Weighted total-least-squares lines ``nx x + ny y = c`` through (S, m) points.
 
     The normal is perpendicular to the direction of largest spread of the 2 x 2
@@ -974,8 +1022,11 @@ def _dedupe(cands: Sequence[Candidate]) -> list[Candidate]:
     kept: list[int] = []
     for i in order:
         size = float(np.sqrt(area[i]))
-        if any(cands[k].marker_id == cands[i].marker_id
-               and float(np.hypot(*(centres[k] - centres[i]))) < 0.5 * size for k in kept):
+        if any(
+            cands[k].marker_id == cands[i].marker_id
+            and float(np.hypot(*(centres[k] - centres[i]))) < 0.5 * size
+            for k in kept
+        ):
             continue
         kept.append(i)
     return [cands[i] for i in kept]
@@ -1058,15 +1109,18 @@ def detect_markers(
         kept = [c for c, ok in zip(kept, refined_ok, strict=True) if ok]
         corners = corners[refined_ok]
     elif p.refine == "subpix":
-        corners = np.stack([
-            refine_corners(gray, q, float(cp), window_cells=p.refine_window_cells)
-            for q, cp in zip(corners, cell_px, strict=True)
-        ])
-    out = [Detection(c.marker_id, q, dct.name, c.errors / n_content)
-           for c, q in zip(kept, corners, strict=True)]
+        corners = np.stack(
+            [
+                refine_corners(gray, q, float(cp), window_cells=p.refine_window_cells)
+                for q, cp in zip(corners, cell_px, strict=True)
+            ]
+        )
+    out = [
+        Detection(c.marker_id, q, dct.name, c.errors / n_content)
+        for c, q in zip(kept, corners, strict=True)
+    ]
     out.sort(key=lambda d: (d.marker_id, float(d.corners[0, 0]), float(d.corners[0, 1])))
     return out
-
 
 
 # --------------------------------------------------------------------------- long runs
@@ -1169,8 +1223,9 @@ def detect_markers_in_files(
     for path in paths:
         try:
             img = read_image_file(path)
-            dets = detect_markers(img, dictionary=dictionary, params=params,
-                                  expected_ids=expected_ids)
+            dets = detect_markers(
+                img, dictionary=dictionary, params=params, expected_ids=expected_ids
+            )
         except LocalizationError as exc:
             yield FrameResult(str(path), (), str(exc))
             continue

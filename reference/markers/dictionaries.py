@@ -188,7 +188,6 @@ class MarkerDictionary:
             return DictionaryMatch(None, o, d)
         return DictionaryMatch(mid, o, d)
 
-
     def match_batch(
         self,
         contents: ArrayLike,
@@ -246,8 +245,10 @@ class MarkerDictionary:
         reject |= 2 * d + n_erased >= self.decode_distance
         if levels is not None and k:
             gap = max(0.5, self.decode_distance / 4) if min_soft_gap is None else min_soft_gap
-            reject |= self._soft_gap(np.asarray(levels, dtype=np.float64).reshape(k, n * n),
-                                     dist, best) < gap
+            reject |= (
+                self._soft_gap(np.asarray(levels, dtype=np.float64).reshape(k, n * n), dist, best)
+                < gap
+            )
         if self.orientation_ambiguous_ids:
             reject |= self._ambiguous_mask[ids]
         ids = np.where(reject, -1, ids)
@@ -262,8 +263,9 @@ class MarkerDictionary:
             object.__setattr__(self, "_ambiguous_cache", cached)
         return cached
 
-    def _soft_gap(self, levels: NDArray[np.float64], dist: NDArray[np.int64],
-                  best: NDArray[np.int64]) -> NDArray[np.float64]:
+    def _soft_gap(
+        self, levels: NDArray[np.float64], dist: NDArray[np.int64], best: NDArray[np.int64]
+    ) -> NDArray[np.float64]:
         """Soft distance of the runner-up minus that of the hard-best code word.
 
         The runner-up is searched among the 16 code words nearest in hard
@@ -308,8 +310,9 @@ class MarkerDictionary:
         return radius
 
 
-def _build(name: str, contents: NDArray[np.uint8], border: int,
-           max_errors: int | None = None) -> MarkerDictionary:
+def _build(
+    name: str, contents: NDArray[np.uint8], border: int, max_errors: int | None = None
+) -> MarkerDictionary:
     n = contents.shape[1]
     templates = np.zeros((contents.shape[0], 4), dtype=np.int64)
     for mid, c in enumerate(contents):
@@ -322,9 +325,11 @@ def _build(name: str, contents: NDArray[np.uint8], border: int,
     dmin = n * n
     for start in range(0, n_ids, 256):
         stop = min(start + 256, n_ids)
-        block = popcount(templates[start:stop, 0, None] ^ flat[None, :]).reshape(
-            stop - start, n_ids, 4
-        ).min(axis=2)
+        block = (
+            popcount(templates[start:stop, 0, None] ^ flat[None, :])
+            .reshape(stop - start, n_ids, 4)
+            .min(axis=2)
+        )
         block[np.arange(stop - start), np.arange(start, stop)] = n * n + 1
         dmin = min(dmin, int(block.min()))
     radius = (dmin - 1) // 2 if max_errors is None else max_errors
@@ -332,8 +337,7 @@ def _build(name: str, contents: NDArray[np.uint8], border: int,
     ambiguous = frozenset(int(i) for i in np.nonzero(self_dist <= 2 * radius)[0])
     usable = np.setdiff1d(np.arange(n_ids), np.array(sorted(ambiguous), dtype=np.int64))
     d_decode = min(dmin, int(self_dist[usable].min())) if usable.size else dmin
-    return MarkerDictionary(name, n, border, contents, dmin, radius, templates, ambiguous,
-                            d_decode)
+    return MarkerDictionary(name, n, border, contents, dmin, radius, templates, ambiguous, d_decode)
 
 
 _CV_PREFIX = "DICT_"
@@ -361,8 +365,9 @@ def get_dictionary(name: str = "alvar") -> MarkerDictionary:
     """
     if not isinstance(name, str) or name.lower() not in DICTIONARY_NAMES:
         raise InvalidArgumentError(
-            "dictionary", f"unknown dictionary {name!r}; known: alvar, aruco_original, "
-            "apriltag_36h11 and the other cv2.aruco DICT_* names in lower case"
+            "dictionary",
+            f"unknown dictionary {name!r}; known: alvar, aruco_original, "
+            "apriltag_36h11 and the other cv2.aruco DICT_* names in lower case",
         )
     key = name.lower()
     if key == "alvar":
@@ -400,13 +405,18 @@ def marker_image_for(
     for OpenCV dictionaries the black square equals
     ``cv2.aruco.generateImageMarker(id, side, borderBits=1)`` (tested).
     """
-    return codec.cells_to_image(marker_cells(marker_id, dictionary), pixels_per_cell,
-                                quiet_zone_cells)
+    return codec.cells_to_image(
+        marker_cells(marker_id, dictionary), pixels_per_cell, quiet_zone_cells
+    )
 
 
 def _png_chunk(tag: bytes, data: bytes) -> bytes:
-    return (struct.pack(">I", len(data)) + tag + data
-            + struct.pack(">I", zlib.crc32(tag + data) & 0xFFFFFFFF))
+    return (
+        struct.pack(">I", len(data))
+        + tag
+        + data
+        + struct.pack(">I", zlib.crc32(tag + data) & 0xFFFFFFFF)
+    )
 
 
 def write_marker_png(

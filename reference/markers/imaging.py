@@ -104,9 +104,9 @@ def sobel_kernel(axis: int = 1) -> NDArray[np.float64]:
     return SOBEL_X.copy() if axis == 1 else SOBEL_X.T.copy()
 
 
-def sobel_gradient(image: ArrayLike) -> tuple[
-    NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]
-]:
+def sobel_gradient(
+    image: ArrayLike,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """Gradient by eqs 4.1-4.2: ``(gx, gy, magnitude, direction)``.
 
     ``gx`` along columns (x right), ``gy`` along rows (y down), magnitude

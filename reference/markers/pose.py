@@ -53,8 +53,7 @@ def marker_object_points(marker_size: float) -> NDArray[np.float64]:
     order ``SOLVEPNP_IPPE_SQUARE`` requires and :class:`Detection` reports.
     """
     e = as_positive(marker_size, "marker_size")
-    return 0.5 * e * np.array([[-1, 1, 0], [1, 1, 0], [1, -1, 0], [-1, -1, 0]],
-                              dtype=np.float64)
+    return 0.5 * e * np.array([[-1, 1, 0], [1, 1, 0], [1, -1, 0], [-1, -1, 0]], dtype=np.float64)
 
 
 @dataclass(frozen=True, eq=False)
@@ -97,8 +96,10 @@ class MarkerPose:
 
 def _as_k(camera_matrix: ArrayLike) -> NDArray[np.float64]:
     k = as_array(camera_matrix, "camera_matrix", (3, 3))
-    if not (k[0, 0] > 0 and k[1, 1] > 0) or np.any(np.abs(k[2] - [0, 0, 1]) > 1e-12) or (
-        k[1, 0] != 0
+    if (
+        not (k[0, 0] > 0 and k[1, 1] > 0)
+        or np.any(np.abs(k[2] - [0, 0, 1]) > 1e-12)
+        or (k[1, 0] != 0)
     ):
         raise InvalidArgumentError(
             "camera_matrix", "not an intrinsic matrix [[fx, s, cx], [0, fy, cy], [0, 0, 1]]"
@@ -157,8 +158,9 @@ def estimate_marker_pose(
     # a marker seen from its front. IPPE would otherwise return a pose whose z
     # points away from the camera.
     x, y = img[:, 0], img[:, 1]
-    cross = (np.roll(x, -1) - x) * (np.roll(y, -2) - np.roll(y, -1)) - (
-        np.roll(y, -1) - y) * (np.roll(x, -2) - np.roll(x, -1))
+    cross = (np.roll(x, -1) - x) * (np.roll(y, -2) - np.roll(y, -1)) - (np.roll(y, -1) - y) * (
+        np.roll(x, -2) - np.roll(x, -1)
+    )
     if not np.all(cross > 0):
         raise DegenerateGeometryError(
             "corners", "not a convex quadrilateral in TL, TR, BR, BL order seen from the front"
@@ -170,9 +172,7 @@ def estimate_marker_pose(
         # OpenCV 5.1's IPPE_SQUARE returns NaN for some exactly square-on views
         # (a golden frame at 1 m does it); the general planar IPPE, same
         # algorithm without the square shortcut, does not.
-        n_sol, rvecs, tvecs, errs = cv2.solvePnPGeneric(
-            obj, img, k, dist, flags=cv2.SOLVEPNP_IPPE
-        )
+        n_sol, rvecs, tvecs, errs = cv2.solvePnPGeneric(obj, img, k, dist, flags=cv2.SOLVEPNP_IPPE)
     if n_sol < 1 or not all(np.all(np.isfinite(v)) for v in (*rvecs, *tvecs)):
         raise DegenerateGeometryError("corners", "IPPE found no finite pose for these corners")
     sols = []
@@ -230,9 +230,7 @@ def observations_from_detections(
     for det in detections:
         if isinstance(marker_sizes, Mapping):
             if det.marker_id not in marker_sizes:
-                raise InvalidArgumentError(
-                    "marker_sizes", f"no size for marker id {det.marker_id}"
-                )
+                raise InvalidArgumentError("marker_sizes", f"no size for marker id {det.marker_id}")
             size = marker_sizes[det.marker_id]
         else:
             size = marker_sizes
@@ -262,8 +260,11 @@ def vehicle_poses_from_detections(
     chapter-8 gates. Detections of ids not in ``marker_poses`` are dropped
     (an unknown marker cannot localize the vehicle).
     """
-    for value, name in ((detections_by_camera, "detections_by_camera"),
-                        (camera_mounts, "camera_mounts"), (marker_poses, "marker_poses")):
+    for value, name in (
+        (detections_by_camera, "detections_by_camera"),
+        (camera_mounts, "camera_mounts"),
+        (marker_poses, "marker_poses"),
+    ):
         if not isinstance(value, Mapping):
             raise InvalidArgumentError(name, f"expected a mapping, got {type(value).__name__}")
     out: list[frames.VehiclePoseEstimate | frames.GateRejection] = []
@@ -279,8 +280,13 @@ def vehicle_poses_from_detections(
             # the matrix is this function's camera_matrices: name the argument the caller passed
             raise type(exc)("camera_matrices", f"camera {cam!r}: {exc.problem}") from exc
         for obs in observations:
-            out.append(frames.estimate_vehicle_pose(
-                obs, camera_mounts, marker_poses,
-                max_planar_angle=max_planar_angle, max_distance=max_distance,
-            ))
+            out.append(
+                frames.estimate_vehicle_pose(
+                    obs,
+                    camera_mounts,
+                    marker_poses,
+                    max_planar_angle=max_planar_angle,
+                    max_distance=max_distance,
+                )
+            )
     return out

@@ -53,8 +53,10 @@ THESIS_PIXEL_NOISE = 0.007
 
 def _homography_unit_to_quad(corners: NDArray[np.float64]) -> NDArray[np.float64]:
     src = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], dtype=np.float64)
-    return np.asarray(cv2.getPerspectiveTransform(src.astype(np.float32),
-                                                  corners.astype(np.float32)), dtype=np.float64)
+    return np.asarray(
+        cv2.getPerspectiveTransform(src.astype(np.float32), corners.astype(np.float32)),
+        dtype=np.float64,
+    )
 
 
 def draw_cells(
@@ -167,8 +169,15 @@ def draw_marker(
     :func:`draw_cells`.
     """
     cells = get_dictionary(dictionary).cells(marker_id)
-    return draw_cells(canvas, cells, corners, quiet_zone_cells=quiet_zone_cells,
-                      supersample=supersample, black=black, white=white)
+    return draw_cells(
+        canvas,
+        cells,
+        corners,
+        quiet_zone_cells=quiet_zone_cells,
+        supersample=supersample,
+        black=black,
+        white=white,
+    )
 
 
 def add_pixel_noise(
@@ -203,8 +212,11 @@ def add_pixel_noise(
     if sd == 0:
         return np.clip(np.rint(img), 0, 255).astype(np.uint8)
     noise = gen.standard_normal(img.shape, dtype=np.float32)
-    out = np.clip(img.astype(np.float32) * np.float32(1.0 / 255.0) + noise * np.float32(sd),
-                  np.float32(0.0), np.float32(1.0))  # fmt: skip
+    out = np.clip(
+        img.astype(np.float32) * np.float32(1.0 / 255.0) + noise * np.float32(sd),
+        np.float32(0.0),
+        np.float32(1.0),
+    )
     return np.rint(out * np.float32(255.0)).astype(np.uint8)
 
 

@@ -52,8 +52,30 @@ PERCENTILES = (50, 90, 99)
 #: Numbers the prose may state that are names, not values: table, figure, equation, section
 #: and listing numbers of the thesis (the tokeniser reads "8.1.1" as "8.1").
 REFERENCE_NUMBERS = frozenset(
-    {"4.4", "4.6", "4.8", "4.10", "5.1", "5.2", "6.4", "7.3", "8.1", "8.2", "8.3", "8.4",
-     "8.5", "8.6", "8.7", "8.8", "8.9", "8.10", "8.11", "8.12", "8.13", "8.16"}
+    {
+        "4.4",
+        "4.6",
+        "4.8",
+        "4.10",
+        "5.1",
+        "5.2",
+        "6.4",
+        "7.3",
+        "8.1",
+        "8.2",
+        "8.3",
+        "8.4",
+        "8.5",
+        "8.6",
+        "8.7",
+        "8.8",
+        "8.9",
+        "8.10",
+        "8.11",
+        "8.12",
+        "8.13",
+        "8.16",
+    }
 )
 
 _NUMBER = re.compile(r"(?<![\w.])\d+(?:\.\d+)?(?:e[-+]?\d+)?(?![\w])")
@@ -84,8 +106,9 @@ def z_score(thesis: float, mean: float | None, spread: float | None) -> float | 
     return (thesis - mean) / spread
 
 
-def score_cells(doc: dict[str, Any], column: str = "reproduction",
-                threshold: float = Z_THRESHOLD) -> list[dict[str, Any]]:
+def score_cells(
+    doc: dict[str, Any], column: str = "reproduction", threshold: float = Z_THRESHOLD
+) -> list[dict[str, Any]]:
     """Every printed cell of ``doc["tables"]`` against the Monte Carlo spread of ``column``.
 
     A cell: table, row, statistic, thesis value (and as printed), reproduction mean, spread
@@ -105,18 +128,28 @@ def score_cells(doc: dict[str, Any], column: str = "reproduction",
                 mean, spread = rep.get(key), rep.get(f"{key}_mc_std")
                 z = z_score(th, mean, spread)
                 lo, hi = rep.get(f"{key}_min"), rep.get(f"{key}_max")
-                cells.append({
-                    "table": t["table"], "scenario": t["simulated_scenario"],
-                    "quantity": t["quantity"], "row": row, "statistic": key,
-                    "thesis": th, "thesis_printed": e["thesis_printed"][key],
-                    "mean": mean, "mc_std": spread, "min": lo, "max": hi,
-                    "seeds": rep.get("seeds_with_samples"),
-                    "z": z, "abs_z": None if z is None else abs(z),
-                    "ratio": th / mean if mean else None,
-                    "inverse_ratio": mean / th if mean and th else None,
-                    "outside": None if lo is None or hi is None else bool(th < lo or th > hi),
-                    "flagged": None if z is None else bool(abs(z) > threshold),
-                })
+                cells.append(
+                    {
+                        "table": t["table"],
+                        "scenario": t["simulated_scenario"],
+                        "quantity": t["quantity"],
+                        "row": row,
+                        "statistic": key,
+                        "thesis": th,
+                        "thesis_printed": e["thesis_printed"][key],
+                        "mean": mean,
+                        "mc_std": spread,
+                        "min": lo,
+                        "max": hi,
+                        "seeds": rep.get("seeds_with_samples"),
+                        "z": z,
+                        "abs_z": None if z is None else abs(z),
+                        "ratio": th / mean if mean else None,
+                        "inverse_ratio": mean / th if mean and th else None,
+                        "outside": None if lo is None or hi is None else bool(th < lo or th > hi),
+                        "flagged": None if z is None else bool(abs(z) > threshold),
+                    }
+                )
     return cells
 
 
@@ -126,8 +159,12 @@ def tail_stats(errors: NDArray[np.float64]) -> dict[str, Any]:
     v = v[np.isfinite(v)]
     if v.size == 0:
         return {"samples": 0}
-    out: dict[str, Any] = {"samples": int(v.size), "mean": float(v.mean()),
-                           "std": float(v.std()), "max": float(v.max())}
+    out: dict[str, Any] = {
+        "samples": int(v.size),
+        "mean": float(v.mean()),
+        "std": float(v.std()),
+        "max": float(v.max()),
+    }
     for p in PERCENTILES:
         out[f"p{p}"] = float(np.percentile(v, p))
     return out
@@ -185,8 +222,7 @@ def document_numbers(doc: Any) -> set[str]:
     return out
 
 
-def unsourced_numbers(text: str, doc: Any, allowed: Iterable[str] = REFERENCE_NUMBERS
-                      ) -> list[str]:
+def unsourced_numbers(text: str, doc: Any, allowed: Iterable[str] = REFERENCE_NUMBERS) -> list[str]:
     """The number tokens of ``text`` that are neither in ``doc`` nor in ``allowed``."""
     known = document_numbers(doc) | set(allowed)
     return [n for n in number_tokens(text) if n not in known]
@@ -195,19 +231,32 @@ def unsourced_numbers(text: str, doc: Any, allowed: Iterable[str] = REFERENCE_NU
 # --------------------------------------------------------------------------- causes
 
 
-def _ablation_evidence(cell: dict[str, Any], ablations: list[dict[str, Any]],
-                       thesis_row: dict[str, float], method: str) -> list[dict[str, Any]]:
+def _ablation_evidence(
+    cell: dict[str, Any], ablations: list[dict[str, Any]], thesis_row: dict[str, float], method: str
+) -> list[dict[str, Any]]:
     """The cell's statistic under every non-baseline ablation of its table and row."""
     key = cell["statistic"]
     out = []
     for a in ablations:
-        if (a.get("baseline") or a.get("table") != cell["table"] or a.get("row") != cell["row"]
-                or a.get("estimator") != method or "stats" not in a):
+        if (
+            a.get("baseline")
+            or a.get("table") != cell["table"]
+            or a.get("row") != cell["row"]
+            or a.get("estimator") != method
+            or "stats" not in a
+        ):
             continue
         st = a["stats"]
         row_z = {k: z_score(thesis_row[k], st.get(k), st.get(f"{k}_mc_std")) for k in STATISTICS}
-        out.append({"variant": a["variant"], "mean": st.get(key), "mc_std": st.get(f"{key}_mc_std"),
-                    "z": row_z[key], "row_z": row_z})
+        out.append(
+            {
+                "variant": a["variant"],
+                "mean": st.get(key),
+                "mc_std": st.get(f"{key}_mc_std"),
+                "z": row_z[key],
+                "row_z": row_z,
+            }
+        )
     return out
 
 
@@ -221,8 +270,10 @@ def summarize(doc: dict[str, Any], threshold: float = Z_THRESHOLD) -> dict[str, 
     otherwise *unexplained*. Structured data only: the report writes the sentences.
     """
     cells = score_cells(doc, threshold=threshold)
-    methods = {t["table"]: (t["rows"]["odometry_imu"].get("reproduction") or {}).get("method")
-               for t in doc["tables"]}
+    methods = {
+        t["table"]: (t["rows"]["odometry_imu"].get("reproduction") or {}).get("method")
+        for t in doc["tables"]
+    }
     by_row: dict[tuple[str, str], dict[str, dict[str, Any]]] = {}
     for c in cells:
         by_row.setdefault((c["table"], c["row"]), {})[c["statistic"]] = c
@@ -244,17 +295,25 @@ def summarize(doc: dict[str, Any], threshold: float = Z_THRESHOLD) -> dict[str, 
             return z is not None and abs(z) <= threshold
 
         fits = [e for e in ev if within(e["z"])]
-        clean = [e for e in fits
-                 if all(within(e["row_z"][k]) for k in STATISTICS
-                        if k != c["statistic"] and within(row[k]["z"]))]
+        clean = [
+            e
+            for e in fits
+            if all(
+                within(e["row_z"][k])
+                for k in STATISTICS
+                if k != c["statistic"] and within(row[k]["z"])
+            )
+        ]
         if clean or fits:
             best = min(clean or fits, key=lambda e: abs(e["z"]))
             c["cause"] = "measured" if clean else "partial"
             c["cause_ablation"] = best
             if not clean:
-                c["broken"] = [k for k in STATISTICS
-                               if k != c["statistic"] and within(row[k]["z"])
-                               and not within(best["row_z"][k])]
+                c["broken"] = [
+                    k
+                    for k in STATISTICS
+                    if k != c["statistic"] and within(row[k]["z"]) and not within(best["row_z"][k])
+                ]
         else:
             c["cause"] = "unexplained"
             scored = [e for e in ev if e["z"] is not None]

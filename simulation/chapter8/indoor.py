@@ -34,7 +34,8 @@ Every camera step (15 frames/s, Table 7.3) of a scenario of :mod:`agvloc.simulat
    detected, or every detection gated out (by which gate).
 4. **EKF** (:mod:`agvloc.reference.ekf`, ``two_d_mode``): the marker pose (x, y, yaw), and the IMU's
    yaw rate and planar accelerations (centripetal term removed, see
-   :mod:`agvloc.simulation.chapter8.outdoor`); the IMU's orientation is ignored, as section 8.1 says.
+   :mod:`agvloc.simulation.chapter8.outdoor`); the IMU's orientation is ignored, as section 8.1
+   says.
 
 Errors are planar: position ``sqrt(dx^2 + dy^2)`` [m], orientation ``|wrap(yaw_hat - yaw)|``.
 """
@@ -87,7 +88,8 @@ class IndoorParams:
         printed** (Listing B.1's ``odom_covariance`` is defined outside the listing): set
         to the variance of the raw estimate's error on the stationary run.
     imu_noise_std:
-        0.1 (section 7.3.2, read as a standard deviation, as :mod:`agvloc.simulation.chapter8.outdoor`).
+        0.1 (section 7.3.2, read as a standard deviation, as
+        :mod:`agvloc.simulation.chapter8.outdoor`).
     process_noise:
         EKF Q (rate). **Not printed**: robot_localization's default.
     settling_s:
@@ -151,7 +153,8 @@ class IndoorWorld:
             seen.append(m.t_t_w)
             quads.append(MarkerQuad(sheet_cells(dictionary, mid), m.size, m.R_t_w, m.t_t_w))
             self.rendered_ids.append(mid)
-        # walls of the golden-set world (agvloc.simulation.data.golden): they occlude markers behind them
+        # walls of the golden-set world (agvloc.simulation.data.golden): they occlude markers behind
+        # them
         self.scene = Scene(quads, wall_panels(), background=0.8)
         self.corners = np.stack([q.corners_world() for q in quads])  # (M, 4, 3)
         self.camera = thesis_camera_model("pixel_center")
@@ -173,14 +176,14 @@ class IndoorWorld:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def camera_pose(self, camera: str, R_v_w: FloatArray, t_v_w: FloatArray
-                    ) -> tuple[FloatArray, FloatArray]:
+    def camera_pose(
+        self, camera: str, R_v_w: FloatArray, t_v_w: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
         """``(R_cam_world, t_cam_world)`` of a camera for a vehicle pose (Table 7.4)."""
         r_cv, t_cv = self.mounts[camera]
         return R_v_w @ r_cv, R_v_w @ t_cv + t_v_w
 
-    def may_see_markers(self, R_cw: FloatArray, t_cw: FloatArray, max_range: float = 40.0
-                        ) -> bool:
+    def may_see_markers(self, R_cw: FloatArray, t_cw: FloatArray, max_range: float = 40.0) -> bool:
         """Whether any marker corner is in front of the camera, in its image, within range."""
         p = (self.corners.reshape(-1, 3) - t_cw) @ R_cw  # R^T (p - t)
         front = (p[:, 2] > 0.05) & (p[:, 2] < max_range)
@@ -209,8 +212,14 @@ def _listing_b1_quaternion_from_matrix(m: FloatArray) -> FloatArray | None:
     if not arg > 1e-12:
         return None
     w = math.sqrt(arg) * 0.5
-    return np.array([(m[2, 1] - m[1, 2]) / (4 * w), (m[0, 2] - m[2, 0]) / (4 * w),
-                     (m[1, 0] - m[0, 1]) / (4 * w), w])
+    return np.array(
+        [
+            (m[2, 1] - m[1, 2]) / (4 * w),
+            (m[0, 2] - m[2, 0]) / (4 * w),
+            (m[1, 0] - m[0, 1]) / (4 * w),
+            w,
+        ]
+    )
 
 
 def listing_b1_vehicle_rotation(
@@ -235,8 +244,12 @@ def listing_b1_vehicle_rotation(
 
 
 def printed_chain_pose(
-    R_t_c: FloatArray, t_t_c: FloatArray, R_c_v: FloatArray, t_c_v: FloatArray,
-    R_t_w: FloatArray, t_t_w: FloatArray,
+    R_t_c: FloatArray,
+    t_t_c: FloatArray,
+    R_c_v: FloatArray,
+    t_c_v: FloatArray,
+    R_t_w: FloatArray,
+    t_t_w: FloatArray,
 ) -> tuple[float, float, float]:
     """The vehicle ``(x, y, yaw)`` from eqs 4.4-4.10 exactly as printed (errata included).
 
@@ -299,8 +312,11 @@ def step_estimates(
         pose = estimate_marker_pose(det.corners, world.marker_size[det.marker_id], K)
         obs = frames.MarkerObservation(det.marker_id, cam, pose.R_t_c, pose.t_t_c)
         est = frames.estimate_vehicle_pose(
-            obs, world.mounts, world.marker_poses,
-            max_planar_angle=max_angle, max_distance=max_distance,
+            obs,
+            world.mounts,
+            world.marker_poses,
+            max_planar_angle=max_angle,
+            max_distance=max_distance,
         )
         return pose, est
 
@@ -331,10 +347,14 @@ def step_estimates(
                 gates.append(est.gate)
                 continue
             accepted.append((est, bool(pose.ambiguous)))
-            printed = printed_chain_pose(np.asarray(pose.R_t_c), np.asarray(pose.t_t_c),
-                                         r_cv, t_cv, r_tw, t_tw)
+            printed = printed_chain_pose(
+                np.asarray(pose.R_t_c), np.asarray(pose.t_t_c), r_cv, t_cv, r_tw, t_tw
+            )
     out: dict[str, tuple[float, float, float] | None] = {
-        "listing_b1": b1, "corrected": _corrected_mean(accepted), "printed": printed}
+        "listing_b1": b1,
+        "corrected": _corrected_mean(accepted),
+        "printed": printed,
+    }
     failure = "" if accepted else _step_failure(n_det, gates)
     return StepResult(out, failure, n_det, len(accepted))
 
@@ -440,9 +460,14 @@ def _ekf_indoor(
         if np.any(started):
             wz = gyro[:, k, 2]
             zi = np.concatenate(
-                [np.column_stack([wz, accel[:, k, 0] + wz * x[:, 7],
-                                  accel[:, k, 1] - wz * x[:, 6]]),
-                 np.broadcast_to(z2, (n_seeds, z2.size))], axis=1)
+                [
+                    np.column_stack(
+                        [wz, accel[:, k, 0] + wz * x[:, 7], accel[:, k, 1] - wz * x[:, 6]]
+                    ),
+                    np.broadcast_to(z2, (n_seeds, z2.size)),
+                ],
+                axis=1,
+            )
             res = ekf.update(x[started], P[started], zi[started], R_imu, imu_idx, validate=False)
             x[started], P[started] = res.x, res.P
         out[started, k] = x[started][:, [0, 1, 5]]
@@ -469,15 +494,19 @@ def run_indoor(
         raise InvalidArgumentError("seeds", "needs at least one seed")
     traj = scenario.trajectory(params.rate_hz, duration_s=duration_s)
     n_seeds, n_epochs = len(seeds), len(traj)
-    model = ImuModel(accelerometer_noise_std=params.imu_noise_std,
-                     gyroscope_noise_std=params.imu_noise_std, gravity=GAZEBO_GRAVITY,
-                     rate_hz=params.rate_hz)
+    model = ImuModel(
+        accelerometer_noise_std=params.imu_noise_std,
+        gyroscope_noise_std=params.imu_noise_std,
+        gravity=GAZEBO_GRAVITY,
+        rate_hz=params.rate_hz,
+    )
     gens = [np.random.default_rng(s) for s in seeds]
     gyro, accel = _imu_streams(traj, model, gens)
     camera_step = np.zeros(n_epochs, dtype=bool)
     camera_step[:: int(params.camera_stride)] = True
-    raw = {c: np.full((n_seeds, n_epochs, 3), np.nan)
-           for c in ("listing_b1", "corrected", "printed")}
+    raw = {
+        c: np.full((n_seeds, n_epochs, 3), np.nan) for c in ("listing_b1", "corrected", "printed")
+    }
     failures: dict[str, int] = {}
     detections = np.zeros((n_seeds, n_epochs), dtype=np.intp)
     max_angle = scenario.max_tag_angle_rad or 1.0
@@ -500,8 +529,19 @@ def run_indoor(
                 progress(1)
     est = {c: _ekf_indoor(raw[c], gyro, accel, params) for c in raw}
     settled = np.broadcast_to(traj.times >= params.settling_s, (n_seeds, n_epochs)).copy()
-    return IndoorRun(scenario.name, tuple(int(s) for s in seeds), traj, camera_step, raw, est,
-                     settled, failures, detections, gyro, accel)
+    return IndoorRun(
+        scenario.name,
+        tuple(int(s) for s in seeds),
+        traj,
+        camera_step,
+        raw,
+        est,
+        settled,
+        failures,
+        detections,
+        gyro,
+        accel,
+    )
 
 
 def _imu_streams(
@@ -572,5 +612,16 @@ def refuse(run: IndoorRun, params: IndoorParams) -> IndoorRun:
     """
     est = {c: _ekf_indoor(run.raw[c], run.gyro, run.accel, params) for c in run.raw}
     settled = np.broadcast_to(run.trajectory.times >= params.settling_s, run.settled.shape).copy()
-    return IndoorRun(run.scenario, run.seeds, run.trajectory, run.camera_step, run.raw, est,
-                     settled, run.failures, run.detections, run.gyro, run.accel)
+    return IndoorRun(
+        run.scenario,
+        run.seeds,
+        run.trajectory,
+        run.camera_step,
+        run.raw,
+        est,
+        settled,
+        run.failures,
+        run.detections,
+        run.gyro,
+        run.accel,
+    )

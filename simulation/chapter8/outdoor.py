@@ -1,7 +1,7 @@
 """Outdoor runs of chapter 8.2: RSSI, cut-off, trilateration, then the EKF with the IMU.
 
-One run (:func:`run_outdoor`) simulates a scenario of :mod:`agvloc.simulation.data.scenario` for several
-Monte Carlo seeds at once (arrays carry a leading seed axis ``S``), at the 15 Hz of the
+One run (:func:`run_outdoor`) simulates a scenario of :mod:`agvloc.simulation.data.scenario` for
+several Monte Carlo seeds at once (arrays carry a leading seed axis ``S``), at the 15 Hz of the
 Wi-Fi receiver and the IMU (Table 7.5, section 7.3.2):
 
 1. **RSSI** of every transmitter (eq 5.4, :func:`agvloc.reference.rssi.received_power_dbm`) at the
@@ -14,10 +14,10 @@ Wi-Fi receiver and the IMU (Table 7.5, section 7.3.2):
    stationary, -80 / -75 dBm moving). A fix needs at least 4 heard transmitters (Listing
    B.2 line 20); an epoch with fewer is a *localization failure*, counted by cause.
 3. **Trilateration** of the heard ranges (eq 5.5): ``estimator="lls"`` is the thesis's
-   linear least squares against the first heard transmitter (eqs 5.9-5.20, Listing B.2),
-   ``"ml"`` the maximum-likelihood fix of :func:`agvloc.reference.trilateration.trilaterate_ml_batch`.
-   Both solve x, y with the known receiver height (every transmitter is at z = 5 m, so z is
-   unobservable; the thesis's pseudo-inverse returns the same x, y and z = 5, errata 5.2).
+   linear least squares against the first heard transmitter (eqs 5.9-5.20, Listing B.2), ``"ml"``
+   the maximum-likelihood fix of :func:`agvloc.reference.trilateration.trilaterate_ml_batch`. Both
+   solve x, y with the known receiver height (every transmitter is at z = 5 m, so z is unobservable;
+   the thesis's pseudo-inverse returns the same x, y and z = 5, errata 5.2).
 4. **EKF** (:mod:`agvloc.reference.ekf`, robot_localization's model, ``two_d_mode``): Wi-Fi x, y
    and the IMU's yaw, yaw rate and planar accelerations (gravity removed) fused at every
    epoch (the accelerations with the centripetal term removed, see ``_ekf_outdoor``;
@@ -162,7 +162,8 @@ class OutdoorRun:
         return np.where(self.settled, e, np.nan)
 
     def failures(self) -> dict[str, int]:
-        """Failed epochs over all seeds, by cause (:class:`agvloc.reference.trilateration.Status`)."""
+        """Failed epochs over all seeds, by cause
+        (:class:`agvloc.reference.trilateration.Status`)."""
         out: dict[str, int] = {}
         for s in np.unique(self.status):
             if s != trilateration.Status.OK:

@@ -2,7 +2,8 @@
 
 Usage::
 
-    python -m agvloc.simulation.chapter8.reproduce [--quick] [--seeds N] [--out DIR] [--shadowing MODE]
+    python -m agvloc.simulation.chapter8.reproduce [--quick] [--seeds N] [--out DIR] [--shadowing
+    MODE]
 
 writes ``report.md``, ``report.json`` and PNG plots into ``DIR`` (default
 ``reports/reproduction/``). ``--seeds N`` is the number of Monte Carlo seeds of the indoor
@@ -10,9 +11,9 @@ runs (default 3; rendering makes them the expensive part); the outdoor runs use 
 ``--quick`` (CI) runs 1 indoor seed with the moving run's cameras at 3 frames/s and the
 stationary runs shortened to 5 s, and 5 outdoor seeds.
 
-What runs (:mod:`agvloc.simulation.chapter8.outdoor`, :mod:`agvloc.simulation.chapter8.indoor`, scenarios in
-``simulation/data/scenarios/``) and how the parameters the thesis does not print are chosen
-(:func:`fit_parameters`), every one reported with the result:
+What runs (:mod:`agvloc.simulation.chapter8.outdoor`, :mod:`agvloc.simulation.chapter8.indoor`,
+scenarios in ``simulation/data/scenarios/``) and how the parameters the thesis does not print are
+chosen (:func:`fit_parameters`), every one reported with the result:
 
 - **Path-loss exponent** ``a`` (eq 5.2, never printed): the value on a 0.05 grid over the
   range 2-6 of section 5.1 whose raw LLS mean error on the 8-transmitter stationary run is
@@ -25,11 +26,11 @@ What runs (:mod:`agvloc.simulation.chapter8.outdoor`, :mod:`agvloc.simulation.ch
   statistics cover the whole run; the moving runs stand still for it before driving.
 
 The report then scores every cell of the tables against the Monte Carlo spread
-(:mod:`agvloc.simulation.chapter8.discrepancies`: z-scores, |z| > 3 flagged, each flagged cell with a cause
-measured by an ablation of the same table and row, or stated as unexplained), gives the
+(:mod:`agvloc.simulation.chapter8.discrepancies`: z-scores, |z| > 3 flagged, each flagged cell with
+a cause measured by an ablation of the same table and row, or stated as unexplained), gives the
 percentiles of the moving indoor errors, and runs outdoor ablations (one switch at a time, same
-seeds: per-link shadowing, the raw accelerometer, Wi-Fi R of 0.1 m^2 and each scenario's own,
-no hold before the moving runs, smaller IMU noise). Every number of its prose is rendered from
+seeds: per-link shadowing, the raw accelerometer, Wi-Fi R of 0.1 m^2 and each scenario's own, no
+hold before the moving runs, smaller IMU noise). Every number of its prose is rendered from
 ``report.json`` (``tests/test_simulation_reproduce.py`` checks it).
 
 Statistics are those of the thesis: mean, variance and standard deviation over time of the
@@ -157,8 +158,7 @@ def error_stats(errors: FloatArray) -> dict[str, Any]:
     for row in e:
         v = row[np.isfinite(row)]
         if v.size:
-            per.append({"mean": float(v.mean()), "variance": float(v.var()),
-                        "std": float(v.std())})
+            per.append({"mean": float(v.mean()), "variance": float(v.var()), "std": float(v.std())})
     out: dict[str, Any] = {"samples": int(np.isfinite(e).sum()), "seeds_with_samples": len(per)}
     for key in ("mean", "variance", "std"):
         vals = np.array([p[key] for p in per])
@@ -185,18 +185,24 @@ def fit_parameters(
     seeds = [FIT_SEED_OFFSET + i for i in range(config.fit_seeds)]
     shadowing = config.shadowing
     a, grid, means = fit_path_loss_exponent(sc, target.mean, seeds, shadowing=shadowing)  # type: ignore[arg-type]
-    probe = run_outdoor(sc, OutdoorParams(a, shadowing=shadowing), seeds, "lls",  # type: ignore[arg-type]
-                        ekf_enabled=False)
+    probe = run_outdoor(
+        sc,
+        OutdoorParams(a, shadowing=shadowing),  # type: ignore[arg-type]
+        seeds,
+        "lls",
+        ekf_enabled=False,
+    )
     d = probe.raw[..., :2] - probe.trajectory.positions[None, :, :2]
     var = np.nanvar(d.reshape(-1, 2), axis=0)
-    params = OutdoorParams(a, wifi_variance_m2=(float(var[0]), float(var[1])),
-                           shadowing=shadowing)  # type: ignore[arg-type]
+    params = OutdoorParams(a, wifi_variance_m2=(float(var[0]), float(var[1])), shadowing=shadowing)  # type: ignore[arg-type]
     evidence = {
         "path_loss_exponent": a,
-        "method": (f"grid 2.00-6.00 step 0.05 (section 5.1's range); raw LLS mean planar error "
-                   f"on outdoor_stationary_8 over {len(seeds)} fitting seeds "
-                   f"({seeds[0]}..{seeds[-1]}) nearest Table {FIT_TABLE} 'Odometry' mean "
-                   f"{target.mean} m"),
+        "method": (
+            f"grid 2.00-6.00 step 0.05 (section 5.1's range); raw LLS mean planar error "
+            f"on outdoor_stationary_8 over {len(seeds)} fitting seeds "
+            f"({seeds[0]}..{seeds[-1]}) nearest Table {FIT_TABLE} 'Odometry' mean "
+            f"{target.mean} m"
+        ),
         "grid": grid.tolist(),
         "grid_mean_error_m": means.tolist(),
         "wifi_variance_m2": [float(var[0]), float(var[1])],
@@ -208,8 +214,7 @@ def fit_parameters(
 # --------------------------------------------------------------------------- indoor tasks
 
 
-def _indoor_task(args: tuple[Scenario, IndoorParams, int, float | None]
-                 ) -> tuple[IndoorRun, float]:
+def _indoor_task(args: tuple[Scenario, IndoorParams, int, float | None]) -> tuple[IndoorRun, float]:
     scenario, params, seed, duration = args
     t0 = time.perf_counter()
     run = run_indoor(scenario, params, [seed], duration_s=duration)
@@ -227,12 +232,17 @@ def _merge_indoor(runs: Sequence[IndoorRun]) -> IndoorRun:
         return np.concatenate([get(r) for r in runs], axis=0)
 
     return IndoorRun(
-        first.scenario, tuple(s for r in runs for s in r.seeds), first.trajectory,
+        first.scenario,
+        tuple(s for r in runs for s in r.seeds),
+        first.trajectory,
         first.camera_step,
         {c: cat(lambda r, c=c: r.raw[c]) for c in first.raw},
         {c: cat(lambda r, c=c: r.ekf[c]) for c in first.ekf},
-        cat(lambda r: r.settled), failures, cat(lambda r: r.detections),
-        cat(lambda r: r.gyro), cat(lambda r: r.accel),
+        cat(lambda r: r.settled),
+        failures,
+        cat(lambda r: r.detections),
+        cat(lambda r: r.gyro),
+        cat(lambda r: r.accel),
     )
 
 
@@ -351,10 +361,12 @@ def _speed_facts(timing: Sequence[tuple[str, int, float]]) -> dict[str, Any]:
         "indoor_camera_steps": steps,
         "indoor_worker_seconds": seconds,
         "simulated_steps_per_second_per_worker": steps / seconds if seconds > 0 else None,
-        "note": ("each step renders the three cameras, adds the noise, detects and runs the "
-                 "three chains (the Listing B.1 column estimates every pose twice); the "
-                 "vehicle-side cost against the 15 steps/s budget is measured by "
-                 "benchmarks/test_bench_pipeline.py"),
+        "note": (
+            "each step renders the three cameras, adds the noise, detects and runs the "
+            "three chains (the Listing B.1 column estimates every pose twice); the "
+            "vehicle-side cost against the 15 steps/s budget is measured by "
+            "benchmarks/test_bench_pipeline.py"
+        ),
     }
 
 
@@ -369,11 +381,14 @@ def _add_context(
     against the thesis (:mod:`agvloc.simulation.chapter8.discrepancies`) and the speed."""
     doc["ablations"] = outdoor.ablations
     doc["parameters"]["wifi_variance_by_scenario"] = {
-        k: list(v) for k, v in outdoor.own_variance.items()}
+        k: list(v) for k, v in outdoor.own_variance.items()
+    }
     doc["scenarios"] = _scenario_facts(scenarios, outdoor.params.rate_hz)
     doc["thesis_text"] = THESIS_TEXT
-    doc["quick_mode"] = {"moving_camera_fps": 15.0 / QUICK_CAMERA_STRIDE,
-                         "stationary_s": QUICK_STATIONARY_S}
+    doc["quick_mode"] = {
+        "moving_camera_fps": 15.0 / QUICK_CAMERA_STRIDE,
+        "stationary_s": QUICK_STATIONARY_S,
+    }
     doc["tails"] = {"indoor_moving": _tails(indoor_runs["indoor_moving"])}
     doc["cameras"] = _camera_facts()
     doc["discrepancies"] = dz.summarize(doc)
@@ -395,8 +410,7 @@ def reproduce(config: RunConfig, out_dir: Path, *, progress: bool = True) -> dic
     indoor_names = ["indoor_stationary", INDOOR_STATIONARY_VARIANT, "indoor_moving"]
     outdoor_names = sorted({c.scenario for c in CASES if c.scenario.startswith("outdoor")})
     n_tasks = 1 + 2 * len(outdoor_names) + len(indoor_names) * config.indoor_seeds
-    bar = tqdm(total=n_tasks, desc="chapter 8", unit="run", disable=not progress,
-               file=sys.stderr)
+    bar = tqdm(total=n_tasks, desc="chapter 8", unit="run", disable=not progress, file=sys.stderr)
     outdoor = _run_outdoor_cases(scenarios, config, outdoor_names, bar)
     base = IndoorParams()
     tasks = _indoor_tasks(scenarios, config, indoor_names, base)
@@ -415,17 +429,25 @@ def reproduce(config: RunConfig, out_dir: Path, *, progress: bool = True) -> dic
         cases=CASES,
         variant=INDOOR_STATIONARY_VARIANT,
         elapsed_s=time.perf_counter() - t_start,
-        environment={"python": platform.python_version(), "machine": platform.machine(),
-                     "cpus": os.cpu_count()},
+        environment={
+            "python": platform.python_version(),
+            "machine": platform.machine(),
+            "cpus": os.cpu_count(),
+        },
     )
     _add_context(doc, scenarios, outdoor, indoor_runs, timing)
     write_reproduction(doc, outdoor.runs, indoor_runs, out_dir)
     return doc
 
 
-def _ablation_rows(run: OutdoorRun, variant: str, rows: Sequence[str],
-                   quantities: Sequence[str] = ("position", "orientation"), *,
-                   baseline: bool = False) -> list[dict[str, Any]]:
+def _ablation_rows(
+    run: OutdoorRun,
+    variant: str,
+    rows: Sequence[str],
+    quantities: Sequence[str] = ("position", "orientation"),
+    *,
+    baseline: bool = False,
+) -> list[dict[str, Any]]:
     """One ablation row per table of ``run``'s scenario, row and quantity, with its statistics."""
     out = []
     for c in CASES:
@@ -439,9 +461,19 @@ def _ablation_rows(run: OutdoorRun, variant: str, rows: Sequence[str],
             else:
                 err = run.ekf_yaw_error
             st = error_stats(err)
-            out.append({"scenario": run.scenario, "table": c.table, "quantity": c.quantity,
-                        "variant": variant, "row": row, "estimator": run.estimator,
-                        "baseline": baseline, "mean_error_m": st["mean"], "stats": st})
+            out.append(
+                {
+                    "scenario": run.scenario,
+                    "table": c.table,
+                    "quantity": c.quantity,
+                    "variant": variant,
+                    "row": row,
+                    "estimator": run.estimator,
+                    "baseline": baseline,
+                    "mean_error_m": st["mean"],
+                    "stats": st,
+                }
+            )
     return out
 
 
@@ -451,8 +483,12 @@ SMALL_WIFI_R_M2 = 0.1
 SMALL_IMU_NOISE = (0.01, 0.001)
 
 
-def _ablations(scenarios: dict[str, Scenario], params: OutdoorParams, seeds: Sequence[int],
-               own_variance: dict[str, tuple[float, float]]) -> list[dict[str, Any]]:
+def _ablations(
+    scenarios: dict[str, Scenario],
+    params: OutdoorParams,
+    seeds: Sequence[int],
+    own_variance: dict[str, tuple[float, float]],
+) -> list[dict[str, Any]]:
     """Outdoor variants that test the explanations: one switch at a time, same seeds.
 
     ``own_variance`` is each scenario's raw-fix variance (x, y) on the evaluation seeds.
@@ -461,38 +497,61 @@ def _ablations(scenarios: dict[str, Scenario], params: OutdoorParams, seeds: Seq
     moving = ("outdoor_moving_80", "outdoor_moving_75")
     stationary = ("outdoor_stationary_4", "outdoor_stationary_8", "outdoor_stationary_14")
     sc = scenarios["outdoor_moving_80"]
-    out += _ablation_rows(run_outdoor(sc, params, seeds, "lls"),
-                          "centripetal term removed (default)", ["odometry_imu"], baseline=True)
-    out += _ablation_rows(run_outdoor(sc, replace(params, compensate_centripetal=False), seeds,
-                                      "lls"),
-                          "accelerometer fused raw (robot_localization)", ["odometry_imu"])
+    out += _ablation_rows(
+        run_outdoor(sc, params, seeds, "lls"),
+        "centripetal term removed (default)",
+        ["odometry_imu"],
+        baseline=True,
+    )
+    out += _ablation_rows(
+        run_outdoor(sc, replace(params, compensate_centripetal=False), seeds, "lls"),
+        "accelerometer fused raw (robot_localization)",
+        ["odometry_imu"],
+    )
     for name in stationary:
         for shadowing in ("per_epoch", "per_link"):
             p = replace(params, shadowing=shadowing)
             for est in ("lls", "ml"):
                 est = cast(Estimator, est)
                 run = run_outdoor(scenarios[name], p, seeds, est, ekf_enabled=False)
-                out += _ablation_rows(run, f"shadowing {shadowing}", ["odometry"], ["position"],
-                                      baseline=shadowing == params.shadowing)
+                out += _ablation_rows(
+                    run,
+                    f"shadowing {shadowing}",
+                    ["odometry"],
+                    ["position"],
+                    baseline=shadowing == params.shadowing,
+                )
     for name in (*stationary, *moving):
         small = replace(params, wifi_variance_m2=(SMALL_WIFI_R_M2, SMALL_WIFI_R_M2))
-        out += _ablation_rows(run_outdoor(scenarios[name], small, seeds, "lls"),
-                              f"Wi-Fi R = {SMALL_WIFI_R_M2:g} m^2", ["odometry_imu"],
-                              ["position"])
+        out += _ablation_rows(
+            run_outdoor(scenarios[name], small, seeds, "lls"),
+            f"Wi-Fi R = {SMALL_WIFI_R_M2:g} m^2",
+            ["odometry_imu"],
+            ["position"],
+        )
         if name != "outdoor_stationary_8":  # there the default R is already its own
             own = replace(params, wifi_variance_m2=own_variance[name])
-            out += _ablation_rows(run_outdoor(scenarios[name], own, seeds, "lls"),
-                                  "Wi-Fi R = this scenario's raw-fix variance",
-                                  ["odometry_imu"], ["position"])
+            out += _ablation_rows(
+                run_outdoor(scenarios[name], own, seeds, "lls"),
+                "Wi-Fi R = this scenario's raw-fix variance",
+                ["odometry_imu"],
+                ["position"],
+            )
     for name in moving:
         still = replace(scenarios[name], hold_s=0.0)
-        out += _ablation_rows(run_outdoor(still, params, seeds, "lls"),
-                              "no hold (drives from t = 0)", ["odometry", "odometry_imu"])
+        out += _ablation_rows(
+            run_outdoor(still, params, seeds, "lls"),
+            "no hold (drives from t = 0)",
+            ["odometry", "odometry_imu"],
+        )
     for std in SMALL_IMU_NOISE:
         quiet = replace(params, imu_noise_std=std)
         for name in ("outdoor_stationary_8", *moving):
-            out += _ablation_rows(run_outdoor(scenarios[name], quiet, seeds, "lls"),
-                                  f"IMU noise std {std:g}", ["odometry_imu"])
+            out += _ablation_rows(
+                run_outdoor(scenarios[name], quiet, seeds, "lls"),
+                f"IMU noise std {std:g}",
+                ["odometry_imu"],
+            )
     return out
 
 
@@ -521,9 +580,13 @@ def _scenario_facts(scenarios: dict[str, Scenario], rate_hz: float) -> dict[str,
     out: dict[str, Any] = {}
     for name, sc in scenarios.items():
         f: dict[str, Any] = {
-            "start_position": sc.start_position.tolist(), "start_yaw_rad": sc.start_yaw,
-            "motion": sc.motion, "hold_s": sc.hold_s, "speed_m_s": sc.speed_m_s,
-            "duration_s": sc.duration_s, "rssi_cutoff_dbm": sc.rssi_cutoff_dbm,
+            "start_position": sc.start_position.tolist(),
+            "start_yaw_rad": sc.start_yaw,
+            "motion": sc.motion,
+            "hold_s": sc.hold_s,
+            "speed_m_s": sc.speed_m_s,
+            "duration_s": sc.duration_s,
+            "rssi_cutoff_dbm": sc.rssi_cutoff_dbm,
             "transmitters": None if sc.transmitters is None else int(sc.transmitters.shape[0]),
             "max_tag_angle_rad": sc.max_tag_angle_rad,
             "max_tag_distance_m": sc.max_tag_distance_m,
@@ -538,15 +601,18 @@ def _scenario_facts(scenarios: dict[str, Scenario], rate_hz: float) -> dict[str,
             length = float(sc.s_path().length)
             cruise = np.flatnonzero(tr.speed >= sc.speed_m_s * (1 - 1e-9))
             free = replace(sc, hold_s=0.0).trajectory(rate_hz)
-            f.update({
-                "path_length_m": length, "duration_s": tr.duration,
-                "drive_s": tr.duration - sc.hold_s,
-                "ramp_s": float(tr.times[cruise[0]]) - sc.hold_s,
-                "turns_s": _turn_windows(tr.times, tr.angular_velocity[:, 2]),
-                "turns_s_without_hold": _turn_windows(free.times, free.angular_velocity[:, 2]),
-                # eq 8.2's "5" read as km/h instead of m/s (the speed is flagged doubtful)
-                "drive_s_if_km_h": length / (sc.speed_m_s / 3.6),
-            })
+            f.update(
+                {
+                    "path_length_m": length,
+                    "duration_s": tr.duration,
+                    "drive_s": tr.duration - sc.hold_s,
+                    "ramp_s": float(tr.times[cruise[0]]) - sc.hold_s,
+                    "turns_s": _turn_windows(tr.times, tr.angular_velocity[:, 2]),
+                    "turns_s_without_hold": _turn_windows(free.times, free.angular_velocity[:, 2]),
+                    # eq 8.2's "5" read as km/h instead of m/s (the speed is flagged doubtful)
+                    "drive_s_if_km_h": length / (sc.speed_m_s / 3.6),
+                }
+            )
         out[name] = f
     return out
 
@@ -554,15 +620,17 @@ def _scenario_facts(scenarios: dict[str, Scenario], rate_hz: float) -> dict[str,
 #: Numbers the report quotes from the thesis's text (not its tables), with where they stand.
 THESIS_TEXT: dict[str, dict[str, Any]] = {
     "initialization_s": {"value": [2, 3], "source": "section 8.1.1 ('about 2-3 s')"},
-    "outdoor_turns_s": {"value": [[9, 13], [17, 22]],
-                        "source": "section 8.2.2 (orientation error rises in [9-13] and "
-                                  "[17-22] s, the turns)"},
+    "outdoor_turns_s": {
+        "value": [[9, 13], [17, 22]],
+        "source": "section 8.2.2 (orientation error rises in [9-13] and [17-22] s, the turns)",
+    },
     "indoor_moving_run_s": {"value": [45, 52], "source": "the time axes of Figs. 8.6-8.7"},
     "imu_noise": {"value": "N(0.0, 0.1)", "source": "section 7.3.2"},
     "gyro_noise": {"value": "very small", "source": "sections 6.4.1 and 8.2.1"},
-    "tag_angle_x80_rad": {"value": 0.43,
-                          "source": "section 8.1.1 (two top tags at 0.43 rad in the left "
-                                    "camera)"},
+    "tag_angle_x80_rad": {
+        "value": 0.43,
+        "source": "section 8.1.1 (two top tags at 0.43 rad in the left camera)",
+    },
 }
 
 
@@ -571,8 +639,10 @@ def _camera_facts() -> dict[str, float]:
     from agvloc.fixtures.thesis import camera_spec
 
     spec = camera_spec()
-    return {"cx_gazebo": spec.principal_point_px("gazebo")[0],
-            "cx_geometric": spec.principal_point_px("geometric")[0]}
+    return {
+        "cx_gazebo": spec.principal_point_px("gazebo")[0],
+        "cx_geometric": spec.principal_point_px("geometric")[0],
+    }
 
 
 def _tails(run: IndoorRun) -> dict[str, Any]:
@@ -581,10 +651,14 @@ def _tails(run: IndoorRun) -> dict[str, Any]:
     for chain in ("listing_b1", "corrected"):
         c: Any = chain
         out[chain] = {
-            "position": {"odometry": dz.tail_stats(run.raw_position_error(c)),
-                         "odometry_imu": dz.tail_stats(run.ekf_position_error(c))},
-            "orientation": {"odometry": dz.tail_stats(run.raw_yaw_error(c)),
-                            "odometry_imu": dz.tail_stats(run.ekf_yaw_error(c))},
+            "position": {
+                "odometry": dz.tail_stats(run.raw_position_error(c)),
+                "odometry_imu": dz.tail_stats(run.ekf_position_error(c)),
+            },
+            "orientation": {
+                "odometry": dz.tail_stats(run.raw_yaw_error(c)),
+                "odometry_imu": dz.tail_stats(run.ekf_yaw_error(c)),
+            },
         }
     return out
 
@@ -593,8 +667,12 @@ def _tails(run: IndoorRun) -> dict[str, Any]:
 
 
 def _method_errors(
-    case: TableCase, method: str, row: str, outdoor: dict[tuple[str, str], OutdoorRun],
-    indoor: dict[str, IndoorRun], scenario: str,
+    case: TableCase,
+    method: str,
+    row: str,
+    outdoor: dict[tuple[str, str], OutdoorRun],
+    indoor: dict[str, IndoorRun],
+    scenario: str,
 ) -> FloatArray | None:
     """The (S, E) error array of a table row ("odometry" raw, "odometry_imu" EKF)."""
     if scenario.startswith("outdoor"):
@@ -605,10 +683,16 @@ def _method_errors(
     irun = indoor[scenario]
     chain = method  # "listing_b1" / "corrected"
     if case.quantity == "position":
-        return (irun.raw_position_error(chain) if row == "odometry"  # type: ignore[arg-type]
-                else irun.ekf_position_error(chain))  # type: ignore[arg-type]
-    return (irun.raw_yaw_error(chain) if row == "odometry"  # type: ignore[arg-type]
-            else irun.ekf_yaw_error(chain))  # type: ignore[arg-type]
+        return (
+            irun.raw_position_error(chain)  # type: ignore[arg-type]
+            if row == "odometry"
+            else irun.ekf_position_error(chain)  # type: ignore[arg-type]
+        )
+    return (
+        irun.raw_yaw_error(chain)  # type: ignore[arg-type]
+        if row == "odometry"
+        else irun.ekf_yaw_error(chain)  # type: ignore[arg-type]
+    )
 
 
 def _params_json(p: Any) -> dict[str, Any]:
@@ -643,44 +727,69 @@ def build_report(
         for row in ("odometry", "odometry_imu"):
             thesis = t.rows[row]
             entry: dict[str, Any] = {
-                "thesis": None if thesis is None else
-                {"mean": thesis.mean, "variance": thesis.variance, "std": thesis.std},
+                "thesis": None
+                if thesis is None
+                else {"mean": thesis.mean, "variance": thesis.variance, "std": thesis.std},
                 "thesis_printed": None if thesis is None else dict(thesis.printed),
             }
-            for label, method in (("reproduction", case.thesis_method),
-                                  ("better", case.better_method)):
+            for label, method in (
+                ("reproduction", case.thesis_method),
+                ("better", case.better_method),
+            ):
                 err = _method_errors(case, method, row, outdoor_runs, indoor_runs, scen)
                 entry[label] = None if err is None else {"method": method, **error_stats(err)}
             if case.scenario.startswith("indoor"):
                 err = _method_errors(case, "printed", row, outdoor_runs, indoor_runs, scen)
-                entry["printed_equations"] = None if err is None else {
-                    "method": "printed", **error_stats(err)}
+                entry["printed_equations"] = (
+                    None if err is None else {"method": "printed", **error_stats(err)}
+                )
             if case.scenario == "indoor_stationary":
-                err = _method_errors(case, case.thesis_method, row, outdoor_runs, indoor_runs,
-                                     "indoor_stationary")
+                err = _method_errors(
+                    case, case.thesis_method, row, outdoor_runs, indoor_runs, "indoor_stationary"
+                )
                 entry["printed_pose"] = None if err is None else error_stats(err)
             rows[row] = entry
-        tables.append({"table": case.table, "title": t.title, "scenario": case.scenario,
-                       "simulated_scenario": scen, "quantity": case.quantity, "unit": t.unit,
-                       "rows": rows})
+        tables.append(
+            {
+                "table": case.table,
+                "title": t.title,
+                "scenario": case.scenario,
+                "simulated_scenario": scen,
+                "quantity": case.quantity,
+                "unit": t.unit,
+                "rows": rows,
+            }
+        )
     failures: dict[str, Any] = {}
     for (name, est), run in outdoor_runs.items():
         failures.setdefault(name, {})[est] = {
-            "epochs": int(run.status.size), "failed": run.failures(),
+            "epochs": int(run.status.size),
+            "failed": run.failures(),
             "mean_heard": float(run.heard.mean()),
         }
     for name, irun in indoor_runs.items():
         steps = int(irun.camera_step.sum()) * len(irun.seeds)
-        failures[name] = {"camera_steps": steps, "failed": dict(irun.failures),
-                          "mean_detections": float(irun.detections[:, irun.camera_step].mean())}
+        failures[name] = {
+            "camera_steps": steps,
+            "failed": dict(irun.failures),
+            "mean_detections": float(irun.detections[:, irun.camera_step].mean()),
+        }
     return {
-        "schema": "agvloc.reproduction", "version": 1,
-        "config": config, "elapsed_s": elapsed_s, "environment": environment,
-        "parameters": {"outdoor": _params_json(outdoor_params),
-                       "indoor": _params_json(indoor_params), "fit": fit,
-                       "indoor_marker_variance_method":
-                           f"per-axis variance of the corrected chain's raw error on {variant}"},
-        "tables": tables, "failures": failures,
+        "schema": "agvloc.reproduction",
+        "version": 1,
+        "config": config,
+        "elapsed_s": elapsed_s,
+        "environment": environment,
+        "parameters": {
+            "outdoor": _params_json(outdoor_params),
+            "indoor": _params_json(indoor_params),
+            "fit": fit,
+            "indoor_marker_variance_method": (
+                f"per-axis variance of the corrected chain's raw error on {variant}"
+            ),
+        },
+        "tables": tables,
+        "failures": failures,
     }
 
 
@@ -694,8 +803,12 @@ def _cell(stats: dict[str, Any] | None, key: str) -> str:
     return f"{_fmt(stats[key])} ± {spread:.2g}" if spread else _fmt(stats[key])
 
 
-def _plots(outdoor: dict[tuple[str, str], OutdoorRun], indoor: dict[str, IndoorRun],
-           doc: dict[str, Any], out: Path) -> list[str]:
+def _plots(
+    outdoor: dict[tuple[str, str], OutdoorRun],
+    indoor: dict[str, IndoorRun],
+    doc: dict[str, Any],
+    out: Path,
+) -> list[str]:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -713,8 +826,12 @@ def _plots(outdoor: dict[tuple[str, str], OutdoorRun], indoor: dict[str, IndoorR
     fig, ax = plt.subplots(figsize=(6, 3.5))
     ax.plot(fit["grid"], fit["grid_mean_error_m"], ".-", label="raw LLS mean error")
     target = next(t for t in doc["tables"] if t["table"] == FIT_TABLE)
-    ax.axhline(target["rows"]["odometry"]["thesis"]["mean"], color="k", ls="--",
-               label=f"Table {FIT_TABLE} Odometry mean")
+    ax.axhline(
+        target["rows"]["odometry"]["thesis"]["mean"],
+        color="k",
+        ls="--",
+        label=f"Table {FIT_TABLE} Odometry mean",
+    )
     ax.axvline(fit["path_loss_exponent"], color="r", ls=":", label="chosen exponent")
     ax.set_xlabel("path-loss exponent a")
     ax.set_ylabel("mean planar error [m]")
@@ -722,9 +839,15 @@ def _plots(outdoor: dict[tuple[str, str], OutdoorRun], indoor: dict[str, IndoorR
     ax.legend()
     save(fig, "fit_path_loss_exponent.png")
 
-    def path_and_error(name: str, t: FloatArray, truth: FloatArray, series: dict[str, FloatArray],
-                       err: dict[str, FloatArray], yaw_err: dict[str, FloatArray],
-                       fig_ref: str) -> None:
+    def path_and_error(
+        name: str,
+        t: FloatArray,
+        truth: FloatArray,
+        series: dict[str, FloatArray],
+        err: dict[str, FloatArray],
+        yaw_err: dict[str, FloatArray],
+        fig_ref: str,
+    ) -> None:
         fig, ax = plt.subplots(figsize=(6.5, 5))
         ax.plot(truth[:, 0], truth[:, 1], "k-", lw=2, label="truth")
         for label, xy in series.items():
@@ -749,35 +872,58 @@ def _plots(outdoor: dict[tuple[str, str], OutdoorRun], indoor: dict[str, IndoorR
         axes[0].set_title(f"{name}: errors against time, seed 0")
         save(fig, f"{name}_error.png")
 
-    fig_refs = {"outdoor_stationary_4": "Fig. 8.8", "outdoor_stationary_8": "Figs. 8.9, 8.12",
-                "outdoor_stationary_14": "Fig. 8.10", "outdoor_moving_80": "Figs. 8.13, 8.15",
-                "outdoor_moving_75": "Figs. 8.14, 8.16", "indoor_stationary": "Figs. 8.1-8.5",
-                "indoor_stationary_x80": "Figs. 8.1-8.5", "indoor_moving": "Figs. 8.6-8.7"}
+    fig_refs = {
+        "outdoor_stationary_4": "Fig. 8.8",
+        "outdoor_stationary_8": "Figs. 8.9, 8.12",
+        "outdoor_stationary_14": "Fig. 8.10",
+        "outdoor_moving_80": "Figs. 8.13, 8.15",
+        "outdoor_moving_75": "Figs. 8.14, 8.16",
+        "indoor_stationary": "Figs. 8.1-8.5",
+        "indoor_stationary_x80": "Figs. 8.1-8.5",
+        "indoor_moving": "Figs. 8.6-8.7",
+    }
     for name in sorted({n for n, _ in outdoor}):
         lls, ml = outdoor[(name, "lls")], outdoor[(name, "ml")]
         tr = lls.trajectory
         path_and_error(
-            name, tr.times, tr.positions,
+            name,
+            tr.times,
+            tr.positions,
             {"raw LLS (thesis)": lls.raw[0], "EKF + LLS": lls.ekf_xy[0], "EKF + ML": ml.ekf_xy[0]},
-            {"raw LLS (thesis)": lls.raw_error[0], "raw ML": ml.raw_error[0],
-             "EKF + LLS": lls.ekf_error[0], "EKF + ML": ml.ekf_error[0]},
-            {"EKF + LLS": lls.ekf_yaw_error[0]}, fig_refs.get(name, ""))
+            {
+                "raw LLS (thesis)": lls.raw_error[0],
+                "raw ML": ml.raw_error[0],
+                "EKF + LLS": lls.ekf_error[0],
+                "EKF + ML": ml.ekf_error[0],
+            },
+            {"EKF + LLS": lls.ekf_yaw_error[0]},
+            fig_refs.get(name, ""),
+        )
     for name, run in indoor.items():
         tr = run.trajectory
         if not np.any(np.isfinite(run.raw["corrected"])):
             continue
         path_and_error(
-            name, tr.times, tr.positions,
-            {"raw markers (corrected)": run.raw["corrected"][0],
-             "EKF (corrected)": run.ekf["corrected"][0]},
-            {"raw (Listing B.1)": run.raw_position_error("listing_b1")[0],
-             "raw (corrected)": run.raw_position_error("corrected")[0],
-             "EKF (corrected)": run.ekf_position_error("corrected")[0]},
-            {"raw (Listing B.1)": run.raw_yaw_error("listing_b1")[0],
-             "raw (corrected)": run.raw_yaw_error("corrected")[0],
-             "EKF (Listing B.1)": run.ekf_yaw_error("listing_b1")[0],
-             "EKF (corrected)": run.ekf_yaw_error("corrected")[0]},
-            fig_refs.get(name, ""))
+            name,
+            tr.times,
+            tr.positions,
+            {
+                "raw markers (corrected)": run.raw["corrected"][0],
+                "EKF (corrected)": run.ekf["corrected"][0],
+            },
+            {
+                "raw (Listing B.1)": run.raw_position_error("listing_b1")[0],
+                "raw (corrected)": run.raw_position_error("corrected")[0],
+                "EKF (corrected)": run.ekf_position_error("corrected")[0],
+            },
+            {
+                "raw (Listing B.1)": run.raw_yaw_error("listing_b1")[0],
+                "raw (corrected)": run.raw_yaw_error("corrected")[0],
+                "EKF (Listing B.1)": run.ekf_yaw_error("listing_b1")[0],
+                "EKF (corrected)": run.ekf_yaw_error("corrected")[0],
+            },
+            fig_refs.get(name, ""),
+        )
     # Figure 8.11: mean error against the number of transmitters
     counts = [4, 8, 14]
     tables = {t["table"]: t for t in doc["tables"]}
@@ -797,8 +943,12 @@ def _plots(outdoor: dict[tuple[str, str], OutdoorRun], indoor: dict[str, IndoorR
     return names
 
 
-def write_reproduction(doc: dict[str, Any], outdoor: dict[tuple[str, str], OutdoorRun],
-                 indoor: dict[str, IndoorRun], out: Path) -> None:
+def write_reproduction(
+    doc: dict[str, Any],
+    outdoor: dict[tuple[str, str], OutdoorRun],
+    indoor: dict[str, IndoorRun],
+    out: Path,
+) -> None:
     """Write ``report.md``, ``report.json`` and the PNG plots into ``out``."""
     doc["plots"] = _plots(outdoor, indoor, doc, out)
     (out / "report.json").write_text(json.dumps(doc, indent=1) + "\n", encoding="utf-8")
@@ -812,19 +962,24 @@ def _header_lines(doc: dict[str, Any]) -> list[str]:
         "# The thesis's chapter 8, reproduced",
         "",
         "Generated by `python -m agvloc.simulation.chapter8.reproduce"
-        + (" --quick" if cfg["quick"] else "") + f"` in {doc['elapsed_s']:.0f} s "
+        + (" --quick" if cfg["quick"] else "")
+        + f"` in {doc['elapsed_s']:.0f} s "
         f"({doc['environment']['cpus']} CPUs, Python {doc['environment']['python']}). "
         f"Monte Carlo: {cfg['indoor_seeds']} indoor seeds, {cfg['outdoor_seeds']} outdoor seeds "
         f"(seeds counted from 0); shadowing `{cfg['shadowing']}`."
-        + (f" **Quick mode**: indoor moving cameras at {doc['quick_mode']['moving_camera_fps']:g}"
-           f" frames/s, stationary runs {doc['quick_mode']['stationary_s']:g} s; "
-           "numbers are indicative only." if cfg["quick"] else ""),
+        + (
+            f" **Quick mode**: indoor moving cameras at {doc['quick_mode']['moving_camera_fps']:g}"
+            f" frames/s, stationary runs {doc['quick_mode']['stationary_s']:g} s; "
+            "numbers are indicative only."
+            if cfg["quick"]
+            else ""
+        ),
         "",
         "Each cell is the mean over seeds of the per-seed statistic, ± its standard deviation "
         "over seeds (the Monte Carlo spread). Position errors are planar, "
         "`sqrt(dx^2 + dy^2)` [m]; orientation errors `|yaw error|` [rad]; variances in unit^2 "
-        "(the thesis prints \"[m]\" for all, errata). \"Odometry\" is the raw estimate "
-        "(markers or Wi-Fi alone, whole run), \"Odometry and IMU\" the EKF (after the "
+        '(the thesis prints "[m]" for all, errata). "Odometry" is the raw estimate '
+        '(markers or Wi-Fi alone, whole run), "Odometry and IMU" the EKF (after the '
         "initialization time).",
         "",
         "Rerun: `python -m agvloc.simulation.chapter8.reproduce [--quick] [--seeds N] [--out DIR] "
@@ -857,18 +1012,18 @@ def _parameter_lines(doc: dict[str, Any]) -> list[str]:
         f"{', '.join(f'{v:g}' for v in o['process_noise'])} per s | the node the thesis ran "
         "(`ekf_localization_node`), configuration not printed |",
         f"| initialization time | {o['settling_s']:g} s | upper end of section 8.1.1's "
-        f"\"about {_span(tt['initialization_s']['value'])} s\"; EKF statistics start after it |",
+        f'"about {_span(tt["initialization_s"]["value"])} s"; EKF statistics start after it |',
         f"| hold of the moving runs | {_hold(doc)} s | inferred (scenario files): the vehicle "
         f"stands still before driving; this also shifts the turns and the statistics (see "
-        f"\"Timing\" below) |",
+        f'"Timing" below) |',
         f"| IMU noise | std {o['imu_noise_std']:g} on rates and accelerations, exact "
         f"orientation fused with variance {o['imu_yaw_variance']:g} | section 7.3.2's "
         f"{tt['imu_noise']['value']} read as a std, though sections 6.4.1 and 8.2.1 call the "
-        f"gyroscope noise \"{tt['gyro_noise']['value']}\" (its effect: \"Outdoor "
-        "orientation\" below) |",
+        f'gyroscope noise "{tt["gyro_noise"]["value"]}" (its effect: "Outdoor '
+        'orientation" below) |',
         f"| receiver offset T_r^v | {0:g} | Listing B.2 computes the RSSI from the vehicle pose |",
         f"| indoor stationary pose | ({_xy(sc[variant_name]['start_position'])}) | see "
-        f"\"Differences\": at the printed ({_xy(sc['indoor_stationary']['start_position'])}) "
+        f'"Differences": at the printed ({_xy(sc["indoor_stationary"]["start_position"])}) '
         "no marker passes the gates |",
         "",
     ]
@@ -882,28 +1037,41 @@ def _result_table_lines(t: dict[str, Any], sc: dict[str, Any]) -> list[str]:
     better = rows["odometry_imu"]["better"]
     m_rep = rep["method"] if rep else ""
     m_bet = better["method"] if better else ""
-    names = {"lls": "LLS (thesis)", "ml": "ML", "listing_b1": "Listing B.1, Gazebo K (thesis)",
-             "corrected": "corrected chain"}
+    names = {
+        "lls": "LLS (thesis)",
+        "ml": "ML",
+        "listing_b1": "Listing B.1, Gazebo K (thesis)",
+        "corrected": "corrected chain",
+    }
     extra = "printed_equations" in rows["odometry"]
-    lines += [f"### Table {t['table']}: {t['title']}", "",
-              f"Scenario `{t['simulated_scenario']}`, {t['quantity']} [{t['unit']}].", "",
-              f"| row | statistic | thesis | {names.get(m_rep, m_rep)} | "
-              f"{names.get(m_bet, m_bet)} |" + (" eqs 4.4-4.10 as printed |" if extra else ""),
-              "|---|---|---|---|---|" + ("---|" if extra else "")]
+    lines += [
+        f"### Table {t['table']}: {t['title']}",
+        "",
+        f"Scenario `{t['simulated_scenario']}`, {t['quantity']} [{t['unit']}].",
+        "",
+        f"| row | statistic | thesis | {names.get(m_rep, m_rep)} | "
+        f"{names.get(m_bet, m_bet)} |" + (" eqs 4.4-4.10 as printed |" if extra else ""),
+        "|---|---|---|---|---|" + ("---|" if extra else ""),
+    ]
     for row, label in (("odometry", "Odometry"), ("odometry_imu", "Odometry and IMU")):
         e = rows[row]
         if e["thesis"] is None and e["reproduction"] is None:
             continue
         for key in ("mean", "variance", "std"):
             th = "not printed" if e["thesis"] is None else e["thesis_printed"][key]
-            lines.append(f"| {label} | {key} | {th} | {_cell(e['reproduction'], key)} | "
-                         f"{_cell(e['better'], key)} |"
-                         + (f" {_cell(e['printed_equations'], key)} |" if extra else ""))
+            lines.append(
+                f"| {label} | {key} | {th} | {_cell(e['reproduction'], key)} | "
+                f"{_cell(e['better'], key)} |"
+                + (f" {_cell(e['printed_equations'], key)} |" if extra else "")
+            )
     if "printed_pose" in rows["odometry"]:
         pp = rows["odometry"]["printed_pose"]
         printed_xy = _xy(sc["indoor_stationary"]["start_position"])
-        lines += ["", f"At the printed pose ({printed_xy}): {pp['samples'] if pp else 0} raw "
-                  "estimates (every step is a localization failure, see below)."]
+        lines += [
+            "",
+            f"At the printed pose ({printed_xy}): {pp['samples'] if pp else 0} raw "
+            "estimates (every step is a localization failure, see below).",
+        ]
     lines.append("")
     return lines
 
@@ -911,17 +1079,24 @@ def _result_table_lines(t: dict[str, Any], sc: dict[str, Any]) -> list[str]:
 def _failure_lines(doc: dict[str, Any]) -> list[str]:
     """Localization failures by scenario and method."""
     lines: list[str] = []
-    lines += ["## Localization failures", "",
-              "| scenario | method | epochs / camera steps | failed (by cause) | mean heard / "
-              "detected |", "|---|---|---|---|---|"]
+    lines += [
+        "## Localization failures",
+        "",
+        "| scenario | method | epochs / camera steps | failed (by cause) | mean heard / detected |",
+        "|---|---|---|---|---|",
+    ]
     for name, f in doc["failures"].items():
         if "camera_steps" in f:
-            lines.append(f"| {name} | both chains | {f['camera_steps']} | "
-                         f"{f['failed'] or 'none'} | {f['mean_detections']:.2f} detections |")
+            lines.append(
+                f"| {name} | both chains | {f['camera_steps']} | "
+                f"{f['failed'] or 'none'} | {f['mean_detections']:.2f} detections |"
+            )
         else:
             for est, g in f.items():
-                lines.append(f"| {name} | {est} | {g['epochs']} | {g['failed'] or 'none'} | "
-                             f"{g['mean_heard']:.2f} transmitters |")
+                lines.append(
+                    f"| {name} | {est} | {g['epochs']} | {g['failed'] or 'none'} | "
+                    f"{g['mean_heard']:.2f} transmitters |"
+                )
     return lines
 
 
@@ -929,17 +1104,23 @@ def _ablation_lines(doc: dict[str, Any]) -> list[str]:
     """The outdoor ablations, one switch at a time."""
     lines: list[str] = []
     if doc.get("ablations"):
-        lines += ["", "## Ablations (outdoor, one switch at a time, same seeds)", "",
-                  "Rows marked *baseline* are the default configuration (the tables above).",
-                  "",
-                  "| table | scenario | variant | row | estimator | mean | variance | std |",
-                  "|---|---|---|---|---|---|---|---|"]
+        lines += [
+            "",
+            "## Ablations (outdoor, one switch at a time, same seeds)",
+            "",
+            "Rows marked *baseline* are the default configuration (the tables above).",
+            "",
+            "| table | scenario | variant | row | estimator | mean | variance | std |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
         for a in doc["ablations"]:
             st = a.get("stats") or {"mean": a.get("mean_error_m")}
             label = a["variant"] + (" *(baseline)*" if a.get("baseline") else "")
-            lines.append(f"| {a.get('table', '')} | {a['scenario']} | {label} | {a['row']} | "
-                         f"{a['estimator']} | {_cell(st, 'mean')} | {_cell(st, 'variance')} | "
-                         f"{_cell(st, 'std')} |")
+            lines.append(
+                f"| {a.get('table', '')} | {a['scenario']} | {label} | {a['row']} | "
+                f"{a['estimator']} | {_cell(st, 'mean')} | {_cell(st, 'variance')} | "
+                f"{_cell(st, 'std')} |"
+            )
     return lines
 
 
@@ -948,14 +1129,18 @@ def _speed_lines(doc: dict[str, Any]) -> list[str]:
     lines: list[str] = []
     sp = doc.get("speed")
     if sp and sp.get("simulated_steps_per_second_per_worker"):
-        lines += ["", "## Speed", "",
-                  f"The indoor runs simulated {sp['indoor_camera_steps']} camera steps in "
-                  f"{sp['indoor_worker_seconds']:.0f} worker-seconds: "
-                  f"{sp['simulated_steps_per_second_per_worker']:.1f} steps/s per worker "
-                  f"({sp['note']}). Real time is 15 steps/s (three cameras at 15 frames/s, "
-                  "Table 7.3). Run `pytest benchmarks/test_bench_pipeline.py "
-                  "--benchmark-group-by=group -s` for the per-stage and vehicle-side costs "
-                  "beside OpenCV's ArucoDetector."]
+        lines += [
+            "",
+            "## Speed",
+            "",
+            f"The indoor runs simulated {sp['indoor_camera_steps']} camera steps in "
+            f"{sp['indoor_worker_seconds']:.0f} worker-seconds: "
+            f"{sp['simulated_steps_per_second_per_worker']:.1f} steps/s per worker "
+            f"({sp['note']}). Real time is 15 steps/s (three cameras at 15 frames/s, "
+            "Table 7.3). Run `pytest benchmarks/test_bench_pipeline.py "
+            "--benchmark-group-by=group -s` for the per-stage and vehicle-side costs "
+            "beside OpenCV's ArucoDetector.",
+        ]
     return lines
 
 
@@ -1006,7 +1191,8 @@ def _glance(doc: dict[str, Any]) -> list[str]:
                 f"| {t['table']} | {t['simulated_scenario']} | {t['quantity']} [{t['unit']}] "
                 f"| {label} | {e['thesis_printed']['mean']} | {_cell(rep, 'mean')} "
                 f"({rep['method'] if rep else ''}) | {_cell(bet, 'mean')} "
-                f"({bet['method'] if bet else ''}) |")
+                f"({bet['method'] if bet else ''}) |"
+            )
     return out
 
 
@@ -1038,12 +1224,17 @@ def _own_variances(doc: dict[str, Any]) -> str:
     return "; ".join(f"{name} {_fmt(x)}, {_fmt(y)}" for name, (x, y) in sorted(v.items()))
 
 
-def _ablation(doc: dict[str, Any], table: str, row: str, variant: str,
-              estimator: str = "lls") -> dict[str, Any] | None:
+def _ablation(
+    doc: dict[str, Any], table: str, row: str, variant: str, estimator: str = "lls"
+) -> dict[str, Any] | None:
     """The statistics of one ablation row (None if the run did not make it)."""
     for a in doc.get("ablations") or []:
-        if (a.get("table"), a["row"], a["variant"], a["estimator"]) == (table, row, variant,
-                                                                        estimator):
+        if (a.get("table"), a["row"], a["variant"], a["estimator"]) == (
+            table,
+            row,
+            variant,
+            estimator,
+        ):
             return a.get("stats")
     return None
 
@@ -1076,12 +1267,16 @@ def _derived(doc: dict[str, Any]) -> dict[str, Any]:
 def _cause_sentence(c: dict[str, Any], doc: dict[str, Any]) -> str:
     thr = doc["discrepancies"]["threshold"]
     rep = next(x for x in doc["tables"] if x["table"] == c["table"])["rows"][c["row"]]
-    head = (f"**Table {c['table']}, {ROW_LABELS[c['row']]}, {c['statistic']}**: thesis "
-            f"{c['thesis_printed']}, reproduction {_cell(rep['reproduction'], c['statistic'])}"
-            f" (z = {_z(c['z'])}")
+    head = (
+        f"**Table {c['table']}, {ROW_LABELS[c['row']]}, {c['statistic']}**: thesis "
+        f"{c['thesis_printed']}, reproduction {_cell(rep['reproduction'], c['statistic'])}"
+        f" (z = {_z(c['z'])}"
+    )
     if c["outside"]:
-        head += (f"; no run of {c['seeds']} reaches it, per-seed range {_fmt(c['min'])} to "
-                 f"{_fmt(c['max'])}")
+        head += (
+            f"; no run of {c['seeds']} reaches it, per-seed range {_fmt(c['min'])} to "
+            f"{_fmt(c['max'])}"
+        )
     out = [head + ")."]
     if c["ratio"] is not None and c["ratio"] > 1:
         out.append(f"The thesis's value is {c['ratio']:.3g} times the reproduction's.")
@@ -1090,39 +1285,53 @@ def _cause_sentence(c: dict[str, Any], doc: dict[str, Any]) -> str:
     cause = c["cause"]
     ab: dict[str, Any] = c.get("cause_ablation") or {}
     if cause == "not_measured":
-        out.append("Cause not yet measured: no indoor ablation exists yet (renderer, detector, "
-                   "camera noise, chain); an ablation study is planned.")
+        out.append(
+            "Cause not yet measured: no indoor ablation exists yet (renderer, detector, "
+            "camera noise, chain); an ablation study is planned."
+        )
         if c["scenario"] == "indoor_moving" and c["statistic"] != "mean":
-            out.append("The moving errors are heavy-tailed (next section): a few large errors "
-                       "set the variance and std while the median is small.")
+            out.append(
+                "The moving errors are heavy-tailed (next section): a few large errors "
+                "set the variance and std while the median is small."
+            )
     elif cause == "measured":
-        out.append(f"Measured cause: the ablation \"{ab['variant']}\" gives {_fmt(ab['mean'])} "
-                   f"± {ab['mc_std']:.2g} (z = {_z(ab['z'])}) and pushes none of the row's other "
-                   f"statistics that were within |z| <= {thr:g} beyond it.")
+        out.append(
+            f'Measured cause: the ablation "{ab["variant"]}" gives {_fmt(ab["mean"])} '
+            f"± {ab['mc_std']:.2g} (z = {_z(ab['z'])}) and pushes none of the row's other "
+            f"statistics that were within |z| <= {thr:g} beyond it."
+        )
     elif cause == "partial":
         broken = ", ".join(f"{k} (z = {_z(ab['row_z'][k])})" for k in c.get("broken", []))
-        out.append(f"The ablation \"{ab['variant']}\" brings it within the spread "
-                   f"({_fmt(ab['mean'])} ± {ab['mc_std']:.2g}, z = {_z(ab['z'])}) but pushes "
-                   f"the row's {broken} beyond it: not a cause on its own, so unexplained.")
+        out.append(
+            f'The ablation "{ab["variant"]}" brings it within the spread '
+            f"({_fmt(ab['mean'])} ± {ab['mc_std']:.2g}, z = {_z(ab['z'])}) but pushes "
+            f"the row's {broken} beyond it: not a cause on its own, so unexplained."
+        )
     else:
         out.append("Unexplained.")
         if ab:
-            out.append(f"The nearest ablation, \"{ab['variant']}\", gives {_fmt(ab['mean'])} ± "
-                       f"{ab['mc_std']:.2g} (z = {_z(ab['z'])}).")
+            out.append(
+                f'The nearest ablation, "{ab["variant"]}", gives {_fmt(ab["mean"])} ± '
+                f"{ab['mc_std']:.2g} (z = {_z(ab['z'])})."
+            )
     if c["table"] in ("8.11", "8.12"):
         r = doc["derived"]["moving_yaw_mean_ratio_8_12_over_8_11"]
-        out.append(f"In the thesis Table 8.12's yaw mean is {r['thesis']:.2g} times 8.11's, "
-                   "although outdoor yaw comes from the IMU alone (section 8.2.1) and the two "
-                   f"runs differ only in the RSSI cut-off; in the reproduction the ratio is "
-                   f"{r['reproduction']:.2g}.")
+        out.append(
+            f"In the thesis Table 8.12's yaw mean is {r['thesis']:.2g} times 8.11's, "
+            "although outdoor yaw comes from the IMU alone (section 8.2.1) and the two "
+            f"runs differ only in the RSSI cut-off; in the reproduction the ratio is "
+            f"{r['reproduction']:.2g}."
+        )
     if c["table"] == "8.8":
         t = next(x for x in doc["tables"] if x["table"] == "8.8")["rows"]["odometry_imu"]
         f = doc["scenarios"]["outdoor_stationary_8"]
-        out.append(f"The thesis's row is a nearly constant offset (std {t['thesis_printed']['std']}"
-                   f" rad against a mean of {t['thesis_printed']['mean']}), which zero-mean "
-                   f"noise does not produce; the printed start yaw {f['start_yaw_rad']:g} "
-                   f"differs from half pi by {_fmt(f['yaw_offset_from_half_pi_rad'])} rad, a "
-                   "plausible source if the IMU reported half pi.")
+        out.append(
+            f"The thesis's row is a nearly constant offset (std {t['thesis_printed']['std']}"
+            f" rad against a mean of {t['thesis_printed']['mean']}), which zero-mean "
+            f"noise does not produce; the printed start yaw {f['start_yaw_rad']:g} "
+            f"differs from half pi by {_fmt(f['yaw_offset_from_half_pi_rad'])} rad, a "
+            "plausible source if the IMU reported half pi."
+        )
     return " ".join(out)
 
 
@@ -1148,8 +1357,7 @@ def _discrepancy_section(doc: dict[str, Any]) -> list[str]:
         "heavy-tailed errors are skewed, so the per-seed range is checked too.",
         "",
         f"**{d['flagged']} of {d['cells']} cells are flagged**"
-        + (f"; {len(untestable)} cannot be scored (one seed or no spread)." if untestable
-           else "."),
+        + (f"; {len(untestable)} cannot be scored (one seed or no spread)." if untestable else "."),
         "",
         "| table | row | statistic | thesis | reproduction | z | thesis outside every seed | "
         "cause |",
@@ -1160,40 +1368,55 @@ def _discrepancy_section(doc: dict[str, Any]) -> list[str]:
         mark = f"**{z}**" if c["flagged"] else z
         outside = "" if c["outside"] is None else ("yes" if c["outside"] else "no")
         rep = next(x for x in doc["tables"] if x["table"] == c["table"])["rows"][c["row"]]
-        lines.append(f"| {c['table']} | {ROW_LABELS[c['row']]} | {c['statistic']} | "
-                     f"{c['thesis_printed']} | {_cell(rep['reproduction'], c['statistic'])} | "
-                     f"{mark} | {outside} | {(c['cause'] or '').replace('_', ' ')} |")
-    lines += ["", "Every flagged cell, with its cause (an ablation of the same table and row "
-              "is a *measured* cause when it brings the cell within the threshold without "
-              "pushing another statistic of the row beyond it):", ""]
+        lines.append(
+            f"| {c['table']} | {ROW_LABELS[c['row']]} | {c['statistic']} | "
+            f"{c['thesis_printed']} | {_cell(rep['reproduction'], c['statistic'])} | "
+            f"{mark} | {outside} | {(c['cause'] or '').replace('_', ' ')} |"
+        )
+    lines += [
+        "",
+        "Every flagged cell, with its cause (an ablation of the same table and row "
+        "is a *measured* cause when it brings the cell within the threshold without "
+        "pushing another statistic of the row beyond it):",
+        "",
+    ]
     lines += [f"- {_cause_sentence(c, doc)}" for c in flagged]
     return [*lines, ""]
 
 
 def _tail_section(doc: dict[str, Any]) -> list[str]:
     tails = doc["tails"]["indoor_moving"]
-    lines = ["## Heavy tails of the moving indoor errors", "",
-             "Errors of `indoor_moving` pooled over seeds (raw: whole run; EKF: after the "
-             "initialization time).", "",
-             "| chain | row | quantity | mean | std | median | p90 | p99 | max |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "## Heavy tails of the moving indoor errors",
+        "",
+        "Errors of `indoor_moving` pooled over seeds (raw: whole run; EKF: after the "
+        "initialization time).",
+        "",
+        "| chain | row | quantity | mean | std | median | p90 | p99 | max |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for chain, by_q in tails.items():
         for q, by_row in by_q.items():
             for row, st in by_row.items():
                 if not st.get("samples"):
                     continue
-                lines.append(f"| {chain} | {ROW_LABELS[row]} | {q} | {_fmt(st['mean'])} | "
-                             f"{_fmt(st['std'])} | {_fmt(st['p50'])} | {_fmt(st['p90'])} | "
-                             f"{_fmt(st['p99'])} | {_fmt(st['max'])} |")
+                lines.append(
+                    f"| {chain} | {ROW_LABELS[row]} | {q} | {_fmt(st['mean'])} | "
+                    f"{_fmt(st['std'])} | {_fmt(st['p50'])} | {_fmt(st['p90'])} | "
+                    f"{_fmt(st['p99'])} | {_fmt(st['max'])} |"
+                )
     b1 = tails["listing_b1"]["position"]["odometry"]
     mean_c = _score(doc, "8.3", "odometry", "mean")
     std_c = _score(doc, "8.3", "odometry", "std")
     if b1.get("samples") and mean_c and std_c and mean_c["ratio"]:
-        lines += ["", f"With Listing B.1 the raw position error has median {_fmt(b1['p50'])} m "
-                  f"but p99 {_fmt(b1['p99'])} m and maximum {_fmt(b1['max'])} m: Table 8.3's "
-                  f"raw mean is {mean_c['ratio']:.3g} times smaller than the thesis's while its "
-                  f"std is {_fmt(std_c['mean'])} m against the thesis's "
-                  f"{std_c['thesis_printed']}, set by these few large errors."]
+        lines += [
+            "",
+            f"With Listing B.1 the raw position error has median {_fmt(b1['p50'])} m "
+            f"but p99 {_fmt(b1['p99'])} m and maximum {_fmt(b1['max'])} m: Table 8.3's "
+            f"raw mean is {mean_c['ratio']:.3g} times smaller than the thesis's while its "
+            f"std is {_fmt(std_c['mean'])} m against the thesis's "
+            f"{std_c['thesis_printed']}, set by these few large errors.",
+        ]
     return [*lines, ""]
 
 
@@ -1269,15 +1492,21 @@ def _outdoor_ekf(f: _Facts) -> str:
     small = f"Wi-Fi R = {SMALL_WIFI_R_M2:g} m^2"
     own = "Wi-Fi R = this scenario's raw-fix variance"
     small_means = [_ablation(doc, x, "odometry_imu", small) for x in stat]
-    larger = [s is not None and s["mean"] > _rep_mean(f.t[x], "odometry_imu")
-              for s, x in zip(small_means, stat, strict=True)]
-    small_word = ("larger in every stationary run" if all(larger) else
-                  "larger in some stationary runs only" if any(larger) else
-                  "not larger in any stationary run")
+    larger = [
+        s is not None and s["mean"] > _rep_mean(f.t[x], "odometry_imu")
+        for s, x in zip(small_means, stat, strict=True)
+    ]
+    small_word = (
+        "larger in every stationary run"
+        if all(larger)
+        else "larger in some stationary runs only"
+        if any(larger)
+        else "not larger in any stationary run"
+    )
     small_text = ", ".join(_fmt(x["mean"]) if x else "n/a" for x in small_means)
     raw_accel = _am(doc, "8.9", "odometry_imu", "accelerometer fused raw (robot_localization)")
     return (
-        f"- **Outdoor EKF** (rows \"Odometry and IMU\"): {f.ms(stat, 'odometry_imu')} m "
+        f'- **Outdoor EKF** (rows "Odometry and IMU"): {f.ms(stat, "odometry_imu")} m '
         f"stationary (thesis {f.ths(stat, 'odometry_imu')}), {f.ms(mov, 'odometry_imu')} m moving "
         f"(thesis {f.ths(mov, 'odometry_imu')}). The EKF's Wi-Fi R ({_fmt(fit_var[0])}, "
         f"{_fmt(fit_var[1])} m^2) is the raw fixes' own variance of the {f.n_tx('8.6')}-"
@@ -1307,7 +1536,7 @@ def _outdoor_orientation(f: _Facts) -> str:
         f"rad (thesis {f.ths(yaw_t, 'odometry_imu')}). The IMU noise is "
         f"section 7.3.2's {tt['imu_noise']['value']} read as a std of "
         f"{doc['parameters']['outdoor']['imu_noise_std']:g} on rates and accelerations, while "
-        f"sections 6.4.1 and 8.2.1 call the gyroscope noise \"{tt['gyro_noise']['value']}\". "
+        f'sections 6.4.1 and 8.2.1 call the gyroscope noise "{tt["gyro_noise"]["value"]}". '
         "Its effect, measured: with "
         + "; with ".join(f"{g} the yaw means are {yaw_means(g)} rad" for g in gyro)
         + ". The thesis's Table 8.8 row is a nearly constant offset (std "
@@ -1401,12 +1630,20 @@ def _timing(f: _Facts) -> str:
 def _differences(doc: dict[str, Any]) -> list[str]:
     """The report's "Differences from the thesis, explained": one bullet per function."""
     f = _Facts(doc)
-    bullets = (_wifi_alone, _maximum_likelihood, _outdoor_ekf, _outdoor_orientation,
-               _indoor_stationary, _indoor_accuracy, _chains, _timing)
+    bullets = (
+        _wifi_alone,
+        _maximum_likelihood,
+        _outdoor_ekf,
+        _outdoor_orientation,
+        _indoor_stationary,
+        _indoor_accuracy,
+        _chains,
+        _timing,
+    )
     return [
         "## Differences from the thesis, explained",
         "",
-        "Every flagged cell is discussed in \"Discrepancies beyond the Monte Carlo spread\" "
+        'Every flagged cell is discussed in "Discrepancies beyond the Monte Carlo spread" '
         "above; this section gives the context.",
         "",
         *(bullet(f) for bullet in bullets),
@@ -1420,13 +1657,24 @@ def main(argv: Sequence[str] | None = None) -> int:
         description="Reproduce the thesis's chapter-8 experiments (Tables 8.1-8.12).",
     )
     parser.add_argument("--quick", action="store_true", help="CI mode (about a minute)")
-    parser.add_argument("--seeds", type=int, default=None,
-                        help="indoor Monte Carlo seeds (default 3, quick 1); outdoor uses 10x")
-    parser.add_argument("--out", type=Path, default=Path("reports/reproduction"),
-                        help="output folder (default reports/reproduction)")
-    parser.add_argument("--shadowing", choices=("per_epoch", "per_link"), default="per_epoch",
-                        help="shadowing draw: per epoch shared by all links (Listing B.2, "
-                        "default) or per link")
+    parser.add_argument(
+        "--seeds",
+        type=int,
+        default=None,
+        help="indoor Monte Carlo seeds (default 3, quick 1); outdoor uses 10x",
+    )
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=Path("reports/reproduction"),
+        help="output folder (default reports/reproduction)",
+    )
+    parser.add_argument(
+        "--shadowing",
+        choices=("per_epoch", "per_link"),
+        default="per_epoch",
+        help="shadowing draw: per epoch shared by all links (Listing B.2, default) or per link",
+    )
     parser.add_argument("--workers", type=int, default=2, help="processes for the indoor runs")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
@@ -1434,8 +1682,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error("--seeds must be >= 1")
     if args.workers < 1:
         parser.error("--workers must be >= 1")
-    config = replace(RunConfig.from_args(args.quick, args.seeds, args.shadowing),
-                     workers=args.workers)
+    config = replace(
+        RunConfig.from_args(args.quick, args.seeds, args.shadowing), workers=args.workers
+    )
     doc = reproduce(config, args.out, progress=not args.no_progress)
     print(f"wrote {args.out / 'report.md'} ({doc['elapsed_s']:.0f} s)")
     return 0

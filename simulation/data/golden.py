@@ -12,11 +12,11 @@ Noisy PNGs do not compress (a thesis-noise 800 x 800 RGB frame is ~1.4 MB), so
 the committed frames are noise-free and each frame records ``noise.seed`` and
 ``noise.stddev`` (the thesis's ``N(0, 0.007)`` on the 0..1 scale, section
 7.3.2). :func:`agvloc.fixtures.golden_sets.load_image` applies the noise through the one
-documented function :func:`agvloc.reference.markers.synthetic.add_pixel_noise`. A few noisy frames are
-committed too (``noisy/``) and :mod:`tests.test_golden` checks that loading
-reproduces them bit for bit, which pins the noise function and its stream.
-Noise-free frames whose three channels are equal are stored as 8-bit grey PNG
-(lossless; ``load_image`` expands them to RGB before adding noise).
+documented function :func:`agvloc.reference.markers.synthetic.add_pixel_noise`. A few noisy frames
+are committed too (``noisy/``) and :mod:`tests.test_golden` checks that loading reproduces them bit
+for bit, which pins the noise function and its stream. Noise-free frames whose three channels are
+equal are stored as 8-bit grey PNG (lossless; ``load_image`` expands them to RGB before adding
+noise).
 
 Ground truth of a frame
 -----------------------
@@ -1067,7 +1067,9 @@ def _truth_document(
         "camera_source": "thesis Table 7.3 (800 x 800, hfov 1.3962634 rad, 8-bit RGB); "
         "f = width / (2 tan(hfov/2)); pixel-centre principal point",
         "noise": {
-            "function": "agvloc.reference.markers.synthetic.add_pixel_noise(image, stddev, rng=seed)",
+            "function": (
+                "agvloc.reference.markers.synthetic.add_pixel_noise(image, stddev, rng=seed)"
+            ),
             "model": "AWGN N(0, stddev) on 0..1 per pixel and channel, clipped, rounded "
             "(thesis section 7.3.2, Table 7.3: stddev 0.007)",
         },
@@ -1079,8 +1081,8 @@ def _truth_document(
             "camera_frame": "optical: z forward, x right, y down",
             "poses": "R_a_b, t_a_b map frame a to frame b: p_b = R_a_b p_a + t_a_b",
             "quaternions": "(x, y, z, w)",
-            "dictionaries": "names of agvloc.reference.markers.dictionaries; apriltag_36h11 drawn as "
-            "OpenCV 5 draws it (the AprilTag library's tag turned 180 degrees)",
+            "dictionaries": "names of agvloc.reference.markers.dictionaries; apriltag_36h11 "
+            "drawn as OpenCV 5 draws it (the AprilTag library's tag turned 180 degrees)",
         },
         "errors": [e.__dict__ for e in errors],
         "frames": frames,
@@ -1150,7 +1152,8 @@ def _folder_size(folder: Path) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
-        prog="python -m agvloc.simulation.data.golden", description="Regenerate the golden image sets."
+        prog="python -m agvloc.simulation.data.golden",
+        description="Regenerate the golden image sets.",
     )
     parser.add_argument("--out", default=str(GOLDEN_ROOT), help="output folder (%(default)s)")
     parser.add_argument("--only", nargs="*", choices=SET_NAMES, help="render only these sets")
@@ -1186,7 +1189,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("the golden sets exceed their size budget", file=sys.stderr)
     if not args.no_manifest and out.resolve() == GOLDEN_ROOT.resolve():
         res = subprocess.run(
-            [sys.executable, "-m", "agvloc.fixtures.manifest", "update", "--split", "golden"], check=False
+            [sys.executable, "-m", "agvloc.fixtures.manifest", "update", "--split", "golden"],
+            check=False,
         )
         if res.returncode != 0:
             print("manifest update failed", file=sys.stderr)

@@ -7,8 +7,8 @@ which of the thesis's Tables 8.1-8.12 it reproduces. Each value carries its prov
 file's ``provenance`` object (thesis equation, section or table, or "inferred" with the reason).
 
 Validation (:func:`load_scenario`, :func:`parse_scenario`) rejects a bad file with
-:class:`ScenarioError` (an :class:`~agvloc.reference.errors.InvalidArgumentError`) whose ``argument``
-is ``"<file>: <field>"``, e.g. ``"indoor_moving.json: markers[3]"``:
+:class:`ScenarioError` (an :class:`~agvloc.reference.errors.InvalidArgumentError`) whose
+``argument`` is ``"<file>: <field>"``, e.g. ``"indoor_moving.json: markers[3]"``:
 
 - a missing field, an unknown field (a misspelt optional one), a wrong type, a non-finite
   number;
@@ -34,7 +34,7 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -90,8 +90,8 @@ class Region:
         )
 
 
-#: The buildings' floor, inferred from the marker walls of Tables A.5-A.6 (each wall is the
-#: plane of a row of markers; the same walls as the golden-set world of agvloc.simulation.data.golden).
+# : The buildings' floor, inferred from the marker walls of Tables A.5-A.6 (each wall is the : plane
+# of a row of markers; the same walls as the golden-set world of agvloc.simulation.data.golden).
 INDOOR_REGIONS: tuple[Region, ...] = (
     Region(
         "potroom 1",
@@ -186,7 +186,8 @@ class Scenario:
         )
 
     def trajectory(self, rate_hz: float = 15.0, *, duration_s: float | None = None) -> Any:
-        """The sampled :class:`agvloc.simulation.data.trajectory.Trajectory` of the run at ``rate_hz``.
+        """The sampled :class:`agvloc.simulation.data.trajectory.Trajectory` of the run at
+        ``rate_hz``.
 
         ``duration_s`` shortens a stationary run (quick mode); moving runs always drive the
         whole path.
@@ -392,6 +393,40 @@ _KNOWN_FIELDS = frozenset(
 )
 
 
+class _SPathFields(NamedTuple):
+    end: FloatArray | None
+    speed: float
+    middle: float | None
+    radii: tuple[float, float] | None
+    first: Literal["left", "right"] | None
+
+
+def _s_path_fields(r: _Reader, source: str, env: str, yaw: float) -> _SPathFields:
+    """The moving scenario's S path (eqs 8.1-8.4): its end, speed, middle segment, radii and
+    first turn; the path ends with the start heading."""
+    end = r.vector("end_position", 3)
+    _check_in_world(r, "end_position", env, end)
+    end_yaw = r.number("end_yaw_rad")
+    if end_yaw != yaw:
+        r.fail(
+            "end_yaw_rad",
+            f"is {end_yaw!r} but the S path ends with the start heading "
+            f"{yaw!r} (eqs 8.2 and 8.4: theta_1 = theta_0)",
+        )
+    speed = r.number("speed_m_s", positive=True)
+    pr = _Reader(r.raw("path"), f"{source}: path")
+    middle = pr.number("middle_m", positive=True)
+    rad = pr.raw("radii_m")
+    if not isinstance(rad, list) or len(rad) != 2:
+        pr.fail("radii_m", f"must be a list of 2 radii, got {rad!r}")
+    radii = (
+        pr.number("radii_m[0]", rad[0], positive=True),
+        pr.number("radii_m[1]", rad[1], positive=True),
+    )
+    first = pr.text("first_turn", ("left", "right"))
+    return _SPathFields(end, speed, middle, radii, first)  # type: ignore[arg-type]
+
+
 def parse_scenario(data: Any, source: str = "<scenario>") -> Scenario:
     """Validate a decoded scenario document and return the :class:`Scenario`.
 
@@ -420,36 +455,13 @@ def parse_scenario(data: Any, source: str = "<scenario>") -> Scenario:
     yaw = r.number("start_yaw_rad")
     hold = r.optional_number("hold_s", non_negative=True) or 0.0
 
-    end = None
     duration = None
-    middle = None
-    radii: tuple[float, float] | None = None
-    first: Literal["left", "right"] | None = None
-    speed = 0.0
+    path = _SPathFields(None, 0.0, None, None, None)
     if motion == "stationary":
         duration = r.number("duration_s", positive=True)
     else:
-        end = r.vector("end_position", 3)
-        _check_in_world(r, "end_position", env, end)
-        end_yaw = r.number("end_yaw_rad")
-        if end_yaw != yaw:
-            r.fail(
-                "end_yaw_rad",
-                f"is {end_yaw!r} but the S path ends with the start heading "
-                f"{yaw!r} (eqs 8.2 and 8.4: theta_1 = theta_0)",
-            )
-        speed = r.number("speed_m_s", positive=True)
-        path = r.raw("path")
-        pr = _Reader(path, f"{source}: path")
-        middle = pr.number("middle_m", positive=True)
-        rad = pr.raw("radii_m")
-        if not isinstance(rad, list) or len(rad) != 2:
-            pr.fail("radii_m", f"must be a list of 2 radii, got {rad!r}")
-        radii = (
-            pr.number("radii_m[0]", rad[0], positive=True),
-            pr.number("radii_m[1]", rad[1], positive=True),
-        )
-        first = pr.text("first_turn", ("left", "right"))  # type: ignore[assignment]
+        path = _s_path_fields(r, source, env, yaw)
+    end, speed, middle, radii, first = path
 
     cutoff = tx = None
     layout = None

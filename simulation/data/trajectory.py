@@ -276,9 +276,9 @@ def s_path_trajectory(
     """The vehicle driving ``path`` at ``speed`` [m/s] (5 m/s in eqs 8.2 and 8.4).
 
     The vehicle stands still for ``hold_s`` seconds (the EKF initialization, see
-    :mod:`agvloc.simulation.chapter8.reproduce`), then accelerates uniformly to ``speed`` over ``ramp_s``
-    seconds (0 for a velocity step) and keeps it to the end of the path, where the run ends.
-    ``height`` is the constant z of the vehicle origin (0.35 m in chapter 8).
+    :mod:`agvloc.simulation.chapter8.reproduce`), then accelerates uniformly to ``speed`` over
+    ``ramp_s`` seconds (0 for a velocity step) and keeps it to the end of the path, where the run
+    ends. ``height`` is the constant z of the vehicle origin (0.35 m in chapter 8).
     """
     v = as_positive(speed, "speed")
     hold = as_positive(hold_s, "hold_s", allow_zero=True)

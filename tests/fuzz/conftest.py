@@ -10,9 +10,18 @@ _TALLY = pytest.StashKey[Counter[tuple[str, str]]]()
 
 #: Outcome classes in the order the table prints them; the first two are fine.
 CLASSES = (
-    "ok-typed", "ok-finite", "other-exception", "accepted-invalid", "wrong-argument",
-    "silent-non-finite", "crash", "hang", "no-example", "base-failed", "allowed",
-)  # fmt: skip
+    "ok-typed",
+    "ok-finite",
+    "other-exception",
+    "accepted-invalid",
+    "wrong-argument",
+    "silent-non-finite",
+    "crash",
+    "hang",
+    "no-example",
+    "base-failed",
+    "allowed",
+)
 # "allowed": a bad outcome of the explicit allow-list (a documented decision).
 
 
@@ -33,7 +42,5 @@ def pytest_terminal_summary(terminalreporter: pytest.TerminalReporter) -> None:
     tw.section("public-API fuzz outcomes (calls)")
     tw.line(f"{'module':<{width}} " + " ".join(f"{c:>17}" for c in used))
     for m in [*modules, "total"]:
-        counts = [
-            sum(tally[k, c] for k in modules) if m == "total" else tally[m, c] for c in used
-        ]
+        counts = [sum(tally[k, c] for k in modules) if m == "total" else tally[m, c] for c in used]
         tw.line(f"{m:<{width}} " + " ".join(f"{n:>17}" for n in counts))

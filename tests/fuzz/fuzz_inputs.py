@@ -162,8 +162,9 @@ def _engine_predict(rng: Rng) -> Any:
 def _engine_buffers(rng: Rng, layout: str) -> Any:
     from agvloc.reference.ekf.batch.interface import StateBuffers
 
-    return StateBuffers(_engine_x(rng, layout), _engine_P(rng, layout),
-                        _buffer(layout, 0), _buffer(layout, 1))  # fmt: skip
+    return StateBuffers(
+        _engine_x(rng, layout), _engine_P(rng, layout), _buffer(layout, 0), _buffer(layout, 1)
+    )
 
 
 def _ekf_measurement(rng: Rng) -> Any:
@@ -224,8 +225,11 @@ def _tmp_png_target(rng: Rng) -> Path:
 _rot_ex = _ex(_rot, "rotation", strategy=st_loc.rotations())
 _t_ex = _ex(_vec(3), strategy=st_loc.translations(10.0))
 _rpy_ex = _ex(_vec(3, 0.5), strategy=st_loc.rpy_angles())
-_q_ex = _ex(lambda rng: np.array([0.1, -0.2, 0.3, 0.9]) / np.linalg.norm([0.1, -0.2, 0.3, 0.9]),
-            "quaternion", strategy=st_loc.quaternions())
+_q_ex = _ex(
+    lambda rng: np.array([0.1, -0.2, 0.3, 0.9]) / np.linalg.norm([0.1, -0.2, 0.3, 0.9]),
+    "quaternion",
+    strategy=st_loc.quaternions(),
+)
 _K_ex = _ex(_K, strategy=st_loc.intrinsics())
 _pts3 = _ex(lambda rng: rng.uniform(-1, 1, size=(6, 3)) + np.array([0.0, 0.0, 5.0]))
 _gray = _ex(_marker_frame)
@@ -234,97 +238,169 @@ _cov15 = _ex(_spd(15), "covariance")
 
 EXAMPLES: dict[str, Ex] = {
     # frames / camera geometry
-    "R": _rot_ex, "R_a_b": _rot_ex, "R_b_c": _rot_ex, "R_t_c": _rot_ex, "R_c_v": _rot_ex,
-    "R_v_c": _rot_ex, "R_t_w": _rot_ex, "R_v_t": _rot_ex, "R_v_w": _rot_ex,
-    "t": _t_ex, "T": _t_ex, "t_a_b": _t_ex, "t_b_c": _t_ex, "t_t_c": _ex(lambda r: np.array(
-        [0.1, 0.0, 2.5])), "t_c_v": _t_ex, "t_v_c": _t_ex, "t_t_w": _t_ex, "t_v_t": _t_ex,
-    "t_r_v": _t_ex, "p_receiver": _t_ex,
-    "points": _pts3, "points_a": _pts3, "points_camera": _pts3,
-    "q": _q_ex, "rpy": _rpy_ex, "rpy_rates": _ex(_vec(3, 0.2)),
-    "a": _ex(_vec(5, 3.0), "any_shape"), "angle": _ex(_vec(5, 3.0), "any_shape"),
-    "M": _ex(lambda rng: np.vstack([np.hstack([_rot(rng), rng.normal(size=(3, 1))]),
-                                    [[0, 0, 0, 1]]])),
-    "K": _K_ex, "camera_matrix": _K_ex,
-    "f": _ex(lambda r: 0.004), "s_x": _ex(lambda r: 1e5), "s_y": _ex(lambda r: 1e5),
-    "s_theta": _ex(lambda r: 0.0), "o_x": _ex(lambda r: 320.0), "o_y": _ex(lambda r: 240.0),
-    "width": _ex(lambda r: 640, "size"), "height": _ex(lambda r: 480, "size"),
-    "hfov": _ex(lambda r: 1.2), "principal_point": _ex(lambda r: "pixel_center"),
-    "distortion": _ex(lambda r: np.array([0.01, -0.001, 0.0, 0.0, 0.0]),
-                      strategy=st_loc.distortions(0.1)),
+    "R": _rot_ex,
+    "R_a_b": _rot_ex,
+    "R_b_c": _rot_ex,
+    "R_t_c": _rot_ex,
+    "R_c_v": _rot_ex,
+    "R_v_c": _rot_ex,
+    "R_t_w": _rot_ex,
+    "R_v_t": _rot_ex,
+    "R_v_w": _rot_ex,
+    "t": _t_ex,
+    "T": _t_ex,
+    "t_a_b": _t_ex,
+    "t_b_c": _t_ex,
+    "t_t_c": _ex(lambda r: np.array([0.1, 0.0, 2.5])),
+    "t_c_v": _t_ex,
+    "t_v_c": _t_ex,
+    "t_t_w": _t_ex,
+    "t_v_t": _t_ex,
+    "t_r_v": _t_ex,
+    "p_receiver": _t_ex,
+    "points": _pts3,
+    "points_a": _pts3,
+    "points_camera": _pts3,
+    "q": _q_ex,
+    "rpy": _rpy_ex,
+    "rpy_rates": _ex(_vec(3, 0.2)),
+    "a": _ex(_vec(5, 3.0), "any_shape"),
+    "angle": _ex(_vec(5, 3.0), "any_shape"),
+    "M": _ex(
+        lambda rng: np.vstack([np.hstack([_rot(rng), rng.normal(size=(3, 1))]), [[0, 0, 0, 1]]])
+    ),
+    "K": _K_ex,
+    "camera_matrix": _K_ex,
+    "f": _ex(lambda r: 0.004),
+    "s_x": _ex(lambda r: 1e5),
+    "s_y": _ex(lambda r: 1e5),
+    "s_theta": _ex(lambda r: 0.0),
+    "o_x": _ex(lambda r: 320.0),
+    "o_y": _ex(lambda r: 240.0),
+    "width": _ex(lambda r: 640, "size"),
+    "height": _ex(lambda r: 480, "size"),
+    "hfov": _ex(lambda r: 1.2),
+    "principal_point": _ex(lambda r: "pixel_center"),
+    "distortion": _ex(
+        lambda r: np.array([0.01, -0.001, 0.0, 0.0, 0.0]), strategy=st_loc.distortions(0.1)
+    ),
     "coeffs": _ex(lambda r: np.array([0.01, -0.001, 0.0, 0.0, 0.0])),
     "dist_coeffs": _ex(lambda r: np.zeros(5)),
     "xy": _ex(lambda rng: rng.uniform(-0.3, 0.3, size=(6, 2))),
     "pixels": _ex(lambda rng: rng.uniform(100, 400, size=(6, 2))),
     "depth": _ex(lambda rng: rng.uniform(1, 5, size=6), "scalar_ok"),
     "min_depth": _ex(lambda r: 0.0),
-    "camera_mounts": _ex(_mounts), "marker_poses": _ex(_marker_poses),
+    "camera_mounts": _ex(_mounts),
+    "marker_poses": _ex(_marker_poses),
     "observation": _ex(_observation),
     "name": _ex(lambda r: "rotation"),
     # rssi / trilateration
     "frequency": _ex(lambda r: 2.4e9),
     "distance": _ex(lambda rng: rng.uniform(1.0, 50.0, size=4), "any_shape"),
-    "power_dbm": _ex(lambda r: np.array([-40.0, -70.0]), "any_shape"), "power": _ex(lambda r: 1e-6),
-    "gain_dbi": _ex(lambda r: 2.0), "gain": _ex(lambda r: 1.6),
-    "gain_tx": _ex(lambda r: 1.0), "gain_rx": _ex(lambda r: 1.0),
+    "power_dbm": _ex(lambda r: np.array([-40.0, -70.0]), "any_shape"),
+    "power": _ex(lambda r: 1e-6),
+    "gain_dbi": _ex(lambda r: 2.0),
+    "gain": _ex(lambda r: 1.6),
+    "gain_tx": _ex(lambda r: 1.0),
+    "gain_rx": _ex(lambda r: 1.0),
     "rssi_dbm": _ex(lambda r: np.array([-45.0, -60.0, -75.0]), "any_shape"),
     "rssi": _ex(lambda r: np.array([-45.0, -60.0, -95.0]), "any_shape"),
-    "radio": _ex(_radio), "exponent": _ex(lambda r: 2.2), "cutoff_dbm": _ex(lambda r: -85.0),
-    "above_reference": _ex(lambda r: "use"), "shadowing_db": _ex(lambda r: 0.0),
-    "shape": _ex(lambda r: 4, "size"), "sigma_db": _ex(lambda r: 4.0),
-    "mode": _ex(lambda r: "per_link"), "rng": _ex(lambda r: 7),
-    "beacons": _ex(_beacons), "ranges": _ex(_ranges), "position": _ex(lambda r: np.array(
-        [12.0, 9.0, 1.0])),
-    "A": _ex(lambda rng: rng.normal(size=(5, 3))), "b": _ex(lambda rng: rng.normal(size=5)),
+    "radio": _ex(_radio),
+    "exponent": _ex(lambda r: 2.2),
+    "cutoff_dbm": _ex(lambda r: -85.0),
+    "above_reference": _ex(lambda r: "use"),
+    "shadowing_db": _ex(lambda r: 0.0),
+    "shape": _ex(lambda r: 4, "size"),
+    "sigma_db": _ex(lambda r: 4.0),
+    "mode": _ex(lambda r: "per_link"),
+    "rng": _ex(lambda r: 7),
+    "beacons": _ex(_beacons),
+    "ranges": _ex(_ranges),
+    "position": _ex(lambda r: np.array([12.0, 9.0, 1.0])),
+    "A": _ex(lambda rng: rng.normal(size=(5, 3))),
+    "b": _ex(lambda rng: rng.normal(size=5)),
     "usable": _ex(lambda r: np.ones(5, dtype=bool)),
     "transmitters": _ex(_wifi_tx),
     "max_iterations": _ex(lambda r: 50, "size"),
     # imu
     "times": _ex(lambda r: np.arange(20) * 0.1),
     "positions": _ex(lambda rng: np.cumsum(rng.normal(size=(20, 3)) * 0.01, axis=0)),
-    "acceleration_world": _ex(_vec(3)), "angular_velocity": _ex(_vec(3, 0.1)),
+    "acceleration_world": _ex(_vec(3)),
+    "angular_velocity": _ex(_vec(3, 0.1)),
     "accelerometer": _ex(lambda r: np.array([0.1, 0.0, 9.8])),
-    "model": _ex(_imu_model), "gravity": _ex(lambda r: 9.80665),
+    "model": _ex(_imu_model),
+    "gravity": _ex(lambda r: 9.80665),
     # ekf
-    "x": _ex(_state), "x0": _ex(_state), "x_true": _ex(_state), "x_estimate": _ex(_state),
-    "P": _cov15, "P0": _cov15, "Q": _ex(_spd(15, 0.01), "covariance"),
-    "dt": _ex(lambda r: 0.05), "q_convention": _ex(lambda r: "rate"),
-    "z": _ex(lambda r: np.array([1.0, 2.0, 0.1])), "indices": _ex(lambda r: (0, 1, 5)),
-    "innovation": _ex(_vec(3)), "S": _ex(_spd(3), "covariance"),
-    "dof": _ex(lambda r: 3, "size"), "runs": _ex(lambda r: 10, "size"),
+    "x": _ex(_state),
+    "x0": _ex(_state),
+    "x_true": _ex(_state),
+    "x_estimate": _ex(_state),
+    "P": _cov15,
+    "P0": _cov15,
+    "Q": _ex(_spd(15, 0.01), "covariance"),
+    "dt": _ex(lambda r: 0.05),
+    "q_convention": _ex(lambda r: "rate"),
+    "z": _ex(lambda r: np.array([1.0, 2.0, 0.1])),
+    "indices": _ex(lambda r: (0, 1, 5)),
+    "innovation": _ex(_vec(3)),
+    "S": _ex(_spd(3), "covariance"),
+    "dof": _ex(lambda r: 3, "size"),
+    "runs": _ex(lambda r: 10, "size"),
     "confidence": _ex(lambda r: 0.95),
     "values": _ex(lambda rng: rng.chisquare(3, size=20), "any_shape"),
     "bounds": _ex(lambda r: (0.5, 9.0)),
-    "two_d_mode": _ex(lambda r: False), "gate": _ex(lambda r: None),
+    "two_d_mode": _ex(lambda r: False),
+    "gate": _ex(lambda r: None),
     "measurement": _ex(_ekf_measurement),
     # markers
-    "marker_id": _ex(lambda r: 5), "image": _gray, "gray": _gray, "canvas": _ex(
-        lambda r: np.full((120, 120), 128.0)),
-    "binary": _ex(lambda r: _binary()), "quads": _ex(_quads),
-    "quad": _ex(lambda r: _quads(r)[0]), "corners": _ex(lambda r: _quads(r)[0]),
-    "orientation": _ex(lambda r: 1), "cell_px": _ex(lambda r: 10.0),
+    "marker_id": _ex(lambda r: 5),
+    "image": _gray,
+    "gray": _gray,
+    "canvas": _ex(lambda r: np.full((120, 120), 128.0)),
+    "binary": _ex(lambda r: _binary()),
+    "quads": _ex(_quads),
+    "quad": _ex(lambda r: _quads(r)[0]),
+    "corners": _ex(lambda r: _quads(r)[0]),
+    "orientation": _ex(lambda r: 1),
+    "cell_px": _ex(lambda r: 10.0),
     "grid_size": _ex(lambda r: 9, "size"),
-    "means": _ex(lambda r: _means()), "border_cells": _ex(lambda r: 2),
-    "dictionary": _ex(lambda r: "alvar"), "params": _ex(_detector_params),
-    "cells": _ex(lambda r: _cells()), "grid": _ex(lambda r: _cells()[2:7, 2:7]),
-    "word": _bits, "bits": _bits, "data": _ex(lambda r: np.array([1, 0, 1, 1], dtype=np.uint8)),
-    "nibble": _ex(lambda r: 11), "exponents": _ex(lambda r: (16, 12, 5, 0)),
+    "means": _ex(lambda r: _means()),
+    "border_cells": _ex(lambda r: 2),
+    "dictionary": _ex(lambda r: "alvar"),
+    "params": _ex(_detector_params),
+    "cells": _ex(lambda r: _cells()),
+    "grid": _ex(lambda r: _cells()[2:7, 2:7]),
+    "word": _bits,
+    "bits": _bits,
+    "data": _ex(lambda r: np.array([1, 0, 1, 1], dtype=np.uint8)),
+    "nibble": _ex(lambda r: 11),
+    "exponents": _ex(lambda r: (16, 12, 5, 0)),
     "values_int": _ex(lambda r: np.array([3, 255], dtype=np.int64)),
-    "sigma": _ex(lambda r: 1.2), "kernel": _ex(lambda r: np.ones((3, 3)) / 9),
-    "axis": _ex(lambda r: 1), "marker_size": _ex(lambda r: 0.2),
-    "marker_size_m": _ex(lambda r: 0.2), "marker_sizes": _ex(lambda r: 0.2),
-    "detections": _ex(_detections), "camera": _ex(lambda r: "front"),
+    "sigma": _ex(lambda r: 1.2),
+    "kernel": _ex(lambda r: np.ones((3, 3)) / 9),
+    "axis": _ex(lambda r: 1),
+    "marker_size": _ex(lambda r: 0.2),
+    "marker_size_m": _ex(lambda r: 0.2),
+    "marker_sizes": _ex(lambda r: 0.2),
+    "detections": _ex(_detections),
+    "camera": _ex(lambda r: "front"),
     "detections_by_camera": _ex(lambda r: {"front": _detections(r)}),
     "camera_matrices": _ex(_K),
-    "path": _ex(_png, "path"), "paths": _ex(lambda r: [_png(r)], "path"),
-    "pixels_per_cell": _ex(lambda r: 10, "size"), "quiet_zone_cells": _ex(lambda r: 1),
+    "path": _ex(_png, "path"),
+    "paths": _ex(lambda r: [_png(r)], "path"),
+    "pixels_per_cell": _ex(lambda r: 10, "size"),
+    "quiet_zone_cells": _ex(lambda r: 1),
     "supersample": _ex(lambda r: 4, "size"),
 }
 
 # Where a parameter name means something else in one function.
 SPECIFIC: dict[str, Ex] = {
-    "frames.Transform.rotation": _rot_ex, "frames.Transform.translation": _t_ex,
-    "camera.Intrinsics.fx": _ex(lambda r: 500.0), "camera.Intrinsics.fy": _ex(lambda r: 500.0),
-    "camera.Intrinsics.cx": _ex(lambda r: 320.0), "camera.Intrinsics.cy": _ex(lambda r: 240.0),
+    "frames.Transform.rotation": _rot_ex,
+    "frames.Transform.translation": _t_ex,
+    "camera.Intrinsics.fx": _ex(lambda r: 500.0),
+    "camera.Intrinsics.fy": _ex(lambda r: 500.0),
+    "camera.Intrinsics.cx": _ex(lambda r: 320.0),
+    "camera.Intrinsics.cy": _ex(lambda r: 240.0),
     "camera.Intrinsics.skew": _ex(lambda r: 0.0),
     "rssi.RadioSpec.tx_power_dbm": _ex(lambda r: 20.0),
     "rssi.RadioSpec.tx_gain_dbi": _ex(lambda r: 2.0),
@@ -343,8 +419,7 @@ SPECIFIC: dict[str, Ex] = {
     "consistency.nees.P": _cov15,
     "consistency.average_nees.x_true": _ex(lambda r: _states(4)(r).reshape(2, 2, 15)),
     "consistency.average_nees.x_estimate": _ex(lambda r: _states(4)(r).reshape(2, 2, 15)),
-    "consistency.average_nees.P": _ex(lambda r: _covs(4)(r).reshape(2, 2, 15, 15),
-                                      "covariance"),
+    "consistency.average_nees.P": _ex(lambda r: _covs(4)(r).reshape(2, 2, 15, 15), "covariance"),
     "trilateration.crlb.beacons": _ex(_beacons),
     "trilateration.trilaterate_lls_batch.ranges": _ex(lambda r: _ranges(r)[None]),
     "trilateration.trilaterate_ml_batch.ranges": _ex(lambda r: _ranges(r)[None]),
@@ -352,21 +427,24 @@ SPECIFIC: dict[str, Ex] = {
     "trilateration.ml_start_weights.usable": _ex(lambda r: np.ones((1, 5), dtype=bool)),
     "trilateration.receiver_to_vehicle.R_v_w": _rot_ex,
     "imu.imu_from_trajectory.rpy": _ex(lambda rng: rng.normal(size=(20, 3)) * 0.1),
-    "markers.dictionaries.popcount.values": _ex(lambda r: np.array([3, 255], dtype=np.int64),
-                                                "any_shape"),
+    "markers.dictionaries.popcount.values": _ex(
+        lambda r: np.array([3, 255], dtype=np.int64), "any_shape"
+    ),
     "markers.detector.refine_corners_edges.cell_px": _ex(lambda r: 10.0),
     "markers.detector.classify_cells.border_cells": _ex(lambda r: 2),
     "markers.coding.crc16.data": _ex(lambda r: b"agvloc"),
     "markers.codec.hamming84_decode.word": _bits,
     "markers.coding.hamming_decode.word": _ex(
-        lambda r: np.array([0, 1, 1, 0, 0, 1, 1], dtype=np.uint8)),
+        lambda r: np.array([0, 1, 1, 0, 0, 1, 1], dtype=np.uint8)
+    ),
     "markers.codec.cells_to_image.cells": _ex(lambda r: _cells()),
     "markers.synthetic.draw_cells.cells": _ex(lambda r: _cells()),
     "markers.synthetic.draw_cells.corners": _ex(lambda r: _quads(r)[0]),
     "markers.synthetic.draw_marker.corners": _ex(lambda r: _quads(r)[0]),
     "markers.synthetic.add_pixel_noise.sigma": _ex(lambda r: 0.007),
     "markers.synthetic.marker_corners_in_image.R_t_c": _ex(
-        lambda r: np.array([[1.0, 0, 0], [0, -1, 0], [0, 0, -1]]), "rotation"),
+        lambda r: np.array([[1.0, 0, 0], [0, -1, 0], [0, 0, -1]]), "rotation"
+    ),
     "markers.dictionaries.write_marker_png.path": _ex(_tmp_png_target, "path"),
     "markers.detector.decode_image.data": _ex(lambda r: _png(r).read_bytes()),
     "trilateration.trilaterate_lls_batch.usable": _ex(lambda r: np.ones((1, 5), dtype=bool)),
@@ -375,7 +453,8 @@ SPECIFIC: dict[str, Ex] = {
     "markers.imaging.gaussian_smooth.image": _ex(lambda r: _marker_frame(r).astype(float)),
     "markers.imaging.sobel_gradient.image": _ex(lambda r: _marker_frame(r).astype(float)),
     "markers.imaging.spatial_operation.image": _ex(lambda r: _marker_frame(r).astype(float)),
-    "validation.as_array.value": _ex(_vec(3)), "validation.as_array.name": _ex(lambda r: "v"),
+    "validation.as_array.value": _ex(_vec(3)),
+    "validation.as_array.name": _ex(lambda r: "v"),
     "validation.as_positive.value": _ex(lambda r: 2.0),
     "validation.as_scalar.value": _ex(lambda r: 2.0),
     "validation.as_rotation.value": _rot_ex,
@@ -447,15 +526,19 @@ SPECIFIC: dict[str, Ex] = {
 
 # The compiled engines' step functions share one signature (Engine.step's): AoS buffers for
 # numba_engine.run, the SoA views for run_soa and interface.prepare(soa=True).
-for _fn, _layout in (("ekf.batch.numba_engine.run", "aos"),
-                     ("ekf.batch.numba_engine.run_soa", "soa"),
-                     ("ekf.batch.native_engine.run_soa", "soa"),
-                     ("ekf.batch.interface.prepare", "aos")):
-    SPECIFIC.update({
-        f"{_fn}.buffers": _ex(functools.partial(_engine_buffers, layout=_layout)),
-        f"{_fn}.predict": _ex(_engine_predict),
-        f"{_fn}.update": _ex(_engine_measurement),
-    })
+for _fn, _layout in (
+    ("ekf.batch.numba_engine.run", "aos"),
+    ("ekf.batch.numba_engine.run_soa", "soa"),
+    ("ekf.batch.native_engine.run_soa", "soa"),
+    ("ekf.batch.interface.prepare", "aos"),
+):
+    SPECIFIC.update(
+        {
+            f"{_fn}.buffers": _ex(functools.partial(_engine_buffers, layout=_layout)),
+            f"{_fn}.predict": _ex(_engine_predict),
+            f"{_fn}.update": _ex(_engine_measurement),
+        }
+    )
 SPECIFIC["ekf.batch.interface.prepare.soa"] = _ex(lambda r: False)
 
 #: Methods fuzzed as well: "module.Class.method" -> the instance they are called on.
@@ -478,14 +561,16 @@ METHODS["ekf.Filter.process"] = _ekf_filter
 METHODS["ekf.Filter.predict_to"] = _ekf_filter
 METHODS["ekf.BatchFilter.predict"] = _batch_filter
 METHODS["ekf.BatchFilter.update"] = _batch_filter
-SPECIFIC.update({
-    "ekf.Filter.predict_to.time": _ex(lambda r: 0.2),
-    "ekf.BatchFilter.predict.dt": _ex(lambda r: 0.05),
-    "ekf.BatchFilter.predict.Q": _ex(_spd(15, 0.01), "covariance"),
-    "ekf.BatchFilter.update.z": _ex(lambda r: np.array([1.0, 2.0, 0.1])),
-    "ekf.BatchFilter.update.R": _ex(lambda r: np.eye(3) * 0.1, "covariance"),
-    "ekf.BatchFilter.update.indices": _ex(lambda r: (0, 1, 5)),
-})
+SPECIFIC.update(
+    {
+        "ekf.Filter.predict_to.time": _ex(lambda r: 0.2),
+        "ekf.BatchFilter.predict.dt": _ex(lambda r: 0.05),
+        "ekf.BatchFilter.predict.Q": _ex(_spd(15, 0.01), "covariance"),
+        "ekf.BatchFilter.update.z": _ex(lambda r: np.array([1.0, 2.0, 0.1])),
+        "ekf.BatchFilter.update.R": _ex(lambda r: np.eye(3) * 0.1, "covariance"),
+        "ekf.BatchFilter.update.indices": _ex(lambda r: (0, 1, 5)),
+    }
+)
 
 
 def _soa(n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -692,8 +777,10 @@ def kind_of(value: Any) -> str:
         return "str"
     if isinstance(value, np.ndarray) and value.dtype.kind in "fiu":
         return "array" if value.ndim else "scalar"
-    if isinstance(value, tuple | list) and value and all(
-        isinstance(e, int | float) and not isinstance(e, bool) for e in value
+    if (
+        isinstance(value, tuple | list)
+        and value
+        and all(isinstance(e, int | float) and not isinstance(e, bool) for e in value)
     ):
         return "array"
     return "object"
@@ -702,15 +789,21 @@ def kind_of(value: Any) -> str:
 def mutations_for(value: Any, tags: frozenset[str]) -> list[Mutation]:
     """Every mutation that applies to ``value`` (of its kind, then of its tags)."""
     table = {
-        "array": ARRAY_MUTATIONS, "scalar": SCALAR_MUTATIONS, "int": INT_MUTATIONS,
-        "bool": BOOL_MUTATIONS, "str": STR_MUTATIONS, "object": OBJECT_MUTATIONS,
-    }[kind_of(value)]  # fmt: skip
+        "array": ARRAY_MUTATIONS,
+        "scalar": SCALAR_MUTATIONS,
+        "int": INT_MUTATIONS,
+        "bool": BOOL_MUTATIONS,
+        "str": STR_MUTATIONS,
+        "object": OBJECT_MUTATIONS,
+    }[kind_of(value)]
     out = list(table)
     if "path" in tags:  # any string is a path (a file would be written to the cwd)
         out = [m for m in out if m[0] != "str"]
     if "out" in tags:  # an output buffer's contents are overwritten: only its type matters
-        out = [(n, EDGE if n in ("nan", "inf", "-inf", "huge", "subnormal") else e, f)
-               for n, e, f in out]
+        out = [
+            (n, EDGE if n in ("nan", "inf", "-inf", "huge", "subnormal") else e, f)
+            for n, e, f in out
+        ]
     if "scalar_ok" in tags:
         out = [(n, EDGE if n == "scalar" else e, f) for n, e, f in out]
     if "any_shape" in tags:

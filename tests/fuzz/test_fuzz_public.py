@@ -47,8 +47,16 @@ from hypothesis import strategies as st
 from agvloc import reference
 from agvloc.reference.errors import LocalizationError
 
-BAD = ("other-exception", "accepted-invalid", "wrong-argument", "silent-non-finite",
-       "crash", "hang", "no-example", "base-failed")  # fmt: skip
+BAD = (
+    "other-exception",
+    "accepted-invalid",
+    "wrong-argument",
+    "silent-non-finite",
+    "crash",
+    "hang",
+    "no-example",
+    "base-failed",
+)
 CALL_TIMEOUT = 10.0  # s; a mutated call that takes longer is a hang
 FIRST_CALL_TIMEOUT = 300.0  # s; the first call may compile (numba) or build (C++)
 MEMORY_LIMIT = 6 * 2**30  # bytes of address space: a huge allocation fails fast instead
@@ -57,22 +65,45 @@ MEMORY_LIMIT = 6 * 2**30  # bytes of address space: a huge allocation fails fast
 #: not a broken promise. Keep it small; every entry says why.
 ALLOWED: dict[tuple[str, str, str], str] = {
     # Exception types: their arguments are free text, any value makes a valid message.
-    **{(f"agvloc.reference.errors.{n}", "*", "*"): "exception type: free-text arguments" for n in (
-        "DegenerateGeometryError", "InvalidArgumentError", "LocalizationError",
-        "NonFiniteError", "NotARotationError", "ShapeError")},
+    **{
+        (f"agvloc.reference.errors.{n}", "*", "*"): "exception type: free-text arguments"
+        for n in (
+            "DegenerateGeometryError",
+            "InvalidArgumentError",
+            "LocalizationError",
+            "NonFiniteError",
+            "NotARotationError",
+            "ShapeError",
+        )
+    },
     # Result records: built by the package from validated computations and returned, never
     # taken as input by any public function; their fields are not re-validated (that
     # would cost every call that returns one).
-    **{(f"agvloc.reference.{n}", "*", "*"): "result record, not an input type" for n in (
-        "ekf.batch.interface.BatchUpdate", "ekf.filter.UpdateResult", "ekf.stream.EstimateRecord",
-        "ekf.batch.interface.EngineCall",
-        "frames.GateRejection", "frames.VehiclePoseEstimate", "imu.ImuReadings",
-        "markers.codec.DecodeResult", "markers.detector.Candidate",
-        "markers.detector.CellRead", "markers.detector.FrameResult",
-        "markers.dictionaries.DictionaryMatch", "markers.pose.MarkerPose",
-        "rssi.RangeReadings", "trilateration.BatchResult", "trilateration.LinearSystem",
-        "trilateration.TrilaterationResult", "trilateration.Status",
-        "wifi_ekf.RssiFix", "wifi_ekf.WifiUpdate")},
+    **{
+        (f"agvloc.reference.{n}", "*", "*"): "result record, not an input type"
+        for n in (
+            "ekf.batch.interface.BatchUpdate",
+            "ekf.filter.UpdateResult",
+            "ekf.stream.EstimateRecord",
+            "ekf.batch.interface.EngineCall",
+            "frames.GateRejection",
+            "frames.VehiclePoseEstimate",
+            "imu.ImuReadings",
+            "markers.codec.DecodeResult",
+            "markers.detector.Candidate",
+            "markers.detector.CellRead",
+            "markers.detector.FrameResult",
+            "markers.dictionaries.DictionaryMatch",
+            "markers.pose.MarkerPose",
+            "rssi.RangeReadings",
+            "trilateration.BatchResult",
+            "trilateration.LinearSystem",
+            "trilateration.TrilaterationResult",
+            "trilateration.Status",
+            "wifi_ekf.RssiFix",
+            "wifi_ekf.WifiUpdate",
+        )
+    },
     # Built by get_dictionary from OpenCV's and ALVAR's tables (the way to get one);
     # its constructor takes precomputed templates and is not validated.
     ("agvloc.reference.markers.dictionaries.MarkerDictionary", "*", "*"): "built by get_dictionary",
@@ -83,9 +114,12 @@ ALLOWED: dict[tuple[str, str, str], str] = {
 
 #: The C++ engine's entry points compile reference/ekf/batch/ekf_soa.cpp on first use (a few
 #: seconds, cached): fuzzed wherever a C++ compiler is found, like every other public name.
-NATIVE = ("agvloc.reference.ekf.batch.native_engine.build", "agvloc.reference.ekf.batch.native_engine.library",
-          "agvloc.reference.ekf.batch.native_engine.run_soa",
-          "agvloc.reference.ekf.batch.native_engine.NativeEngine")  # fmt: skip
+NATIVE = (
+    "agvloc.reference.ekf.batch.native_engine.build",
+    "agvloc.reference.ekf.batch.native_engine.library",
+    "agvloc.reference.ekf.batch.native_engine.run_soa",
+    "agvloc.reference.ekf.batch.native_engine.NativeEngine",
+)
 FUZZ_NATIVE = bool(os.environ.get("CXX") or shutil.which("g++") or shutil.which("clang++"))
 
 
@@ -94,39 +128,67 @@ FUZZ_NATIVE = bool(os.environ.get("CXX") or shutil.which("g++") or shutil.which(
 for _checker in ("as_array", "as_positive", "as_rotation", "as_scalar"):
     for _spec in ("shape", "finite", "allow_zero"):
         ALLOWED[f"agvloc.reference.validation.{_checker}", _spec, "*"] = (
-            "a specification written in the package's code, not user data")
+            "a specification written in the package's code, not user data"
+        )
 # The compiled engines' entry points check what memory safety needs (dtypes, shapes,
 # layout, writability, overlap, indices) and leave the values (finite, PSD) to their caller,
 # BatchFilter, which validates them once per step (reference/ekf/batch/interface.py's
 # docstring): a second finiteness pass over N x 240 values would cost the engines about 15 %.
-for _engine in ("ekf.batch.numba_engine.run", "ekf.batch.numba_engine.run_soa",
-                "ekf.batch.native_engine.run_soa", "ekf.batch.interface.prepare",
-                "ekf.batch.interface.StateBuffers", "ekf.batch.interface.PredictInputs",
-                "ekf.batch.interface.UpdateInputs"):
+for _engine in (
+    "ekf.batch.numba_engine.run",
+    "ekf.batch.numba_engine.run_soa",
+    "ekf.batch.native_engine.run_soa",
+    "ekf.batch.interface.prepare",
+    "ekf.batch.interface.StateBuffers",
+    "ekf.batch.interface.PredictInputs",
+    "ekf.batch.interface.UpdateInputs",
+):
     for _mutation in ("nan", "inf", "-inf", "huge", "non_psd"):
         ALLOWED[f"agvloc.reference.{_engine}", "*", _mutation] = "values are BatchFilter's to check"
 # Documented in the functions' docstrings:
-ALLOWED.update({
-    ("agvloc.reference.ekf.stream.Measurement", "z", "nan"): "NaN entries of z are dropped, by design",
-    ("agvloc.reference.ekf.stream.Measurement", "kind", "bogus"): "kind is a free label ('custom')",
-    ("agvloc.reference.markers.codec.decode_cells", "cells", "bool"): "0/1 cells may be bools",
-    ("agvloc.reference.markers.coding.polynomial_bits", "exponents", "object"):
-        "an object array of Python ints is a sequence of ints",
-    ("agvloc.reference.trilateration.trilaterate_lls", "reference", "int"): "a beacon index",
-    ("agvloc.reference.trilateration.trilaterate_lls_batch", "reference", "int"): "a beacon index",
-    ("agvloc.reference.trilateration.linearize", "reference", "int"): "a beacon index",
-})
+ALLOWED.update(
+    {
+        (
+            "agvloc.reference.ekf.stream.Measurement",
+            "z",
+            "nan",
+        ): "NaN entries of z are dropped, by design",
+        (
+            "agvloc.reference.ekf.stream.Measurement",
+            "kind",
+            "bogus",
+        ): "kind is a free label ('custom')",
+        ("agvloc.reference.markers.codec.decode_cells", "cells", "bool"): "0/1 cells may be bools",
+        (
+            "agvloc.reference.markers.coding.polynomial_bits",
+            "exponents",
+            "object",
+        ): "an object array of Python ints is a sequence of ints",
+        ("agvloc.reference.trilateration.trilaterate_lls", "reference", "int"): "a beacon index",
+        (
+            "agvloc.reference.trilateration.trilaterate_lls_batch",
+            "reference",
+            "int",
+        ): "a beacon index",
+        ("agvloc.reference.trilateration.linearize", "reference", "int"): "a beacon index",
+    }
+)
 # A camera is named by its caller: any string is a valid name.
 for _target in ("markers.pose.observations_from_detections", "frames.MarkerObservation"):
     ALLOWED[f"agvloc.reference.{_target}", "camera", "bogus"] = "a free camera name"
 # Listing B.1 reproduced as printed (its docstring): it does not normalize, by design.
 ALLOWED["agvloc.reference.frames.listing_b1_quaternion_matrix", "q", "zero_quaternion"] = (
-    "the printed listing, reproduced as is")
+    "the printed listing, reproduced as is"
+)
 ALLOWED["agvloc.reference.trilateration.rank_and_condition", "A", "empty"] = (
-    "an empty or rank-deficient A has condition number inf: the exact answer")
+    "an empty or rank-deficient A has condition number inf: the exact answer"
+)
 ALLOWED["agvloc.reference.trilateration.trilaterate_ml_batch", "ranges", "subnormal"] = (
-    "a per-epoch failure: positions are NaN exactly where status flags it (BatchResult)")
-ALLOWED["agvloc.reference.validation.as_int", "value", "bigint"] = "without a maximum any int is one"
+    "a per-epoch failure: positions are NaN exactly where status flags it (BatchResult)"
+)
+ALLOWED["agvloc.reference.validation.as_int", "value", "bigint"] = (
+    "without a maximum any int is one"
+)
 ALLOWED["agvloc.reference.validation.as_choice", "choices", "*"] = "a specification written in code"
 ALLOWED["agvloc.reference.validation.finite_result", "what", "*"] = "a free-text label for messages"
 # reference/wifi_ekf.py (module docstring, usable_links): a NaN reading is a link not
@@ -134,16 +196,20 @@ ALLOWED["agvloc.reference.validation.finite_result", "what", "*"] = "a free-text
 for _target in ("usable_links", "wifi_update", "rssi_position_fix"):
     ALLOWED[f"agvloc.reference.wifi_ekf.{_target}", "rssi_dbm", "nan"] = "NaN: a link not heard"
 ALLOWED["agvloc.reference.wifi_ekf.BiasModel", "tau", "inf"] = (
-    "tau = inf is the documented random-walk (or random-constant) limit")
+    "tau = inf is the documented random-walk (or random-constant) limit"
+)
 for _plumbing in ("stack", "soa_stack"):
     ALLOWED[f"agvloc.reference.ekf.batch.interface.{_plumbing}", "shape", "*"] = (
-        "a specification written in the package's code, not user data")
+        "a specification written in the package's code, not user data"
+    )
 #: Results whose documented contract holds NaN on purpose: target -> the parts that must be
 #: finite. project_points_masked: pixels of points not in front are NaN, flagged False in
 #: ``in_front`` (its docstring); every other pixel and every depth must be finite.
 FINITE_PARTS: dict[str, Callable[[Any], Any]] = {
     "agvloc.reference.camera.project_points_masked": lambda out: (
-        np.asarray(out[0])[np.asarray(out[2], dtype=bool)], out[1]),
+        np.asarray(out[0])[np.asarray(out[2], dtype=bool)],
+        out[1],
+    ),
 }
 #: A parameter called ``name`` is the label errors carry (the caller's argument name):
 #: errors about the value are expected to name it, and any string is a valid label.
@@ -153,8 +219,12 @@ LABEL = "name"
 def _allowed(target: str, param: str | None, mutation: str | None) -> str | None:
     if param == LABEL:
         return "a free-text label for messages"
-    for key in ((target, param, mutation), (target, param, "*"), (target, "*", mutation),
-                (target, "*", "*")):  # fmt: skip
+    for key in (
+        (target, param, mutation),
+        (target, param, "*"),
+        (target, "*", mutation),
+        (target, "*", "*"),
+    ):
         if key in ALLOWED:
             return ALLOWED[key]
     return None
@@ -166,24 +236,30 @@ def _allowed(target: str, param: str | None, mutation: str | None) -> str | None
 def _is_public_callable(obj: Any) -> bool:
     if getattr(obj, "__module__", "") in ("typing", "typing_extensions"):
         return False  # type aliases (Literal[...]) are "callable" but not functions
-    return inspect.isfunction(obj) or inspect.isclass(obj) or (
-        callable(obj) and hasattr(obj, "py_func")  # a numba dispatcher
+    return (
+        inspect.isfunction(obj)
+        or inspect.isclass(obj)
+        or (
+            callable(obj) and hasattr(obj, "py_func")  # a numba dispatcher
+        )
     )
 
 
 def discover() -> list[str]:
     """Qualified names of every public callable of ``reference/``, each once."""
     seen: dict[int, str] = {}
-    for info in sorted(pkgutil.walk_packages(reference.__path__, "agvloc.reference."),
-                       key=lambda i: i.name):  # fmt: skip
+    for info in sorted(
+        pkgutil.walk_packages(reference.__path__, "agvloc.reference."), key=lambda i: i.name
+    ):
         module = importlib.import_module(info.name)
         for name in getattr(module, "__all__", ()):
             obj = getattr(module, name)
             if not _is_public_callable(obj) or id(obj) in seen:
                 continue
             home = getattr(obj, "__module__", info.name)
-            seen[id(obj)] = f"{home}.{name}" if home.startswith("agvloc.reference") else (
-                f"{info.name}.{name}")
+            seen[id(obj)] = (
+                f"{home}.{name}" if home.startswith("agvloc.reference") else (f"{info.name}.{name}")
+            )
     return sorted(set(seen.values()) | {f"agvloc.reference.{m}" for m in METHODS})
 
 
@@ -268,8 +344,9 @@ def _non_finite(value: Any, depth: int = 0) -> bool:
     if isinstance(value, tuple | list):
         return any(_non_finite(v, depth + 1) for v in value)
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return any(_non_finite(getattr(value, f.name), depth + 1)
-                   for f in dataclasses.fields(value))  # fmt: skip
+        return any(
+            _non_finite(getattr(value, f.name), depth + 1) for f in dataclasses.fields(value)
+        )
     return False
 
 
@@ -286,8 +363,11 @@ def _classify(case: Case, expect: str, names: set[str]) -> tuple[str, str]:
         except Exception as exc:
             return "base-failed", f"{type(exc).__name__}: {exc}"
         if _non_finite(base_out):
-            return ("ok-typed", "base non-finite") if case.check_base else (
-                "base-failed", "non-finite result on the valid example")
+            return (
+                ("ok-typed", "base non-finite")
+                if case.check_base
+                else ("base-failed", "non-finite result on the valid example")
+            )
         if case.param is None:
             return "ok-finite", ""
     assert case.param is not None and case.mutation is not None
@@ -387,8 +467,11 @@ def plan(target: str) -> tuple[list[tuple[str, str, str]], set[str]]:
     if isinstance(built, str):
         return [], names
     kwargs, tags = built
-    return [(p, m, e) for p, v in kwargs.items()
-            for m, e, _ in mutations_for(v, tags.get(p, frozenset()))], names  # fmt: skip
+    return [
+        (p, m, e)
+        for p, v in kwargs.items()
+        for m, e, _ in mutations_for(v, tags.get(p, frozenset()))
+    ], names
 
 
 TARGETS = discover()
@@ -435,8 +518,7 @@ def test_public_callable_keeps_the_promise(
         # 5, fuzz (5000) 1000 per callable.
         examples = max(1, settings().max_examples // 5)
 
-        @settings(max_examples=examples, suppress_health_check=list(HealthCheck),
-                  deadline=None)  # fmt: skip
+        @settings(max_examples=examples, suppress_health_check=list(HealthCheck), deadline=None)
         @given(data=st.data())
         def explore(data: st.DataObject) -> None:
             param, mutation, expect = data.draw(st.sampled_from(cases), label="mutation")
@@ -455,8 +537,12 @@ def test_public_callable_keeps_the_promise(
 
 def test_the_fuzzer_walks_the_whole_package() -> None:
     # The package's public callables are found by walking it: a sample must be there.
-    for name in ("agvloc.reference.camera.project_points", "agvloc.reference.markers.coding.polynomial_bits",
-                 "agvloc.reference.ekf.Filter.process", "agvloc.reference.validation.as_array"):
+    for name in (
+        "agvloc.reference.camera.project_points",
+        "agvloc.reference.markers.coding.polynomial_bits",
+        "agvloc.reference.ekf.Filter.process",
+        "agvloc.reference.validation.as_array",
+    ):
         assert name in TARGETS
     assert len(TARGETS) > 150
 

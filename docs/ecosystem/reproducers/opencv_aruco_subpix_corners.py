@@ -25,10 +25,22 @@ import numpy as np
 
 CASES = [  # dictionary, id, side [px], angle [rad], skew of the corners (x side)
     ("ARUCO_ORIGINAL", 0, 72.65484445014597, 0.035, [0.0] * 8),
-    ("APRILTAG_36h11", 19, 81.40258656659189, 2.8303167946952863,
-     [-2.220446049250313e-16, 0.037452540870901815, -0.02, -0.011559597694668446,
-      -0.04645871334717904, -0.047991912132021766, -0.047223783460325235,
-      -0.047318796426456804]),
+    (
+        "APRILTAG_36h11",
+        19,
+        81.40258656659189,
+        2.8303167946952863,
+        [
+            -2.220446049250313e-16,
+            0.037452540870901815,
+            -0.02,
+            -0.011559597694668446,
+            -0.04645871334717904,
+            -0.047991912132021766,
+            -0.047223783460325235,
+            -0.047318796426456804,
+        ],
+    ),
 ]
 
 
@@ -43,11 +55,15 @@ def rms_error(dictionary: str, marker_id: int, truth: np.ndarray, S: int) -> flo
     d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, "DICT_" + dictionary))
     n = (d.markerSize + 2) * 64
     marker = d.generateImageMarker(marker_id, n, borderBits=1)
-    src = np.array([[-0.5, -0.5], [n - 0.5, -0.5], [n - 0.5, n - 0.5], [-0.5, n - 0.5]],
-                   np.float32)
+    src = np.array([[-0.5, -0.5], [n - 0.5, -0.5], [n - 0.5, n - 0.5], [-0.5, n - 0.5]], np.float32)
     dst = ((truth + 0.5) * S - 0.5).astype(np.float32)
-    fine = cv2.warpPerspective(marker, cv2.getPerspectiveTransform(src, dst), (400 * S, 400 * S),
-                               flags=cv2.INTER_NEAREST, borderValue=128)
+    fine = cv2.warpPerspective(
+        marker,
+        cv2.getPerspectiveTransform(src, dst),
+        (400 * S, 400 * S),
+        flags=cv2.INTER_NEAREST,
+        borderValue=128,
+    )
     frame = cv2.resize(fine, (400, 400), interpolation=cv2.INTER_AREA)
     params = cv2.aruco.DetectorParameters()
     params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX

@@ -23,8 +23,11 @@ from pyquaternion import Quaternion
 
 def rebuild(yaw: float, pitch: float, roll: float) -> Quaternion:
     # pyquaternion's documented R = Rx(roll) Ry(pitch) Rz(yaw)
-    return (Quaternion(axis=[1, 0, 0], angle=roll) * Quaternion(axis=[0, 1, 0], angle=pitch)
-            * Quaternion(axis=[0, 0, 1], angle=yaw))
+    return (
+        Quaternion(axis=[1, 0, 0], angle=roll)
+        * Quaternion(axis=[0, 1, 0], angle=pitch)
+        * Quaternion(axis=[0, 0, 1], angle=yaw)
+    )
 
 
 failed = False
@@ -36,9 +39,13 @@ failed |= not error < 1e-9
 
 # The inverse of ROS's rpy (0, -pi/2, 1) as printed to 16 digits: pitch +90 deg in
 # pyquaternion's convention.
-R = np.array([[3.308397447266758e-17, -0.8414709848078965, -0.5403023058681398],
-              [5.152523740601808e-17, 0.5403023058681398, -0.8414709848078965],
-              [1.0, 0.0, 6.123233995736766e-17]])
+R = np.array(
+    [
+        [3.308397447266758e-17, -0.8414709848078965, -0.5403023058681398],
+        [5.152523740601808e-17, 0.5403023058681398, -0.8414709848078965],
+        [1.0, 0.0, 6.123233995736766e-17],
+    ]
+)
 angles = Quaternion(matrix=R).inverse.yaw_pitch_roll
 print(f"a rotation at gimbal lock: yaw_pitch_roll = {angles}")
 failed |= not np.all(np.isfinite(angles))

@@ -37,10 +37,10 @@ FloatArray = NDArray[np.float64]
 class BatchFilter:
     """N independent 15-state filters stepped together: the fast path for Monte Carlo runs.
 
-    The same filter as :func:`agvloc.reference.ekf.predict` and :func:`agvloc.reference.ekf.update` (thesis eqs
-    6.5-6.9, with the departures documented there), computed in cache-sized chunks with preallocated
-    buffers (:mod:`agvloc.reference.ekf.batch.numpy_engine`); results equal those functions' up to
-    floating-point rounding (the tests hold them to ``1e-12`` relative).
+    The same filter as :func:`agvloc.reference.ekf.predict` and :func:`agvloc.reference.ekf.update`
+    (thesis eqs 6.5-6.9, with the departures documented there), computed in cache-sized chunks
+    with preallocated buffers (:mod:`agvloc.reference.ekf.batch.numpy_engine`); results equal
+    those functions' up to floating-point rounding (the tests hold them to ``1e-12`` relative).
 
     Parameters
     ----------
@@ -58,14 +58,14 @@ class BatchFilter:
         C++ compiler builds it, else ``"numba-soa"`` when numba is installed, else ``"numpy"``
         (chosen once per process; an engine that fails is skipped with a ``RuntimeWarning`` naming
         why; :attr:`backend` says which one runs; speeds in ``docs/performance.md``). ``"numpy"``:
-        chunked numpy (:mod:`agvloc.reference.ekf.batch.numpy_engine`). ``"numba"``: one compiled, fused
-        kernel per filter (:mod:`agvloc.reference.ekf.batch.numba_engine`; needs the optional ``numba``
-        package, imported only here; ``ImportError`` if it is missing), threaded over large batches.
-        Same results to rounding. ``"numba-soa"``: the same filter compiled as a struct of arrays
-        (each entry of ``x`` and ``P`` stored as an array over the filters, looped over innermost,
-        so the compiler vectorizes across filters; same results as ``"numba"`` bit for bit);
-        :attr:`x` and :attr:`P` are then transposed (non-contiguous) views of (15, N) and (15, 15,
-        N) arrays. ``"native"``: the struct-of-arrays filter in C++
+        chunked numpy (:mod:`agvloc.reference.ekf.batch.numpy_engine`). ``"numba"``: one compiled,
+        fused kernel per filter (:mod:`agvloc.reference.ekf.batch.numba_engine`; needs the optional
+        ``numba`` package, imported only here; ``ImportError`` if it is missing), threaded over
+        large batches. Same results to rounding. ``"numba-soa"``: the same filter compiled as a
+        struct of arrays (each entry of ``x`` and ``P`` stored as an array over the filters, looped
+        over innermost, so the compiler vectorizes across filters; same results as ``"numba"`` bit
+        for bit); :attr:`x` and :attr:`P` are then transposed (non-contiguous) views of (15, N) and
+        (15, 15, N) arrays. ``"native"``: the struct-of-arrays filter in C++
         (:mod:`agvloc.reference.ekf.batch.native_engine`, built on first use with the machine's C++
         compiler; ``ImportError`` without one), the fastest; same layout, and the same results as
         ``"numba"`` bit for bit.
@@ -218,7 +218,8 @@ class BatchFilter:
         gate: float | None = None,
         validate: bool = True,
     ) -> BatchUpdate:
-        """:func:`agvloc.reference.ekf.update` every filter (``z`` (N, m) or (m,) shared, ``R`` (m, m) or
+        """:func:`agvloc.reference.ekf.update` every filter (``z`` (N, m) or (m,) shared, ``R`` (m,
+        m) or
         (N, m, m)); rejected filters (gate) keep their state."""
         validate = as_bool(validate, "validate")
         res = self._run(None, self._measurement(z, R, indices, gate, validate))

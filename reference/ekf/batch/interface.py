@@ -1,12 +1,12 @@
 """The contract between :class:`agvloc.reference.ekf.BatchFilter` and its engines.
 
-An engine steps N independent filters at once: :meth:`Engine.step` takes the state
-buffers (:class:`StateBuffers`), what to predict (:class:`PredictInputs`, eqs 6.5-6.6)
-and what to fuse (:class:`UpdateInputs`, eqs 6.7-6.9), and returns the
-:class:`BatchUpdate` of the measurement. The engines are registered by name in
-:mod:`agvloc.reference.ekf.batch.registry`: ``numpy`` (:mod:`~agvloc.reference.ekf.batch.numpy_engine`),
-``numba`` and ``numba-soa`` (:mod:`~agvloc.reference.ekf.batch.numba_engine`) and ``native``
-(C++, :mod:`~agvloc.reference.ekf.batch.native_engine`).
+An engine steps N independent filters at once: :meth:`Engine.step` takes the state buffers
+(:class:`StateBuffers`), what to predict (:class:`PredictInputs`, eqs 6.5-6.6) and what to fuse
+(:class:`UpdateInputs`, eqs 6.7-6.9), and returns the :class:`BatchUpdate` of the measurement. The
+engines are registered by name in :mod:`agvloc.reference.ekf.batch.registry`: ``numpy``
+(:mod:`~agvloc.reference.ekf.batch.numpy_engine`), ``numba`` and ``numba-soa``
+(:mod:`~agvloc.reference.ekf.batch.numba_engine`) and ``native`` (C++,
+:mod:`~agvloc.reference.ekf.batch.native_engine`).
 
 This module also holds what the compiled engines share: the layouts of a bank of filters,
 the checks of the arrays handed to compiled code, and the status codes that compiled code
@@ -189,6 +189,7 @@ class Engine(Protocol):
         written."""
         ...
 
+
 _N = STATE_SIZE
 
 #: Status of a filter after a compiled step: stepped.
@@ -312,10 +313,26 @@ class EngineCall:
     def kernel_arguments(self) -> tuple[Any, ...]:
         """The arguments of the numba kernels, in their order."""
         return (
-            self.x, self.P, self.x_out, self.P_out, self.do_predict, self.dt, self.Q,
-            self.q_scale, self.do_update, self.z, self.R, self.idx, self.has_gate,
-            self.gate2, self.nu, self.S, self.nis, self.accepted, self.status,
-        )  # fmt: skip
+            self.x,
+            self.P,
+            self.x_out,
+            self.P_out,
+            self.do_predict,
+            self.dt,
+            self.Q,
+            self.q_scale,
+            self.do_update,
+            self.z,
+            self.R,
+            self.idx,
+            self.has_gate,
+            self.gate2,
+            self.nu,
+            self.S,
+            self.nis,
+            self.accepted,
+            self.status,
+        )
 
 
 def _as_buffer(arr: Any, name: str, shape: tuple[int, ...]) -> FloatArray:
@@ -340,9 +357,11 @@ def _buffers(
     x, P, x_out, P_out = buffers.x, buffers.P, buffers.x_out, buffers.P_out
     if soa:
         return (
-            soa_internal(x, "x"), soa_internal(P, "P"),
-            soa_internal(x_out, "x_out"), soa_internal(P_out, "P_out"),
-        )  # fmt: skip
+            soa_internal(x, "x"),
+            soa_internal(P, "P"),
+            soa_internal(x_out, "x_out"),
+            soa_internal(P_out, "P_out"),
+        )
     for arr, name in ((x, "x"), (P, "P"), (x_out, "x_out"), (P_out, "P_out")):
         if not arr.flags.c_contiguous:
             raise ShapeError(name, f"expected a C-contiguous float64 array of shape {arr.shape}")
@@ -401,10 +420,28 @@ def prepare(
             nu, S = np.empty((n, m)), np.empty((n, m, m))
             result = BatchUpdate(nu, S, nis, acc)
     return EngineCall(
-        n, xs, Ps, xo, Po, do_predict, step, Q3, scale,
-        measurement is not None, z2, R3, idx, has_gate, gate2, nu, S, nis, acc,
-        np.zeros(n, dtype=np.int8), result,
-    )  # fmt: skip
+        n,
+        xs,
+        Ps,
+        xo,
+        Po,
+        do_predict,
+        step,
+        Q3,
+        scale,
+        measurement is not None,
+        z2,
+        R3,
+        idx,
+        has_gate,
+        gate2,
+        nu,
+        S,
+        nis,
+        acc,
+        np.zeros(n, dtype=np.int8),
+        result,
+    )
 
 
 def raise_status(status: NDArray[np.int8]) -> None:

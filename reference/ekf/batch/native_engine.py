@@ -1,17 +1,16 @@
 """The batched EKF step compiled from C++: ``BatchFilter(..., backend="native")``, the
 engine that ``backend="auto"`` (the default) picks when a C++ compiler works.
 
-The same filter as :func:`agvloc.reference.ekf.predict` and :func:`agvloc.reference.ekf.update` (thesis
-ch. 6, eqs 6.5-6.11, with the departures documented in :mod:`agvloc.reference.ekf.filter` and
-:mod:`agvloc.reference.ekf.model`), in the struct-of-arrays layout of
+The same filter as :func:`agvloc.reference.ekf.predict` and :func:`agvloc.reference.ekf.update`
+(thesis ch. 6, eqs 6.5-6.11, with the departures documented in :mod:`agvloc.reference.ekf.filter`
+and :mod:`agvloc.reference.ekf.model`), in the struct-of-arrays layout of
 :mod:`agvloc.reference.ekf.batch.interface`, from the C++17 source ``ekf_soa.cpp`` beside this
-module. It is the numba struct-of-arrays kernel of
-:mod:`agvloc.reference.ekf.batch.numba_engine` (``backend="numba-soa"``) written with explicit vectors of
-filters (GCC/Clang vector extensions; as many filters per vector as one register of the
-target holds: 8 with AVX-512, 4 with AVX2, 2 otherwise): the same operations in the same
-order per filter, no fused multiply-adds, so the results equal the numba kernels' bit for
-bit (tested). How fast it is, how long it takes to build, and why it is written so:
-``docs/performance.md``.
+module. It is the numba struct-of-arrays kernel of :mod:`agvloc.reference.ekf.batch.numba_engine`
+(``backend="numba-soa"``) written with explicit vectors of filters (GCC/Clang vector extensions; as
+many filters per vector as one register of the target holds: 8 with AVX-512, 4 with AVX2, 2
+otherwise): the same operations in the same order per filter, no fused multiply-adds, so the results
+equal the numba kernels' bit for bit (tested). How fast it is, how long it takes to build, and why
+it is written so: ``docs/performance.md``.
 
 Built on first use with the machine's C++ compiler (``$CXX``, else ``g++``, else
 ``clang++``) and ``-O3 -march=native`` into a cache directory (``$AGVLOC_CACHE_DIR``, else
@@ -72,9 +71,15 @@ INTERFACE_VERSION = 1
 #: IEEE says (as the numba kernels' ``fastmath=False``). ``-fno-math-errno``: lets sqrt be
 #: vectorized; it changes no result.
 FLAGS = (
-    "-std=c++17", "-O3", "-march=native", "-ffp-contract=off", "-fno-math-errno",
-    "-fPIC", "-shared", "-pthread",
-)  # fmt: skip
+    "-std=c++17",
+    "-O3",
+    "-march=native",
+    "-ffp-contract=off",
+    "-fno-math-errno",
+    "-fPIC",
+    "-shared",
+    "-pthread",
+)
 
 _lock = threading.Lock()
 _library: ctypes.CDLL | None = None
@@ -141,8 +146,11 @@ def build(
         try:
             out = subprocess.run(
                 [cxx, *FLAGS, "-o", partial, str(source)],
-                capture_output=True, text=True, check=False, timeout=600,
-            )  # fmt: skip
+                capture_output=True,
+                text=True,
+                check=False,
+                timeout=600,
+            )
         except (OSError, subprocess.SubprocessError) as exc:
             raise ImportError(f"building {source.name} with {cxx} failed: {exc}") from exc
         if out.returncode != 0:
@@ -162,13 +170,34 @@ def _declare(lib: ctypes.CDLL) -> None:
     lib.agvloc_ekf_soa_workspace_bytes.restype = i64
     lib.agvloc_ekf_soa_step.restype = None
     lib.agvloc_ekf_soa_step.argtypes = [
-        i64, p, p, p, p,  # n, x, P, x_out, P_out
-        i32, f64, f64, p, i32, f64,  # do_predict, dt, pitch tolerance, Q, per_q, q_scale
-        i32, i32, p, p, i32, p, i32,  # do_update, m, idx, z, per_z, R, per_r
-        i32, f64,  # has_gate, gate^2
-        p, p, p, p, p,  # nu, S, nis, accepted, status
-        i32, p,  # threads, workspaces
-    ]  # fmt: skip
+        i64,
+        p,
+        p,
+        p,
+        p,  # n, x, P, x_out, P_out
+        i32,
+        f64,
+        f64,
+        p,
+        i32,
+        f64,  # do_predict, dt, pitch tolerance, Q, per_q, q_scale
+        i32,
+        i32,
+        p,
+        p,
+        i32,
+        p,
+        i32,  # do_update, m, idx, z, per_z, R, per_r
+        i32,
+        f64,  # has_gate, gate^2
+        p,
+        p,
+        p,
+        p,
+        p,  # nu, S, nis, accepted, status
+        i32,
+        p,  # threads, workspaces
+    ]
 
 
 def library() -> ctypes.CDLL:
@@ -248,17 +277,34 @@ def run_soa(
         assert arr.dtype == np.float64 and arr.flags.c_contiguous
     idx = np.ascontiguousarray(call.idx, dtype=np.int64)
     lib.agvloc_ekf_soa_step(
-        call.n, call.x.ctypes.data, call.P.ctypes.data, call.x_out.ctypes.data,
+        call.n,
+        call.x.ctypes.data,
+        call.P.ctypes.data,
+        call.x_out.ctypes.data,
         call.P_out.ctypes.data,
-        int(call.do_predict), call.dt, PITCH_SINGULARITY_TOLERANCE, call.Q.ctypes.data,
-        int(call.Q.shape[-1] > 1), call.q_scale,
-        int(call.do_update), int(idx.shape[0]), idx.ctypes.data, call.z.ctypes.data,
-        int(call.z.shape[-1] > 1), call.R.ctypes.data, int(call.R.shape[-1] > 1),
-        int(call.has_gate), call.gate2,
-        call.nu.ctypes.data, call.S.ctypes.data, call.nis.ctypes.data,
-        call.accepted.ctypes.data, call.status.ctypes.data,
-        threads, _workspace(lib, threads),
-    )  # fmt: skip
+        int(call.do_predict),
+        call.dt,
+        PITCH_SINGULARITY_TOLERANCE,
+        call.Q.ctypes.data,
+        int(call.Q.shape[-1] > 1),
+        call.q_scale,
+        int(call.do_update),
+        int(idx.shape[0]),
+        idx.ctypes.data,
+        call.z.ctypes.data,
+        int(call.z.shape[-1] > 1),
+        call.R.ctypes.data,
+        int(call.R.shape[-1] > 1),
+        int(call.has_gate),
+        call.gate2,
+        call.nu.ctypes.data,
+        call.S.ctypes.data,
+        call.nis.ctypes.data,
+        call.accepted.ctypes.data,
+        call.status.ctypes.data,
+        threads,
+        _workspace(lib, threads),
+    )
     raise_status(call.status)
     return call.result
 

@@ -1,14 +1,13 @@
 """Compiled (numba) EKF step of N independent filters: ``BatchFilter(..., backend="numba")``.
 
-The same filter as :func:`agvloc.reference.ekf.predict` and :func:`agvloc.reference.ekf.update` (thesis
-ch. 6, eqs 6.5-6.11, with the departures documented in :mod:`agvloc.reference.ekf.filter` and
-:mod:`agvloc.reference.ekf.model`), computed one
-filter at a time in a fused kernel: the 15 x 15 covariance and every intermediate stay in
-L1 cache, and the zero entries of the Jacobian and of ``H`` are skipped instead of
-multiplied. Per filter-step that is about 2 kflop for the prediction (``F`` has 56 non-zero
-entries out of 225) and ``~4 m 15^2`` for a measurement of ``m`` entries, with no numpy
-call in between: the numpy fast path spends most of its time on per-call overhead, this
-kernel on arithmetic.
+The same filter as :func:`agvloc.reference.ekf.predict` and :func:`agvloc.reference.ekf.update`
+(thesis ch. 6, eqs 6.5-6.11, with the departures documented in :mod:`agvloc.reference.ekf.filter`
+and :mod:`agvloc.reference.ekf.model`), computed one filter at a time in a fused kernel: the 15 x 15
+covariance and every intermediate stay in L1 cache, and the zero entries of the Jacobian and of
+``H`` are skipped instead of multiplied. Per filter-step that is about 2 kflop for the prediction
+(``F`` has 56 non-zero entries out of 225) and ``~4 m 15^2`` for a measurement of ``m`` entries,
+with no numpy call in between: the numpy fast path spends most of its time on per-call overhead,
+this kernel on arithmetic.
 
 What each kernel computes, per filter (equations of :mod:`agvloc.reference.ekf.filter`):
 
@@ -26,12 +25,12 @@ What each kernel computes, per filter (equations of :mod:`agvloc.reference.ekf.f
   as :func:`agvloc.reference.ekf.update`), symmetrized. An optional Mahalanobis gate rejects
   ``nu^T S^-1 nu >= gate^2`` and keeps the prediction.
 
-The kernels return a status per filter instead of raising (a compiled loop cannot raise a
-typed error and go on): :data:`OK`, :data:`GIMBAL_LOCK` (``|cos(pitch)| <``
-:data:`agvloc.reference.ekf.PITCH_SINGULARITY_TOLERANCE`) or :data:`NOT_POSITIVE_DEFINITE`
-(``S`` failed its Cholesky factorization). :func:`run` turns them into the errors of
-:mod:`agvloc.reference.ekf`. Inputs are validated by :class:`agvloc.reference.ekf.BatchFilter`; :func:`run`
-always checks shapes and indices (cheap, and a compiled loop does not bounds-check).
+The kernels return a status per filter instead of raising (a compiled loop cannot raise a typed
+error and go on): :data:`OK`, :data:`GIMBAL_LOCK` (``|cos(pitch)| <``
+:data:`agvloc.reference.ekf.PITCH_SINGULARITY_TOLERANCE`) or :data:`NOT_POSITIVE_DEFINITE` (``S``
+failed its Cholesky factorization). :func:`run` turns them into the errors of
+:mod:`agvloc.reference.ekf`. Inputs are validated by :class:`agvloc.reference.ekf.BatchFilter`;
+:func:`run` always checks shapes and indices (cheap, and a compiled loop does not bounds-check).
 
 Compiled with ``fastmath=False`` (IEEE arithmetic, so results match the numpy reference to
 rounding) and ``cache=True`` (compiled once per machine, into ``__pycache__``; the first
@@ -123,7 +122,6 @@ _F_COUNT = np.array([10, 10, 10, 5, 4, 5, 2, 2, 2, 1, 1, 1, 1, 1, 1], dtype=np.i
 _jit = numba.njit(cache=True, fastmath=False)
 
 
-
 # Every helper below takes whole arrays and the index of the filter it works on (x[n],
 # P[n]...), never a view: creating a view counts a reference (an atomic operation), and
 # a dozen of them per filter cost as much as a small measurement's arithmetic.
@@ -142,10 +140,10 @@ def _wrap(a: float) -> float:
 def _transition_and_jacobian(x: Any, n: int, dt: float, x_out: Any, F: Any) -> bool:
     """Eq 6.11 and its Jacobian for filter ``n``: ``x_out[0] = f(x[n], dt)``, ``F = df/dx``.
 
-    ``F`` must already hold the identity and ``dv/da = dt I`` (:func:`_constant_jacobian`);
-    only the state-dependent entries are written, the same expressions, in the same order
-    of operations, as :func:`agvloc.reference.ekf.model.motion_entries`. Returns false at gimbal lock
-    (nothing written).
+    ``F`` must already hold the identity and ``dv/da = dt I`` (:func:`_constant_jacobian`); only the
+    state-dependent entries are written, the same expressions, in the same order of operations, as
+    :func:`agvloc.reference.ekf.model.motion_entries`. Returns false at gimbal lock (nothing
+    written).
     """
     r, p, y = x[n, 3], x[n, 4], x[n, 5]
     cr, sr, cp, sp = math.cos(r), math.sin(r), math.cos(p), math.sin(p)
@@ -270,7 +268,8 @@ def _predict_covariance(
 @_jit
 def _spd_inverse(S: Any, n: int, m: int, G: Any, Gi: Any, S_inv: Any) -> bool:
     """``S^-1`` of a symmetric positive-definite ``S[n]`` (m, m): Cholesky ``S = G G^T``,
-    ``G^-1`` by forward substitution, ``S^-1 = G^-T G^-1`` (as ``agvloc.reference.ekf._spd_inverse``).
+    ``G^-1`` by forward substitution, ``S^-1 = G^-T G^-1`` (as
+    ``agvloc.reference.ekf._spd_inverse``).
 
     Returns false (and leaves ``S_inv`` unspecified) when a pivot is not positive (or NaN):
     ``S`` is not positive definite.
@@ -306,11 +305,32 @@ def _spd_inverse(S: Any, n: int, m: int, G: Any, Gi: Any, S_inv: Any) -> bool:
 
 @_jit
 def _update(
-    x: Any, nx: int, P: Any, nP: int, z: Any, nz: int, R: Any, nR: int, idx: Any,
-    is_angle: Any, has_gate: bool, gate2: float,
-    G: Any, Gi: Any, S_inv: Any, Lt: Any, Y: Any, T: Any, v: Any, dx: Any,
-    x_out: Any, P_out: Any, nu: Any, S: Any, no: int,
-) -> tuple[int, float, bool]:  # fmt: skip
+    x: Any,
+    nx: int,
+    P: Any,
+    nP: int,
+    z: Any,
+    nz: int,
+    R: Any,
+    nR: int,
+    idx: Any,
+    is_angle: Any,
+    has_gate: bool,
+    gate2: float,
+    G: Any,
+    Gi: Any,
+    S_inv: Any,
+    Lt: Any,
+    Y: Any,
+    T: Any,
+    v: Any,
+    dx: Any,
+    x_out: Any,
+    P_out: Any,
+    nu: Any,
+    S: Any,
+    no: int,
+) -> tuple[int, float, bool]:
     """Eqs 6.7-6.9 in Joseph form for the prior ``x[nx], P[nP]`` and the measurement
     ``z[nz], R[nR]`` of the entries ``idx``; returns ``(status, nis, accepted)``.
 
@@ -399,11 +419,28 @@ def _update(
 
 @_jit
 def _step_block(
-    start: int, stop: int, x: Any, P: Any, x_out: Any, P_out: Any,
-    do_predict: bool, dt: float, Q: Any, q_scale: float,
-    do_update: bool, z: Any, R: Any, idx: Any, has_gate: bool, gate2: float,
-    nu_out: Any, S_out: Any, nis_out: Any, accepted_out: Any, status: Any,
-) -> None:  # fmt: skip
+    start: int,
+    stop: int,
+    x: Any,
+    P: Any,
+    x_out: Any,
+    P_out: Any,
+    do_predict: bool,
+    dt: float,
+    Q: Any,
+    q_scale: float,
+    do_update: bool,
+    z: Any,
+    R: Any,
+    idx: Any,
+    has_gate: bool,
+    gate2: float,
+    nu_out: Any,
+    S_out: Any,
+    nis_out: Any,
+    accepted_out: Any,
+    status: Any,
+) -> None:
     """Filters ``start:stop``: predict and/or update each one, fused, into the outputs.
     A shared ``Q``, ``z`` or ``R`` has a leading axis of length 1."""
     m = idx.shape[0]
@@ -435,16 +472,60 @@ def _step_block(
                 continue
             _predict_covariance(P, n, F, Q, nq, q_scale, A, P_prior, 0)
             code, nis, accepted = _update(
-                x_prior, 0, P_prior, 0, z, n if per_z else 0, R, n if per_r else 0, idx,
-                is_angle, has_gate, gate2, G, Gi, S_inv, Lt, Y, T, v, dx,
-                x_out, P_out, nu_out, S_out, n,
-            )  # fmt: skip
+                x_prior,
+                0,
+                P_prior,
+                0,
+                z,
+                n if per_z else 0,
+                R,
+                n if per_r else 0,
+                idx,
+                is_angle,
+                has_gate,
+                gate2,
+                G,
+                Gi,
+                S_inv,
+                Lt,
+                Y,
+                T,
+                v,
+                dx,
+                x_out,
+                P_out,
+                nu_out,
+                S_out,
+                n,
+            )
         else:
             code, nis, accepted = _update(
-                x, n, P, n, z, n if per_z else 0, R, n if per_r else 0, idx,
-                is_angle, has_gate, gate2, G, Gi, S_inv, Lt, Y, T, v, dx,
-                x_out, P_out, nu_out, S_out, n,
-            )  # fmt: skip
+                x,
+                n,
+                P,
+                n,
+                z,
+                n if per_z else 0,
+                R,
+                n if per_r else 0,
+                idx,
+                is_angle,
+                has_gate,
+                gate2,
+                G,
+                Gi,
+                S_inv,
+                Lt,
+                Y,
+                T,
+                v,
+                dx,
+                x_out,
+                P_out,
+                nu_out,
+                S_out,
+                n,
+            )
         status[n] = code
         nis_out[n] = nis
         accepted_out[n] = accepted
@@ -452,23 +533,74 @@ def _step_block(
 
 @_jit
 def _step_serial(
-    x: Any, P: Any, x_out: Any, P_out: Any, do_predict: bool, dt: float, Q: Any,
-    q_scale: float, do_update: bool, z: Any, R: Any, idx: Any, has_gate: bool, gate2: float,
-    nu_out: Any, S_out: Any, nis_out: Any, accepted_out: Any, status: Any,
-) -> None:  # fmt: skip
+    x: Any,
+    P: Any,
+    x_out: Any,
+    P_out: Any,
+    do_predict: bool,
+    dt: float,
+    Q: Any,
+    q_scale: float,
+    do_update: bool,
+    z: Any,
+    R: Any,
+    idx: Any,
+    has_gate: bool,
+    gate2: float,
+    nu_out: Any,
+    S_out: Any,
+    nis_out: Any,
+    accepted_out: Any,
+    status: Any,
+) -> None:
     """Every filter, one after the other (one thread)."""
     _step_block(
-        0, x.shape[0], x, P, x_out, P_out, do_predict, dt, Q, q_scale, do_update, z, R, idx,
-        has_gate, gate2, nu_out, S_out, nis_out, accepted_out, status,
-    )  # fmt: skip
+        0,
+        x.shape[0],
+        x,
+        P,
+        x_out,
+        P_out,
+        do_predict,
+        dt,
+        Q,
+        q_scale,
+        do_update,
+        z,
+        R,
+        idx,
+        has_gate,
+        gate2,
+        nu_out,
+        S_out,
+        nis_out,
+        accepted_out,
+        status,
+    )
 
 
 @numba.njit(cache=True, fastmath=False, parallel=True)
 def _step_parallel(
-    x: Any, P: Any, x_out: Any, P_out: Any, do_predict: bool, dt: float, Q: Any,
-    q_scale: float, do_update: bool, z: Any, R: Any, idx: Any, has_gate: bool, gate2: float,
-    nu_out: Any, S_out: Any, nis_out: Any, accepted_out: Any, status: Any,
-) -> None:  # fmt: skip
+    x: Any,
+    P: Any,
+    x_out: Any,
+    P_out: Any,
+    do_predict: bool,
+    dt: float,
+    Q: Any,
+    q_scale: float,
+    do_update: bool,
+    z: Any,
+    R: Any,
+    idx: Any,
+    has_gate: bool,
+    gate2: float,
+    nu_out: Any,
+    S_out: Any,
+    nis_out: Any,
+    accepted_out: Any,
+    status: Any,
+) -> None:
     """Blocks of :data:`_BLOCK` filters spread over numba's threads (``prange``); the
     filters are independent, so the result equals the serial kernel's bit for bit."""
     n = x.shape[0]
@@ -476,10 +608,28 @@ def _step_parallel(
     for blk in numba.prange(blocks):
         start = blk * _BLOCK
         _step_block(
-            start, min(start + _BLOCK, n), x, P, x_out, P_out, do_predict, dt, Q, q_scale,
-            do_update, z, R, idx, has_gate, gate2, nu_out, S_out, nis_out, accepted_out,
+            start,
+            min(start + _BLOCK, n),
+            x,
+            P,
+            x_out,
+            P_out,
+            do_predict,
+            dt,
+            Q,
+            q_scale,
+            do_update,
+            z,
+            R,
+            idx,
+            has_gate,
+            gate2,
+            nu_out,
+            S_out,
+            nis_out,
+            accepted_out,
             status,
-        )  # fmt: skip
+        )
 
 
 # ----------------------------------------------------------------------- Python wrapper
@@ -649,10 +799,31 @@ def _soa_predict_covariance(P: Any, F: Any, Q: Any, q_scale: float, A: Any, Po: 
 
 @_soa_jit
 def _soa_update(
-    x: Any, P: Any, z: Any, R: Any, idx: Any, is_angle: Any, has_gate: bool, gate2: float,
-    G: Any, Gi: Any, Si: Any, Lt: Any, Y: Any, T: Any, v: Any, acc: Any, acc2: Any,
-    xo: Any, Po: Any, nu: Any, S: Any, nis: Any, accepted: Any, bad: Any,
-) -> None:  # fmt: skip
+    x: Any,
+    P: Any,
+    z: Any,
+    R: Any,
+    idx: Any,
+    is_angle: Any,
+    has_gate: bool,
+    gate2: float,
+    G: Any,
+    Gi: Any,
+    Si: Any,
+    Lt: Any,
+    Y: Any,
+    T: Any,
+    v: Any,
+    acc: Any,
+    acc2: Any,
+    xo: Any,
+    Po: Any,
+    nu: Any,
+    S: Any,
+    nis: Any,
+    accepted: Any,
+    bad: Any,
+) -> None:
     """Eqs 6.7-6.9 (Joseph form) for the lanes of a block, every array a block buffer
     (lanes last, :data:`_SOA_BLOCK` of them): the operations of :func:`_update` in the
     same order, each a loop over the lanes; the gate's choice is made per lane at the
@@ -798,11 +969,28 @@ def _soa_update(
 
 @_soa_jit
 def _soa_step_blocks(
-    first: int, last: int, x: Any, P: Any, xo: Any, Po: Any,
-    do_predict: bool, dt: float, Q: Any, q_scale: float,
-    do_update: bool, z: Any, R: Any, idx: Any, has_gate: bool, gate2: float,
-    nu: Any, S: Any, nis: Any, accepted: Any, status: Any,
-) -> None:  # fmt: skip
+    first: int,
+    last: int,
+    x: Any,
+    P: Any,
+    xo: Any,
+    Po: Any,
+    do_predict: bool,
+    dt: float,
+    Q: Any,
+    q_scale: float,
+    do_update: bool,
+    z: Any,
+    R: Any,
+    idx: Any,
+    has_gate: bool,
+    gate2: float,
+    nu: Any,
+    S: Any,
+    nis: Any,
+    accepted: Any,
+    status: Any,
+) -> None:
     """Blocks ``first:last`` of :data:`_SOA_BLOCK` lanes: predict and/or update, fused.
     The global arrays are struct-of-arrays: ``x`` (15, N), ``P`` (15, 15, N), ``z``
     (m, N or 1), ``R`` (m, m, N or 1), ``Q`` (15, 15, N or 1), ``nu`` (m, N), ``S``
@@ -884,9 +1072,31 @@ def _soa_step_blocks(
             xu, Pu = xin, Pin
         if do_update:
             _soa_update(
-                xu, Pu, zb, Rb, idx, is_angle, has_gate, gate2, G, Gi, Si, Lt, Y, T, v,
-                acc, acc2, xob, Pob, nub, Sb, nisb, accb, bad,
-            )  # fmt: skip
+                xu,
+                Pu,
+                zb,
+                Rb,
+                idx,
+                is_angle,
+                has_gate,
+                gate2,
+                G,
+                Gi,
+                Si,
+                Lt,
+                Y,
+                T,
+                v,
+                acc,
+                acc2,
+                xob,
+                Pob,
+                nub,
+                Sb,
+                nisb,
+                accb,
+                bad,
+            )
             xr, Pr = xob, Pob
         else:
             xr, Pr = xp, Pp
@@ -913,24 +1123,76 @@ def _soa_step_blocks(
 
 @_soa_jit
 def _soa_step_serial(
-    x: Any, P: Any, xo: Any, Po: Any, do_predict: bool, dt: float, Q: Any,
-    q_scale: float, do_update: bool, z: Any, R: Any, idx: Any, has_gate: bool, gate2: float,
-    nu: Any, S: Any, nis: Any, accepted: Any, status: Any,
-) -> None:  # fmt: skip
+    x: Any,
+    P: Any,
+    xo: Any,
+    Po: Any,
+    do_predict: bool,
+    dt: float,
+    Q: Any,
+    q_scale: float,
+    do_update: bool,
+    z: Any,
+    R: Any,
+    idx: Any,
+    has_gate: bool,
+    gate2: float,
+    nu: Any,
+    S: Any,
+    nis: Any,
+    accepted: Any,
+    status: Any,
+) -> None:
     """Every block of lanes, one after the other (one thread)."""
     blocks = (x.shape[1] + _SOA_BLOCK - 1) // _SOA_BLOCK
     _soa_step_blocks(
-        0, blocks, x, P, xo, Po, do_predict, dt, Q, q_scale, do_update,
-        z, R, idx, has_gate, gate2, nu, S, nis, accepted, status,
-    )  # fmt: skip
+        0,
+        blocks,
+        x,
+        P,
+        xo,
+        Po,
+        do_predict,
+        dt,
+        Q,
+        q_scale,
+        do_update,
+        z,
+        R,
+        idx,
+        has_gate,
+        gate2,
+        nu,
+        S,
+        nis,
+        accepted,
+        status,
+    )
 
 
 @numba.njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
 def _soa_step_parallel(
-    x: Any, P: Any, xo: Any, Po: Any, do_predict: bool, dt: float, Q: Any,
-    q_scale: float, do_update: bool, z: Any, R: Any, idx: Any, has_gate: bool, gate2: float,
-    nu: Any, S: Any, nis: Any, accepted: Any, status: Any, threads: int,
-) -> None:  # fmt: skip
+    x: Any,
+    P: Any,
+    xo: Any,
+    Po: Any,
+    do_predict: bool,
+    dt: float,
+    Q: Any,
+    q_scale: float,
+    do_update: bool,
+    z: Any,
+    R: Any,
+    idx: Any,
+    has_gate: bool,
+    gate2: float,
+    nu: Any,
+    S: Any,
+    nis: Any,
+    accepted: Any,
+    status: Any,
+    threads: int,
+) -> None:
     """The blocks in ``threads`` contiguous groups, one per numba thread (``prange``; each group
     allocates its work arrays once); lanes are independent, so the result equals the
     serial kernel's bit for bit."""
@@ -938,9 +1200,28 @@ def _soa_step_parallel(
     groups = max(1, min(threads, blocks))
     for g in numba.prange(groups):
         _soa_step_blocks(
-            g * blocks // groups, (g + 1) * blocks // groups, x, P, xo, Po, do_predict, dt,
-            Q, q_scale, do_update, z, R, idx, has_gate, gate2, nu, S, nis, accepted, status,
-        )  # fmt: skip
+            g * blocks // groups,
+            (g + 1) * blocks // groups,
+            x,
+            P,
+            xo,
+            Po,
+            do_predict,
+            dt,
+            Q,
+            q_scale,
+            do_update,
+            z,
+            R,
+            idx,
+            has_gate,
+            gate2,
+            nu,
+            S,
+            nis,
+            accepted,
+            status,
+        )
 
 
 def run_soa(

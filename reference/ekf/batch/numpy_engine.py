@@ -87,8 +87,8 @@ def _predict_chunk(
 ) -> FloatArray:
     """:func:`agvloc.reference.ekf.predict` of a chunk: ``x`` (C, 15), ``P`` (C, 15, 15), ``Q_k``
     (15, 15) or (C, 15, 15). ``F`` and ``FT`` (C, 15, 15) hold
-    :func:`agvloc.reference.ekf.model.constant_jacobian` and its transpose and receive the Jacobian; the
-    covariance goes to ``P_out``; the predicted state is returned.
+    :func:`agvloc.reference.ekf.model.constant_jacobian` and its transpose and receive the Jacobian;
+    the covariance goes to ``P_out``; the predicted state is returned.
 
     ``P_out = F (P F^T) + Q_k``, two batched products with contiguous operands (BLAS),
     symmetrized as :func:`agvloc.reference.ekf.predict` does unless ``symmetrize`` is false (a
@@ -110,9 +110,9 @@ def _spd_inverse_entries(S: FloatArray) -> FloatArray:
     """``S^-1`` of each symmetric positive-definite (m, m) matrix of ``S`` (C, m, m).
 
     Cholesky ``S = G G^T`` (Cholesky-Crout, column by column), ``G^-1`` by forward substitution and
-    ``S^-1 = G^-T G^-1``, the steps of :func:`agvloc.reference.ekf.linalg.spd_inverse` written out over the
-    entries, each a contiguous vector over the chunk: for m <= 15 and hundreds of filters this beats
-    numpy's LAPACK calls, which loop over the filters.
+    ``S^-1 = G^-T G^-1``, the steps of :func:`agvloc.reference.ekf.linalg.spd_inverse` written out
+    over the entries, each a contiguous vector over the chunk: for m <= 15 and hundreds of filters
+    this beats numpy's LAPACK calls, which loop over the filters.
 
     Raises
     ------
@@ -269,9 +269,7 @@ class NumpyEngine:
                 Q_c = Q_k if Q_k.ndim == 2 else Q_k[sl]
                 P_pred = buffers.P_out[sl] if update is None else self._P_work[:c]
                 # the fused step symmetrizes once, after its update
-                x = _predict_chunk(
-                    x, P, predict.dt, Q_c, F, FT, P_pred, symmetrize=update is None
-                )
+                x = _predict_chunk(x, P, predict.dt, Q_c, F, FT, P_pred, symmetrize=update is None)
                 P = P_pred
             if update is None:
                 buffers.x_out[sl] = x
