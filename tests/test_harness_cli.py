@@ -31,7 +31,7 @@ def _conformance(tmp_path: Path, *args: str, report: Path | None = None) -> str:
     assert "Traceback" not in proc.stderr + proc.stdout
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1, proc.stderr
-    assert lines[0].startswith("python -m conformance: error: ")
+    assert lines[0].startswith("python -m agvloc.conformance: error: ")
     assert not report.is_file(), "no report for a run that did not start"
     return lines[0]
 
@@ -139,3 +139,17 @@ def test_plain_pytest_refuses_the_same_inputs(pytester: pytest.Pytester) -> None
     )
     assert result.ret == pytest.ExitCode.USAGE_ERROR
     result.stderr.fnmatch_lines(["*--conformance-report*cannot be written*"])
+
+
+def test_the_console_script_is_the_module() -> None:
+    """``agvloc-conformance`` (pyproject's [project.scripts]) is ``python -m agvloc.conformance``:
+    the same options and the same one-line error."""
+    script = Path(sys.executable).with_name("agvloc-conformance")
+    assert script.is_file(), "the console script is not installed (bin/setup)"
+    out = subprocess.run([str(script), "--help"], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0 and "--impl-cmd" in out.stdout and "--matrix" in out.stdout
+    bad = subprocess.run(
+        [str(script), "--impl", "a:b", "--impl-cmd", "x"], capture_output=True, text=True
+    )
+    assert bad.returncode == 2
+    assert bad.stderr.strip().endswith("give --impl or --impl-cmd, not both")

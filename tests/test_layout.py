@@ -128,7 +128,7 @@ def test_the_wheel_installs_only_agvloc(tmp_path: Path) -> None:
     for data in (
         "agvloc/fixtures/vectors/ekf.json",
         "agvloc/conformance/schemas/common.json",
-        "agvloc/simulation/scenarios/indoor_moving.json",
+        "agvloc/simulation/data/scenarios/indoor_moving.json",
         "agvloc/fixtures/golden/thesis_world/truth.json",
     ):
         assert data in names
