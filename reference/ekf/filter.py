@@ -25,6 +25,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from agvloc.reference.ekf import single
 from agvloc.reference.ekf.checks import as_covariance, as_dt, as_indices, as_q_convention, as_state
 from agvloc.reference.ekf.linalg import sandwich, spd_solve, symmetrize
 from agvloc.reference.ekf.model import transition_and_jacobian
@@ -98,9 +99,17 @@ def predict(
         Q = as_covariance(Q, "Q", STATE_SIZE, x.shape[:-1])
     else:
         x, P, Q = (np.asarray(a, dtype=np.float64) for a in (x, P, Q))
+    if x.ndim == 1 and P.ndim == 2 and Q.ndim == 2:  # one filter: ekf.single, the same bits
+        return _checked_prediction(*single.predict_one(x, P, dt, Q, per_step=per_step), validate)
     x_pred, F = transition_and_jacobian(x, dt, validate=False)
     Q_k = Q if per_step else dt * Q
     P_pred = symmetrize(sandwich(F, P)) + Q_k
+    return _checked_prediction(x_pred, P_pred, validate)
+
+
+def _checked_prediction(
+    x_pred: FloatArray, P_pred: FloatArray, validate: bool
+) -> tuple[FloatArray, FloatArray]:
     if validate:
         # Finite but extreme inputs (1e300 m/s, dt = 1e300 s) overflow: raise, never inf.
         finite_result(x_pred, "x", "the predicted state")
@@ -223,6 +232,11 @@ def update(
     else:
         idx = tuple(indices)
         x, P, z, R = (np.asarray(a, dtype=np.float64) for a in (x, P, z, R))
+    if x.ndim == 1 and P.ndim == 2 and z.ndim == 1 and R.ndim == 2:  # one filter: ekf.single
+        x_new, P_new, innovation, S, nis, ok = single.update_one(x, P, z, R, idx, gate)
+        return _checked_update(
+            UpdateResult(x_new, P_new, innovation, S, np.asarray(nis), np.asarray(ok)), validate
+        )
     batch: tuple[int, ...] = ()
     if x.ndim > 1 or P.ndim > 2 or z.ndim > 1 or R.ndim > 2:
         batch = np.broadcast_shapes(x.shape[:-1], P.shape[:-2], z.shape[:-1], R.shape[:-2])
@@ -248,6 +262,10 @@ def update(
         x_new = np.where(accepted[..., None], x_new, x)
         P_new = np.where(accepted[..., None, None], P_new, P)
     result = UpdateResult(x_new, P_new, innovation, S, np.asarray(nis), np.asarray(accepted))
+    return _checked_update(result, validate)
+
+
+def _checked_update(result: UpdateResult, validate: bool) -> UpdateResult:
     if validate:
         # Finite but extreme inputs (1e300 m, a 1e-300 variance) overflow: the error names
         # what the caller can change.

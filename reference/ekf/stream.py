@@ -2,18 +2,21 @@
 
 :class:`Filter` takes timestamped :class:`Measurement` s of any of the thesis's sensors
 (marker poses, Wi-Fi positions, IMU rates and accelerations), predicts to each one's time
-and fuses it with the equations of :mod:`agvloc.reference.ekf.filter`, and keeps the estimate
-history (:class:`EstimateRecord`). State layout and conventions: :mod:`agvloc.reference.ekf.state`.
+and fuses it with the equations of :mod:`agvloc.reference.ekf.filter` (computed for one filter
+by :mod:`agvloc.reference.ekf.single`), and keeps the estimate history (:class:`EstimateRecord`).
+State layout and conventions: :mod:`agvloc.reference.ekf.state`.
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
+from typing import cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from agvloc.reference.ekf import single
 from agvloc.reference.ekf.checks import (
     as_covariance,
     as_indices,
@@ -25,7 +28,6 @@ from agvloc.reference.ekf.filter import (
     initialize_from_measurement,
     predict,
     two_d_pseudo_measurement,
-    update,
 )
 from agvloc.reference.ekf.state import (
     MEASUREMENT_INDICES,
@@ -137,7 +139,8 @@ class Filter:
     """The 15-state EKF over time: feed timestamped measurements, read the estimate history.
 
     Each :meth:`process` predicts from the filter time to the measurement's time
-    (:func:`predict`) and fuses it (:func:`update`), like robot_localization's
+    (:func:`~agvloc.reference.ekf.predict`) and fuses it (:func:`~agvloc.reference.ekf.update`),
+    both by their one-filter path :mod:`agvloc.reference.ekf.single`, like robot_localization's
     ``ekf_localization_node`` without its history smoothing. Measurements may be of several
     kinds (:class:`Measurement`).
 
@@ -265,14 +268,14 @@ class Filter:
             accepted, nis = True, 0.0
         else:
             if dt > 0:
-                self.x, self.P = predict(
-                    self.x, self.P, dt, self.Q, q_convention=self.q_convention, validate=False
-                )
+                Q = cast(FloatArray, self.Q)  # an array since __post_init__
+                per_step = self.q_convention == "per_step"
+                self.x, self.P = single.predict_one(self.x, self.P, dt, Q, per_step=per_step)
                 self.time = t
             if idx:
-                res = update(self.x, self.P, z, R, idx, gate=self.gate, validate=False)
-                self.x, self.P = res.x, res.P
-                accepted, nis = bool(res.accepted), float(res.nis)
+                self.x, self.P, _, _, nis, accepted = single.update_one(
+                    self.x, self.P, z, R, idx, self.gate
+                )
         # The steps ran unvalidated (the filter's own state is known valid): check that
         # extreme but finite measurements did not overflow it.
         if not (np.isfinite(self.x).all() and np.isfinite(self.P).all()):
