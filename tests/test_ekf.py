@@ -853,7 +853,7 @@ def test_joseph_form_keeps_its_digits_under_a_huge_prior(prior: float) -> None:
 
 
 def _ekf_imports() -> dict[str, set[str]]:
-    """Module -> the reference.* modules it imports (at any depth of its code)."""
+    """Module -> the agvloc modules it imports (at any depth of its code)."""
     import ast
     import pathlib
 
@@ -861,14 +861,14 @@ def _ekf_imports() -> dict[str, set[str]]:
     out: dict[str, set[str]] = {}
     for path in root.rglob("*.py"):
         rel = path.relative_to(root.parent.parent).with_suffix("")
-        name = ".".join(rel.parts).removesuffix(".__init__")
+        name = ".".join(("agvloc", *rel.parts)).removesuffix(".__init__")
         found: set[str] = set()
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.ImportFrom) and node.module:
                 found |= {node.module} | {f"{node.module}.{a.name}" for a in node.names}
             elif isinstance(node, ast.Import):
                 found |= {a.name for a in node.names}
-        out[name] = {m for m in found if m.startswith("reference")}
+        out[name] = {m for m in found if m.startswith("agvloc.")}
     return out
 
 
@@ -877,11 +877,12 @@ def test_the_ekf_package_imports_one_way():
     interface, never BatchFilter or the registry; only the registry imports the engines;
     nothing of reference imports fixtures."""
     imports = _ekf_imports()
+    assert "agvloc.reference.ekf.single" in imports["agvloc.reference.ekf.stream"]  # not vacuous
     engines = {
         f"agvloc.reference.ekf.batch.{e}" for e in ("numpy_engine", "numba_engine", "native_engine")
     }
     for module, deps in imports.items():
-        assert not any(d.startswith("fixtures") for d in deps), module
+        assert not any(d.startswith("agvloc.fixtures") for d in deps), module
         if module in engines | {"agvloc.reference.ekf.batch.interface"}:
             assert not deps & {
                 "agvloc.reference.ekf.batch.batch_filter",
