@@ -10,6 +10,9 @@ and IMU rates and accelerations in an EKF; the node it actually ran is ROS
 - :mod:`~agvloc.reference.ekf.model`: the motion model of eq 6.11 and its exact Jacobian;
 - :mod:`~agvloc.reference.ekf.filter`: the filter equations 6.5-6.9 (predict, update in Joseph
   form, gating), the normative reference;
+- :mod:`~agvloc.reference.ekf.single`: the same equations for one filter, in the order fastest
+  for a single 15-vector (what ``predict`` and ``update`` hand a single filter to, and what
+  :class:`Filter` calls), tested against :mod:`~agvloc.reference.ekf.filter`;
 - :mod:`~agvloc.reference.ekf.stream`: the filter over time (:class:`Filter`,
   :class:`Measurement`, :class:`EstimateRecord`);
 - :mod:`~agvloc.reference.ekf.batch`: N filters stepped together (:class:`BatchFilter`) by one of

@@ -5,7 +5,8 @@ robot_localization initialization. Every function takes one filter (``x`` (15,),
 a batch along leading axes (``x`` (..., 15), ``P`` (..., 15, 15)); the state and its conventions are
 in :mod:`agvloc.reference.ekf.state`, the motion model in :mod:`agvloc.reference.ekf.model`.
 :class:`agvloc.reference.ekf.BatchFilter` computes the same equations in faster orders and is tested
-against these functions.
+against these functions; so does :mod:`agvloc.reference.ekf.single` for one filter, to which
+:func:`predict` and :func:`update` hand a single ``x``, ``P`` (one line each, after the checks).
 
 Departures from the print (errata, ch. 6):
 
