@@ -11,7 +11,9 @@ Groups:
   filterpy's ``ExtendedKalmanFilter`` with ``predict_x`` overridden by
   :func:`agvloc.reference.ekf.transition` and ``F`` set from
   :func:`agvloc.reference.ekf.transition_jacobian` every step (the same model, so the difference is
-  the filter's own linear algebra). Beside them, a :class:`agvloc.reference.ekf.BatchFilter` of one
+  the filter's own linear algebra). Beside them, :class:`agvloc.reference.ekf.Filter` stepping
+  the same filter (``Filter.process`` of a marker pose: its checks and bookkeeping around
+  :mod:`agvloc.reference.ekf.single`), and a :class:`agvloc.reference.ekf.BatchFilter` of one
   filter on each engine that ``backend="auto"`` chooses between (numpy, numba-soa, native).
 - ``ekf-batch``: 10,000 independent filters stepped once (a Monte Carlo step):
   ``BatchFilter(..., backend="numpy")`` (the numpy fast path, fused predict + update in cache-sized
@@ -127,6 +129,22 @@ def test_single_step_reference_validated(benchmark: Any, measurement: np.ndarray
 
     benchmark(step)
     assert np.all(np.isfinite(state["P"]))
+
+
+@pytest.mark.benchmark(group="ekf-single-step")
+def test_single_step_stream_filter(benchmark: Any, measurement: np.ndarray) -> None:
+    """``Filter.process`` of one marker pose ``DT`` after the filter time (the filter time is
+    set back by ``DT`` before each call, so that every call predicts by the same step)."""
+    x, P = initial_state(np.random.default_rng(0))
+    f = ekf.Filter(x, P, Q, q_convention="rate", t0=0.0)
+    m = ekf.Measurement.of_kind("marker_pose", DT, measurement, R_POSE)
+
+    def step() -> ekf.EstimateRecord:
+        f.time = 0.0
+        return f.process(m)
+
+    rec = benchmark(step)
+    assert rec.accepted and np.all(np.isfinite(f.P))
 
 
 @pytest.mark.benchmark(group="ekf-single-step")
