@@ -31,12 +31,13 @@ from numpy.typing import ArrayLike, NDArray
 from agvloc.peers.wrapper import PeerDetector, grey_image
 from agvloc.reference.errors import InvalidArgumentError
 from agvloc.reference.markers.detector import Detection
-from agvloc.reference.validation import as_array, as_rotation
+from agvloc.reference.validation import as_array, as_positive, as_rotation
 
 __all__ = [
     "APRILTAG_CORNER_ORDER",
     "APRILTAG_PIXEL_OFFSET",
     "APRILTAG_TO_MARKER",
+    "MIN_IMAGE_SIDE",
     "TAG36H11_SIZE",
     "AprilTagSighting",
     "apriltag_camera_params",
@@ -68,6 +69,10 @@ class AprilTagSighting:
     detection: Detection
     R_marker_cam: NDArray[np.float64] | None
     t_marker_cam: NDArray[np.float64] | None
+
+
+#: The smallest image side the AprilTag wrapper passes to the library [px].
+MIN_IMAGE_SIDE = 8
 
 
 def apriltag_detector(
@@ -105,10 +110,19 @@ def detect_apriltags(
 ) -> list[AprilTagSighting]:
     """Run a ``pupil_apriltags.Detector`` on an image, its output converted (module doc);
     with ``K`` (pixel-centre) and ``marker_size`` (m) each sighting carries its pose."""
+    grey = grey_image(image)
+    # pupil-apriltags crashes (SIGSEGV, measured) on an image with a side under 3 px; a tag36h11
+    # with its border is 8 cells wide, so no tag fits in less than 8 px anyway.
+    if min(grey.shape) < MIN_IMAGE_SIDE:
+        raise InvalidArgumentError(
+            "image", f"must be at least {MIN_IMAGE_SIDE} px on each side, got {grey.shape}"
+        )
     with_pose = K is not None
     params = apriltag_camera_params(K) if K is not None else None
+    if with_pose:
+        marker_size = as_positive(marker_size, "marker_size")
     results = detector.detect(
-        grey_image(image),
+        grey,
         estimate_tag_pose=with_pose,
         camera_params=params,
         tag_size=marker_size if with_pose else None,

@@ -23,6 +23,7 @@ from numpy.typing import ArrayLike, NDArray
 from agvloc.peers.wrapper import PeerDetector, grey_image
 from agvloc.reference.errors import InvalidArgumentError
 from agvloc.reference.markers.detector import Detection
+from agvloc.reference.validation import as_array, as_positive
 
 __all__ = ["CORNER_REFINEMENTS", "PNP_FLAGS", "opencv_aruco", "square_marker_pose"]
 
@@ -85,12 +86,12 @@ def square_marker_pose(
     """
     if pnp not in PNP_FLAGS:
         raise InvalidArgumentError("pnp", f"must be one of {sorted(PNP_FLAGS)}, got {pnp!r}")
-    h = marker_size / 2
+    image_points = as_array(corners, "corners", (4, 2))
+    k = as_array(K, "K", (3, 3))
+    h = as_positive(marker_size, "marker_size") / 2
     obj = np.array([[-h, h, 0], [h, h, 0], [h, -h, 0], [-h, -h, 0]], dtype=np.float64)
-    image_points = np.asarray(corners, dtype=np.float64)
-    k = np.asarray(K, dtype=np.float64)
     ok, rvec, tvec = cv2.solvePnP(obj, image_points, k, None, flags=PNP_FLAGS[pnp])
-    if not ok:
-        return None
+    if not ok or not (np.isfinite(rvec).all() and np.isfinite(tvec).all()):
+        return None  # no solution (degenerate corners or K): the caller counts a failure
     R = np.asarray(cv2.Rodrigues(rvec)[0], dtype=np.float64)
     return R, np.asarray(tvec, dtype=np.float64).reshape(3)

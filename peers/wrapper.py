@@ -42,11 +42,13 @@ def grey_image(image: ArrayLike) -> NDArray[np.uint8]:
     the input of every wrapped library. Not from the thesis.
 
     Raises :class:`~agvloc.reference.errors.InvalidArgumentError` naming ``image`` for another
-    dtype or shape.
+    dtype or shape, or an empty image.
     """
     img = np.asarray(image)
     if img.dtype != np.uint8:
         raise InvalidArgumentError("image", f"must be uint8, got {img.dtype}")
+    if img.size == 0:
+        raise InvalidArgumentError("image", f"is empty, shape {img.shape}")
     if img.ndim == 3 and img.shape[2] in (3, 4):
         code = cv2.COLOR_RGB2GRAY if img.shape[2] == 3 else cv2.COLOR_RGBA2GRAY
         return np.ascontiguousarray(cv2.cvtColor(img, code))

@@ -87,3 +87,43 @@ def test_typed_errors_name_the_argument():
     with pytest.raises(InvalidArgumentError) as exc:
         square_marker_pose(np.zeros((4, 2)), K, 0.5, "p3p")
     assert exc.value.argument == "pnp"
+
+
+@pytest.mark.parametrize(
+    ("corners", "k", "size", "argument"),
+    [
+        (np.full((4, 2), np.nan), K, 0.5, "corners"),
+        (np.zeros((3, 2)), K, 0.5, "corners"),
+        (np.zeros((4, 2)), np.eye(2), 0.5, "K"),
+        (np.zeros((4, 2)), np.full((3, 3), np.inf), 0.5, "K"),
+        (np.zeros((4, 2)), K, -0.5, "marker_size"),
+        (np.zeros((4, 2)), K, np.nan, "marker_size"),
+    ],
+)
+def test_square_marker_pose_refuses_bad_input(corners, k, size, argument):
+    with pytest.raises(InvalidArgumentError) as exc:
+        square_marker_pose(corners, k, size)
+    assert exc.value.argument == argument
+
+
+def test_an_empty_image_is_refused_before_any_library_sees_it():
+    with pytest.raises(InvalidArgumentError) as exc:
+        grey_image(np.zeros((0, 5), np.uint8))
+    assert exc.value.argument == "image"
+
+
+def test_apriltag_refuses_images_it_would_crash_on_and_a_bad_marker_size():
+    # pupil-apriltags dies with SIGSEGV on a side under 3 px: the wrapper must refuse first
+    pytest.importorskip("pupil_apriltags")
+    from agvloc.peers.apriltag import MIN_IMAGE_SIDE, apriltag_detector, detect_apriltags
+
+    detector = apriltag_detector("tag36h11", 1.0, 1)
+    for shape in ((1, 1), (2, 40), (40, MIN_IMAGE_SIDE - 1)):
+        with pytest.raises(InvalidArgumentError) as exc:
+            detect_apriltags(detector, np.zeros(shape, np.uint8))
+        assert exc.value.argument == "image"
+    assert detect_apriltags(detector, np.zeros((MIN_IMAGE_SIDE, 40), np.uint8)) == []
+    for size in (-1.0, np.nan, None):
+        with pytest.raises(InvalidArgumentError) as exc:
+            detect_apriltags(detector, np.zeros((20, 20), np.uint8), K, size)
+        assert exc.value.argument == "marker_size"

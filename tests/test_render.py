@@ -314,3 +314,9 @@ def test_marker_pose_in_camera_against_projection():
     K = thesis_camera_model().K
     uv_cv, _ = cv2.projectPoints(p_marker, cv2.Rodrigues(r_mc)[0], t_mc, K, None)
     np.testing.assert_allclose(uv_cv.reshape(-1, 2), uv_world, atol=1e-6)
+
+
+def test_sheet_cells_mirrored_must_be_a_bool():
+    with pytest.raises(InvalidArgumentError) as exc:
+        sheet_cells("alvar", 1, mirrored="yes")  # type: ignore[arg-type]
+    assert exc.value.argument == "mirrored"

@@ -76,7 +76,7 @@ from numpy.typing import ArrayLike, NDArray
 from agvloc.reference.camera import THESIS_HFOV, intrinsics_from_fov
 from agvloc.reference.errors import InvalidArgumentError, ShapeError
 from agvloc.reference.markers.dictionaries import marker_cells
-from agvloc.reference.validation import as_array, as_positive, as_rotation
+from agvloc.reference.validation import as_array, as_bool, as_positive, as_rotation
 
 __all__ = [
     "ALVAR",
@@ -270,7 +270,7 @@ def sheet_cells(dictionary: str, marker_id: int, *, mirrored: bool = False) -> N
     if isinstance(marker_id, bool) or not isinstance(marker_id, int | np.integer):
         raise InvalidArgumentError("marker_id", f"must be an integer, got {marker_id!r}")
     cells = np.array(marker_cells(int(marker_id), dictionary_name(dictionary)), dtype=np.uint8)
-    return np.ascontiguousarray(cells[:, ::-1]) if mirrored else cells
+    return np.ascontiguousarray(cells[:, ::-1]) if as_bool(mirrored, "mirrored") else cells
 
 
 def black_square_cells(n: int = 9, inner: str = "white", border: int = 2) -> NDArray[np.uint8]:
