@@ -257,14 +257,18 @@ def test_a_singular_innovation_covariance_is_a_typed_error():
 
 
 def test_the_gate_rejects_at_its_threshold():
-    """``nu^T S^-1 nu >= gate^2`` rejects: S = 0.5 + 0.5 = 1 and nu = 2 give NIS 4 exactly."""
+    """``nu^T S^-1 nu >= gate^2`` rejects: S = 0.5 + 0.5 = 1 and nu = 2 give NIS 4 exactly.
+
+    Exact on any processor: every operation on these values (sums with zeros, products by
+    one, 2 * 2) is exact in IEEE arithmetic, so the gate's own edge can be probed; the accepted
+    case stays 1e-9 below it, far above rounding."""
     P = np.eye(15)
     P[0, 0] = 0.5
     R = np.array([[0.5]])
-    for z, accepted in ((2.0, False), (math.nextafter(2.0, 0.0), True)):
+    for z, accepted in ((2.0, False), (2.0 * (1.0 - 1e-9), True)):
         zz = np.array([z])
         got = single.update_one(np.zeros(15), P, zz, R, (0,), 2.0)
-        assert got[4] == pytest.approx(z * z, rel=1e-15) and got[5] is accepted
+        assert got[4] == pytest.approx(z * z, rel=1e-12) and got[5] is accepted
         assert bool(ekf.update(np.zeros(15), P, zz, R, (0,), gate=2.0).accepted) is accepted
         textbook = ekf.update(np.zeros((1, 15)), P, zz, R, (0,), gate=2.0)
         assert bool(textbook.accepted[0]) is accepted

@@ -360,3 +360,9 @@ def test_generation_writes_only_under_the_output_folder(tmp_path):
         _differing(fresh.image(a, noisy=False), committed.image(b, noisy=False)) <= FUZZY_MAX_PIXELS
         for a, b in zip(fresh.frames, committed.frames, strict=True)
     )
+
+
+def test_load_set_refuses_a_name_that_is_not_a_string():
+    with pytest.raises(InvalidArgumentError) as exc:
+        load_set(3)  # type: ignore[arg-type]
+    assert exc.value.argument == "name"
