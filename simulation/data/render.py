@@ -267,9 +267,8 @@ def sheet_cells(dictionary: str, marker_id: int, *, mirrored: bool = False) -> N
     AprilTag families are in OpenCV's orientation (the AprilTag library's tags turned 180
     degrees, which the pupil-apriltags peer converts).
     """
-    if isinstance(marker_id, bool) or not isinstance(marker_id, int | np.integer):
-        raise InvalidArgumentError("marker_id", f"must be an integer, got {marker_id!r}")
-    cells = np.array(marker_cells(int(marker_id), dictionary_name(dictionary)), dtype=np.uint8)
+    # marker_cells checks the id (an integer of the dictionary) and names it
+    cells = np.array(marker_cells(marker_id, dictionary_name(dictionary)), dtype=np.uint8)
     return np.ascontiguousarray(cells[:, ::-1]) if as_bool(mirrored, "mirrored") else cells
 
 
